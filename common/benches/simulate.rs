@@ -49,6 +49,7 @@ fn bench(c: &mut Criterion) {
         vs: 0.2,
         fe: 0.05,
         delay_in_ns: Some(400_000_000),
+        sync: Default::default(),
     }];
     let to_slave = [common::node::MasterSample {
         seq: 9600,
@@ -57,6 +58,7 @@ fn bench(c: &mut Criterion) {
         vm: 0.3,
         fhext: 1.0,
         delay_in_ns: Some(400_000_000),
+        sync: Default::default(),
     }];
     c.bench_function("node/master_step", |b| {
         b.iter_batched(
@@ -96,20 +98,28 @@ fn bench(c: &mut Criterion) {
     let mut line = DelayLine::new(s.delay_m2s.clone(), false);
     let mut stamp = 0i64;
     for _ in 0..400 {
-        line.push(stamp, [0u8; 61]);
+        line.push(stamp, [0u8; common::wire::SAMPLE_BYTES]);
         stamp += 1_000_000;
     }
     c.bench_function("channel/delay_line_push_pop", |b| {
         b.iter(|| {
-            line.push(stamp, [0u8; 61]);
+            line.push(stamp, [0u8; common::wire::SAMPLE_BYTES]);
             stamp += 1_000_000;
             black_box(line.pop_due(i64::MAX))
         })
     });
 
     // The codec: one sample each way.
-    let sample =
-        Message::Master(WireSample { run_id: 1, seq: 2, stamp_ns: 3, x: 0.1, v: 0.2, force: 0.3, delay_in_ns: 4 });
+    let sample = Message::Master(WireSample {
+        run_id: 1,
+        seq: 2,
+        stamp_ns: 3,
+        x: 0.1,
+        v: 0.2,
+        force: 0.3,
+        delay_in_ns: 4,
+        sync: Default::default(),
+    });
     let bytes = encode(&sample);
     c.bench_function("wire/encode_sample", |b| b.iter(|| black_box(encode(black_box(&sample)))));
     c.bench_function("wire/decode_sample", |b| b.iter(|| black_box(decode(black_box(&bytes)))));

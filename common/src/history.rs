@@ -35,6 +35,14 @@ impl<const N: usize> History<N> {
         true
     }
 
+    /// Sets signal `column` to `value` at every stored time and at rest.
+    pub fn fill(&mut self, column: usize, value: f64) {
+        self.rest[column] = value;
+        for (_, v) in self.samples.iter_mut() {
+            v[column] = value;
+        }
+    }
+
     /// The values at `t_ns`: rest before 0, linear between samples, the newest sample
     /// after it, the oldest kept sample before it.
     pub fn at(&self, t_ns: i64) -> [f64; N] {

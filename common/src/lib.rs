@@ -6,6 +6,8 @@
 //! - [`model`]: parameters, operator filter, environment, canonical closed-loop models.
 //! - [`predictor`]: the predictor pair, run as one copy per side.
 //! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], their samples and schemes.
+//! - [`align`]: safe mode's latch and the re-alignment of the predictor copies after an
+//!   outage or a restart.
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
 //! - [`delay`], [`signal`], [`pwl`]: delay profiles, force signals, CSV traces.
 //! - [`target`]: the delay-free target loop the errors are measured against.
@@ -16,6 +18,7 @@
 //! - [`channel`]: the emulator's delay line and loss models, sans IO.
 //! - [`wire`]: the one `encode`/`decode` pair of the network protocol.
 
+pub mod align;
 pub mod analysis;
 pub mod channel;
 pub mod delay;

@@ -9,6 +9,7 @@
 //! other side (the freshest received sample) and the history lookups are held over the
 //! step (MODEL.md section 5).
 
+use crate::align::{Alignment, Proposal, SyncInfo};
 use crate::delay::DelayProfile;
 use crate::history::History;
 use crate::model::Models;
@@ -61,6 +62,8 @@ pub struct MasterSample {
     pub fhext: f64,
     /// The master's measured incoming (slave-to-master) delay at the stamp.
     pub delay_in_ns: Option<i64>,
+    /// The state of its predictor copies and any re-alignment it proposes.
+    pub sync: SyncInfo,
 }
 
 /// What the slave sends every step.
@@ -73,6 +76,8 @@ pub struct SlaveSample {
     pub fe: f64,
     /// The slave's measured incoming (master-to-slave) delay at the stamp.
     pub delay_in_ns: Option<i64>,
+    /// The state of its predictor copies and the re-alignment it has accepted.
+    pub sync: SyncInfo,
 }
 
 /// Everything both nodes are built from; both sides must agree on it.
@@ -114,8 +119,10 @@ fn lookup_time(t_ns: i64, delay: Option<i64>) -> i64 {
     delay.map_or(-1, |d| t_ns - d)
 }
 
-/// Safe mode: the freshest sample is older than the delay bound, or nothing has come
-/// although the bound has passed. Both sides leave it at the first fresh sample.
+/// The freshest sample is older than the delay bound, or nothing has come although the
+/// bound has passed: safe mode. Under the proposed scheme a side stays in it until its
+/// predictor copies are re-aligned ([`crate::align`]); without prediction it leaves at
+/// the first fresh sample.
 fn stale(t_ns: i64, age_ns: Option<i64>, bound_ns: i64) -> bool {
     match age_ns {
         Some(a) => a > bound_ns,
@@ -183,8 +190,10 @@ pub struct Telemetry {
     /// Age of the freshest received sample.
     pub age_ns: Option<i64>,
     pub used: UsedDelays,
-    /// In safe mode (see [`MasterNode::step`]).
+    /// In safe mode (see [`stale`] and [`crate::align`]).
     pub safe: bool,
+    /// The epoch of the predictor copies (see [`crate::align`]).
+    pub epoch: u32,
 }
 
 const NAN: f64 = f64::NAN;
@@ -217,6 +226,7 @@ pub struct MasterNode {
     seq: u64,
     last: Telemetry,
     external_force: f64,
+    align: Alignment,
 }
 
 impl MasterNode {
@@ -228,7 +238,35 @@ impl MasterNode {
         x[9] = setup.xs0; // zshat(0) = [0, xs(0)]
         let rest = [setup.xm0, 0.0, setup.xm0, setup.xs0, 0.0];
         let history = History::new(rest, setup.horizon_ns);
-        Self { setup, x, freshest: None, history, seq: 0, last: Telemetry::default(), external_force: 0.0 }
+        Self {
+            setup,
+            x,
+            freshest: None,
+            history,
+            seq: 0,
+            last: Telemetry::default(),
+            external_force: 0.0,
+            align: Alignment::default(),
+        }
+    }
+
+    /// A master restarted mid-run: its plant resumes at rest at `xm` (the last recorded
+    /// position), the operator filter at zero, and it stays in safe mode until the
+    /// slave's copies have been transferred ([`crate::align`]). Its history starts at
+    /// its first step; lookups before it answer that step's values.
+    pub fn rejoin(setup: NodeSetup, xm: f64) -> Self {
+        let mut node = Self::new(NodeSetup { xm0: xm, vm0: 0.0, ..setup });
+        node.align = Alignment::rejoined();
+        node
+    }
+
+    /// Sets both predictor copies' states and every stored prediction to the standing
+    /// values of `p.state`: the re-alignment of [`crate::align`].
+    fn realign(&mut self, p: &Proposal) {
+        self.x.fixed_rows_mut::<6>(4).copy_from_slice(&p.state);
+        self.history.fill(M_XMHAT, p.state[3]);
+        self.history.fill(M_XSHAT, p.state[5]);
+        self.history.fill(M_VSHAT, 0.0);
     }
 
     /// Sets the operator's external force when the scenario's force is `external`; held
@@ -262,14 +300,25 @@ impl MasterNode {
         for s in arrived {
             self.receive(s);
         }
-        let m = &self.setup.models;
-        let p = &m.params;
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
         let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), true);
+        let (xs_r, vs_r, fe_r) = self.freshest.map_or((self.setup.xs0, 0.0, 0.0), |s| (s.xs, s.vs, s.fe));
+        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let safe = if self.setup.scheme == Scheme::Proposed {
+            let own = self.predictor_state();
+            let peer = self.freshest.map(|s| (s.stamp_ns, s.sync));
+            let b = self.setup.delay_bound_ns;
+            if let Some(p) = self.align.master_step(t_ns, self.setup.step_ns, b, stale, peer, own) {
+                self.realign(&p);
+            }
+            self.align.latched || stale
+        } else {
+            stale
+        };
         let hm = self.history.at(lookup_time(t_ns, used.m2s_ns));
         let hs = if used.m2s_ns == used.s2m_ns { hm } else { self.history.at(lookup_time(t_ns, used.s2m_ns)) };
-        let (xs_r, vs_r, fe_r) = self.freshest.map_or((self.setup.xs0, 0.0, 0.0), |s| (s.xs, s.vs, s.fe));
-        let safe = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let m = &self.setup.models;
+        let p = &m.params;
         let held = MasterHeld {
             safe,
             fe_r,
@@ -303,9 +352,20 @@ impl MasterNode {
             age_ns: incoming,
             used,
             safe,
+            epoch: self.align.epoch,
         };
-        let sample =
-            MasterSample { seq: self.seq, stamp_ns: t_ns, xm: self.x[0], vm: self.x[1], fhext, delay_in_ns: incoming };
+        // With a proposal open, the state carried is the proposed one.
+        let state = self.align.proposal().map_or(self.predictor_state(), |p| p.state);
+        let sync = self.align.info(safe, state);
+        let sample = MasterSample {
+            seq: self.seq,
+            stamp_ns: t_ns,
+            xm: self.x[0],
+            vm: self.x[1],
+            fhext,
+            delay_in_ns: incoming,
+            sync,
+        };
         self.seq += 1;
         self.x = next;
         sample
@@ -371,6 +431,10 @@ impl MasterNode {
     pub fn predictors(&self) -> ([f64; 4], [f64; 2]) {
         ([self.x[4], self.x[5], self.x[6], self.x[7]], [self.x[8], self.x[9]])
     }
+
+    fn predictor_state(&self) -> [f64; 6] {
+        [self.x[4], self.x[5], self.x[6], self.x[7], self.x[8], self.x[9]]
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -412,6 +476,7 @@ pub struct SlaveNode {
     seq: u64,
     last: Telemetry,
     hold: Option<f64>,
+    align: Alignment,
 }
 
 impl SlaveNode {
@@ -423,7 +488,37 @@ impl SlaveNode {
         x[7] = setup.xs0;
         let rest = [setup.xm0, 0.0, setup.xs0, 0.0, setup.xs0, 0.0];
         let history = History::new(rest, setup.horizon_ns);
-        Self { setup, x, freshest: None, history, seq: 0, last: Telemetry::default(), hold: None }
+        Self {
+            setup,
+            x,
+            freshest: None,
+            history,
+            seq: 0,
+            last: Telemetry::default(),
+            hold: None,
+            align: Alignment::default(),
+        }
+    }
+
+    /// A slave restarted mid-run: its plant resumes at rest at `xs` (the last recorded
+    /// position), in safe mode until the master re-aligns the copies.
+    pub fn rejoin(setup: NodeSetup, xs: f64) -> Self {
+        let mut node = Self::new(NodeSetup { xs0: xs, vs0: 0.0, ..setup });
+        node.align = Alignment::rejoined();
+        node
+    }
+
+    /// See [`MasterNode::realign`].
+    fn realign(&mut self, p: &Proposal) {
+        self.x.fixed_rows_mut::<6>(2).copy_from_slice(&p.state);
+        self.history.fill(S_XMHAT, p.state[3]);
+        self.history.fill(S_VMHAT, 0.0);
+        self.history.fill(S_XSHAT, p.state[5]);
+        self.history.fill(S_VSHAT, 0.0);
+    }
+
+    fn predictor_state(&self) -> [f64; 6] {
+        [self.x[2], self.x[3], self.x[4], self.x[5], self.x[6], self.x[7]]
     }
 
     /// See [`MasterNode::receive`].
@@ -440,13 +535,22 @@ impl SlaveNode {
         for s in arrived {
             self.receive(s);
         }
-        let m = &self.setup.models;
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
         let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), false);
+        let (xm_r, vm_r, fhext_r) = self.freshest.map_or((self.setup.xm0, 0.0, 0.0), |s| (s.xm, s.vm, s.fhext));
+        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let safe = if self.setup.scheme == Scheme::Proposed {
+            let b = self.setup.delay_bound_ns;
+            if let Some(p) = self.align.slave_step(t_ns, b, stale, self.freshest.map(|s| s.sync)) {
+                self.realign(&p);
+            }
+            self.align.latched || stale
+        } else {
+            stale
+        };
         let hm = self.history.at(lookup_time(t_ns, used.m2s_ns));
         let hs = if used.m2s_ns == used.s2m_ns { hm } else { self.history.at(lookup_time(t_ns, used.s2m_ns)) };
-        let (xm_r, vm_r, fhext_r) = self.freshest.map_or((self.setup.xm0, 0.0, 0.0), |s| (s.xm, s.vm, s.fhext));
-        let safe = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let m = &self.setup.models;
         self.hold = match (safe, self.hold) {
             (false, _) => None,
             (true, Some(h)) => Some(h),
@@ -487,8 +591,10 @@ impl SlaveNode {
             age_ns: incoming,
             used,
             safe,
+            epoch: self.align.epoch,
         };
-        let sample = SlaveSample { seq: self.seq, stamp_ns: t_ns, xs, vs, fe: aux.fe, delay_in_ns: incoming };
+        let sync = self.align.info(safe, self.predictor_state());
+        let sample = SlaveSample { seq: self.seq, stamp_ns: t_ns, xs, vs, fe: aux.fe, delay_in_ns: incoming, sync };
         self.seq += 1;
         self.x = next;
         sample
@@ -576,6 +682,16 @@ impl Side {
             Side::Master(MasterNode::new(setup), Vec::new())
         } else {
             Side::Slave(SlaveNode::new(setup), Vec::new())
+        }
+    }
+
+    /// The node of `role` restarted mid-run, its plant at rest at `x` (see
+    /// [`MasterNode::rejoin`]).
+    pub fn rejoin(master: bool, setup: NodeSetup, x: f64) -> Self {
+        if master {
+            Side::Master(MasterNode::rejoin(setup, x), Vec::new())
+        } else {
+            Side::Slave(SlaveNode::rejoin(setup, x), Vec::new())
         }
     }
 

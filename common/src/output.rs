@@ -103,7 +103,8 @@ pub fn errors_json(e: &ErrorSummary) -> serde_json::Value {
 /// The trace one side of a networked run writes, one row per step. `force` is Fh on the
 /// master and Fe on the slave; `measured_delay_s` is receive time minus stamp of the
 /// freshest received sample; `lateness_s` how late the step started after its deadline;
-/// `compute_s` how long the step took.
+/// `compute_s` how long the step took; `safe` is 1 in safe mode, `epoch` the predictor
+/// copies' epoch ([`crate::align`]).
 pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "t_s",
     "x",
@@ -120,6 +121,8 @@ pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "measured_delay_s",
     "lateness_s",
     "compute_s",
+    "safe",
+    "epoch",
 ];
 
 /// One side-trace row (no newline).
@@ -140,14 +143,18 @@ pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns
         secs(measured_delay_ns),
         lateness_ns as f64 * 1e-9,
         compute_ns as f64 * 1e-9,
+        f64::from(u8::from(t.safe)),
+        f64::from(t.epoch),
     ];
     values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
 }
 
+const SIDE_TRACE_WIDTH: usize = 17;
+
 /// A side-trace row read back.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SideRow {
-    pub values: [f64; 15],
+    pub values: [f64; SIDE_TRACE_WIDTH],
 }
 
 impl SideRow {
@@ -180,8 +187,8 @@ impl SideRow {
             vshat: v[8],
             age_ns: ns(v[9]),
             used: UsedDelays { m2s_ns: ns(v[10]), s2m_ns: ns(v[11]) },
-            // Safe mode follows from the age and the bound; the trace does not repeat it.
-            safe: false,
+            safe: v[15] != 0.0,
+            epoch: v[16] as u32,
         }
     }
 }
@@ -199,7 +206,7 @@ pub fn read_side_trace(text: &str) -> Result<Vec<SideRow>, String> {
     for (i, line) in all.iter().enumerate() {
         let parsed: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
         match parsed {
-            Ok(v) if v.len() == 15 => rows.push(SideRow { values: v.try_into().expect("15 values") }),
+            Ok(v) if v.len() == SIDE_TRACE_WIDTH => rows.push(SideRow { values: v.try_into().expect("a full row") }),
             _ if i + 1 == all.len() && !complete => break,
             _ => return Err(format!("trace line {}: `{line}` is not {} numbers", i + 2, SIDE_TRACE_COLUMNS.len())),
         }
@@ -209,16 +216,53 @@ pub fn read_side_trace(text: &str) -> Result<Vec<SideRow>, String> {
 
 /// The inbox a side writes: every message it took in, with the step it was given to
 /// the node at, its receive time (ns since the run's start) and its content.
-pub const INBOX_COLUMNS: &[&str] = &["step", "recv_ns", "kind", "seq", "stamp_ns", "x", "v", "force", "delay_in_ns"];
+/// The `sync_*` columns are the sample's [`crate::align::SyncInfo`].
+pub const INBOX_COLUMNS: &[&str] = &[
+    "step",
+    "recv_ns",
+    "kind",
+    "seq",
+    "stamp_ns",
+    "x",
+    "v",
+    "force",
+    "delay_in_ns",
+    "sync_epoch",
+    "sync_safe",
+    "sync_confirmed",
+    "sync_proposal",
+    "sync_resume_ns",
+    "sync_z1",
+    "sync_z2",
+    "sync_z3",
+    "sync_z4",
+    "sync_z5",
+    "sync_z6",
+];
 
 /// One inbox row for a received sample.
 pub fn inbox_sample_row(step: i64, recv_ns: i64, kind: &str, s: &crate::wire::WireSample) -> String {
-    format!("{step},{recv_ns},{kind},{},{},{},{},{},{}", s.seq, s.stamp_ns, s.x, s.v, s.force, s.delay_in_ns)
+    let y = &s.sync;
+    let z = y.state.map(|v| v.to_string()).join(",");
+    format!(
+        "{step},{recv_ns},{kind},{},{},{},{},{},{},{},{},{},{},{},{z}",
+        s.seq,
+        s.stamp_ns,
+        s.x,
+        s.v,
+        s.force,
+        s.delay_in_ns,
+        y.epoch,
+        u8::from(y.safe),
+        u8::from(y.confirmed),
+        y.proposal,
+        y.resume_ns
+    )
 }
 
 /// One inbox row for an external operator force.
 pub fn inbox_force_row(step: i64, recv_ns: i64, seq: u64, force_n: f64) -> String {
-    format!("{step},{recv_ns},force,{seq},0,0,0,{force_n},-1")
+    format!("{step},{recv_ns},force,{seq},0,0,0,{force_n},-1,0,0,0,0,0,0,0,0,0,0,0")
 }
 
 /// An inbox row read back.
@@ -243,8 +287,12 @@ pub fn read_inbox(text: &str, run_id: u64) -> Result<Vec<InboxRow>, String> {
     for (i, line) in all.iter().enumerate() {
         let f: Vec<&str> = line.split(',').collect();
         let parsed = (|| -> Option<InboxRow> {
-            if f.len() != 9 {
+            if f.len() != INBOX_COLUMNS.len() {
                 return None;
+            }
+            let mut state = [0.0; 6];
+            for (z, text) in state.iter_mut().zip(&f[14..20]) {
+                *z = text.parse().ok()?;
             }
             Some(InboxRow {
                 step: f[0].parse().ok()?,
@@ -258,6 +306,14 @@ pub fn read_inbox(text: &str, run_id: u64) -> Result<Vec<InboxRow>, String> {
                     v: f[6].parse().ok()?,
                     force: f[7].parse().ok()?,
                     delay_in_ns: f[8].parse().ok()?,
+                    sync: crate::align::SyncInfo {
+                        epoch: f[9].parse().ok()?,
+                        safe: f[10].parse::<u8>().ok()? != 0,
+                        confirmed: f[11].parse::<u8>().ok()? != 0,
+                        proposal: f[12].parse().ok()?,
+                        resume_ns: f[13].parse().ok()?,
+                        state,
+                    },
                 },
             })
         })();

@@ -3,11 +3,15 @@
 //! [`decode`]; `decode` rejects another version, trailing bytes, truncation and any
 //! non-finite number, so that a bad datagram is counted and dropped, never used.
 
+use crate::align::SyncInfo;
 use crate::node::{MasterSample, SlaveSample};
 use serde::{Deserialize, Serialize};
 
 /// The version byte every message starts with.
-pub const WIRE_VERSION: u8 = 1;
+pub const WIRE_VERSION: u8 = 2;
+
+/// The size of an encoded sample.
+pub const SAMPLE_BYTES: usize = 127;
 
 /// Larger datagrams are refused before decoding.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -32,7 +36,8 @@ impl Role {
 
 /// A sample of one side on the wire: `(x, v, force)` are `(xm, vm, Fhext)` from the
 /// master and `(xs, vs, Fe)` from the slave. `delay_in_ns` is the sender's measured
-/// incoming delay, `-1` before it has received anything.
+/// incoming delay, `-1` before it has received anything; `sync` the state of its
+/// predictor copies ([`crate::align`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WireSample {
     pub run_id: u64,
@@ -42,6 +47,7 @@ pub struct WireSample {
     pub v: f64,
     pub force: f64,
     pub delay_in_ns: i64,
+    pub sync: SyncInfo,
 }
 
 /// Announces a process and the parameters its predictors depend on.
@@ -144,7 +150,8 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
         Message::Master(s) | Message::Slave(s) => {
             finite("x", s.x)?;
             finite("v", s.v)?;
-            finite("force", s.force)
+            finite("force", s.force)?;
+            s.sync.state.iter().try_for_each(|&z| finite("sync.state", z))
         }
         Message::Force(f) => finite("force_n", f.force_n),
         _ => Ok(()),
@@ -161,6 +168,7 @@ impl WireSample {
             v: s.vm,
             force: s.fhext,
             delay_in_ns: s.delay_in_ns.unwrap_or(-1),
+            sync: s.sync,
         }
     }
 
@@ -173,6 +181,7 @@ impl WireSample {
             v: s.vs,
             force: s.fe,
             delay_in_ns: s.delay_in_ns.unwrap_or(-1),
+            sync: s.sync,
         }
     }
 
@@ -188,6 +197,7 @@ impl WireSample {
             vm: self.v,
             fhext: self.force,
             delay_in_ns: self.delay_in(),
+            sync: self.sync,
         }
     }
 
@@ -199,6 +209,7 @@ impl WireSample {
             vs: self.v,
             fe: self.force,
             delay_in_ns: self.delay_in(),
+            sync: self.sync,
         }
     }
 }
@@ -209,13 +220,15 @@ mod tests {
     use proptest::prelude::*;
 
     fn sample() -> WireSample {
-        WireSample { run_id: 7, seq: 3, stamp_ns: 1_000_000, x: 0.5, v: -1.0, force: 2.0, delay_in_ns: -1 }
+        let sync =
+            SyncInfo { epoch: 2, safe: true, confirmed: false, proposal: 3, resume_ns: 9_000_000, state: [0.25; 6] };
+        WireSample { run_id: 7, seq: 3, stamp_ns: 1_000_000, x: 0.5, v: -1.0, force: 2.0, delay_in_ns: -1, sync }
     }
 
     #[test]
     fn golden_bytes_of_a_master_sample() {
         let bytes = encode(&Message::Master(sample()));
-        let mut want = vec![1u8, 0, 0, 0, 0]; // version, variant 0 as u32
+        let mut want = vec![2u8, 0, 0, 0, 0]; // version, variant 0 as u32
         want.extend(7u64.to_le_bytes());
         want.extend(3u64.to_le_bytes());
         want.extend(1_000_000i64.to_le_bytes());
@@ -223,16 +236,24 @@ mod tests {
         want.extend((-1.0f64).to_le_bytes());
         want.extend(2.0f64.to_le_bytes());
         want.extend((-1i64).to_le_bytes());
+        want.extend(2u32.to_le_bytes()); // sync: epoch, safe, confirmed, proposal, resume, state
+        want.push(1);
+        want.push(0);
+        want.extend(3u32.to_le_bytes());
+        want.extend(9_000_000i64.to_le_bytes());
+        for _ in 0..6 {
+            want.extend(0.25f64.to_le_bytes());
+        }
         assert_eq!(bytes, want);
-        assert_eq!(bytes.len(), 61, "samples are fixed-size");
-        assert_eq!(encode(&Message::Slave(WireSample { x: 9.0, ..sample() })).len(), 61);
+        assert_eq!(bytes.len(), SAMPLE_BYTES, "samples are fixed-size");
+        assert_eq!(encode(&Message::Slave(WireSample { x: 9.0, ..sample() })).len(), SAMPLE_BYTES);
     }
 
     #[test]
     fn golden_bytes_of_an_operator_force() {
         // The payload a device driver publishes on teleop/<run>/operator/force (README).
         let bytes = encode(&Message::Force(Force { seq: 2, force_n: 1.5 }));
-        let mut want = vec![1u8, 5, 0, 0, 0];
+        let mut want = vec![2u8, 5, 0, 0, 0];
         want.extend(2u64.to_le_bytes());
         want.extend(1.5f64.to_le_bytes());
         assert_eq!(bytes, want);
@@ -242,16 +263,22 @@ mod tests {
     fn rejects_what_is_not_a_message() {
         let good = encode(&Message::Master(sample()));
         assert_eq!(decode(&[]), Err(WireError::Empty));
-        let mut v2 = good.clone();
-        v2[0] = 2;
-        assert_eq!(decode(&v2), Err(WireError::Version(2)));
+        let mut v1 = good.clone();
+        v1[0] = 1;
+        assert_eq!(decode(&v1), Err(WireError::Version(1)));
         let mut trailing = good.clone();
         trailing.push(0);
         assert_eq!(decode(&trailing), Err(WireError::Trailing(1)));
         assert!(matches!(decode(&good[..good.len() - 1]), Err(WireError::Malformed(_))));
-        assert!(matches!(decode(&[1, 200, 0, 0, 0]), Err(WireError::Malformed(_))), "unknown variant");
+        assert!(matches!(decode(&[WIRE_VERSION, 200, 0, 0, 0]), Err(WireError::Malformed(_))), "unknown variant");
         let nan = encode(&Message::Slave(WireSample { v: f64::NAN, ..sample() }));
         assert_eq!(decode(&nan), Err(WireError::NonFinite("v")));
+        let mut bad_state = sample();
+        bad_state.sync.state[4] = f64::NEG_INFINITY;
+        assert_eq!(decode(&encode(&Message::Master(bad_state))), Err(WireError::NonFinite("sync.state")));
+        let mut bad_bool = good.clone();
+        bad_bool[65] = 2;
+        assert!(matches!(decode(&bad_bool), Err(WireError::Malformed(_))), "a bool is 0 or 1");
         let inf = encode(&Message::Force(Force { seq: 1, force_n: f64::INFINITY }));
         assert_eq!(decode(&inf), Err(WireError::NonFinite("force_n")));
         assert_eq!(decode(&vec![1u8; MAX_MESSAGE_BYTES + 1]), Err(WireError::Oversized(MAX_MESSAGE_BYTES + 1)));
@@ -338,7 +365,7 @@ mod tests {
     proptest! {
         #[test]
         fn samples_round_trip(run_id: u64, seq: u64, stamp_ns: i64, x in -1e9f64..1e9, v in -1e9f64..1e9, f in -1e9f64..1e9, d in -1i64..i64::MAX) {
-            let s = WireSample { run_id, seq, stamp_ns, x, v, force: f, delay_in_ns: d };
+            let s = WireSample { run_id, seq, stamp_ns, x, v, force: f, delay_in_ns: d, sync: SyncInfo { epoch: seq as u32, ..SyncInfo::default() } };
             prop_assert_eq!(decode(&encode(&Message::Slave(s))).unwrap(), Message::Slave(s));
         }
 
@@ -354,7 +381,7 @@ mod tests {
         /// Mutating one byte of a valid sample either fails to decode or decodes to
         /// something that re-encodes to the mutated bytes.
         #[test]
-        fn mutated_samples_are_rejected_or_exact(pos in 0usize..61, byte: u8) {
+        fn mutated_samples_are_rejected_or_exact(pos in 0usize..SAMPLE_BYTES, byte: u8) {
             let mut bytes = encode(&Message::Master(sample()));
             bytes[pos] = byte;
             if let Ok(m) = decode(&bytes) {

@@ -270,8 +270,16 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
         for seq in 0..count {
             let t = seq as i64 * period;
             runtime::clock::sleep_until(start + t);
-            let s =
-                common::wire::WireSample { run_id: id, seq, stamp_ns: t, x: 0.0, v: 0.0, force: 0.0, delay_in_ns: -1 };
+            let s = common::wire::WireSample {
+                run_id: id,
+                seq,
+                stamp_ns: t,
+                x: 0.0,
+                v: 0.0,
+                force: 0.0,
+                delay_in_ns: -1,
+                sync: Default::default(),
+            };
             let _ = publisher.put(common::wire::encode(&common::wire::Message::Master(s))).wait();
         }
         for role in [common::wire::Role::Master, common::wire::Role::Slave] {

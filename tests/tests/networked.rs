@@ -342,6 +342,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
             v: 9.0,
             force: 9.0,
             delay_in_ns: -1,
+            sync: Default::default(),
         };
         publisher.put(common::wire::encode(&common::wire::Message::Master(bogus))).wait().unwrap();
         sent_foreign += 1;
