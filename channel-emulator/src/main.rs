@@ -1,8 +1,9 @@
 //! `channel-emulator`: subscribes to both directions of a run, holds each sample until
 //! its release time (stamp plus the direction's delay profile at the stamp, jitter
-//! included), loses some (Bernoulli or Gilbert-Elliott, seeded), and republishes the
-//! bytes unchanged. It measures its own release error (actual minus scheduled) and
-//! writes it to `emulator.json`. The scheduling logic is `common::channel`.
+//! included), loses some (Bernoulli or Gilbert-Elliott, seeded; every sample stamped in
+//! a blackout window), and republishes the bytes unchanged. It measures its own release
+//! error (actual minus scheduled) and writes it to `emulator.json`. The scheduling logic
+//! is `common::channel`.
 
 use anyhow::{anyhow, Context};
 use clap::Parser;
@@ -53,6 +54,13 @@ struct Cli {
     /// Seed of the loss processes.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Drop every master-to-slave sample stamped in FROM:TO (seconds of run time), a
+    /// blackout of that direction, e.g. 4:7 (repeatable).
+    #[arg(long, value_name = "FROM:TO")]
+    blackout_m2s: Vec<String>,
+    /// Drop every slave-to-master sample stamped in FROM:TO (repeatable).
+    #[arg(long, value_name = "FROM:TO")]
+    blackout_s2m: Vec<String>,
     /// Never release a sample before one that came in earlier (per direction).
     #[arg(long)]
     preserve_order: bool,
@@ -93,6 +101,22 @@ fn loss(flag: &str, p: f64, gilbert: &Option<String>) -> anyhow::Result<Loss> {
     Ok(if p > 0.0 { Loss::Bernoulli { p } } else { Loss::None })
 }
 
+/// The blackout windows of a direction, in ns of run time.
+fn blackouts(flag: &str, specs: &[String]) -> anyhow::Result<Vec<(i64, i64)>> {
+    specs
+        .iter()
+        .map(|spec| {
+            let bad = || anyhow!("--blackout-{flag}: expected FROM:TO in seconds with 0 <= FROM < TO, got `{spec}`");
+            let (a, b) = spec.split_once(':').ok_or_else(bad)?;
+            let (a, b): (f64, f64) = (a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?);
+            if !(a.is_finite() && b.is_finite() && 0.0 <= a && a < b) {
+                return Err(bad());
+            }
+            Ok(((a * 1e9).round() as i64, (b * 1e9).round() as i64))
+        })
+        .collect()
+}
+
 /// The scenario's profile for a direction, or the flag's TOML table validated the same way.
 fn profile(scenario: &Scenario, flag: &str, spec: &Option<String>) -> anyhow::Result<DelayProfile> {
     let Some(text) = spec else {
@@ -119,6 +143,7 @@ struct DirectionStats {
     undecodable: u64,
     other_run: u64,
     lost: u64,
+    blacked_out: u64,
     forwarded: u64,
     release_err_p50_s: f64,
     release_err_p99_s: f64,
@@ -133,6 +158,7 @@ impl DirectionStats {
         self.undecodable += o.undecodable;
         self.other_run += o.other_run;
         self.lost += o.lost;
+        self.blacked_out += o.blacked_out;
         self.forwarded += o.forwarded;
         self.errors_ns.extend_from_slice(&o.errors_ns);
     }
@@ -158,6 +184,7 @@ struct Lane {
     start: i64,
     line: DelayLine<Vec<u8>>,
     loss: LossProcess,
+    dark: Vec<(i64, i64)>,
     publisher: zenoh::pubsub::Publisher<'static>,
     stats: DirectionStats,
 }
@@ -168,6 +195,7 @@ struct Plan {
     scenario: Scenario,
     profiles: [DelayProfile; 2],
     losses: [Loss; 2],
+    dark: [Vec<(i64, i64)>; 2],
     runs: Vec<Keys>,
     out: PathBuf,
 }
@@ -176,9 +204,10 @@ fn plan(cli: Cli) -> anyhow::Result<Plan> {
     let scenario = Scenario::load(&cli.scenario).map_err(|e| anyhow!("{e}"))?;
     let profiles = [profile(&scenario, "m2s", &cli.m2s)?, profile(&scenario, "s2m", &cli.s2m)?];
     let losses = [loss("m2s", cli.loss_m2s, &cli.gilbert_m2s)?, loss("s2m", cli.loss_s2m, &cli.gilbert_s2m)?];
+    let dark = [blackouts("m2s", &cli.blackout_m2s)?, blackouts("s2m", &cli.blackout_s2m)?];
     let runs: Vec<Keys> = cli.run.iter().map(|r| Keys::new(r)).collect::<anyhow::Result<_>>()?;
     let out = cli.out.clone().unwrap_or_else(|| Path::new("runs").join(&cli.run[0]).join("emulator"));
-    Ok(Plan { cli, scenario, profiles, losses, runs, out })
+    Ok(Plan { cli, scenario, profiles, losses, dark, runs, out })
 }
 
 /// One run the emulator serves: its keys, its control channel, the byes seen.
@@ -189,7 +218,7 @@ struct Served {
 }
 
 async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let Plan { cli, scenario, profiles, losses, runs, out } = plan;
+    let Plan { cli, scenario, profiles, losses, dark, runs, out } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
     // Lane 2 r + d carries direction d of run r.
@@ -220,6 +249,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 start: 0,
                 line: DelayLine::new(profiles[d].clone(), cli.preserve_order),
                 loss: LossProcess::new(losses[d].clone(), cli.seed.wrapping_add(lane as u64)),
+                dark: dark[d].clone(),
                 publisher,
                 stats: DirectionStats::default(),
             });
@@ -288,7 +318,9 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 lane.stats.received += 1;
                 match decode(&bytes) {
                     Ok(Message::Master(s)) | Ok(Message::Slave(s)) if s.run_id == lane.id => {
-                        if lane.loss.lose() {
+                        if lane.dark.iter().any(|&(a, b)| (a..b).contains(&s.stamp_ns)) {
+                            lane.stats.blacked_out += 1;
+                        } else if lane.loss.lose() {
                             lane.stats.lost += 1;
                         } else {
                             lane.line.push(s.stamp_ns, bytes);

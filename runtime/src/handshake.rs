@@ -3,6 +3,11 @@
 //! parameters, so that a mismatch can be named). The master waits for the slave (and the
 //! emulator unless direct), then fixes a start instant shortly in the future and repeats
 //! it until every peer has acknowledged it.
+//!
+//! A process that joins a run already going (it crashed and was restarted) learns the
+//! start instant from a running peer: during the run each side answers a peer's
+//! [`Hello`] with its own and the [`Start`] ([`answer_during_run`]). A start instant in
+//! the past is how the caller knows it rejoins.
 
 use crate::clock::now_unix_ns;
 use common::scenario::differing_fields;
@@ -63,8 +68,10 @@ pub async fn lead(
     let run_id = ctl.me.run_id;
     let deadline = now_unix_ns() + timeout.as_nanos() as i64;
     let (mut slave, mut emulator) = (!expect_slave, !expect_emulator);
+    // Set when a running slave tells us the run's start: we are rejoining it.
+    let mut running: Option<i64> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(100));
-    while !(slave && emulator) {
+    while !(slave && (emulator || running.is_some())) {
         if interrupted(stop) {
             return Err(HandshakeError::Interrupted);
         }
@@ -77,15 +84,20 @@ pub async fn lead(
         }
         tokio::select! {
             _ = tick.tick() => ctl.say(&Message::Hello(ctl.me.clone())),
-            Some(m) = ctl.inbox.recv() => if let Message::Hello(h) = m {
-                if h.run_id != run_id { continue; }
-                match h.role {
+            Some(m) = ctl.inbox.recv() => match m {
+                Message::Hello(h) if h.run_id == run_id => match h.role {
                     Role::Slave => { ctl.check(&h)?; slave = true; }
                     Role::Emulator => emulator = true,
                     Role::Master => {}
-                }
+                },
+                // Nobody else sends a start before ours: a peer of a run in progress.
+                Message::Start(s) if s.run_id == run_id && expect_slave => running = Some(s.start_unix_ns),
+                _ => {}
             },
         }
+    }
+    if let Some(start) = running {
+        return Ok(start);
     }
     let start = now_unix_ns() + START_LEAD_NS;
     let (mut slave_ack, mut emulator_ack) = (!expect_slave, !expect_emulator);
@@ -156,6 +168,33 @@ pub async fn follow(
                     ctl.say(&Message::Ack(Ack { run_id, role: ctl.me.role, start_unix_ns: s.start_unix_ns }));
                 }
                 _ => {}
+            },
+        }
+    }
+}
+
+/// During the run: answers every peer that announces itself (a restarted process) with
+/// our [`Hello`] and, if its parameters match, the run's [`Start`], until `done` is set.
+/// Returns the control channel for the farewell.
+pub async fn answer_during_run(
+    mut ctl: Control,
+    start_unix_ns: i64,
+    done: std::sync::Arc<tokio::sync::Notify>,
+) -> Control {
+    let run_id = ctl.me.run_id;
+    loop {
+        tokio::select! {
+            _ = done.notified() => return ctl,
+            m = ctl.inbox.recv() => match m {
+                Some(Message::Hello(h)) if h.run_id == run_id && h.role != ctl.me.role => {
+                    ctl.say(&Message::Hello(ctl.me.clone()));
+                    if h.role == Role::Emulator || ctl.check(&h).is_ok() {
+                        tracing::info!("the {} (re)joins the run", h.role.name());
+                        ctl.say(&Message::Start(Start { run_id, start_unix_ns }));
+                    }
+                }
+                Some(_) => {}
+                None => return ctl,
             },
         }
     }

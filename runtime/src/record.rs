@@ -22,6 +22,33 @@ impl Recorder {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
         writeln!(w, "{}", header.join(","))?;
+        Self::start(w, path)
+    }
+
+    /// Continues `path` after a crash: keeps every complete line, cuts a torn last one,
+    /// and appends. A missing file, or one with another header, is created afresh.
+    pub fn append(path: &Path, header: &[&str]) -> anyhow::Result<Self> {
+        let text = match std::fs::read(path) {
+            Ok(t) => t,
+            Err(_) => return Self::create(path, header),
+        };
+        let head = header.join(",");
+        if !text.starts_with(head.as_bytes()) || text.get(head.len()) != Some(&b'\n') {
+            tracing::warn!("{} has another header: starting it afresh", path.display());
+            return Self::create(path, header);
+        }
+        let complete = text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        file.set_len(complete as u64).with_context(|| format!("cannot truncate {}", path.display()))?;
+        let mut file = file;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0))?;
+        Self::start(std::io::BufWriter::with_capacity(1 << 16, file), path)
+    }
+
+    fn start(mut w: std::io::BufWriter<std::fs::File>, path: &Path) -> anyhow::Result<Self> {
         w.flush()?;
         let (tx, rx) = mpsc::channel::<String>();
         let handle = std::thread::Builder::new().name("recorder".into()).spawn(move || -> std::io::Result<()> {

@@ -2,6 +2,12 @@
 //! validate the scenario, open the session, declare the keys, handshake, step at the
 //! scenario's rate on absolute deadlines, close. Everything received goes to the inbox
 //! file and everything stepped to the trace file, as it happens.
+//!
+//! A side started again with the same run while its peer is still running (after a
+//! crash) rejoins: it learns the start instant from the peer, continues its own trace
+//! and inbox after their last complete line, resumes its plant at rest at the last
+//! recorded position, and stays in safe mode until the master has re-aligned the
+//! predictor copies (`common::align`).
 
 use crate::clock::{now_unix_ns, sleep_until};
 use crate::handshake::{self, Control, HandshakeError};
@@ -108,6 +114,12 @@ pub struct Meta {
     /// How often the side entered safe mode, and how many steps it spent there.
     pub safe_entries: u64,
     pub safe_steps: u64,
+    /// How often the predictor copies were re-aligned, and their final epoch.
+    pub realignments: u64,
+    pub epoch: u32,
+    /// Set when this process joined the run already going (after a crash): the run
+    /// time of its first step.
+    pub rejoined_at_s: Option<f64>,
     pub overruns: u64,
     /// CPU time (user + system) of the whole process, and the loop's wall time.
     pub cpu_s: f64,
@@ -142,6 +154,8 @@ struct LoopDrops {
     stale: u64,
     safe_entries: u64,
     safe_steps: u64,
+    realignments: u64,
+    epoch: u32,
 }
 
 #[derive(Debug, Default)]
@@ -287,29 +301,60 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             return Err(SideError::Run(anyhow!("{e}")));
         }
     };
-    tracing::info!("{} starts at {} (in {:.0} ms)", role.name(), start, (start - now_unix_ns()) as f64 * 1e-6);
-
-    let trace = Recorder::create(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
-    let inbox = Recorder::create(&out.join("inbox.csv"), INBOX_COLUMNS)?;
+    let rejoining = now_unix_ns() > start;
     let setup = scenario.node_setup(scheme);
+    let (trace, inbox, resume_x) = if rejoining {
+        let x = last_position(&out.join("trace.csv")).unwrap_or_else(|why| {
+            tracing::warn!("{why}: the plant resumes from the scenario's initial state");
+            if master {
+                setup.xm0
+            } else {
+                setup.xs0
+            }
+        });
+        let trace = Recorder::append(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
+        (trace, Recorder::append(&out.join("inbox.csv"), INBOX_COLUMNS)?, Some(x))
+    } else {
+        tracing::info!("{} starts at {} (in {:.0} ms)", role.name(), start, (start - now_unix_ns()) as f64 * 1e-6);
+        (
+            Recorder::create(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?,
+            Recorder::create(&out.join("inbox.csv"), INBOX_COLUMNS)?,
+            None,
+        )
+    };
+    let done = Arc::new(tokio::sync::Notify::new());
+    let answering = tokio::spawn(handshake::answer_during_run(ctl, start, done.clone()));
     let step_ns = scenario.step_ns;
     let steps = scenario.steps();
     let horizon_ns = setup.horizon_ns;
+    let bound_ns = setup.delay_bound_ns;
     let kind = if master { "slave" } else { "master" };
     let loop_stop = stop.clone();
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
         .name(format!("{}-loop", role.name()))
-        .spawn(move || -> (i64, u64, LoopDrops, Recorder, Recorder) {
+        .spawn(move || -> (i64, i64, u64, LoopDrops, Recorder, Recorder) {
             crate::clock::precise_timers();
-            let mut node = Side::new(master, setup);
+            let (mut node, first) = match resume_x {
+                Some(x) => {
+                    let first = (now_unix_ns() - start).div_euclid(step_ns) + 2;
+                    tracing::warn!(
+                        "{} rejoins the run at t = {:.3} s, its plant at rest at x = {x:.6}; safe mode until re-aligned",
+                        if master { "master" } else { "slave" },
+                        first as f64 * step_ns as f64 * 1e-9
+                    );
+                    (Side::rejoin(master, setup, x), first)
+                }
+                None => (Side::new(master, setup), 0),
+            };
             let mut pending: Vec<Inbound> = Vec::new();
             let mut arrived: Vec<WireSample> = Vec::new();
             let mut freshest: Option<(i64, i64)> = None; // (stamp, recv) in run time
             let mut dropped = LoopDrops::default();
             let mut was_safe = false;
+            let mut epoch = 0u32;
             let mut overruns = 0u64;
-            let mut k = 0i64;
+            let mut k = first;
             while k <= steps && !loop_stop.load(Ordering::Relaxed) {
                 let t_ns = k * step_ns;
                 let deadline = start + t_ns;
@@ -360,32 +405,46 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     overruns += 1;
                 }
                 let measured = freshest.map(|(stamp, recv)| recv - stamp);
-                let safe = node.telemetry().safe;
-                if safe {
+                let tel = node.telemetry();
+                if tel.safe {
                     dropped.safe_steps += 1;
                 }
-                if safe != was_safe {
-                    if safe {
-                        dropped.safe_entries += 1;
-                        tracing::warn!(
-                            "safe mode at t = {:.3} s: the freshest sample is older than the delay bound",
-                            t_ns as f64 * 1e-9
-                        );
-                    } else {
-                        tracing::info!("safe mode left at t = {:.3} s: fresh samples again", t_ns as f64 * 1e-9);
+                let t_s = t_ns as f64 * 1e-9;
+                if tel.safe && !was_safe {
+                    dropped.safe_entries += 1;
+                    match tel.age_ns {
+                        Some(a) if a <= bound_ns => tracing::warn!(
+                            "safe mode at t = {t_s:.3} s: re-aligning the predictor copies with the peer"
+                        ),
+                        Some(a) => tracing::warn!(
+                            "safe mode at t = {t_s:.3} s: the freshest sample is {:.3} s old, over the delay bound",
+                            a as f64 * 1e-9
+                        ),
+                        None => tracing::warn!("safe mode at t = {t_s:.3} s: nothing received within the delay bound"),
                     }
-                    was_safe = safe;
+                } else if !tel.safe && was_safe {
+                    tracing::info!("safe mode left at t = {t_s:.3} s");
+                }
+                was_safe = tel.safe;
+                if tel.epoch != epoch {
+                    dropped.realignments += 1;
+                    epoch = tel.epoch;
+                    dropped.epoch = epoch;
+                    tracing::info!("predictor copies re-aligned at t = {t_s:.3} s (epoch {epoch})");
                 }
                 trace.row(side_trace_row(node.telemetry(), measured, woke - deadline, done - woke));
                 k += 1;
             }
-            (k, overruns, dropped, trace, inbox)
+            (first, k, overruns, dropped, trace, inbox)
         })
         .context("cannot start the loop thread")?;
-    let (steps_run, overruns, loop_drops, trace, inbox) = tokio::task::spawn_blocking(move || looped.join())
+    let (first, end, overruns, loop_drops, trace, inbox) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
+    done.notify_one();
+    let ctl = answering.await.map_err(|e| anyhow!("{e}"))?;
+    let steps_run = end - first;
 
     let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
     trace.finish()?;
@@ -399,7 +458,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         step_ns,
         steps_planned: steps + 1,
         steps_run,
-        completed: steps_run == steps + 1,
+        completed: end == steps + 1,
         received: counters.received.load(Ordering::Relaxed),
         dropped_undecodable: counters.undecodable.load(Ordering::Relaxed),
         dropped_other_run: counters.other_run.load(Ordering::Relaxed),
@@ -408,6 +467,9 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         dropped_stale: loop_drops.stale,
         safe_entries: loop_drops.safe_entries,
         safe_steps: loop_drops.safe_steps,
+        realignments: loop_drops.realignments,
+        epoch: loop_drops.epoch,
+        rejoined_at_s: rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
         overruns,
         cpu_s: cpu_seconds(),
         wall_s: (now_unix_ns() - start).max(0) as f64 * 1e-9,
@@ -427,6 +489,13 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         out.display()
     );
     Ok(meta)
+}
+
+/// The last recorded position in a side's trace, where a restarted plant resumes.
+fn last_position(trace: &Path) -> Result<f64, String> {
+    let text = std::fs::read_to_string(trace).map_err(|e| format!("cannot read {}: {e}", trace.display()))?;
+    let rows = common::output::read_side_trace(&text).map_err(|e| format!("{}: {e}", trace.display()))?;
+    rows.last().map(|r| r.values[1]).ok_or_else(|| format!("{} has no rows", trace.display()))
 }
 
 /// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes.

@@ -2,6 +2,11 @@
 //! node the recorded inbox at the recorded steps, and checks that every recorded trace
 //! value comes out identical: the node in the real-time binary is the same code, and
 //! deterministic given its inputs.
+//!
+//! A side that crashed and rejoined leaves a trace with a gap: each stretch after a gap
+//! is replayed from a rejoined node at rest at its first recorded position, as the
+//! restarted process ran it. The last steps before a crash are checked only up to the
+//! last inbox row the crash left (the two files are cut at slightly different points).
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
@@ -30,6 +35,10 @@ struct Meta {
 #[derive(Debug)]
 pub struct Replayed {
     pub steps: usize,
+    /// Stretches of the trace run by one process (more than one after a rejoin).
+    pub stretches: usize,
+    /// Steps just before a crash whose inputs the crash cut from the inbox.
+    pub unchecked: usize,
     pub mismatch: Option<String>,
 }
 
@@ -51,28 +60,62 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     scenario.step_ns = meta.step_ns;
     let trace = read_side_trace(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
     let inbox = read_inbox(&read("inbox.csv")?, meta.run_id).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
-    let mut node = Side::new(meta.role == "master", scenario.node_setup(scheme));
-    let mut next = 0usize;
+    let master = meta.role == "master";
+    let setup = scenario.node_setup(scheme);
+    let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
+    // Stretches [a, b) of consecutive steps: a new one after every gap (a rejoin).
+    let mut bounds = vec![0];
+    bounds.extend((1..steps.len()).filter(|&i| steps[i] != steps[i - 1] + 1));
+    bounds.push(steps.len());
+    let (mut next, mut checked, mut unchecked) = (0usize, 0usize, 0usize);
     let mut arrived: Vec<WireSample> = Vec::new();
-    for (k, row) in trace.iter().enumerate() {
-        arrived.clear();
-        while next < inbox.len() && inbox[next].step == k as i64 {
-            let item = &inbox[next];
-            if item.kind == "force" {
-                node.set_external_force(item.sample.force);
-            } else {
-                arrived.push(item.sample);
-            }
-            next += 1;
+    for w in bounds.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if a == b {
+            continue;
         }
-        node.step(meta.run_id, k as i64 * meta.step_ns, &arrived);
-        let got = common::output::side_trace_row(node.telemetry(), None, 0, 0);
-        let want = common::output::side_trace_row(&row.telemetry(), None, 0, 0);
-        if got != want {
-            return Ok(Replayed { steps: k, mismatch: Some(format!("step {k}: recorded {want}, replayed {got}")) });
+        let mut node = if steps[a] == 0 {
+            Side::new(master, setup.clone())
+        } else {
+            Side::rejoin(master, setup.clone(), trace[a].values[1])
+        };
+        // Before a crash, only the steps whose inputs are surely all in the inbox.
+        let limit = if b < steps.len() {
+            inbox.iter().filter(|r| (steps[a]..=steps[b - 1]).contains(&r.step)).map(|r| r.step).max().unwrap_or(0)
+        } else {
+            i64::MAX
+        };
+        for i in a..b {
+            let k = steps[i];
+            if k >= limit {
+                unchecked += b - i;
+                break;
+            }
+            arrived.clear();
+            // Rows of steps the trace does not have were taken just before a crash.
+            while next < inbox.len() && inbox[next].step < k {
+                next += 1;
+            }
+            while next < inbox.len() && inbox[next].step == k {
+                let item = &inbox[next];
+                if item.kind == "force" {
+                    node.set_external_force(item.sample.force);
+                } else {
+                    arrived.push(item.sample);
+                }
+                next += 1;
+            }
+            node.step(meta.run_id, k * meta.step_ns, &arrived);
+            let got = common::output::side_trace_row(node.telemetry(), None, 0, 0);
+            let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0);
+            if got != want {
+                let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
+                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch });
+            }
+            checked += 1;
         }
     }
-    Ok(Replayed { steps: trace.len(), mismatch: None })
+    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None })
 }
 
 pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
@@ -80,6 +123,13 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     match r.mismatch {
         None => {
             tracing::info!("replayed {} steps of {}: identical to the recording", r.steps, args.side_dir.display());
+            if r.stretches > 1 {
+                tracing::info!(
+                    "the side rejoined {} time(s); {} step(s) just before a crash lost their inputs with it and were not checked",
+                    r.stretches - 1,
+                    r.unchecked
+                );
+            }
             Ok(())
         }
         Some(m) => Err(Failure::Run(anyhow!("{}: the replay differs at {m}", args.side_dir.display()))),
