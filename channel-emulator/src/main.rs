@@ -2,7 +2,9 @@
 //! its release time (stamp plus the direction's delay profile at the stamp, jitter
 //! included), loses some (Bernoulli or Gilbert-Elliott, seeded), and republishes the
 //! bytes unchanged. It measures its own release error (actual minus scheduled) and
-//! writes it to `emulator.json`. The scheduling logic is `common::channel`.
+//! writes it to `emulator.json`. The scheduling logic is `common::channel`. Its clock
+//! follows each run's master (`runtime::clocksync`): stamps and release times are on the
+//! master's clock.
 
 use anyhow::{anyhow, Context};
 use clap::Parser;
@@ -10,7 +12,8 @@ use common::channel::{DelayLine, Loss, LossProcess};
 use common::delay::DelayProfile;
 use common::scenario::{DelaySpec, Scenario, ScenarioSpec};
 use common::wire::{decode, Hello, Message, Role};
-use runtime::clock::now_unix_ns;
+use runtime::clock::{ClockArgs, LocalClock};
+use runtime::clocksync::{ClockSync, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
 use runtime::net::ZenohArgs;
@@ -62,6 +65,8 @@ struct Cli {
     /// Seconds to wait for a master to start the run.
     #[arg(long, default_value_t = 30.0)]
     handshake_timeout: f64,
+    #[command(flatten)]
+    clock: ClockArgs,
     #[command(flatten)]
     zenoh: ZenohArgs,
 }
@@ -155,7 +160,10 @@ fn percentile(sorted: &[i64], q: f64) -> f64 {
 
 struct Lane {
     id: u64,
+    /// The run's start, on its master's clock ...
     start: i64,
+    /// ... and this process's clock converted to that master's.
+    clock: DisciplinedClock,
     line: DelayLine<Vec<u8>>,
     loss: LossProcess,
     publisher: zenoh::pubsub::Publisher<'static>,
@@ -170,6 +178,7 @@ struct Plan {
     losses: [Loss; 2],
     runs: Vec<Keys>,
     out: PathBuf,
+    clock: LocalClock,
 }
 
 fn plan(cli: Cli) -> anyhow::Result<Plan> {
@@ -178,7 +187,8 @@ fn plan(cli: Cli) -> anyhow::Result<Plan> {
     let losses = [loss("m2s", cli.loss_m2s, &cli.gilbert_m2s)?, loss("s2m", cli.loss_s2m, &cli.gilbert_s2m)?];
     let runs: Vec<Keys> = cli.run.iter().map(|r| Keys::new(r)).collect::<anyhow::Result<_>>()?;
     let out = cli.out.clone().unwrap_or_else(|| Path::new("runs").join(&cli.run[0]).join("emulator"));
-    Ok(Plan { cli, scenario, profiles, losses, runs, out })
+    let clock = cli.clock.clock()?;
+    Ok(Plan { cli, scenario, profiles, losses, runs, out, clock })
 }
 
 /// One run the emulator serves: its keys, its control channel, the byes seen.
@@ -189,7 +199,7 @@ struct Served {
 }
 
 async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let Plan { cli, scenario, profiles, losses, runs, out } = plan;
+    let Plan { cli, scenario, profiles, losses, runs, out, clock } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
     // Lane 2 r + d carries direction d of run r.
@@ -197,8 +207,10 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     let mut subs = Vec::new();
     let mut lanes = Vec::new();
     let mut served = Vec::new();
+    let mut syncs = Vec::new();
     for (r, keys) in runs.into_iter().enumerate() {
         let id = runtime::side::run_id(keys.run());
+        let sync = ClockSync::start(&session, &keys, id, Role::Emulator, clock).await?;
         for (d, dir) in [Direction::M2s, Direction::S2m].into_iter().enumerate() {
             let (tx, lane) = (tx.clone(), 2 * r + d);
             subs.push(
@@ -218,6 +230,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             lanes.push(Lane {
                 id,
                 start: 0,
+                clock: sync.view().disciplined(),
                 line: DelayLine::new(profiles[d].clone(), cli.preserve_order),
                 loss: LossProcess::new(losses[d].clone(), cli.seed.wrapping_add(lane as u64)),
                 publisher,
@@ -243,7 +256,8 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         );
         let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
         let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![] };
-        served.push(Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me } });
+        served.push(Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock: sync.view() } });
+        syncs.push(sync);
     }
     let names: Vec<String> = served.iter().map(|s| s.keys.run().to_string()).collect();
     tracing::info!("channel emulator waiting on teleop/{{{}}}/", names.join(","));
@@ -266,8 +280,15 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         served[r] = Some((sv, start));
     }
     let served: Vec<(Served, i64)> = served.into_iter().flatten().collect();
-    // After the last run's end plus the longest delay, nothing more can come.
-    let last_start = served.iter().map(|(_, s)| *s).max().unwrap_or_else(now_unix_ns);
+    for sync in &syncs {
+        sync.set_running();
+    }
+    // After the last run's end plus the longest delay, nothing more can come (local clock).
+    let last_start = served
+        .iter()
+        .map(|(sv, s)| s + sv.control.clock.estimate().map_or(0, |e| e.offset_ns))
+        .max()
+        .unwrap_or_else(|| clock.now_ns());
     let end_unix = last_start + ((scenario.duration_s + scenario.delay_bound_s + 5.0) * 1e9) as i64;
     let byes: Vec<Arc<std::sync::atomic::AtomicU32>> = served.iter().map(|(s, _)| s.byes.clone()).collect();
 
@@ -275,8 +296,12 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         runtime::clock::precise_timers();
         let spin_ns = 150_000;
         loop {
-            let now = now_unix_ns();
-            let next = lanes.iter().filter_map(|l| l.line.next_release_ns().map(|r| l.start + r)).min();
+            for lane in lanes.iter_mut() {
+                lane.clock.update();
+            }
+            let now = clock.now_ns();
+            let next =
+                lanes.iter().filter_map(|l| l.line.next_release_ns().map(|r| l.clock.to_local(l.start + r))).min();
             let wait = next.map_or(10_000_000, |n| (n - now).clamp(0, 10_000_000));
             let item = if wait > spin_ns {
                 rx.recv_timeout(Duration::from_nanos((wait - spin_ns) as u64)).ok()
@@ -298,12 +323,12 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     Err(_) => lane.stats.undecodable += 1,
                 }
             }
-            let now = now_unix_ns();
+            let now = clock.now_ns();
             for lane in lanes.iter_mut() {
-                while let Some((release, bytes)) = lane.line.pop_due(now - lane.start) {
+                while let Some((release, bytes)) = lane.line.pop_due(lane.clock.to_reference(now) - lane.start) {
                     let _ = lane.publisher.put(bytes).wait();
                     lane.stats.forwarded += 1;
-                    lane.stats.errors_ns.push(now_unix_ns() - (lane.start + release));
+                    lane.stats.errors_ns.push(lane.clock.now_ns() - (lane.start + release));
                 }
             }
             let drained = lanes.iter().all(|l| l.line.is_empty());
@@ -345,11 +370,27 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     if names.len() > 1 {
         report.insert("runs".into(), serde_json::Value::Object(per_run));
     }
+    // Each run's final clock offset estimate: this clock minus that run's master's.
+    let mut clocks = serde_json::Map::new();
+    for (name, sync) in names.iter().zip(&syncs) {
+        let (view, est) = (sync.view(), sync.view().estimate());
+        let s = |ns: Option<i64>| ns.map_or(f64::NAN, |n| n as f64 * 1e-9);
+        clocks.insert(
+            name.clone(),
+            serde_json::json!({
+                "offset_s": s(est.map(|e| e.offset_ns)),
+                "err_s": s(est.map(|e| e.err_ns)),
+                "exchanges": view.exchanges(),
+            }),
+        );
+    }
+    report.insert("clock".into(), serde_json::Value::Object(clocks));
     report.insert("cpu_s".into(), serde_json::json!(cpu_seconds()));
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
         .context("cannot write emulator.json")?;
     drop(subs);
     drop(served);
+    drop(syncs);
     session.close().await.map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }

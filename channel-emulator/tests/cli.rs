@@ -13,8 +13,9 @@ fn scenario() -> String {
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
     let s = scenario();
-    let cases: [(Vec<&str>, &str); 5] = [
+    let cases: [(Vec<&str>, &str); 6] = [
         (vec![&s, "--loss-m2s", "1.5"], "--loss-m2s: a probability must be in [0, 1]"),
+        (vec![&s, "--clock-offset", "-1e6"], "--clock-offset: must be a number of seconds within"),
         (vec![&s, "--gilbert-s2m", "0.1,0.2"], "--gilbert-s2m"),
         (vec![&s, "--m2s", "{ kind = \"constant\", delay_s = -1.0 }"], "the delay goes negative"),
         (vec![&s, "--s2m", "{ kind = \"cubic\" }"], "--s2m"),

@@ -103,7 +103,9 @@ pub fn errors_json(e: &ErrorSummary) -> serde_json::Value {
 /// The trace one side of a networked run writes, one row per step. `force` is Fh on the
 /// master and Fe on the slave; `measured_delay_s` is receive time minus stamp of the
 /// freshest received sample; `lateness_s` how late the step started after its deadline;
-/// `compute_s` how long the step took.
+/// `compute_s` how long the step took; `clock_offset_s` the clock offset applied at the
+/// step (this process's clock minus the master's, which is the reference: 0 on the
+/// master) and `clock_offset_err_s` its error bound. Every time is on the master's clock.
 pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "t_s",
     "x",
@@ -120,10 +122,22 @@ pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "measured_delay_s",
     "lateness_s",
     "compute_s",
+    "clock_offset_s",
+    "clock_offset_err_s",
 ];
 
+/// Traces written before the clock columns existed have the first 15 columns.
+const SIDE_TRACE_COLUMNS_WITHOUT_CLOCK: usize = 15;
+
 /// One side-trace row (no newline).
-pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns: i64, compute_ns: i64) -> String {
+pub fn side_trace_row(
+    t: &Telemetry,
+    measured_delay_ns: Option<i64>,
+    lateness_ns: i64,
+    compute_ns: i64,
+    clock_offset_ns: Option<i64>,
+    clock_offset_err_ns: Option<i64>,
+) -> String {
     let values = [
         t.t_ns as f64 * 1e-9,
         t.x,
@@ -140,6 +154,8 @@ pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns
         secs(measured_delay_ns),
         lateness_ns as f64 * 1e-9,
         compute_ns as f64 * 1e-9,
+        secs(clock_offset_ns),
+        secs(clock_offset_err_ns),
     ];
     values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
 }
@@ -147,7 +163,7 @@ pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns
 /// A side-trace row read back.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SideRow {
-    pub values: [f64; 15],
+    pub values: [f64; 17],
 }
 
 impl SideRow {
@@ -162,6 +178,13 @@ impl SideRow {
     }
     pub fn compute_s(&self) -> f64 {
         self.values[14]
+    }
+    /// NaN in a trace from before the clock columns.
+    pub fn clock_offset_s(&self) -> f64 {
+        self.values[15]
+    }
+    pub fn clock_offset_err_s(&self) -> f64 {
+        self.values[16]
     }
 
     /// The node's telemetry part, as recorded (delays rounded to ns).
@@ -186,22 +209,30 @@ impl SideRow {
     }
 }
 
-/// Parses a side trace; a torn last line (a crash mid-write) is left out.
+/// Parses a side trace; a torn last line (a crash mid-write) is left out. A trace from
+/// before the clock columns reads with NaN there.
 pub fn read_side_trace(text: &str) -> Result<Vec<SideRow>, String> {
     let mut lines = text.lines();
     let header = lines.next().ok_or("empty trace")?;
-    if header != SIDE_TRACE_COLUMNS.join(",") {
+    let columns = if header == SIDE_TRACE_COLUMNS.join(",") {
+        SIDE_TRACE_COLUMNS.len()
+    } else if header == SIDE_TRACE_COLUMNS[..SIDE_TRACE_COLUMNS_WITHOUT_CLOCK].join(",") {
+        SIDE_TRACE_COLUMNS_WITHOUT_CLOCK
+    } else {
         return Err(format!("unexpected trace header `{header}`"));
-    }
+    };
     let mut rows = Vec::new();
     let complete = text.ends_with('\n');
     let all: Vec<&str> = lines.collect();
     for (i, line) in all.iter().enumerate() {
         let parsed: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
         match parsed {
-            Ok(v) if v.len() == 15 => rows.push(SideRow { values: v.try_into().expect("15 values") }),
+            Ok(mut v) if v.len() == columns => {
+                v.resize(SIDE_TRACE_COLUMNS.len(), f64::NAN);
+                rows.push(SideRow { values: v.try_into().expect("every column") })
+            }
             _ if i + 1 == all.len() && !complete => break,
-            _ => return Err(format!("trace line {}: `{line}` is not {} numbers", i + 2, SIDE_TRACE_COLUMNS.len())),
+            _ => return Err(format!("trace line {}: `{line}` is not {columns} numbers", i + 2)),
         }
     }
     Ok(rows)
@@ -268,4 +299,35 @@ pub fn read_inbox(text: &str, run_id: u64) -> Result<Vec<InboxRow>, String> {
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_side_trace_reads_back_with_its_clock_columns_and_without() {
+        let t = Telemetry { t_ns: 2_000_000, x: 0.5, age_ns: Some(400_000_000), ..Telemetry::default() };
+        let row = side_trace_row(&t, Some(401_000_000), 3_000, 4_000, Some(250_000_000), Some(150_000));
+        let text = format!("{}\n{row}\n", SIDE_TRACE_COLUMNS.join(","));
+        let rows = read_side_trace(&text).unwrap();
+        assert_eq!(rows.len(), 1);
+        let r = rows[0];
+        let s = |ns: i64| ns as f64 * 1e-9; // what the writer computes; printed and parsed exactly
+        assert_eq!(
+            (r.t_s(), r.measured_delay_s(), r.lateness_s(), r.compute_s()),
+            (s(2_000_000), s(401_000_000), s(3_000), s(4_000))
+        );
+        assert_eq!((r.clock_offset_s(), r.clock_offset_err_s()), (s(250_000_000), s(150_000)));
+        assert_eq!(r.telemetry(), t);
+        // A trace from before the clock columns: the same values, NaN for the clock.
+        let old_header = SIDE_TRACE_COLUMNS[..15].join(",");
+        let old_row: Vec<&str> = row.split(',').take(15).collect();
+        let rows = read_side_trace(&format!("{old_header}\n{}\n", old_row.join(","))).unwrap();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(); // NaN == NaN
+        assert_eq!(bits(&rows[0].values[..15]), bits(&r.values[..15]));
+        assert!(rows[0].clock_offset_s().is_nan() && rows[0].clock_offset_err_s().is_nan());
+        // Mixed widths are an error, not a guess.
+        assert!(read_side_trace(&format!("{old_header}\n{row}\n")).is_err());
+    }
 }

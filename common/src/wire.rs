@@ -76,6 +76,28 @@ pub struct Force {
     pub force_n: f64,
 }
 
+/// A clock client (slave, emulator) asks the master for its time: `t1_ns` is the
+/// client's clock when it sent the request (NTP's origin timestamp).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClockRequest {
+    pub run_id: u64,
+    pub role: Role,
+    pub seq: u64,
+    pub t1_ns: i64,
+}
+
+/// The master's answer: the request's `t1_ns` echoed, and its own clock when the request
+/// came in (`t2_ns`) and when the answer left (`t3_ns`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ClockReply {
+    pub run_id: u64,
+    pub role: Role,
+    pub seq: u64,
+    pub t1_ns: i64,
+    pub t2_ns: i64,
+    pub t3_ns: i64,
+}
+
 /// Every message of the protocol.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
@@ -90,6 +112,9 @@ pub enum Message {
         run_id: u64,
         role: Role,
     },
+    /// Clock synchronisation (`runtime::clocksync`), on keys of their own.
+    ClockRequest(ClockRequest),
+    ClockReply(ClockReply),
 }
 
 /// Why bytes were not a message.
@@ -239,6 +264,21 @@ mod tests {
     }
 
     #[test]
+    fn golden_bytes_of_a_clock_exchange() {
+        let bytes = encode(&Message::ClockRequest(ClockRequest { run_id: 7, role: Role::Slave, seq: 2, t1_ns: -5 }));
+        let mut want = vec![1u8, 7, 0, 0, 0];
+        want.extend(7u64.to_le_bytes());
+        want.extend(1u32.to_le_bytes()); // Role::Slave
+        want.extend(2u64.to_le_bytes());
+        want.extend((-5i64).to_le_bytes());
+        assert_eq!(bytes, want);
+        let reply = ClockReply { run_id: 7, role: Role::Emulator, seq: 2, t1_ns: 1, t2_ns: 2, t3_ns: 3 };
+        let bytes = encode(&Message::ClockReply(reply));
+        assert_eq!(&bytes[..5], &[1u8, 8, 0, 0, 0]);
+        assert_eq!(bytes.len(), 5 + 8 + 4 + 8 * 4);
+    }
+
+    #[test]
     fn rejects_what_is_not_a_message() {
         let good = encode(&Message::Master(sample()));
         assert_eq!(decode(&[]), Err(WireError::Empty));
@@ -272,6 +312,15 @@ mod tests {
             Message::Ack(Ack { run_id: 1, role: Role::Emulator, start_unix_ns: 5 }),
             Message::Force(Force { seq: 9, force_n: -3.5 }),
             Message::Bye { run_id: 1, role: Role::Master },
+            Message::ClockRequest(ClockRequest { run_id: 1, role: Role::Slave, seq: 4, t1_ns: 10 }),
+            Message::ClockReply(ClockReply {
+                run_id: 1,
+                role: Role::Emulator,
+                seq: 4,
+                t1_ns: 10,
+                t2_ns: 11,
+                t3_ns: 12,
+            }),
         ];
         for m in messages {
             assert_eq!(decode(&encode(&m)).unwrap(), m);
@@ -299,6 +348,15 @@ mod tests {
             encode(&Message::Ack(Ack { run_id: 1, role: Role::Slave, start_unix_ns: 3 })),
             encode(&Message::Force(Force { seq: 1, force_n: 2.0 })),
             encode(&Message::Bye { run_id: 1, role: Role::Emulator }),
+            encode(&Message::ClockRequest(ClockRequest { run_id: 1, role: Role::Slave, seq: 1, t1_ns: 2 })),
+            encode(&Message::ClockReply(ClockReply {
+                run_id: 1,
+                role: Role::Slave,
+                seq: 1,
+                t1_ns: 2,
+                t2_ns: 3,
+                t3_ns: 4,
+            })),
         ];
         let mut rng = crate::channel::Rng::new(0x5eed);
         let (mut decoded, mut rejected) = (0u64, 0u64);

@@ -1,10 +1,12 @@
 //! Starting together. Every process announces itself on the run's control key with a
 //! [`Hello`] carrying the hash of every parameter its predictors depend on (and the
 //! parameters, so that a mismatch can be named). The master waits for the slave (and the
-//! emulator unless direct), then fixes a start instant shortly in the future and repeats
-//! it until every peer has acknowledged it.
+//! emulator unless direct), then fixes a start instant shortly in the future (on its own
+//! clock, the run's reference) and repeats it until every peer has acknowledged it. A
+//! follower acknowledges only once it has a clock offset estimate, so that it can put the
+//! start instant on its own clock.
 
-use crate::clock::now_unix_ns;
+use crate::clocksync::ClockView;
 use common::scenario::differing_fields;
 use common::wire::{encode, Ack, Hello, Message, Role, Start};
 use std::time::Duration;
@@ -31,6 +33,8 @@ pub struct Control {
     pub publisher: zenoh::pubsub::Publisher<'static>,
     pub inbox: UnboundedReceiver<Message>,
     pub me: Hello,
+    /// The master's clock as this process knows it.
+    pub clock: ClockView,
 }
 
 impl Control {
@@ -52,7 +56,7 @@ fn interrupted(stop: &std::sync::atomic::AtomicBool) -> bool {
 }
 
 /// The master's side (or a load generator's, without a slave): returns the start
-/// instant (Unix ns).
+/// instant (Unix ns on the master's clock).
 pub async fn lead(
     ctl: &mut Control,
     expect_slave: bool,
@@ -61,6 +65,8 @@ pub async fn lead(
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<i64, HandshakeError> {
     let run_id = ctl.me.run_id;
+    let clock = ctl.clock.clone();
+    let now_unix_ns = || clock.reference_now_ns();
     let deadline = now_unix_ns() + timeout.as_nanos() as i64;
     let (mut slave, mut emulator) = (!expect_slave, !expect_emulator);
     let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -113,7 +119,7 @@ pub async fn lead(
 }
 
 /// The slave's and the emulator's side: checks the master's parameters (unless
-/// `check` is false), acknowledges its start instant and returns it.
+/// `check` is false), acknowledges its start instant and returns it (on the master's clock).
 pub async fn follow(
     ctl: &mut Control,
     check: bool,
@@ -121,8 +127,11 @@ pub async fn follow(
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<i64, HandshakeError> {
     let run_id = ctl.me.run_id;
+    let clock = ctl.clock.clone();
+    let now_unix_ns = || clock.reference_now_ns();
     let deadline = now_unix_ns() + timeout.as_nanos() as i64;
     let mut master_ok = !check;
+    let mut unsynchronised_start = false;
     let mut start: Option<i64> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     loop {
@@ -136,10 +145,9 @@ pub async fn follow(
                 return Ok(s);
             }
         } else if now > deadline {
-            return Err(HandshakeError::Timeout(format!(
-                "no master started the run within {} s",
-                timeout.as_secs_f64()
-            )));
+            let what =
+                if unsynchronised_start { "the master answered no clock request" } else { "no master started the run" };
+            return Err(HandshakeError::Timeout(format!("{what} within {} s", timeout.as_secs_f64())));
         }
         tokio::select! {
             _ = tick.tick() => ctl.say(&Message::Hello(ctl.me.clone())),
@@ -147,6 +155,11 @@ pub async fn follow(
                 Message::Hello(h) if h.run_id == run_id && h.role == Role::Master => {
                     if check { ctl.check(&h)?; }
                     master_ok = true;
+                }
+                // Without an offset estimate the start instant cannot be put on this
+                // clock: wait for one (the master repeats the start every 20 ms).
+                Message::Start(s) if s.run_id == run_id && master_ok && clock.estimate().is_none() => {
+                    unsynchronised_start = true;
                 }
                 Message::Start(s) if s.run_id == run_id && master_ok => {
                     if start.is_some_and(|old| old != s.start_unix_ns) {

@@ -1,6 +1,6 @@
 //! Key expressions. A run's traffic lives under `teleop/<run>/`; a sender publishes on
 //! `<dir>/tx`, the emulator forwards `tx` to `<dir>/rx`, a receiver subscribes to `rx`
-//! (or to `tx` with `--direct`).
+//! (or to `tx` with `--direct`). Control and clock synchronisation have keys of their own.
 
 /// One direction of the channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,6 +50,16 @@ impl Keys {
     /// Hello, Start, Ack and Bye of every process of the run.
     pub fn control(&self) -> String {
         format!("teleop/{}/control", self.run)
+    }
+
+    /// Clock synchronisation: the clients' requests to the master ...
+    pub fn clock_request(&self) -> String {
+        format!("teleop/{}/clock/request", self.run)
+    }
+
+    /// ... and the master's replies (each names the client it answers).
+    pub fn clock_reply(&self) -> String {
+        format!("teleop/{}/clock/reply", self.run)
     }
 
     /// The operator's external force, published by a device driver (see README).

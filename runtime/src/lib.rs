@@ -4,12 +4,15 @@
 //!
 //! - [`keys`]: every Zenoh key expression of a run, built in one place.
 //! - [`net`]: the Zenoh flags shared by all binaries and the session they open.
-//! - [`clock`]: the common clock (Unix time, optionally offset) and absolute-deadline sleep.
+//! - [`clock`]: this process's clock (Unix time, optionally offset) and absolute-deadline sleep.
+//! - [`clocksync`]: the master's clock is the reference; the others estimate their offset
+//!   from it (NTP's four timestamps) and apply it to every stamp and deadline.
 //! - [`record`]: incremental CSV recording on a writer thread.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start.
 //! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close.
 
 pub mod clock;
+pub mod clocksync;
 pub mod handshake;
 pub mod keys;
 pub mod net;

@@ -3,7 +3,8 @@
 //! scenario's rate on absolute deadlines, close. Everything received goes to the inbox
 //! file and everything stepped to the trace file, as it happens.
 
-use crate::clock::{now_unix_ns, sleep_until};
+use crate::clock::ClockArgs;
+use crate::clocksync::ClockSync;
 use crate::handshake::{self, Control, HandshakeError};
 use crate::keys::{Direction, Keys};
 use crate::net::ZenohArgs;
@@ -66,6 +67,8 @@ pub struct SideArgs {
     #[arg(long, default_value_t = 30.0)]
     pub handshake_timeout: f64,
     #[command(flatten)]
+    pub clock: ClockArgs,
+    #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
 
@@ -112,6 +115,11 @@ pub struct Meta {
     /// CPU time (user + system) of the whole process, and the loop's wall time.
     pub cpu_s: f64,
     pub wall_s: f64,
+    /// The final clock offset estimate (this clock minus the master's; 0 on the master),
+    /// its error bound, and the clock exchanges (on the master: requests answered).
+    pub clock_offset_s: f64,
+    pub clock_offset_err_s: f64,
+    pub clock_exchanges: u64,
 }
 
 /// User plus system CPU time of this process so far.
@@ -132,8 +140,8 @@ pub fn run_id(run: &str) -> u64 {
 /// already overruns about 1 % of the steps (BENCHMARKS.md); 10 kHz is the limit.
 pub const MIN_STEP_NS: i64 = 100_000;
 
-/// How far ahead of the receiver's clock a stamp may be: generous for NTP-synchronised
-/// hosts, far below anything a run could produce.
+/// How far ahead of the receiver's clock a stamp may be: generous next to the clock
+/// synchronisation's error bound, far below anything a run could produce.
 pub const FUTURE_TOLERANCE_NS: i64 = 100_000_000;
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -183,6 +191,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let scheme = Scheme::from(args.scheme);
     let keys = Keys::new(&args.run).map_err(SideError::Input)?;
     let id = run_id(&args.run);
+    let clock = args.clock.clock().map_err(SideError::Input)?;
     let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::copy(&args.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
@@ -207,7 +216,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         session
             .declare_subscriber(peer_key)
             .callback(move |sample| {
-                let recv = now_unix_ns();
+                let recv = clock.now_ns();
                 let bytes = sample.payload().to_bytes();
                 counters.received.fetch_add(1, Ordering::Relaxed);
                 match decode(&bytes) {
@@ -230,7 +239,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             session
                 .declare_subscriber(keys.operator_force())
                 .callback(move |sample| match decode(&sample.payload().to_bytes()) {
-                    Ok(Message::Force(f)) => drop(tx.send(Inbound::Force(now_unix_ns(), f))),
+                    Ok(Message::Force(f)) => drop(tx.send(Inbound::Force(clock.now_ns(), f))),
                     _ => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
                 })
                 .await
@@ -254,7 +263,10 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .declare_publisher(keys.control())
         .await
         .map_err(|e| anyhow!("cannot declare the control publisher: {e}"))?;
+    // Before the handshake, so that the followers know the offset when the start comes.
+    let sync = ClockSync::start(&session, &keys, id, role, clock).await?;
     let mut ctl = Control {
+        clock: sync.view(),
         publisher: control_pub,
         inbox: ctl_rx,
         me: Hello {
@@ -287,7 +299,17 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             return Err(SideError::Run(anyhow!("{e}")));
         }
     };
-    tracing::info!("{} starts at {} (in {:.0} ms)", role.name(), start, (start - now_unix_ns()) as f64 * 1e-6);
+    sync.set_running();
+    let clock_view = sync.view();
+    let est = clock_view.estimate().unwrap_or(crate::clocksync::Estimate::REFERENCE);
+    tracing::info!(
+        "{} starts at {} (in {:.0} ms); clock offset from the master's {:+.3} ms ± {:.3} ms",
+        role.name(),
+        start,
+        (start - clock_view.reference_now_ns()) as f64 * 1e-6,
+        est.offset_ns as f64 * 1e-6,
+        est.err_ns as f64 * 1e-6
+    );
 
     let trace = Recorder::create(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
     let inbox = Recorder::create(&out.join("inbox.csv"), INBOX_COLUMNS)?;
@@ -297,6 +319,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let horizon_ns = setup.horizon_ns;
     let kind = if master { "slave" } else { "master" };
     let loop_stop = stop.clone();
+    let mut clock_loop = clock_view.disciplined();
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
         .name(format!("{}-loop", role.name()))
@@ -313,7 +336,9 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             while k <= steps && !loop_stop.load(Ordering::Relaxed) {
                 let t_ns = k * step_ns;
                 let deadline = start + t_ns;
-                let woke = sleep_until(deadline);
+                // Every time below is on the master's clock (clocksync).
+                let applied = clock_loop.update();
+                let woke = clock_loop.sleep_until(deadline);
                 pending.extend(rx.try_iter());
                 // What has arrived by the step's own time is given to the node, in
                 // arrival order; later arrivals wait for the next step, as in the simulator.
@@ -321,13 +346,13 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     Inbound::Sample(r, _) | Inbound::Force(r, _) => *r,
                 });
                 let due = pending.partition_point(|i| match i {
-                    Inbound::Sample(r, _) | Inbound::Force(r, _) => *r <= deadline,
+                    Inbound::Sample(r, _) | Inbound::Force(r, _) => clock_loop.to_reference(*r) <= deadline,
                 });
                 arrived.clear();
                 for item in pending.drain(..due) {
                     match item {
                         Inbound::Sample(recv, s) => {
-                            let recv_run = recv - start;
+                            let recv_run = clock_loop.to_reference(recv) - start;
                             // Stamped in the future beyond any clock error, or older than
                             // the delay bound: not a sample of this run's present.
                             if s.stamp_ns < 0
@@ -347,7 +372,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                             arrived.push(s);
                         }
                         Inbound::Force(recv, f) => {
-                            inbox.row(inbox_force_row(k, recv - start, f.seq, f.force_n));
+                            inbox.row(inbox_force_row(k, clock_loop.to_reference(recv) - start, f.seq, f.force_n));
                             node.set_external_force(f.force_n);
                         }
                     }
@@ -355,7 +380,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 let sample = node.step(id, t_ns, &arrived);
                 let bytes = encode(&if master { Message::Master(sample) } else { Message::Slave(sample) });
                 let _ = publisher.put(bytes).wait();
-                let done = now_unix_ns();
+                let done = clock_loop.now_ns();
                 if done > deadline + step_ns {
                     overruns += 1;
                 }
@@ -376,7 +401,8 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     }
                     was_safe = safe;
                 }
-                trace.row(side_trace_row(node.telemetry(), measured, woke - deadline, done - woke));
+                let (offset_ns, err_ns) = (applied.map(|e| e.offset_ns), applied.map(|e| e.err_ns));
+                trace.row(side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns));
                 k += 1;
             }
             (k, overruns, dropped, trace, inbox)
@@ -388,6 +414,8 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .map_err(|_| anyhow!("the loop panicked"))?;
 
     let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
+    let est_end = clock_view.estimate();
+    drop(sync);
     trace.finish()?;
     inbox.finish()?;
     let meta = Meta {
@@ -410,7 +438,10 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         safe_steps: loop_drops.safe_steps,
         overruns,
         cpu_s: cpu_seconds(),
-        wall_s: (now_unix_ns() - start).max(0) as f64 * 1e-9,
+        wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,
+        clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
+        clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
+        clock_exchanges: clock_view.exchanges(),
     };
     std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n")
         .context("cannot write meta.json")?;

@@ -252,7 +252,9 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
             .map_err(|e| anyhow!("{e}"))?;
         let control = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
         let me = common::wire::Hello { run_id: id, role: common::wire::Role::Master, param_hash: 0, params: vec![] };
-        let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me };
+        // The emulator takes this process's clock as the run's reference, as a master's.
+        let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
+        let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
         let stop = std::sync::atomic::AtomicBool::new(false);
         let start = runtime::handshake::lead(&mut ctl, false, true, Duration::from_secs(20), &stop)
             .await
@@ -458,7 +460,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
         let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
         scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
-        let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), false)?;
+        let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), false, &[])?;
         let side = |s: &str| -> anyhow::Result<[f64; 3]> {
             let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
             let rows = common::output::read_side_trace(&std::fs::read_to_string(&p)?).map_err(|e| anyhow!(e))?;

@@ -66,8 +66,8 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             next += 1;
         }
         node.step(meta.run_id, k as i64 * meta.step_ns, &arrived);
-        let got = common::output::side_trace_row(node.telemetry(), None, 0, 0);
-        let want = common::output::side_trace_row(&row.telemetry(), None, 0, 0);
+        let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
+        let want = common::output::side_trace_row(&row.telemetry(), None, 0, 0, None, None);
         if got != want {
             return Ok(Replayed { steps: k, mismatch: Some(format!("step {k}: recorded {want}, replayed {got}")) });
         }

@@ -33,6 +33,23 @@ pub struct RunArgs {
     /// No channel emulator: master and slave talk directly (the real loopback delay).
     #[arg(long)]
     pub direct: bool,
+    /// For tests and demos: start ROLE (master, slave or emulator) with
+    /// `--clock-offset SECONDS`, a clock that far off, which the clock synchronisation
+    /// should take out again (repeatable).
+    #[arg(long = "clock-offset", value_name = "ROLE=SECONDS", value_parser = parse_clock_offset)]
+    pub clock_offsets: Vec<(String, f64)>,
+}
+
+fn parse_clock_offset(text: &str) -> Result<(String, f64), String> {
+    let (role, seconds) = text.split_once('=').ok_or("expected ROLE=SECONDS, e.g. slave=0.25")?;
+    if !["master", "slave", "emulator"].contains(&role) {
+        return Err(format!("unknown role `{role}`: master, slave or emulator"));
+    }
+    let seconds: f64 = seconds.parse().map_err(|_| format!("`{seconds}` is not a number of seconds"))?;
+    if !seconds.is_finite() {
+        return Err(format!("`{seconds}` is not a number of seconds"));
+    }
+    Ok((role.to_string(), seconds))
 }
 
 /// A child process that is killed if still running when dropped.
@@ -127,6 +144,8 @@ pub struct NetRun {
     pub delay: serde_json::Value,
     pub loop_timing: serde_json::Value,
     pub emulator: Option<serde_json::Value>,
+    /// Each process's final clock offset estimate: `{role: {offset_s, err_s, exchanges}}`.
+    pub clock: serde_json::Value,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -188,13 +207,15 @@ fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
         .with_context(|| format!("{} is not JSON", path.display()))
 }
 
-/// Runs one scheme over the network and gathers its outputs in `dir`.
+/// Runs one scheme over the network and gathers its outputs in `dir`; `clock_offsets`
+/// gives processes an artificial clock offset (`(role, seconds)`).
 pub fn run_scheme(
     scenario_path: &Path,
     scenario: &Scenario,
     scheme: Scheme,
     dir: &Path,
     direct: bool,
+    clock_offsets: &[(String, f64)],
 ) -> anyhow::Result<NetRun> {
     std::fs::create_dir_all(dir)?;
     let run = format!("run{}x{}", std::process::id(), free_port()?);
@@ -203,6 +224,13 @@ pub fn run_scheme(
     let scen = scenario_path.display().to_string();
     let duration = format!("{}", scenario.duration_s);
     let step = format!("{}", scenario.step_ns as f64 * 1e-9);
+    let clock_flag = |role: &str| -> Vec<String> {
+        clock_offsets
+            .iter()
+            .filter(|(r, _)| r == role)
+            .flat_map(|(_, s)| ["--clock-offset".into(), s.to_string()])
+            .collect()
+    };
     let side_args = |role: &str, listen: u16, connect: Vec<u16>| -> Vec<String> {
         let mut a = vec![scen.clone(), "--scheme".into(), scheme.name().into(), "--duration".into(), duration.clone()];
         a.extend(["--step".into(), step.clone()]);
@@ -220,6 +248,7 @@ pub fn run_scheme(
         if direct {
             a.push("--direct".into());
         }
+        a.extend(clock_flag(role));
         a
     };
     let mut procs = Vec::new();
@@ -233,6 +262,7 @@ pub fn run_scheme(
             "--listen".into(),
             ep(pe),
         ];
+        let args = [args, clock_flag("emulator")].concat();
         procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
     }
     let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };
@@ -264,7 +294,7 @@ pub fn run_scheme(
             master_done = true;
             let _ = status;
         }
-        let rows = std::fs::metadata(&master_trace).map(|m| m.len() / 330).unwrap_or(0);
+        let rows = std::fs::metadata(&master_trace).map(|m| m.len() / 334).unwrap_or(0);
         let t = rows as f64 * scenario.step_ns as f64 * 1e-9;
         bar.set_position((t * 10.0) as u64);
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
@@ -307,7 +337,12 @@ pub fn run_scheme(
     let loop_timing =
         serde_json::json!({ "master": loop_timing(&mrows, &mmeta), "slave": loop_timing(&srows, &smeta) });
     let emulator = if direct { None } else { Some(read_json(&dir.join("emulator").join("emulator.json"))?) };
-    Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator })
+    let side_clock = |m: &serde_json::Value| serde_json::json!({ "offset_s": m["clock_offset_s"], "err_s": m["clock_offset_err_s"], "exchanges": m["clock_exchanges"] });
+    let mut clock = serde_json::json!({ "master": side_clock(&mmeta), "slave": side_clock(&smeta) });
+    if let Some(em) = &emulator {
+        clock["emulator"] = em["clock"][&run].clone();
+    }
+    Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock })
 }
 
 pub fn run(args: &RunArgs) -> Result<(), Failure> {
@@ -334,10 +369,12 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             scenario.duration_s,
             if args.direct { ", direct" } else { "" }
         );
-        let net = run_scheme(&args.scenario, &scenario, scheme, &out.join(scheme.name()), args.direct)?;
+        let dir = out.join(scheme.name());
+        let net = run_scheme(&args.scenario, &scenario, scheme, &dir, args.direct, &args.clock_offsets)?;
         let mut entry = common::output::errors_json(&net.run.errors);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();
+        entry["clock"] = net.clock.clone();
         entry["simulation"] = common::output::errors_json(&sim_run.errors);
         let (e, s) = (&net.run.errors, &sim_run.errors);
         entry["fidelity"] = serde_json::json!({

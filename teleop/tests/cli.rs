@@ -94,6 +94,9 @@ fn bad_input_is_one_line_and_exit_code_2() {
     assert_input_error(&teleop(&["sim", &scenario("paper-nominal.toml"), "--scheme", "best"]), "best");
     assert_input_error(&teleop(&["sim", &scenario("paper-nominal.toml"), "--frobnicate"]), "--frobnicate");
     assert_input_error(&teleop(&["fly"]), "fly");
+    let nominal = scenario("paper-nominal.toml");
+    assert_input_error(&teleop(&["run", &nominal, "--clock-offset", "pilot=1"]), "unknown role `pilot`");
+    assert_input_error(&teleop(&["run", &nominal, "--clock-offset", "slave=soon"]), "`soon` is not a number");
 }
 
 #[test]

@@ -86,7 +86,10 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     let inbox = out.join("proposed").join("slave").join("inbox.csv");
     let text = std::fs::read_to_string(&inbox).unwrap();
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
-    let k = lines.len() / 2;
+    // A sample the node keeps: the last one given at its step (an earlier one of the
+    // same step is superseded before it is used, in 10-30 % of the lines).
+    let step = |l: &str| l.split(',').next().unwrap().to_string();
+    let k = (lines.len() / 2..lines.len() - 1).find(|&i| step(&lines[i]) != step(&lines[i + 1])).unwrap();
     let mut fields: Vec<String> = lines[k].split(',').map(String::from).collect();
     fields[5] = format!("{}", fields[5].parse::<f64>().unwrap() + 1e-6);
     lines[k] = fields.join(",");

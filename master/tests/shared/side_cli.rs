@@ -13,7 +13,7 @@ fn help_lists_the_flags() {
     let o = side(&["--help"]);
     assert!(o.status.success());
     let text = String::from_utf8_lossy(&o.stdout);
-    for flag in ["--run", "--direct", "--listen", "--connect", "--zenoh-config", "--scheme", "--out"] {
+    for flag in ["--run", "--direct", "--listen", "--connect", "--zenoh-config", "--scheme", "--out", "--clock-offset"] {
         assert!(text.contains(flag), "{flag} missing from:\n{text}");
     }
 }
@@ -25,8 +25,9 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let scenario =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-nominal.toml").display().to_string();
     std::fs::write(&bad, "[environment]\ndelta = -1.0\n").unwrap();
-    let cases: [(Vec<&str>, &str); 5] = [
+    let cases: [(Vec<&str>, &str); 6] = [
         (vec![bad.to_str().unwrap()], "`environment.delta`: must be positive"),
+        (vec![&scenario, "--clock-offset", "1e6"], "--clock-offset: must be a number of seconds within"),
         (vec!["/no/such.toml"], "/no/such.toml"),
         (vec!["x.toml", "--frobnicate"], "--frobnicate"),
         (vec![bad.to_str().unwrap(), "--run", "a/b"], "`environment.delta`"),
