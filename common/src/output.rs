@@ -104,7 +104,9 @@ pub fn errors_json(e: &ErrorSummary) -> serde_json::Value {
 /// master and Fe on the slave; `measured_delay_s` is receive time minus stamp of the
 /// freshest received sample; `lateness_s` how late the step started after its deadline;
 /// `compute_s` how long the step took; `safe` is 1 in safe mode, `epoch` the predictor
-/// copies' epoch ([`crate::align`]).
+/// copies' epoch ([`crate::align`]); `clock_offset_s` the clock offset applied at the
+/// step (this process's clock minus the master's, which is the reference: 0 on the
+/// master) and `clock_offset_err_s` its error bound. Every time is on the master's clock.
 pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "t_s",
     "x",
@@ -123,10 +125,19 @@ pub const SIDE_TRACE_COLUMNS: &[&str] = &[
     "compute_s",
     "safe",
     "epoch",
+    "clock_offset_s",
+    "clock_offset_err_s",
 ];
 
 /// One side-trace row (no newline).
-pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns: i64, compute_ns: i64) -> String {
+pub fn side_trace_row(
+    t: &Telemetry,
+    measured_delay_ns: Option<i64>,
+    lateness_ns: i64,
+    compute_ns: i64,
+    clock_offset_ns: Option<i64>,
+    clock_offset_err_ns: Option<i64>,
+) -> String {
     let values = [
         t.t_ns as f64 * 1e-9,
         t.x,
@@ -145,11 +156,13 @@ pub fn side_trace_row(t: &Telemetry, measured_delay_ns: Option<i64>, lateness_ns
         compute_ns as f64 * 1e-9,
         f64::from(u8::from(t.safe)),
         f64::from(t.epoch),
+        secs(clock_offset_ns),
+        secs(clock_offset_err_ns),
     ];
     values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
 }
 
-const SIDE_TRACE_WIDTH: usize = 17;
+const SIDE_TRACE_WIDTH: usize = 19;
 
 /// A side-trace row read back.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -169,6 +182,12 @@ impl SideRow {
     }
     pub fn compute_s(&self) -> f64 {
         self.values[14]
+    }
+    pub fn clock_offset_s(&self) -> f64 {
+        self.values[17]
+    }
+    pub fn clock_offset_err_s(&self) -> f64 {
+        self.values[18]
     }
 
     /// The node's telemetry part, as recorded (delays rounded to ns).

@@ -106,8 +106,8 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
                 next += 1;
             }
             node.step(meta.run_id, k * meta.step_ns, &arrived);
-            let got = common::output::side_trace_row(node.telemetry(), None, 0, 0);
-            let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0);
+            let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
+            let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0, None, None);
             if got != want {
                 let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
                 return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch });

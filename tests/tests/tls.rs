@@ -275,6 +275,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
             v: 0.0,
             force: 0.0,
             delay_in_ns: 400_000_000,
+            sync: Default::default(),
         };
         for p in &strangers {
             for key in &m2s {
@@ -363,7 +364,11 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         let e = &emu[dir];
         assert_eq!(u(&e["undecodable"]), 0, "emulator {dir}: {e}");
         assert!(u(&e["received"]) - u(&e["other_run"]) <= u(&sender["steps_run"]), "emulator {dir}: {e}");
-        assert_eq!(u(&e["forwarded"]), u(&e["received"]) - u(&e["other_run"]) - u(&e["lost"]), "emulator {dir}: {e}");
+        assert_eq!(
+            u(&e["forwarded"]),
+            u(&e["received"]) - u(&e["other_run"]) - u(&e["lost"]) - u(&e["blacked_out"]),
+            "emulator {dir}: {e}"
+        );
     }
     for (what, n) in [("emulator m2s", u(&emu["m2s"]["other_run"])), ("slave", u(&sm["dropped_other_run"]))] {
         eprintln!("{what}: counted {n} foreign samples of the trusted peer's {trusted_puts}");
