@@ -284,7 +284,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?,
         );
         let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
-        let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![] };
+        let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![], running: false };
         served.push(Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock: sync.view() } });
         syncs.push(sync);
     }

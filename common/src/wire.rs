@@ -58,6 +58,9 @@ pub struct Hello {
     pub param_hash: u64,
     /// `(field, value)` of every hashed parameter, so that a mismatch can be named.
     pub params: Vec<(String, String)>,
+    /// Sent by a process whose run is going (answering one that joins): never answered,
+    /// so that two running processes do not echo each other.
+    pub running: bool,
 }
 
 /// The master fixes the common start instant (Unix time, ns) for everyone.
@@ -334,6 +337,7 @@ mod tests {
                 role: Role::Slave,
                 param_hash: 42,
                 params: vec![("master.Mm".into(), "0.03".into())],
+                running: true,
             }),
             Message::Start(Start { run_id: 1, start_unix_ns: 1_700_000_000_000_000_000 }),
             Message::Ack(Ack { run_id: 1, role: Role::Emulator, start_unix_ns: 5 }),
@@ -370,6 +374,7 @@ mod tests {
                 role: Role::Master,
                 param_hash: 2,
                 params: vec![("a".into(), "1".into())],
+                running: false,
             })),
             encode(&Message::Start(Start { run_id: 1, start_unix_ns: 3 })),
             encode(&Message::Ack(Ack { run_id: 1, role: Role::Slave, start_unix_ns: 3 })),

@@ -288,6 +288,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             role,
             param_hash: scenario.predictor_hash(scheme),
             params: scenario.predictor_fields(scheme),
+            running: false,
         },
     };
     tracing::info!("{} waiting for its peers on teleop/{}/ ({} scheme)", role.name(), keys.run(), scheme.name());

@@ -251,7 +251,13 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
             .await
             .map_err(|e| anyhow!("{e}"))?;
         let control = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
-        let me = common::wire::Hello { run_id: id, role: common::wire::Role::Master, param_hash: 0, params: vec![] };
+        let me = common::wire::Hello {
+            run_id: id,
+            role: common::wire::Role::Master,
+            param_hash: 0,
+            params: vec![],
+            running: false,
+        };
         // The emulator takes this process's clock as the run's reference, as a master's.
         let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
         let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
