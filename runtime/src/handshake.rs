@@ -189,27 +189,30 @@ pub async fn follow(
 /// During the run: answers every peer that announces itself (a restarted process) with
 /// our [`Hello`] (marked running, so that it is not answered in turn: two running
 /// processes must not echo each other) and, if its parameters match, the run's
-/// [`Start`], until `done` is set. Returns the control channel for the farewell.
+/// [`Start`], until `done` is set. Returns the control channel for the farewell and how
+/// many announcements it answered.
 pub async fn answer_during_run(
     mut ctl: Control,
     start_unix_ns: i64,
     done: std::sync::Arc<tokio::sync::Notify>,
-) -> Control {
+) -> (Control, u64) {
     let run_id = ctl.me.run_id;
     ctl.me.running = true;
+    let mut answered = 0u64;
     loop {
         tokio::select! {
-            _ = done.notified() => return ctl,
+            _ = done.notified() => return (ctl, answered),
             m = ctl.inbox.recv() => match m {
                 Some(Message::Hello(h)) if h.run_id == run_id && h.role != ctl.me.role && !h.running => {
                     ctl.say(&Message::Hello(ctl.me.clone()));
+                    answered += 1;
                     if h.role == Role::Emulator || ctl.check(&h).is_ok() {
                         tracing::info!("the {} (re)joins the run", h.role.name());
                         ctl.say(&Message::Start(Start { run_id, start_unix_ns }));
                     }
                 }
                 Some(_) => {}
-                None => return ctl,
+                None => return (ctl, answered),
             },
         }
     }

@@ -123,6 +123,9 @@ pub struct Meta {
     /// Set when this process joined the run already going (after a crash): the run
     /// time of its first step.
     pub rejoined_at_s: Option<f64>,
+    /// Announcements of joining peers answered during the run: a peer's handshake
+    /// overlapping our start, or a restarted peer (a few each).
+    pub hellos_answered: u64,
     pub overruns: u64,
     /// CPU time (user + system) of the whole process, and the loop's wall time.
     pub cpu_s: f64,
@@ -472,7 +475,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
     done.notify_one();
-    let ctl = answering.await.map_err(|e| anyhow!("{e}"))?;
+    let (ctl, hellos_answered) = answering.await.map_err(|e| anyhow!("{e}"))?;
     let steps_run = end - first;
 
     let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
@@ -501,6 +504,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         realignments: loop_drops.realignments,
         epoch: loop_drops.epoch,
         rejoined_at_s: rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
+        hellos_answered,
         overruns,
         cpu_s: cpu_seconds(),
         wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,

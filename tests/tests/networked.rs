@@ -71,6 +71,11 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     for scheme in ["proposed", "no-prediction"] {
         for side in ["master", "slave"] {
             let side_dir = out.join(scheme).join(side);
+            // The control key stays quiet during the run: running sides answer only the
+            // announcements of joining peers (once two echoed each other thousands of
+            // times a second).
+            let answered = json(&side_dir.join("meta.json"))["hellos_answered"].as_u64().unwrap();
+            assert!(answered < 50, "{scheme}/{side} answered {answered} announcements during a 4 s run");
             let (status, log) = run_to_end(
                 &bin("teleop"),
                 &[s("replay"), side_dir.display().to_string()],
