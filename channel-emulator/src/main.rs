@@ -416,7 +416,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         );
     }
     report.insert("clock".into(), serde_json::Value::Object(clocks));
-    report.insert("cpu_s".into(), serde_json::json!(cpu_seconds()));
+    report.insert("cpu_s".into(), serde_json::json!(runtime::cpu_seconds()));
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
         .context("cannot write emulator.json")?;
     drop(subs);
@@ -424,15 +424,6 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     drop(syncs);
     session.close().await.map_err(|e| anyhow!("{e}"))?;
     Ok(())
-}
-
-/// User plus system CPU time of this process so far.
-fn cpu_seconds() -> f64 {
-    use nix::sys::resource::{getrusage, UsageWho};
-    getrusage(UsageWho::RUSAGE_SELF).map_or(f64::NAN, |u| {
-        let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
-        t(u.user_time()) + t(u.system_time())
-    })
 }
 
 fn main() -> ExitCode {

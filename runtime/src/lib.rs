@@ -90,3 +90,12 @@ pub fn spawn_signal_handler(stop: std::sync::Arc<std::sync::atomic::AtomicBool>)
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
     });
 }
+
+/// User plus system CPU time of this process so far (s).
+pub fn cpu_seconds() -> f64 {
+    use nix::sys::resource::{getrusage, UsageWho};
+    getrusage(UsageWho::RUSAGE_SELF).map_or(f64::NAN, |u| {
+        let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+        t(u.user_time()) + t(u.system_time())
+    })
+}

@@ -137,15 +137,6 @@ pub struct Meta {
     pub clock_exchanges: u64,
 }
 
-/// User plus system CPU time of this process so far.
-fn cpu_seconds() -> f64 {
-    use nix::sys::resource::{getrusage, UsageWho};
-    getrusage(UsageWho::RUSAGE_SELF).map_or(f64::NAN, |u| {
-        let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
-        t(u.user_time()) + t(u.system_time())
-    })
-}
-
 /// The numeric identity of a run name.
 pub fn run_id(run: &str) -> u64 {
     fnv1a([run.as_bytes()])
@@ -160,7 +151,7 @@ pub const MIN_STEP_NS: i64 = 100_000;
 pub const FUTURE_TOLERANCE_NS: i64 = 100_000_000;
 
 #[derive(Debug, Default, Clone, Copy)]
-struct LoopDrops {
+struct LoopCounts {
     bad_stamp: u64,
     stale: u64,
     safe_entries: u64,
@@ -332,16 +323,16 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     );
     let setup = scenario.node_setup(scheme);
     let (trace, inbox, resume_x) = if rejoining {
-        let x = last_position(&out.join("trace.csv")).unwrap_or_else(|why| {
-            tracing::warn!("{why}: the plant resumes from the scenario's initial state");
+        let (trace, last) = Recorder::append(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
+        let x = last_position(last.as_deref()).unwrap_or_else(|why| {
+            tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
             if master {
                 setup.xm0
             } else {
                 setup.xs0
             }
         });
-        let trace = Recorder::append(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
-        (trace, Recorder::append(&out.join("inbox.csv"), INBOX_COLUMNS)?, Some(x))
+        (trace, Recorder::append(&out.join("inbox.csv"), INBOX_COLUMNS)?.0, Some(x))
     } else {
         (
             Recorder::create(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?,
@@ -361,7 +352,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
         .name(format!("{}-loop", role.name()))
-        .spawn(move || -> (i64, i64, u64, LoopDrops, Recorder, Recorder) {
+        .spawn(move || -> (i64, i64, u64, LoopCounts, Recorder, Recorder) {
             crate::clock::precise_timers();
             let (mut node, first) = match resume_x {
                 Some(x) => {
@@ -379,7 +370,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             let mut pending: Vec<Inbound> = Vec::new();
             let mut arrived: Vec<WireSample> = Vec::new();
             let mut freshest: Option<(i64, i64)> = None; // (stamp, recv) in run time
-            let mut dropped = LoopDrops::default();
+            let mut counts = LoopCounts::default();
             let mut was_safe = false;
             let mut epoch = 0u32;
             let mut overruns = 0u64;
@@ -410,12 +401,12 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                                 || s.stamp_ns > recv_run + FUTURE_TOLERANCE_NS
                                 || s.stamp_ns < recv_run - horizon_ns
                             {
-                                dropped.bad_stamp += 1;
+                                counts.bad_stamp += 1;
                                 continue;
                             }
                             // Late, duplicated or reordered: the node keeps the freshest only.
                             if freshest.is_some_and(|(stamp, _)| s.stamp_ns <= stamp) {
-                                dropped.stale += 1;
+                                counts.stale += 1;
                                 continue;
                             }
                             inbox.row(inbox_sample_row(k, recv_run, kind, &s));
@@ -438,11 +429,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 let measured = freshest.map(|(stamp, recv)| recv - stamp);
                 let tel = node.telemetry();
                 if tel.safe {
-                    dropped.safe_steps += 1;
+                    counts.safe_steps += 1;
                 }
                 let t_s = t_ns as f64 * 1e-9;
                 if tel.safe && !was_safe {
-                    dropped.safe_entries += 1;
+                    counts.safe_entries += 1;
                     match tel.age_ns {
                         Some(a) if a <= bound_ns => tracing::warn!(
                             "safe mode at t = {t_s:.3} s: re-aligning the predictor copies with the peer"
@@ -458,19 +449,19 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 }
                 was_safe = tel.safe;
                 if tel.epoch != epoch {
-                    dropped.realignments += 1;
+                    counts.realignments += 1;
                     epoch = tel.epoch;
-                    dropped.epoch = epoch;
+                    counts.epoch = epoch;
                     tracing::info!("predictor copies re-aligned at t = {t_s:.3} s (epoch {epoch})");
                 }
                 let (offset_ns, err_ns) = (applied.map(|e| e.offset_ns), applied.map(|e| e.err_ns));
                 trace.row(side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns));
                 k += 1;
             }
-            (first, k, overruns, dropped, trace, inbox)
+            (first, k, overruns, counts, trace, inbox)
         })
         .context("cannot start the loop thread")?;
-    let (first, end, overruns, loop_drops, trace, inbox) = tokio::task::spawn_blocking(move || looped.join())
+    let (first, end, overruns, counts, trace, inbox) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
@@ -497,16 +488,16 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         dropped_undecodable: counters.undecodable.load(Ordering::Relaxed),
         dropped_other_run: counters.other_run.load(Ordering::Relaxed),
         dropped_wrong_kind: counters.wrong_kind.load(Ordering::Relaxed),
-        dropped_bad_stamp: loop_drops.bad_stamp,
-        dropped_stale: loop_drops.stale,
-        safe_entries: loop_drops.safe_entries,
-        safe_steps: loop_drops.safe_steps,
-        realignments: loop_drops.realignments,
-        epoch: loop_drops.epoch,
+        dropped_bad_stamp: counts.bad_stamp,
+        dropped_stale: counts.stale,
+        safe_entries: counts.safe_entries,
+        safe_steps: counts.safe_steps,
+        realignments: counts.realignments,
+        epoch: counts.epoch,
         rejoined_at_s: rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
         hellos_answered,
         overruns,
-        cpu_s: cpu_seconds(),
+        cpu_s: crate::cpu_seconds(),
         wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,
         clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
         clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
@@ -529,11 +520,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     Ok(meta)
 }
 
-/// The last recorded position in a side's trace, where a restarted plant resumes.
-fn last_position(trace: &Path) -> Result<f64, String> {
-    let text = std::fs::read_to_string(trace).map_err(|e| format!("cannot read {}: {e}", trace.display()))?;
-    let rows = common::output::read_side_trace(&text).map_err(|e| format!("{}: {e}", trace.display()))?;
-    rows.last().map(|r| r.values[1]).ok_or_else(|| format!("{} has no rows", trace.display()))
+/// The position in a side's last trace row, where a restarted plant resumes.
+fn last_position(row: Option<&str>) -> Result<f64, String> {
+    let row = row.ok_or("trace.csv has no rows")?;
+    let rows = common::output::read_side_trace(&format!("{}\n{row}\n", SIDE_TRACE_COLUMNS.join(",")))?;
+    Ok(rows[0].values[1])
 }
 
 /// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes.

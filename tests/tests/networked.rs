@@ -372,11 +372,24 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
+    // A process announcing itself on run a's control key mid-run (a would-be slave with
+    // other parameters) is answered once: the answers, marked running, are not answered
+    // in turn, so the two running sides do not echo each other.
+    let joiner = common::wire::Hello {
+        run_id: own_id,
+        role: common::wire::Role::Slave,
+        param_hash: 1,
+        params: vec![],
+        running: false,
+    };
+    session.put("teleop/iso-a/control", common::wire::encode(&common::wire::Message::Hello(joiner))).wait().unwrap();
     for p in &mut procs {
         let status = p.wait_for(Duration::from_secs(40)).unwrap_or_else(|| panic!("{} kept running", p.name));
         assert!(status.success(), "{}: {}", p.name, p.log_text());
     }
     let _ = session.close().wait();
+    let answered = json(&dir.path().join("iso-a").join("master").join("meta.json"))["hellos_answered"].as_u64();
+    assert!(answered.is_some_and(|n| (1..50).contains(&n)), "run a's master answered {answered:?} announcements");
     let meta = json(&dir.path().join("iso-a").join("slave").join("meta.json"));
     assert!(
         meta["dropped_other_run"].as_u64().unwrap() >= sent_foreign * 9 / 10,
