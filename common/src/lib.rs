@@ -11,7 +11,9 @@
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
 //! - [`delay`], [`signal`], [`pwl`]: delay profiles, force signals, CSV traces.
 //! - [`target`]: the delay-free target loop the errors are measured against.
-//! - [`sim`]: the deterministic simulator joining both nodes through a virtual channel.
+//! - [`gate`]: the plausibility gate every received sample passes before a node sees it.
+//! - [`sim`]: the deterministic simulator joining both nodes through a virtual channel;
+//!   [`forge`]: forged samples it can inject.
 //! - [`scenario`]: the TOML scenario file and its validation.
 //! - [`analysis`]: eigenvalues, gamma_min of LMIs (10) and (12), the passivity test.
 //! - [`output`]: the trace CSV and the summary JSON both runners write.
@@ -22,6 +24,8 @@ pub mod align;
 pub mod analysis;
 pub mod channel;
 pub mod delay;
+pub mod forge;
+pub mod gate;
 pub mod history;
 pub mod model;
 pub mod node;

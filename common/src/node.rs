@@ -227,6 +227,7 @@ pub struct MasterNode {
     last: Telemetry,
     external_force: f64,
     align: Alignment,
+    peer_fault: bool,
 }
 
 impl MasterNode {
@@ -247,6 +248,7 @@ impl MasterNode {
             last: Telemetry::default(),
             external_force: 0.0,
             align: Alignment::default(),
+            peer_fault: false,
         }
     }
 
@@ -267,6 +269,12 @@ impl MasterNode {
         self.history.fill(M_XMHAT, p.state[3]);
         self.history.fill(M_XSHAT, p.state[5]);
         self.history.fill(M_VSHAT, 0.0);
+    }
+
+    /// The plausibility gate says the peer is at fault ([`crate::gate`]): treated as a
+    /// stale link until cleared. Held until the next call.
+    pub fn set_peer_fault(&mut self, fault: bool) {
+        self.peer_fault = fault;
     }
 
     /// Sets the operator's external force when the scenario's force is `external`; held
@@ -303,7 +311,7 @@ impl MasterNode {
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
         let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), true);
         let (xs_r, vs_r, fe_r) = self.freshest.map_or((self.setup.xs0, 0.0, 0.0), |s| (s.xs, s.vs, s.fe));
-        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns) || self.peer_fault;
         let safe = if self.setup.scheme == Scheme::Proposed {
             let own = self.predictor_state();
             let peer = self.freshest.map(|s| (s.stamp_ns, s.sync));
@@ -477,6 +485,7 @@ pub struct SlaveNode {
     last: Telemetry,
     hold: Option<f64>,
     align: Alignment,
+    peer_fault: bool,
 }
 
 impl SlaveNode {
@@ -497,6 +506,7 @@ impl SlaveNode {
             last: Telemetry::default(),
             hold: None,
             align: Alignment::default(),
+            peer_fault: false,
         }
     }
 
@@ -521,6 +531,11 @@ impl SlaveNode {
         [self.x[2], self.x[3], self.x[4], self.x[5], self.x[6], self.x[7]]
     }
 
+    /// See [`MasterNode::set_peer_fault`].
+    pub fn set_peer_fault(&mut self, fault: bool) {
+        self.peer_fault = fault;
+    }
+
     /// See [`MasterNode::receive`].
     pub fn receive(&mut self, s: &MasterSample) -> bool {
         if self.freshest.is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
@@ -538,7 +553,7 @@ impl SlaveNode {
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
         let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), false);
         let (xm_r, vm_r, fhext_r) = self.freshest.map_or((self.setup.xm0, 0.0, 0.0), |s| (s.xm, s.vm, s.fhext));
-        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
+        let stale = stale(t_ns, incoming, self.setup.delay_bound_ns) || self.peer_fault;
         let safe = if self.setup.scheme == Scheme::Proposed {
             let b = self.setup.delay_bound_ns;
             if let Some(p) = self.align.slave_step(t_ns, b, stale, self.freshest.map(|s| s.sync)) {
@@ -715,6 +730,14 @@ impl Side {
     pub fn set_external_force(&mut self, force_n: f64) {
         if let Side::Master(node, _) = self {
             node.set_external_force(force_n);
+        }
+    }
+
+    /// See [`MasterNode::set_peer_fault`].
+    pub fn set_peer_fault(&mut self, fault: bool) {
+        match self {
+            Side::Master(node, _) => node.set_peer_fault(fault),
+            Side::Slave(node, _) => node.set_peer_fault(fault),
         }
     }
 

@@ -1,6 +1,7 @@
 //! The files every runner writes: the per-step trace as CSV and the error summary as
 //! JSON. Formatting only; the caller owns the writer.
 
+use crate::gate::Verdict;
 use crate::node::{Telemetry, UsedDelays};
 use crate::sim::{ErrorSummary, Row};
 use std::io::{self, Write};
@@ -233,9 +234,12 @@ pub fn read_side_trace(text: &str) -> Result<Vec<SideRow>, String> {
     Ok(rows)
 }
 
-/// The inbox a side writes: every message it took in, with the step it was given to
-/// the node at, its receive time (ns since the run's start) and its content.
-/// The `sync_*` columns are the sample's [`crate::align::SyncInfo`].
+/// The inbox a side writes: every message of its run it took in, with the step it was
+/// judged at, its receive time (ns since the run's start) and its content. The `sync_*`
+/// columns are the sample's [`crate::align::SyncInfo`]; `verdict` is the plausibility
+/// gate's ([`crate::gate::Verdict::name`]: only `accepted` rows reach the node) and
+/// `clock_err_ns` the receiver's clock offset bound it was judged with, so that replay
+/// re-runs the gate on exactly the same inputs.
 pub const INBOX_COLUMNS: &[&str] = &[
     "step",
     "recv_ns",
@@ -257,14 +261,23 @@ pub const INBOX_COLUMNS: &[&str] = &[
     "sync_z4",
     "sync_z5",
     "sync_z6",
+    "verdict",
+    "clock_err_ns",
 ];
 
-/// One inbox row for a received sample.
-pub fn inbox_sample_row(step: i64, recv_ns: i64, kind: &str, s: &crate::wire::WireSample) -> String {
+/// One inbox row for a received sample, with the gate's verdict on it.
+pub fn inbox_sample_row(
+    step: i64,
+    recv_ns: i64,
+    kind: &str,
+    s: &crate::wire::WireSample,
+    verdict: Verdict,
+    clock_err_ns: i64,
+) -> String {
     let y = &s.sync;
     let z = y.state.map(|v| v.to_string()).join(",");
     format!(
-        "{step},{recv_ns},{kind},{},{},{},{},{},{},{},{},{},{},{},{z}",
+        "{step},{recv_ns},{kind},{},{},{},{},{},{},{},{},{},{},{},{z},{},{clock_err_ns}",
         s.seq,
         s.stamp_ns,
         s.x,
@@ -275,13 +288,14 @@ pub fn inbox_sample_row(step: i64, recv_ns: i64, kind: &str, s: &crate::wire::Wi
         u8::from(y.safe),
         u8::from(y.confirmed),
         y.proposal,
-        y.resume_ns
+        y.resume_ns,
+        verdict.name()
     )
 }
 
 /// One inbox row for an external operator force.
-pub fn inbox_force_row(step: i64, recv_ns: i64, seq: u64, force_n: f64) -> String {
-    format!("{step},{recv_ns},force,{seq},0,0,0,{force_n},-1,0,0,0,0,0,0,0,0,0,0,0")
+pub fn inbox_force_row(step: i64, recv_ns: i64, seq: u64, force_n: f64, verdict: Verdict) -> String {
+    format!("{step},{recv_ns},force,{seq},0,0,0,{force_n},-1,0,0,0,0,0,0,0,0,0,0,0,{},0", verdict.name())
 }
 
 /// An inbox row read back.
@@ -291,6 +305,8 @@ pub struct InboxRow {
     pub recv_ns: i64,
     pub kind: String,
     pub sample: crate::wire::WireSample,
+    pub verdict: Verdict,
+    pub clock_err_ns: i64,
 }
 
 /// Parses an inbox; a torn last line is left out.
@@ -334,6 +350,8 @@ pub fn read_inbox(text: &str, run_id: u64) -> Result<Vec<InboxRow>, String> {
                         state,
                     },
                 },
+                verdict: Verdict::from_name(f[20])?,
+                clock_err_ns: f[21].parse().ok()?,
             })
         })();
         match parsed {

@@ -3,6 +3,8 @@
 //! delay-free target loop run beside them on the same grid.
 
 use crate::delay::DelayProfile;
+use crate::forge::{Direction, Forgery, Injector};
+use crate::gate::Gate;
 use crate::node::{MasterNode, MasterSample, Scheme, SlaveNode, SlaveSample, Telemetry};
 use crate::scenario::Scenario;
 use crate::target::{TargetLoop, TargetPoint};
@@ -31,6 +33,15 @@ impl<S> VirtualChannel<S> {
             i -= 1;
         }
         self.queue.insert(i, (arrival_ns, sample));
+    }
+
+    /// Moves every sample that has arrived by `t_ns` into `out` (cleared first), with
+    /// its arrival time.
+    pub fn deliver_timed(&mut self, t_ns: i64, out: &mut Vec<(i64, S)>) {
+        out.clear();
+        while self.queue.front().is_some_and(|f| f.0 <= t_ns) {
+            out.extend(self.queue.pop_front());
+        }
     }
 
     /// Moves every sample that has arrived by `t_ns` into `out` (cleared first).
@@ -125,7 +136,9 @@ pub fn simulate_target(s: &Scenario) -> Vec<TargetPoint> {
     out
 }
 
-/// Both nodes and the two channel directions, stepped together on the grid.
+/// Both nodes and the two channel directions, stepped together on the grid. What each
+/// direction delivers passes the receiver's plausibility gate ([`crate::gate`]) first,
+/// and the forgeries given to [`Simulator::with_forgeries`] are injected before it.
 #[derive(Debug)]
 pub struct Simulator {
     pub master: MasterNode,
@@ -134,6 +147,13 @@ pub struct Simulator {
     s2m: VirtualChannel<SlaveSample>,
     to_master: Vec<SlaveSample>,
     to_slave: Vec<MasterSample>,
+    arrived_m: Vec<(i64, SlaveSample)>,
+    arrived_s: Vec<(i64, MasterSample)>,
+    /// The master's gate (on the slave's samples) and the slave's.
+    pub master_gate: Gate,
+    pub slave_gate: Gate,
+    pub inject_m2s: Injector<MasterSample>,
+    pub inject_s2m: Injector<SlaveSample>,
     delay_m2s: DelayProfile,
     delay_s2m: DelayProfile,
     step_ns: i64,
@@ -142,8 +162,22 @@ pub struct Simulator {
 
 impl Simulator {
     pub fn new(s: &Scenario, scheme: Scheme) -> Self {
+        Self::with_forgeries(s, scheme, &[])
+    }
+
+    /// A simulator whose channel also carries `forgeries` ([`crate::forge`]).
+    pub fn with_forgeries(s: &Scenario, scheme: Scheme, forgeries: &[Forgery]) -> Self {
         let setup = s.node_setup(scheme);
+        // What each side sends at t = 0: the base of a forgery before anything arrived.
+        let m0 = MasterNode::new(setup.clone()).step(0, &[]);
+        let s0 = SlaveNode::new(setup.clone()).step(0, &[]);
         Self {
+            arrived_m: Vec::new(),
+            arrived_s: Vec::new(),
+            master_gate: Gate::new(&s.limits, false, setup.horizon_ns),
+            slave_gate: Gate::new(&s.limits, true, setup.horizon_ns),
+            inject_m2s: Injector::new(Direction::M2s, forgeries, m0),
+            inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
             master: MasterNode::new(setup.clone()),
             slave: SlaveNode::new(setup),
             m2s: VirtualChannel::new(s.delay_m2s.clone()),
@@ -161,8 +195,12 @@ impl Simulator {
     /// their samples on the wire. Returns the row of that time (target left at rest).
     pub fn step(&mut self) -> Row {
         let t_ns = self.k * self.step_ns;
-        self.s2m.deliver(t_ns, &mut self.to_master);
-        self.m2s.deliver(t_ns, &mut self.to_slave);
+        self.s2m.deliver_timed(t_ns, &mut self.arrived_m);
+        self.m2s.deliver_timed(t_ns, &mut self.arrived_s);
+        self.inject_s2m.admit(t_ns, &self.arrived_m, &mut self.master_gate, &mut self.to_master);
+        self.inject_m2s.admit(t_ns, &self.arrived_s, &mut self.slave_gate, &mut self.to_slave);
+        self.master.set_peer_fault(self.master_gate.peer_fault());
+        self.slave.set_peer_fault(self.slave_gate.peer_fault());
         let ms = self.master.step(t_ns, &self.to_master);
         let ss = self.slave.step(t_ns, &self.to_slave);
         self.m2s.send(ms.stamp_ns, ms);

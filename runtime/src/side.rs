@@ -16,6 +16,7 @@ use crate::keys::{Direction, Keys};
 use crate::net::ZenohArgs;
 use crate::record::Recorder;
 use anyhow::{anyhow, Context};
+use common::gate::{judge_force, Gate, Observed, Verdict};
 use common::node::{Scheme, Side};
 use common::output::{inbox_force_row, inbox_sample_row, side_trace_row, INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
 use common::scenario::{fnv1a, Scenario};
@@ -109,11 +110,21 @@ pub struct Meta {
     pub dropped_undecodable: u64,
     pub dropped_other_run: u64,
     pub dropped_wrong_kind: u64,
-    /// Stamped more than `FUTURE_TOLERANCE_NS` ahead of the receiver, or older than the
-    /// delay bound (plus margin).
+    /// The plausibility gate (`common::gate`): beyond the sender's physical limits
+    /// (`[limits]`), and an external operator force beyond the master's force limit.
+    pub dropped_implausible: u64,
+    /// The gate: inconsistent with the previous accepted sample (a jump in position or
+    /// velocity that the acceleration limit rules out).
+    pub dropped_jump: u64,
+    /// The gate: stamped ahead of the receiver's clock by more than its offset bound
+    /// plus `[limits] stamp_margin_s`, before the start, or older than the history
+    /// horizon (the delay bound plus 0.25 s).
     pub dropped_bad_stamp: u64,
     /// Not fresher than the freshest sample already taken: late, duplicated, reordered.
     pub dropped_stale: u64,
+    /// How often the gate declared a peer fault (`[limits] fault_after` implausible
+    /// samples in a row: safe mode until as many genuine ones in a row).
+    pub peer_faults: u64,
     /// How often the side entered safe mode, and how many steps it spent there.
     pub safe_entries: u64,
     pub safe_steps: u64,
@@ -146,14 +157,13 @@ pub fn run_id(run: &str) -> u64 {
 /// already overruns about 1 % of the steps (BENCHMARKS.md); 10 kHz is the limit.
 pub const MIN_STEP_NS: i64 = 100_000;
 
-/// How far ahead of the receiver's clock a stamp may be: generous next to the clock
-/// synchronisation's error bound, far below anything a run could produce.
-pub const FUTURE_TOLERANCE_NS: i64 = 100_000_000;
-
 #[derive(Debug, Default, Clone, Copy)]
 struct LoopCounts {
+    implausible: u64,
+    jump: u64,
     bad_stamp: u64,
     stale: u64,
+    peer_faults: u64,
     safe_entries: u64,
     safe_steps: u64,
     realignments: u64,
@@ -346,6 +356,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let steps = scenario.steps();
     let horizon_ns = setup.horizon_ns;
     let bound_ns = setup.delay_bound_ns;
+    let limits = scenario.limits;
     let kind = if master { "slave" } else { "master" };
     let loop_stop = stop.clone();
     let mut clock_loop = clock_view.disciplined();
@@ -370,8 +381,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             let mut pending: Vec<Inbound> = Vec::new();
             let mut arrived: Vec<WireSample> = Vec::new();
             let mut freshest: Option<(i64, i64)> = None; // (stamp, recv) in run time
+            // Every sample of the run passes the plausibility gate before the node.
+            let mut gate = Gate::new(&limits, !master, horizon_ns);
             let mut counts = LoopCounts::default();
             let mut was_safe = false;
+            let mut peer_fault = false;
             let mut epoch = 0u32;
             let mut overruns = 0u64;
             let mut k = first;
@@ -395,30 +409,47 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     match item {
                         Inbound::Sample(recv, s) => {
                             let recv_run = clock_loop.to_reference(recv) - start;
-                            // Stamped in the future beyond any clock error, or older than
-                            // the delay bound: not a sample of this run's present.
-                            if s.stamp_ns < 0
-                                || s.stamp_ns > recv_run + FUTURE_TOLERANCE_NS
-                                || s.stamp_ns < recv_run - horizon_ns
-                            {
-                                counts.bad_stamp += 1;
-                                continue;
+                            // The bound of the offset applied now (none known: no future check).
+                            let err_ns = applied.map_or(i64::MAX / 4, |e| e.err_ns);
+                            let verdict = gate.judge(s.reading(), recv_run, err_ns);
+                            inbox.row(inbox_sample_row(k, recv_run, kind, &s, verdict, err_ns));
+                            match verdict {
+                                Verdict::Accepted => {
+                                    freshest = Some((s.stamp_ns, recv_run));
+                                    arrived.push(s);
+                                }
+                                Verdict::Implausible => counts.implausible += 1,
+                                Verdict::Jump => counts.jump += 1,
+                                Verdict::Future | Verdict::Old => counts.bad_stamp += 1,
+                                Verdict::Stale => counts.stale += 1,
                             }
-                            // Late, duplicated or reordered: the node keeps the freshest only.
-                            if freshest.is_some_and(|(stamp, _)| s.stamp_ns <= stamp) {
-                                counts.stale += 1;
-                                continue;
-                            }
-                            inbox.row(inbox_sample_row(k, recv_run, kind, &s));
-                            freshest = Some((s.stamp_ns, recv_run));
-                            arrived.push(s);
                         }
                         Inbound::Force(recv, f) => {
-                            inbox.row(inbox_force_row(k, clock_loop.to_reference(recv) - start, f.seq, f.force_n));
-                            node.set_external_force(f.force_n);
+                            let verdict = judge_force(&limits, f.force_n);
+                            let recv_run = clock_loop.to_reference(recv) - start;
+                            inbox.row(inbox_force_row(k, recv_run, f.seq, f.force_n, verdict));
+                            if verdict == Verdict::Accepted {
+                                node.set_external_force(f.force_n);
+                            } else {
+                                counts.implausible += 1;
+                            }
                         }
                     }
                 }
+                if gate.peer_fault() != peer_fault {
+                    peer_fault = gate.peer_fault();
+                    let t_s = t_ns as f64 * 1e-9;
+                    if peer_fault {
+                        counts.peer_faults += 1;
+                        tracing::warn!(
+                            "peer fault at t = {t_s:.3} s: {} implausible {kind} samples in a row (forged, or a faulty peer); safe mode until genuine samples return",
+                            limits.fault_after
+                        );
+                    } else {
+                        tracing::info!("peer fault over at t = {t_s:.3} s: {} plausible samples in a row", limits.fault_after);
+                    }
+                }
+                node.set_peer_fault(peer_fault);
                 let sample = node.step(id, t_ns, &arrived);
                 let bytes = encode(&if master { Message::Master(sample) } else { Message::Slave(sample) });
                 let _ = publisher.put(bytes).wait();
@@ -435,6 +466,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 if tel.safe && !was_safe {
                     counts.safe_entries += 1;
                     match tel.age_ns {
+                        _ if peer_fault => tracing::warn!("safe mode at t = {t_s:.3} s: peer fault (implausible samples)"),
                         Some(a) if a <= bound_ns => tracing::warn!(
                             "safe mode at t = {t_s:.3} s: re-aligning the predictor copies with the peer"
                         ),
@@ -488,8 +520,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         dropped_undecodable: counters.undecodable.load(Ordering::Relaxed),
         dropped_other_run: counters.other_run.load(Ordering::Relaxed),
         dropped_wrong_kind: counters.wrong_kind.load(Ordering::Relaxed),
+        dropped_implausible: counts.implausible,
+        dropped_jump: counts.jump,
         dropped_bad_stamp: counts.bad_stamp,
         dropped_stale: counts.stale,
+        peer_faults: counts.peer_faults,
         safe_entries: counts.safe_entries,
         safe_steps: counts.safe_steps,
         realignments: counts.realignments,

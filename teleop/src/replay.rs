@@ -1,7 +1,11 @@
 //! `teleop replay SIDE_DIR`: re-runs one side of a networked run offline, feeding its
 //! node the recorded inbox at the recorded steps, and checks that every recorded trace
 //! value comes out identical: the node in the real-time binary is the same code, and
-//! deterministic given its inputs.
+//! deterministic given its inputs. The inbox holds every sample of the run the side
+//! received, forged ones included: replay re-runs the plausibility gate on each (with
+//! the recorded receive time and clock bound), checks that its verdict is the recorded
+//! one, and gives the node the accepted ones and the gate's peer fault, as the process
+//! did.
 //!
 //! A side that crashed and rejoined leaves a trace with a gap: each stretch after a gap
 //! is replayed from a rejoined node at rest at its first recorded position, as the
@@ -10,6 +14,7 @@
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
+use common::gate::{judge_force, Gate, Observed, Verdict};
 use common::node::Side;
 use common::output::{read_inbox, read_side_trace};
 use common::scenario::Scenario;
@@ -79,6 +84,8 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
         } else {
             Side::rejoin(master, setup.clone(), trace[a].values[1])
         };
+        // The same gate as the process's, fresh with it.
+        let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);
         // Before a crash, only the steps whose inputs are surely all in the inbox.
         let limit = if b < steps.len() {
             inbox.iter().filter(|r| (steps[a]..=steps[b - 1]).contains(&r.step)).map(|r| r.step).max().unwrap_or(0)
@@ -98,13 +105,29 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             }
             while next < inbox.len() && inbox[next].step == k {
                 let item = &inbox[next];
-                if item.kind == "force" {
-                    node.set_external_force(item.sample.force);
+                let verdict = if item.kind == "force" {
+                    judge_force(&scenario.limits, item.sample.force)
                 } else {
-                    arrived.push(item.sample);
+                    gate.judge(item.sample.reading(), item.recv_ns, item.clock_err_ns)
+                };
+                if verdict != item.verdict {
+                    let mismatch = Some(format!(
+                        "step {k}: the inbox says `{}` for the {} sample stamped {} ns, the gate `{}`",
+                        item.verdict.name(),
+                        item.kind,
+                        item.sample.stamp_ns,
+                        verdict.name()
+                    ));
+                    return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch });
+                }
+                match (verdict, item.kind == "force") {
+                    (Verdict::Accepted, true) => node.set_external_force(item.sample.force),
+                    (Verdict::Accepted, false) => arrived.push(item.sample),
+                    _ => {}
                 }
                 next += 1;
             }
+            node.set_peer_fault(gate.peer_fault());
             node.step(meta.run_id, k * meta.step_ns, &arrived);
             let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
             let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0, None, None);

@@ -173,7 +173,7 @@ fn delay_errors(
     let err = sorted(
         inbox
             .iter()
-            .filter(|r| r.kind != "force")
+            .filter(|r| r.kind != "force" && r.verdict == common::gate::Verdict::Accepted)
             .map(|r| {
                 let injected = if direct { 0 } else { profile.delay_ns(r.sample.stamp_ns) };
                 (r.recv_ns - r.sample.stamp_ns - injected) as f64 * 1e-9

@@ -1,0 +1,154 @@
+//! Fault injection for the simulator: forged samples put into the virtual channel, to
+//! exercise the plausibility gate ([`crate::gate`]) as a forger on the network would.
+//! A [`Forgery`] is either an extra sample, delivered at a given step after that step's
+//! genuine ones (a stranger publishing on a receive key), or the replacement of every
+//! genuine sample delivered at that step (a faulty peer, or a man in the middle).
+
+use crate::gate::{Gate, Observed, Reading, Verdict};
+
+/// Which receiver a forgery is aimed at: the slave (`M2s`, forged master samples) or
+/// the master (`S2m`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    M2s,
+    S2m,
+}
+
+/// What a forged sample says, starting from a genuine one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Forged {
+    /// The position set to this value (rad).
+    Position(f64),
+    /// This offset added to the position (rad).
+    Jump(f64),
+    /// The velocity set to this value (rad/s).
+    Velocity(f64),
+    /// The force set to this value (N m).
+    Force(f64),
+    /// Stamped this far ahead of the receiver's clock at its arrival (ns).
+    Ahead(i64),
+}
+
+impl Forged {
+    /// `r` forged, for a sample that arrives at `recv_ns`.
+    pub fn apply(self, r: Reading, recv_ns: i64) -> Reading {
+        match self {
+            Forged::Position(x) => Reading { x, ..r },
+            Forged::Jump(dx) => Reading { x: r.x + dx, ..r },
+            Forged::Velocity(v) => Reading { v, ..r },
+            Forged::Force(force) => Reading { force, ..r },
+            Forged::Ahead(ns) => Reading { stamp_ns: recv_ns.saturating_add(ns), ..r },
+        }
+    }
+}
+
+/// How a forged sample enters the channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// An extra sample after the step's genuine ones: a copy of the freshest genuine
+    /// sample delivered to the receiver so far (the sender's initial state at stamp 0
+    /// before any), stamped `after_ns` later, then forged.
+    Extra { after_ns: i64 },
+    /// Every genuine sample delivered at the step is forged in its place.
+    Replace,
+}
+
+/// One forgery: at the step of time `t_ns`, towards `direction`'s receiver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Forgery {
+    pub t_ns: i64,
+    pub direction: Direction,
+    pub forged: Forged,
+    pub mode: Mode,
+}
+
+impl Forgery {
+    /// The forged copy of `base`, arriving at `recv_ns`.
+    pub fn make<S: Observed>(&self, base: &S, recv_ns: i64) -> S {
+        let mut r = base.reading();
+        if let Mode::Extra { after_ns } = self.mode {
+            r.stamp_ns = r.stamp_ns.saturating_add(after_ns);
+        }
+        base.with_reading(self.forged.apply(r, recv_ns))
+    }
+}
+
+/// One direction's forgeries, injected step by step, and the verdicts of the gate on
+/// what it delivers (see [`crate::sim::Simulator::with_forgeries`]).
+#[derive(Debug, Clone)]
+pub struct Injector<S> {
+    direction: Direction,
+    /// `(index in the list given, forgery)`, sorted by step.
+    forgeries: Vec<(usize, Forgery)>,
+    next: usize,
+    freshest: Option<S>,
+    initial: S,
+    batch: Vec<(i64, S, Option<usize>)>,
+    /// The verdict on every forged sample, with its forgery's index, in delivery order.
+    pub forged: Vec<(usize, Verdict)>,
+    /// Genuine samples the gate dropped for anything but staleness: none, for a gate
+    /// whose limits fit the run.
+    pub genuine_dropped: u64,
+}
+
+impl<S: Observed> Injector<S> {
+    /// The forgeries of `all` towards `direction`; `initial` is the sender's state at
+    /// stamp 0 (the base of an extra forgery before anything has arrived).
+    pub fn new(direction: Direction, all: &[Forgery], initial: S) -> Self {
+        let mut forgeries: Vec<(usize, Forgery)> =
+            all.iter().copied().enumerate().filter(|(_, f)| f.direction == direction).collect();
+        forgeries.sort_by_key(|(_, f)| f.t_ns);
+        Self {
+            direction,
+            forgeries,
+            next: 0,
+            freshest: None,
+            initial,
+            batch: Vec::new(),
+            forged: Vec::new(),
+            genuine_dropped: 0,
+        }
+    }
+
+    /// The samples of the step at `t_ns`: the `genuine` ones delivered (with their
+    /// arrival times, in arrival order), forged or joined by this step's forgeries, each
+    /// judged by `gate` (on the simulator's exact clock); the accepted ones go to `out`.
+    pub fn admit(&mut self, t_ns: i64, genuine: &[(i64, S)], gate: &mut Gate, out: &mut Vec<S>) {
+        out.clear();
+        while self.forgeries.get(self.next).is_some_and(|(_, f)| f.t_ns < t_ns) {
+            self.next += 1;
+        }
+        let end = self.next + self.forgeries[self.next..].iter().take_while(|(_, f)| f.t_ns == t_ns).count();
+        let here = &self.forgeries[self.next..end];
+        self.batch.clear();
+        let replace = here.iter().find(|(_, f)| f.mode == Mode::Replace);
+        for &(arrival, s) in genuine {
+            match replace {
+                Some(&(i, f)) => self.batch.push((arrival, f.make(&s, arrival), Some(i))),
+                None => self.batch.push((arrival, s, None)),
+            }
+            if self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
+                self.freshest = Some(s);
+            }
+        }
+        for &(i, f) in here.iter().filter(|(_, f)| f.mode != Mode::Replace) {
+            self.batch.push((t_ns, f.make(&self.freshest.unwrap_or(self.initial), t_ns), Some(i)));
+        }
+        self.next = end;
+        for &(arrival, s, forgery) in &self.batch {
+            let verdict = gate.judge(s.reading(), arrival, 0);
+            match forgery {
+                Some(i) => self.forged.push((i, verdict)),
+                None if !matches!(verdict, Verdict::Accepted | Verdict::Stale) => self.genuine_dropped += 1,
+                None => {}
+            }
+            if verdict == Verdict::Accepted {
+                out.push(s);
+            }
+        }
+    }
+
+    pub fn direction(&self) -> Direction {
+        self.direction
+    }
+}

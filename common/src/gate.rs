@@ -1,0 +1,443 @@
+//! The plausibility gate: what a side checks in every received sample before its node
+//! may use it. A sample that passed the wire checks (version, length, finite numbers,
+//! the run's id) can still be impossible: a forged packet, a faulty or misconfigured
+//! peer, a bit error the transport did not catch. The gate drops, and counts, every
+//! sample that says something no genuine sample of the run can say:
+//!
+//! 1. **Limits** ([`SideLimits`], the scenario's `[limits]`): `|x|`, `|v|` and `|force|`
+//!    of the sender's plant beyond its physical limits ([`Verdict::Implausible`]).
+//! 2. **Time**: a stamp ahead of the receiver's clock by more than the clock offset bound
+//!    plus a margin ([`Verdict::Future`]). Stamps and receive times are on the master's
+//!    clock, so a genuine sample's stamp is never later than its arrival, up to the
+//!    clocks' errors: the receiver's own bound (known at every step) and the sender's
+//!    (within the margin). A stamp before the run's start, or older than the history
+//!    horizon, is [`Verdict::Old`].
+//! 3. **Freshness**: not fresher than the freshest sample accepted ([`Verdict::Stale`]):
+//!    late, duplicated or reordered. This comes after the time check, so a forged future
+//!    stamp never becomes the freshest and never makes later genuine samples stale.
+//! 4. **Continuity**: the previous accepted sample, advanced by its velocity over the
+//!    stamp gap `dt`, must agree with the position within what the acceleration limit
+//!    allows, `|x - x0 - v0 dt| <= a_max dt^2 / 2 + tol_x`, and the velocity within
+//!    `|v - v0| <= a_max dt + tol_v` ([`Verdict::Jump`]). For any trajectory whose
+//!    acceleration stays within `a_max` both hold exactly (Taylor with the integral
+//!    remainder), so a genuine sample passes whatever the gap.
+//!
+//! **Peer fault.** `fault_after` limit, time or continuity rejections in a row, with no
+//! accepted sample between, mean that the peer (or whatever speaks for it) is not to be
+//! trusted: [`Gate::peer_fault`] turns on and the shell
+//! tells the node, which treats it exactly like a stale link (safe mode; under the
+//! proposed scheme latched until the copies are re-aligned, [`crate::align`]). It turns
+//! off after `fault_after` accepted samples in a row. Stale and old samples are neither:
+//! reordering and late arrivals are a channel's normal behaviour.
+//!
+//! What the gate cannot see: a forged sample that is plausible in every respect (within
+//! the limits, continuous with the last accepted one over its stamp gap, not ahead of
+//! the clock). After a gap `dt` any state within `a_max dt^2 / 2` is reachable, so a
+//! consistent lie is physically indistinguishable from the truth; authentication and
+//! access control keep such senders off the links.
+//!
+//! The gate is sans-IO: [`Gate::judge`] takes the sample, its receive time and the
+//! receiver's clock offset bound, and the real-time side, the simulator and replay all
+//! run this one function in arrival order, so a run with forgeries replays exactly.
+
+use crate::node::{MasterSample, SlaveSample};
+use crate::wire::WireSample;
+
+/// The physical limits of one side's plant and of the force it reports (`Fhext` from
+/// the master, `Fe` from the slave).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SideLimits {
+    /// Largest `|x|` (rad).
+    pub position_rad: f64,
+    /// Largest `|v|` (rad/s).
+    pub velocity_rad_s: f64,
+    /// Largest `|force|` (N m).
+    pub force_n: f64,
+    /// Largest `|dv/dt|` (rad/s²), for the continuity check.
+    pub acceleration_rad_s2: f64,
+}
+
+impl SideLimits {
+    /// Generous for the paper's plants (Section V, every scenario of `scenarios/`, 20 s
+    /// of both schemes, measured with `cargo test -p common --lib gate -- --nocapture`):
+    /// `|x| <= 1.54` rad, `|v| <= 2.6` rad/s, `|Fhext| <= 5`, `|Fe| <= 0.7` N m and
+    /// `|a| <= 40` rad/s² at most. The defaults leave a factor of 6 or more on each:
+    /// 10 rad, 20 rad/s, 50 N m, 1000 rad/s² (25 times: the acceleration limit also
+    /// bounds how much a sample may jump, and a generous one costs the gate little,
+    /// `a dt^2 / 2` = 0.5 mm over a 1 ms gap).
+    pub const PAPER: SideLimits =
+        SideLimits { position_rad: 10.0, velocity_rad_s: 20.0, force_n: 50.0, acceleration_rad_s2: 1000.0 };
+}
+
+/// Everything the gate is built from (the scenario's `[limits]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// The limits of the master's signals (checked by the slave) and of the slave's
+    /// (checked by the master).
+    pub master: SideLimits,
+    pub slave: SideLimits,
+    /// Added to `a_max dt^2 / 2` in the position continuity check (rad).
+    pub jump_tolerance_rad: f64,
+    /// Added to `a_max dt` in the velocity continuity check (rad/s).
+    pub jump_tolerance_rad_s: f64,
+    /// How far a stamp may be ahead of the receiver's clock beyond the receiver's clock
+    /// offset bound: the sender's offset bound (0.2-0.3 ms on one host or a LAN), the
+    /// slew of the applied offset, and rounding.
+    pub stamp_margin_ns: i64,
+    /// Rejections in a row that make a peer fault, and accepted samples in a row that
+    /// end it.
+    pub fault_after: u32,
+}
+
+impl Default for Limits {
+    /// See [`SideLimits::PAPER`]; tolerances 10 mrad and 0.1 rad/s (a genuine sample
+    /// needs none: they only absorb rounding), a margin of 5 ms (25 times a LAN's clock
+    /// offset bound, and well below the 30 ms forgery of issue 15), 10 in a row.
+    fn default() -> Self {
+        Self {
+            master: SideLimits::PAPER,
+            slave: SideLimits::PAPER,
+            jump_tolerance_rad: 0.01,
+            jump_tolerance_rad_s: 0.1,
+            stamp_margin_ns: 5_000_000,
+            fault_after: 10,
+        }
+    }
+}
+
+/// What a sample says, as the gate reads it: `(x, v, force)` of its sender.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    pub stamp_ns: i64,
+    pub x: f64,
+    pub v: f64,
+    pub force: f64,
+}
+
+/// A sample the gate can read, and a forged copy of it can be made from
+/// ([`crate::forge`]).
+pub trait Observed: Copy {
+    fn reading(&self) -> Reading;
+    /// This sample with the values of `r`.
+    fn with_reading(&self, r: Reading) -> Self;
+}
+
+impl Observed for WireSample {
+    fn reading(&self) -> Reading {
+        Reading { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
+    }
+    fn with_reading(&self, r: Reading) -> Self {
+        Self { stamp_ns: r.stamp_ns, x: r.x, v: r.v, force: r.force, ..*self }
+    }
+}
+
+impl Observed for MasterSample {
+    fn reading(&self) -> Reading {
+        Reading { stamp_ns: self.stamp_ns, x: self.xm, v: self.vm, force: self.fhext }
+    }
+    fn with_reading(&self, r: Reading) -> Self {
+        Self { stamp_ns: r.stamp_ns, xm: r.x, vm: r.v, fhext: r.force, ..*self }
+    }
+}
+
+impl Observed for SlaveSample {
+    fn reading(&self) -> Reading {
+        Reading { stamp_ns: self.stamp_ns, x: self.xs, v: self.vs, force: self.fe }
+    }
+    fn with_reading(&self, r: Reading) -> Self {
+        Self { stamp_ns: r.stamp_ns, xs: r.x, vs: r.v, fe: r.force, ..*self }
+    }
+}
+
+/// The gate's decision on one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Verdict {
+    /// Given to the node.
+    Accepted,
+    /// Outside the sender's physical limits (counted in `dropped_implausible`).
+    Implausible,
+    /// Inconsistent with the previous accepted sample (`dropped_jump`).
+    Jump,
+    /// Stamped ahead of the receiver's clock beyond its bound (`dropped_bad_stamp`).
+    Future,
+    /// Stamped before the start or older than the history horizon (`dropped_bad_stamp`).
+    Old,
+    /// Not fresher than the freshest accepted sample (`dropped_stale`).
+    Stale,
+}
+
+impl Verdict {
+    pub const ALL: [Verdict; 6] =
+        [Verdict::Accepted, Verdict::Implausible, Verdict::Jump, Verdict::Future, Verdict::Old, Verdict::Stale];
+
+    /// The name in the inbox's `verdict` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Accepted => "accepted",
+            Verdict::Implausible => "implausible",
+            Verdict::Jump => "jump",
+            Verdict::Future => "future",
+            Verdict::Old => "old",
+            Verdict::Stale => "stale",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|v| v.name() == name)
+    }
+
+    /// Impossible for a genuine sample: counts towards a peer fault.
+    pub fn is_forgery(self) -> bool {
+        matches!(self, Verdict::Implausible | Verdict::Jump | Verdict::Future)
+    }
+}
+
+/// The verdict on an external operator force (`operator/force`, master only): beyond
+/// the master's force limit it is [`Verdict::Implausible`] and not applied. Forces carry
+/// no stamp and no state to be continuous with, so this is the only check.
+pub fn judge_force(limits: &Limits, force_n: f64) -> Verdict {
+    if force_n.abs() <= limits.master.force_n {
+        Verdict::Accepted
+    } else {
+        Verdict::Implausible
+    }
+}
+
+/// One receiver's gate for the samples of its peer (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct Gate {
+    limits: SideLimits,
+    tolerance_rad: f64,
+    tolerance_rad_s: f64,
+    margin_ns: i64,
+    horizon_ns: i64,
+    fault_after: u32,
+    /// The freshest accepted sample.
+    last: Option<Reading>,
+    rejected_in_row: u32,
+    accepted_in_row: u32,
+    fault: bool,
+    faults: u64,
+}
+
+impl Gate {
+    /// The gate of the side that receives the samples of the master (`from_master`) or
+    /// of the slave; `horizon_ns` is how old a sample may be (`NodeSetup::horizon_ns`).
+    pub fn new(limits: &Limits, from_master: bool, horizon_ns: i64) -> Self {
+        Self {
+            limits: if from_master { limits.master } else { limits.slave },
+            tolerance_rad: limits.jump_tolerance_rad,
+            tolerance_rad_s: limits.jump_tolerance_rad_s,
+            margin_ns: limits.stamp_margin_ns,
+            horizon_ns,
+            fault_after: limits.fault_after.max(1),
+            last: None,
+            rejected_in_row: 0,
+            accepted_in_row: 0,
+            fault: false,
+            faults: 0,
+        }
+    }
+
+    /// Judges one sample received at `recv_ns` (run time on the master's clock) by a
+    /// receiver whose clock offset bound is `clock_err_ns` (0 on the master). Samples
+    /// must be judged in arrival order; an accepted one becomes the reference for the
+    /// next.
+    pub fn judge(&mut self, r: Reading, recv_ns: i64, clock_err_ns: i64) -> Verdict {
+        let verdict = self.verdict(&r, recv_ns, clock_err_ns);
+        match verdict {
+            Verdict::Accepted => {
+                self.last = Some(r);
+                self.rejected_in_row = 0;
+                self.accepted_in_row = self.accepted_in_row.saturating_add(1);
+                if self.fault && self.accepted_in_row >= self.fault_after {
+                    self.fault = false;
+                }
+            }
+            v if v.is_forgery() => {
+                self.accepted_in_row = 0;
+                self.rejected_in_row = self.rejected_in_row.saturating_add(1);
+                if !self.fault && self.rejected_in_row >= self.fault_after {
+                    self.fault = true;
+                    self.faults += 1;
+                }
+            }
+            _ => {}
+        }
+        verdict
+    }
+
+    fn verdict(&self, r: &Reading, recv_ns: i64, clock_err_ns: i64) -> Verdict {
+        let l = &self.limits;
+        // Written so that NaN fails too.
+        let within = |value: f64, limit: f64| value.abs() <= limit;
+        if !(within(r.x, l.position_rad) && within(r.v, l.velocity_rad_s) && within(r.force, l.force_n)) {
+            return Verdict::Implausible;
+        }
+        if r.stamp_ns > recv_ns.saturating_add(clock_err_ns.max(0)).saturating_add(self.margin_ns) {
+            return Verdict::Future;
+        }
+        if r.stamp_ns < 0 || r.stamp_ns < recv_ns.saturating_sub(self.horizon_ns) {
+            return Verdict::Old;
+        }
+        let Some(p) = self.last else { return Verdict::Accepted };
+        if r.stamp_ns <= p.stamp_ns {
+            return Verdict::Stale;
+        }
+        let dt = (r.stamp_ns - p.stamp_ns) as f64 * 1e-9;
+        let a = l.acceleration_rad_s2;
+        let position_ok = within(r.x - p.x - p.v * dt, 0.5 * a * dt * dt + self.tolerance_rad);
+        let velocity_ok = within(r.v - p.v, a * dt + self.tolerance_rad_s);
+        if position_ok && velocity_ok {
+            Verdict::Accepted
+        } else {
+            Verdict::Jump
+        }
+    }
+
+    /// The peer is at fault: the node must treat its link as stale (safe mode).
+    pub fn peer_fault(&self) -> bool {
+        self.fault
+    }
+
+    /// How often a peer fault began.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    /// The freshest accepted sample.
+    pub fn freshest(&self) -> Option<Reading> {
+        self.last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i64 = 1_000_000;
+    const HORIZON: i64 = 1_250 * MS;
+
+    fn gate() -> Gate {
+        Gate::new(&Limits::default(), true, HORIZON)
+    }
+
+    fn at(stamp_ns: i64, x: f64, v: f64) -> Reading {
+        Reading { stamp_ns, x, v, force: 0.0 }
+    }
+
+    #[test]
+    fn values_beyond_the_limits_are_implausible_and_the_limits_themselves_pass() {
+        for (r, want) in [
+            (Reading { stamp_ns: 0, x: 10.0, v: -20.0, force: 50.0 }, Verdict::Accepted),
+            (Reading { stamp_ns: 0, x: 10.000001, v: 0.0, force: 0.0 }, Verdict::Implausible),
+            (Reading { stamp_ns: 0, x: 0.0, v: -20.000001, force: 0.0 }, Verdict::Implausible),
+            (Reading { stamp_ns: 0, x: 0.0, v: 0.0, force: 50.000001 }, Verdict::Implausible),
+            (Reading { stamp_ns: 0, x: f64::NAN, v: 0.0, force: 0.0 }, Verdict::Implausible),
+            (Reading { stamp_ns: 0, x: 0.0, v: f64::INFINITY, force: 0.0 }, Verdict::Implausible),
+        ] {
+            assert_eq!(gate().judge(r, 400 * MS, 0), want, "{r:?}");
+        }
+        // Per side: the slave's gate reads the master's limits, the master's the slave's.
+        let l = Limits { slave: SideLimits { position_rad: 1.0, ..SideLimits::PAPER }, ..Limits::default() };
+        assert_eq!(Gate::new(&l, true, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
+        assert_eq!(Gate::new(&l, false, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
+        assert_eq!(judge_force(&l, -50.0), Verdict::Accepted);
+        assert_eq!(judge_force(&l, 50.5), Verdict::Implausible);
+    }
+
+    #[test]
+    fn a_stamp_ahead_of_the_clock_beyond_its_bound_and_the_margin_is_impossible() {
+        // Received at 1 s by a side whose offset bound is 0.2 ms: up to 1.0052 s is fine.
+        let recv = 1_000 * MS;
+        assert_eq!(gate().judge(at(recv + 5_200_000, 0.1, 0.0), recv, 200_000), Verdict::Accepted);
+        assert_eq!(gate().judge(at(recv + 5_200_001, 0.1, 0.0), recv, 200_000), Verdict::Future);
+        // Issue 15: 30 ms ahead, on the master (bound 0).
+        assert_eq!(gate().judge(at(recv + 30 * MS, 0.1, 0.0), recv, 0), Verdict::Future);
+        // Before the start, or older than the horizon.
+        assert_eq!(gate().judge(at(-1, 0.1, 0.0), recv, 0), Verdict::Old);
+        assert_eq!(gate().judge(at(5_000 * MS - HORIZON - 1, 0.1, 0.0), 5_000 * MS, 0), Verdict::Old);
+        assert_eq!(gate().judge(at(5_000 * MS - HORIZON, 0.1, 0.0), 5_000 * MS, 0), Verdict::Accepted);
+    }
+
+    #[test]
+    fn a_rejected_future_stamp_never_makes_genuine_samples_stale() {
+        let mut g = gate();
+        assert_eq!(g.judge(at(600 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Accepted);
+        assert_eq!(g.judge(at(1_030 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Future);
+        // The genuine samples that follow, stamped before the forgery, still pass.
+        for k in 1..=30 {
+            assert_eq!(g.judge(at(600 * MS + k * MS, 0.1, 0.0), 1_000 * MS + k * MS, 0), Verdict::Accepted);
+        }
+        // Duplicates and reordered samples are stale; they do not count as forgeries.
+        assert_eq!(g.judge(at(630 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
+        assert_eq!(g.judge(at(629 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
+        assert_eq!(g.freshest().map(|r| r.stamp_ns), Some(630 * MS));
+    }
+
+    #[test]
+    fn continuity_allows_what_the_acceleration_limit_allows_over_the_stamp_gap() {
+        // Previous: x = 0.1 rad, v = 2 rad/s. After 1 ms the prediction is 0.102 rad and
+        // the envelope a dt^2 / 2 + tol = 1000 * 1e-6 / 2 + 0.01 = 0.0105 rad; the
+        // velocity may move by a dt + tol = 1 + 0.1 = 1.1 rad/s.
+        let next = |x: f64, v: f64| {
+            let mut g = gate();
+            assert_eq!(g.judge(at(0, 0.1, 2.0), 500 * MS, 0), Verdict::Accepted);
+            g.judge(at(MS, x, v), 501 * MS, 0)
+        };
+        assert_eq!(next(0.102 + 0.0104, 2.0), Verdict::Accepted);
+        assert_eq!(next(0.102 - 0.0104, 2.0), Verdict::Accepted);
+        assert_eq!(next(0.102 + 0.0106, 2.0), Verdict::Jump);
+        assert_eq!(next(0.102, 3.09), Verdict::Accepted);
+        assert_eq!(next(0.102, 0.91), Verdict::Accepted);
+        assert_eq!(next(0.102, 3.11), Verdict::Jump);
+        // Issue 15's jump: 0.5 rad against a real 0.1.
+        assert_eq!(next(0.5, 2.0), Verdict::Jump);
+        // After a gap of 1 s anything within the limits is reachable.
+        let mut g = gate();
+        g.judge(at(0, 0.1, 2.0), 500 * MS, 0);
+        assert_eq!(g.judge(at(1_000 * MS, -9.0, 19.0), 1_500 * MS, 0), Verdict::Accepted);
+    }
+
+    #[test]
+    fn ten_forgeries_in_a_row_are_a_peer_fault_until_ten_genuine_samples_in_a_row() {
+        let mut g = gate();
+        let mut k = 0i64;
+        let mut genuine = |g: &mut Gate| {
+            k += 1;
+            g.judge(at(k * MS, 0.1, 0.0), 400 * MS + k * MS, 0)
+        };
+        assert_eq!(genuine(&mut g), Verdict::Accepted);
+        let forged = at(0, 1e4, 0.0);
+        // Nine, a genuine one, nine more: no fault (not in a row); stale ones are neutral.
+        for _ in 0..9 {
+            g.judge(forged, 500 * MS, 0);
+        }
+        genuine(&mut g);
+        for _ in 0..9 {
+            g.judge(forged, 500 * MS, 0);
+            g.judge(at(0, 0.1, 0.0), 500 * MS, 0); // stale
+        }
+        assert!(!g.peer_fault());
+        g.judge(forged, 500 * MS, 0);
+        assert!(g.peer_fault() && g.faults() == 1);
+        // Nine genuine, a forgery: still at fault; then ten genuine end it.
+        for _ in 0..9 {
+            assert_eq!(genuine(&mut g), Verdict::Accepted);
+        }
+        g.judge(forged, 500 * MS, 0);
+        for i in 0..10 {
+            assert!(g.peer_fault(), "after {i} genuine");
+            genuine(&mut g);
+        }
+        assert!(!g.peer_fault() && g.faults() == 1);
+    }
+
+    #[test]
+    fn verdict_names_round_trip() {
+        for v in Verdict::ALL {
+            assert_eq!(Verdict::from_name(v.name()), Some(v));
+        }
+        assert_eq!(Verdict::from_name("maybe"), None);
+    }
+}
