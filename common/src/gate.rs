@@ -58,13 +58,14 @@ pub struct SideLimits {
 }
 
 impl SideLimits {
-    /// Generous for the paper's plants (Section V, every scenario of `scenarios/`, 20 s
-    /// of both schemes, measured with `cargo test -p common --lib gate -- --nocapture`):
-    /// `|x| <= 1.54` rad, `|v| <= 2.6` rad/s, `|Fhext| <= 5`, `|Fe| <= 0.7` N m and
-    /// `|a| <= 40` rad/s² at most. The defaults leave a factor of 6 or more on each:
-    /// 10 rad, 20 rad/s, 50 N m, 1000 rad/s² (25 times: the acceleration limit also
-    /// bounds how much a sample may jump, and a generous one costs the gate little,
-    /// `a dt^2 / 2` = 0.5 mm over a 1 ms gap).
+    /// Generous for the paper's plants. Every scenario of `scenarios/`, 20 s of both
+    /// schemes, stays within `|x| <= 1.536` rad, `|v| <= 1.567` rad/s, `|Fhext| <= 5`,
+    /// `|Fe| <= 0.302` N m and `|dv/dt| <= 22.2` rad/s² (printed by `cargo test -p
+    /// common --test gate -- --nocapture`). The defaults leave a factor of 6.5 on the
+    /// position, 12.8 on the velocity, 10 on the force and 45 on the acceleration: 10
+    /// rad, 20 rad/s, 50 N m, 1000 rad/s². The acceleration limit is the most generous
+    /// because it costs the gate least: over a 1 ms stamp gap it allows `a dt^2 / 2` =
+    /// 0.5 mm of deviation.
     pub const PAPER: SideLimits =
         SideLimits { position_rad: 10.0, velocity_rad_s: 20.0, force_n: 50.0, acceleration_rad_s2: 1000.0 };
 }

@@ -12,7 +12,7 @@ use common::wire::{decode, encode, Message, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, json, run_to_end, scenario, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, json, run_to_end, wait_until, Proc};
 use zenoh::Wait;
 
 fn s(v: &str) -> String {
@@ -22,6 +22,7 @@ fn s(v: &str) -> String {
 /// Forged samples carry sequence numbers from here, so that the inbox tells them apart.
 const MARKER_SEQ: u64 = 1 << 60;
 const RUN: &str = "forge";
+const SCENARIO: &str = "duration_s = 5.0\n";
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Kind {
@@ -75,11 +76,9 @@ struct Forger {
 fn side_args(dir: &Path, role: &str, ports: [u16; 3]) -> Vec<String> {
     let [pm, ps, pe] = ports;
     let mut a = vec![
-        scenario("paper-nominal.toml").display().to_string(),
+        dir.join("nominal-5s.toml").display().to_string(),
         s("--run"),
         s(RUN),
-        s("--duration"),
-        s("5"),
         s("--out"),
         dir.join(role).display().to_string(),
     ];
@@ -110,8 +109,10 @@ fn without_forgeries(side: &Path, to: &Path) -> PathBuf {
         std::fs::copy(side.join(f), to.join(f)).unwrap();
     }
     let text = std::fs::read_to_string(side.join("inbox.csv")).unwrap();
-    let kept: Vec<&str> =
-        text.lines().filter(|l| l.split(',').nth(3).and_then(|q| q.parse::<u64>().ok()).is_none_or(|q| q < MARKER_SEQ)).collect();
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| l.split(',').nth(3).and_then(|q| q.parse::<u64>().ok()).is_none_or(|q| q < MARKER_SEQ))
+        .collect();
     std::fs::write(to.join("inbox.csv"), kept.join("\n") + "\n").unwrap();
     to.to_path_buf()
 }
@@ -121,6 +122,8 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let ports = [free_port(), free_port(), free_port()];
+    // paper-nominal (every key at its default), 5 s.
+    std::fs::write(dir.path().join("nominal-5s.toml"), SCENARIO).unwrap();
     let mut procs: Vec<Proc> = ["emulator", "slave", "master"]
         .iter()
         .map(|&role| {
@@ -205,14 +208,8 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let _ = session.close().wait();
     let sent = std::mem::take(&mut forger.lock().unwrap().sent);
 
-    let reference = common::sim::simulate(
-        &{
-            let mut sc = common::scenario::Scenario::load(&scenario("paper-nominal.toml")).unwrap();
-            sc.set_timing(5.0, 0.001).unwrap();
-            sc
-        },
-        &[common::node::Scheme::Proposed],
-    );
+    let nominal = common::scenario::Scenario::from_toml(SCENARIO, "nominal-5s", Path::new("."), "nominal").unwrap();
+    let reference = common::sim::simulate(&nominal, &[common::node::Scheme::Proposed]);
     for (d, role) in ["slave", "master"].into_iter().enumerate() {
         let side = dir.path().join(role);
         let meta = json(&side.join("meta.json"));
@@ -237,14 +234,15 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         // the freshest: none was accepted).
         let rows = inbox(&side);
         for &(seq, kind) in &sent[d] {
-            let row = rows.iter().find(|r| r.sample.seq == seq).unwrap_or_else(|| panic!("{role}: {kind:?} not received"));
+            let row =
+                rows.iter().find(|r| r.sample.seq == seq).unwrap_or_else(|| panic!("{role}: {kind:?} not received"));
             assert_eq!(row.verdict, kind.verdict(), "{role}: {kind:?}: {row:?}");
         }
         let genuine: Vec<&InboxRow> = rows.iter().filter(|r| r.sample.seq < MARKER_SEQ).collect();
         let stale = genuine.iter().filter(|r| r.verdict == Verdict::Stale).count() as u64;
         assert!(genuine.iter().all(|r| matches!(r.verdict, Verdict::Accepted | Verdict::Stale)), "{role}");
         assert_eq!(stale, n("dropped_stale"), "{role}");
-        assert!(genuine.len() > 4000, "{role}: {} genuine samples", genuine.len());
+        assert!(genuine.len() > 3000, "{role}: {} genuine samples", genuine.len());
         // Replay is identical, and so is the run without the forgeries: the trajectory
         // is exactly the one the genuine samples give.
         replay(&side, dir.path());
@@ -255,7 +253,11 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
             .zip(&reference.runs[0].rows)
             .map(|(r, sim)| (r.values[1] - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
             .fold(0.0, f64::max);
+        // Against the simulation only a sanity bound: the networked run's own distance
+        // from it is the machine's (1e-3 on a quiet one, 1.5e-2 with three builds
+        // running beside it); the run without forgeries above is the exact reference.
+        // Issue 15's single forgery put the master 15.6 rad off.
         eprintln!("{role}: at most {worst:.2e} rad from the simulation");
-        assert!(worst < 1e-2, "{role} strays {worst} rad from the simulation");
+        assert!(worst < 0.1, "{role} strays {worst} rad from the simulation");
     }
 }

@@ -302,13 +302,20 @@ fn the_operator_force_can_come_from_another_program() {
 /// Two runs at once on one Zenoh network, and a stranger publishing on one run's key:
 /// samples of the other run, garbage (another version, truncated, NaN, oversized), and
 /// samples stamped far in the future or before the start are counted and dropped; each run's
-/// trajectory is still the simulation's, and replays from what it accepted.
+/// trajectory is still the simulation's, and replays from its inbox (the mistimed samples
+/// in it with the gate's verdict). Forged samples that pass the wire checks are
+/// `forgery.rs`'s.
 #[test]
 fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
     use zenoh::Wait;
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
-    let scen = scenario("paper-nominal.toml").display().to_string();
+    // paper-nominal, with peer faults out of the way: 400 impossible stamps among the
+    // genuine samples would be one if a stall of the master (at 2 ms per stranger turn,
+    // 20 ms) left ten of them in a row; that is `forgery.rs`'s subject, not this test's.
+    let scen = dir.path().join("nominal.toml");
+    std::fs::write(&scen, "[limits]\nfault_after = 1000000\n").unwrap();
+    let scen = scen.display().to_string();
     let ports: Vec<u16> = (0..4).map(|_| free_port()).collect();
     // One mesh: every process listens on its port and connects to all earlier ones.
     let mut procs = Vec::new();
@@ -403,13 +410,18 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         meta["dropped_bad_stamp"].as_u64().unwrap() >= sent_bad_stamp * 9 / 10,
         "{meta} after {sent_bad_stamp} mistimed samples"
     );
-    // Nothing of it reached the node: every sample in the inbox is run a's master's.
+    // Nothing of it reached the node: every sample the gate accepted is run a's
+    // master's; the mistimed ones are in the inbox with their verdict, for replay.
     let inbox = common::output::read_inbox(
         &std::fs::read_to_string(dir.path().join("iso-a").join("slave").join("inbox.csv")).unwrap(),
         0,
     )
     .unwrap();
-    assert!(inbox.iter().all(|r| r.sample.x != 9.0), "a foreign sample was used");
+    use common::gate::Verdict;
+    assert!(inbox.iter().all(|r| r.sample.x != 9.0 || r.verdict != Verdict::Accepted), "a foreign sample was used");
+    let mistimed = inbox.iter().filter(|r| r.sample.x == 9.0);
+    assert!(mistimed.clone().all(|r| matches!(r.verdict, Verdict::Future | Verdict::Old)), "mistimed samples");
+    assert_eq!(mistimed.count() as u64, meta["dropped_bad_stamp"].as_u64().unwrap());
     // Both runs still follow the simulation of the same scenario over a channel with no
     // delay of its own (--direct: a loopback hop of well under one step).
     let direct = "duration_s = 4.0\n[delay]\nm2s = { kind = \"constant\", delay_s = 0.0 }\ns2m = { kind = \"constant\", delay_s = 0.0 }\n";
