@@ -42,6 +42,7 @@
 
 use crate::node::{MasterSample, SlaveSample};
 use crate::wire::WireSample;
+use serde::Deserialize;
 
 /// The physical limits of one side's plant and of the force it reports (`Fhext` from
 /// the master, `Fe` from the slave).
@@ -103,6 +104,105 @@ impl Default for Limits {
             stamp_margin_ns: 5_000_000,
             fault_after: 10,
         }
+    }
+}
+
+/// Per-side overrides in `[limits]` (`master = { .. }`, `slave = { .. }`): any of the
+/// four physical limits, the others taken from the shared ones.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SideLimitsSpec {
+    pub position_rad: Option<f64>,
+    pub velocity_rad_s: Option<f64>,
+    pub force_n: Option<f64>,
+    pub acceleration_rad_s2: Option<f64>,
+}
+
+/// The scenario's `[limits]` as written: the shared physical limits apply to both
+/// sides unless `master` or `slave` override them; the defaults are [`Limits::default`].
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsSection {
+    /// Largest `|x|` (rad), `|v|` (rad/s), `|force|` (N m, `Fhext` or `Fe`) a sample may
+    /// carry, and largest `|dv/dt|` (rad/s²) for the continuity check.
+    pub position_rad: f64,
+    pub velocity_rad_s: f64,
+    pub force_n: f64,
+    pub acceleration_rad_s2: f64,
+    /// Added to what the acceleration limit allows over a stamp gap (rad, rad/s).
+    pub jump_tolerance_rad: f64,
+    pub jump_tolerance_rad_s: f64,
+    /// How far a stamp may be ahead of the receiver's clock beyond its offset bound (s).
+    pub stamp_margin_s: f64,
+    /// Implausible samples in a row that make a peer fault (safe mode), and accepted
+    /// ones in a row that end it.
+    pub fault_after: u32,
+    pub master: SideLimitsSpec,
+    pub slave: SideLimitsSpec,
+}
+
+impl Default for LimitsSection {
+    fn default() -> Self {
+        let l = Limits::default();
+        Self {
+            position_rad: l.master.position_rad,
+            velocity_rad_s: l.master.velocity_rad_s,
+            force_n: l.master.force_n,
+            acceleration_rad_s2: l.master.acceleration_rad_s2,
+            jump_tolerance_rad: l.jump_tolerance_rad,
+            jump_tolerance_rad_s: l.jump_tolerance_rad_s,
+            stamp_margin_s: l.stamp_margin_ns as f64 * 1e-9,
+            fault_after: l.fault_after,
+            master: SideLimitsSpec::default(),
+            slave: SideLimitsSpec::default(),
+        }
+    }
+}
+
+impl LimitsSection {
+    /// The limits, checked; on error the field (`limits.slave.force_n`) and why.
+    pub fn validate(&self) -> Result<Limits, (String, String)> {
+        let positive = |field: String, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err((field, format!("must be positive, got {v}")))
+            }
+        };
+        let non_negative = |field: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err((field.to_string(), format!("must not be negative, got {v}")))
+            }
+        };
+        let side = |name: &str, o: &SideLimitsSpec| -> Result<SideLimits, (String, String)> {
+            let pick = |field: &str, own: Option<f64>, shared: f64| match own {
+                Some(v) => positive(format!("limits.{name}.{field}"), v),
+                None => positive(format!("limits.{field}"), shared),
+            };
+            Ok(SideLimits {
+                position_rad: pick("position_rad", o.position_rad, self.position_rad)?,
+                velocity_rad_s: pick("velocity_rad_s", o.velocity_rad_s, self.velocity_rad_s)?,
+                force_n: pick("force_n", o.force_n, self.force_n)?,
+                acceleration_rad_s2: pick("acceleration_rad_s2", o.acceleration_rad_s2, self.acceleration_rad_s2)?,
+            })
+        };
+        if self.fault_after == 0 {
+            return Err(("limits.fault_after".into(), "must be at least 1".into()));
+        }
+        let margin_s = non_negative("limits.stamp_margin_s", self.stamp_margin_s)?;
+        if margin_s > 1.0 {
+            return Err(("limits.stamp_margin_s".into(), format!("must be at most 1 s, got {margin_s}")));
+        }
+        Ok(Limits {
+            master: side("master", &self.master)?,
+            slave: side("slave", &self.slave)?,
+            jump_tolerance_rad: non_negative("limits.jump_tolerance_rad", self.jump_tolerance_rad)?,
+            jump_tolerance_rad_s: non_negative("limits.jump_tolerance_rad_s", self.jump_tolerance_rad_s)?,
+            stamp_margin_ns: (margin_s * 1e9).round() as i64,
+            fault_after: self.fault_after,
+        })
     }
 }
 
@@ -432,6 +532,19 @@ mod tests {
             genuine(&mut g);
         }
         assert!(!g.peer_fault() && g.faults() == 1);
+    }
+
+    #[test]
+    fn the_limits_section_fills_each_side_from_the_shared_values() {
+        let spec = LimitsSection {
+            position_rad: 3.0,
+            slave: SideLimitsSpec { position_rad: Some(2.0), force_n: Some(4.0), ..SideLimitsSpec::default() },
+            ..LimitsSection::default()
+        };
+        let l = spec.validate().unwrap();
+        assert_eq!(l.master, SideLimits { position_rad: 3.0, ..SideLimits::PAPER });
+        assert_eq!(l.slave, SideLimits { position_rad: 2.0, force_n: 4.0, ..SideLimits::PAPER });
+        assert_eq!(LimitsSection::default().validate(), Ok(Limits::default()));
     }
 
     #[test]

@@ -218,59 +218,6 @@ impl Default for DelaySection {
     }
 }
 
-/// Per-side overrides in `[limits]` (`master = { .. }`, `slave = { .. }`): any of the
-/// four physical limits, the others taken from the shared ones.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
-#[serde(deny_unknown_fields)]
-pub struct SideLimitsSpec {
-    pub position_rad: Option<f64>,
-    pub velocity_rad_s: Option<f64>,
-    pub force_n: Option<f64>,
-    pub acceleration_rad_s2: Option<f64>,
-}
-
-/// `[limits]`: what the plausibility gate lets through ([`crate::gate`]). The shared
-/// physical limits apply to both sides unless `master` or `slave` override them; the
-/// defaults ([`crate::gate::Limits::default`]) are generous for the paper's plants.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct LimitsSection {
-    /// Largest `|x|` (rad), `|v|` (rad/s), `|force|` (N m, `Fhext` or `Fe`) a sample may
-    /// carry, and largest `|dv/dt|` (rad/s²) for the continuity check.
-    pub position_rad: f64,
-    pub velocity_rad_s: f64,
-    pub force_n: f64,
-    pub acceleration_rad_s2: f64,
-    /// Added to what the acceleration limit allows over a stamp gap (rad, rad/s).
-    pub jump_tolerance_rad: f64,
-    pub jump_tolerance_rad_s: f64,
-    /// How far a stamp may be ahead of the receiver's clock beyond its offset bound (s).
-    pub stamp_margin_s: f64,
-    /// Implausible samples in a row that make a peer fault (safe mode), and accepted
-    /// ones in a row that end it.
-    pub fault_after: u32,
-    pub master: SideLimitsSpec,
-    pub slave: SideLimitsSpec,
-}
-
-impl Default for LimitsSection {
-    fn default() -> Self {
-        let l = crate::gate::Limits::default();
-        Self {
-            position_rad: l.master.position_rad,
-            velocity_rad_s: l.master.velocity_rad_s,
-            force_n: l.master.force_n,
-            acceleration_rad_s2: l.master.acceleration_rad_s2,
-            jump_tolerance_rad: l.jump_tolerance_rad,
-            jump_tolerance_rad_s: l.jump_tolerance_rad_s,
-            stamp_margin_s: l.stamp_margin_ns as f64 * 1e-9,
-            fault_after: l.fault_after,
-            master: SideLimitsSpec::default(),
-            slave: SideLimitsSpec::default(),
-        }
-    }
-}
-
 /// Which schemes a run compares.
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
@@ -302,7 +249,7 @@ pub struct ScenarioSpec {
     pub operator: OperatorSpec,
     pub environment: EnvironmentSpec,
     pub delay: DelaySection,
-    pub limits: LimitsSection,
+    pub limits: crate::gate::LimitsSection,
 }
 
 impl Default for ScenarioSpec {
@@ -316,7 +263,7 @@ impl Default for ScenarioSpec {
             operator: OperatorSpec::default(),
             environment: EnvironmentSpec::default(),
             delay: DelaySection::default(),
-            limits: LimitsSection::default(),
+            limits: crate::gate::LimitsSection::default(),
         }
     }
 }
@@ -431,41 +378,6 @@ impl Checker<'_> {
             );
         }
         Ok(profile)
-    }
-}
-
-impl Checker<'_> {
-    fn limits(&self, l: &LimitsSection) -> Result<crate::gate::Limits, ScenarioError> {
-        let side = |name: &str, o: &SideLimitsSpec| -> Result<crate::gate::SideLimits, ScenarioError> {
-            let pick = |field: &str, own: Option<f64>, shared: f64| match own {
-                Some(v) => self.positive(&format!("limits.{name}.{field}"), v),
-                None => self.positive(&format!("limits.{field}"), shared),
-            };
-            Ok(crate::gate::SideLimits {
-                position_rad: pick("position_rad", o.position_rad, l.position_rad)?,
-                velocity_rad_s: pick("velocity_rad_s", o.velocity_rad_s, l.velocity_rad_s)?,
-                force_n: pick("force_n", o.force_n, l.force_n)?,
-                acceleration_rad_s2: pick("acceleration_rad_s2", o.acceleration_rad_s2, l.acceleration_rad_s2)?,
-            })
-        };
-        let non_negative = |field: &str, v: f64| {
-            if self.finite(field, v)? >= 0.0 {
-                Ok(v)
-            } else {
-                Err(self.fail(field, format!("must not be negative, got {v}")))
-            }
-        };
-        if l.fault_after == 0 {
-            return Err(self.fail("limits.fault_after", "must be at least 1"));
-        }
-        Ok(crate::gate::Limits {
-            master: side("master", &l.master)?,
-            slave: side("slave", &l.slave)?,
-            jump_tolerance_rad: non_negative("limits.jump_tolerance_rad", l.jump_tolerance_rad)?,
-            jump_tolerance_rad_s: non_negative("limits.jump_tolerance_rad_s", l.jump_tolerance_rad_s)?,
-            stamp_margin_ns: (non_negative("limits.stamp_margin_s", l.stamp_margin_s)?.min(1e3) * 1e9).round() as i64,
-            fault_after: l.fault_after,
-        })
     }
 }
 
@@ -601,7 +513,7 @@ impl Scenario {
             schemes: spec.scheme.schemes(),
             duration_s: 0.0,
             step_ns: 0,
-            limits: c.limits(&spec.limits)?,
+            limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
             spec: spec.clone(),
         };
         scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
