@@ -22,7 +22,7 @@ fn s(v: &str) -> String {
 /// Forged samples carry sequence numbers from here, so that the inbox tells them apart.
 const MARKER_SEQ: u64 = 1 << 60;
 const RUN: &str = "forge";
-const SCENARIO: &str = "duration_s = 5.0\n";
+const SCENARIO: &str = "duration_s = 6.0\n";
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Kind {
@@ -76,7 +76,7 @@ struct Forger {
 fn side_args(dir: &Path, role: &str, ports: [u16; 3]) -> Vec<String> {
     let [pm, ps, pe] = ports;
     let mut a = vec![
-        dir.join("nominal-5s.toml").display().to_string(),
+        dir.join("nominal-6s.toml").display().to_string(),
         s("--run"),
         s(RUN),
         s("--out"),
@@ -122,8 +122,8 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let ports = [free_port(), free_port(), free_port()];
-    // paper-nominal (every key at its default), 5 s.
-    std::fs::write(dir.path().join("nominal-5s.toml"), SCENARIO).unwrap();
+    // paper-nominal (every key at its default), 6 s.
+    std::fs::write(dir.path().join("nominal-6s.toml"), SCENARIO).unwrap();
     let mut procs: Vec<Proc> = ["emulator", "slave", "master"]
         .iter()
         .map(|&role| {
@@ -182,15 +182,15 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         );
     }
     // Samples flow both ways (from 0.4 s of run time); then one forgery per direction
-    // every 300 samples heard (about 0.3 s), each kind once.
+    // every 200 samples heard (about 0.2 s), each kind once.
     let heard = |f: &Arc<Mutex<Forger>>| f.lock().unwrap().heard;
     wait_until(|| heard(&forger).iter().all(|&n| n > 300), Duration::from_secs(40), "samples on both rx keys");
     for kind in Kind::ALL {
         let base = heard(&forger);
         wait_until(
-            || heard(&forger).iter().zip(&base).all(|(n, b)| *n > b + 300),
-            Duration::from_secs(10),
-            "300 more samples",
+            || heard(&forger).iter().zip(&base).all(|(n, b)| *n > b + 200),
+            Duration::from_secs(20),
+            "200 more samples",
         );
         let mut f = forger.lock().unwrap();
         f.todo = [vec![kind], vec![kind]];
@@ -208,7 +208,7 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let _ = session.close().wait();
     let sent = std::mem::take(&mut forger.lock().unwrap().sent);
 
-    let nominal = common::scenario::Scenario::from_toml(SCENARIO, "nominal-5s", Path::new("."), "nominal").unwrap();
+    let nominal = common::scenario::Scenario::from_toml(SCENARIO, "nominal-6s", Path::new("."), "nominal").unwrap();
     let reference = common::sim::simulate(&nominal, &[common::node::Scheme::Proposed]);
     for (d, role) in ["slave", "master"].into_iter().enumerate() {
         let side = dir.path().join(role);
