@@ -71,12 +71,19 @@ struct Forger {
     sent: [Vec<(u64, Kind)>; 2],
     heard: [u64; 2],
     now: [i64; 2],
+    /// Genuine samples still to answer with [`FLOOD`] forged ones each.
+    flood: [u32; 2],
+    flooded: [u64; 2],
 }
+
+/// Forged samples (x = 1000 times the limit) per genuine one during a flood: more than
+/// `fault_after`, so that the receiver sees them in a row.
+const FLOOD: u64 = 12;
 
 fn side_args(dir: &Path, role: &str, ports: [u16; 3]) -> Vec<String> {
     let [pm, ps, pe] = ports;
     let mut a = vec![
-        dir.join("nominal-6s.toml").display().to_string(),
+        dir.join("scenario.toml").display().to_string(),
         s("--run"),
         s(RUN),
         s("--out"),
@@ -117,23 +124,23 @@ fn without_forgeries(side: &Path, to: &Path) -> PathBuf {
     to.to_path_buf()
 }
 
-#[test]
-fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
-    let _one = exclusive();
-    let dir = tempfile::tempdir().unwrap();
-    let ports = [free_port(), free_port(), free_port()];
-    // paper-nominal (every key at its default), 6 s.
-    std::fs::write(dir.path().join("nominal-6s.toml"), SCENARIO).unwrap();
-    let mut procs: Vec<Proc> = ["emulator", "slave", "master"]
+/// Emulator, slave and master of the run `RUN` on `scenario_text`, outputs in `dir`.
+fn spawn_run(dir: &Path, scenario_text: &str, ports: [u16; 3]) -> Vec<Proc> {
+    std::fs::write(dir.join("scenario.toml"), scenario_text).unwrap();
+    ["emulator", "slave", "master"]
         .iter()
         .map(|&role| {
             let exe = bin(if role == "emulator" { "channel-emulator" } else { role });
-            Proc::spawn(role, &exe, &side_args(dir.path(), role, ports), dir.path())
+            Proc::spawn(role, &exe, &side_args(dir, role, ports), dir)
         })
-        .collect();
+        .collect()
+}
 
-    // The forger: connected to all three, listening to what each side sends (tx) and
-    // receives (rx), and answering a genuine rx sample with a forged copy on the same key.
+type Subscribers = Vec<zenoh::pubsub::Subscriber<()>>;
+
+/// The forger: connected to all three, listening to what each side sends (tx) and
+/// receives (rx), and answering a genuine rx sample with forged copies on the same key.
+fn start_forger(ports: [u16; 3]) -> (zenoh::Session, Arc<Mutex<Forger>>, Subscribers) {
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").unwrap();
     config.insert_json5("scouting/multicast/enabled", "false").unwrap();
@@ -170,6 +177,16 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
                     }
                     let mut f = f.lock().unwrap();
                     f.heard[d] += 1;
+                    if f.flood[d] > 0 {
+                        f.flood[d] -= 1;
+                        for _ in 0..FLOOD {
+                            let seq = MARKER_SEQ + (1 << 40) + f.flooded[d];
+                            let forged = Kind::Position.forge(&g, f.now[d], seq);
+                            let bytes = encode(&if d == 0 { Message::Master(forged) } else { Message::Slave(forged) });
+                            publisher.put(bytes).wait().unwrap();
+                            f.flooded[d] += 1;
+                        }
+                    }
                     let Some(kind) = f.todo[d].pop() else { return };
                     let seq = MARKER_SEQ + f.sent[d].len() as u64;
                     let forged = kind.forge(&g, f.now[d], seq);
@@ -181,6 +198,17 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
                 .unwrap(),
         );
     }
+    (session, forger, subs)
+}
+
+#[test]
+fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let ports = [free_port(), free_port(), free_port()];
+    // paper-nominal (every key at its default), 6 s.
+    let mut procs = spawn_run(dir.path(), SCENARIO, ports);
+    let (session, forger, subs) = start_forger(ports);
     // Samples flow both ways (from 0.4 s of run time); then one forgery per direction
     // every 200 samples heard (about 0.2 s), each kind once.
     let heard = |f: &Arc<Mutex<Forger>>| f.lock().unwrap().heard;
@@ -224,14 +252,11 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
             n("safe_entries")
         );
         assert_eq!(meta["completed"], true, "{meta}");
-        assert_eq!(
-            (n("dropped_implausible"), n("dropped_jump"), n("dropped_bad_stamp"), n("peer_faults")),
-            (2, 1, 1, 0),
-            "{role}: {meta}"
-        );
-        // Each forgery is in the inbox with the verdict of its kind; every genuine sample
-        // was accepted, or was stale against an earlier genuine one (no forgery was ever
-        // the freshest: none was accepted).
+        // Each forgery is in the inbox with the verdict of its kind, counted in its
+        // counter; no genuine sample was taken for a forgery, and none was stale or old
+        // because of one (none was accepted, so none was ever the freshest): whatever
+        // genuine samples are old or stale came so from the channel (a loaded machine
+        // delivers some over a second late).
         let rows = inbox(&side);
         for &(seq, kind) in &sent[d] {
             let row =
@@ -239,10 +264,15 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
             assert_eq!(row.verdict, kind.verdict(), "{role}: {kind:?}: {row:?}");
         }
         let genuine: Vec<&InboxRow> = rows.iter().filter(|r| r.sample.seq < MARKER_SEQ).collect();
-        let stale = genuine.iter().filter(|r| r.verdict == Verdict::Stale).count() as u64;
-        assert!(genuine.iter().all(|r| matches!(r.verdict, Verdict::Accepted | Verdict::Stale)), "{role}");
-        assert_eq!(stale, n("dropped_stale"), "{role}");
-        assert!(genuine.len() > 3000, "{role}: {} genuine samples", genuine.len());
+        let count = |v: Verdict| genuine.iter().filter(|r| r.verdict == v).count() as u64;
+        assert!(genuine.iter().all(|r| !r.verdict.is_forgery()), "{role}: a genuine sample was taken for a forgery");
+        assert_eq!(
+            (n("dropped_implausible"), n("dropped_jump"), n("dropped_bad_stamp"), n("dropped_stale"), n("peer_faults")),
+            (2, 1, 1 + count(Verdict::Old), count(Verdict::Stale), 0),
+            "{role}: {meta}"
+        );
+        // (About 4600 due; a machine loaded with other work delivered as few as 1859.)
+        assert!(genuine.len() > 1000, "{role}: {} genuine samples", genuine.len());
         // Replay is identical, and so is the run without the forgeries: the trajectory
         // is exactly the one the genuine samples give.
         replay(&side, dir.path());
@@ -254,10 +284,94 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
             .map(|(r, sim)| (r.values[1] - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
             .fold(0.0, f64::max);
         // Against the simulation only a sanity bound: the networked run's own distance
-        // from it is the machine's (1e-3 on a quiet one, 1.5e-2 with three builds
-        // running beside it); the run without forgeries above is the exact reference.
-        // Issue 15's single forgery put the master 15.6 rad off.
-        eprintln!("{role}: at most {worst:.2e} rad from the simulation");
-        assert!(worst < 0.1, "{role} strays {worst} rad from the simulation");
+        // from it is the machine's (4.98e-3 and 1.46e-2 rad with a few builds running
+        // beside it, 4.1e-2 and 0.126 rad at a load average of 12); the run without the
+        // forgeries above is the exact reference. Issue 15's one forgery put the master
+        // 15.6 rad off.
+        assert!(worst < 0.5, "{role} strays {worst} rad from the simulation");
+    }
+}
+
+/// The fault runs' scenario (as `faults.rs`): T* = 0.75 s, 0.2 + 0.1 sin t each way, so
+/// that the fault and the re-alignment fit in the run.
+const FAULT_SCENARIO: &str = "duration_s = 9.0
+scheme = \"proposed\"
+[delay]
+bound_s = 0.75
+m2s = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1, omega_rad_s = 1.0 }
+s2m = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1, omega_rad_s = 1.0 }
+";
+
+/// The steps (run time, s) at which a side's trace enters and leaves safe mode.
+fn safe_stretches(side: &Path) -> (Vec<f64>, Vec<f64>) {
+    let rows = read_side_trace(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
+    let (mut enter, mut leave, mut was) = (Vec::new(), Vec::new(), false);
+    for r in &rows {
+        let t = r.telemetry();
+        if t.safe != was {
+            (if t.safe { &mut enter } else { &mut leave }).push(t.t_ns as f64 * 1e-9);
+        }
+        was = t.safe;
+    }
+    (enter, leave)
+}
+
+#[test]
+fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let ports = [free_port(), free_port(), free_port()];
+    let mut procs = spawn_run(dir.path(), FAULT_SCENARIO, ports);
+    let (session, forger, subs) = start_forger(ports);
+    // From about 2 s of run time, for about 1 s: every genuine master sample the slave
+    // gets is followed by 12 forged ones (x = 10^4 rad).
+    let heard = |f: &Arc<Mutex<Forger>>| f.lock().unwrap().heard;
+    wait_until(|| heard(&forger)[0] > 1500, Duration::from_secs(40), "1500 samples on m2s/rx");
+    forger.lock().unwrap().flood[0] = 1000;
+    wait_until(|| forger.lock().unwrap().flood[0] == 0, Duration::from_secs(20), "the flood to end");
+    for p in &mut procs {
+        let status = p.wait_for(Duration::from_secs(40)).unwrap_or_else(|| panic!("{} kept running", p.name));
+        assert!(status.success(), "{}: {}", p.name, p.log_text());
+    }
+    drop(subs);
+    let _ = session.close().wait();
+    let flooded = forger.lock().unwrap().flooded[0];
+
+    let slave = dir.path().join("slave");
+    let meta = json(&slave.join("meta.json"));
+    let n = |m: &serde_json::Value, k: &str| m[k].as_u64().unwrap_or_else(|| panic!("{k} in {m}"));
+    let rows = inbox(&slave);
+    let forged: Vec<&InboxRow> = rows.iter().filter(|r| r.sample.seq >= MARKER_SEQ).collect();
+    let (first, last) = (forged[0].recv_ns as f64 * 1e-9, forged[forged.len() - 1].recv_ns as f64 * 1e-9);
+    let (enter, leave) = safe_stretches(&slave);
+    let (m_enter, m_leave) = safe_stretches(&dir.path().join("master"));
+    eprintln!(
+        "{flooded} forged sent, {} received from {first:.3} s to {last:.3} s; slave safe {enter:?} -> {leave:?}, master {m_enter:?} -> {m_leave:?}; {meta}",
+        forged.len()
+    );
+    assert!(forged.iter().all(|r| r.verdict == Verdict::Implausible));
+    assert_eq!(forged.len() as u64, n(&meta, "dropped_implausible"));
+    assert!(forged.len() as u64 > flooded / 2, "{} of {flooded} forged samples arrived", forged.len());
+    // No genuine sample was taken for a forgery (a loaded machine may deliver some late
+    // enough to be old or stale).
+    assert!(rows.iter().filter(|r| r.sample.seq < MARKER_SEQ).all(|r| !r.verdict.is_forgery()));
+    // A peer fault, each logged once (more than one when a clump of ten genuine samples
+    // came through between two bursts: 6 at a load average of 12); the slave safe from
+    // the flood's start to its end, and both sides out of safe mode together after it,
+    // re-aligned.
+    let faults = n(&meta, "peer_faults");
+    let log = procs[1].log_text();
+    assert!(faults >= 1 && log.matches("peer fault at").count() as u64 == faults, "{meta}\n{log}");
+    let trace = read_side_trace(&std::fs::read_to_string(slave.join("trace.csv")).unwrap()).unwrap();
+    let during = trace.iter().map(|r| r.telemetry()).filter(|t| (first + 0.1..=last).contains(&(t.t_ns as f64 * 1e-9)));
+    assert!(during.clone().count() > 500 && during.clone().all(|t| t.safe), "the slave was not safe throughout");
+    assert!(leave.last().is_some_and(|&t| t > last), "slave leaves safe mode at {leave:?}, flood until {last}");
+    assert_eq!(leave.last(), m_leave.last(), "both sides resume at the same step");
+    assert!(enter.len() == leave.len() && m_enter.len() == m_leave.len(), "both end the run out of safe mode");
+    for role in ["slave", "master"] {
+        let m = json(&dir.path().join(role).join("meta.json"));
+        assert_eq!(m["completed"], true, "{m}");
+        assert!(n(&m, "realignments") >= 1, "{role}: {m}");
+        replay(&dir.path().join(role), dir.path());
     }
 }
