@@ -1,6 +1,7 @@
 //! `channel-emulator`: subscribes to both directions of a run, holds each sample until
-//! its release time (stamp plus the direction's delay profile at the stamp, jitter
-//! included), loses some (Bernoulli or Gilbert-Elliott, seeded; every sample stamped in
+//! its release time (`common::delay::ChannelDelay::release_ns`: the direction's profile
+//! read at the arrival or the departure time as the scenario's `[delay] convention`
+//! says, jitter on top), loses some (Bernoulli or Gilbert-Elliott, seeded; every sample stamped in
 //! a blackout window), and republishes the bytes unchanged. It measures its own release
 //! error (actual minus scheduled) and writes it to `emulator.json`. The scheduling logic
 //! is `common::channel`. Its clock follows each run's master (`runtime::clocksync`):
@@ -9,7 +10,7 @@
 use anyhow::{anyhow, Context};
 use clap::Parser;
 use common::channel::{DelayLine, Loss, LossProcess};
-use common::delay::DelayProfile;
+use common::delay::ChannelDelay;
 use common::scenario::{DelaySpec, Scenario, ScenarioSpec};
 use common::wire::{decode, Hello, Message, Role};
 use runtime::clock::{ClockArgs, LocalClock};
@@ -122,7 +123,7 @@ fn blackouts(flag: &str, specs: &[String]) -> anyhow::Result<Vec<(i64, i64)>> {
 }
 
 /// The scenario's profile for a direction, or the flag's TOML table validated the same way.
-fn profile(scenario: &Scenario, flag: &str, spec: &Option<String>) -> anyhow::Result<DelayProfile> {
+fn profile(scenario: &Scenario, flag: &str, spec: &Option<String>) -> anyhow::Result<ChannelDelay> {
     let Some(text) = spec else {
         return Ok(if flag == "m2s" { scenario.delay_m2s.clone() } else { scenario.delay_s2m.clone() });
     };
@@ -200,7 +201,7 @@ struct Lane {
 struct Plan {
     cli: Cli,
     scenario: Scenario,
-    profiles: [DelayProfile; 2],
+    profiles: [ChannelDelay; 2],
     losses: [Loss; 2],
     dark: [Vec<(i64, i64)>; 2],
     runs: Vec<Keys>,

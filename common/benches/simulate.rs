@@ -124,8 +124,9 @@ fn bench(c: &mut Criterion) {
     c.bench_function("wire/encode_sample", |b| b.iter(|| black_box(encode(black_box(&sample)))));
     c.bench_function("wire/decode_sample", |b| b.iter(|| black_box(decode(black_box(&bytes)))));
 
-    let profile = s.delay_m2s.clone();
-    c.bench_function("delay/sine_profile", |b| b.iter(|| black_box(profile.delay_ns(black_box(123_456_789)))));
+    let channel = s.delay_m2s.clone();
+    c.bench_function("delay/sine_profile", |b| b.iter(|| black_box(channel.profile.delay_ns(black_box(123_456_789)))));
+    c.bench_function("delay/arrival_release", |b| b.iter(|| black_box(channel.release_ns(black_box(123_456_789)))));
 }
 
 criterion_group!(benches, bench);

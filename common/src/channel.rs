@@ -1,8 +1,9 @@
 //! The channel emulator's logic, sans IO: a delay line that schedules each sample's
-//! release at its stamp plus the direction's delay, and seeded loss models. The
-//! `channel-emulator` binary drives it with a clock and a Zenoh session.
+//! release by the direction's [`ChannelDelay::release_ns`] (the simulator's channel uses
+//! the same function), and seeded loss models. The `channel-emulator` binary drives it
+//! with a clock and a Zenoh session.
 
-use crate::delay::DelayProfile;
+use crate::delay::ChannelDelay;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -79,7 +80,7 @@ impl LossProcess {
 /// Samples waiting for their release time, earliest first.
 #[derive(Debug)]
 pub struct DelayLine<T> {
-    profile: DelayProfile,
+    delay: ChannelDelay,
     preserve_order: bool,
     last_release_ns: i64,
     queue: BinaryHeap<Reverse<(i64, u64)>>,
@@ -88,9 +89,9 @@ pub struct DelayLine<T> {
 }
 
 impl<T> DelayLine<T> {
-    pub fn new(profile: DelayProfile, preserve_order: bool) -> Self {
+    pub fn new(delay: ChannelDelay, preserve_order: bool) -> Self {
         Self {
-            profile,
+            delay,
             preserve_order,
             last_release_ns: i64::MIN,
             queue: BinaryHeap::new(),
@@ -100,10 +101,10 @@ impl<T> DelayLine<T> {
     }
 
     /// Schedules `item`, stamped `stamp_ns` (run time), and returns its release time:
-    /// the stamp plus the profile's delay at the stamp, or, when order is preserved, no
-    /// earlier than the previous release.
+    /// [`ChannelDelay::release_ns`] of the stamp, or, when order is preserved, no earlier
+    /// than the previous release.
     pub fn push(&mut self, stamp_ns: i64, item: T) -> i64 {
-        let mut release = stamp_ns + self.profile.delay_ns(stamp_ns);
+        let mut release = self.delay.release_ns(stamp_ns);
         if self.preserve_order {
             release = release.max(self.last_release_ns);
         }
@@ -141,14 +142,20 @@ impl<T> DelayLine<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::delay::{DelayShape, Jitter};
+    use crate::delay::{DelayConvention, DelayProfile, DelayShape, Jitter};
     use proptest::prelude::*;
 
     #[test]
-    fn releases_at_stamp_plus_delay() {
-        let mut line = DelayLine::new(DelayProfile::sine(0.4, 0.2, 1.0), false);
+    fn releases_by_the_channel_convention() {
+        let departure = ChannelDelay::new(DelayProfile::sine(0.4, 0.2, 1.0), DelayConvention::Departure);
+        let mut line = DelayLine::new(departure, false);
         let r = line.push(1_000_000_000, "a");
         assert_eq!(r, 1_000_000_000 + ((0.4 + 0.2 * 1f64.sin()) * 1e9).round() as i64);
+        // Arrival: out at t with t - 0.4 - 0.2 sin t = 1 s.
+        let arrival = ChannelDelay::new(DelayProfile::sine(0.4, 0.2, 1.0), DelayConvention::Arrival);
+        let a = DelayLine::<()>::new(arrival, false).push(1_000_000_000, ());
+        let t = a as f64 * 1e-9;
+        assert!((t - 0.4 - 0.2 * t.sin() - 1.0).abs() < 1e-9, "{t}");
         assert_eq!(line.pop_due(r - 1), None);
         assert_eq!(line.pop_due(r), Some((r, "a")));
         assert!(line.is_empty());
@@ -185,7 +192,7 @@ mod tests {
         #[test]
         fn delay_line_orders_releases(seed: u64, n in 1usize..300, preserve: bool) {
             let profile = DelayProfile { shape: DelayShape::Constant { delay_s: 0.05 }, jitter: Some(Jitter { bound_s: 0.02, seed }) };
-            let mut line = DelayLine::new(profile, preserve);
+            let mut line = DelayLine::new(ChannelDelay::new(profile, DelayConvention::Arrival), preserve);
             for k in 0..n { line.push(k as i64 * 1_000_000, k); }
             let mut out = Vec::new();
             while let Some(r) = line.next_release_ns() { out.push(line.pop_due(r).unwrap()); }

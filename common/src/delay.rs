@@ -1,8 +1,11 @@
 //! Delay profiles `T(t)`: constant, sinusoidal, a piecewise-linear trace, each with
-//! optional seeded, bounded jitter. The simulator's virtual channel and the channel
-//! emulator evaluate the same profile at each sample's stamp.
+//! optional seeded, bounded jitter; and how a channel reads them ([`DelayConvention`]).
+//! [`ChannelDelay::release_ns`] is the one function that says when a sample stamped `s`
+//! comes out of a channel: the simulator's virtual channel and the channel emulator's
+//! delay line both call it (docs/model.md, "Reading a time-varying delay").
 
 use crate::pwl::PiecewiseLinear;
+use serde::Deserialize;
 
 /// The deterministic part of a delay profile, in seconds.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,36 +45,182 @@ impl DelayProfile {
         Self { shape: DelayShape::Sine { mean_s, amplitude_s, omega_rad_s, phase_rad: 0.0 }, jitter: None }
     }
 
-    /// The delay (s) of a sample stamped at `t_ns`.
-    pub fn at_ns(&self, t_ns: i64) -> f64 {
-        let t_s = t_ns as f64 * 1e-9;
-        let base = match &self.shape {
+    /// The deterministic part `T(t)` (s) at `t_s`, without jitter.
+    #[inline]
+    pub fn shape_at_s(&self, t_s: f64) -> f64 {
+        match &self.shape {
             DelayShape::Constant { delay_s } => *delay_s,
             DelayShape::Sine { mean_s, amplitude_s, omega_rad_s, phase_rad } => {
                 mean_s + amplitude_s * (omega_rad_s * t_s + phase_rad).sin()
             }
             DelayShape::Trace(p) => p.at(t_s),
-        };
-        match self.jitter {
-            None => base,
-            Some(j) => base + j.bound_s * (2.0 * unit_hash(j.seed, t_ns) - 1.0),
         }
     }
 
-    /// The delay of a sample stamped at `t_ns`, rounded to whole nanoseconds.
+    /// `T(t)` and its slope `T'(t)` at `t_s`, without jitter.
+    #[inline]
+    fn shape_and_slope(&self, t_s: f64) -> (f64, f64) {
+        match &self.shape {
+            DelayShape::Constant { delay_s } => (*delay_s, 0.0),
+            DelayShape::Sine { mean_s, amplitude_s, omega_rad_s, phase_rad } => {
+                let (sin, cos) = (omega_rad_s * t_s + phase_rad).sin_cos();
+                (mean_s + amplitude_s * sin, amplitude_s * omega_rad_s * cos)
+            }
+            DelayShape::Trace(p) => (p.at(t_s), p.slope_at(t_s)),
+        }
+    }
+
+    /// The jitter (s) of the sample stamped `stamp_ns`; 0 without jitter.
+    #[inline]
+    pub fn jitter_s(&self, stamp_ns: i64) -> f64 {
+        self.jitter.map_or(0.0, |j| j.bound_s * (2.0 * unit_hash(j.seed, stamp_ns) - 1.0))
+    }
+
+    /// The profile read at `t_ns`, jitter keyed on `t_ns` included (s): under the
+    /// departure convention the delay of the sample stamped `t_ns`; under arrival, the
+    /// deterministic part is the age of a sample that arrives at `t_ns`.
+    pub fn at_ns(&self, t_ns: i64) -> f64 {
+        let base = self.shape_at_s(t_ns as f64 * 1e-9);
+        match self.jitter {
+            None => base,
+            Some(_) => base + self.jitter_s(t_ns),
+        }
+    }
+
+    /// [`DelayProfile::at_ns`] rounded to whole nanoseconds.
     pub fn delay_ns(&self, t_ns: i64) -> i64 {
         (self.at_ns(t_ns) * 1e9).round() as i64
     }
 
-    /// Lower and upper bounds of the profile over all time, jitter included.
-    pub fn bounds_s(&self) -> (f64, f64) {
-        let (lo, hi) = match &self.shape {
+    /// Lower and upper bounds of the deterministic part over all time.
+    pub fn shape_bounds_s(&self) -> (f64, f64) {
+        match &self.shape {
             DelayShape::Constant { delay_s } => (*delay_s, *delay_s),
             DelayShape::Sine { mean_s, amplitude_s, .. } => (mean_s - amplitude_s.abs(), mean_s + amplitude_s.abs()),
             DelayShape::Trace(p) => p.range(),
-        };
+        }
+    }
+
+    /// Lower and upper bounds of the slope `T'(t)` over all time.
+    pub fn slope_bounds(&self) -> (f64, f64) {
+        match &self.shape {
+            DelayShape::Constant { .. } => (0.0, 0.0),
+            DelayShape::Sine { amplitude_s, omega_rad_s, .. } => {
+                let k = (amplitude_s * omega_rad_s).abs();
+                (-k, k)
+            }
+            DelayShape::Trace(p) => p.slope_range(),
+        }
+    }
+
+    /// Lower and upper bounds of the profile over all time, jitter included.
+    pub fn bounds_s(&self) -> (f64, f64) {
+        let (lo, hi) = self.shape_bounds_s();
         let j = self.jitter.map_or(0.0, |j| j.bound_s);
         (lo - j, hi + j)
+    }
+}
+
+/// How a channel reads its profile `T(t)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DelayConvention {
+    /// The paper's reading: the value received at `t` was sent at `t - T(t)`, so a
+    /// sample stamped `s` comes out at the `t` that solves `t - T(t) = s`. One solution,
+    /// and samples stay in order, only while `T'(t) < 1` (checked at load).
+    #[default]
+    Arrival,
+    /// The profile read when the sample leaves: it comes out at `s + T(s)`, what a
+    /// queueing network path does.
+    Departure,
+}
+
+impl DelayConvention {
+    /// The name used in scenario files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            DelayConvention::Arrival => "arrival",
+            DelayConvention::Departure => "departure",
+        }
+    }
+}
+
+/// One direction of a channel: its profile and how it is read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelDelay {
+    pub profile: DelayProfile,
+    pub convention: DelayConvention,
+}
+
+/// Newton's iterations stop when the residual is below this (ns).
+const SOLVE_TOLERANCE_NS: f64 = 1e-3;
+
+impl ChannelDelay {
+    pub fn new(profile: DelayProfile, convention: DelayConvention) -> Self {
+        Self { profile, convention }
+    }
+
+    /// When a sample stamped `stamp_ns` comes out of the channel (ns, same time base),
+    /// to the nearest nanosecond:
+    /// - departure: `s + T(s) + jitter(s)`;
+    /// - arrival: `t + jitter(s)` where `t - T(t) = s`, solved by safeguarded Newton
+    ///   iteration (a constant delay takes the departure formula, which is the same
+    ///   channel, so that both conventions agree bit for bit there).
+    ///
+    /// Jitter is keyed on the stamp and applied on top of either convention.
+    pub fn release_ns(&self, stamp_ns: i64) -> i64 {
+        match (self.convention, &self.profile.shape) {
+            (DelayConvention::Departure, _) | (DelayConvention::Arrival, DelayShape::Constant { .. }) => {
+                stamp_ns + self.profile.delay_ns(stamp_ns)
+            }
+            (DelayConvention::Arrival, _) => {
+                let u = self.solve(stamp_ns, 1.0);
+                stamp_ns + (u + self.profile.jitter_s(stamp_ns) * 1e9).round() as i64
+            }
+        }
+    }
+
+    /// The age (ns) at `t_ns` of a sample that comes out exactly then, jitter aside: under
+    /// arrival `T(t)`, under departure the `u` with `u = T(t - u)`. What a side that
+    /// knew the channel would use as its delay (the oracle estimate).
+    pub fn age_on_arrival_ns(&self, t_ns: i64) -> i64 {
+        match (self.convention, &self.profile.shape) {
+            (DelayConvention::Arrival, _) | (_, DelayShape::Constant { .. }) => {
+                (self.profile.shape_at_s(t_ns as f64 * 1e-9) * 1e9).round() as i64
+            }
+            (DelayConvention::Departure, _) => self.solve(t_ns, -1.0).round() as i64,
+        }
+    }
+
+    /// Solves `u = T((x + c u) 1e-9) 1e9` for the delay `u` (ns) with `c = ±1`, inside
+    /// the shape's bounds, where `F(u) = u - T(..)` is increasing (`c T' < 1`): Newton's
+    /// method from `T(x)`, falling back to bisection whenever a step leaves the bracket.
+    fn solve(&self, x_ns: i64, c: f64) -> f64 {
+        let x = x_ns as f64;
+        let f = |u: f64| {
+            let (v, dv) = self.profile.shape_and_slope((x + c * u) * 1e-9);
+            (u - v * 1e9, 1.0 - c * dv)
+        };
+        let (lo, hi) = self.profile.shape_bounds_s();
+        let (mut a, mut b) = (lo * 1e9, hi * 1e9);
+        let mut u = (self.profile.shape_at_s(x * 1e-9) * 1e9).clamp(a, b);
+        for _ in 0..200 {
+            let (fu, dfu) = f(u);
+            if fu.abs() <= SOLVE_TOLERANCE_NS {
+                return u;
+            }
+            if fu < 0.0 {
+                a = u;
+            } else {
+                b = u;
+            }
+            if b - a <= SOLVE_TOLERANCE_NS {
+                break;
+            }
+            let next = u - fu / dfu;
+            u = if dfu > 0.0 && next > a && next < b { next } else { 0.5 * (a + b) };
+        }
+        0.5 * (a + b)
     }
 }
 
@@ -116,7 +265,102 @@ mod tests {
         assert!((var / (0.01f64.powi(2) / 3.0) - 1.0).abs() < 0.05, "var {var}");
     }
 
+    fn arrival(shape: DelayShape) -> ChannelDelay {
+        ChannelDelay::new(DelayProfile { shape, jitter: None }, DelayConvention::Arrival)
+    }
+
+    #[test]
+    fn arrival_release_solves_the_paper_delay() {
+        // T(t) = 0.4 + 0.2 sin t: a sample stamped 1 s leaves the channel at t with
+        // t - 0.4 - 0.2 sin t = 1: the fixed point of t = 1.4 + 0.2 sin t, 1.599915 s
+        // (by hand, four iterations from 1.568).
+        let c = arrival(DelayShape::Sine { mean_s: 0.4, amplitude_s: 0.2, omega_rad_s: 1.0, phase_rad: 0.0 });
+        let r = c.release_ns(1_000_000_000);
+        let t = r as f64 * 1e-9;
+        assert!((t - 0.4 - 0.2 * t.sin() - 1.0).abs() < 1e-9, "{t}");
+        // Departure reads the profile at the stamp instead: 1 + 0.4 + 0.2 sin 1.
+        let d = ChannelDelay { convention: DelayConvention::Departure, ..c.clone() };
+        assert_eq!(d.release_ns(1_000_000_000), 1_000_000_000 + ((0.4 + 0.2 * 1f64.sin()) * 1e9).round() as i64);
+        assert!((t - 1.599915).abs() < 1e-6, "{t}");
+        // The two readings differ by T(t) - T(s) = 0.2 (sin 1.599915 - sin 1) = 31.62 ms.
+        let gap_ms = (r - d.release_ns(1_000_000_000)) as f64 * 1e-6;
+        assert!((gap_ms - 31.62).abs() < 0.01, "{gap_ms}");
+        // The age of a sample arriving at t: T(t) under arrival ...
+        assert_eq!(c.age_on_arrival_ns(r), ((0.4 + 0.2 * t.sin()) * 1e9).round() as i64);
+        // ... and under departure the delay of the sample that left at t - age.
+        let age = d.age_on_arrival_ns(d.release_ns(1_000_000_000));
+        assert!((age - ((0.4 + 0.2 * 1f64.sin()) * 1e9).round() as i64).abs() <= 1, "{age}");
+    }
+
+    #[test]
+    fn a_trace_is_solved_segment_by_segment() {
+        // Rises 0.1 -> 0.6 s over [0, 1] (slope 0.5), then constant: a sample stamped
+        // 0.2 s solves t - (0.1 + 0.5 t) = 0.2, t = 0.6 s.
+        let p = PiecewiseLinear::new(&[(0.0, 0.1), (1.0, 0.6), (5.0, 0.6)]).unwrap();
+        let c = arrival(DelayShape::Trace(p));
+        assert_eq!(c.release_ns(200_000_000), 600_000_000);
+        // On the flat part: stamp 2 s, out at 2.6 s.
+        assert_eq!(c.release_ns(2_000_000_000), 2_600_000_000);
+    }
+
     proptest! {
+        /// Under arrival, `release(s) - T(release(s)) = s` to within 1 ns, and releases of
+        /// stamps at least 2 ns apart strictly increase (the release map's slope is
+        /// `1/(1 - T')`, above 1/2 for |T'| < 1; 1 ns apart two stamps may share a
+        /// nanosecond where the delay falls).
+        #[test]
+        fn arrival_release_inverts_the_profile(
+            mean in 0.5f64..2.0, rise in -0.99f64..0.99, omega in 0.01f64..50.0, phase in 0.0f64..6.3,
+            s in 0i64..10_000_000_000_000, gap in 2i64..5_000_000,
+        ) {
+            // |T'| <= |amp omega| = |rise| < 1, and |amp| <= 0.5 keeps the delay positive.
+            let amp = (rise / omega).clamp(-0.5, 0.5);
+            let c = arrival(DelayShape::Sine { mean_s: mean, amplitude_s: amp, omega_rad_s: omega, phase_rad: phase });
+            let r = c.release_ns(s);
+            let residual = r as f64 - c.profile.shape_at_s(r as f64 * 1e-9) * 1e9 - s as f64;
+            prop_assert!(residual.abs() <= 1.0, "release {r} of {s}: residual {residual} ns");
+            prop_assert!(c.release_ns(s + gap) > r);
+        }
+
+        #[test]
+        fn arrival_release_inverts_a_trace(
+            steps in proptest::collection::vec((0.01f64..2.0, 0.0f64..0.99), 1..20),
+            s in 0i64..20_000_000_000, gap in 2i64..5_000_000,
+        ) {
+            // Segments rising with slope below 1 or falling with any slope above -1.
+            let (mut t, mut v) = (0.0, 0.3);
+            let mut pts = vec![(t, v)];
+            for (i, &(dt, k)) in steps.iter().enumerate() {
+                let k = if i % 2 == 0 { k } else { -k };
+                t += dt;
+                v = (v + k * dt).clamp(0.0, 2.0);
+                pts.push((t, v));
+            }
+            let p = PiecewiseLinear::new(&pts).unwrap();
+            prop_assume!(p.slope_range().1 < 1.0);
+            let c = arrival(DelayShape::Trace(p));
+            let r = c.release_ns(s);
+            let residual = r as f64 - c.profile.shape_at_s(r as f64 * 1e-9) * 1e9 - s as f64;
+            prop_assert!(residual.abs() <= 1.0, "release {r} of {s}: residual {residual} ns");
+            prop_assert!(c.release_ns(s + gap) > r);
+        }
+
+        /// Under departure the profile is read at the stamp; a constant delay is the same
+        /// channel under both conventions, bit for bit, jitter included.
+        #[test]
+        fn departure_reads_at_the_stamp_and_constants_agree(
+            mean in 0.3f64..1.0, amp in -0.3f64..0.3, omega in 0.0f64..3.0, d in 0.0f64..1.0,
+            jit in 0.0f64..0.01, seed: u64, s in 0i64..1_000_000_000_000,
+        ) {
+            let jitter = Some(Jitter { bound_s: jit, seed });
+            let sine = DelayProfile { shape: DelayShape::Sine { mean_s: mean, amplitude_s: amp, omega_rad_s: omega, phase_rad: 0.0 }, jitter };
+            let dep = ChannelDelay::new(sine.clone(), DelayConvention::Departure);
+            prop_assert_eq!(dep.release_ns(s), s + ((sine.shape_at_s(s as f64 * 1e-9) + sine.jitter_s(s)) * 1e9).round() as i64);
+            let constant = DelayProfile { shape: DelayShape::Constant { delay_s: d }, jitter };
+            let (a, b) = (ChannelDelay::new(constant.clone(), DelayConvention::Arrival), ChannelDelay::new(constant, DelayConvention::Departure));
+            prop_assert_eq!(a.release_ns(s), b.release_ns(s));
+        }
+
         #[test]
         fn profiles_stay_within_their_bounds(
             mean in 0.0f64..2.0, amp in -1.0f64..1.0, omega in 0.0f64..50.0,

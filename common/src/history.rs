@@ -1,5 +1,5 @@
 //! Histories of a side's own signals, looked up at `t - That` with linear interpolation
-//! (MODEL.md section 5). Before t = 0 the system is at rest: a lookup there returns the
+//! (docs/model.md, sections 5 and 7). Before t = 0 the system is at rest: a lookup there returns the
 //! rest values (positions at their t = 0 value, velocities and forces zero).
 
 use std::collections::VecDeque;

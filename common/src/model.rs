@@ -1,4 +1,4 @@
-//! The physical models (MODEL.md sections 1-3): parameters, the operator filter, the
+//! The physical models (docs/model.md, sections 1-3): parameters, the operator filter, the
 //! environment, and the closed-loop models in observable canonical form that the
 //! predictors integrate. Every matrix is computed from the parameters.
 
@@ -89,7 +89,7 @@ pub struct OperatorFilter {
 }
 
 impl OperatorFilter {
-    /// MODEL.md section 1.
+    /// docs/model.md, section 1.
     pub fn new(p: &Params) -> Self {
         let d = p.mhn / p.mhd;
         let bh = p.bhd / p.mhd;
@@ -144,7 +144,7 @@ impl Poly {
     }
 }
 
-/// Observable canonical form (MODEL.md section 3) of `num(s)/den(s)` with `deg den = N`:
+/// Observable canonical form (docs/model.md, section 3) of `num(s)/den(s)` with `deg den = N`:
 /// monic `A` with the negated denominator in the last column, `b` = the numerator's
 /// coefficients divided by the leading one, output = the last state.
 fn canonical_a<const N: usize>(den: &Poly) -> nalgebra::SMatrix<f64, N, N> {

@@ -7,10 +7,10 @@
 //! Within a step each node integrates its plant, filter and predictors together with RK4,
 //! evaluating its control law at every stage from the local state; what comes from the
 //! other side (the freshest received sample) and the history lookups are held over the
-//! step (MODEL.md section 5).
+//! step (docs/model.md, Conventions).
 
 use crate::align::{Alignment, Proposal, SyncInfo};
-use crate::delay::DelayProfile;
+use crate::delay::{ChannelDelay, DelayProfile};
 use crate::history::History;
 use crate::model::Models;
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs};
@@ -45,10 +45,20 @@ pub enum DelayEstimate {
     /// one, used for every artificial delay.
     Measured,
     /// Its incoming delay for the other side's signals, and the delay the other side
-    /// measured (carried in each sample) for its own signals (case ii).
+    /// measured (carried in each sample) for its own signals (case ii). That report is
+    /// the other direction's delay as it was one incoming delay ago.
     PerDirection,
-    /// A given profile `That(t)` for every artificial delay (case i).
+    /// As [`DelayEstimate::PerDirection`], with the peer's reports extrapolated to the
+    /// current time by a least-squares line through the reports stamped within
+    /// `window_ns` of the freshest one ([`Trend`]).
+    PerDirectionTrend { window_ns: i64 },
+    /// A given profile `That(t)` for every artificial delay, read at the side's current
+    /// time (case i).
     Profile(DelayProfile),
+    /// Each direction's true channel delay read at the side's current time
+    /// ([`ChannelDelay::age_on_arrival_ns`]): what no real side can know, the reference
+    /// the per-direction estimates are measured against.
+    Oracle { m2s: ChannelDelay, s2m: ChannelDelay },
 }
 
 /// What the master sends every step.
@@ -134,6 +144,66 @@ fn age(t_ns: i64, stamp_ns: Option<i64>) -> Option<i64> {
     stamp_ns.map(|s| (t_ns - s).max(0))
 }
 
+/// The peer's reports of its incoming delay, `(stamp of the carrying sample, delay)`,
+/// fitted by a least-squares line over a window ending at the freshest report and read
+/// at the current time: the forecast of [`DelayEstimate::PerDirectionTrend`].
+#[derive(Debug, Clone, Default)]
+pub struct Trend {
+    reports: std::collections::VecDeque<(i64, i64)>,
+    /// `(reference stamp, delay there, slope)` of the last fit, refitted when a report comes.
+    fit: Option<(i64, f64, f64)>,
+}
+
+/// How far a trend may move a report: the slope is clamped to this (a delay cannot
+/// grow as fast as time under either reading the runtime models).
+const TREND_MAX_SLOPE: f64 = 0.99;
+
+impl Trend {
+    /// Takes the report carried by a freshly accepted sample.
+    fn report(&mut self, stamp_ns: i64, delay_ns: i64, window_ns: i64) {
+        self.reports.push_back((stamp_ns, delay_ns));
+        while self.reports.front().is_some_and(|&(s, _)| s < stamp_ns - window_ns) {
+            self.reports.pop_front();
+        }
+        // Centred on the freshest stamp, in seconds, for a well-conditioned fit.
+        let n = self.reports.len() as f64;
+        let (mut st, mut sd, mut stt, mut std) = (0.0, 0.0, 0.0, 0.0);
+        for &(s, d) in &self.reports {
+            let (t, d) = ((s - stamp_ns) as f64 * 1e-9, d as f64 * 1e-9);
+            st += t;
+            sd += d;
+            stt += t * t;
+            std += t * d;
+        }
+        let var = stt - st * st / n;
+        let slope = if self.reports.len() < 2 || var <= 0.0 { 0.0 } else { (std - st * sd / n) / var };
+        let slope = slope.clamp(-TREND_MAX_SLOPE, TREND_MAX_SLOPE);
+        let at_freshest = sd / n - slope * st / n;
+        self.fit = Some((stamp_ns, at_freshest, slope));
+    }
+
+    /// The forecast delay at `t_ns`, never negative; `None` before any report.
+    fn at(&self, t_ns: i64) -> Option<i64> {
+        self.fit.map(|(s, d, k)| ((d + k * (t_ns - s) as f64 * 1e-9).max(0.0) * 1e9).round() as i64)
+    }
+}
+
+/// The peer's delay report as the estimate reads it: the freshest one, or its trend at
+/// `t_ns`.
+fn peer_report(estimate: &DelayEstimate, trend: &Trend, freshest: Option<i64>, t_ns: i64) -> Option<i64> {
+    match estimate {
+        DelayEstimate::PerDirectionTrend { .. } => trend.at(t_ns).or(freshest),
+        _ => freshest,
+    }
+}
+
+/// Feeds the trend with the report of a freshly accepted sample, when the estimate uses it.
+fn take_report(estimate: &DelayEstimate, trend: &mut Trend, stamp_ns: i64, report: Option<i64>) {
+    if let (DelayEstimate::PerDirectionTrend { window_ns }, Some(d)) = (estimate, report) {
+        trend.report(stamp_ns, d, *window_ns);
+    }
+}
+
 fn used_delays(
     estimate: &DelayEstimate,
     t_ns: i64,
@@ -141,19 +211,24 @@ fn used_delays(
     peer_reported: Option<i64>,
     master_side: bool,
 ) -> UsedDelays {
+    let per_direction = |other: Option<i64>| {
+        if master_side {
+            UsedDelays { m2s_ns: other, s2m_ns: incoming }
+        } else {
+            UsedDelays { m2s_ns: incoming, s2m_ns: other }
+        }
+    };
     match estimate {
         DelayEstimate::Measured => UsedDelays { m2s_ns: incoming, s2m_ns: incoming },
-        DelayEstimate::PerDirection => {
-            let other = peer_reported.or(incoming);
-            if master_side {
-                UsedDelays { m2s_ns: other, s2m_ns: incoming }
-            } else {
-                UsedDelays { m2s_ns: incoming, s2m_ns: other }
-            }
+        DelayEstimate::PerDirection | DelayEstimate::PerDirectionTrend { .. } => {
+            per_direction(peer_reported.or(incoming))
         }
         DelayEstimate::Profile(p) => {
             let d = Some(p.delay_ns(t_ns));
             UsedDelays { m2s_ns: d, s2m_ns: d }
+        }
+        DelayEstimate::Oracle { m2s, s2m } => {
+            UsedDelays { m2s_ns: Some(m2s.age_on_arrival_ns(t_ns)), s2m_ns: Some(s2m.age_on_arrival_ns(t_ns)) }
         }
     }
 }
@@ -222,6 +297,7 @@ pub struct MasterNode {
     setup: NodeSetup,
     x: MasterState,
     freshest: Option<SlaveSample>,
+    trend: Trend,
     history: History<5>,
     seq: u64,
     last: Telemetry,
@@ -242,6 +318,7 @@ impl MasterNode {
             setup,
             x,
             freshest: None,
+            trend: Trend::default(),
             history,
             seq: 0,
             last: Telemetry::default(),
@@ -291,6 +368,7 @@ impl MasterNode {
             return false;
         }
         self.freshest = Some(*s);
+        take_report(&self.setup.estimate, &mut self.trend, s.stamp_ns, s.delay_in_ns);
         true
     }
 
@@ -301,7 +379,8 @@ impl MasterNode {
             self.receive(s);
         }
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
-        let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), true);
+        let report = peer_report(&self.setup.estimate, &self.trend, self.freshest.and_then(|s| s.delay_in_ns), t_ns);
+        let used = used_delays(&self.setup.estimate, t_ns, incoming, report, true);
         let (xs_r, vs_r, fe_r) = self.freshest.map_or((self.setup.xs0, 0.0, 0.0), |s| (s.xs, s.vs, s.fe));
         let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
         let safe = if self.setup.scheme == Scheme::Proposed {
@@ -472,6 +551,7 @@ pub struct SlaveNode {
     setup: NodeSetup,
     x: SlaveState,
     freshest: Option<MasterSample>,
+    trend: Trend,
     history: History<6>,
     seq: u64,
     last: Telemetry,
@@ -492,6 +572,7 @@ impl SlaveNode {
             setup,
             x,
             freshest: None,
+            trend: Trend::default(),
             history,
             seq: 0,
             last: Telemetry::default(),
@@ -527,6 +608,7 @@ impl SlaveNode {
             return false;
         }
         self.freshest = Some(*s);
+        take_report(&self.setup.estimate, &mut self.trend, s.stamp_ns, s.delay_in_ns);
         true
     }
 
@@ -536,7 +618,8 @@ impl SlaveNode {
             self.receive(s);
         }
         let incoming = age(t_ns, self.freshest.map(|s| s.stamp_ns));
-        let used = used_delays(&self.setup.estimate, t_ns, incoming, self.freshest.and_then(|s| s.delay_in_ns), false);
+        let report = peer_report(&self.setup.estimate, &self.trend, self.freshest.and_then(|s| s.delay_in_ns), t_ns);
+        let used = used_delays(&self.setup.estimate, t_ns, incoming, report, false);
         let (xm_r, vm_r, fhext_r) = self.freshest.map_or((self.setup.xm0, 0.0, 0.0), |s| (s.xm, s.vm, s.fhext));
         let stale = stale(t_ns, incoming, self.setup.delay_bound_ns);
         let safe = if self.setup.scheme == Scheme::Proposed {

@@ -1,4 +1,4 @@
-//! The predictor pair of Sec. III.C (MODEL.md section 4): one predictor of the master's
+//! The predictor pair of Sec. III.C (docs/model.md, section 4): one predictor of the master's
 //! closed loop (7) and one of the slave's (9). Each side integrates one copy of the pair;
 //! both copies run this same function, so that identical inputs give bit-identical states.
 
@@ -26,7 +26,7 @@ pub struct PredictorInputs {
 }
 
 /// The delayed signals of both sides as one side sees them: received ones from the
-/// freshest sample, own ones from its history (MODEL.md section 4's table).
+/// freshest sample, own ones from its history (the table of docs/model.md, section 4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DelayedSignals {
     pub xs: f64,

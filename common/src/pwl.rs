@@ -97,6 +97,24 @@ impl PiecewiseLinear {
         v0 + (v1 - v0) * ((t_s - t0) / (t1 - t0))
     }
 
+    /// The slope at `t_s`: that of the segment holding it (right-continuous at sample
+    /// times), 0 outside the samples, where the trace is held.
+    pub fn slope_at(&self, t_s: f64) -> f64 {
+        let n = self.times_s.len();
+        if n < 2 || t_s < self.times_s[0] || t_s >= self.times_s[n - 1] {
+            return 0.0;
+        }
+        let i = self.times_s.partition_point(|&t| t <= t_s); // 1 <= i <= n-1
+        (self.values[i] - self.values[i - 1]) / (self.times_s[i] - self.times_s[i - 1])
+    }
+
+    /// The steepest rise and fall over all segments: `(min slope, max slope)`, both 0
+    /// for a single sample.
+    pub fn slope_range(&self) -> (f64, f64) {
+        let slopes = self.times_s.windows(2).zip(self.values.windows(2)).map(|(t, v)| (v[1] - v[0]) / (t[1] - t[0]));
+        slopes.fold((0.0f64, 0.0f64), |(lo, hi), k| (lo.min(k), hi.max(k)))
+    }
+
     /// Smallest and largest sample value (the bounds of the interpolant).
     pub fn range(&self) -> (f64, f64) {
         self.values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
@@ -116,6 +134,17 @@ mod tests {
         assert_eq!(p.at(2.5), 1.5);
         assert_eq!(p.at(9.0), 0.0);
         assert_eq!(p.range(), (0.0, 3.0));
+    }
+
+    #[test]
+    fn slopes_by_segment() {
+        let p = PiecewiseLinear::new(&[(0.0, 1.0), (2.0, 3.0), (3.0, 0.0)]).unwrap();
+        assert_eq!(p.slope_at(-1.0), 0.0);
+        assert_eq!(p.slope_at(0.0), 1.0);
+        assert_eq!(p.slope_at(1.9), 1.0);
+        assert_eq!(p.slope_at(2.0), -3.0);
+        assert_eq!(p.slope_at(3.0), 0.0);
+        assert_eq!(p.slope_range(), (-3.0, 1.0));
     }
 
     #[test]

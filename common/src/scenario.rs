@@ -2,7 +2,7 @@
 //! Section V values; unknown fields are refused; validation happens once, here, with a
 //! message that names the field. See `scenarios/paper-nominal.toml` for every key.
 
-use crate::delay::{DelayProfile, DelayShape, Jitter};
+use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
 use crate::model::{Models, Params};
 use crate::node::{DelayEstimate, NodeSetup, Scheme};
 use crate::pwl::PiecewiseLinear;
@@ -190,8 +190,15 @@ impl Default for EnvironmentSpec {
 pub enum EstimateMode {
     Measured,
     PerDirection,
+    /// Per direction, the peer's reports extrapolated to now by a linear trend.
+    PerDirectionTrend,
     Profile,
+    /// The channel's true profiles, read at the side's time: a reference only.
+    Oracle,
 }
+
+/// The default window of the per-direction trend (s): a hundred reports at 1 kHz.
+pub const DEFAULT_TREND_WINDOW_S: f64 = 0.1;
 
 /// `[delay]`: the channel's delay per direction and how it is estimated.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -199,21 +206,29 @@ pub enum EstimateMode {
 pub struct DelaySection {
     /// The delay bound `T*` of Assumption 1 (s): every profile must stay below it.
     pub bound_s: f64,
+    /// How both directions read their profile: `"arrival"` (the paper's `x(t - T(t))`)
+    /// or `"departure"` (`s + T(s)`); see docs/model.md.
+    pub convention: DelayConvention,
     pub m2s: DelaySpec,
     pub s2m: DelaySpec,
     pub estimate: EstimateMode,
     /// With `estimate = "profile"`: the `That(t)` every artificial delay uses.
     pub estimate_profile: Option<DelaySpec>,
+    /// With `estimate = "per-direction-trend"`: how far back (s) the peer's delay
+    /// reports are fitted (default [`DEFAULT_TREND_WINDOW_S`]).
+    pub trend_window_s: Option<f64>,
 }
 
 impl Default for DelaySection {
     fn default() -> Self {
         Self {
             bound_s: 1.0,
+            convention: DelayConvention::Arrival,
             m2s: DelaySpec::paper(),
             s2m: DelaySpec::paper(),
             estimate: EstimateMode::Measured,
             estimate_profile: None,
+            trend_window_s: None,
         }
     }
 }
@@ -275,8 +290,8 @@ pub struct Scenario {
     pub operator_force: Signal,
     pub operator_disturbance: Signal,
     pub environment_disturbance: Signal,
-    pub delay_m2s: DelayProfile,
-    pub delay_s2m: DelayProfile,
+    pub delay_m2s: ChannelDelay,
+    pub delay_s2m: ChannelDelay,
     pub estimate: DelayEstimate,
     pub delay_bound_s: f64,
     pub schemes: Vec<Scheme>,
@@ -332,7 +347,38 @@ impl Checker<'_> {
         })
     }
 
-    fn delay(&self, field: &str, d: &DelaySpec, bound_s: f64) -> Result<DelayProfile, ScenarioError> {
+    /// Under arrival, `t - T(t) = s` has one solution and keeps samples in order only
+    /// while `T'(t) < 1`.
+    fn order_preserving(
+        &self,
+        field: &str,
+        d: &DelaySpec,
+        profile: &DelayProfile,
+        convention: DelayConvention,
+    ) -> Result<(), ScenarioError> {
+        let (_, rise) = profile.slope_bounds();
+        if convention != DelayConvention::Arrival || rise < 1.0 {
+            return Ok(());
+        }
+        let why = "under convention = \"arrival\" the delay may not grow as fast as time (T' < 1), or later \
+                   samples would overtake earlier ones; lower it or use convention = \"departure\"";
+        Err(match d {
+            DelaySpec::Trace { .. } => {
+                self.fail(&format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
+            }
+            _ => self.fail(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
+        })
+    }
+
+    /// A profile as written; `convention` is that of the channel it drives (`None` for an
+    /// estimate, read at the side's own time).
+    fn delay(
+        &self,
+        field: &str,
+        d: &DelaySpec,
+        bound_s: f64,
+        convention: Option<DelayConvention>,
+    ) -> Result<DelayProfile, ScenarioError> {
         let jitter_of = |j: &Option<JitterSpec>| -> Result<Option<Jitter>, ScenarioError> {
             match j {
                 None => Ok(None),
@@ -364,6 +410,9 @@ impl Checker<'_> {
                 jitter: jitter_of(jitter)?,
             },
         };
+        if let Some(convention) = convention {
+            self.order_preserving(field, d, &profile, convention)?;
+        }
         let (lo, hi) = profile.bounds_s();
         if lo < 0.0 {
             return Err(self.fail(field, format!("the delay goes negative (down to {lo} s); a delay must be >= 0")));
@@ -482,13 +531,26 @@ impl Scenario {
 
         let d = &spec.delay;
         let bound_s = c.positive("delay.bound_s", d.bound_s)?;
-        let delay_m2s = c.delay("delay.m2s", &d.m2s, bound_s)?;
-        let delay_s2m = c.delay("delay.s2m", &d.s2m, bound_s)?;
+        let delay_m2s = ChannelDelay::new(c.delay("delay.m2s", &d.m2s, bound_s, Some(d.convention))?, d.convention);
+        let delay_s2m = ChannelDelay::new(c.delay("delay.s2m", &d.s2m, bound_s, Some(d.convention))?, d.convention);
+        if d.trend_window_s.is_some() && d.estimate != EstimateMode::PerDirectionTrend {
+            return Err(c.fail("delay.trend_window_s", "is only used with estimate = \"per-direction-trend\""));
+        }
         let estimate = match (d.estimate, &d.estimate_profile) {
             (EstimateMode::Measured, None) => DelayEstimate::Measured,
             (EstimateMode::PerDirection, None) => DelayEstimate::PerDirection,
+            (EstimateMode::PerDirectionTrend, None) => {
+                let w = c.positive("delay.trend_window_s", d.trend_window_s.unwrap_or(DEFAULT_TREND_WINDOW_S))?;
+                if w > bound_s {
+                    return Err(
+                        c.fail("delay.trend_window_s", format!("{w} s is longer than delay.bound_s = {bound_s} s"))
+                    );
+                }
+                DelayEstimate::PerDirectionTrend { window_ns: (w * 1e9).round() as i64 }
+            }
+            (EstimateMode::Oracle, None) => DelayEstimate::Oracle { m2s: delay_m2s.clone(), s2m: delay_s2m.clone() },
             (EstimateMode::Profile, Some(p)) => {
-                DelayEstimate::Profile(c.delay("delay.estimate_profile", p, bound_s)?)
+                DelayEstimate::Profile(c.delay("delay.estimate_profile", p, bound_s, None)?)
             }
             (EstimateMode::Profile, None) => {
                 return Err(c.fail("delay.estimate_profile", "is required with estimate = \"profile\""))
@@ -653,6 +715,16 @@ mod tests {
             ("[delay]\nm2s = { kind = \"constant\", delay_s = 0.1, extra = 1 }\n", "unknown field `extra`"),
             ("[delay]\nm2s = { kind = \"square\", delay_s = 0.1 }\n", "unknown variant `square`"),
             ("[delay]\nestimate = \"profile\"\n", "s.toml: `delay.estimate_profile`: is required"),
+            (
+                "[delay]\nm2s = { kind = \"sine\", mean_s = 0.5, amplitude_s = 0.4, omega_rad_s = 3.0 }\n",
+                "s.toml: `delay.m2s`: amplitude_s * omega_rad_s = 1.2",
+            ),
+            ("[delay]\nconvention = \"sideways\"\n", "unknown variant `sideways`"),
+            ("[delay]\ntrend_window_s = 0.1\n", "s.toml: `delay.trend_window_s`: is only used with"),
+            (
+                "[delay]\nestimate = \"per-direction-trend\"\ntrend_window_s = -1.0\n",
+                "s.toml: `delay.trend_window_s`: must be positive",
+            ),
             ("step_s = 0.0\n", "s.toml: `step_s`: must be between"),
             ("duration_s = -1.0\n", "s.toml: `duration_s`: must be a positive number"),
             (
@@ -670,6 +742,29 @@ mod tests {
     }
 
     #[test]
+    fn the_arrival_convention_is_the_default_and_departure_lifts_the_slope_limit() {
+        assert_eq!(load("").unwrap().delay_m2s.convention, DelayConvention::Arrival);
+        let fast = "m2s = { kind = \"sine\", mean_s = 0.5, amplitude_s = 0.4, omega_rad_s = 3.0 }\n";
+        assert!(load(&format!("[delay]\n{fast}")).is_err());
+        let s = load(&format!("[delay]\nconvention = \"departure\"\n{fast}")).unwrap();
+        assert_eq!(s.delay_m2s.convention, DelayConvention::Departure);
+        // The estimate profile is read at the side's own time: no slope limit.
+        let est = "estimate = \"profile\"\nestimate_profile = { kind = \"sine\", mean_s = 0.5, amplitude_s = 0.4, omega_rad_s = 3.0 }\n";
+        assert!(load(&format!("[delay]\n{est}")).is_ok());
+    }
+
+    #[test]
+    fn a_steep_delay_trace_is_refused_under_arrival() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("d.csv"), "0,0.1\n1,0.2\n1.1,0.35\n").unwrap();
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, "[delay]\nm2s = { kind = \"trace\", file = \"d.csv\" }\n").unwrap();
+        let e = Scenario::load(&path).unwrap_err().to_string();
+        assert!(e.contains("`delay.m2s.file`: a segment rises with slope 1.") && e.contains("T' < 1"), "{e}");
+        assert!(!e.contains('\n'));
+    }
+
+    #[test]
     fn traces_resolve_relative_to_the_file() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("f.csv"), "t_s,f\n0,0\n10,10\n").unwrap();
@@ -682,7 +777,7 @@ mod tests {
         .unwrap();
         let s = Scenario::load(&path).unwrap();
         assert_eq!(s.operator_force.at(2.5), 2.5);
-        let (lo, hi) = s.delay_m2s.bounds_s();
+        let (lo, hi) = s.delay_m2s.profile.bounds_s();
         assert!((lo - 0.09).abs() < 1e-15 && (hi - 0.31).abs() < 1e-15, "{lo} {hi}");
     }
 }

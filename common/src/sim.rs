@@ -1,30 +1,31 @@
 //! The deterministic simulator: a [`MasterNode`] and a [`SlaveNode`] joined by a virtual
-//! channel that delivers each sample at its stamp plus the direction's delay, with the
-//! delay-free target loop run beside them on the same grid.
+//! channel that delivers each sample at the direction's [`ChannelDelay::release_ns`] of
+//! its stamp (the emulator's function), with the delay-free target loop run beside them
+//! on the same grid.
 
-use crate::delay::DelayProfile;
+use crate::delay::ChannelDelay;
 use crate::node::{MasterNode, MasterSample, Scheme, SlaveNode, SlaveSample, Telemetry};
 use crate::scenario::Scenario;
 use crate::target::{TargetLoop, TargetPoint};
 use std::collections::VecDeque;
 
-/// One direction of the virtual channel: each sample is delivered at its stamp plus the
-/// direction's delay at that stamp. The queue is kept sorted by arrival time; arrivals
-/// are nearly monotone, so an insertion lands at or near the back.
+/// One direction of the virtual channel: each sample is delivered at
+/// [`ChannelDelay::release_ns`] of its stamp. The queue is kept sorted by arrival time;
+/// arrivals are nearly monotone, so an insertion lands at or near the back.
 #[derive(Debug)]
 pub struct VirtualChannel<S> {
-    profile: DelayProfile,
+    delay: ChannelDelay,
     queue: VecDeque<(i64, S)>,
 }
 
 impl<S> VirtualChannel<S> {
-    pub fn new(profile: DelayProfile) -> Self {
-        Self { profile, queue: VecDeque::new() }
+    pub fn new(delay: ChannelDelay) -> Self {
+        Self { delay, queue: VecDeque::new() }
     }
 
     /// Puts a sample stamped `stamp_ns` on the wire.
     pub fn send(&mut self, stamp_ns: i64, sample: S) {
-        let arrival_ns = stamp_ns + self.profile.delay_ns(stamp_ns);
+        let arrival_ns = self.delay.release_ns(stamp_ns);
         // After every queued sample with an arrival <= this one: ties keep send order.
         let mut i = self.queue.len();
         while i > 0 && self.queue[i - 1].0 > arrival_ns {
@@ -49,7 +50,9 @@ pub struct Row {
     pub master: Telemetry,
     pub slave: Telemetry,
     pub target: TargetPoint,
-    /// The channel's injected delay at `t` per direction (s).
+    /// The channel's profile per direction read at the row's time `t` (s): under the
+    /// arrival convention the age of a sample arriving at `t`, under departure the delay
+    /// of the sample sent at `t` (jitter keyed on `t` included).
     pub delay_m2s_s: f64,
     pub delay_s2m_s: f64,
 }
@@ -63,7 +66,7 @@ impl Row {
     }
 }
 
-/// RMS and maximum of the tracking errors over the grid (MODEL.md section 5).
+/// RMS and maximum of the tracking errors over the grid (docs/model.md, Conventions).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorSummary {
     pub rms_exm: f64,
@@ -134,8 +137,8 @@ pub struct Simulator {
     s2m: VirtualChannel<SlaveSample>,
     to_master: Vec<SlaveSample>,
     to_slave: Vec<MasterSample>,
-    delay_m2s: DelayProfile,
-    delay_s2m: DelayProfile,
+    delay_m2s: ChannelDelay,
+    delay_s2m: ChannelDelay,
     step_ns: i64,
     k: i64,
 }
@@ -173,8 +176,8 @@ impl Simulator {
             master: *self.master.telemetry(),
             slave: *self.slave.telemetry(),
             target: TargetPoint::default(),
-            delay_m2s_s: self.delay_m2s.at_ns(t_ns),
-            delay_s2m_s: self.delay_s2m.at_ns(t_ns),
+            delay_m2s_s: self.delay_m2s.profile.at_ns(t_ns),
+            delay_s2m_s: self.delay_s2m.profile.at_ns(t_ns),
         }
     }
 }

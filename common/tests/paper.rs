@@ -19,11 +19,12 @@ fn from_toml(text: &str) -> Scenario {
     Scenario::from_toml(text, "test.toml", Path::new("."), "test").unwrap_or_else(|e| panic!("{e}"))
 }
 
-const PAPER: [&str; 5] = [
+const PAPER: [&str; 6] = [
     "paper-nominal",
     "paper-wrong-estimate",
     "paper-asymmetric",
     "paper-asymmetric-per-direction",
+    "paper-asymmetric-trend",
     "paper-uncertainty",
 ];
 
@@ -120,15 +121,17 @@ fn five_millisecond_delay_stays_on_the_target() {
     assert!(e.max_exm < 3e-3 && e.max_exs < 3e-3, "{e:?}");
 }
 
-/// MODEL.md section 5 holds the received sample and the history lookups over each step,
-/// as the real-time loop does. That zero-order hold adds an average lag of h/2 to every
-/// delayed signal, so results converge in the step at first order. Halving the step from
-/// 1 ms changes every RMS by less than 0.5 % except the proposed scheme's master error
-/// (rms exm, the smallest of all), which moves by 0.6-0.9 %; this test pins both facts
-/// and checks the convergence is really first order (the next halving moves it half as
-/// much), so the 1 ms figures are within about 1 % of the step-free limit.
+/// The received sample and the history lookups are held over each step (docs/model.md,
+/// "One step of a side"), as the real-time loop does. That zero-order hold adds an
+/// average lag of h/2 to every delayed signal, so results converge in the step at first
+/// order. Halving the step from 1 ms changes every RMS by less than 0.5 % except the
+/// proposed scheme's master error (rms exm, the smallest of all), which moves by up to
+/// 1.2 % (case i); this test pins both facts and checks the convergence is really first
+/// order (the next halving moves it half as much), so the 1 ms figures are within about
+/// 1.5 % of the step-free limit.
 #[test]
 fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
+    let mut problems = Vec::new();
     for name in PAPER {
         let at = |step_s: f64| {
             let mut s = load(name);
@@ -143,27 +146,23 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
             ];
             for (what, x, y, z) in triples {
                 let change = (x - y).abs() / y;
+                let ratio = (x - y) / (y - z);
                 eprintln!(
-                    "{name} {} {what}: {x:.6} (1 ms) -> {y:.6} (0.5 ms): {:.3} %",
+                    "{name} {} {what}: {x:.6} (1 ms) -> {y:.6} (0.5 ms): {:.3} %, next halving ratio {ratio:.2}",
                     ra.scheme.name(),
                     change * 100.0
                 );
-                let bound = if ra.scheme == Scheme::Proposed && what == "rms exm" { 0.01 } else { 0.005 };
-                assert!(
-                    change < bound,
-                    "{name} {:?} {what}: {x} at 1 ms vs {y} at 0.5 ms ({:.3} %)",
-                    ra.scheme,
-                    change * 100.0
-                );
-                let ratio = (x - y) / (y - z);
-                assert!(
-                    (1.5..2.6).contains(&ratio),
-                    "{name} {:?} {what}: not first order, successive changes ratio {ratio}",
-                    ra.scheme
-                );
+                let bound = if ra.scheme == Scheme::Proposed && what == "rms exm" { 0.015 } else { 0.005 };
+                if change >= bound {
+                    problems.push(format!("{name} {:?} {what}: {x} at 1 ms vs {y} at 0.5 ms", ra.scheme));
+                }
+                if !(1.5..2.6).contains(&ratio) {
+                    problems.push(format!("{name} {:?} {what}: not first order, ratio {ratio}", ra.scheme));
+                }
             }
         }
     }
+    assert!(problems.is_empty(), "{problems:#?}");
 }
 
 fn errors(name: &str) -> (ErrorSummary, ErrorSummary, f64) {
@@ -185,14 +184,15 @@ fn the_papers_qualitative_claims() {
         // The proposed scheme tracks better than no prediction, on every measure.
         assert!(proposed.rms_exm < none.rms_exm && proposed.rms_exs < none.rms_exs, "{name}: {proposed:?} vs {none:?}");
         assert!(proposed.max_exm < none.max_exm && proposed.max_exs < none.max_exs, "{name}: {proposed:?} vs {none:?}");
-        // The master error is smaller than the slave error (proposed scheme): the RMS
-        // holds in every case but (iii), where the operator disturbance makes the master's
-        // RMS slightly larger; the maximum holds in every case but (i), where the wrong
-        // delay estimate gives the master a larger early peak.
+        // The master error is smaller than the slave error (proposed scheme), under the
+        // paper's arrival reading of the delay: the RMS holds in every case but (iii),
+        // where the operator disturbance makes the master's RMS slightly larger; the
+        // maximum holds in every case but (ii), where the slower slave-to-master delay
+        // gives the master a larger peak (with either estimate).
         let rms_smaller = proposed.rms_exm < proposed.rms_exs;
         let max_smaller = proposed.max_exm < proposed.max_exs;
         assert_eq!(rms_smaller, name != "paper-uncertainty", "{name}: {proposed:?}");
-        assert_eq!(max_smaller, name != "paper-wrong-estimate", "{name}: {proposed:?}");
+        assert_eq!(max_smaller, !name.starts_with("paper-asymmetric"), "{name}: {proposed:?}");
     }
 }
 

@@ -411,8 +411,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     let floor_prop = FLOPS_PROPOSED * flop + ATAN_PROPOSED * atan + SIN_PROPOSED * sin;
     let floor_none = FLOPS_NO_PREDICTION * flop + ATAN_NO_PREDICTION * atan + SIN_PROPOSED * sin;
     let grid = vec![
-        Axis { key: "delay.*.mean_s".into(), values: (0..50).map(|i| 0.3 + 0.4 * i as f64 / 49.0).collect() },
-        Axis { key: "delay.*.amplitude_s".into(), values: (0..50).map(|i| 0.25 * i as f64 / 49.0).collect() },
+        Axis::numeric("delay.*.mean_s", (0..50).map(|i| 0.3 + 0.4 * i as f64 / 49.0).collect()),
+        Axis::numeric("delay.*.amplitude_s", (0..50).map(|i| 0.25 * i as f64 / 49.0).collect()),
     ];
     let nominal = PathBuf::from("scenarios/paper-nominal.toml");
     let swept = execute(&nominal, grid, Scheme::ALL.to_vec(), None, None, true)?;

@@ -34,7 +34,7 @@ fn edges(values: &[f64]) -> Vec<f64> {
 /// Writes the heat map; needs one or two axes (more: the first two, the rest at their first value).
 pub fn write_heatmap(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointResult]) -> anyhow::Result<()> {
     let x_axis = &axes[0];
-    let single = Axis { key: "(one row)".into(), values: vec![0.0] };
+    let single = Axis::numeric("(one row)", vec![0.0]);
     let y_axis = axes.get(1).unwrap_or(&single);
     // (title, value of a point) for every panel.
     type Getter = Box<dyn Fn(&[common::sim::ErrorSummary]) -> f64>;

@@ -161,11 +161,13 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v
 }
 
-/// Measured minus injected delay of every sample a side received.
+/// Measured minus injected delay of every sample a side received: its age on receipt,
+/// `recv - stamp`, minus the delay the channel gave it, `release(stamp) - stamp` (the
+/// profile read at the arrival or the departure time as the convention says).
 fn delay_errors(
     dir: &Path,
     run_id: u64,
-    profile: &common::delay::DelayProfile,
+    channel: &common::delay::ChannelDelay,
     direct: bool,
 ) -> anyhow::Result<serde_json::Value> {
     let inbox = read_inbox(&std::fs::read_to_string(dir.join("inbox.csv"))?, run_id)
@@ -175,7 +177,8 @@ fn delay_errors(
             .iter()
             .filter(|r| r.kind != "force")
             .map(|r| {
-                let injected = if direct { 0 } else { profile.delay_ns(r.sample.stamp_ns) };
+                let stamp = r.sample.stamp_ns;
+                let injected = if direct { 0 } else { channel.release_ns(stamp) - stamp };
                 (r.recv_ns - r.sample.stamp_ns - injected) as f64 * 1e-9
             })
             .collect(),
@@ -324,8 +327,8 @@ pub fn run_scheme(
             master: mrows[k].telemetry(),
             slave: srows[k].telemetry(),
             target: target[k],
-            delay_m2s_s: scenario.delay_m2s.at_ns(k as i64 * scenario.step_ns),
-            delay_s2m_s: scenario.delay_s2m.at_ns(k as i64 * scenario.step_ns),
+            delay_m2s_s: scenario.delay_m2s.profile.at_ns(k as i64 * scenario.step_ns),
+            delay_s2m_s: scenario.delay_s2m.profile.at_ns(k as i64 * scenario.step_ns),
         })
         .collect();
     let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));

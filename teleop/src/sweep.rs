@@ -5,6 +5,7 @@
 //! A grid axis is `KEY=START:STOP:N` (N evenly spaced values, both ends included) or
 //! `KEY=V1,V2,...`, where KEY is the dotted path of any scenario field as written in the
 //! TOML file (`master.Km`, `delay.m2s.mean_s`); `delay.*.X` sets X in both directions.
+//! A list may name words instead of numbers (`delay.convention=arrival,departure`).
 
 use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
@@ -41,7 +42,32 @@ pub struct SweepArgs {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Axis {
     pub key: String,
+    /// The numbers set, or for an axis of words their positions 0, 1, ...
     pub values: Vec<f64>,
+    /// The words set (`arrival,departure`); empty for a numeric axis.
+    pub labels: Vec<String>,
+}
+
+impl Axis {
+    /// A numeric axis.
+    pub fn numeric(key: &str, values: Vec<f64>) -> Self {
+        Self { key: key.into(), values, labels: Vec::new() }
+    }
+
+    /// The value at position `i` as written in the CSV.
+    pub fn label(&self, i: usize) -> String {
+        self.labels.get(i).cloned().unwrap_or_else(|| self.values[i].to_string())
+    }
+
+    fn toml_value(&self, i: usize, like: Option<&toml::Value>) -> toml::Value {
+        match (self.labels.get(i), like) {
+            (Some(word), _) => toml::Value::String(word.clone()),
+            (None, Some(toml::Value::Integer(_))) if self.values[i].fract() == 0.0 => {
+                toml::Value::Integer(self.values[i] as i64)
+            }
+            (None, _) => toml::Value::Float(self.values[i]),
+        }
+    }
 }
 
 /// Parses `KEY=START:STOP:N` or `KEY=V1,V2,...`.
@@ -59,6 +85,14 @@ pub fn parse_axis(text: &str) -> anyhow::Result<Axis> {
             .filter(|v| v.is_finite())
             .ok_or_else(|| anyhow!("--grid `{text}`: `{s}` is not a finite number"))
     };
+    let words = range.split(',').map(str::trim).collect::<Vec<_>>();
+    if !range.contains(':') && words.iter().all(|w| w.parse::<f64>().is_err()) {
+        if words.iter().any(|w| w.is_empty() || !w.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')) {
+            return Err(anyhow!("--grid `{text}`: a list is numbers, or words of letters, digits, '-' and '_'"));
+        }
+        let values = (0..words.len()).map(|i| i as f64).collect();
+        return Ok(Axis { key, values, labels: words.iter().map(|w| w.to_string()).collect() });
+    }
     let values = if range.contains(':') {
         let parts: Vec<&str> = range.split(':').collect();
         if parts.len() != 3 {
@@ -79,15 +113,16 @@ pub fn parse_axis(text: &str) -> anyhow::Result<Axis> {
     } else {
         range.split(',').map(num).collect::<anyhow::Result<Vec<f64>>>()?
     };
-    Ok(Axis { key, values })
+    Ok(Axis { key, values, labels: Vec::new() })
 }
 
-/// Sets a dotted key in a TOML table, creating intermediate tables; `delay.*.X` sets both
-/// directions. The value keeps the scenario's types: integers stay integers.
-fn set_key(table: &mut toml::Table, key: &str, value: f64) -> anyhow::Result<()> {
+/// Sets a dotted key in a TOML table to the axis's value `i`, creating intermediate
+/// tables; `delay.*.X` sets both directions. The value keeps the scenario's types:
+/// integers stay integers.
+fn set_key(table: &mut toml::Table, key: &str, axis: &Axis, i: usize) -> anyhow::Result<()> {
     if let Some(rest) = key.strip_prefix("delay.*.") {
-        set_key(table, &format!("delay.m2s.{rest}"), value)?;
-        return set_key(table, &format!("delay.s2m.{rest}"), value);
+        set_key(table, &format!("delay.m2s.{rest}"), axis, i)?;
+        return set_key(table, &format!("delay.s2m.{rest}"), axis, i);
     }
     let parts: Vec<&str> = key.split('.').collect();
     let mut t = table;
@@ -99,10 +134,7 @@ fn set_key(table: &mut toml::Table, key: &str, value: f64) -> anyhow::Result<()>
             .ok_or_else(|| anyhow!("--grid {key}: `{part}` is not a table"))?;
     }
     let last = parts[parts.len() - 1];
-    let v = match t.get(last) {
-        Some(toml::Value::Integer(_)) if value.fract() == 0.0 => toml::Value::Integer(value as i64),
-        _ => toml::Value::Float(value),
-    };
+    let v = axis.toml_value(i, t.get(last));
     t.insert(last.to_string(), v);
     Ok(())
 }
@@ -118,7 +150,7 @@ fn point_scenario(
 ) -> Result<Scenario, String> {
     let mut table = base.clone();
     for (axis, &i) in axes.iter().zip(idx) {
-        set_key(&mut table, &axis.key, axis.values[i]).map_err(|e| e.to_string())?;
+        set_key(&mut table, &axis.key, axis, i).map_err(|e| e.to_string())?;
     }
     let spec: ScenarioSpec =
         toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.message().replace('\n', " "))?;
@@ -189,7 +221,7 @@ pub fn execute(
     // Every key must name a real field: try it on the base scenario first.
     for axis in &axes {
         let mut table = base.clone();
-        set_key(&mut table, &axis.key, axis.values[0]).map_err(Failure::Input)?;
+        set_key(&mut table, &axis.key, axis, 0).map_err(Failure::Input)?;
         let parsed: Result<ScenarioSpec, _> = toml::Value::Table(table).try_into();
         if let Err(e) = parsed {
             return Err(Failure::Input(anyhow!("--grid {}: {}", axis.key, e.message().replace('\n', " "))));
@@ -292,7 +324,7 @@ fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointRes
     header.push("status".into());
     w.write_record(&header)?;
     for r in results {
-        let mut row: Vec<String> = axes.iter().zip(&r.idx).map(|(a, &i)| a.values[i].to_string()).collect();
+        let mut row: Vec<String> = axes.iter().zip(&r.idx).map(|(a, &i)| a.label(i)).collect();
         match &r.errors {
             Ok(errs) => {
                 for e in errs {
@@ -327,7 +359,7 @@ mod tests {
         assert_eq!(a.values.len(), 5);
         assert!((a.values[2] - 0.3).abs() < 1e-15 && a.values[4] == 0.5);
         assert_eq!(parse_axis("master.Km=1,2,4").unwrap().values, vec![1.0, 2.0, 4.0]);
-        for bad in ["master.Km", "=1,2", "master.Km=1:2", "master.Km=1:2:0", "master.Km=a,b", "x=1:2:nan"] {
+        for bad in ["master.Km", "=1,2", "master.Km=1:2", "master.Km=1:2:0", "master.Km=1,b", "x=1:2:nan"] {
             assert!(parse_axis(bad).is_err(), "{bad}");
         }
     }
@@ -335,11 +367,22 @@ mod tests {
     #[test]
     fn keys_set_both_directions_and_keep_integer_types() {
         let mut t: toml::Table = toml::from_str("seed = 3\n[delay.m2s]\nkind = \"sine\"\n").unwrap();
-        set_key(&mut t, "delay.*.mean_s", 0.25).unwrap();
+        set_key(&mut t, "delay.*.mean_s", &Axis::numeric("delay.*.mean_s", vec![0.25]), 0).unwrap();
         assert_eq!(t["delay"]["m2s"]["mean_s"].as_float(), Some(0.25));
         assert_eq!(t["delay"]["s2m"]["mean_s"].as_float(), Some(0.25));
-        set_key(&mut t, "seed", 4.0).unwrap();
+        set_key(&mut t, "seed", &Axis::numeric("seed", vec![4.0]), 0).unwrap();
         assert_eq!(t["seed"].as_integer(), Some(4));
-        assert!(set_key(&mut t, "seed.x", 1.0).is_err(), "seed is not a table");
+        assert!(set_key(&mut t, "seed.x", &Axis::numeric("seed.x", vec![1.0]), 0).is_err(), "seed is not a table");
+    }
+
+    #[test]
+    fn an_axis_of_words_sets_strings() {
+        let a = parse_axis("delay.convention=arrival,departure").unwrap();
+        assert_eq!((a.values.clone(), a.labels.clone()), (vec![0.0, 1.0], vec!["arrival".into(), "departure".into()]));
+        let mut t = toml::Table::new();
+        set_key(&mut t, &a.key, &a, 1).unwrap();
+        assert_eq!(t["delay"]["convention"].as_str(), Some("departure"));
+        assert_eq!(a.label(0), "arrival");
+        assert!(parse_axis("delay.convention=arrival,a b").is_err());
     }
 }

@@ -82,12 +82,13 @@ fn ms(sorted: &[f64]) -> String {
 fn delays_and_fidelity(name: &str, out: &Path, e: &serde_json::Value) -> Vec<String> {
     let mut problems = Vec::new();
     let scen = common::scenario::Scenario::load(&scenario("paper-nominal.toml")).unwrap();
-    for (side, profile) in [("master", &scen.delay_s2m), ("slave", &scen.delay_m2s)] {
+    for (side, channel) in [("master", &scen.delay_s2m), ("slave", &scen.delay_m2s)] {
         // The freshest sample's stamp is the step's time minus the measured delay, to
-        // within a step (0.2 ms of profile at most).
+        // within a step (0.2 ms of profile at most); the channel gave it release - stamp.
         let errs = settled(&trace(out, side), |r| {
             let m = r.measured_delay_s();
-            m - profile.at_ns(((r.t_s() - m) * 1e9) as i64)
+            let stamp = ((r.t_s() - m) * 1e9) as i64;
+            m - (channel.release_ns(stamp) - stamp) as f64 * 1e-9
         });
         eprintln!("{name}: {side} |measured - injected delay|: {}", ms(&errs));
         if pct(&errs, 0.5) > TOLERANCE_S || pct(&errs, 0.9) > DELAY_P90_S {

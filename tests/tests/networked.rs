@@ -10,9 +10,14 @@ fn s(v: &str) -> String {
     v.to_string()
 }
 
-/// `teleop run` into `out`; returns summary.json.
+/// `teleop run` of a file of `scenarios/` into `out`; returns summary.json.
 fn teleop_run(scenario_file: &str, extra: &[&str], out: &Path) -> serde_json::Value {
-    let mut args = vec![scenario(scenario_file).display().to_string(), s("--out"), out.display().to_string()];
+    teleop_run_path(&scenario(scenario_file), extra, out)
+}
+
+/// `teleop run` of the scenario at `path` into `out`; returns summary.json.
+fn teleop_run_path(path: &Path, extra: &[&str], out: &Path) -> serde_json::Value {
+    let mut args = vec![path.display().to_string(), s("--out"), out.display().to_string()];
     args.extend(extra.iter().map(|a| a.to_string()));
     let mut full = vec![s("run")];
     full.extend(args);
@@ -108,6 +113,59 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     );
     assert_eq!(status.code(), Some(1), "{log}");
     assert!(log.contains("differs at step"), "{log}");
+}
+
+/// Sorted |measured age - profile| over the samples a side received after the first
+/// second, the profile read at the receive time (`at_receive`) or at the stamp.
+fn reading_errors(side_dir: &Path, channel: &common::delay::ChannelDelay, at_receive: bool) -> Vec<f64> {
+    let meta = json(&side_dir.join("meta.json"));
+    let text = std::fs::read_to_string(side_dir.join("inbox.csv")).unwrap();
+    let rows = common::output::read_inbox(&text, meta["run_id"].as_u64().unwrap()).unwrap();
+    let mut errs: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.kind != "force" && r.recv_ns > 1_000_000_000)
+        .map(|r| {
+            let at = if at_receive { r.recv_ns } else { r.sample.stamp_ns };
+            ((r.recv_ns - r.sample.stamp_ns) as f64 * 1e-9 - channel.profile.shape_at_s(at as f64 * 1e-9)).abs()
+        })
+        .collect();
+    errs.sort_by(f64::total_cmp);
+    errs
+}
+
+/// The delay convention on the real channel: under arrival (the paper's reading) the age
+/// of a sample on receipt follows the profile at the receive time, under departure at
+/// the stamp, each within the delay bounds above, and not the other way round; both
+/// runs track their simulation.
+#[test]
+fn the_emulator_reads_the_profile_as_the_convention_says() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    for convention in ["arrival", "departure"] {
+        let file = dir.path().join(format!("{convention}.toml"));
+        std::fs::write(&file, format!("scheme = \"proposed\"\n[delay]\nconvention = \"{convention}\"\n")).unwrap();
+        let out = dir.path().join(convention);
+        let summary = teleop_run_path(&file, &["--duration", "4"], &out);
+        let e = &summary["proposed"];
+        assert_fidelity(convention, e);
+        let scen = common::scenario::Scenario::load(&file).unwrap();
+        for (dir, side, channel) in [("m2s", "slave", &scen.delay_m2s), ("s2m", "master", &scen.delay_s2m)] {
+            assert_delay_follows(&format!("{convention} {dir}"), &e["delay"][dir]);
+            let side_dir = out.join("proposed").join(side);
+            let own = reading_errors(&side_dir, channel, convention == "arrival");
+            let other = reading_errors(&side_dir, channel, convention != "arrival");
+            let pct = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q) as usize];
+            eprintln!(
+                "{convention} {dir}: |age - T(read as {convention})| p50 {:.3} ms p90 {:.3} ms; read the other way p50 {:.1} ms",
+                pct(&own, 0.5) * 1e3,
+                pct(&own, 0.9) * 1e3,
+                pct(&other, 0.5) * 1e3
+            );
+            assert!(own.len() > 2000 && pct(&own, 0.5) < 0.002 && pct(&own, 0.9) < 0.005, "{convention} {dir}");
+            // 0.2 cos t of slope over a 0.2-0.6 s delay: tens of ms the other way.
+            assert!(pct(&other, 0.5) > 0.01, "{convention} {dir}: the other reading fits too well");
+        }
+    }
 }
 
 #[test]
