@@ -391,7 +391,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         runs.push(net.run);
     }
     let sim = Simulation { target: simulate_target(&scenario), runs };
-    crate::sim::write_outputs(&out, &sim, &format!("{} (networked)", scenario.name))?;
+    crate::sim::write_outputs(&out, &sim, &format!("{} (networked)", scenario.name), scenario.delay_m2s.convention)?;
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
         .with_context(|| format!("cannot write {}", summary_path.display()))?;

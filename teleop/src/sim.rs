@@ -40,7 +40,7 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let compute = started.elapsed();
     let out = args.out.clone().unwrap_or_else(|| default_out(&scenario.name));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_outputs(&out, &sim, &scenario.name)?;
+    write_outputs(&out, &sim, &scenario.name, scenario.delay_m2s.convention)?;
     print_table(&scenario, &sim);
     tracing::info!(
         "simulated {} s in {:.1} ms of compute ({} schemes + target, step {} ms); wrote {}",
@@ -54,7 +54,12 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
 }
 
 /// Writes trace.csv, summary.json and figure.svg into `out`.
-pub fn write_outputs(out: &Path, sim: &Simulation, title: &str) -> anyhow::Result<()> {
+pub fn write_outputs(
+    out: &Path,
+    sim: &Simulation,
+    title: &str,
+    convention: common::delay::DelayConvention,
+) -> anyhow::Result<()> {
     let trace_path = out.join("trace.csv");
     let file = std::fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
     let mut w = BufWriter::new(file);
@@ -74,7 +79,7 @@ pub fn write_outputs(out: &Path, sim: &Simulation, title: &str) -> anyhow::Resul
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
 
-    crate::figure::write_simulation(&out.join("figure.svg"), sim, title)?;
+    crate::figure::write_simulation(&out.join("figure.svg"), sim, title, convention)?;
     Ok(())
 }
 
