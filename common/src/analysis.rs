@@ -805,27 +805,6 @@ mod tests {
             }
         }
     }
-
-    #[test]
-    fn report_numbers() {
-        // Not an assertion of values: keeps the numbers visible with
-        // `cargo test -- --nocapture report_numbers`.
-        let (am, bm) = master();
-        let (as_, bs) = slave();
-        let cases = [
-            ("A_m, b_f, C=I", hinf_norm(&am, &bm, &DMatrix::identity(4, 4))),
-            ("A_m, b_f, C=[0 0 0 1]", hinf_norm(&am, &bm, &last_row(4))),
-            ("A_s, b_ns, C=I", hinf_norm(&as_, &bs, &DMatrix::identity(2, 2))),
-            ("A_s, b_ns, C=[0 1]", hinf_norm(&as_, &bs, &last_row(2))),
-        ];
-        for (name, h) in cases {
-            let h = h.unwrap();
-            println!("{name}: bisection {:.12} sweep {:.12} peak w {:.6}", h.bisection, h.sweep, h.peak_w_rad_s);
-        }
-        println!("eig A_m {:?}", eigenvalues(&am));
-        let p = passivity(&paper_gains(), &FrequencyGrid::default());
-        println!("passivity min {:.12e} at w {:.9} bands {:?}", p.min, p.min_w_rad_s, p.negative_bands_rad_s);
-    }
 }
 
 // ---------------------------------------------------------------------------

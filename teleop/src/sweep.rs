@@ -239,14 +239,12 @@ pub fn execute(
         })
         .collect();
     // Only delay keys: the delay-free target is the same at every point.
-    let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| {
-        let mut s = base_scenario.clone();
-        if let Some(d) = duration {
-            let step = s.step_ns as f64 * 1e-9;
-            let _ = s.set_timing(d, step);
-        }
-        simulate_target(&s)
-    });
+    let mut timed = base_scenario.clone();
+    if let Some(d) = duration {
+        let step = timed.step_ns as f64 * 1e-9;
+        timed.set_timing(d, step).map_err(|(_, why)| Failure::Input(anyhow!("--duration: {why}")))?;
+    }
+    let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed));
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let bar = if progress { indicatif::ProgressBar::new(total as u64) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(

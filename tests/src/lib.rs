@@ -3,6 +3,8 @@
 //! put each child's log in a temporary folder and print it when a test fails, kill every
 //! child from a `Drop` guard, and wait with [`wait_until`], never a bare sleep.
 
+pub mod side_cli;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
