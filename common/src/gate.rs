@@ -60,10 +60,10 @@ pub struct SideLimits {
 
 impl SideLimits {
     /// Generous for the paper's plants. Every scenario of `scenarios/`, 20 s of both
-    /// schemes, stays within `|x| <= 1.536` rad, `|v| <= 1.567` rad/s, `|Fhext| <= 5`,
-    /// `|Fe| <= 0.302` N m and `|dv/dt| <= 22.2` rad/s² (printed by `cargo test -p
+    /// schemes, stays within `|x| <= 1.537` rad, `|v| <= 1.616` rad/s, `|Fhext| <= 5`,
+    /// `|Fe| <= 0.322` N m and `|dv/dt| <= 22.2` rad/s² (printed by `cargo test -p
     /// common --test gate -- --nocapture`). The defaults leave a factor of 6.5 on the
-    /// position, 12.8 on the velocity, 10 on the force and 45 on the acceleration: 10
+    /// position, 12.4 on the velocity, 10 on the force and 45 on the acceleration: 10
     /// rad, 20 rad/s, 50 N m, 1000 rad/s². The acceleration limit is the most generous
     /// because it costs the gate least: over a 1 ms stamp gap it allows `a dt^2 / 2` =
     /// 0.5 mm of deviation.

@@ -15,11 +15,12 @@ use std::path::Path;
 const S: i64 = 1_000_000_000;
 const H: i64 = 1_000_000;
 
-const PAPER: [&str; 5] = [
+const PAPER: [&str; 6] = [
     "paper-nominal",
     "paper-wrong-estimate",
     "paper-asymmetric",
     "paper-asymmetric-per-direction",
+    "paper-asymmetric-trend",
     "paper-uncertainty",
 ];
 
