@@ -493,7 +493,8 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         .unwrap();
         let worst =
             rows.iter().zip(&reference.runs[0].rows).map(|(r, s)| (r.values[1] - s.slave.x).abs()).fold(0.0, f64::max);
-        assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation");
+        let meta = json(&dir.path().join(run).join("slave").join("meta.json"));
+        assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation\n{meta}");
         let (status, log) = run_to_end(
             &bin("teleop"),
             &[s("replay"), dir.path().join(run).join("slave").display().to_string()],
