@@ -24,21 +24,23 @@
 //!
 //! **Peer fault.** `fault_after` limit, time or continuity rejections in a row, with no
 //! accepted sample between, mean that the peer (or whatever speaks for it) is not to be
-//! trusted: [`Gate::peer_fault`] turns on and the shell
-//! tells the node, which treats it exactly like a stale link (safe mode; under the
-//! proposed scheme latched until the copies are re-aligned, [`crate::align`]). It turns
-//! off after `fault_after` accepted samples in a row. Stale and old samples are neither:
-//! reordering and late arrivals are a channel's normal behaviour.
+//! trusted: [`Gate::peer_fault`] turns on and the shell tells the node, which treats it
+//! exactly like a stale link (safe mode; under the proposed scheme latched until the
+//! copies are re-aligned, [`crate::align`]). It turns off after `fault_after` accepted
+//! samples in a row. Stale and old samples count for neither: reordering and late
+//! arrivals are a channel's normal behaviour.
 //!
 //! What the gate cannot see: a forged sample that is plausible in every respect (within
 //! the limits, continuous with the last accepted one over its stamp gap, not ahead of
 //! the clock). After a gap `dt` any state within `a_max dt^2 / 2` is reachable, so a
-//! consistent lie is physically indistinguishable from the truth; authentication and
-//! access control keep such senders off the links.
+//! consistent lie is physically indistinguishable from the truth, and an accepted
+//! forgery with a fresh stamp makes the genuine samples stamped before it stale;
+//! authentication and access control keep such senders off the links.
 //!
 //! The gate is sans-IO: [`Gate::judge`] takes the sample, its receive time and the
 //! receiver's clock offset bound, and the real-time side, the simulator and replay all
-//! run this one function in arrival order, so a run with forgeries replays exactly.
+//! run this one function in arrival order, so a run with forgeries replays exactly. The
+//! scenario's `[limits]` section ([`LimitsSection`]) is read and checked here too.
 
 use crate::node::{MasterSample, SlaveSample};
 use crate::wire::WireSample;
