@@ -69,9 +69,9 @@ struct Cli {
     /// Folder for emulator.json (default: runs/<run>/emulator).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Seconds to wait for a master to start the run.
-    #[arg(long, default_value_t = 30.0)]
-    handshake_timeout: f64,
+    /// Seconds to wait for a master to start the run (default: as long as it takes).
+    #[arg(long)]
+    handshake_timeout: Option<f64>,
     #[command(flatten)]
     clock: ClockArgs,
     #[command(flatten)]
@@ -152,8 +152,9 @@ struct DirectionStats {
     release_err_p50_s: f64,
     release_err_p99_s: f64,
     release_err_max_s: f64,
+    /// Release errors in 1 µs bins: constant memory however long the run.
     #[serde(skip)]
-    errors_ns: Vec<i64>,
+    errors: runtime::health::Lateness,
 }
 
 impl DirectionStats {
@@ -164,23 +165,14 @@ impl DirectionStats {
         self.lost += o.lost;
         self.blacked_out += o.blacked_out;
         self.forwarded += o.forwarded;
-        self.errors_ns.extend_from_slice(&o.errors_ns);
+        self.errors.merge(&o.errors);
     }
 
     fn finish(&mut self) {
-        self.errors_ns.sort_unstable();
-        self.release_err_p50_s = percentile(&self.errors_ns, 0.5);
-        self.release_err_p99_s = percentile(&self.errors_ns, 0.99);
-        self.release_err_max_s = self.errors_ns.last().map_or(f64::NAN, |&e| e as f64 * 1e-9);
+        self.release_err_p50_s = self.errors.quantile_s(0.5);
+        self.release_err_p99_s = self.errors.quantile_s(0.99);
+        self.release_err_max_s = self.errors.max_s();
     }
-}
-
-fn percentile(sorted: &[i64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i] as f64 * 1e-9
 }
 
 struct Lane {
@@ -216,6 +208,9 @@ fn plan(cli: Cli) -> anyhow::Result<Plan> {
     let runs: Vec<Keys> = cli.run.iter().map(|r| Keys::new(r)).collect::<anyhow::Result<_>>()?;
     let out = cli.out.clone().unwrap_or_else(|| Path::new("runs").join(&cli.run[0]).join("emulator"));
     let clock = cli.clock.clock()?;
+    if let Some(t) = cli.handshake_timeout.filter(|t| !(t.is_finite() && *t > 0.0)) {
+        return Err(anyhow!("--handshake-timeout: must be a positive number of seconds, got {t}"));
+    }
     Ok(Plan { cli, scenario, profiles, losses, dark, runs, out, clock })
 }
 
@@ -291,7 +286,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     let names: Vec<String> = served.iter().map(|s| s.keys.run().to_string()).collect();
     tracing::info!("channel emulator waiting on teleop/{{{}}}/", names.join(","));
     // Every run starts on its own master's instant; learn them all.
-    let timeout = Duration::from_secs_f64(cli.handshake_timeout);
+    let timeout = cli.handshake_timeout.map(Duration::from_secs_f64);
     let mut handshakes = tokio::task::JoinSet::new();
     for (r, mut sv) in served.into_iter().enumerate() {
         let stop = stop.clone();
@@ -300,25 +295,34 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             (r, sv, start)
         });
     }
-    let mut served: Vec<Option<(Served, i64)>> = (0..names.len()).map(|_| None).collect();
+    let mut served: Vec<Option<(Served, common::wire::Start)>> = (0..names.len()).map(|_| None).collect();
     while let Some(joined) = handshakes.join_next().await {
         let (r, sv, start) = joined?;
         let start = start.map_err(|e| anyhow!("run {}: {e}", names[r]))?;
-        lanes[2 * r].start = start;
-        lanes[2 * r + 1].start = start;
+        tracing::info!(
+            "run {} starts: {} s of {} ms steps (the master's)",
+            names[r],
+            start.duration_s(),
+            start.step_ns as f64 * 1e-6
+        );
+        lanes[2 * r].start = start.start_unix_ns;
+        lanes[2 * r + 1].start = start.start_unix_ns;
         served[r] = Some((sv, start));
     }
-    let served: Vec<(Served, i64)> = served.into_iter().flatten().collect();
+    let served: Vec<(Served, common::wire::Start)> = served.into_iter().flatten().collect();
     for sync in &syncs {
         sync.set_running();
     }
-    // After the last run's end plus the longest delay, nothing more can come (local clock).
-    let last_start = served
+    // After the last run's end (as its master announced it) plus the longest delay,
+    // nothing more can come (local clock).
+    let tail_ns = ((scenario.delay_bound_s + 5.0) * 1e9) as i64;
+    let end_unix = served
         .iter()
-        .map(|(sv, s)| s + sv.control.clock.estimate().map_or(0, |e| e.offset_ns))
+        .map(|(sv, s)| s.end_unix_ns() + sv.control.clock.estimate().map_or(0, |e| e.offset_ns))
         .max()
-        .unwrap_or_else(|| clock.now_ns());
-    let end_unix = last_start + ((scenario.duration_s + scenario.delay_bound_s + 5.0) * 1e9) as i64;
+        .unwrap_or_else(|| clock.now_ns())
+        + tail_ns;
+    let mut wall = runtime::clock::WallSteps::new(&cli.clock.wall_steps);
     let byes: Vec<Arc<std::sync::atomic::AtomicU32>> = served.iter().map(|(s, _)| s.byes.clone()).collect();
 
     let lanes = tokio::task::spawn_blocking(move || {
@@ -329,6 +333,9 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 lane.clock.update();
             }
             let now = clock.now_ns();
+            if let Some(lane) = lanes.first() {
+                wall.poll(lane.clock.to_reference(now) - lane.start);
+            }
             let next =
                 lanes.iter().filter_map(|l| l.line.next_release_ns().map(|r| l.clock.to_local(l.start + r))).min();
             let wait = next.map_or(10_000_000, |n| (n - now).clamp(0, 10_000_000));
@@ -359,7 +366,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 while let Some((release, bytes)) = lane.line.pop_due(lane.clock.to_reference(now) - lane.start) {
                     let _ = lane.publisher.put(bytes).wait();
                     lane.stats.forwarded += 1;
-                    lane.stats.errors_ns.push(lane.clock.now_ns() - (lane.start + release));
+                    lane.stats.errors.add(lane.clock.now_ns() - (lane.start + release));
                 }
             }
             let drained = lanes.iter().all(|l| l.line.is_empty());

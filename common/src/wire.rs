@@ -8,7 +8,8 @@ use crate::node::{MasterSample, SlaveSample};
 use serde::{Deserialize, Serialize};
 
 /// The version byte every message starts with.
-pub const WIRE_VERSION: u8 = 2;
+/// 3: [`Start`] carries the run's step and last step (the planned end).
+pub const WIRE_VERSION: u8 = 3;
 
 /// The size of an encoded sample.
 pub const SAMPLE_BYTES: usize = 127;
@@ -63,11 +64,28 @@ pub struct Hello {
     pub running: bool,
 }
 
-/// The master fixes the common start instant (Unix time, ns) for everyone.
+/// The master fixes the common start instant (ns on its clock, about Unix time) and
+/// the run's planned end for everyone: steps `0..=last_step` of `step_ns` each, so the
+/// last step is at `start_unix_ns + last_step * step_ns`. The master is the one source
+/// of truth for the run's length; the emulator and a rejoining side follow it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Start {
     pub run_id: u64,
     pub start_unix_ns: i64,
+    pub step_ns: i64,
+    pub last_step: i64,
+}
+
+impl Start {
+    /// The instant of the last step, on the master's clock.
+    pub fn end_unix_ns(&self) -> i64 {
+        self.start_unix_ns.saturating_add(self.last_step.saturating_mul(self.step_ns))
+    }
+
+    /// The run's planned length, s.
+    pub fn duration_s(&self) -> f64 {
+        self.last_step.saturating_mul(self.step_ns) as f64 / 1e9
+    }
 }
 
 /// A process confirms it will start at `start_unix_ns`.
@@ -256,7 +274,7 @@ mod tests {
     #[test]
     fn golden_bytes_of_a_master_sample() {
         let bytes = encode(&Message::Master(sample()));
-        let mut want = vec![2u8, 0, 0, 0, 0]; // version, variant 0 as u32
+        let mut want = vec![3u8, 0, 0, 0, 0]; // version, variant 0 as u32
         want.extend(7u64.to_le_bytes());
         want.extend(3u64.to_le_bytes());
         want.extend(1_000_000i64.to_le_bytes());
@@ -281,16 +299,32 @@ mod tests {
     fn golden_bytes_of_an_operator_force() {
         // The payload a device driver publishes on teleop/<run>/operator/force (README).
         let bytes = encode(&Message::Force(Force { seq: 2, force_n: 1.5 }));
-        let mut want = vec![2u8, 5, 0, 0, 0];
+        let mut want = vec![3u8, 5, 0, 0, 0];
         want.extend(2u64.to_le_bytes());
         want.extend(1.5f64.to_le_bytes());
         assert_eq!(bytes, want);
     }
 
     #[test]
+    fn golden_bytes_of_a_start() {
+        // The master's start instant and planned end (README, "Networked runs").
+        let start = Start { run_id: 7, start_unix_ns: 1_000, step_ns: 1_000_000, last_step: 60_000 };
+        let bytes = encode(&Message::Start(start));
+        let mut want = vec![3u8, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
+        want.extend(7u64.to_le_bytes());
+        want.extend(1_000i64.to_le_bytes());
+        want.extend(1_000_000i64.to_le_bytes());
+        want.extend(60_000i64.to_le_bytes());
+        assert_eq!(bytes, want);
+        assert_eq!(bytes.len(), 37);
+        assert_eq!(start.end_unix_ns(), 1_000 + 60_000_000_000);
+        assert_eq!(start.duration_s(), 60.0);
+    }
+
+    #[test]
     fn golden_bytes_of_a_clock_exchange() {
         let bytes = encode(&Message::ClockRequest(ClockRequest { run_id: 7, role: Role::Slave, seq: 2, t1_ns: -5 }));
-        let mut want = vec![2u8, 7, 0, 0, 0];
+        let mut want = vec![3u8, 7, 0, 0, 0];
         want.extend(7u64.to_le_bytes());
         want.extend(1u32.to_le_bytes()); // Role::Slave
         want.extend(2u64.to_le_bytes());
@@ -298,7 +332,7 @@ mod tests {
         assert_eq!(bytes, want);
         let reply = ClockReply { run_id: 7, role: Role::Emulator, seq: 2, t1_ns: 1, t2_ns: 2, t3_ns: 3 };
         let bytes = encode(&Message::ClockReply(reply));
-        assert_eq!(&bytes[..5], &[2u8, 8, 0, 0, 0]);
+        assert_eq!(&bytes[..5], &[3u8, 8, 0, 0, 0]);
         assert_eq!(bytes.len(), 5 + 8 + 4 + 8 * 4);
     }
 
@@ -339,7 +373,12 @@ mod tests {
                 params: vec![("master.Mm".into(), "0.03".into())],
                 running: true,
             }),
-            Message::Start(Start { run_id: 1, start_unix_ns: 1_700_000_000_000_000_000 }),
+            Message::Start(Start {
+                run_id: 1,
+                start_unix_ns: 1_700_000_000_000_000_000,
+                step_ns: 1_000_000,
+                last_step: 3_600_000,
+            }),
             Message::Ack(Ack { run_id: 1, role: Role::Emulator, start_unix_ns: 5 }),
             Message::Force(Force { seq: 9, force_n: -3.5 }),
             Message::Bye { run_id: 1, role: Role::Master },
@@ -376,7 +415,7 @@ mod tests {
                 params: vec![("a".into(), "1".into())],
                 running: false,
             })),
-            encode(&Message::Start(Start { run_id: 1, start_unix_ns: 3 })),
+            encode(&Message::Start(Start { run_id: 1, start_unix_ns: 3, step_ns: 1, last_step: 2 })),
             encode(&Message::Ack(Ack { run_id: 1, role: Role::Slave, start_unix_ns: 3 })),
             encode(&Message::Force(Force { seq: 1, force_n: 2.0 })),
             encode(&Message::Bye { run_id: 1, role: Role::Emulator }),

@@ -1,18 +1,52 @@
-//! This process's clock. [`now_unix_ns`] is the host's Unix time; [`LocalClock`] is what
-//! every part of a process reads: that plus the artificial offset of `--clock-offset`
-//! (for tests and demos). The run's common time is the master's clock, and
-//! [`crate::clocksync`] estimates how far every other process's clock is from it.
-//! Sleeping until an absolute deadline without drift is here too.
+//! This process's clock. Everything a process schedules or stamps reads
+//! [`now_unix_ns`]: `CLOCK_MONOTONIC` (`std::time::Instant`), mapped to Unix time once,
+//! at the first reading. It never steps: a wall-clock step (an NTP step, a manual date
+//! change, a VM resumed) changes only [`wall_unix_ns`], which nothing on the loop's path
+//! reads. [`LocalClock`] adds the artificial offset of `--clock-offset`; the run's common
+//! time is the master's such clock, and [`crate::clocksync`] estimates how far every
+//! other process's is from it (from the same monotonic readings). Sleeping until an
+//! absolute deadline without drift is here too; `--wall-step` steps the wall clock, for
+//! tests.
 
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-/// Now on the host's clock, ns since the Unix epoch.
-pub fn now_unix_ns() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
+/// The host's wall clock, ns since the Unix epoch, plus every `--wall-step` applied so far.
+pub fn wall_unix_ns() -> i64 {
+    let wall = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64);
+    wall + WALL_STEP_NS.load(Ordering::Relaxed)
 }
 
-/// The clock a process reads: the host's Unix time plus an artificial offset (0 unless
-/// `--clock-offset` says otherwise), ns.
+/// The injected wall-clock steps so far (a process has one wall clock).
+static WALL_STEP_NS: AtomicI64 = AtomicI64::new(0);
+
+/// Steps this process's wall clock by `step_ns` (fault injection for tests).
+pub fn step_wall_clock(step_ns: i64) {
+    WALL_STEP_NS.fetch_add(step_ns, Ordering::Relaxed);
+}
+
+/// The monotonic clock's origin and the wall-clock reading it was mapped to.
+fn anchor() -> &'static (Instant, i64) {
+    static ANCHOR: OnceLock<(Instant, i64)> = OnceLock::new();
+    ANCHOR.get_or_init(|| (Instant::now(), wall_unix_ns()))
+}
+
+/// Now on this process's clock: the monotonic clock, ns, mapped to Unix time at the
+/// first call. Never steps, never goes back.
+pub fn now_unix_ns() -> i64 {
+    let (origin, unix) = *anchor();
+    unix + origin.elapsed().as_nanos() as i64
+}
+
+/// The wall clock minus this process's clock, ns: 0 at the first reading, then whatever
+/// wall-clock steps (and slews) have happened since.
+pub fn wall_minus_monotonic_ns() -> i64 {
+    wall_unix_ns() - now_unix_ns()
+}
+
+/// The clock a process reads: its monotonic clock mapped to Unix time plus an
+/// artificial offset (0 unless `--clock-offset` says otherwise), ns.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LocalClock {
     pub artificial_offset_ns: i64,
@@ -30,6 +64,60 @@ impl LocalClock {
     }
 }
 
+/// A wall-clock step to inject: `step_ns` at `at_run_ns` of run time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WallStep {
+    pub step_ns: i64,
+    pub at_run_ns: i64,
+}
+
+impl WallStep {
+    /// Parses `SECONDS@RUN_TIME`, e.g. `2@3` or `-2@4.5`; the error says what is wrong.
+    pub fn parse(text: &str) -> Result<WallStep, String> {
+        let bad = || format!("expected SECONDS@RUN_TIME (e.g. -2@3), got `{text}`");
+        let (step, at) = text.split_once('@').ok_or_else(bad)?;
+        let (step, at): (f64, f64) = (step.trim().parse().map_err(|_| bad())?, at.trim().parse().map_err(|_| bad())?);
+        if !(step.is_finite() && step.abs() <= MAX_ARTIFICIAL_OFFSET_S && at.is_finite() && at >= 0.0) {
+            return Err(format!(
+                "the step must be within ±{MAX_ARTIFICIAL_OFFSET_S} s and the run time >= 0, got `{text}`"
+            ));
+        }
+        Ok(WallStep { step_ns: (step * 1e9).round() as i64, at_run_ns: (at * 1e9).round() as i64 })
+    }
+}
+
+/// Applies the scheduled wall-clock steps as the run time passes them.
+#[derive(Debug, Clone, Default)]
+pub struct WallSteps {
+    pending: Vec<WallStep>,
+    /// The steps applied so far, s.
+    pub applied_s: Vec<f64>,
+}
+
+impl WallSteps {
+    pub fn new(steps: &[WallStep]) -> Self {
+        Self { pending: steps.to_vec(), applied_s: Vec::new() }
+    }
+
+    /// Applies every step due at run time `run_ns` (call once per loop turn).
+    pub fn poll(&mut self, run_ns: i64) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let (due, later): (Vec<WallStep>, Vec<WallStep>) = self.pending.iter().partition(|w| w.at_run_ns <= run_ns);
+        self.pending = later;
+        for w in due {
+            step_wall_clock(w.step_ns);
+            self.applied_s.push(w.step_ns as f64 * 1e-9);
+            tracing::warn!(
+                "fault injection: the wall clock stepped by {:+.3} s at t = {:.3} s (the loop runs on the monotonic clock)",
+                w.step_ns as f64 * 1e-9,
+                run_ns as f64 * 1e-9
+            );
+        }
+    }
+}
+
 /// The largest `--clock-offset` accepted: a day.
 pub const MAX_ARTIFICIAL_OFFSET_S: f64 = 86_400.0;
 
@@ -42,6 +130,11 @@ pub struct ClockArgs {
     /// clock_offset_s in the trace).
     #[arg(long = "clock-offset", value_name = "SECONDS", allow_negative_numbers = true, default_value_t = 0.0)]
     pub clock_offset: f64,
+    /// For tests: step this process's wall clock by SECONDS when the run reaches
+    /// RUN_TIME seconds (repeatable), as an NTP step or a manual date change would. The
+    /// loop schedules on the monotonic clock and must neither stall nor burst.
+    #[arg(long = "wall-step", value_name = "SECONDS@RUN_TIME", allow_hyphen_values = true, value_parser = WallStep::parse)]
+    pub wall_steps: Vec<WallStep>,
 }
 
 impl ClockArgs {
@@ -67,7 +160,9 @@ pub fn precise_timers() {
     let _ = nix::sys::prctl::set_timerslack(1);
 }
 
-/// Sleeps until `deadline_unix_ns` (absolute, host clock), then returns the time it woke.
+/// Sleeps until `deadline_unix_ns` (absolute, on [`now_unix_ns`], the monotonic clock),
+/// then returns the time it woke. `std::thread::sleep` is a relative sleep on
+/// `CLOCK_MONOTONIC`, so a wall-clock step changes neither the wait nor the wake.
 pub fn sleep_until(deadline_unix_ns: i64) -> i64 {
     loop {
         let now = now_unix_ns();
@@ -89,15 +184,38 @@ mod tests {
 
     #[test]
     fn the_flag_offsets_readings_and_rejects_nonsense() {
-        let clock = ClockArgs { clock_offset: -0.25 }.clock().unwrap();
+        let clock = ClockArgs { clock_offset: -0.25, wall_steps: vec![] }.clock().unwrap();
         assert_eq!(clock.artificial_offset_ns, -250_000_000);
         let (before, read, after) = (now_unix_ns(), clock.now_ns(), now_unix_ns());
         assert!(before - 250_000_000 <= read && read <= after - 250_000_000);
         let woke = clock.sleep_until(read + 1_000_000);
         assert!(woke >= read + 1_000_000);
         for bad in [f64::NAN, f64::INFINITY, 86_401.0] {
-            let e = ClockArgs { clock_offset: bad }.clock().unwrap_err().to_string();
+            let e = ClockArgs { clock_offset: bad, wall_steps: vec![] }.clock().unwrap_err().to_string();
             assert!(e.starts_with("--clock-offset: "), "{e}");
         }
+    }
+
+    #[test]
+    fn a_wall_clock_step_moves_the_wall_clock_only() {
+        assert_eq!(WallStep::parse("-2@3.5"), Ok(WallStep { step_ns: -2_000_000_000, at_run_ns: 3_500_000_000 }));
+        for bad in ["2", "x@1", "2@-1", "nan@1", "1e9@1"] {
+            assert!(WallStep::parse(bad).is_err(), "{bad}");
+        }
+        let mut steps = WallSteps::new(&[WallStep { step_ns: 5_000_000_000, at_run_ns: 1_000 }]);
+        let (wall0, mono0) = (wall_minus_monotonic_ns(), now_unix_ns());
+        steps.poll(999);
+        assert!(steps.applied_s.is_empty());
+        steps.poll(1_000);
+        steps.poll(2_000);
+        assert_eq!(steps.applied_s, vec![5.0]);
+        let jump = wall_minus_monotonic_ns() - wall0;
+        assert!((jump - 5_000_000_000).abs() < 50_000_000, "the wall clock jumped {jump} ns");
+        // The process clock went on as before: no jump, and a sleep is as long as asked.
+        let mono1 = now_unix_ns();
+        assert!(mono1 - mono0 < 1_000_000_000, "the monotonic clock did not follow the step");
+        let woke = sleep_until(mono1 + 2_000_000);
+        assert!(woke - mono1 >= 2_000_000 && woke - mono1 < 500_000_000);
+        step_wall_clock(-5_000_000_000);
     }
 }

@@ -10,6 +10,10 @@
 //! start instant from a running peer: during the run each side answers a peer's
 //! [`Hello`] with its own and the [`Start`] ([`answer_during_run`]). A start instant in
 //! the past is how the caller knows it rejoins.
+//!
+//! The [`Start`] also carries the run's planned end (its step and last step): the
+//! master's length is the run's, and every follower (the emulator, a rejoining side)
+//! ends with it whatever duration it was given; [`check_length`] names a disagreement.
 
 use crate::clocksync::ClockView;
 use common::scenario::differing_fields;
@@ -60,22 +64,39 @@ fn interrupted(stop: &std::sync::atomic::AtomicBool) -> bool {
     stop.load(std::sync::atomic::Ordering::Relaxed)
 }
 
+/// A follower's own idea of the run's length against the master's [`Start`]: `None`
+/// when they agree (or the follower has none), else the one line that says so.
+pub fn check_length(own: Option<(i64, i64)>, start: &Start) -> Option<String> {
+    let (step_ns, last_step) = own?;
+    (step_ns != start.step_ns || last_step != start.last_step).then(|| {
+        format!(
+            "the run's length disagrees: ours {} s (step {} ms), the master's {} s (step {} ms); following the master's",
+            last_step.saturating_mul(step_ns) as f64 / 1e9,
+            step_ns as f64 * 1e-6,
+            start.duration_s(),
+            start.step_ns as f64 * 1e-6
+        )
+    })
+}
+
 /// The master's side (or a load generator's, without a slave): returns the start
-/// instant (Unix ns on the master's clock).
+/// instant (ns on the master's clock) with the run's length `(step_ns, last_step)`, or
+/// the [`Start`] a running slave answered with (a master that rejoins follows it).
 pub async fn lead(
     ctl: &mut Control,
+    length: (i64, i64),
     expect_slave: bool,
     expect_emulator: bool,
     timeout: Duration,
     stop: &std::sync::atomic::AtomicBool,
-) -> Result<i64, HandshakeError> {
+) -> Result<Start, HandshakeError> {
     let run_id = ctl.me.run_id;
     let clock = ctl.clock.clone();
     let now_unix_ns = || clock.reference_now_ns();
     let deadline = now_unix_ns() + timeout.as_nanos() as i64;
     let (mut slave, mut emulator) = (!expect_slave, !expect_emulator);
     // Set when a running slave tells us the run's start: we are rejoining it.
-    let mut running: Option<i64> = None;
+    let mut running: Option<Start> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     while !(slave && (emulator || running.is_some())) {
         if interrupted(stop) {
@@ -97,7 +118,7 @@ pub async fn lead(
                     Role::Master => {}
                 },
                 // Nobody else sends a start before ours: a peer of a run in progress.
-                Message::Start(s) if s.run_id == run_id && expect_slave => running = Some(s.start_unix_ns),
+                Message::Start(s) if s.run_id == run_id && expect_slave => running = Some(s),
                 _ => {}
             },
         }
@@ -105,23 +126,24 @@ pub async fn lead(
     if let Some(start) = running {
         return Ok(start);
     }
-    let start = now_unix_ns() + START_LEAD_NS;
+    let (step_ns, last_step) = length;
+    let start = Start { run_id, start_unix_ns: now_unix_ns() + START_LEAD_NS, step_ns, last_step };
     let (mut slave_ack, mut emulator_ack) = (!expect_slave, !expect_emulator);
     let mut tick = tokio::time::interval(Duration::from_millis(20));
     while !(slave_ack && emulator_ack) {
         if interrupted(stop) {
             return Err(HandshakeError::Interrupted);
         }
-        if now_unix_ns() > start - START_LEAD_NS / 5 {
+        if now_unix_ns() > start.start_unix_ns - START_LEAD_NS / 5 {
             return Err(HandshakeError::Timeout("the peers did not acknowledge the start instant in time".into()));
         }
         tokio::select! {
             _ = tick.tick() => {
                 ctl.say(&Message::Hello(ctl.me.clone()));
-                ctl.say(&Message::Start(Start { run_id, start_unix_ns: start }));
+                ctl.say(&Message::Start(start));
             }
             Some(m) = ctl.inbox.recv() => if let Message::Ack(a) = m {
-                if a.run_id == run_id && a.start_unix_ns == start {
+                if a.run_id == run_id && a.start_unix_ns == start.start_unix_ns {
                     match a.role { Role::Slave => slave_ack = true, Role::Emulator => emulator_ack = true, Role::Master => {} }
                 }
             },
@@ -131,20 +153,21 @@ pub async fn lead(
 }
 
 /// The slave's and the emulator's side: checks the master's parameters (unless
-/// `check` is false), acknowledges its start instant and returns it (on the master's clock).
+/// `check` is false), acknowledges its start instant and returns its [`Start`] (on the
+/// master's clock). Without a `timeout` it waits for a master as long as it takes.
 pub async fn follow(
     ctl: &mut Control,
     check: bool,
-    timeout: Duration,
+    timeout: Option<Duration>,
     stop: &std::sync::atomic::AtomicBool,
-) -> Result<i64, HandshakeError> {
+) -> Result<Start, HandshakeError> {
     let run_id = ctl.me.run_id;
     let clock = ctl.clock.clone();
     let now_unix_ns = || clock.reference_now_ns();
-    let deadline = now_unix_ns() + timeout.as_nanos() as i64;
+    let deadline = timeout.map(|t| now_unix_ns() + t.as_nanos() as i64);
     let mut master_ok = !check;
     let mut unsynchronised_start = false;
-    let mut start: Option<i64> = None;
+    let mut start: Option<Start> = None;
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     loop {
         if interrupted(stop) {
@@ -153,13 +176,14 @@ pub async fn follow(
         let now = now_unix_ns();
         if let Some(s) = start {
             // Keep acknowledging until shortly before the start, in case an Ack was lost.
-            if now > s - START_LEAD_NS / 5 {
+            if now > s.start_unix_ns - START_LEAD_NS / 5 {
                 return Ok(s);
             }
-        } else if now > deadline {
+        } else if deadline.is_some_and(|d| now > d) {
             let what =
                 if unsynchronised_start { "the master answered no clock request" } else { "no master started the run" };
-            return Err(HandshakeError::Timeout(format!("{what} within {} s", timeout.as_secs_f64())));
+            let limit = timeout.map_or(0.0, |t| t.as_secs_f64());
+            return Err(HandshakeError::Timeout(format!("{what} within {limit} s")));
         }
         tokio::select! {
             _ = tick.tick() => ctl.say(&Message::Hello(ctl.me.clone())),
@@ -174,10 +198,10 @@ pub async fn follow(
                     unsynchronised_start = true;
                 }
                 Message::Start(s) if s.run_id == run_id && master_ok => {
-                    if start.is_some_and(|old| old != s.start_unix_ns) {
+                    if start.is_some_and(|old| old != s) {
                         return Err(HandshakeError::Timeout("the master changed the start instant".into()));
                     }
-                    start = Some(s.start_unix_ns);
+                    start = Some(s);
                     ctl.say(&Message::Ack(Ack { run_id, role: ctl.me.role, start_unix_ns: s.start_unix_ns }));
                 }
                 _ => {}
@@ -193,7 +217,7 @@ pub async fn follow(
 /// many announcements it answered.
 pub async fn answer_during_run(
     mut ctl: Control,
-    start_unix_ns: i64,
+    start: Start,
     done: std::sync::Arc<tokio::sync::Notify>,
 ) -> (Control, u64) {
     let run_id = ctl.me.run_id;
@@ -208,12 +232,29 @@ pub async fn answer_during_run(
                     answered += 1;
                     if h.role == Role::Emulator || ctl.check(&h).is_ok() {
                         tracing::info!("the {} (re)joins the run", h.role.name());
-                        ctl.say(&Message::Start(Start { run_id, start_unix_ns }));
+                        ctl.say(&Message::Start(start));
                     }
                 }
                 Some(_) => {}
                 None => return (ctl, answered),
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_length_that_disagrees_with_the_master_is_named() {
+        let start = Start { run_id: 1, start_unix_ns: 0, step_ns: 1_000_000, last_step: 300_000 };
+        assert_eq!(check_length(None, &start), None);
+        assert_eq!(check_length(Some((1_000_000, 300_000)), &start), None);
+        let line = check_length(Some((1_000_000, 20_000)), &start).unwrap();
+        assert_eq!(
+            line,
+            "the run's length disagrees: ours 20 s (step 1 ms), the master's 300 s (step 1 ms); following the master's"
+        );
     }
 }

@@ -14,7 +14,9 @@
 pub mod clock;
 pub mod clocksync;
 pub mod handshake;
+pub mod health;
 pub mod keys;
+pub mod meta;
 pub mod net;
 pub mod record;
 pub mod side;

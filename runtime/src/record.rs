@@ -1,19 +1,23 @@
-//! Incremental CSV recording. Rows go over a channel to a writer thread, which writes
-//! and flushes whenever it has caught up, so that a crash loses at most the last few
-//! milliseconds and the real-time loop never waits for the disk.
+//! Incremental CSV recording. Rows go over a bounded channel to a writer thread, which
+//! writes and flushes whenever it has caught up, so that a crash loses at most the last
+//! few milliseconds and the real-time loop never waits for the disk: a full queue or a
+//! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
+//! once, never a step.
 
 use anyhow::Context;
 use std::io::Write;
 use std::path::Path;
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
 
 /// A CSV file being written by its own thread.
 #[derive(Debug)]
 pub struct Recorder {
-    tx: Option<mpsc::Sender<String>>,
-    handle: Option<JoinHandle<std::io::Result<()>>>,
+    tx: Option<mpsc::SyncSender<String>>,
+    handle: Option<JoinHandle<()>>,
     path: String,
+    counts: Arc<Counts>,
 }
 
 impl Recorder {
@@ -62,45 +66,142 @@ impl Recorder {
 
     fn start(mut w: std::io::BufWriter<std::fs::File>, path: &Path) -> anyhow::Result<Self> {
         w.flush()?;
-        let (tx, rx) = mpsc::channel::<String>();
-        let handle = std::thread::Builder::new().name("recorder".into()).spawn(move || -> std::io::Result<()> {
-            while let Ok(line) = rx.recv() {
-                w.write_all(line.as_bytes())?;
-                w.write_all(b"\n")?;
-                // Drain what is queued, then flush: one write per burst, none per row.
-                while let Ok(line) = rx.try_recv() {
-                    w.write_all(line.as_bytes())?;
-                    w.write_all(b"\n")?;
-                }
-                w.flush()?;
-            }
-            w.flush()?;
-            w.get_ref().sync_all()
-        })?;
-        Ok(Self { tx: Some(tx), handle: Some(handle), path: path.display().to_string() })
+        let (tx, rx) = mpsc::sync_channel::<String>(QUEUE_ROWS);
+        let shown = path.display().to_string();
+        let counts = Arc::new(Counts::default());
+        let handle = {
+            let counts = counts.clone();
+            std::thread::Builder::new().name("recorder".into()).spawn(move || write_rows(w, rx, &shown, &counts))?
+        };
+        Ok(Self { tx: Some(tx), handle: Some(handle), path: path.display().to_string(), counts })
     }
 
-    /// Queues one row (without its newline).
+    /// Queues one row (without its newline). Never waits: when the writer is behind by
+    /// [`QUEUE_ROWS`] rows (a stalled disk) the row is dropped and counted.
     pub fn row(&self, line: String) {
         if let Some(tx) = &self.tx {
-            let _ = tx.send(line);
+            if tx.try_send(line).is_err() && self.counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
+                tracing::error!(
+                    "{}: the writer is {QUEUE_ROWS} rows behind: dropping rows (the loop goes on; counted in meta.json)",
+                    self.path
+                );
+            }
         }
     }
 
-    /// Writes everything queued, syncs the file and stops the thread.
-    pub fn finish(mut self) -> anyhow::Result<()> {
+    /// Writes everything queued, syncs the file, stops the thread and says what was
+    /// written and what was lost.
+    pub fn finish(mut self) -> RecordStats {
         self.close()
     }
 
-    fn close(&mut self) -> anyhow::Result<()> {
+    fn close(&mut self) -> RecordStats {
         self.tx.take();
+        let mut error = None;
         if let Some(h) = self.handle.take() {
-            h.join()
-                .map_err(|_| anyhow::anyhow!("the writer of {} panicked", self.path))?
-                .with_context(|| format!("cannot write {}", self.path))?;
+            if h.join().is_err() {
+                error = Some("the writer thread panicked".to_string());
+            }
         }
-        Ok(())
+        let c = &self.counts;
+        RecordStats {
+            rows_written: c.written.load(Ordering::Relaxed),
+            bytes_written: c.bytes.load(Ordering::Relaxed),
+            rows_lost: c.lost.load(Ordering::Relaxed) + c.queue_full.load(Ordering::Relaxed),
+            rows_lost_queue_full: c.queue_full.load(Ordering::Relaxed),
+            error: error.or_else(|| c.error.lock().unwrap_or_else(|e| e.into_inner()).clone()),
+        }
     }
+}
+
+/// How many rows may wait for the writer (about 20 MB of trace rows, 65 s at 1 kHz).
+pub const QUEUE_ROWS: usize = 1 << 16;
+
+#[derive(Debug, Default)]
+struct Counts {
+    written: AtomicU64,
+    bytes: AtomicU64,
+    lost: AtomicU64,
+    queue_full: AtomicU64,
+    error: Mutex<Option<String>>,
+}
+
+/// What a [`Recorder`] wrote and lost, for meta.json. After the first write error
+/// (disk full, I/O error) the file is given up: every later row is counted as lost,
+/// with the rows that were in the buffer when the error came.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct RecordStats {
+    pub rows_written: u64,
+    pub bytes_written: u64,
+    pub rows_lost: u64,
+    /// Of `rows_lost`: dropped because the writer was too far behind.
+    pub rows_lost_queue_full: u64,
+    /// The first error, e.g. "No space left on device (os error 28)".
+    pub error: Option<String>,
+}
+
+/// The writer thread: writes and flushes whatever is queued; on the first error logs it
+/// once and from then on only counts.
+fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, path: &str, c: &Counts) {
+    struct Writer<'a> {
+        w: std::io::BufWriter<std::fs::File>,
+        failed: bool,
+        /// Rows and bytes in the buffer since the last good flush.
+        unflushed: (u64, u64),
+        path: &'a str,
+        c: &'a Counts,
+    }
+    impl Writer<'_> {
+        fn fail(&mut self, e: std::io::Error) {
+            tracing::error!(
+                "cannot write {}: {e}: recording stops, control goes on (rows lost counted in meta.json)",
+                self.path
+            );
+            *self.c.error.lock().unwrap_or_else(|e| e.into_inner()) = Some(e.to_string());
+            self.c.lost.fetch_add(self.unflushed.0, Ordering::Relaxed);
+            self.unflushed = (0, 0);
+            self.failed = true;
+        }
+        fn put(&mut self, line: String) {
+            if self.failed {
+                self.c.lost.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+            self.unflushed = (self.unflushed.0 + 1, self.unflushed.1 + line.len() as u64 + 1);
+            if let Err(e) = self.w.write_all(line.as_bytes()).and_then(|()| self.w.write_all(b"\n")) {
+                self.fail(e);
+            }
+        }
+        fn flush(&mut self) {
+            if self.failed {
+                return;
+            }
+            match self.w.flush() {
+                Ok(()) => {
+                    self.c.written.fetch_add(self.unflushed.0, Ordering::Relaxed);
+                    self.c.bytes.fetch_add(self.unflushed.1, Ordering::Relaxed);
+                    self.unflushed = (0, 0);
+                }
+                Err(e) => self.fail(e),
+            }
+        }
+    }
+    let mut wr = Writer { w, failed: false, unflushed: (0, 0), path, c };
+    while let Ok(line) = rx.recv() {
+        wr.put(line);
+        // Drain what is queued, then flush: one write per burst, none per row.
+        while let Ok(line) = rx.try_recv() {
+            wr.put(line);
+        }
+        wr.flush();
+    }
+    if !wr.failed {
+        if let Err(e) = wr.w.get_ref().sync_all() {
+            wr.fail(e);
+        }
+    }
+    // A failed buffer is dropped with what it holds (counted as lost), not flushed again.
+    let _ = wr.w.into_parts();
 }
 
 impl Drop for Recorder {
@@ -121,18 +222,57 @@ mod tests {
         let (r, last) = Recorder::append(&path, &["a", "b"]).unwrap();
         assert_eq!(last.as_deref(), Some("3,4"));
         r.row("7,8".into());
-        r.finish().unwrap();
+        r.finish();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "a,b\n1,2\n3,4\n7,8\n");
         // Only the header: no row; another header or no file: created afresh.
         std::fs::write(&path, "a,b\n").unwrap();
         assert_eq!(Recorder::append(&path, &["a", "b"]).unwrap().1, None);
         std::fs::write(&path, "x,y\n1,2\n").unwrap();
         let (r, last) = Recorder::append(&path, &["a", "b"]).unwrap();
-        r.finish().unwrap();
+        r.finish();
         assert_eq!((last, std::fs::read_to_string(&path).unwrap()), (None, "a,b\n".to_string()));
         let fresh = dir.path().join("new.csv");
         let (r, last) = Recorder::append(&fresh, &["a", "b"]).unwrap();
-        r.finish().unwrap();
+        r.finish();
         assert_eq!((last, std::fs::read_to_string(&fresh).unwrap()), (None, "a,b\n".to_string()));
+    }
+
+    /// Writes fail once /dev/full is the file: nothing panics or waits, the loss is
+    /// counted and the error kept.
+    #[test]
+    fn a_failing_disk_loses_rows_counted_never_a_wait() {
+        if !Path::new("/dev/full").exists() {
+            eprintln!("skipped: no /dev/full here");
+            return;
+        }
+        let file = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+        let w = std::io::BufWriter::with_capacity(1 << 16, file);
+        let (tx, rx) = mpsc::sync_channel::<String>(QUEUE_ROWS);
+        let counts = Counts::default();
+        let t0 = std::time::Instant::now();
+        for k in 0..1000 {
+            tx.try_send(format!("{k},row")).unwrap();
+        }
+        drop(tx);
+        write_rows(w, rx, "/dev/full", &counts);
+        assert!(t0.elapsed() < std::time::Duration::from_secs(5));
+        assert_eq!(counts.written.load(Ordering::Relaxed), 0);
+        assert_eq!(counts.lost.load(Ordering::Relaxed), 1000);
+        assert!(counts.error.lock().unwrap().as_deref().unwrap().contains("No space left"), "{:?}", counts.error);
+    }
+
+    #[test]
+    fn a_full_queue_drops_rows_without_waiting() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = Recorder::create(&dir.path().join("q.csv"), &["a"]).unwrap();
+        let t0 = std::time::Instant::now();
+        for k in 0..(3 * QUEUE_ROWS) {
+            r.row(k.to_string());
+        }
+        assert!(t0.elapsed() < std::time::Duration::from_secs(5), "queuing never waits");
+        let stats = r.finish();
+        assert_eq!(stats.rows_written + stats.rows_lost, 3 * QUEUE_ROWS as u64);
+        assert_eq!(stats.rows_lost, stats.rows_lost_queue_full);
+        assert_eq!(stats.error, None);
     }
 }

@@ -12,7 +12,10 @@
 use crate::clock::ClockArgs;
 use crate::clocksync::ClockSync;
 use crate::handshake::{self, Control, HandshakeError};
+use crate::health::SafeReason;
 use crate::keys::{Direction, Keys};
+pub use crate::meta::{main, Meta};
+use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::ZenohArgs;
 use crate::record::Recorder;
 use anyhow::{anyhow, Context};
@@ -20,7 +23,6 @@ use common::node::{Scheme, Side};
 use common::output::{inbox_force_row, inbox_sample_row, side_trace_row, INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
 use common::scenario::{fnv1a, Scenario};
 use common::wire::{decode, encode, Hello, Message, Role, WireSample};
-use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -72,6 +74,10 @@ pub struct SideArgs {
     /// Seconds to wait for the peers before giving up.
     #[arg(long, default_value_t = 30.0)]
     pub handshake_timeout: f64,
+    /// Write every Nth step to trace.csv (and the first and last), for long sessions:
+    /// N = 10 cuts the trace tenfold. The inbox stays complete (replay needs it).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub trace_every: u64,
     #[command(flatten)]
     pub clock: ClockArgs,
     #[command(flatten)]
@@ -91,50 +97,6 @@ impl From<anyhow::Error> for SideError {
     fn from(e: anyhow::Error) -> Self {
         SideError::Run(e)
     }
-}
-
-/// What a side writes to meta.json at the end.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Meta {
-    pub role: String,
-    pub scheme: String,
-    pub run: String,
-    pub run_id: u64,
-    pub start_unix_ns: i64,
-    pub step_ns: i64,
-    pub steps_planned: i64,
-    pub steps_run: i64,
-    pub completed: bool,
-    pub received: u64,
-    pub dropped_undecodable: u64,
-    pub dropped_other_run: u64,
-    pub dropped_wrong_kind: u64,
-    /// Stamped more than `FUTURE_TOLERANCE_NS` ahead of the receiver, or older than the
-    /// delay bound (plus margin).
-    pub dropped_bad_stamp: u64,
-    /// Not fresher than the freshest sample already taken: late, duplicated, reordered.
-    pub dropped_stale: u64,
-    /// How often the side entered safe mode, and how many steps it spent there.
-    pub safe_entries: u64,
-    pub safe_steps: u64,
-    /// How often the predictor copies were re-aligned, and their final epoch.
-    pub realignments: u64,
-    pub epoch: u32,
-    /// Set when this process joined the run already going (after a crash): the run
-    /// time of its first step.
-    pub rejoined_at_s: Option<f64>,
-    /// Announcements of joining peers answered during the run: a peer's handshake
-    /// overlapping our start, or a restarted peer (a few each).
-    pub hellos_answered: u64,
-    pub overruns: u64,
-    /// CPU time (user + system) of the whole process, and the loop's wall time.
-    pub cpu_s: f64,
-    pub wall_s: f64,
-    /// The final clock offset estimate (this clock minus the master's; 0 on the master),
-    /// its error bound, and the clock exchanges (on the master: requests answered).
-    pub clock_offset_s: f64,
-    pub clock_offset_err_s: f64,
-    pub clock_exchanges: u64,
 }
 
 /// The numeric identity of a run name.
@@ -158,6 +120,14 @@ struct LoopCounts {
     safe_steps: u64,
     realignments: u64,
     epoch: u32,
+}
+
+/// What the loop learns about its own health, in constant memory.
+#[derive(Debug, Default)]
+struct Health {
+    safe: crate::health::SafeLog,
+    lateness: crate::health::Lateness,
+    wall_steps_s: Vec<f64>,
 }
 
 #[derive(Debug, Default)]
@@ -203,6 +173,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::copy(&args.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
+    reserve(&out.join("meta.json"))?;
 
     let session = args.zenoh.open().await.map_err(SideError::Input)?;
     let (own, peer) = if master { (Direction::M2s, Direction::S2m) } else { (Direction::S2m, Direction::M2s) };
@@ -287,10 +258,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     };
     tracing::info!("{} waiting for its peers on teleop/{}/ ({} scheme)", role.name(), keys.run(), scheme.name());
     let timeout = Duration::from_secs_f64(args.handshake_timeout.max(0.1));
+    let own_length = (scenario.step_ns, scenario.steps());
     let handshake = if master {
-        handshake::lead(&mut ctl, true, !args.direct, timeout, &stop).await
+        handshake::lead(&mut ctl, own_length, true, !args.direct, timeout, &stop).await
     } else {
-        handshake::follow(&mut ctl, true, timeout, &stop).await
+        handshake::follow(&mut ctl, true, Some(timeout), &stop).await
     };
     let start = match handshake {
         Ok(s) => s,
@@ -309,6 +281,25 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         }
     };
     sync.set_running();
+    // The master's length is the run's: a follower (or a master rejoining a running
+    // slave) ends with it, and says so in one line if its own disagrees.
+    let length_from = if start.step_ns == scenario.step_ns && start.last_step == scenario.steps() {
+        if master {
+            "own"
+        } else {
+            "master"
+        }
+    } else {
+        let given = master || args.duration.is_some();
+        if let Some(line) = handshake::check_length(given.then_some(own_length), &start) {
+            tracing::warn!("{line}");
+        } else {
+            tracing::info!("the run lasts {} s (the master's)", start.duration_s());
+        }
+        "master"
+    };
+    let whole = start;
+    let start = whole.start_unix_ns;
     let clock_view = sync.view();
     let rejoining = clock_view.reference_now_ns() > start;
     let est = clock_view.estimate().unwrap_or(crate::clocksync::Estimate::REFERENCE);
@@ -341,9 +332,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         )
     };
     let done = Arc::new(tokio::sync::Notify::new());
-    let answering = tokio::spawn(handshake::answer_during_run(ctl, start, done.clone()));
-    let step_ns = scenario.step_ns;
-    let steps = scenario.steps();
+    let answering = tokio::spawn(handshake::answer_during_run(ctl, whole, done.clone()));
+    let step_ns = whole.step_ns;
+    let steps = whole.last_step;
+    let every = args.trace_every as i64;
+    let mut wall = crate::clock::WallSteps::new(&args.clock.wall_steps);
     let horizon_ns = setup.horizon_ns;
     let bound_ns = setup.delay_bound_ns;
     let kind = if master { "slave" } else { "master" };
@@ -352,7 +345,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
         .name(format!("{}-loop", role.name()))
-        .spawn(move || -> (i64, i64, u64, LoopCounts, Recorder, Recorder) {
+        .spawn(move || -> (i64, i64, u64, LoopCounts, Recorder, Recorder, Health) {
             crate::clock::precise_timers();
             let (mut node, first) = match resume_x {
                 Some(x) => {
@@ -374,10 +367,12 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             let mut was_safe = false;
             let mut epoch = 0u32;
             let mut overruns = 0u64;
+            let mut health = Health::default();
             let mut k = first;
             while k <= steps && !loop_stop.load(Ordering::Relaxed) {
                 let t_ns = k * step_ns;
                 let deadline = start + t_ns;
+                wall.poll(t_ns);
                 // Every time below is on the master's clock (clocksync).
                 let applied = clock_loop.update();
                 let woke = clock_loop.sleep_until(deadline);
@@ -432,17 +427,17 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     counts.safe_steps += 1;
                 }
                 let t_s = t_ns as f64 * 1e-9;
-                if tel.safe && !was_safe {
+                let reason = tel.safe.then(|| SafeReason::of_age(tel.age_ns, bound_ns));
+                health.safe.step(t_s, step_ns as f64 * 1e-9, reason);
+                health.lateness.add(woke - deadline);
+                if let (Some(r), false) = (reason, was_safe) {
                     counts.safe_entries += 1;
                     match tel.age_ns {
-                        Some(a) if a <= bound_ns => tracing::warn!(
-                            "safe mode at t = {t_s:.3} s: re-aligning the predictor copies with the peer"
-                        ),
-                        Some(a) => tracing::warn!(
+                        Some(a) if r == SafeReason::Stale => tracing::warn!(
                             "safe mode at t = {t_s:.3} s: the freshest sample is {:.3} s old, over the delay bound",
                             a as f64 * 1e-9
                         ),
-                        None => tracing::warn!("safe mode at t = {t_s:.3} s: nothing received within the delay bound"),
+                        _ => tracing::warn!("safe mode at t = {t_s:.3} s: {}", r.describe()),
                     }
                 } else if !tel.safe && was_safe {
                     tracing::info!("safe mode left at t = {t_s:.3} s");
@@ -455,13 +450,17 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     tracing::info!("predictor copies re-aligned at t = {t_s:.3} s (epoch {epoch})");
                 }
                 let (offset_ns, err_ns) = (applied.map(|e| e.offset_ns), applied.map(|e| e.err_ns));
-                trace.row(side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns));
+                if k % every == 0 || k == first || k == steps {
+                    let row = side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns);
+                    trace.row(row);
+                }
                 k += 1;
             }
-            (first, k, overruns, counts, trace, inbox)
+            health.wall_steps_s = std::mem::take(&mut wall.applied_s);
+            (first, k, overruns, counts, trace, inbox, health)
         })
         .context("cannot start the loop thread")?;
-    let (first, end, overruns, counts, trace, inbox) = tokio::task::spawn_blocking(move || looped.join())
+    let (first, end, overruns, counts, trace, inbox, health) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
@@ -472,8 +471,17 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
     let est_end = clock_view.estimate();
     drop(sync);
-    trace.finish()?;
-    inbox.finish()?;
+    let recording = Recording { trace: trace.finish(), inbox: inbox.finish() };
+    for (name, r) in [("trace.csv", &recording.trace), ("inbox.csv", &recording.inbox)] {
+        if r.rows_lost > 0 {
+            tracing::error!(
+                "{name}: {} rows written, {} lost ({})",
+                r.rows_written,
+                r.rows_lost,
+                r.error.as_deref().unwrap_or("the writer fell behind")
+            );
+        }
+    }
     let meta = Meta {
         role: role.name().into(),
         scheme: scheme.name().into(),
@@ -497,14 +505,25 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         rejoined_at_s: rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
         hellos_answered,
         overruns,
+        lateness_p50_s: health.lateness.quantile_s(0.5),
+        lateness_p99_s: health.lateness.quantile_s(0.99),
+        lateness_max_s: health.lateness.max_s(),
+        safe_mode: health.safe,
+        length_from: length_from.into(),
+        trace_every: args.trace_every,
+        recording,
+        wall_clock_steps_s: health.wall_steps_s,
+        wall_minus_monotonic_s: crate::clock::wall_minus_monotonic_ns() as f64 * 1e-9,
         cpu_s: crate::cpu_seconds(),
         wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,
         clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
         clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
         clock_exchanges: clock_view.exchanges(),
     };
-    std::fs::write(out.join("meta.json"), serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n")
-        .context("cannot write meta.json")?;
+    write_reserved(
+        &out.join("meta.json"),
+        &(serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n"),
+    )?;
     drop(sample_sub);
     drop(force_sub);
     drop(control_sub);
@@ -525,41 +544,4 @@ fn last_position(row: Option<&str>) -> Result<f64, String> {
     let row = row.ok_or("trace.csv has no rows")?;
     let rows = common::output::read_side_trace(&format!("{}\n{row}\n", SIDE_TRACE_COLUMNS.join(",")))?;
     Ok(rows[0].values[1])
-}
-
-/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes.
-pub fn main(role: Role) -> std::process::ExitCode {
-    use clap::Parser;
-    crate::default_zenoh_threads();
-    #[derive(Debug, Parser)]
-    #[command(version, about = "One side of a networked teleoperation run (see the README)")]
-    struct Cli {
-        #[command(flatten)]
-        args: SideArgs,
-    }
-    let cli: Cli = match crate::parse_args() {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    crate::init_logging();
-    let runtime = match crate::async_runtime() {
-        Ok(r) => r,
-        Err(code) => return code,
-    };
-    let stop = Arc::new(AtomicBool::new(false));
-    let result = runtime.block_on(async {
-        crate::spawn_signal_handler(stop.clone());
-        run(role, &cli.args, stop).await
-    });
-    match result {
-        Ok(_) => std::process::ExitCode::SUCCESS,
-        Err(SideError::Input(e)) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-        Err(SideError::Run(e)) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::from(1)
-        }
-    }
 }

@@ -262,9 +262,12 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
         let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
         let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
         let stop = std::sync::atomic::AtomicBool::new(false);
-        let start = runtime::handshake::lead(&mut ctl, false, true, Duration::from_secs(20), &stop)
-            .await
-            .map_err(|e| anyhow!("{e}"))?;
+        let period = (1e9 / rate) as i64;
+        let count = (seconds * rate) as u64;
+        // The emulator forwards until this length's end (plus the delay bound).
+        let start =
+            runtime::handshake::lead(&mut ctl, (period, count as i64), false, true, Duration::from_secs(20), &stop);
+        let start = start.await.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
         let publisher = session
             .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
             .priority(zenoh::qos::Priority::RealTime)
@@ -272,8 +275,6 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
             .express(true)
             .await
             .map_err(|e| anyhow!("{e}"))?;
-        let period = (1e9 / rate) as i64;
-        let count = (seconds * rate) as u64;
         runtime::clock::sleep_until(start);
         for seq in 0..count {
             let t = seq as i64 * period;
@@ -474,7 +475,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
         let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
         scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
-        let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), false, &[])?;
+        let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), &Default::default())?;
         let side = |s: &str| -> anyhow::Result<[f64; 3]> {
             let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
             let rows = common::output::read_side_trace(&std::fs::read_to_string(&p)?).map_err(|e| anyhow!(e))?;

@@ -8,10 +8,13 @@ pub mod analyze;
 pub mod bench;
 pub mod figure;
 pub mod force;
+pub mod health;
 pub mod heatmap;
+pub mod launch;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod soak;
 pub mod sweep;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +48,9 @@ pub enum Command {
     /// Measure speed and timing (simulation, real time, transport, emulator capacity),
     /// each against a baseline measured in the same run; write bench.json and bench.txt.
     Bench(bench::BenchArgs),
+    /// A long networked run with a row of figures per minute (lateness, overruns, delay
+    /// error, clock offset, RSS and CPU per process, bytes written); soak.csv, soak.json.
+    Soak(soak::SoakArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),
 }
@@ -67,11 +73,15 @@ impl From<SchemeArg> for common::scenario::SchemeChoice {
     }
 }
 
-/// A command's failure: bad input (exit 2) or a failure while running (exit 1).
+/// A command's failure: bad input (exit 2), a failure while running (exit 1), or a
+/// degraded run (exit 3).
 #[derive(Debug)]
 pub enum Failure {
     Input(anyhow::Error),
     Run(anyhow::Error),
+    /// The run went through but was degraded (safe mode, a process gone, recording
+    /// lost) without a fault the user scheduled: exit code 3 (`health`).
+    Degraded(anyhow::Error),
 }
 
 impl From<anyhow::Error> for Failure {
@@ -88,6 +98,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Run(args) => run::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Soak(args) => soak::run(&args),
         Command::Force(args) => force::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),

@@ -1,5 +1,5 @@
 //! `teleop`: parse the command line, set up logging, run one command, map errors to
-//! exit codes (2 for bad input, 1 for anything else) with one line on stderr.
+//! exit codes (2 for bad input, 3 for a degraded run, 1 for anything else) with one line on stderr.
 
 use std::process::ExitCode;
 use teleop::{Cli, Failure};
@@ -22,6 +22,10 @@ fn main() -> ExitCode {
         Err(Failure::Run(e)) => {
             eprintln!("error: {e:#}");
             ExitCode::from(1)
+        }
+        Err(Failure::Degraded(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(teleop::health::DEGRADED_EXIT_CODE)
         }
     }
 }

@@ -11,7 +11,7 @@ use common::output::{read_inbox, read_side_trace, SideRow};
 use common::scenario::Scenario;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+
 use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
@@ -38,104 +38,59 @@ pub struct RunArgs {
     /// should take out again (repeatable).
     #[arg(long = "clock-offset", value_name = "ROLE=SECONDS", value_parser = parse_clock_offset)]
     pub clock_offsets: Vec<(String, f64)>,
+    /// For tests: step ROLE's wall clock by SECONDS at RUN_TIME s (repeatable); the
+    /// loops schedule on the monotonic clock and should not notice.
+    #[arg(long = "wall-step", value_name = "ROLE=SECONDS@RUN_TIME", allow_hyphen_values = true, value_parser = parse_wall_step)]
+    pub wall_steps: Vec<(String, String)>,
+    /// Scheduled fault: the emulator drops every m2s sample stamped in FROM:TO s (repeatable).
+    #[arg(long, value_name = "FROM:TO")]
+    pub blackout_m2s: Vec<String>,
+    /// Scheduled fault: the same for s2m.
+    #[arg(long, value_name = "FROM:TO")]
+    pub blackout_s2m: Vec<String>,
+    /// Each side writes every Nth step to its trace.csv (long sessions; inboxes stay complete).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub trace_every: u64,
+}
+
+impl RunArgs {
+    pub fn options(&self) -> Options {
+        Options {
+            direct: self.direct,
+            clock_offsets: self.clock_offsets.clone(),
+            wall_steps: self.wall_steps.clone(),
+            blackout_m2s: self.blackout_m2s.clone(),
+            blackout_s2m: self.blackout_s2m.clone(),
+            trace_every: self.trace_every,
+        }
+    }
+}
+
+fn parse_role(role: &str) -> Result<String, String> {
+    if !["master", "slave", "emulator"].contains(&role) {
+        return Err(format!("unknown role `{role}`: master, slave or emulator"));
+    }
+    Ok(role.to_string())
+}
+
+fn parse_wall_step(text: &str) -> Result<(String, String), String> {
+    let (role, step) = text.split_once('=').ok_or("expected ROLE=SECONDS@RUN_TIME, e.g. slave=-2@3")?;
+    runtime::clock::WallStep::parse(step)?;
+    Ok((parse_role(role)?, step.to_string()))
 }
 
 fn parse_clock_offset(text: &str) -> Result<(String, f64), String> {
     let (role, seconds) = text.split_once('=').ok_or("expected ROLE=SECONDS, e.g. slave=0.25")?;
-    if !["master", "slave", "emulator"].contains(&role) {
-        return Err(format!("unknown role `{role}`: master, slave or emulator"));
-    }
+    let role = parse_role(role)?;
     let seconds: f64 = seconds.parse().map_err(|_| format!("`{seconds}` is not a number of seconds"))?;
     if !seconds.is_finite() {
         return Err(format!("`{seconds}` is not a number of seconds"));
     }
-    Ok((role.to_string(), seconds))
+    Ok((role, seconds))
 }
 
-/// A child process that is killed if still running when dropped.
-#[derive(Debug)]
-pub(crate) struct Proc {
-    name: &'static str,
-    child: Child,
-    log: PathBuf,
-}
-
-impl Proc {
-    pub(crate) fn spawn(name: &'static str, exe: &Path, args: &[String], log: PathBuf) -> anyhow::Result<Self> {
-        let file = std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
-        let child = Command::new(exe)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(file.try_clone()?)
-            .stderr(file)
-            .spawn()
-            .with_context(|| format!("cannot start {}", exe.display()))?;
-        Ok(Self { name, child, log })
-    }
-
-    fn terminate(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-    }
-
-    /// Waits up to `limit`; on time-out sends SIGTERM, then kills.
-    pub(crate) fn wait(&mut self, limit: Duration) -> anyhow::Result<()> {
-        let t0 = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait()? {
-                if status.success() {
-                    return Ok(());
-                }
-                let log = std::fs::read_to_string(&self.log).unwrap_or_default();
-                let tail: Vec<&str> = log.lines().rev().take(5).collect::<Vec<_>>().into_iter().rev().collect();
-                return Err(anyhow!("{} exited with {status}: {}", self.name, tail.join(" | ")));
-            }
-            if t0.elapsed() > limit {
-                self.terminate();
-                std::thread::sleep(Duration::from_secs(2));
-                let _ = self.child.kill();
-                return Err(anyhow!(
-                    "{} did not finish within {} s (log: {})",
-                    self.name,
-                    limit.as_secs(),
-                    self.log.display()
-                ));
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            self.terminate();
-            std::thread::sleep(Duration::from_millis(300));
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
-/// A binary of this workspace: next to the running `teleop`.
-pub fn sibling(name: &str) -> anyhow::Result<PathBuf> {
-    let me = std::env::current_exe()?;
-    let dir = me.parent().ok_or_else(|| anyhow!("no folder for {}", me.display()))?;
-    let path = dir.join(name);
-    if path.exists() {
-        Ok(path)
-    } else {
-        Err(anyhow!(
-            "cannot find `{name}` next to {} (build everything: cargo build --release --workspace)",
-            me.display()
-        ))
-    }
-}
-
-/// A free TCP port on 127.0.0.1 (bound and released; the OS does not hand it out again soon).
-pub fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
-}
+pub use crate::launch::Options;
+pub(crate) use crate::launch::{free_port, sibling, Proc};
 
 /// One scheme's networked run, gathered.
 #[derive(Debug)]
@@ -146,6 +101,8 @@ pub struct NetRun {
     pub emulator: Option<serde_json::Value>,
     /// Each process's final clock offset estimate: `{role: {offset_s, err_s, exchanges}}`.
     pub clock: serde_json::Value,
+    /// Safe mode, processes that ended early, lost recordings; whether that degraded the run.
+    pub health: crate::health::Health,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -207,142 +164,139 @@ fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
         .with_context(|| format!("{} is not JSON", path.display()))
 }
 
-/// Runs one scheme over the network and gathers its outputs in `dir`; `clock_offsets`
-/// gives processes an artificial clock offset (`(role, seconds)`).
+/// How each process of a run ended: `(name, status or None if it had to be killed,
+/// when, on this process's clock)`.
+pub(crate) type Endings = Vec<(&'static str, Option<String>, i64)>;
+
+/// Waits for a launched run: until the master ends (or `limit`), then up to 20 s for
+/// the others. Returns how each ended.
+pub(crate) fn supervise(procs: &mut [Proc], limit: Duration, mut tick: impl FnMut()) -> Endings {
+    let t0 = Instant::now();
+    while !procs.last_mut().is_some_and(|p| p.poll()) && t0.elapsed() < limit {
+        for p in procs.iter_mut() {
+            p.poll();
+        }
+        tick();
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let master_done = procs.last().is_some_and(|p| p.ended.is_some());
+    let mut endings = Vec::new();
+    for p in procs.iter_mut().rev() {
+        let status = p.wait_status(if master_done { Duration::from_secs(20) } else { Duration::from_secs(1) });
+        let (desc, at) = match (status, p.ended) {
+            (Some(s), Some((_, at))) => (Some(describe(s)), at),
+            _ => (None, runtime::clock::now_unix_ns()),
+        };
+        if desc.as_deref() != Some("exit 0") {
+            tracing::warn!(
+                "{} ended: {} ({})",
+                p.name,
+                desc.as_deref().unwrap_or("killed after the run"),
+                p.log_tail(2)
+            );
+        }
+        endings.push((p.name, desc, at));
+    }
+    endings.reverse();
+    endings
+}
+
+/// An exit status in words: "exit 0", "exit 1", "killed by SIGKILL".
+fn describe(s: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exit {c}"),
+        (None, Some(sig)) => match nix::sys::signal::Signal::try_from(sig) {
+            Ok(sig) => format!("killed by {sig}"),
+            Err(_) => format!("killed by signal {sig}"),
+        },
+        _ => s.to_string(),
+    }
+}
+
+/// Runs one scheme over the network and gathers its outputs in `dir`; `opts` carries
+/// the faults to inject and the recording options.
 pub fn run_scheme(
     scenario_path: &Path,
     scenario: &Scenario,
     scheme: Scheme,
     dir: &Path,
-    direct: bool,
-    clock_offsets: &[(String, f64)],
+    opts: &Options,
 ) -> anyhow::Result<NetRun> {
-    std::fs::create_dir_all(dir)?;
-    let run = format!("run{}x{}", std::process::id(), free_port()?);
-    let (pm, ps, pe) = (free_port()?, free_port()?, free_port()?);
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
-    let scen = scenario_path.display().to_string();
-    let duration = format!("{}", scenario.duration_s);
-    let step = format!("{}", scenario.step_ns as f64 * 1e-9);
-    let clock_flag = |role: &str| -> Vec<String> {
-        clock_offsets
-            .iter()
-            .filter(|(r, _)| r == role)
-            .flat_map(|(_, s)| ["--clock-offset".into(), s.to_string()])
-            .collect()
-    };
-    let side_args = |role: &str, listen: u16, connect: Vec<u16>| -> Vec<String> {
-        let mut a = vec![scen.clone(), "--scheme".into(), scheme.name().into(), "--duration".into(), duration.clone()];
-        a.extend(["--step".into(), step.clone()]);
-        a.extend([
-            "--run".into(),
-            run.clone(),
-            "--out".into(),
-            dir.join(role).display().to_string(),
-            "--listen".into(),
-            ep(listen),
-        ]);
-        for c in connect {
-            a.extend(["--connect".into(), ep(c)]);
-        }
-        if direct {
-            a.push("--direct".into());
-        }
-        a.extend(clock_flag(role));
-        a
-    };
-    let mut procs = Vec::new();
-    if !direct {
-        let args = vec![
-            scen.clone(),
-            "--run".into(),
-            run.clone(),
-            "--out".into(),
-            dir.join("emulator").display().to_string(),
-            "--listen".into(),
-            ep(pe),
-        ];
-        let args = [args, clock_flag("emulator")].concat();
-        procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
-    }
-    let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };
-    procs.push(Proc::spawn(
-        "slave",
-        &sibling("slave")?,
-        &side_args("slave", ps, peers(vec![pe])),
-        dir.join("slave.log"),
-    )?);
-    procs.push(Proc::spawn(
-        "master",
-        &sibling("master")?,
-        &side_args("master", pm, peers(vec![ps, pe])),
-        dir.join("master.log"),
-    )?);
-
+    let mut launched = crate::launch::launch(scenario_path, scenario, scheme, dir, opts)?;
     let bar = indicatif::ProgressBar::new((scenario.duration_s * 10.0) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{prefix:>14} [{bar:40}] {msg}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_prefix(scheme.name());
-    let limit = Duration::from_secs_f64(scenario.duration_s + 45.0);
-    let t0 = Instant::now();
     let master_trace = dir.join("master").join("trace.csv");
-    let mut master_done = false;
-    while !master_done {
-        if let Some(status) = procs.last_mut().and_then(|p| p.child.try_wait().ok().flatten()) {
-            master_done = true;
-            let _ = status;
-        }
+    let limit = Duration::from_secs_f64(scenario.duration_s + 45.0);
+    let endings = supervise(&mut launched.procs, limit, || {
         let rows = std::fs::metadata(&master_trace).map(|m| m.len() / 334).unwrap_or(0);
-        let t = rows as f64 * scenario.step_ns as f64 * 1e-9;
+        let t = (rows * opts.trace_every) as f64 * scenario.step_ns as f64 * 1e-9;
         bar.set_position((t * 10.0) as u64);
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
-        if t0.elapsed() > limit {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    });
     bar.finish_and_clear();
-    for p in procs.iter_mut().rev() {
-        p.wait(if master_done { Duration::from_secs(20) } else { Duration::from_secs(1) })?;
-    }
-    drop(procs);
+    drop(launched.procs);
+    gather(scenario, scheme, dir, opts, &launched.run, &endings)
+}
 
+/// Reads a finished run's files back and computes its figures and its health.
+fn gather(
+    scenario: &Scenario,
+    scheme: Scheme,
+    dir: &Path,
+    opts: &Options,
+    run: &str,
+    endings: &Endings,
+) -> anyhow::Result<NetRun> {
+    let direct = opts.direct;
     let side = |role: &str| -> anyhow::Result<(Vec<SideRow>, serde_json::Value)> {
         let d = dir.join(role);
         let rows = read_side_trace(&std::fs::read_to_string(d.join("trace.csv"))?)
             .map_err(|e| anyhow!("{}: {e}", d.display()))?;
-        Ok((rows, read_json(&d.join("meta.json"))?))
+        // A side that did not finish has no meta.json: its health says so.
+        Ok((rows, read_json(&d.join("meta.json")).unwrap_or(serde_json::Value::Null)))
     };
     let ((mrows, mmeta), (srows, smeta)) = (side("master")?, side("slave")?);
     let target = simulate_target(scenario);
-    let n = mrows.len().min(srows.len()).min(target.len());
-    let rows: Vec<Row> = (0..n)
-        .map(|k| Row {
-            t_ns: k as i64 * scenario.step_ns,
-            master: mrows[k].telemetry(),
-            slave: srows[k].telemetry(),
-            target: target[k],
-            delay_m2s_s: scenario.delay_m2s.at_ns(k as i64 * scenario.step_ns),
-            delay_s2m_s: scenario.delay_s2m.at_ns(k as i64 * scenario.step_ns),
+    // Rows of the same step on both sides (every step, or every Nth with --trace-every).
+    let step_of = |r: &SideRow| (r.t_s() * 1e9 / scenario.step_ns as f64).round() as i64;
+    let slave_at: std::collections::HashMap<i64, &SideRow> = srows.iter().map(|r| (step_of(r), r)).collect();
+    let rows: Vec<Row> = mrows
+        .iter()
+        .filter_map(|m| {
+            let k = step_of(m);
+            let (sl, tg) = (slave_at.get(&k)?, target.get(usize::try_from(k).ok()?)?);
+            let t_ns = k * scenario.step_ns;
+            Some(Row {
+                t_ns,
+                master: m.telemetry(),
+                slave: sl.telemetry(),
+                target: *tg,
+                delay_m2s_s: scenario.delay_m2s.at_ns(t_ns),
+                delay_s2m_s: scenario.delay_s2m.at_ns(t_ns),
+            })
         })
         .collect();
     let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
-    let run_id = mmeta["run_id"].as_u64().unwrap_or(0);
+    let run_id = runtime::side::run_id(run);
     let delay = serde_json::json!({
         "m2s": delay_errors(&dir.join("slave"), run_id, &scenario.delay_m2s, direct)?,
         "s2m": delay_errors(&dir.join("master"), run_id, &scenario.delay_s2m, direct)?,
     });
     let loop_timing =
         serde_json::json!({ "master": loop_timing(&mrows, &mmeta), "slave": loop_timing(&srows, &smeta) });
-    let emulator = if direct { None } else { Some(read_json(&dir.join("emulator").join("emulator.json"))?) };
+    let emulator = if direct { None } else { read_json(&dir.join("emulator").join("emulator.json")).ok() };
     let side_clock = |m: &serde_json::Value| serde_json::json!({ "offset_s": m["clock_offset_s"], "err_s": m["clock_offset_err_s"], "exchanges": m["clock_exchanges"] });
     let mut clock = serde_json::json!({ "master": side_clock(&mmeta), "slave": side_clock(&smeta) });
     if let Some(em) = &emulator {
-        clock["emulator"] = em["clock"][&run].clone();
+        clock["emulator"] = em["clock"][run].clone();
     }
-    Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock })
+    let health = crate::health::assess(scenario, opts, endings, &mmeta, &smeta, emulator.is_some() || direct);
+    Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock, health })
 }
 
 pub fn run(args: &RunArgs) -> Result<(), Failure> {
@@ -361,6 +315,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-net", scenario.name)));
     let mut runs = Vec::new();
     let mut summary = serde_json::Map::new();
+    let mut degraded = Vec::new();
     let reference = simulate(&scenario, &scenario.schemes);
     for (&scheme, sim_run) in scenario.schemes.iter().zip(&reference.runs) {
         tracing::info!(
@@ -370,7 +325,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             if args.direct { ", direct" } else { "" }
         );
         let dir = out.join(scheme.name());
-        let net = run_scheme(&args.scenario, &scenario, scheme, &dir, args.direct, &args.clock_offsets)?;
+        let net = run_scheme(&args.scenario, &scenario, scheme, &dir, &args.options())?;
         let mut entry = common::output::errors_json(&net.run.errors);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();
@@ -384,6 +339,10 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         if let Some(em) = &net.emulator {
             entry["emulator"] = em.clone();
         }
+        entry["health"] = net.health.report.clone();
+        for line in &net.health.reasons {
+            degraded.push(format!("{}: {line}", scheme.name()));
+        }
         summary.insert(scheme.name().into(), entry);
         runs.push(net.run);
     }
@@ -394,7 +353,13 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
     print_tables(&scenario, &summary);
     tracing::info!("wrote {}", out.display());
-    Ok(())
+    if degraded.is_empty() {
+        return Ok(());
+    }
+    for line in &degraded {
+        tracing::error!("degraded run: {line}");
+    }
+    Err(Failure::Degraded(anyhow!("the run was degraded: {} (summary.json, `health`)", degraded.join("; "))))
 }
 
 #[allow(clippy::print_stdout)]
@@ -456,5 +421,14 @@ fn print_tables(scenario: &Scenario, summary: &serde_json::Map<String, serde_jso
             us(&l["slave"]["lateness_p99_s"]),
             l["slave"]["overruns"],
         );
+    }
+    println!();
+    for (name, e) in summary {
+        let safe = |role: &str| f(&e["health"]["safe_mode"][role]["total_s"]);
+        let ok = if e["health"]["degraded"] == true { "DEGRADED" } else { "ok" };
+        println!("{name}: {ok}; safe mode master {:.3} s, slave {:.3} s", safe("master"), safe("slave"));
+        for line in e["health"]["reasons"].as_array().into_iter().flatten() {
+            println!("  {}", line.as_str().unwrap_or_default());
+        }
     }
 }

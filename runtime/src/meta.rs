@@ -1,0 +1,139 @@
+//! What a side writes to meta.json at the end of its run, and how: the file's blocks
+//! are reserved at the start, so that a disk that fills up during the run still gets
+//! the account of what was lost. Also the `main` of `master` and `slave`.
+
+use crate::side::{run, SideArgs, SideError};
+use anyhow::Context;
+use common::wire::Role;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// What a side writes to meta.json at the end.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Meta {
+    pub role: String,
+    pub scheme: String,
+    pub run: String,
+    pub run_id: u64,
+    pub start_unix_ns: i64,
+    pub step_ns: i64,
+    pub steps_planned: i64,
+    pub steps_run: i64,
+    pub completed: bool,
+    pub received: u64,
+    pub dropped_undecodable: u64,
+    pub dropped_other_run: u64,
+    pub dropped_wrong_kind: u64,
+    /// Stamped more than `FUTURE_TOLERANCE_NS` ahead of the receiver, or older than the
+    /// delay bound (plus margin).
+    pub dropped_bad_stamp: u64,
+    /// Not fresher than the freshest sample already taken: late, duplicated, reordered.
+    pub dropped_stale: u64,
+    /// How often the side entered safe mode, and how many steps it spent there.
+    pub safe_entries: u64,
+    pub safe_steps: u64,
+    /// How often the predictor copies were re-aligned, and their final epoch.
+    pub realignments: u64,
+    pub epoch: u32,
+    /// Set when this process joined the run already going (after a crash): the run
+    /// time of its first step.
+    pub rejoined_at_s: Option<f64>,
+    /// Announcements of joining peers answered during the run: a peer's handshake
+    /// overlapping our start, or a restarted peer (a few each).
+    pub hellos_answered: u64,
+    pub overruns: u64,
+    /// The loop's lateness (step start minus deadline, on the monotonic clock), s.
+    pub lateness_p50_s: f64,
+    pub lateness_p99_s: f64,
+    pub lateness_max_s: f64,
+    /// Safe-mode time by reason, and its episodes.
+    pub safe_mode: crate::health::SafeLog,
+    /// Where the run's length came from: "own" (the master), "master" (a follower).
+    pub length_from: String,
+    /// Every `trace_every`-th step is in trace.csv (and each stretch's first and last).
+    pub trace_every: u64,
+    /// What the recorders wrote and lost (disk full, I/O error, writer behind).
+    pub recording: Recording,
+    /// Wall-clock steps injected with `--wall-step` (s), and the wall clock minus this
+    /// process's monotonic clock at the end (s): steps and slews the loop did not follow.
+    pub wall_clock_steps_s: Vec<f64>,
+    pub wall_minus_monotonic_s: f64,
+    /// CPU time (user + system) of the whole process, and the loop's wall time.
+    pub cpu_s: f64,
+    pub wall_s: f64,
+    /// The final clock offset estimate (this clock minus the master's; 0 on the master),
+    /// its error bound, and the clock exchanges (on the master: requests answered).
+    pub clock_offset_s: f64,
+    pub clock_offset_err_s: f64,
+    pub clock_exchanges: u64,
+}
+
+/// What the trace and inbox recorders wrote and lost.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Recording {
+    pub trace: crate::record::RecordStats,
+    pub inbox: crate::record::RecordStats,
+}
+
+/// Room kept for meta.json from the start, so that it can be written at the end even
+/// when the disk filled up during the run.
+pub const META_RESERVE_BYTES: usize = 64 * 1024;
+
+/// Reserves `path`'s blocks (a file of spaces) so that [`write_reserved`] needs none.
+pub(crate) fn reserve(path: &Path) -> anyhow::Result<()> {
+    std::fs::write(path, vec![b' '; META_RESERVE_BYTES]).with_context(|| format!("cannot create {}", path.display()))
+}
+
+/// Writes `text` over the reserved file and cuts it to length.
+pub(crate) fn write_reserved(path: &Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    f.write_all(text.as_bytes())
+        .and_then(|()| f.set_len(text.len() as u64))
+        .and_then(|()| f.sync_all())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes.
+pub fn main(role: Role) -> std::process::ExitCode {
+    use clap::Parser;
+    crate::default_zenoh_threads();
+    #[derive(Debug, Parser)]
+    #[command(version, about = "One side of a networked teleoperation run (see the README)")]
+    struct Cli {
+        #[command(flatten)]
+        args: SideArgs,
+    }
+    let cli: Cli = match crate::parse_args() {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
+    crate::init_logging();
+    let runtime = match crate::async_runtime() {
+        Ok(r) => r,
+        Err(code) => return code,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let result = runtime.block_on(async {
+        crate::spawn_signal_handler(stop.clone());
+        run(role, &cli.args, stop).await
+    });
+    match result {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(SideError::Input(e)) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+        Err(SideError::Run(e)) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(1)
+        }
+    }
+}

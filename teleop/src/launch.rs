@@ -1,0 +1,214 @@
+//! Starting and watching the three processes of a networked run on this machine
+//! (`teleop run`, `teleop soak`, `teleop bench`): the emulator, the slave and the master
+//! on free localhost ports with explicit endpoints, each with its log; when each one
+//! ended and how, so that a run can name a process that ended before the others.
+
+use anyhow::{anyhow, Context};
+use common::node::Scheme;
+use common::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// A child process that is killed if still running when dropped.
+#[derive(Debug)]
+pub(crate) struct Proc {
+    pub(crate) name: &'static str,
+    pub(crate) child: Child,
+    log: PathBuf,
+    /// How and when (this process's clock, ns) it ended, once seen.
+    pub(crate) ended: Option<(ExitStatus, i64)>,
+}
+
+impl Proc {
+    pub(crate) fn spawn(name: &'static str, exe: &Path, args: &[String], log: PathBuf) -> anyhow::Result<Self> {
+        let file = std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+        let child = Command::new(exe)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(file.try_clone()?)
+            .stderr(file)
+            .spawn()
+            .with_context(|| format!("cannot start {}", exe.display()))?;
+        Ok(Self { name, child, log, ended: None })
+    }
+
+    /// Notes the exit if it has happened; true once ended.
+    pub(crate) fn poll(&mut self) -> bool {
+        if self.ended.is_none() {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                self.ended = Some((status, runtime::clock::now_unix_ns()));
+            }
+        }
+        self.ended.is_some()
+    }
+
+    fn terminate(&mut self) {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    }
+
+    /// The last lines of its log, joined.
+    pub(crate) fn log_tail(&self, lines: usize) -> String {
+        let log = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let tail: Vec<&str> = log.lines().rev().take(lines).collect::<Vec<_>>().into_iter().rev().collect();
+        tail.join(" | ")
+    }
+
+    /// Waits up to `limit` for the exit; on time-out sends SIGTERM, then kills. Returns
+    /// the exit status (None if it had to be killed).
+    pub(crate) fn wait_status(&mut self, limit: Duration) -> Option<ExitStatus> {
+        let t0 = Instant::now();
+        while !self.poll() {
+            if t0.elapsed() > limit {
+                self.terminate();
+                std::thread::sleep(Duration::from_secs(2));
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.ended.map(|(s, _)| s)
+    }
+
+    /// Waits up to `limit`; an error unless it exited with success.
+    pub(crate) fn wait(&mut self, limit: Duration) -> anyhow::Result<()> {
+        match self.wait_status(limit) {
+            Some(s) if s.success() => Ok(()),
+            Some(s) => Err(anyhow!("{} exited with {s}: {}", self.name, self.log_tail(5))),
+            None => {
+                Err(anyhow!("{} did not finish within {} s (log: {})", self.name, limit.as_secs(), self.log.display()))
+            }
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.terminate();
+            std::thread::sleep(Duration::from_millis(300));
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// A binary of this workspace: next to the running `teleop`.
+pub fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let me = std::env::current_exe()?;
+    let dir = me.parent().ok_or_else(|| anyhow!("no folder for {}", me.display()))?;
+    let path = dir.join(name);
+    if path.exists() {
+        Ok(path)
+    } else {
+        Err(anyhow!(
+            "cannot find `{name}` next to {} (build everything: cargo build --release --workspace)",
+            me.display()
+        ))
+    }
+}
+
+/// A free TCP port on 127.0.0.1 (bound and released; the OS does not hand it out again soon).
+pub fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// How to start a run's processes, besides the scenario: faults to inject and
+/// recording options.
+#[derive(Debug, Clone, Default)]
+pub struct Options {
+    /// No channel emulator.
+    pub direct: bool,
+    /// `(role, seconds)`: `--clock-offset` of that process.
+    pub clock_offsets: Vec<(String, f64)>,
+    /// `(role, "SECONDS@RUN_TIME")`: `--wall-step` of that process.
+    pub wall_steps: Vec<(String, String)>,
+    /// The emulator's `--blackout-m2s` and `--blackout-s2m` windows (FROM:TO).
+    pub blackout_m2s: Vec<String>,
+    pub blackout_s2m: Vec<String>,
+    /// The sides' `--trace-every`.
+    pub trace_every: u64,
+}
+
+impl Options {
+    /// Faults the user scheduled that put a side in safe mode (the blackouts).
+    pub fn scheduled_outage(&self) -> bool {
+        !(self.blackout_m2s.is_empty() && self.blackout_s2m.is_empty())
+    }
+}
+
+/// A run's processes, started: emulator (unless direct), slave, master, in that order.
+#[derive(Debug)]
+pub(crate) struct Launched {
+    pub(crate) procs: Vec<Proc>,
+    /// The run's name on the network.
+    pub(crate) run: String,
+}
+
+/// Starts the three processes of one scheme's run into `dir`.
+pub(crate) fn launch(
+    scenario_path: &Path,
+    scenario: &Scenario,
+    scheme: Scheme,
+    dir: &Path,
+    opts: &Options,
+) -> anyhow::Result<Launched> {
+    std::fs::create_dir_all(dir)?;
+    let direct = opts.direct;
+    let run = format!("run{}x{}", std::process::id(), free_port()?);
+    let (pm, ps, pe) = (free_port()?, free_port()?, free_port()?);
+    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let scen = scenario_path.display().to_string();
+    let duration = format!("{}", scenario.duration_s);
+    let step = format!("{}", scenario.step_ns as f64 * 1e-9);
+    let fault_flags = |role: &str| -> Vec<String> {
+        let mut a: Vec<String> = opts
+            .clock_offsets
+            .iter()
+            .filter(|(r, _)| r == role)
+            .flat_map(|(_, s)| ["--clock-offset".into(), s.to_string()])
+            .collect();
+        a.extend(opts.wall_steps.iter().filter(|(r, _)| r == role).map(|(_, w)| format!("--wall-step={w}")));
+        a
+    };
+    let side_args = |role: &str, listen: u16, connect: Vec<u16>| -> Vec<String> {
+        let mut a = vec![scen.clone(), "--scheme".into(), scheme.name().into(), "--duration".into(), duration.clone()];
+        a.extend(["--step".into(), step.clone()]);
+        a.extend(["--run".into(), run.clone(), "--out".into(), dir.join(role).display().to_string()]);
+        a.extend(["--listen".into(), ep(listen)]);
+        for c in connect {
+            a.extend(["--connect".into(), ep(c)]);
+        }
+        if direct {
+            a.push("--direct".into());
+        }
+        if opts.trace_every > 1 {
+            a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
+        }
+        a.extend(fault_flags(role));
+        a
+    };
+    let mut procs = Vec::new();
+    if !direct {
+        let mut args = vec![scen.clone(), "--run".into(), run.clone(), "--out".into()];
+        args.extend([dir.join("emulator").display().to_string(), "--listen".into(), ep(pe)]);
+        for w in &opts.blackout_m2s {
+            args.extend(["--blackout-m2s".into(), w.clone()]);
+        }
+        for w in &opts.blackout_s2m {
+            args.extend(["--blackout-s2m".into(), w.clone()]);
+        }
+        // It waits for its master however long the sides take to come up.
+        args.extend(["--handshake-timeout".into(), "60".into()]);
+        args.extend(fault_flags("emulator"));
+        procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
+    }
+    let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };
+    let slave = side_args("slave", ps, peers(vec![pe]));
+    procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join("slave.log"))?);
+    let master = side_args("master", pm, peers(vec![ps, pe]));
+    procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
+    Ok(Launched { procs, run })
+}

@@ -1,0 +1,380 @@
+//! `teleop soak SCENARIO --minutes M`: one long networked run per scheme, watched as it
+//! goes. Every `--every` seconds of run time (a minute by default) it reads what the
+//! sides wrote since (the tails of their traces and inboxes, never the whole files) and
+//! samples each process's memory and CPU from /proc, then prints one line and appends
+//! one row to `soak.csv` (and `soak.json`): lateness p50/p99 and overruns per side,
+//! measured minus injected delay p50/p99 per direction, the slave's clock offset
+//! estimate and its bound, RSS and CPU per process, bytes written. It ends with the run's
+//! health (`teleop run`'s), and exits 3 if the run was degraded.
+
+use crate::launch::{launch, Options};
+use crate::{load_scenario, Failure, SchemeArg};
+use anyhow::{anyhow, Context};
+use common::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Debug, clap::Args)]
+pub struct SoakArgs {
+    /// The scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Run time per scheme, minutes.
+    #[arg(long, default_value_t = 60.0)]
+    pub minutes: f64,
+    /// Which schemes to run, one after the other (default: the scenario's `scheme`).
+    #[arg(long, value_enum)]
+    pub scheme: Option<SchemeArg>,
+    /// Seconds of run time per report row.
+    #[arg(long, default_value_t = 60.0)]
+    pub every: f64,
+    /// The sides' `--trace-every` (the figures then come from every Nth step).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub trace_every: u64,
+    /// Output folder (default: runs/<scenario name>-soak).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// The complete lines appended to a file since the last call.
+#[derive(Debug)]
+struct Tail {
+    path: PathBuf,
+    offset: u64,
+    header: Option<Vec<String>>,
+}
+
+impl Tail {
+    fn new(path: PathBuf) -> Self {
+        Self { path, offset: 0, header: None }
+    }
+
+    /// New complete rows as column-name lookups (`col(name)` on each row).
+    fn rows(&mut self) -> Vec<Vec<String>> {
+        let Ok(mut f) = std::fs::File::open(&self.path) else { return Vec::new() };
+        let mut buf = Vec::new();
+        if f.seek(SeekFrom::Start(self.offset)).and_then(|_| f.read_to_end(&mut buf)).is_err() {
+            return Vec::new();
+        }
+        let Some(end) = buf.iter().rposition(|&b| b == b'\n') else { return Vec::new() };
+        self.offset += end as u64 + 1;
+        let text = String::from_utf8_lossy(&buf[..end]);
+        let mut out = Vec::new();
+        for line in text.lines() {
+            let cells: Vec<String> = line.split(',').map(str::to_string).collect();
+            if self.header.is_none() {
+                self.header = Some(cells);
+            } else {
+                out.push(cells);
+            }
+        }
+        out
+    }
+
+    fn col(&self, name: &str) -> Option<usize> {
+        self.header.as_ref()?.iter().position(|c| c == name)
+    }
+}
+
+fn num(row: &[String], i: Option<usize>) -> f64 {
+    i.and_then(|i| row.get(i)).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+}
+
+/// One interval's raw figures, before percentiles.
+#[derive(Debug, Default)]
+struct Bucket {
+    lateness: [Vec<f64>; 2],
+    overruns: [u64; 2],
+    safe_rows: [u64; 2],
+    delay_err: [Vec<f64>; 2],
+    offset: Option<(f64, f64)>,
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// RSS (bytes) and CPU time (s) of a running process, from /proc.
+fn proc_usage(pid: u32) -> (f64, f64) {
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).map(str::to_string))
+        .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<f64>().ok()))
+        .map_or(f64::NAN, |kb| kb * 1024.0);
+    // utime and stime are the 14th and 15th fields, in clock ticks (USER_HZ, 100 on Linux).
+    let cpu = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            let rest = s.rsplit_once(')')?.1.split_whitespace().collect::<Vec<_>>();
+            Some((rest.get(11)?.parse::<f64>().ok()? + rest.get(12)?.parse::<f64>().ok()?) / 100.0)
+        })
+        .unwrap_or(f64::NAN);
+    (rss, cpu)
+}
+
+const SIDES: [&str; 2] = ["master", "slave"];
+const PROCS: [&str; 3] = ["master", "slave", "channel-emulator"];
+
+/// The watcher of one run: the four tails, the open buckets, the rows written.
+struct Watch<'a> {
+    scenario: &'a Scenario,
+    dir: PathBuf,
+    every_s: f64,
+    traces: [Tail; 2],
+    inboxes: [Tail; 2],
+    buckets: BTreeMap<i64, Bucket>,
+    cpu_before: BTreeMap<&'static str, f64>,
+    latest_t: f64,
+    reported: i64,
+    csv: std::fs::File,
+    rows: Vec<serde_json::Value>,
+}
+
+impl Watch<'_> {
+    fn bucket(&mut self, t_s: f64) -> &mut Bucket {
+        self.buckets.entry((t_s / self.every_s).floor() as i64).or_default()
+    }
+
+    fn read(&mut self) {
+        let step_s = self.scenario.step_ns as f64 * 1e-9;
+        for i in 0..2 {
+            let rows = self.traces[i].rows();
+            let tr = &self.traces[i];
+            let (t, late, comp, safe) = (tr.col("t_s"), tr.col("lateness_s"), tr.col("compute_s"), tr.col("safe"));
+            let (off, err) = (tr.col("clock_offset_s"), tr.col("clock_offset_err_s"));
+            for r in rows {
+                let t_s = num(&r, t);
+                let (l, c) = (num(&r, late), num(&r, comp));
+                if i == 0 {
+                    self.latest_t = self.latest_t.max(t_s);
+                }
+                let b = self.bucket(t_s);
+                b.lateness[i].push(l);
+                b.overruns[i] += u64::from(l + c > step_s);
+                b.safe_rows[i] += u64::from(num(&r, safe) == 1.0);
+                if i == 1 {
+                    let (o, e) = (num(&r, off), num(&r, err));
+                    if o.is_finite() {
+                        b.offset = Some((o, b.offset.map_or(e, |(_, m)| m.max(e))));
+                    }
+                }
+            }
+            // The master's inbox holds s2m samples; the slave's m2s.
+            let profile = if i == 0 { &self.scenario.delay_s2m } else { &self.scenario.delay_m2s };
+            let rows = self.inboxes[i].rows();
+            let ib = &self.inboxes[i];
+            let (step, recv, stamp, kind) = (ib.col("step"), ib.col("recv_ns"), ib.col("stamp_ns"), ib.col("kind"));
+            for r in rows {
+                if kind.and_then(|k| r.get(k)).is_some_and(|k| k == "force") {
+                    continue;
+                }
+                let (recv_ns, stamp_ns) = (num(&r, recv) as i64, num(&r, stamp) as i64);
+                let err = (recv_ns - stamp_ns - profile.delay_ns(stamp_ns)) as f64 * 1e-9;
+                self.bucket(num(&r, step) * step_s).delay_err[i].push(err);
+            }
+        }
+    }
+
+    /// Reports every interval the master's trace has passed (by half a second, so that
+    /// the slave and the inboxes have caught up), or all of them at the end.
+    fn report(&mut self, procs: &[(&'static str, u32)], at_end: bool) -> anyhow::Result<()> {
+        let ready: Vec<i64> = self
+            .buckets
+            .keys()
+            .copied()
+            .filter(|&i| at_end || self.latest_t >= (i + 1) as f64 * self.every_s + 0.5)
+            .collect();
+        for i in ready {
+            let mut b = self.buckets.remove(&i).unwrap_or_default();
+            let mut row = serde_json::json!({ "interval": i, "t_s": (i + 1) as f64 * self.every_s, "partial": at_end });
+            for (k, side) in SIDES.iter().enumerate() {
+                row[format!("{side}_lateness_p50_us")] = (pct(&mut b.lateness[k], 0.5) * 1e6).into();
+                row[format!("{side}_lateness_p99_us")] = (pct(&mut b.lateness[k], 0.99) * 1e6).into();
+                row[format!("{side}_overruns")] = b.overruns[k].into();
+                row[format!("{side}_safe_rows")] = b.safe_rows[k].into();
+            }
+            for (k, dir) in ["s2m", "m2s"].iter().enumerate() {
+                row[format!("{dir}_delay_err_p50_us")] = (pct(&mut b.delay_err[k], 0.5) * 1e6).into();
+                row[format!("{dir}_delay_err_p99_us")] = (pct(&mut b.delay_err[k], 0.99) * 1e6).into();
+            }
+            let (o, e) = b.offset.unwrap_or((f64::NAN, f64::NAN));
+            row["slave_clock_offset_us"] = (o * 1e6).into();
+            row["slave_clock_bound_us"] = (e * 1e6).into();
+            for &(name, pid) in procs {
+                let (rss, cpu) = proc_usage(pid);
+                let before = self.cpu_before.insert(name, cpu).unwrap_or(0.0);
+                row[format!("{name}_rss_mb")] = (rss / 1e6).into();
+                row[format!("{name}_cpu_pct")] = ((cpu - before) / self.every_s * 100.0).into();
+            }
+            let mut bytes = 0u64;
+            for side in SIDES {
+                for file in ["trace.csv", "inbox.csv"] {
+                    bytes += std::fs::metadata(self.dir.join(side).join(file)).map_or(0, |m| m.len());
+                }
+            }
+            row["bytes_written_mb"] = (bytes as f64 / 1e6).into();
+            let g = |k: &str| row[k].as_f64().unwrap_or(f64::NAN);
+            tracing::info!(
+                "{:>6.0} s: lateness p50/p99 master {:.0}/{:.0} us slave {:.0}/{:.0} us, overruns {}/{}; \
+                 delay err p50/p99 m2s {:.0}/{:.0} us s2m {:.0}/{:.0} us; clock {:+.1} ± {:.1} us; \
+                 RSS master/slave/emulator {:.1}/{:.1}/{:.1} MB, CPU {:.0}/{:.0}/{:.0} %; {:.1} MB written",
+                g("t_s"),
+                g("master_lateness_p50_us"),
+                g("master_lateness_p99_us"),
+                g("slave_lateness_p50_us"),
+                g("slave_lateness_p99_us"),
+                row["master_overruns"],
+                row["slave_overruns"],
+                g("m2s_delay_err_p50_us"),
+                g("m2s_delay_err_p99_us"),
+                g("s2m_delay_err_p50_us"),
+                g("s2m_delay_err_p99_us"),
+                g("slave_clock_offset_us"),
+                g("slave_clock_bound_us"),
+                g("master_rss_mb"),
+                g("slave_rss_mb"),
+                g("channel-emulator_rss_mb"),
+                g("master_cpu_pct"),
+                g("slave_cpu_pct"),
+                g("channel-emulator_cpu_pct"),
+                g("bytes_written_mb"),
+            );
+            self.write_csv(&row)?;
+            self.rows.push(row);
+            self.reported = i;
+        }
+        Ok(())
+    }
+
+    fn write_csv(&mut self, row: &serde_json::Value) -> anyhow::Result<()> {
+        let obj = row.as_object().ok_or_else(|| anyhow!("a soak row is an object"))?;
+        if self.rows.is_empty() {
+            writeln!(self.csv, "{}", obj.keys().cloned().collect::<Vec<_>>().join(","))?;
+        }
+        writeln!(self.csv, "{}", obj.values().map(|v| v.to_string()).collect::<Vec<_>>().join(","))?;
+        Ok(self.csv.flush()?)
+    }
+}
+
+pub fn run(args: &SoakArgs) -> Result<(), Failure> {
+    let mut scenario = load_scenario(&args.scenario)?;
+    if !(args.minutes.is_finite() && args.minutes > 0.0) {
+        return Err(Failure::Input(anyhow!("--minutes: must be positive, got {}", args.minutes)));
+    }
+    if !(args.every.is_finite() && args.every >= 1.0) {
+        return Err(Failure::Input(anyhow!("--every: must be at least 1 s, got {}", args.every)));
+    }
+    let step = scenario.step_ns as f64 * 1e-9;
+    scenario.set_timing(args.minutes * 60.0, step).map_err(|(_, why)| Failure::Input(anyhow!("--minutes: {why}")))?;
+    if let Some(s) = args.scheme {
+        scenario.schemes = common::scenario::SchemeChoice::from(s).schemes();
+    }
+    for bin in ["master", "slave", "channel-emulator"] {
+        crate::launch::sibling(bin).map_err(Failure::Input)?;
+    }
+    let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-soak", scenario.name)));
+    let opts = Options { trace_every: args.trace_every, ..Options::default() };
+    let mut summary = serde_json::Map::new();
+    let mut degraded = Vec::new();
+    for &scheme in &scenario.schemes {
+        let dir = out.join(scheme.name());
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        tracing::info!(
+            "soak: {} scheme, {} min, a row every {} s, into {}",
+            scheme.name(),
+            args.minutes,
+            args.every,
+            dir.display()
+        );
+        let mut launched = launch(&args.scenario, &scenario, scheme, &dir, &opts)?;
+        let pids: Vec<(&'static str, u32)> = launched.procs.iter().map(|p| (p.name, p.child.id())).collect();
+        let pids: Vec<(&'static str, u32)> =
+            PROCS.iter().filter_map(|n| pids.iter().find(|p| p.0 == *n).copied()).collect();
+        let csv = std::fs::File::create(dir.join("soak.csv")).context("cannot create soak.csv")?;
+        let tail = |side: &str, f: &str| Tail::new(dir.join(side).join(f));
+        let mut watch = Watch {
+            scenario: &scenario,
+            dir: dir.clone(),
+            every_s: args.every,
+            traces: [tail("master", "trace.csv"), tail("slave", "trace.csv")],
+            inboxes: [tail("master", "inbox.csv"), tail("slave", "inbox.csv")],
+            buckets: BTreeMap::new(),
+            cpu_before: BTreeMap::new(),
+            latest_t: 0.0,
+            reported: -1,
+            csv,
+            rows: Vec::new(),
+        };
+        let mut failed = None;
+        let limit = Duration::from_secs_f64(scenario.duration_s + 60.0);
+        let endings = crate::run::supervise(&mut launched.procs, limit, || {
+            watch.read();
+            if let Err(e) = watch.report(&pids, false) {
+                failed.get_or_insert(e);
+            }
+        });
+        drop(launched.procs);
+        watch.read();
+        watch.report(&pids, true)?;
+        if let Some(e) = failed {
+            return Err(e.into());
+        }
+        let meta = |side: &str| {
+            std::fs::read_to_string(dir.join(side).join("meta.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+                .unwrap_or(serde_json::Value::Null)
+        };
+        let (m, s) = (meta("master"), meta("slave"));
+        let emulator = dir.join("emulator").join("emulator.json").exists();
+        let health = crate::health::assess(&scenario, &opts, &endings, &m, &s, emulator);
+        degraded.extend(health.reasons.iter().map(|r| format!("{}: {r}", scheme.name())));
+        let entry =
+            serde_json::json!({ "intervals": watch.rows, "health": health.report, "last_interval": watch.reported });
+        std::fs::write(
+            dir.join("soak.json"),
+            serde_json::to_string_pretty(&entry).map_err(anyhow::Error::from)? + "\n",
+        )
+        .context("cannot write soak.json")?;
+        summary.insert(scheme.name().into(), entry);
+    }
+    let path = out.join("soak.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    tracing::info!("wrote {}", out.display());
+    if degraded.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure::Degraded(anyhow!("the soak was degraded: {}", degraded.join("; "))))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tail_reads_only_complete_new_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.csv");
+        std::fs::write(&path, "a,b\n1,2\n3,").unwrap();
+        let mut t = Tail::new(path.clone());
+        assert_eq!(t.rows(), vec![vec!["1".to_string(), "2".to_string()]]);
+        assert_eq!(t.col("b"), Some(1));
+        let mut f = std::fs::OpenOptions::new().append(true).open(&path).unwrap();
+        f.write_all(b"4\n5,6\n").unwrap();
+        assert_eq!(t.rows().len(), 2);
+        assert!(t.rows().is_empty());
+    }
+
+    #[test]
+    fn this_process_shows_in_proc() {
+        let (rss, cpu) = proc_usage(std::process::id());
+        assert!(rss > 1e5 && cpu >= 0.0, "{rss} {cpu}");
+    }
+}
