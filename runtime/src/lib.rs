@@ -4,10 +4,13 @@
 //!
 //! - [`keys`]: every Zenoh key expression of a run, built in one place.
 //! - [`net`]: the Zenoh flags shared by all binaries and the session they open.
-//! - [`clock`]: this process's clock (Unix time, optionally offset) and absolute-deadline sleep.
+//! - [`clock`]: this process's clock (the monotonic clock mapped to Unix time, optionally
+//!   offset), absolute-deadline sleep, and the `--wall-step` fault.
 //! - [`clocksync`]: the master's clock is the reference; the others estimate their offset
 //!   from it (NTP's four timestamps) and apply it to every stamp and deadline.
-//! - [`record`]: incremental CSV recording on a writer thread.
+//! - [`record`]: incremental CSV recording on a writer thread that never holds up the loop.
+//! - [`health`]: safe-mode time by reason and the loop's lateness, in constant memory.
+//! - [`meta`]: the side's meta.json (its space reserved at the start) and `main`.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start.
 //! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close.
 

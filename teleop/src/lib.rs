@@ -1,8 +1,10 @@
 //! The user's front door. `teleop sim` runs the deterministic simulation of a scenario
 //! and writes its trace, summary and figure; `teleop analyze` prints the paper's
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
-//! separate processes; `teleop replay` re-runs one side from its recording. Commands
-//! live in their own modules; [`figure`] draws the paper-style figure.
+//! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
+//! watches a long networked run minute by minute. Commands live in their own modules;
+//! [`launch`] starts and watches a run's processes, [`health`] says whether a run was
+//! degraded, [`figure`] draws the paper-style figure.
 
 pub mod analyze;
 pub mod bench;

@@ -7,6 +7,9 @@
 //! is replayed from a rejoined node at rest at its first recorded position, as the
 //! restarted process ran it. The last steps before a crash are checked only up to the
 //! last inbox row the crash left (the two files are cut at slightly different points).
+//!
+//! A trace written with `--trace-every N` has every Nth step: the node is still run at
+//! every step from the complete inbox, and only the recorded rows are compared.
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
@@ -29,6 +32,13 @@ struct Meta {
     scheme: String,
     run_id: u64,
     step_ns: i64,
+    /// `--trace-every`: the trace has every Nth step (1 in runs from before it existed).
+    #[serde(default = "every_step")]
+    trace_every: i64,
+}
+
+fn every_step() -> i64 {
+    1
 }
 
 /// Outcome of a replay: how many steps matched, or the first difference.
@@ -40,6 +50,8 @@ pub struct Replayed {
     /// Steps just before a crash whose inputs the crash cut from the inbox.
     pub unchecked: usize,
     pub mismatch: Option<String>,
+    /// The trace's spacing (`--trace-every`).
+    pub every: i64,
 }
 
 /// Replays `dir` and compares.
@@ -63,9 +75,11 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     let master = meta.role == "master";
     let setup = scenario.node_setup(scheme);
     let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
-    // Stretches [a, b) of consecutive steps: a new one after every gap (a rejoin).
+    // Stretches [a, b) of rows: a new one after every gap longer than the trace's
+    // spacing (a rejoin; with --trace-every N a restart must take over N steps).
+    let every = meta.trace_every.max(1);
     let mut bounds = vec![0];
-    bounds.extend((1..steps.len()).filter(|&i| steps[i] != steps[i - 1] + 1));
+    bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
     bounds.push(steps.len());
     let (mut next, mut checked, mut unchecked) = (0usize, 0usize, 0usize);
     let mut arrived: Vec<WireSample> = Vec::new();
@@ -85,8 +99,9 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
         } else {
             i64::MAX
         };
-        for i in a..b {
-            let k = steps[i];
+        // Every step of the stretch is run; the recorded ones are compared.
+        let mut i = a;
+        for k in steps[a]..=steps[b - 1] {
             if k >= limit {
                 unchecked += b - i;
                 break;
@@ -106,23 +121,36 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
                 next += 1;
             }
             node.step(meta.run_id, k * meta.step_ns, &arrived);
+            if k != steps[i] {
+                continue;
+            }
             let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
             let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0, None, None);
             if got != want {
                 let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
-                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch });
+                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
             }
             checked += 1;
+            i += 1;
         }
     }
-    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None })
+    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None, every })
 }
 
 pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let r = replay(&args.side_dir)?;
     match r.mismatch {
         None => {
-            tracing::info!("replayed {} steps of {}: identical to the recording", r.steps, args.side_dir.display());
+            tracing::info!(
+                "replayed {} recorded steps of {}: identical to the recording{}",
+                r.steps,
+                args.side_dir.display(),
+                if r.every > 1 {
+                    format!(" (the trace has every {}th step; the steps between were run, not compared)", r.every)
+                } else {
+                    String::new()
+                }
+            );
             if r.stretches > 1 {
                 tracing::info!(
                     "the side rejoined {} time(s); {} step(s) just before a crash lost their inputs with it and were not checked",

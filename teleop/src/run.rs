@@ -346,7 +346,13 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         summary.insert(scheme.name().into(), entry);
         runs.push(net.run);
     }
-    let sim = Simulation { target: simulate_target(&scenario), runs };
+    // The target at the recorded steps (all of them unless --trace-every).
+    let target = if args.trace_every > 1 {
+        runs.first().map(|r| r.rows.iter().map(|row| row.target).collect()).unwrap_or_default()
+    } else {
+        simulate_target(&scenario)
+    };
+    let sim = Simulation { target, runs };
     crate::sim::write_outputs(&out, &sim, &format!("{} (networked)", scenario.name))?;
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")

@@ -129,6 +129,8 @@ struct Watch<'a> {
     inboxes: [Tail; 2],
     buckets: BTreeMap<i64, Bucket>,
     cpu_before: BTreeMap<&'static str, f64>,
+    /// The last RSS and CPU time read of each process while it ran.
+    usage: BTreeMap<&'static str, (f64, f64)>,
     latest_t: f64,
     reported: i64,
     csv: std::fs::File,
@@ -140,7 +142,14 @@ impl Watch<'_> {
         self.buckets.entry((t_s / self.every_s).floor() as i64).or_default()
     }
 
-    fn read(&mut self) {
+    /// Reads what is new: the four files' tails and each running process's usage.
+    fn read(&mut self, procs: &[(&'static str, u32)]) {
+        for &(name, pid) in procs {
+            let (rss, cpu) = proc_usage(pid);
+            if rss.is_finite() && cpu.is_finite() {
+                self.usage.insert(name, (rss, cpu));
+            }
+        }
         let step_s = self.scenario.step_ns as f64 * 1e-9;
         for i in 0..2 {
             let rows = self.traces[i].rows();
@@ -191,7 +200,9 @@ impl Watch<'_> {
             .collect();
         for i in ready {
             let mut b = self.buckets.remove(&i).unwrap_or_default();
-            let mut row = serde_json::json!({ "interval": i, "t_s": (i + 1) as f64 * self.every_s, "partial": at_end });
+            let end_s = (i + 1) as f64 * self.every_s;
+            let partial = self.latest_t < end_s - 1e-9;
+            let mut row = serde_json::json!({ "interval": i, "t_s": end_s.min(self.latest_t), "partial": partial });
             for (k, side) in SIDES.iter().enumerate() {
                 row[format!("{side}_lateness_p50_us")] = (pct(&mut b.lateness[k], 0.5) * 1e6).into();
                 row[format!("{side}_lateness_p99_us")] = (pct(&mut b.lateness[k], 0.99) * 1e6).into();
@@ -205,8 +216,8 @@ impl Watch<'_> {
             let (o, e) = b.offset.unwrap_or((f64::NAN, f64::NAN));
             row["slave_clock_offset_us"] = (o * 1e6).into();
             row["slave_clock_bound_us"] = (e * 1e6).into();
-            for &(name, pid) in procs {
-                let (rss, cpu) = proc_usage(pid);
+            for &(name, _) in procs {
+                let (rss, cpu) = self.usage.get(name).copied().unwrap_or((f64::NAN, f64::NAN));
                 let before = self.cpu_before.insert(name, cpu).unwrap_or(0.0);
                 row[format!("{name}_rss_mb")] = (rss / 1e6).into();
                 row[format!("{name}_cpu_pct")] = ((cpu - before) / self.every_s * 100.0).into();
@@ -305,6 +316,7 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
             inboxes: [tail("master", "inbox.csv"), tail("slave", "inbox.csv")],
             buckets: BTreeMap::new(),
             cpu_before: BTreeMap::new(),
+            usage: BTreeMap::new(),
             latest_t: 0.0,
             reported: -1,
             csv,
@@ -313,13 +325,13 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
         let mut failed = None;
         let limit = Duration::from_secs_f64(scenario.duration_s + 60.0);
         let endings = crate::run::supervise(&mut launched.procs, limit, || {
-            watch.read();
+            watch.read(&pids);
             if let Err(e) = watch.report(&pids, false) {
                 failed.get_or_insert(e);
             }
         });
         drop(launched.procs);
-        watch.read();
+        watch.read(&[]);
         watch.report(&pids, true)?;
         if let Some(e) = failed {
             return Err(e.into());

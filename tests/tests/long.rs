@@ -1,0 +1,247 @@
+//! Takes about two minutes and a half: one run is 60 s of real-time control on purpose
+//! (issue 16: a run longer than its scenario file's `duration_s` must keep its channel to
+//! the end), the others 3 to 9 s each.
+//!
+//! Long sessions: the run's length is the master's (announced in its Start), a degraded
+//! run says so and exits 3, and the loops schedule on the monotonic clock, so that a
+//! wall-clock step of a process changes nothing.
+
+use common::output::{read_side_trace, SideRow};
+use std::path::Path;
+use std::time::Duration;
+use tests::*;
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// `teleop run` of paper-nominal (proposed) for `seconds` into `out`, with `extra` flags.
+fn teleop_run(seconds: f64, extra: &[&str], out: &Path) -> (Option<i32>, String) {
+    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string()];
+    args.extend([s("--duration"), seconds.to_string(), s("--scheme"), s("proposed")]);
+    args.extend([s("--out"), out.display().to_string()]);
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let limit = Duration::from_secs_f64(seconds + 90.0);
+    let (status, log) = run_to_end(&bin("teleop"), &args, out.parent().unwrap(), "teleop-run", limit);
+    (status.code(), log)
+}
+
+fn trace(out: &Path, side: &str) -> Vec<SideRow> {
+    let path = out.join("proposed").join(side).join("trace.csv");
+    read_side_trace(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The networked errors are within 10 % of the simulation's (as in networked.rs).
+fn assert_fidelity(name: &str, e: &serde_json::Value) {
+    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
+        let ratio = f(&e["fidelity"][field]);
+        assert!((0.9..=1.1).contains(&ratio), "{name} {field}: networked/simulated = {ratio}\n{:#}", e["fidelity"]);
+    }
+}
+
+/// A run that went as planned: exit 0, both sides complete, no safe mode, the emulator
+/// forwarded samples stamped up to the end, the errors are the simulation's.
+fn assert_clean(name: &str, seconds: f64, code: Option<i32>, log: &str, out: &Path) -> serde_json::Value {
+    assert_eq!(code, Some(0), "{name}: teleop run:\n{log}");
+    let e = json(&out.join("summary.json"))["proposed"].clone();
+    assert_eq!(e["health"]["degraded"], false, "{name}: {:#}", e["health"]);
+    for side in ["master", "slave"] {
+        let meta = json(&out.join("proposed").join(side).join("meta.json"));
+        assert_eq!(meta["completed"], true, "{name} {side}: {meta}");
+        assert_eq!(f(&meta["safe_mode"]["total_s"]), 0.0, "{name} {side}: {meta}");
+        assert_eq!(meta["steps_planned"].as_i64(), Some((seconds * 1000.0).round() as i64 + 1), "{name}: {meta}");
+        let rows = trace(out, side);
+        assert!(rows.iter().all(|r| r.values[15] == 0.0), "{name} {side}: a safe step in the trace");
+        assert!(
+            (rows.last().unwrap().t_s() - seconds).abs() < 1e-9,
+            "{name} {side}: ends at {}",
+            rows[rows.len() - 1].t_s()
+        );
+    }
+    // The slave received the master's samples to the end: the freshest it had at the
+    // last step was stamped within the channel's delay (0.2-0.6 s) of it.
+    let last = trace(out, "slave").last().copied().unwrap();
+    assert!(last.measured_delay_s() < 0.65, "{name}: the slave's freshest sample is {} s old", last.measured_delay_s());
+    assert_fidelity(name, &e);
+    e
+}
+
+#[test]
+fn a_run_shorter_than_the_scenario_file_ends_with_the_master() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("short");
+    let t0 = std::time::Instant::now();
+    let (code, log) = teleop_run(3.0, &[], &out);
+    assert_clean("3 s of a 20 s scenario", 3.0, code, &log, &out);
+    let emu = std::fs::read_to_string(out.join("proposed").join("emulator.log")).unwrap();
+    assert!(emu.contains("3 s of 1 ms steps (the master's)"), "{emu}");
+    // The emulator ended with the run, not at the file's 20 s.
+    assert!(t0.elapsed() < Duration::from_secs(20), "took {:?}", t0.elapsed());
+}
+
+#[test]
+fn a_run_longer_than_the_scenario_file_keeps_its_channel_to_the_end() {
+    // The longer test of this file: 60 s of a 20 s scenario.
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("long");
+    let (code, log) = teleop_run(60.0, &[], &out);
+    let e = assert_clean("60 s of a 20 s scenario", 60.0, code, &log, &out);
+    let emu = &e["emulator"];
+    eprintln!(
+        "60 s: fidelity {}; emulator forwarded m2s {} s2m {}",
+        e["fidelity"], emu["m2s"]["forwarded"], emu["s2m"]["forwarded"]
+    );
+    for dir in ["m2s", "s2m"] {
+        assert!(f(&emu[dir]["forwarded"]) > 59_000.0, "{dir}: {}", emu[dir]);
+    }
+}
+
+/// The pids of `parent`'s children whose command is `name`.
+fn children_named(parent: u32, name: &str) -> Vec<u32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else { continue };
+        let Some((head, rest)) = stat.rsplit_once(')') else { continue };
+        let comm = head.split_once('(').map_or("", |(_, c)| c);
+        let ppid = rest.split_whitespace().nth(1).and_then(|p| p.parse::<u32>().ok());
+        if ppid == Some(parent) && name.starts_with(comm) {
+            found.push(pid);
+        }
+    }
+    found
+}
+
+#[test]
+fn a_run_whose_emulator_is_killed_is_reported_degraded_with_exit_code_3() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed");
+    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string()];
+    args.extend([s("--duration"), s("8"), s("--scheme"), s("proposed"), s("--out"), out.display().to_string()]);
+    let mut teleop = Proc::spawn("teleop-run", &bin("teleop"), &args, dir.path());
+    let master_trace = out.join("proposed").join("master").join("trace.csv");
+    wait_until(
+        || std::fs::metadata(&master_trace).is_ok_and(|m| m.len() > 3000 * 250),
+        Duration::from_secs(60),
+        "the run to reach about 3 s",
+    );
+    let victims = children_named(teleop.child.id(), "channel-emulator");
+    assert_eq!(victims.len(), 1, "one emulator child of teleop: {victims:?}");
+    std::process::Command::new("kill").arg("-KILL").arg(victims[0].to_string()).status().unwrap();
+    let status = teleop.wait_for(Duration::from_secs(90)).expect("teleop run ends");
+    let log = teleop.log_text();
+    assert_eq!(status.code(), Some(3), "{log}");
+    let last = log.lines().rfind(|l| l.starts_with("error:")).unwrap_or_else(|| panic!("{log}"));
+    assert!(last.contains("channel-emulator ended before the others") && last.contains("SIGKILL"), "{last}");
+    let health = json(&out.join("summary.json"))["proposed"]["health"].clone();
+    eprintln!("degraded run: {last}");
+    assert_eq!(health["degraded"], true);
+    assert_eq!(health["processes"]["channel-emulator"]["early"], true, "{health:#}");
+    for side in ["master", "slave"] {
+        // The summary's safe-mode time is the trace's, to the step.
+        let rows = trace(&out, side);
+        let in_trace = rows.iter().filter(|r| r.values[15] == 1.0).count() as f64 * 0.001;
+        let reported = f(&health["safe_mode"][side]["total_s"]);
+        eprintln!(
+            "{side}: safe mode {reported:.3} s in summary.json, {in_trace:.3} s in the trace; {}",
+            health["safe_mode"][side]["by_reason"]
+        );
+        assert!((reported - in_trace).abs() < 1.5e-3, "{side}: {reported} vs {in_trace}");
+        assert!(reported > 3.0, "{side}: safe for {reported} s only");
+        assert!(f(&health["safe_mode"][side]["by_reason"]["stale"]) > 3.0, "{side}: {health:#}");
+        assert!(health["reasons"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r.as_str().unwrap().contains(&format!("the {side} was in safe mode"))));
+    }
+}
+
+/// A run with wall-clock steps: nothing in the loops may notice.
+fn wall_steps(name: &str, flags: &[&str], want: &[(&str, f64)]) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join(name);
+    let (code, log) = teleop_run(6.0, flags, &out);
+    let e = assert_clean(name, 6.0, code, &log, &out);
+    for &(side, step_s) in want {
+        let meta = json(&out.join("proposed").join(side).join("meta.json"));
+        // The step happened: the wall clock is now `step_s` off the monotonic clock ...
+        assert_eq!(meta["wall_clock_steps_s"], serde_json::json!([step_s]), "{name} {side}: {meta}");
+        let moved = f(&meta["wall_minus_monotonic_s"]);
+        assert!((moved - step_s).abs() < 0.05, "{name} {side}: the wall clock moved {moved} s");
+        // ... and the loop neither stalled nor burst: no step started more than 50 ms
+        // late around it (a step back would stall 2 s; one forward would run 2000 steps
+        // late back to back), and all but a few steps of the run were on time.
+        let rows = trace(&out, side);
+        let at = if side == "slave" { 2.0 } else { 3.0 };
+        let near: Vec<f64> = rows.iter().filter(|r| (r.t_s() - at).abs() < 0.5).map(|r| r.lateness_s()).collect();
+        let worst = near.iter().copied().fold(0.0, f64::max);
+        let overruns = meta["overruns"].as_u64().unwrap();
+        eprintln!("{name}: {side} stepped {step_s:+} s at {at} s: worst lateness within 0.5 s of it {:.3} ms, {overruns} overruns in the run, p99 {:.3} ms", worst * 1e3, f(&meta["lateness_p99_s"]) * 1e3);
+        assert!(near.len() >= 999 && worst < 0.050, "{name} {side}: worst lateness {worst} s near the step");
+        assert!(overruns < 300, "{name} {side}: {overruns} overruns");
+    }
+    // Stamps stayed on the common time: the slave's offset estimate (truth 0: one host,
+    // one monotonic clock) is within its bound at every step.
+    for r in trace(&out, "slave") {
+        let (o, b) = (r.clock_offset_s(), r.clock_offset_err_s());
+        assert!(o.abs() <= b + 2e-5, "{name}: t = {}: offset {o} s beyond its bound {b} s", r.t_s());
+    }
+    eprintln!("{name}: fidelity {}", e["fidelity"]);
+}
+
+#[test]
+fn wall_clock_steps_forward_and_back_change_nothing() {
+    let _one = exclusive();
+    wall_steps(
+        "slave-forward-master-back",
+        &["--wall-step", "slave=2@2", "--wall-step", "master=-2@3", "--wall-step", "emulator=2@2.5"],
+        &[("slave", 2.0), ("master", -2.0)],
+    );
+    wall_steps(
+        "slave-back-master-forward",
+        &["--wall-step", "slave=-2@2", "--wall-step", "master=2@3", "--wall-step", "emulator=-2@2.5"],
+        &[("slave", -2.0), ("master", 2.0)],
+    );
+}
+
+#[test]
+fn a_two_minute_soak_has_flat_memory_and_no_drift() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("soak");
+    let mut args = vec![s("soak"), scenario("paper-nominal.toml").display().to_string()];
+    args.extend([s("--minutes"), s("2"), s("--every"), s("10"), s("--scheme"), s("proposed")]);
+    args.extend([s("--out"), out.display().to_string()]);
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-soak", Duration::from_secs(240));
+    assert!(status.success(), "teleop soak:\n{log}");
+    let soak = json(&out.join("proposed").join("soak.json"));
+    let rows: Vec<&serde_json::Value> =
+        soak["intervals"].as_array().unwrap().iter().filter(|r| r["partial"] == false).collect();
+    assert!(rows.len() >= 11, "{} full intervals", rows.len());
+    for p in ["master", "slave", "channel-emulator"] {
+        let rss: Vec<f64> = rows.iter().map(|r| f(&r[format!("{p}_rss_mb")])).collect();
+        let growth = rss.iter().copied().fold(f64::MIN, f64::max) - rss[0];
+        eprintln!(
+            "soak: {p} RSS {:.2} MB at 10 s, {:.2} MB at the end, growth after 10 s {growth:.3} MB",
+            rss[0],
+            rss[rss.len() - 1]
+        );
+        assert!(growth < 1.0, "{p}: RSS grew {growth} MB after the first 10 s: {rss:?}");
+    }
+    for d in ["m2s", "s2m"] {
+        let p50: Vec<f64> = rows.iter().map(|r| f(&r[format!("{d}_delay_err_p50_us")])).collect();
+        let drift = p50.iter().map(|v| (v - p50[0]).abs()).fold(0.0, f64::max);
+        eprintln!("soak: {d} delay error p50 per 10 s (us): {p50:.0?}; largest change {drift:.0} us");
+        assert!(drift < 1000.0, "{d}: the delay error drifted by {drift} us: {p50:?}");
+    }
+    let csv = std::fs::read_to_string(out.join("proposed").join("soak.csv")).unwrap();
+    assert_eq!(csv.lines().count(), soak["intervals"].as_array().unwrap().len() + 1);
+}
