@@ -29,3 +29,30 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert!(err.contains(want), "{args:?}: want {want:?} in {err}");
     }
 }
+
+/// Without a run the emulator keeps waiting (no time-out of its own); with
+/// `--handshake-timeout` it gives up with one line and exit code 1.
+#[test]
+fn without_a_run_it_waits_unless_given_a_timeout() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let out = dir.path().display().to_string();
+    let s = scenario();
+    let base = [s.as_str(), "--run", "nobody-starts-this", "--out", out.as_str(), "--listen", listen.as_str()];
+    let mut waiting = Command::new(env!("CARGO_BIN_EXE_channel-emulator")).args(base).spawn().expect("runs");
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let still = waiting.try_wait().unwrap();
+    let _ = waiting.kill();
+    let _ = waiting.wait();
+    assert!(still.is_none(), "the emulator left after 3 s without a run: {still:?}");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut args = base.to_vec();
+    args[6] = listen.as_str();
+    args.extend(["--handshake-timeout", "0.5"]);
+    let o = emulator(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("no master started the run within 0.5 s"), "{err}");
+}

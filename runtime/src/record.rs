@@ -114,8 +114,10 @@ impl Recorder {
     }
 }
 
-/// How many rows may wait for the writer (about 20 MB of trace rows, 65 s at 1 kHz).
-pub const QUEUE_ROWS: usize = 1 << 16;
+/// How many rows may wait for the writer: 8 s at 1 kHz. The queue is a ring whose
+/// slots are touched as it first goes round, so its memory settles within seconds (at
+/// 65 536 rows it took over a minute and 4 MB).
+pub const QUEUE_ROWS: usize = 1 << 13;
 
 #[derive(Debug, Default)]
 struct Counts {
