@@ -26,10 +26,24 @@ pub fn step_wall_clock(step_ns: i64) {
     WALL_STEP_NS.fetch_add(step_ns, Ordering::Relaxed);
 }
 
-/// The monotonic clock's origin and the wall-clock reading it was mapped to.
+/// The monotonic clock's origin and the wall-clock reading it was mapped to: of five
+/// tries, the wall reading that took least between two monotonic ones (a preempted
+/// reading would put this process's clock off by the preemption; the clock
+/// synchronisation takes out what is left).
 fn anchor() -> &'static (Instant, i64) {
     static ANCHOR: OnceLock<(Instant, i64)> = OnceLock::new();
-    ANCHOR.get_or_init(|| (Instant::now(), wall_unix_ns()))
+    ANCHOR.get_or_init(|| {
+        let mut best: Option<(Duration, Instant, i64)> = None;
+        for _ in 0..5 {
+            let before = Instant::now();
+            let wall = wall_unix_ns();
+            let gap = before.elapsed();
+            if best.is_none_or(|(g, _, _)| gap < g) {
+                best = Some((gap, before + gap / 2, wall));
+            }
+        }
+        best.map_or_else(|| (Instant::now(), wall_unix_ns()), |(_, origin, wall)| (origin, wall))
+    })
 }
 
 /// Now on this process's clock: the monotonic clock, ns, mapped to Unix time at the

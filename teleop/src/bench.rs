@@ -262,12 +262,11 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
         let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
         let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
         let stop = std::sync::atomic::AtomicBool::new(false);
-        let period = (1e9 / rate) as i64;
-        let count = (seconds * rate) as u64;
+        let (period, count) = ((1e9 / rate) as i64, (seconds * rate) as u64);
         // The emulator forwards until this length's end (plus the delay bound).
-        let start =
-            runtime::handshake::lead(&mut ctl, (period, count as i64), false, true, Duration::from_secs(20), &stop);
-        let start = start.await.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
+        let length = (period, count as i64);
+        let start = runtime::handshake::lead(&mut ctl, length, false, true, Duration::from_secs(20), &stop).await;
+        let start = start.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
         let publisher = session
             .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
             .priority(zenoh::qos::Priority::RealTime)
