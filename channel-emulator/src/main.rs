@@ -152,7 +152,7 @@ struct DirectionStats {
     release_err_p50_s: f64,
     release_err_p99_s: f64,
     release_err_max_s: f64,
-    /// Release errors in 1 µs bins: constant memory however long the run.
+    /// Release errors in a histogram (`runtime::health::Lateness`): constant memory.
     #[serde(skip)]
     errors: runtime::health::Lateness,
 }

@@ -99,8 +99,9 @@ impl SafeLog {
     }
 }
 
-/// The loop's lateness (step start minus deadline) in 1 µs bins up to 100 ms (and one
-/// bin beyond): percentiles of any length of run in 800 KB.
+/// The loop's lateness (step start minus deadline) in bins of 1 µs up to 1 ms, 10 µs up
+/// to 10 ms, 100 µs up to 100 ms and 1 ms up to 10 s (and one beyond): percentiles of
+/// any length of run in 100 KB, to 1 % of the value above 1 ms.
 #[derive(Debug, Clone)]
 pub struct Lateness {
     bins: Vec<u64>,
@@ -108,8 +109,24 @@ pub struct Lateness {
     n: u64,
 }
 
-const BIN_NS: i64 = 1_000;
-const BINS: usize = 100_000;
+/// `(first bin, lower edge ns, bin width ns)` of each range.
+const RANGES: [(usize, i64, i64); 4] =
+    [(0, 0, 1_000), (1_000, 1_000_000, 10_000), (1_900, 10_000_000, 100_000), (2_800, 100_000_000, 1_000_000)];
+/// The overflow bin: 10 s late or more.
+const BINS: usize = 12_700;
+
+fn bin_of(ns: i64) -> usize {
+    let ns = ns.max(0);
+    match RANGES.iter().rev().find(|r| ns >= r.1) {
+        Some(&(first, edge, width)) => (first + ((ns - edge) / width) as usize).min(BINS),
+        None => 0,
+    }
+}
+
+fn edge_of(bin: usize) -> i64 {
+    let &(first, edge, width) = RANGES.iter().rev().find(|r| bin >= r.0).unwrap_or(&RANGES[0]);
+    edge + (bin - first) as i64 * width
+}
 
 impl Default for Lateness {
     fn default() -> Self {
@@ -119,13 +136,12 @@ impl Default for Lateness {
 
 impl Lateness {
     pub fn add(&mut self, late_ns: i64) {
-        let i = (late_ns.max(0) / BIN_NS).min(BINS as i64) as usize;
-        self.bins[i] += 1;
+        self.bins[bin_of(late_ns)] += 1;
         self.max_ns = self.max_ns.max(late_ns);
         self.n += 1;
     }
 
-    /// The `q` quantile, s (the upper edge of its bin); NaN before any step.
+    /// The `q` quantile, s (the lower edge of its bin); NaN before any step.
     pub fn quantile_s(&self, q: f64) -> f64 {
         if self.n == 0 {
             return f64::NAN;
@@ -135,7 +151,7 @@ impl Lateness {
         for (i, &c) in self.bins.iter().enumerate() {
             seen += c;
             if seen > want {
-                return if i == BINS { self.max_ns as f64 * 1e-9 } else { (i as i64 * BIN_NS) as f64 * 1e-9 };
+                return if i == BINS { self.max_ns as f64 * 1e-9 } else { edge_of(i) as f64 * 1e-9 };
             }
         }
         self.max_ns as f64 * 1e-9
@@ -215,6 +231,13 @@ mod tests {
         assert!((l.quantile_s(0.99) - 5e-6).abs() < 1e-12, "{}", l.quantile_s(0.99));
         assert_eq!(l.quantile_s(1.0), 0.25);
         assert_eq!(l.max_s(), 0.25);
+        // The bins by hand: 1 µs to 1 ms, 10 µs to 10 ms, 100 µs to 100 ms, 1 ms to 10 s.
+        assert_eq!((bin_of(-5), bin_of(999), bin_of(999_999), bin_of(1_000_000)), (0, 0, 999, 1_000));
+        assert_eq!((bin_of(9_999_999), bin_of(10_000_000), bin_of(250_000_000)), (1_899, 1_900, 2_950));
+        assert_eq!((bin_of(9_999_999_999), bin_of(10_000_000_000), bin_of(i64::MAX)), (12_699, BINS, BINS));
+        for b in [0, 999, 1_000, 1_899, 1_900, 2_800, 12_699] {
+            assert_eq!(bin_of(edge_of(b)), b, "bin {b}");
+        }
         let mut m = Lateness::default();
         m.merge(&l);
         m.merge(&l);

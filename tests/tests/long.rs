@@ -6,7 +6,7 @@
 //! run says so and exits 3, and the loops schedule on the monotonic clock, so that a
 //! wall-clock step of a process changes nothing.
 
-use common::output::{read_side_trace, SideRow};
+use common::output::{read_inbox, read_side_trace, SideRow};
 use std::path::Path;
 use std::time::Duration;
 use tests::*;
@@ -122,13 +122,16 @@ fn a_run_longer_than_the_scenario_file_keeps_its_channel_to_the_end() {
     // The longer test of this file: 60 s of a 20 s scenario.
     let _one = exclusive();
     let (_dir, out) = clean_run("60 s of a 20 s scenario", 60.0, &[], |out| {
+        // The emulator forwarded to the end (before, it stopped at 26 s): both sides
+        // received samples stamped in the run's last second.
+        for side in ["master", "slave"] {
+            let text = std::fs::read_to_string(out.join("proposed").join(side).join("inbox.csv")).unwrap();
+            let last = read_inbox(&text, 0).unwrap().iter().map(|r| r.sample.stamp_ns).max().unwrap_or(0);
+            assert!(last >= 59_000_000_000, "{side}: the freshest sample received was stamped {last} ns");
+        }
         let emu = &json(&out.join("summary.json"))["proposed"]["emulator"];
         eprintln!("60 s: emulator forwarded m2s {} s2m {}", emu["m2s"]["forwarded"], emu["s2m"]["forwarded"]);
-        ["m2s", "s2m"]
-            .iter()
-            .filter(|d| f(&emu[**d]["forwarded"]) < 59_000.0)
-            .map(|d| format!("{d}: forwarded only {}", emu[*d]["forwarded"]))
-            .collect()
+        Vec::new()
     });
     let emu = std::fs::read_to_string(out.join("proposed").join("emulator.log")).unwrap();
     assert!(emu.contains("60 s of 1 ms steps (the master's)"), "{emu}");
