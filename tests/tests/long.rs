@@ -110,9 +110,17 @@ fn clean_run(
 fn a_run_shorter_than_the_scenario_file_ends_with_the_master() {
     let _one = exclusive();
     let t0 = std::time::Instant::now();
-    let (_dir, out) = clean_run("4 s of a 20 s scenario", 4.0, &[], |_| Vec::new());
+    // With a decimated trace, which replay still checks (the recorded rows).
+    let (_dir, out) = clean_run("4 s of a 20 s scenario", 4.0, &["--trace-every", "10"], |_| Vec::new());
     let emu = std::fs::read_to_string(out.join("proposed").join("emulator.log")).unwrap();
     assert!(emu.contains("4 s of 1 ms steps (the master's)"), "{emu}");
+    for side in ["master", "slave"] {
+        assert_eq!(trace(&out, side).len(), 401, "{side}: every 10th of 4001 steps");
+        let dir = out.join("proposed").join(side);
+        let o = std::process::Command::new(bin("teleop")).arg("replay").arg(&dir).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success() && text.contains("replayed 401 recorded steps"), "replay of {side}: {text}");
+    }
     // The emulator ended with the run, not at the file's 20 s (nor twice that).
     assert!(t0.elapsed() < Duration::from_secs(40), "took {:?}", t0.elapsed());
 }
