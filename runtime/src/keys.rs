@@ -33,6 +33,20 @@ impl Keys {
         Ok(Self { run: run.to_string() })
     }
 
+    /// The keys of run `run` or, with `*`, of every run: for access-control rules, whose
+    /// key expressions may hold a wildcard chunk. Never to publish or subscribe on.
+    pub fn pattern(run: &str) -> anyhow::Result<Self> {
+        if run == "*" {
+            return Ok(Self { run: run.to_string() });
+        }
+        Self::new(run)
+    }
+
+    /// Every key of the run: `teleop/<run>/**`.
+    pub fn all(&self) -> String {
+        format!("teleop/{}/**", self.run)
+    }
+
     pub fn run(&self) -> &str {
         &self.run
     }

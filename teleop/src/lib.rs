@@ -9,6 +9,7 @@ pub mod bench;
 pub mod figure;
 pub mod force;
 pub mod heatmap;
+pub mod pki;
 pub mod replay;
 pub mod run;
 pub mod sim;
@@ -45,6 +46,9 @@ pub enum Command {
     /// Measure speed and timing (simulation, real time, transport, emulator capacity),
     /// each against a baseline measured in the same run; write bench.json and bench.txt.
     Bench(bench::BenchArgs),
+    /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
+    /// TLS, endpoints, access control) for a secure run on named hosts.
+    Pki(pki::PkiArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),
 }
@@ -90,6 +94,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Bench(args) => bench::run(&args),
         Command::Force(args) => force::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Pki(args) => pki::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }
 }

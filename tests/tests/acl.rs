@@ -1,0 +1,399 @@
+//! Takes about 15 s: two secure runs, over QUIC and over TLS, each 3 s of 500 Hz control
+//! plus the 1 s start lead and the handshake, with four Zenoh sessions of the test's own.
+//!
+//! Who may publish where (README, "TLS and mutual TLS", access control). `teleop pki`
+//! makes the CA, the three roles' certificates and their Zenoh configurations, and
+//! emulator, slave and master run with exactly those (`--zenoh-config` only). The test
+//! then signs two more certificates with the same CA, both perfectly valid for mutual
+//! TLS: `slave2`, a name no rule knows, and a second `slave`, a process of a real role
+//! on keys that are not its own. Both connect to every process and publish on every
+//! key that is not theirs, each round: a fresh well-formed sample of the run with a
+//! marker position, one stamped 10 s ahead, one of another run, one of the wrong kind,
+//! and garbage; and forged clock replies. Every one of those, had it been delivered,
+//! would show in a `dropped_*` counter, an inbox, the emulator's counts, or (the clock
+//! replies) in a witness session that holds the emulator's configuration. None may.
+//!
+//! The controls that make "nothing arrived" mean something: the intruders' links are
+//! up (each has peers); the witness does hear the master's clock replies; and the
+//! second slave's samples of another run on its own key, `s2m/tx`, do reach the
+//! emulator, which counts them. Without the access-control section in the generated
+//! configurations this test fails (checked by hand, see the README).
+
+use common::wire::{encode, ClockReply, Message, Role, WireSample};
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tests::*;
+use zenoh::Wait;
+
+const RUN: &str = "acl";
+const DURATION_S: f64 = 3.0;
+/// 500 Hz, as the TLS test: this test is about who may publish; half the traffic keeps
+/// the run healthy on a 2-core machine shared with other work.
+const STEP_S: f64 = 0.002;
+/// The position of every forged sample: far from anything the run reaches.
+const MARKER_X: f64 = 123.0;
+/// Sequence numbers of forged samples and clock replies start here.
+const MARKER_SEQ: u64 = 1_000_000;
+/// At most this many rounds of forging, one every 10 ms, never past the run's end.
+const ROUNDS: u64 = 200;
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+fn run_id(run: &str) -> u64 {
+    common::scenario::fnv1a([run.as_bytes()])
+}
+
+fn now_ns() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// A free port for `transport`: UDP for QUIC, TCP for TLS.
+fn free_port_for(transport: &str) -> u16 {
+    if transport == "quic" {
+        std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).unwrap()
+    } else {
+        free_port()
+    }
+}
+
+/// The CA `teleop pki` made, from its key: the same distinguished name and key sign
+/// leaves that its certificate verifies.
+fn load_ca(pki: &Path) -> rcgen::Issuer<'static, rcgen::KeyPair> {
+    let key = rcgen::KeyPair::from_pem(&std::fs::read_to_string(pki.join("ca-key.pem")).unwrap()).unwrap();
+    let mut params = rcgen::CertificateParams::default();
+    params.distinguished_name = rcgen::DistinguishedName::new();
+    params.distinguished_name.push(rcgen::DnType::CommonName, "teleop-ca");
+    params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    params.key_usages = vec![rcgen::KeyUsagePurpose::KeyCertSign, rcgen::KeyUsagePurpose::CrlSign];
+    rcgen::Issuer::new(params, key)
+}
+
+/// A valid leaf of that CA for 127.0.0.1 with common name `cn`, and a Zenoh
+/// configuration that shows it: the slave's generated one with the files swapped and
+/// no access control of its own (an intruder does not restrict itself).
+fn intruder_config(pki: &Path, ca: &rcgen::Issuer<'_, rcgen::KeyPair>, cn: &str, file: &str) -> zenoh::Config {
+    let mut params = rcgen::CertificateParams::new(vec![s("127.0.0.1")]).unwrap();
+    params.distinguished_name = rcgen::DistinguishedName::new();
+    params.distinguished_name.push(rcgen::DnType::CommonName, cn);
+    params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
+    params.extended_key_usages =
+        vec![rcgen::ExtendedKeyUsagePurpose::ServerAuth, rcgen::ExtendedKeyUsagePurpose::ClientAuth];
+    params.use_authority_key_identifier_extension = true;
+    let key = rcgen::KeyPair::generate().unwrap();
+    let cert = params.signed_by(&key, ca).unwrap();
+    let (cert_path, key_path) = (pki.join(format!("{file}.pem")), pki.join(format!("{file}-key.pem")));
+    std::fs::write(&cert_path, cert.pem()).unwrap();
+    std::fs::write(&key_path, key.serialize_pem()).unwrap();
+    let mut c = zenoh::Config::from_file(pki.join("slave.json5")).unwrap();
+    let q = |p: &Path| serde_json::to_string(&p.display().to_string()).unwrap();
+    for side in ["listen", "connect"] {
+        c.insert_json5(&format!("transport/link/tls/{side}_certificate"), &q(&cert_path)).unwrap();
+        c.insert_json5(&format!("transport/link/tls/{side}_private_key"), &q(&key_path)).unwrap();
+    }
+    c.insert_json5("access_control/enabled", "false").unwrap();
+    c
+}
+
+/// A Zenoh session of the test with `config`, no listener unless `listen`, connecting
+/// to `endpoints`, counting what it hears on `listen_key`: (marker, genuine) messages.
+struct Peer {
+    name: &'static str,
+    session: zenoh::Session,
+    heard: Arc<[AtomicU64; 2]>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Peer {
+    fn open(name: &'static str, mut c: zenoh::Config, listen: &[String], endpoints: &[String], key: &str) -> Peer {
+        c.insert_json5("listen/endpoints", &serde_json::to_string(listen).unwrap()).unwrap();
+        c.insert_json5("connect/endpoints", &serde_json::to_string(endpoints).unwrap()).unwrap();
+        let session = zenoh::open(c).wait().unwrap_or_else(|e| panic!("{name}: cannot open a session: {e}"));
+        let heard: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+        let counts = heard.clone();
+        let subscriber = session
+            .declare_subscriber(key)
+            .callback(move |sample| {
+                // Forged: garbage, or a sample or clock reply numbered from MARKER_SEQ.
+                let marker = match common::wire::decode(&sample.payload().to_bytes()) {
+                    Ok(Message::Master(w)) | Ok(Message::Slave(w)) => w.seq >= MARKER_SEQ,
+                    Ok(Message::ClockReply(r)) => r.seq >= MARKER_SEQ,
+                    Ok(_) => false,
+                    Err(_) => true,
+                };
+                counts[usize::from(!marker)].fetch_add(1, Ordering::Relaxed);
+            })
+            .wait()
+            .unwrap();
+        Peer { name, session, heard, _subscriber: subscriber }
+    }
+
+    fn peers(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
+    }
+
+    fn heard(&self) -> (u64, u64) {
+        (self.heard[0].load(Ordering::Relaxed), self.heard[1].load(Ordering::Relaxed))
+    }
+
+    fn put(&self, key: &str, bytes: Vec<u8>) {
+        self.session.put(key, bytes).congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
+    }
+}
+
+fn expect_success(p: &mut Proc, deadline: Instant) {
+    match p.wait_for(deadline.saturating_duration_since(Instant::now())) {
+        Some(st) => assert!(st.success(), "{} exited with {st}:\n{}", p.name, p.log_text()),
+        None => panic!("{} did not finish in time:\n{}", p.name, p.log_text()),
+    }
+}
+
+fn wait_for_log(p: &Proc, text: &str) {
+    wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
+}
+
+fn u(v: &serde_json::Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+/// How many of a sender's `steps` samples arrive by its last step under 0.4 + 0.2 sin t.
+fn due(steps: u64) -> u64 {
+    let end = (steps - 1) as f64 * STEP_S;
+    (0..steps).filter(|k| *k as f64 * STEP_S + 0.4 + 0.2 * (*k as f64 * STEP_S).sin() <= end).count() as u64
+}
+
+/// Every forged message of one round on `key`, whose rightful samples are `master`'s
+/// (m2s) or the slave's: a fresh marker, one 10 s ahead, another run's, the wrong
+/// kind, and garbage.
+fn forgeries(key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
+    let marker = WireSample {
+        run_id: run_id(RUN),
+        seq: MARKER_SEQ + round,
+        stamp_ns,
+        x: MARKER_X,
+        v: 0.0,
+        force: 0.0,
+        delay_in_ns: 400_000_000,
+        sync: Default::default(),
+    };
+    let m2s = key.contains("/m2s/");
+    let wrap = |w: WireSample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
+    vec![
+        wrap(marker, true),
+        wrap(WireSample { stamp_ns: stamp_ns + 10_000_000_000, ..marker }, true),
+        wrap(WireSample { run_id: run_id("acl-other"), ..marker }, true),
+        wrap(marker, false),
+        vec![7u8; 61],
+    ]
+}
+
+/// A well-formed sample of another run.
+fn foreign_sample(stamp_ns: i64) -> WireSample {
+    WireSample {
+        run_id: run_id("acl-other"),
+        seq: MARKER_SEQ,
+        stamp_ns,
+        x: MARKER_X,
+        v: 0.0,
+        force: 0.0,
+        delay_in_ns: 400_000_000,
+        sync: Default::default(),
+    }
+}
+
+fn forged_reply(round: u64, role: Role) -> Vec<u8> {
+    let t = now_ns();
+    encode(&Message::ClockReply(ClockReply {
+        run_id: run_id(RUN),
+        role,
+        seq: MARKER_SEQ + round,
+        t1_ns: t,
+        t2_ns: t + 50_000_000,
+        t3_ns: t + 50_000_000,
+    }))
+}
+
+fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &str) {
+    let _one = exclusive();
+    let t0 = Instant::now();
+    let dir = tempfile::tempdir().unwrap();
+    let (logs, out) = (dir.path(), |role: &str| dir.path().join(role));
+    let pki = dir.path().join("pki");
+    let (pe, ps, pm, pw) =
+        (free_port_for(transport), free_port_for(transport), free_port_for(transport), free_port_for(transport));
+    let at = |p: u16| format!("{transport}/127.0.0.1:{p}");
+    let hosts = format!("emulator=127.0.0.1:{pe},slave=127.0.0.1:{ps},master=127.0.0.1:{pm}");
+    let (status, log) = run_to_end(
+        &bin("teleop"),
+        &[s("pki"), s("--hosts"), hosts, s("--out"), pki.display().to_string(), s("--run"), s(RUN)]
+            .into_iter()
+            .chain([s("--transport"), s(transport)])
+            .collect::<Vec<_>>(),
+        logs,
+        "pki",
+        Duration::from_secs(20),
+    );
+    assert!(status.success(), "teleop pki failed: {log}");
+    let cfg = |role: &str| pki.join(format!("{role}.json5"));
+
+    let scen = scenario("paper-nominal.toml").display().to_string();
+    let args = |role: &str, duration: bool| {
+        let mut a = vec![scen.clone(), s("--run"), s(RUN), s("--out"), out(role).display().to_string()];
+        a.extend([s("--handshake-timeout"), s("20"), s("--zenoh-config"), cfg(role).display().to_string()]);
+        if duration {
+            a.extend([s("--duration"), DURATION_S.to_string(), s("--step"), STEP_S.to_string()]);
+        }
+        a
+    };
+    let mut emulator = Proc::spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
+    wait_for_log(&emulator, "channel emulator waiting");
+    let mut slave = Proc::spawn("slave", &bin("slave"), &args("slave", true), logs);
+    wait_for_log(&slave, "slave waiting for its peers");
+    let mut master = Proc::spawn("master", &bin("master"), &args("master", true), logs);
+
+    let ca = load_ca(&pki);
+    let everyone: Vec<String> = [pe, ps, pm, pw].iter().map(|&p| at(p)).collect();
+    let all_keys = format!("teleop/{RUN}/**");
+    let key = |k: &str| format!("teleop/{RUN}/{k}");
+    // The witness is a copy of the emulator's role (its generated configuration, access
+    // control on) on a port of its own, linked to the master: it must hear the master's
+    // clock replies and nobody else's.
+    let witness = Peer::open(
+        "witness",
+        zenoh::Config::from_file(cfg("emulator")).unwrap(),
+        &[at(pw)],
+        &[at(pm)],
+        &format!("teleop/{RUN}/clock/reply"),
+    );
+    let slave2 = Peer::open("slave2", intruder_config(&pki, &ca, "slave2", "slave2"), &[], &everyone, &all_keys);
+    // (The second slave may subscribe, as the slave may: to the quiet control key, to
+    // spare the machine the run's samples.)
+    let rogue =
+        Peer::open("second slave", intruder_config(&pki, &ca, "slave", "rogue"), &[], &everyone, &key("control"));
+
+    wait_for_log(&master, "master starts at ");
+    let start_ns: i64 = master
+        .log_text()
+        .split("master starts at ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .expect("the start instant in the master log");
+    let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
+    wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
+    wait_until(
+        || slave2.peers() >= 4 && rogue.peers() >= 4,
+        Duration::from_secs(10),
+        "both intruders to be linked to the three processes and the witness",
+    );
+
+    let (mut forged, mut control, mut rounds, mut least_peers) = (0u64, 0u64, 0u64, usize::MAX);
+    while rounds < ROUNDS && now_ns() < run_end_ns - 1_000_000_000 {
+        // Stamped 0.4 s back from now, a delay the run itself has: fresh enough to be taken.
+        let stamp_ns = now_ns() - start_ns - 400_000_000;
+        for k in ["m2s/tx", "m2s/rx", "s2m/tx", "s2m/rx"] {
+            for bytes in forgeries(&key(k), rounds, stamp_ns) {
+                slave2.put(&key(k), bytes.clone());
+                forged += 1;
+                // The second slave owns s2m/tx: it forges only on the others.
+                if k != "s2m/tx" {
+                    rogue.put(&key(k), bytes);
+                    forged += 1;
+                }
+            }
+        }
+        for (p, role) in [(&slave2, Role::Slave), (&rogue, Role::Emulator)] {
+            p.put(&key("clock/reply"), forged_reply(rounds, role));
+            forged += 1;
+        }
+        // The control: another run's sample on the second slave's own key is allowed
+        // through to the emulator, which counts it and forwards nothing.
+        let mut foreign = foreign_sample(stamp_ns);
+        foreign.seq = MARKER_SEQ + rounds;
+        rogue.put(&key("s2m/tx"), encode(&Message::Slave(foreign)));
+        control += 1;
+        if rounds % 20 == 0 {
+            least_peers = least_peers.min(slave2.peers()).min(rogue.peers());
+        }
+        rounds += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(rounds >= 20, "only {rounds} rounds of forging fitted into the run");
+
+    let deadline = Instant::now() + Duration::from_secs(40);
+    expect_success(&mut master, deadline);
+    expect_success(&mut slave, deadline);
+    expect_success(&mut emulator, deadline);
+    let (witness_heard, slave2_heard) = (witness.heard(), slave2.heard());
+    for p in [witness, slave2, rogue] {
+        eprintln!("{}: heard (marked, genuine) {:?}", p.name, p.heard());
+        let _ = p.session.close().wait();
+    }
+    eprintln!(
+        "{transport}: {rounds} rounds, {forged} forgeries and {control} control samples sent, intruders' peers \
+         at least {least_peers}; processes done after {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(least_peers >= 3, "an intruder lost its links during the forging ({least_peers} peers)");
+
+    let meta = |role: &str| json(&out(role).join("meta.json"));
+    let (mm, sm) = (meta("master"), meta("slave"));
+    let emu = json(&out("emulator").join("emulator.json"));
+    eprintln!("master meta: {mm}\nslave meta: {sm}\nemulator: {emu}");
+    // Nothing forged was counted anywhere: every dropped_* counter of both sides is zero.
+    for (name, side) in [("master", &mm), ("slave", &sm)] {
+        let dropped: Vec<(&String, u64)> = side
+            .as_object()
+            .unwrap()
+            .iter()
+            .filter(|(k, _)| k.starts_with("dropped_"))
+            .map(|(k, v)| (k, u(v)))
+            .collect();
+        assert!(dropped.len() >= 5, "{name}: counters missing: {side}");
+        assert!(dropped.iter().all(|(_, n)| *n == 0), "{name}: {dropped:?}");
+    }
+    // The emulator saw only the two sides' samples, and on s2m/tx the control.
+    let e = |dir: &str, f: &str| u(&emu[dir][f]);
+    assert_eq!((e("m2s", "undecodable"), e("m2s", "other_run")), (0, 0), "emulator m2s: {emu}");
+    assert_eq!(e("s2m", "undecodable"), 0, "emulator s2m: {emu}");
+    assert!(e("m2s", "received") <= u(&mm["steps_run"]), "emulator m2s: {emu}");
+    assert!(e("s2m", "received") - e("s2m", "other_run") <= u(&sm["steps_run"]), "emulator s2m: {emu}");
+    let got = e("s2m", "other_run");
+    eprintln!("control: the emulator counted {got} of the second slave's {control} samples on its own key");
+    assert!(got as f64 >= 0.5 * control as f64 && got <= control, "control: {got} of {control} reached the emulator");
+    // No forged clock reply reached the witness; the master's did.
+    eprintln!("witness: {} forged and {} genuine clock replies", witness_heard.0, witness_heard.1);
+    assert_eq!(witness_heard.0, 0, "forged clock replies reached the witness");
+    assert!(witness_heard.1 > 10, "the witness heard only {} of the master's clock replies", witness_heard.1);
+    // The unknown name hears nothing of the run either (what it marks is its own
+    // forgeries, which a Zenoh session delivers to its own subscribers).
+    assert_eq!(slave2_heard.1, 0, "slave2 heard the run");
+
+    for (role, side, other, dir) in [("master", &mm, &sm, "s2m"), ("slave", &sm, &mm, "m2s")] {
+        assert_eq!(side["completed"], true, "{role}: {side:#}");
+        let inbox =
+            common::output::read_inbox(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap(), 0).unwrap();
+        assert!(
+            inbox.iter().all(|r| r.sample.x != MARKER_X && r.sample.seq < MARKER_SEQ),
+            "a forged sample is in the {role} inbox"
+        );
+        let (sent, got) = (u(&other["steps_run"]), u(&side["received"]));
+        assert!(got <= e(dir, "forwarded"), "{role} received {got}, more than the emulator forwarded: {emu}");
+        eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
+        assert!(got as f64 >= 0.5 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
+    }
+    eprintln!("{transport} test done after {:.1} s", t0.elapsed().as_secs_f64());
+}
+
+#[test]
+fn quic_run_delivers_nothing_from_valid_peers_of_the_wrong_role() {
+    secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role("quic");
+}
+
+#[test]
+fn tls_run_delivers_nothing_from_valid_peers_of_the_wrong_role() {
+    secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role("tls");
+}
