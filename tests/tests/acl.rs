@@ -254,6 +254,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     wait_for_log(&slave, "slave waiting for its peers");
     let mut master = Proc::spawn("master", &bin("master"), &args("master", true), logs);
 
+    eprintln!("{transport}: pki and processes started after {:.1} s", t0.elapsed().as_secs_f64());
     let ca = load_ca(&pki);
     let everyone: Vec<String> = [pe, ps, pm, pw].iter().map(|&p| at(p)).collect();
     let all_keys = format!("teleop/{RUN}/**");
@@ -274,6 +275,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     let rogue =
         Peer::open("second slave", intruder_config(&pki, &ca, "slave", "rogue"), &[], &everyone, &key("control"));
 
+    eprintln!("{transport}: witness and intruders open after {:.1} s", t0.elapsed().as_secs_f64());
     wait_for_log(&master, "master starts at ");
     let start_ns: i64 = master
         .log_text()
@@ -322,15 +324,19 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(rounds >= 20, "only {rounds} rounds of forging fitted into the run");
-
-    let deadline = Instant::now() + Duration::from_secs(40);
-    expect_success(&mut master, deadline);
-    expect_success(&mut slave, deadline);
-    expect_success(&mut emulator, deadline);
+    // Closed in the background, now: a QUIC link lingers up to 10 s on close, and a
+    // session closed after its peers have gone waits some 20 s for them.
+    std::thread::sleep(Duration::from_millis(200));
     let (witness_heard, slave2_heard) = (witness.heard(), slave2.heard());
     for p in [witness, slave2, rogue] {
         eprintln!("{}: heard (marked, genuine) {:?}", p.name, p.heard());
-        let _ = p.session.close().wait();
+        std::thread::spawn(move || drop(p.session.close().wait()));
+    }
+
+    let deadline = Instant::now() + Duration::from_secs(40);
+    for p in [&mut master, &mut slave, &mut emulator] {
+        expect_success(p, deadline);
+        eprintln!("{transport}: {} exited after {:.1} s", p.name, t0.elapsed().as_secs_f64());
     }
     eprintln!(
         "{transport}: {rounds} rounds, {forged} forgeries and {control} control samples sent, intruders' peers \
@@ -383,7 +389,10 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         let (sent, got) = (u(&other["steps_run"]), u(&side["received"]));
         assert!(got <= e(dir, "forwarded"), "{role} received {got}, more than the emulator forwarded: {emu}");
         eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
-        assert!(got as f64 >= 0.5 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
+        // A loose bound: on this shared 2-core machine a starved process's publishers drop
+        // samples (congestion control "drop", on purpose); the soak test measures the
+        // links' delivery, this one who may use them.
+        assert!(got as f64 >= 0.25 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
     }
     eprintln!("{transport} test done after {:.1} s", t0.elapsed().as_secs_f64());
 }
