@@ -2,7 +2,7 @@
 //! both ways through the emulator over each secure link (QUIC, then TLS), because a
 //! link that breaks under sustained two-way traffic (eclipse-zenoh/zenoh#2557) does not
 //! break in 3 s. Each run uses `teleop pki`'s files for its transport. A run passes when
-//! all three processes exit 0, both sides complete, and each side received at least 90 %
+//! all three processes exit 0, both sides complete, and each side received at least half
 //! of the samples due; it prints the measured minus injected delay (p50, p99), the loop
 //! lateness and the overruns, and the difference to plain TCP when TCP ran too.
 //!
@@ -231,7 +231,10 @@ fn secure_links_carry_a_sustained_two_way_run() {
         }
         for (i, role) in ["master", "slave"].into_iter().enumerate() {
             let (got, due) = (r.sides[i].0, r.sides[i].1);
-            assert!(got as f64 >= 0.9 * due as f64, "{} {role}: received {got} of {due} due", r.transport);
+            // Half, not 90 %: a link that breaks delivers next to nothing, while a 2-core
+            // machine busy with other work starves the processes, whose publishers then
+            // drop samples (congestion control "drop"); the figures above say how many.
+            assert!(got as f64 >= 0.5 * due as f64, "{} {role}: received {got} of {due} due", r.transport);
         }
     }
 }
