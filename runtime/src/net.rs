@@ -6,14 +6,16 @@ use std::path::PathBuf;
 /// Zenoh session flags: peer mode, multicast scouting off unless asked.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohArgs {
-    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447, or quic/ or tls/ with a
+    /// --zenoh-config that holds the certificates (repeatable).
     #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// Endpoint of a peer to connect to, e.g. tcp/192.0.2.10:7447 (repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// A Zenoh configuration file (JSON5) for anything else Zenoh supports, e.g. TLS;
-    /// --listen and --connect are applied on top of it.
+    /// A Zenoh configuration file (JSON5) for anything else Zenoh supports, e.g. QUIC or
+    /// TLS with access control as `teleop pki` writes them; --listen and --connect are
+    /// applied on top of it.
     #[arg(long = "zenoh-config", value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Find peers by multicast scouting (off by default: endpoints are explicit).

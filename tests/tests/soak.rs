@@ -14,7 +14,8 @@
 //! ```
 //!
 //! `TELEOP_SOAK_STEP` sets the loop period (default 0.001 s), `TELEOP_SOAK_OUT` a folder
-//! that keeps every run's files and `soak.json` (default: a temporary folder).
+//! that keeps every run's files and `soak.json` (default: a temporary folder), and
+//! `TELEOP_SOAK_PARALLEL=1` runs the transports at the same time, under the same load.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -119,7 +120,16 @@ fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
             *f = vec![s("--zenoh-config"), pki.join(format!("{role}.json5")).display().to_string()];
         }
     }
-    let scen = scenario("paper-nominal.toml").display().to_string();
+    // The emulator ends its run at the scenario's duration: a copy that lasts the soak.
+    let text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+    let text: String = text
+        .lines()
+        .map(|l| if l.starts_with("duration_s =") { format!("duration_s = {duration_s:?}") } else { l.to_string() })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let scen = dir.join("soak.toml");
+    std::fs::write(&scen, text + "\n").unwrap();
+    let scen = scen.display().to_string();
     let args = |role: &str, extra: &[String], duration: bool| {
         let mut a = vec![scen.clone(), s("--run"), run.clone(), s("--out"), out(role).display().to_string()];
         a.extend([s("--handshake-timeout"), s("20")]);
@@ -185,13 +195,27 @@ fn secure_links_carry_a_sustained_two_way_run() {
     let keep: Option<PathBuf> = std::env::var_os("TELEOP_SOAK_OUT").map(PathBuf::from);
     let tmp = tempfile::tempdir().unwrap();
     let root = keep.clone().unwrap_or_else(|| tmp.path().to_path_buf());
+    // TELEOP_SOAK_PARALLEL=1 runs the transports side by side: each sees the same load.
+    let parallel: u8 = env_or("TELEOP_SOAK_PARALLEL", 0);
     let mut results = Vec::new();
+    let mut running = Vec::new();
     for transport in transports.split(',').map(str::trim) {
         assert!(["tcp", "tls", "quic"].contains(&transport), "TELEOP_SOAK_TRANSPORTS: unknown `{transport}`");
         let dir = root.join(transport);
         std::fs::create_dir_all(&dir).unwrap();
         eprintln!("soak: {transport}, {duration_s} s at {:.0} Hz, files in {}", 1.0 / step_s, dir.display());
-        let r = soak(transport, duration_s, step_s, &dir);
+        let transport = transport.to_string();
+        let job = move || soak(&transport, duration_s, step_s, &dir);
+        if parallel == 1 {
+            running.push(std::thread::spawn(job));
+        } else {
+            let r = job();
+            eprintln!("soak: {r:?}");
+            results.push(r);
+        }
+    }
+    for job in running {
+        let r = job.join().unwrap();
         eprintln!("soak: {r:?}");
         results.push(r);
     }
