@@ -13,6 +13,7 @@ pub mod force;
 pub mod health;
 pub mod heatmap;
 pub mod launch;
+pub mod pki;
 pub mod replay;
 pub mod run;
 pub mod sim;
@@ -53,6 +54,9 @@ pub enum Command {
     /// A long networked run with a row of figures per minute (lateness, overruns, delay
     /// error, clock offset, RSS and CPU per process, bytes written); soak.csv, soak.json.
     Soak(soak::SoakArgs),
+    /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
+    /// TLS, endpoints, access control) for a secure run on named hosts.
+    Pki(pki::PkiArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),
 }
@@ -103,6 +107,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Soak(args) => soak::run(&args),
         Command::Force(args) => force::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Pki(args) => pki::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }
 }
