@@ -1,36 +1,48 @@
 //! The deterministic simulator: a [`MasterNode`] and a [`SlaveNode`] joined by a virtual
-//! channel that delivers each sample at its stamp plus the direction's delay, with the
-//! delay-free target loop run beside them on the same grid.
+//! channel that delivers each sample at the direction's [`ChannelDelay::release_ns`] of
+//! its stamp (the emulator's function), with the delay-free target loop run beside them
+//! on the same grid.
 
-use crate::delay::DelayProfile;
+use crate::delay::ChannelDelay;
+use crate::forge::{Direction, Forgery, Injector};
+use crate::gate::Gate;
 use crate::node::{MasterNode, MasterSample, Scheme, SlaveNode, SlaveSample, Telemetry};
 use crate::scenario::Scenario;
 use crate::target::{TargetLoop, TargetPoint};
 use std::collections::VecDeque;
 
-/// One direction of the virtual channel: each sample is delivered at its stamp plus the
-/// direction's delay at that stamp. The queue is kept sorted by arrival time; arrivals
-/// are nearly monotone, so an insertion lands at or near the back.
+/// One direction of the virtual channel: each sample is delivered at
+/// [`ChannelDelay::release_ns`] of its stamp. The queue is kept sorted by arrival time;
+/// arrivals are nearly monotone, so an insertion lands at or near the back.
 #[derive(Debug)]
 pub struct VirtualChannel<S> {
-    profile: DelayProfile,
+    delay: ChannelDelay,
     queue: VecDeque<(i64, S)>,
 }
 
 impl<S> VirtualChannel<S> {
-    pub fn new(profile: DelayProfile) -> Self {
-        Self { profile, queue: VecDeque::new() }
+    pub fn new(delay: ChannelDelay) -> Self {
+        Self { delay, queue: VecDeque::new() }
     }
 
     /// Puts a sample stamped `stamp_ns` on the wire.
     pub fn send(&mut self, stamp_ns: i64, sample: S) {
-        let arrival_ns = stamp_ns + self.profile.delay_ns(stamp_ns);
+        let arrival_ns = self.delay.release_ns(stamp_ns);
         // After every queued sample with an arrival <= this one: ties keep send order.
         let mut i = self.queue.len();
         while i > 0 && self.queue[i - 1].0 > arrival_ns {
             i -= 1;
         }
         self.queue.insert(i, (arrival_ns, sample));
+    }
+
+    /// Moves every sample that has arrived by `t_ns` into `out` (cleared first), with
+    /// its arrival time.
+    pub fn deliver_timed(&mut self, t_ns: i64, out: &mut Vec<(i64, S)>) {
+        out.clear();
+        while self.queue.front().is_some_and(|f| f.0 <= t_ns) {
+            out.extend(self.queue.pop_front());
+        }
     }
 
     /// Moves every sample that has arrived by `t_ns` into `out` (cleared first).
@@ -49,7 +61,9 @@ pub struct Row {
     pub master: Telemetry,
     pub slave: Telemetry,
     pub target: TargetPoint,
-    /// The channel's injected delay at `t` per direction (s).
+    /// The channel's profile per direction read at the row's time `t` (s): under the
+    /// arrival convention the age of a sample arriving at `t`, under departure the delay
+    /// of the sample sent at `t` (jitter keyed on `t` included).
     pub delay_m2s_s: f64,
     pub delay_s2m_s: f64,
 }
@@ -63,7 +77,7 @@ impl Row {
     }
 }
 
-/// RMS and maximum of the tracking errors over the grid (MODEL.md section 5).
+/// RMS and maximum of the tracking errors over the grid (docs/model.md, Conventions).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ErrorSummary {
     pub rms_exm: f64,
@@ -125,7 +139,9 @@ pub fn simulate_target(s: &Scenario) -> Vec<TargetPoint> {
     out
 }
 
-/// Both nodes and the two channel directions, stepped together on the grid.
+/// Both nodes and the two channel directions, stepped together on the grid. What each
+/// direction delivers passes the receiver's plausibility gate ([`crate::gate`]) first,
+/// and the forgeries given to [`Simulator::with_forgeries`] are injected before it.
 #[derive(Debug)]
 pub struct Simulator {
     pub master: MasterNode,
@@ -134,16 +150,37 @@ pub struct Simulator {
     s2m: VirtualChannel<SlaveSample>,
     to_master: Vec<SlaveSample>,
     to_slave: Vec<MasterSample>,
-    delay_m2s: DelayProfile,
-    delay_s2m: DelayProfile,
+    arrived_m: Vec<(i64, SlaveSample)>,
+    arrived_s: Vec<(i64, MasterSample)>,
+    /// The master's gate (on the slave's samples) and the slave's.
+    pub master_gate: Gate,
+    pub slave_gate: Gate,
+    pub inject_m2s: Injector<MasterSample>,
+    pub inject_s2m: Injector<SlaveSample>,
+    delay_m2s: ChannelDelay,
+    delay_s2m: ChannelDelay,
     step_ns: i64,
     k: i64,
 }
 
 impl Simulator {
     pub fn new(s: &Scenario, scheme: Scheme) -> Self {
+        Self::with_forgeries(s, scheme, &[])
+    }
+
+    /// A simulator whose channel also carries `forgeries` ([`crate::forge`]).
+    pub fn with_forgeries(s: &Scenario, scheme: Scheme, forgeries: &[Forgery]) -> Self {
         let setup = s.node_setup(scheme);
+        // What each side sends at t = 0: the base of a forgery before anything arrived.
+        let m0 = MasterNode::new(setup.clone()).step(0, &[]);
+        let s0 = SlaveNode::new(setup.clone()).step(0, &[]);
         Self {
+            arrived_m: Vec::new(),
+            arrived_s: Vec::new(),
+            master_gate: Gate::new(&s.limits, false, setup.horizon_ns),
+            slave_gate: Gate::new(&s.limits, true, setup.horizon_ns),
+            inject_m2s: Injector::new(Direction::M2s, forgeries, m0),
+            inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
             master: MasterNode::new(setup.clone()),
             slave: SlaveNode::new(setup),
             m2s: VirtualChannel::new(s.delay_m2s.clone()),
@@ -161,8 +198,12 @@ impl Simulator {
     /// their samples on the wire. Returns the row of that time (target left at rest).
     pub fn step(&mut self) -> Row {
         let t_ns = self.k * self.step_ns;
-        self.s2m.deliver(t_ns, &mut self.to_master);
-        self.m2s.deliver(t_ns, &mut self.to_slave);
+        self.s2m.deliver_timed(t_ns, &mut self.arrived_m);
+        self.m2s.deliver_timed(t_ns, &mut self.arrived_s);
+        self.inject_s2m.admit(t_ns, &self.arrived_m, &mut self.master_gate, &mut self.to_master);
+        self.inject_m2s.admit(t_ns, &self.arrived_s, &mut self.slave_gate, &mut self.to_slave);
+        self.master.set_peer_fault(self.master_gate.peer_fault());
+        self.slave.set_peer_fault(self.slave_gate.peer_fault());
         let ms = self.master.step(t_ns, &self.to_master);
         let ss = self.slave.step(t_ns, &self.to_slave);
         self.m2s.send(ms.stamp_ns, ms);
@@ -173,8 +214,8 @@ impl Simulator {
             master: *self.master.telemetry(),
             slave: *self.slave.telemetry(),
             target: TargetPoint::default(),
-            delay_m2s_s: self.delay_m2s.at_ns(t_ns),
-            delay_s2m_s: self.delay_s2m.at_ns(t_ns),
+            delay_m2s_s: self.delay_m2s.profile.at_ns(t_ns),
+            delay_s2m_s: self.delay_s2m.profile.at_ns(t_ns),
         }
     }
 }

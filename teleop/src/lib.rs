@@ -1,18 +1,23 @@
 //! The user's front door. `teleop sim` runs the deterministic simulation of a scenario
 //! and writes its trace, summary and figure; `teleop analyze` prints the paper's
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
-//! separate processes; `teleop replay` re-runs one side from its recording. Commands
-//! live in their own modules; [`figure`] draws the paper-style figure.
+//! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
+//! watches a long networked run minute by minute. Commands live in their own modules;
+//! [`launch`] starts and watches a run's processes, [`health`] says whether a run was
+//! degraded, [`figure`] draws the paper-style figure.
 
 pub mod analyze;
 pub mod bench;
 pub mod figure;
 pub mod force;
+pub mod health;
 pub mod heatmap;
+pub mod launch;
 pub mod pki;
 pub mod replay;
 pub mod run;
 pub mod sim;
+pub mod soak;
 pub mod sweep;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +51,9 @@ pub enum Command {
     /// Measure speed and timing (simulation, real time, transport, emulator capacity),
     /// each against a baseline measured in the same run; write bench.json and bench.txt.
     Bench(bench::BenchArgs),
+    /// A long networked run with a row of figures per minute (lateness, overruns, delay
+    /// error, clock offset, RSS and CPU per process, bytes written); soak.csv, soak.json.
+    Soak(soak::SoakArgs),
     /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
@@ -71,11 +79,15 @@ impl From<SchemeArg> for common::scenario::SchemeChoice {
     }
 }
 
-/// A command's failure: bad input (exit 2) or a failure while running (exit 1).
+/// A command's failure: bad input (exit 2), a failure while running (exit 1), or a
+/// degraded run (exit 3).
 #[derive(Debug)]
 pub enum Failure {
     Input(anyhow::Error),
     Run(anyhow::Error),
+    /// The run went through but was degraded (safe mode, a process gone, recording
+    /// lost) without a fault the user scheduled: exit code 3 (`health`).
+    Degraded(anyhow::Error),
 }
 
 impl From<anyhow::Error> for Failure {
@@ -92,6 +104,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Run(args) => run::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Soak(args) => soak::run(&args),
         Command::Force(args) => force::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Pki(args) => pki::run(&args),

@@ -1,15 +1,23 @@
 //! `teleop replay SIDE_DIR`: re-runs one side of a networked run offline, feeding its
 //! node the recorded inbox at the recorded steps, and checks that every recorded trace
 //! value comes out identical: the node in the real-time binary is the same code, and
-//! deterministic given its inputs.
+//! deterministic given its inputs. The inbox holds every sample of the run the side
+//! received, forged ones included: replay re-runs the plausibility gate on each (with
+//! the recorded receive time and clock bound), checks that its verdict is the recorded
+//! one, and gives the node the accepted ones and the gate's peer fault, as the process
+//! did.
 //!
 //! A side that crashed and rejoined leaves a trace with a gap: each stretch after a gap
 //! is replayed from a rejoined node at rest at its first recorded position, as the
 //! restarted process ran it. The last steps before a crash are checked only up to the
 //! last inbox row the crash left (the two files are cut at slightly different points).
+//!
+//! A trace written with `--trace-every N` has every Nth step: the node is still run at
+//! every step from the complete inbox, and only the recorded rows are compared.
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
+use common::gate::{judge_force, Gate, Observed, Verdict};
 use common::node::Side;
 use common::output::{read_inbox, read_side_trace};
 use common::scenario::Scenario;
@@ -29,6 +37,13 @@ struct Meta {
     scheme: String,
     run_id: u64,
     step_ns: i64,
+    /// `--trace-every`: the trace has every Nth step (1 in runs from before it existed).
+    #[serde(default = "every_step")]
+    trace_every: i64,
+}
+
+fn every_step() -> i64 {
+    1
 }
 
 /// Outcome of a replay: how many steps matched, or the first difference.
@@ -40,6 +55,8 @@ pub struct Replayed {
     /// Steps just before a crash whose inputs the crash cut from the inbox.
     pub unchecked: usize,
     pub mismatch: Option<String>,
+    /// The trace's spacing (`--trace-every`).
+    pub every: i64,
 }
 
 /// Replays `dir` and compares.
@@ -63,9 +80,11 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     let master = meta.role == "master";
     let setup = scenario.node_setup(scheme);
     let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
-    // Stretches [a, b) of consecutive steps: a new one after every gap (a rejoin).
+    // Stretches [a, b) of rows: a new one after every gap longer than the trace's
+    // spacing (a rejoin; with --trace-every N a restart must take over N steps).
+    let every = meta.trace_every.max(1);
     let mut bounds = vec![0];
-    bounds.extend((1..steps.len()).filter(|&i| steps[i] != steps[i - 1] + 1));
+    bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
     bounds.push(steps.len());
     let (mut next, mut checked, mut unchecked) = (0usize, 0usize, 0usize);
     let mut arrived: Vec<WireSample> = Vec::new();
@@ -79,14 +98,17 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
         } else {
             Side::rejoin(master, setup.clone(), trace[a].values[1])
         };
+        // The same gate as the process's, fresh with it.
+        let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);
         // Before a crash, only the steps whose inputs are surely all in the inbox.
         let limit = if b < steps.len() {
             inbox.iter().filter(|r| (steps[a]..=steps[b - 1]).contains(&r.step)).map(|r| r.step).max().unwrap_or(0)
         } else {
             i64::MAX
         };
-        for i in a..b {
-            let k = steps[i];
+        // Every step of the stretch is run; the recorded ones are compared.
+        let mut i = a;
+        for k in steps[a]..=steps[b - 1] {
             if k >= limit {
                 unchecked += b - i;
                 break;
@@ -98,31 +120,60 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             }
             while next < inbox.len() && inbox[next].step == k {
                 let item = &inbox[next];
-                if item.kind == "force" {
-                    node.set_external_force(item.sample.force);
+                let verdict = if item.kind == "force" {
+                    judge_force(&scenario.limits, item.sample.force)
                 } else {
-                    arrived.push(item.sample);
+                    gate.judge(item.sample.reading(), item.recv_ns, item.clock_err_ns)
+                };
+                if verdict != item.verdict {
+                    let mismatch = Some(format!(
+                        "step {k}: the inbox says `{}` for the {} sample stamped {} ns, the gate `{}`",
+                        item.verdict.name(),
+                        item.kind,
+                        item.sample.stamp_ns,
+                        verdict.name()
+                    ));
+                    return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
+                }
+                match (verdict, item.kind == "force") {
+                    (Verdict::Accepted, true) => node.set_external_force(item.sample.force),
+                    (Verdict::Accepted, false) => arrived.push(item.sample),
+                    _ => {}
                 }
                 next += 1;
             }
+            node.set_peer_fault(gate.peer_fault());
             node.step(meta.run_id, k * meta.step_ns, &arrived);
+            if k != steps[i] {
+                continue;
+            }
             let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
             let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0, None, None);
             if got != want {
                 let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
-                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch });
+                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
             }
             checked += 1;
+            i += 1;
         }
     }
-    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None })
+    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None, every })
 }
 
 pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let r = replay(&args.side_dir)?;
     match r.mismatch {
         None => {
-            tracing::info!("replayed {} steps of {}: identical to the recording", r.steps, args.side_dir.display());
+            tracing::info!(
+                "replayed {} recorded steps of {}: identical to the recording{}",
+                r.steps,
+                args.side_dir.display(),
+                if r.every > 1 {
+                    format!(" (the trace has every {}th step; the steps between were run, not compared)", r.every)
+                } else {
+                    String::new()
+                }
+            );
             if r.stretches > 1 {
                 tracing::info!(
                     "the side rejoined {} time(s); {} step(s) just before a crash lost their inputs with it and were not checked",
