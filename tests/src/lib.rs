@@ -31,6 +31,18 @@ pub fn scenario(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(name)
 }
 
+/// The delay (s) that paper-nominal's channel gives a sample stamped `stamp_s`: its
+/// release minus its stamp, `0.4 + 0.2 sin t` read at the arrival time (the file's
+/// `[delay] convention`), the same in both directions.
+pub fn nominal_injected_delay_s(stamp_s: f64) -> f64 {
+    static CHANNEL: std::sync::OnceLock<common::delay::ChannelDelay> = std::sync::OnceLock::new();
+    let channel = CHANNEL.get_or_init(|| {
+        common::scenario::Scenario::load(&scenario("paper-nominal.toml")).expect("paper-nominal.toml").delay_m2s
+    });
+    let stamp_ns = (stamp_s * 1e9).round() as i64;
+    (channel.release_ns(stamp_ns) - stamp_ns) as f64 * 1e-9
+}
+
 /// A free TCP port on 127.0.0.1.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")

@@ -159,10 +159,11 @@ fn u(v: &serde_json::Value) -> u64 {
     v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
-/// How many of a sender's `steps` samples arrive by its last step under 0.4 + 0.2 sin t.
+/// How many of a sender's `steps` samples arrive by its last step under paper-nominal's
+/// channel.
 fn due(steps: u64) -> u64 {
     let end = (steps - 1) as f64 * STEP_S;
-    (0..steps).filter(|k| *k as f64 * STEP_S + 0.4 + 0.2 * (*k as f64 * STEP_S).sin() <= end).count() as u64
+    (0..steps).filter(|k| *k as f64 * STEP_S + nominal_injected_delay_s(*k as f64 * STEP_S) <= end).count() as u64
 }
 
 /// Every forged message of one round on `key`, whose rightful samples are `master`'s

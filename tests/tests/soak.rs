@@ -63,8 +63,8 @@ fn trace_figures(trace: &Path) -> (Vec<f64>, Vec<f64>) {
         let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
         let (t_s, d) = (get(t), get(delay));
         if t_s >= 1.0 && d.is_finite() {
-            // The injected delay of paper-nominal at the sample's stamp t - d.
-            errs.push((d - (0.4 + 0.2 * (t_s - d).sin())).abs());
+            // The injected delay of paper-nominal for the sample stamped t - d.
+            errs.push((d - nominal_injected_delay_s(t_s - d)).abs());
         }
         if get(late).is_finite() {
             lateness.push(get(late));
@@ -171,7 +171,8 @@ fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
             }
             let sent = u(&other["steps_run"]);
             let end = (sent.max(1) - 1) as f64 * step_s;
-            let due = (0..sent).filter(|k| *k as f64 * step_s + 0.4 + 0.2 * (*k as f64 * step_s).sin() <= end).count();
+            let due =
+                (0..sent).filter(|k| *k as f64 * step_s + nominal_injected_delay_s(*k as f64 * step_s) <= end).count();
             let (errs, late) = trace_figures(&out(role).join("trace.csv"));
             sides.push((
                 u(&side["received"]),

@@ -49,9 +49,10 @@ fn tls(port: u16) -> String {
     format!("tls/127.0.0.1:{port}")
 }
 
-/// The injected delay of paper-nominal.toml, both directions: 0.4 + 0.2 sin(t) s at stamp t.
+/// The injected delay of paper-nominal.toml, both directions, for a sample stamped t
+/// (0.4 + 0.2 sin read at the arrival time).
 fn nominal_delay(stamp_s: f64) -> f64 {
-    0.4 + 0.2 * stamp_s.sin()
+    nominal_injected_delay_s(stamp_s)
 }
 
 /// A certificate and its private key, PEM files.

@@ -36,9 +36,10 @@ const DURATION_S: f64 = 3.0;
 /// The limit for every process to exit, from the start of the first.
 const RUN_LIMIT: Duration = Duration::from_secs(60);
 
-/// The injected delay of paper-nominal.toml, both directions: 0.4 + 0.2 sin(t) s at stamp t.
+/// The injected delay of paper-nominal.toml, both directions, for a sample stamped t
+/// (0.4 + 0.2 sin read at the arrival time).
 fn nominal_delay(stamp_s: f64) -> f64 {
-    0.4 + 0.2 * stamp_s.sin()
+    nominal_injected_delay_s(stamp_s)
 }
 
 /// `ip args`, at most 10 s; `Err` carries why it could not run or its stderr.
