@@ -18,7 +18,8 @@
 //! there: nothing reaches the host's own network. A `Drop` guard deletes every veth and
 //! namespace the test created, also on panic. Without the rights for `ip netns` (not root,
 //! no iproute2, a container without the capability) each test prints "skipped: ..." and
-//! passes.
+//! passes, except under CI (`CI=true`, root, iproute2 installed by `.ci/run`), where a
+//! skip fails.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -180,6 +181,7 @@ fn hosts_or_skip(tag: &str) -> Option<Hosts> {
     match Hosts::create(tag) {
         Ok(h) => Some(h),
         Err(reason) => {
+            assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but the two-host test cannot run: {reason}");
             eprintln!("skipped: {reason}");
             None
         }
