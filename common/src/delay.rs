@@ -303,6 +303,16 @@ mod tests {
         assert_eq!(c.release_ns(2_000_000_000), 2_600_000_000);
     }
 
+    /// `release(s) - T(release(s)) = s` to within 1 ns, and a stamp `gap` later is
+    /// released strictly later.
+    fn inverts(c: &ChannelDelay, s: i64, gap: i64) -> Result<(), TestCaseError> {
+        let r = c.release_ns(s);
+        let residual = r as f64 - c.profile.shape_at_s(r as f64 * 1e-9) * 1e9 - s as f64;
+        prop_assert!(residual.abs() <= 1.0, "release {r} of {s}: residual {residual} ns");
+        prop_assert!(c.release_ns(s + gap) > r);
+        Ok(())
+    }
+
     proptest! {
         /// Under arrival, `release(s) - T(release(s)) = s` to within 1 ns, and releases of
         /// stamps at least 2 ns apart strictly increase (the release map's slope is
@@ -316,10 +326,7 @@ mod tests {
             // |T'| <= |amp omega| = |rise| < 1, and |amp| <= 0.5 keeps the delay positive.
             let amp = (rise / omega).clamp(-0.5, 0.5);
             let c = arrival(DelayShape::Sine { mean_s: mean, amplitude_s: amp, omega_rad_s: omega, phase_rad: phase });
-            let r = c.release_ns(s);
-            let residual = r as f64 - c.profile.shape_at_s(r as f64 * 1e-9) * 1e9 - s as f64;
-            prop_assert!(residual.abs() <= 1.0, "release {r} of {s}: residual {residual} ns");
-            prop_assert!(c.release_ns(s + gap) > r);
+            inverts(&c, s, gap)?;
         }
 
         #[test]
@@ -339,10 +346,7 @@ mod tests {
             let p = PiecewiseLinear::new(&pts).unwrap();
             prop_assume!(p.slope_range().1 < 1.0);
             let c = arrival(DelayShape::Trace(p));
-            let r = c.release_ns(s);
-            let residual = r as f64 - c.profile.shape_at_s(r as f64 * 1e-9) * 1e9 - s as f64;
-            prop_assert!(residual.abs() <= 1.0, "release {r} of {s}: residual {residual} ns");
-            prop_assert!(c.release_ns(s + gap) > r);
+            inverts(&c, s, gap)?;
         }
 
         /// Under departure the profile is read at the stamp; a constant delay is the same

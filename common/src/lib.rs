@@ -5,7 +5,8 @@
 //!
 //! - [`model`]: parameters, operator filter, environment, canonical closed-loop models.
 //! - [`predictor`]: the predictor pair, run as one copy per side.
-//! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], their samples and schemes.
+//! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], their samples and schemes;
+//!   [`trend`]: the per-direction delay forecast they may use.
 //! - [`align`]: safe mode's latch and the re-alignment of the predictor copies after an
 //!   outage or a restart.
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
@@ -36,4 +37,5 @@ pub mod scenario;
 pub mod signal;
 pub mod sim;
 pub mod target;
+pub mod trend;
 pub mod wire;
