@@ -133,38 +133,64 @@ fn reading_errors(side_dir: &Path, channel: &common::delay::ChannelDelay, at_rec
     errs
 }
 
+/// One networked run under `convention`: what it got wrong on the load-sensitive checks
+/// (fidelity, the delay bounds). That the other reading misses is asserted outright.
+fn convention_run(dir: &Path, convention: &str, attempt: u32) -> Vec<String> {
+    let file = dir.join(format!("{convention}.toml"));
+    std::fs::write(&file, format!("scheme = \"proposed\"\n[delay]\nconvention = \"{convention}\"\n")).unwrap();
+    let out = dir.join(format!("{convention}-{attempt}"));
+    let summary = teleop_run_path(&file, &["--duration", "4"], &out);
+    let e = &summary["proposed"];
+    let mut problems = Vec::new();
+    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
+        let ratio = f(&e["fidelity"][field]);
+        if !(0.9..=1.1).contains(&ratio) {
+            problems.push(format!("{convention} {field}: networked/simulated = {ratio}"));
+        }
+    }
+    let scen = common::scenario::Scenario::load(&file).unwrap();
+    for (dir, side, channel) in [("m2s", "slave", &scen.delay_m2s), ("s2m", "master", &scen.delay_s2m)] {
+        let d = &e["delay"][dir];
+        if !(f(&d["samples"]) > 3000.0 && f(&d["err_p50_s"]).abs() < 0.002 && f(&d["err_p90_s"]) < 0.005) {
+            problems.push(format!("{convention} {dir} delay error: {d}"));
+        }
+        let side_dir = out.join("proposed").join(side);
+        let own = reading_errors(&side_dir, channel, convention == "arrival");
+        let other = reading_errors(&side_dir, channel, convention != "arrival");
+        let pct = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q) as usize];
+        eprintln!(
+            "{convention} {dir}: |age - T(read as {convention})| p50 {:.3} ms p90 {:.3} ms; read the other way p50 {:.1} ms",
+            pct(&own, 0.5) * 1e3,
+            pct(&own, 0.9) * 1e3,
+            pct(&other, 0.5) * 1e3
+        );
+        if !(own.len() > 2000 && pct(&own, 0.5) < 0.002 && pct(&own, 0.9) < 0.005) {
+            problems.push(format!("{convention} {dir}: the age does not follow its own reading"));
+        }
+        // 0.2 cos t of slope over a 0.2-0.6 s delay: tens of ms the other way.
+        assert!(pct(&other, 0.5) > 0.01, "{convention} {dir}: the other reading fits too well");
+    }
+    problems
+}
+
 /// The delay convention on the real channel: under arrival (the paper's reading) the age
 /// of a sample on receipt follows the profile at the receive time, under departure at
 /// the stamp, each within the delay bounds above, and not the other way round; both
-/// runs track their simulation.
+/// runs track their simulation. A machine stall of a few hundred ms (seen once in CI:
+/// 475 overruns in a 4 s run) spoils the fidelity and delay figures of such a short
+/// run, so those get one more attempt, as in `clock.rs`.
 #[test]
 fn the_emulator_reads_the_profile_as_the_convention_says() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     for convention in ["arrival", "departure"] {
-        let file = dir.path().join(format!("{convention}.toml"));
-        std::fs::write(&file, format!("scheme = \"proposed\"\n[delay]\nconvention = \"{convention}\"\n")).unwrap();
-        let out = dir.path().join(convention);
-        let summary = teleop_run_path(&file, &["--duration", "4"], &out);
-        let e = &summary["proposed"];
-        assert_fidelity(convention, e);
-        let scen = common::scenario::Scenario::load(&file).unwrap();
-        for (dir, side, channel) in [("m2s", "slave", &scen.delay_m2s), ("s2m", "master", &scen.delay_s2m)] {
-            assert_delay_follows(&format!("{convention} {dir}"), &e["delay"][dir]);
-            let side_dir = out.join("proposed").join(side);
-            let own = reading_errors(&side_dir, channel, convention == "arrival");
-            let other = reading_errors(&side_dir, channel, convention != "arrival");
-            let pct = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q) as usize];
-            eprintln!(
-                "{convention} {dir}: |age - T(read as {convention})| p50 {:.3} ms p90 {:.3} ms; read the other way p50 {:.1} ms",
-                pct(&own, 0.5) * 1e3,
-                pct(&own, 0.9) * 1e3,
-                pct(&other, 0.5) * 1e3
-            );
-            assert!(own.len() > 2000 && pct(&own, 0.5) < 0.002 && pct(&own, 0.9) < 0.005, "{convention} {dir}");
-            // 0.2 cos t of slope over a 0.2-0.6 s delay: tens of ms the other way.
-            assert!(pct(&other, 0.5) > 0.01, "{convention} {dir}: the other reading fits too well");
+        let first = convention_run(dir.path(), convention, 1);
+        if first.is_empty() {
+            continue;
         }
+        eprintln!("{convention}: first attempt spoilt ({first:?}); trying once more");
+        let second = convention_run(dir.path(), convention, 2);
+        assert!(second.is_empty(), "{convention}: {first:?} then {second:?}");
     }
 }
 
