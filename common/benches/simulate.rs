@@ -5,20 +5,20 @@
 
 use common::channel::DelayLine;
 use common::history::History;
-use common::node::Scheme;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, Simulator};
 use common::wire::{decode, encode, Message, WireSample};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
 fn bench(c: &mut Criterion) {
     let s = Scenario::paper();
-    c.bench_function("sim/nominal_20s_all_schemes", |b| b.iter(|| simulate(black_box(&s), &Scheme::ALL)));
+    c.bench_function("sim/nominal_20s_all_schemes", |b| b.iter(|| simulate(black_box(&s), &Scheme::all())));
     c.bench_function("sim/target_only_20s", |b| b.iter(|| simulate_target(black_box(&s))));
 
     // One grid step of both nodes and the channel, inside a real run (restarted at the
     // end of the scenario so the states stay on the paper's trajectory).
-    for scheme in Scheme::ALL {
+    for scheme in Scheme::all() {
         let mut sim = Simulator::new(&s, scheme);
         let mut k = 0;
         c.bench_function(&format!("step/master_slave_channel_{}", scheme.name()), |b| {
@@ -36,27 +36,27 @@ fn bench(c: &mut Criterion) {
     // Each node's step alone, from a state in the middle of the nominal run, with the
     // sample that arrived at that step. A fresh clone per iteration (set up untimed, in
     // cache, dropped untimed) keeps the state on the trajectory.
-    let mut sim = Simulator::new(&s, Scheme::Proposed);
+    let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     for _ in 0..10_000 {
         sim.step();
     }
     let t_ns = 10_000 * s.step_ns;
     let (master, slave) = (sim.master.clone(), sim.slave.clone());
-    let to_master = [common::node::SlaveSample {
+    let to_master = [common::sample::Sample {
         seq: 9600,
         stamp_ns: t_ns - 400_000_000,
-        xs: 0.1,
-        vs: 0.2,
-        fe: 0.05,
+        x: 0.1,
+        v: 0.2,
+        force: 0.05,
         delay_in_ns: Some(400_000_000),
         sync: Default::default(),
     }];
-    let to_slave = [common::node::MasterSample {
+    let to_slave = [common::sample::Sample {
         seq: 9600,
         stamp_ns: t_ns - 400_000_000,
-        xm: 0.5,
-        vm: 0.3,
-        fhext: 1.0,
+        x: 0.5,
+        v: 0.3,
+        force: 1.0,
         delay_in_ns: Some(400_000_000),
         sync: Default::default(),
     }];

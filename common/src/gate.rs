@@ -42,7 +42,7 @@
 //! run this one function in arrival order, so a run with forgeries replays exactly. The
 //! scenario's `[limits]` section ([`LimitsSection`]) is read and checked here too.
 
-use crate::node::{MasterSample, SlaveSample};
+use crate::sample::Sample;
 use crate::wire::WireSample;
 use serde::Deserialize;
 
@@ -234,21 +234,12 @@ impl Observed for WireSample {
     }
 }
 
-impl Observed for MasterSample {
+impl Observed for Sample {
     fn reading(&self) -> Reading {
-        Reading { stamp_ns: self.stamp_ns, x: self.xm, v: self.vm, force: self.fhext }
+        Reading { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
     }
     fn with_reading(&self, r: Reading) -> Self {
-        Self { stamp_ns: r.stamp_ns, xm: r.x, vm: r.v, fhext: r.force, ..*self }
-    }
-}
-
-impl Observed for SlaveSample {
-    fn reading(&self) -> Reading {
-        Reading { stamp_ns: self.stamp_ns, x: self.xs, v: self.vs, force: self.fe }
-    }
-    fn with_reading(&self, r: Reading) -> Self {
-        Self { stamp_ns: r.stamp_ns, xs: r.x, vs: r.v, fe: r.force, ..*self }
+        Self { stamp_ns: r.stamp_ns, x: r.x, v: r.v, force: r.force, ..*self }
     }
 }
 

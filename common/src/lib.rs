@@ -5,8 +5,12 @@
 //!
 //! - [`model`]: parameters, operator filter, environment, canonical closed-loop models.
 //! - [`predictor`]: the predictor pair, run as one copy per side.
-//! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], their samples and schemes;
+//! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], generic over a scheme's
+//!   law, and the object-safe [`node::Node`]; [`sample`]: what they send;
 //!   [`trend`]: the per-direction delay forecast they may use.
+//! - [`scheme`]: the scheme boundary ([`scheme::Law`]) and the registry of schemes:
+//!   [`scheme::proposed`] (the paper's) and [`scheme::no_prediction`].
+//! - [`side`]: a node of any scheme driven with wire samples (the shell's and replay's).
 //! - [`align`]: safe mode's latch and the re-alignment of the predictor copies after an
 //!   outage or a restart.
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
@@ -33,7 +37,10 @@ pub mod node;
 pub mod output;
 pub mod predictor;
 pub mod pwl;
+pub mod sample;
 pub mod scenario;
+pub mod scheme;
+pub mod side;
 pub mod signal;
 pub mod sim;
 pub mod target;

@@ -1,4 +1,4 @@
-//! The deterministic simulator: a [`MasterNode`] and a [`SlaveNode`] joined by a virtual
+//! The deterministic simulator: a master and a slave node of one scheme joined by a virtual
 //! channel that delivers each sample at the direction's [`ChannelDelay::release_ns`] of
 //! its stamp (the emulator's function), with the delay-free target loop run beside them
 //! on the same grid.
@@ -6,8 +6,10 @@
 use crate::delay::ChannelDelay;
 use crate::forge::{Direction, Forgery, Injector};
 use crate::gate::Gate;
-use crate::node::{MasterNode, MasterSample, Scheme, SlaveNode, SlaveSample, Telemetry};
+use crate::node::{Node, Telemetry};
+use crate::sample::Sample;
 use crate::scenario::Scenario;
+use crate::scheme::Scheme;
 use crate::target::{TargetLoop, TargetPoint};
 use std::collections::VecDeque;
 
@@ -144,19 +146,19 @@ pub fn simulate_target(s: &Scenario) -> Vec<TargetPoint> {
 /// and the forgeries given to [`Simulator::with_forgeries`] are injected before it.
 #[derive(Debug)]
 pub struct Simulator {
-    pub master: MasterNode,
-    pub slave: SlaveNode,
-    m2s: VirtualChannel<MasterSample>,
-    s2m: VirtualChannel<SlaveSample>,
-    to_master: Vec<SlaveSample>,
-    to_slave: Vec<MasterSample>,
-    arrived_m: Vec<(i64, SlaveSample)>,
-    arrived_s: Vec<(i64, MasterSample)>,
+    pub master: Box<dyn Node>,
+    pub slave: Box<dyn Node>,
+    m2s: VirtualChannel<Sample>,
+    s2m: VirtualChannel<Sample>,
+    to_master: Vec<Sample>,
+    to_slave: Vec<Sample>,
+    arrived_m: Vec<(i64, Sample)>,
+    arrived_s: Vec<(i64, Sample)>,
     /// The master's gate (on the slave's samples) and the slave's.
     pub master_gate: Gate,
     pub slave_gate: Gate,
-    pub inject_m2s: Injector<MasterSample>,
-    pub inject_s2m: Injector<SlaveSample>,
+    pub inject_m2s: Injector<Sample>,
+    pub inject_s2m: Injector<Sample>,
     delay_m2s: ChannelDelay,
     delay_s2m: ChannelDelay,
     step_ns: i64,
@@ -172,8 +174,8 @@ impl Simulator {
     pub fn with_forgeries(s: &Scenario, scheme: Scheme, forgeries: &[Forgery]) -> Self {
         let setup = s.node_setup(scheme);
         // What each side sends at t = 0: the base of a forgery before anything arrived.
-        let m0 = MasterNode::new(setup.clone()).step(0, &[]);
-        let s0 = SlaveNode::new(setup.clone()).step(0, &[]);
+        let m0 = scheme.node(true, setup.clone(), None).step(0, &[]);
+        let s0 = scheme.node(false, setup.clone(), None).step(0, &[]);
         Self {
             arrived_m: Vec::new(),
             arrived_s: Vec::new(),
@@ -181,8 +183,8 @@ impl Simulator {
             slave_gate: Gate::new(&s.limits, true, setup.horizon_ns),
             inject_m2s: Injector::new(Direction::M2s, forgeries, m0),
             inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
-            master: MasterNode::new(setup.clone()),
-            slave: SlaveNode::new(setup),
+            master: scheme.node(true, setup.clone(), None),
+            slave: scheme.node(false, setup, None),
             m2s: VirtualChannel::new(s.delay_m2s.clone()),
             s2m: VirtualChannel::new(s.delay_s2m.clone()),
             to_master: Vec::new(),

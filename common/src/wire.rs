@@ -4,7 +4,7 @@
 //! non-finite number, so that a bad datagram is counted and dropped, never used.
 
 use crate::align::SyncInfo;
-use crate::node::{MasterSample, SlaveSample};
+use crate::sample::Sample;
 use serde::{Deserialize, Serialize};
 
 /// The version byte every message starts with.
@@ -205,56 +205,29 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
 }
 
 impl WireSample {
-    pub fn from_master(run_id: u64, s: &MasterSample) -> Self {
+    /// `s` of run `run_id` on the wire.
+    pub fn new(run_id: u64, s: &Sample) -> Self {
         Self {
             run_id,
             seq: s.seq,
             stamp_ns: s.stamp_ns,
-            x: s.xm,
-            v: s.vm,
-            force: s.fhext,
+            x: s.x,
+            v: s.v,
+            force: s.force,
             delay_in_ns: s.delay_in_ns.unwrap_or(-1),
             sync: s.sync,
         }
     }
 
-    pub fn from_slave(run_id: u64, s: &SlaveSample) -> Self {
-        Self {
-            run_id,
-            seq: s.seq,
-            stamp_ns: s.stamp_ns,
-            x: s.xs,
-            v: s.vs,
-            force: s.fe,
-            delay_in_ns: s.delay_in_ns.unwrap_or(-1),
-            sync: s.sync,
-        }
-    }
-
-    fn delay_in(&self) -> Option<i64> {
-        (self.delay_in_ns >= 0).then_some(self.delay_in_ns)
-    }
-
-    pub fn to_master(&self) -> MasterSample {
-        MasterSample {
+    /// The sample as the nodes take it.
+    pub fn sample(&self) -> Sample {
+        Sample {
             seq: self.seq,
             stamp_ns: self.stamp_ns,
-            xm: self.x,
-            vm: self.v,
-            fhext: self.force,
-            delay_in_ns: self.delay_in(),
-            sync: self.sync,
-        }
-    }
-
-    pub fn to_slave(&self) -> SlaveSample {
-        SlaveSample {
-            seq: self.seq,
-            stamp_ns: self.stamp_ns,
-            xs: self.x,
-            vs: self.v,
-            fe: self.force,
-            delay_in_ns: self.delay_in(),
+            x: self.x,
+            v: self.v,
+            force: self.force,
+            delay_in_ns: (self.delay_in_ns >= 0).then_some(self.delay_in_ns),
             sync: self.sync,
         }
     }

@@ -3,8 +3,8 @@
 //! bit; a time-varying one is not; and case (ii)'s per-direction estimate with and
 //! without the trend forecast, against the oracle that knows both channels.
 
-use common::node::Scheme;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{simulate, ErrorSummary, Simulator};
 use std::path::Path;
 
@@ -13,7 +13,7 @@ fn from_toml(text: &str) -> Scenario {
 }
 
 fn rows_bits(s: &Scenario) -> Vec<u64> {
-    let sim = simulate(s, &Scheme::ALL);
+    let sim = simulate(s, &Scheme::all());
     sim.runs
         .iter()
         .flat_map(|r| &r.rows)
@@ -47,8 +47,8 @@ fn case_ii(mode: &str) -> (ErrorSummary, f64, f64) {
         "scheme = \"proposed\"\n[delay]\nm2s = {{ kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2 }}\n\
          s2m = {{ kind = \"sine\", mean_s = 0.5, amplitude_s = 0.3 }}\nestimate = \"{mode}\"\n"
     ));
-    let errors = simulate(&s, &[Scheme::Proposed]).runs[0].errors;
-    let mut sim = Simulator::new(&s, Scheme::Proposed);
+    let errors = simulate(&s, &[Scheme::PROPOSED]).runs[0].errors;
+    let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     let (mut worst, mut sum) = (0.0f64, 0.0);
     for _ in 0..=s.steps() {
         let row = sim.step();

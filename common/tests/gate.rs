@@ -6,8 +6,9 @@
 
 use common::forge::{Direction, Forged, Forgery, Mode};
 use common::gate::{Limits, Verdict};
-use common::node::{MasterNode, Scheme, SlaveNode, Telemetry};
+use common::node::Telemetry;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{Simulator, VirtualChannel};
 use proptest::prelude::*;
 use std::path::Path;
@@ -36,7 +37,7 @@ fn from_toml(text: &str) -> Scenario {
 /// The simulator as it was before the gate: nodes joined by the bare virtual channel.
 fn ungated(s: &Scenario, scheme: Scheme) -> Vec<(Telemetry, Telemetry)> {
     let setup = s.node_setup(scheme);
-    let (mut master, mut slave) = (MasterNode::new(setup.clone()), SlaveNode::new(setup));
+    let (mut master, mut slave) = (scheme.node(true, setup.clone(), None), scheme.node(false, setup, None));
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
     (0..=s.steps())
@@ -78,7 +79,7 @@ fn the_gate_passes_every_genuine_sample_of_the_paper_scenarios_and_changes_nothi
     let (mut x, mut v, mut fh, mut fe, mut a) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
     for name in PAPER {
         let s = load(name);
-        for scheme in Scheme::ALL {
+        for scheme in Scheme::all() {
             let reference = ungated(&s, scheme);
             let (rows, sim) = run(&s, scheme, &[]);
             assert_eq!(rows.len(), reference.len());
@@ -165,7 +166,7 @@ proptest! {
         proposed in any::<bool>(),
     ) {
         let s = short();
-        let scheme = if proposed { Scheme::Proposed } else { Scheme::NoPrediction };
+        let scheme = if proposed { Scheme::PROPOSED } else { Scheme::NO_PREDICTION };
         let clean = run(&s, scheme, &[]).0;
         // Half the cases: only forgeries outside the gate.
         let inside = if with_inside { inside } else { Vec::new() };
@@ -210,8 +211,8 @@ fn the_forgery_of_issue_15_is_dropped_on_both_sides() {
             forgeries.push(Forgery { t_ns: t_ms * H, direction, forged, mode: Mode::Extra { after_ns: 0 } });
         }
     }
-    let clean = run(&s, Scheme::Proposed, &[]).0;
-    let (rows, sim) = run(&s, Scheme::Proposed, &forgeries);
+    let clean = run(&s, Scheme::PROPOSED, &[]).0;
+    let (rows, sim) = run(&s, Scheme::PROPOSED, &forgeries);
     for inj in [&sim.inject_m2s.forged, &sim.inject_s2m.forged] {
         let v: Vec<Verdict> = inj.iter().map(|&(_, v)| v).collect();
         assert_eq!(v, [Verdict::Implausible, Verdict::Future]);
@@ -234,8 +235,8 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
     for (direction, forged) in [(Direction::M2s, Forged::Position(1e4)), (Direction::S2m, Forged::Velocity(100.0))] {
         let forgeries: Vec<Forgery> =
             (3000..4000).map(|ms| Forgery { t_ns: ms * H, direction, forged, mode: Mode::Replace }).collect();
-        let clean = run(&s, Scheme::Proposed, &[]).0;
-        let mut sim = Simulator::with_forgeries(&s, Scheme::Proposed, &forgeries);
+        let clean = run(&s, Scheme::PROPOSED, &[]).0;
+        let mut sim = Simulator::with_forgeries(&s, Scheme::PROPOSED, &forgeries);
         let (mut enter, mut leave) = ([None; 2], [None; 2]);
         let (mut gap_after, mut hold) = (0.0f64, (0.0f64, None));
         for k in 0..=s.steps() {
@@ -256,9 +257,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
                 hold.0 = hold.0.max((r.slave.x - h).abs());
             }
             if leave.iter().all(Option::is_some) {
-                let (mz, ms) = sim.master.predictors();
-                let (sz, ss) = sim.slave.predictors();
-                for (a, b) in mz.iter().chain(&ms).zip(sz.iter().chain(&ss)) {
+                for (a, b) in sim.master.law_state().iter().zip(sim.slave.law_state()) {
                     gap_after = gap_after.max((a - b).abs());
                 }
             }

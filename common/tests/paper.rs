@@ -2,8 +2,8 @@
 //! the predictor error equation (11), convergence in the step, and the qualitative
 //! claims of Section V for every scenario in `scenarios/`.
 
-use common::node::Scheme;
 use common::scenario::{Scenario, ScenarioSpec};
+use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Simulator};
 use std::path::{Path, PathBuf};
 
@@ -30,13 +30,11 @@ const PAPER: [&str; 6] = [
 
 /// Largest difference between the master-side and slave-side predictor states over a run.
 fn copy_divergence(s: &Scenario) -> f64 {
-    let mut sim = Simulator::new(s, Scheme::Proposed);
+    let mut sim = Simulator::new(s, Scheme::PROPOSED);
     let mut worst = 0.0f64;
     for _ in 0..=s.steps() {
         sim.step();
-        let (mz, ms) = sim.master.predictors();
-        let (sz, ss) = sim.slave.predictors();
-        for (a, b) in mz.iter().chain(&ms).zip(sz.iter().chain(&ss)) {
+        for (a, b) in sim.master.law_state().iter().zip(sim.slave.law_state()) {
             worst = worst.max((a - b).abs());
         }
     }
@@ -76,7 +74,7 @@ fn eq11_mismatch(step_s: f64) -> (f64, f64) {
     let h = s.step_ns as f64 * 1e-9;
     let delay_steps = (0.3 / h).round() as i64;
     let f = |t: f64| s.operator_force.at(t);
-    let mut sim = Simulator::new(&s, Scheme::Proposed);
+    let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     let mut z = nalgebra::Vector4::<f64>::zeros();
     let (mut worst, mut scale) = (0.0f64, 0.0f64);
     for k in 0..=s.steps() {
@@ -115,7 +113,7 @@ fn five_millisecond_delay_stays_on_the_target() {
     let s = from_toml(
         "[delay]\nm2s = { kind = \"constant\", delay_s = 0.005 }\ns2m = { kind = \"constant\", delay_s = 0.005 }\n",
     );
-    let sim = simulate(&s, &[Scheme::Proposed]);
+    let sim = simulate(&s, &[Scheme::PROPOSED]);
     let e = sim.runs[0].errors;
     eprintln!("5 ms delay: {e:?}");
     assert!(e.max_exm < 3e-3 && e.max_exs < 3e-3, "{e:?}");
@@ -136,7 +134,7 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
         let at = |step_s: f64| {
             let mut s = load(name);
             s.set_timing(s.duration_s, step_s).unwrap();
-            simulate(&s, &Scheme::ALL)
+            simulate(&s, &Scheme::all())
         };
         let (a, b, c) = (at(0.001), at(0.0005), at(0.00025));
         for ((ra, rb), rc) in a.runs.iter().zip(&b.runs).zip(&c.runs) {
@@ -152,7 +150,7 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
                     ra.scheme.name(),
                     change * 100.0
                 );
-                let bound = if ra.scheme == Scheme::Proposed && what == "rms exm" { 0.015 } else { 0.005 };
+                let bound = if ra.scheme == Scheme::PROPOSED && what == "rms exm" { 0.015 } else { 0.005 };
                 if change >= bound {
                     problems.push(format!("{name} {:?} {what}: {x} at 1 ms vs {y} at 0.5 ms", ra.scheme));
                 }
@@ -167,7 +165,7 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
 
 fn errors(name: &str) -> (ErrorSummary, ErrorSummary, f64) {
     let s = load(name);
-    let sim = simulate(&s, &Scheme::ALL);
+    let sim = simulate(&s, &Scheme::all());
     let bound =
         sim.runs.iter().flat_map(|r| &r.rows).map(|r| r.master.x.abs().max(r.slave.x.abs())).fold(0.0, f64::max);
     (sim.runs[0].errors, sim.runs[1].errors, bound)

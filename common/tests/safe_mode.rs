@@ -4,8 +4,9 @@
 //! re-aligned the two predictor copies (`common::align`), and from then on the copies
 //! are bit-identical again.
 
-use common::node::{MasterNode, Scheme, SlaveNode, Telemetry};
+use common::node::Telemetry;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{simulate_target, VirtualChannel};
 use std::ops::Range;
 use std::path::Path;
@@ -52,8 +53,9 @@ fn scenario() -> Scenario {
 
 fn run(f: &Faults) -> Outcome {
     let s = scenario();
-    let setup = s.node_setup(Scheme::Proposed);
-    let (mut master, mut slave) = (MasterNode::new(setup.clone()), SlaveNode::new(setup.clone()));
+    let setup = s.node_setup(Scheme::PROPOSED);
+    let (mut master, mut slave) =
+        (Scheme::PROPOSED.node(true, setup.clone(), None), Scheme::PROPOSED.node(false, setup.clone(), None));
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
     let target = simulate_target(&s);
@@ -80,10 +82,10 @@ fn run(f: &Faults) -> Outcome {
         m2s.deliver(t, &mut to_s);
         // A restart: a new node, at rest where the old one was last recorded.
         if t == f.master_down.end && !f.master_down.is_empty() {
-            master = MasterNode::rejoin(setup.clone(), mt.x);
+            master = Scheme::PROPOSED.node(true, setup.clone(), Some(mt.x));
         }
         if t == f.slave_down.end && !f.slave_down.is_empty() {
-            slave = SlaveNode::rejoin(setup.clone(), st.x);
+            slave = Scheme::PROPOSED.node(false, setup.clone(), Some(st.x));
         }
         let master_up = !f.master_down.contains(&t);
         let slave_up = !f.slave_down.contains(&t);
@@ -125,12 +127,11 @@ fn run(f: &Faults) -> Outcome {
             hold = None;
         }
         if master_up && slave_up {
-            let ((a, b), (c, d)) = (master.predictors(), slave.predictors());
-            let gap = a.iter().chain(&b).zip(c.iter().chain(&d)).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            let gap = master.law_state().iter().zip(slave.law_state()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
             if t < fault_start {
                 o.gap_before = o.gap_before.max(gap);
             }
-            // `predictors()` is the state for the next step: compare from the step after R.
+            // `law_state()` is the state for the next step: compare from the step after R.
             if o.leave[0].is_some_and(|r| t >= r) && o.leave[1].is_some_and(|r| t >= r) {
                 o.gap_after = o.gap_after.max(gap);
             }

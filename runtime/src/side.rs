@@ -20,9 +20,10 @@ use crate::net::ZenohArgs;
 use crate::record::Recorder;
 use anyhow::{anyhow, Context};
 use common::gate::{judge_force, Gate, Observed, Verdict};
-use common::node::{Scheme, Side};
 use common::output::{inbox_force_row, inbox_sample_row, side_trace_row, INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
 use common::scenario::{fnv1a, Scenario};
+use common::scheme::Scheme;
+use common::side::Side;
 use common::wire::{decode, encode, Hello, Message, Role, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -31,30 +32,14 @@ use std::time::Duration;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
-/// The scheme one process runs.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum SchemeArg {
-    Proposed,
-    NoPrediction,
-}
-
-impl From<SchemeArg> for Scheme {
-    fn from(s: SchemeArg) -> Self {
-        match s {
-            SchemeArg::Proposed => Scheme::Proposed,
-            SchemeArg::NoPrediction => Scheme::NoPrediction,
-        }
-    }
-}
-
 /// The flags of `master` and `slave`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SideArgs {
     /// The scenario file (TOML); both sides must load the same parameters.
     pub scenario: PathBuf,
-    /// The controller to run.
-    #[arg(long, value_enum, default_value = "proposed")]
-    pub scheme: SchemeArg,
+    /// The scheme to run: a registered scheme's name (an unknown one lists them).
+    #[arg(long, default_value = "proposed")]
+    pub scheme: Scheme,
     /// Run time in seconds (default: the scenario's duration_s).
     #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -166,7 +151,7 @@ pub fn load(args: &SideArgs) -> Result<Scenario, SideError> {
 pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, SideError> {
     let master = role == Role::Master;
     let scenario = load(args)?;
-    let scheme = Scheme::from(args.scheme);
+    let scheme = args.scheme;
     let keys = Keys::new(&args.run).map_err(SideError::Input)?;
     let id = run_id(&args.run);
     let clock = args.clock.clock().map_err(SideError::Input)?;

@@ -16,8 +16,8 @@ use crate::run::{free_port, run_scheme, sibling, Proc};
 use crate::sweep::{execute, Axis};
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use common::node::Scheme;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target};
 use runtime::clock::now_unix_ns;
 use std::hint::black_box;
@@ -398,14 +398,14 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     tracing::info!("1/4 simulation");
     let paper = Scenario::paper();
     let steps = (paper.steps() + 1) as f64;
-    let t_all = median_time(15, || drop(black_box(simulate(&paper, &Scheme::ALL))));
+    let t_all = median_time(15, || drop(black_box(simulate(&paper, &Scheme::all()))));
     let t_target = median_time(15, || drop(black_box(simulate_target(&paper))));
     let target = simulate_target(&paper);
     let t_prop = median_time(15, || {
-        black_box(crate::sweep::scheme_errors(&paper, Scheme::Proposed, &target));
+        black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target));
     });
     let t_none = median_time(15, || {
-        black_box(crate::sweep::scheme_errors(&paper, Scheme::NoPrediction, &target));
+        black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, &target));
     });
     let (flop, atan, sin) = (seconds_per_flop(), seconds_per_call(f64::atan), seconds_per_call(f64::sin));
     let floor_prop = FLOPS_PROPOSED * flop + ATAN_PROPOSED * atan + SIN_PROPOSED * sin;
@@ -415,7 +415,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         Axis::numeric("delay.*.amplitude_s", (0..50).map(|i| 0.25 * i as f64 / 49.0).collect()),
     ];
     let nominal = PathBuf::from("scenarios/paper-nominal.toml");
-    let swept = execute(&nominal, grid, Scheme::ALL.to_vec(), None, None, true)?;
+    let swept = execute(&nominal, grid, Scheme::all(), None, None, true)?;
     say(format!(
         "teleop bench on this machine ({} cores)",
         std::thread::available_parallelism().map_or(1, |n| n.get())
@@ -474,7 +474,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
         let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
         scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
-        let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), &Default::default())?;
+        let net = run_scheme(&zero, &scenario, Scheme::PROPOSED, &out.join(format!("rt-{rate}")), &Default::default())?;
         let side = |s: &str| -> anyhow::Result<[f64; 3]> {
             let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
             let rows = common::output::read_side_trace(&std::fs::read_to_string(&p)?).map_err(|e| anyhow!(e))?;

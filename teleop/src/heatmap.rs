@@ -5,7 +5,7 @@
 
 use crate::sweep::{Axis, PointResult};
 use anyhow::anyhow;
-use common::node::Scheme;
+use common::scheme::Scheme;
 use plotters::prelude::*;
 use std::path::Path;
 

@@ -4,8 +4,8 @@
 //! ended and how, so that a run can name a process that ended before the others.
 
 use anyhow::{anyhow, Context};
-use common::node::Scheme;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};

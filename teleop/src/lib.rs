@@ -61,21 +61,15 @@ pub enum Command {
     RawSink(bench::RawSinkArgs),
 }
 
-/// Which schemes to run, overriding the scenario's `scheme`.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum SchemeArg {
-    Proposed,
-    NoPrediction,
-    All,
-}
+/// `--scheme all|<name>`: the schemes a command runs, overriding the scenario's
+/// `scheme` (an unknown name is refused with the list of registered ones).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SchemeArg(pub Vec<common::scheme::Scheme>);
 
-impl From<SchemeArg> for common::scenario::SchemeChoice {
-    fn from(s: SchemeArg) -> Self {
-        match s {
-            SchemeArg::Proposed => Self::Proposed,
-            SchemeArg::NoPrediction => Self::NoPrediction,
-            SchemeArg::All => Self::All,
-        }
+impl std::str::FromStr for SchemeArg {
+    type Err = String;
+    fn from_str(word: &str) -> Result<Self, String> {
+        common::scheme::Scheme::select(word).map(SchemeArg)
     }
 }
 

@@ -18,9 +18,9 @@
 use crate::Failure;
 use anyhow::{anyhow, Context};
 use common::gate::{judge_force, Gate, Observed, Verdict};
-use common::node::Side;
 use common::output::{read_inbox, read_side_trace};
 use common::scenario::Scenario;
+use common::side::Side;
 use common::wire::WireSample;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -69,11 +69,8 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     let meta: Meta =
         serde_json::from_str(&read("meta.json")?).map_err(|e| Failure::Input(anyhow!("meta.json: {e}")))?;
     let mut scenario = Scenario::load(&dir.join("scenario.toml")).map_err(|e| Failure::Input(e.into()))?;
-    let scheme = match meta.scheme.as_str() {
-        "proposed" => common::node::Scheme::Proposed,
-        "no-prediction" => common::node::Scheme::NoPrediction,
-        other => return Err(Failure::Input(anyhow!("meta.json: unknown scheme `{other}`"))),
-    };
+    let scheme: common::scheme::Scheme =
+        meta.scheme.parse().map_err(|e: String| Failure::Input(anyhow!("meta.json: {e}")))?;
     scenario.step_ns = meta.step_ns;
     let trace = read_side_trace(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
     let inbox = read_inbox(&read("inbox.csv")?, meta.run_id).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;

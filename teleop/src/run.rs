@@ -6,9 +6,9 @@
 
 use crate::{default_out, load_scenario, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
-use common::node::Scheme;
 use common::output::{read_inbox, read_side_trace, SideRow};
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
 use std::path::{Path, PathBuf};
 
@@ -19,7 +19,7 @@ pub struct RunArgs {
     /// The scenario file (TOML).
     pub scenario: PathBuf,
     /// Which schemes to run, one networked run each (default: the scenario's `scheme`).
-    #[arg(long, value_enum)]
+    #[arg(long)]
     pub scheme: Option<SchemeArg>,
     /// Run time in seconds (default: the scenario's `duration_s`).
     #[arg(long, allow_negative_numbers = true)]
@@ -309,8 +309,8 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     scenario.set_timing(duration, step).map_err(|(field, why)| {
         Failure::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
     })?;
-    if let Some(s) = args.scheme {
-        scenario.schemes = common::scenario::SchemeChoice::from(s).schemes();
+    if let Some(s) = &args.scheme {
+        scenario.schemes = s.0.clone();
     }
     for bin in ["master", "slave", "channel-emulator"] {
         sibling(bin).map_err(Failure::Input)?;

@@ -12,7 +12,7 @@ pub struct SimArgs {
     /// The scenario file (TOML), e.g. scenarios/paper-nominal.toml.
     pub scenario: PathBuf,
     /// Which schemes to run (default: the scenario's `scheme`).
-    #[arg(long, value_enum)]
+    #[arg(long)]
     pub scheme: Option<SchemeArg>,
     /// Integration step in seconds (default: the scenario's `step_s`).
     #[arg(long, allow_negative_numbers = true)]
@@ -32,8 +32,8 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     scenario.set_timing(duration, step).map_err(|(field, why)| {
         Failure::Input(anyhow::anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
     })?;
-    if let Some(s) = args.scheme {
-        scenario.schemes = common::scenario::SchemeChoice::from(s).schemes();
+    if let Some(s) = &args.scheme {
+        scenario.schemes = s.0.clone();
     }
     let started = std::time::Instant::now();
     let sim = simulate(&scenario, &scenario.schemes);

@@ -24,7 +24,7 @@ pub struct SoakArgs {
     #[arg(long, default_value_t = 60.0)]
     pub minutes: f64,
     /// Which schemes to run, one after the other (default: the scenario's `scheme`).
-    #[arg(long, value_enum)]
+    #[arg(long)]
     pub scheme: Option<SchemeArg>,
     /// Seconds of run time per report row.
     #[arg(long, default_value_t = 60.0)]
@@ -283,8 +283,8 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
     }
     let step = scenario.step_ns as f64 * 1e-9;
     scenario.set_timing(args.minutes * 60.0, step).map_err(|(_, why)| Failure::Input(anyhow!("--minutes: {why}")))?;
-    if let Some(s) = args.scheme {
-        scenario.schemes = common::scenario::SchemeChoice::from(s).schemes();
+    if let Some(s) = &args.scheme {
+        scenario.schemes = s.0.clone();
     }
     for bin in ["master", "slave", "channel-emulator"] {
         crate::launch::sibling(bin).map_err(Failure::Input)?;

@@ -9,8 +9,8 @@
 
 use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
-use common::node::Scheme;
 use common::scenario::{Scenario, ScenarioSpec};
+use common::scheme::Scheme;
 use common::sim::{simulate_target, ErrorSummary, Simulator};
 use common::target::TargetPoint;
 use std::path::{Path, PathBuf};
@@ -25,7 +25,7 @@ pub struct SweepArgs {
     #[arg(long = "grid", value_name = "KEY=RANGE", required = true)]
     pub grid: Vec<String>,
     /// Which schemes to run (default: both, for the ratio).
-    #[arg(long, value_enum, default_value = "all")]
+    #[arg(long, default_value = "all")]
     pub scheme: SchemeArg,
     /// Simulated duration of each point in seconds (default: the scenario's).
     #[arg(long)]
@@ -289,7 +289,7 @@ pub fn execute(
 pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     let axes: Vec<Axis> =
         args.grid.iter().map(|g| parse_axis(g)).collect::<anyhow::Result<_>>().map_err(Failure::Input)?;
-    let schemes = common::scenario::SchemeChoice::from(args.scheme).schemes();
+    let schemes = args.scheme.0.clone();
     let swept = execute(&args.scenario, axes, schemes, args.duration, args.threads, true)?;
     let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-sweep", swept.name)));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;

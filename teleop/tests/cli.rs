@@ -50,7 +50,7 @@ fn sim_writes_trace_summary_and_figure() {
     // The file's numbers are the library's, not a second computation.
     let mut s = common::scenario::Scenario::load(Path::new(&scenario("paper-nominal.toml"))).unwrap();
     s.set_timing(2.0, 0.001).unwrap();
-    let sim = common::sim::simulate(&s, &[common::node::Scheme::Proposed]);
+    let sim = common::sim::simulate(&s, &[common::scheme::Scheme::PROPOSED]);
     assert_eq!(summary["proposed"]["rms_exm"].as_f64().unwrap(), sim.runs[0].errors.rms_exm);
 
     let svg = std::fs::read_to_string(out.join("figure.svg")).unwrap();
@@ -146,7 +146,7 @@ fn sweep_writes_a_grid_that_matches_single_simulations() {
     let nominal: Vec<&str> = rows[4].split(',').collect();
     let mut s = common::scenario::Scenario::load(Path::new(&scenario("paper-nominal.toml"))).unwrap();
     s.set_timing(2.0, 0.001).unwrap();
-    let sim = common::sim::simulate(&s, &common::node::Scheme::ALL);
+    let sim = common::sim::simulate(&s, &common::scheme::Scheme::all());
     assert_eq!(nominal[2].parse::<f64>().unwrap(), sim.runs[0].errors.rms_exm);
     assert_eq!(nominal[6].parse::<f64>().unwrap(), sim.runs[1].errors.rms_exm);
     let svg = std::fs::read_to_string(dir.path().join("heatmap.svg")).unwrap();

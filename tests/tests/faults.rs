@@ -154,7 +154,7 @@ fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
         .fold(0.0, f64::max);
     // Tracking against the fault-free simulation over the last second.
     let scenario = common::scenario::Scenario::load(&run.dir.path().join("faults.toml")).unwrap();
-    let sim = common::sim::simulate(&scenario, &[common::node::Scheme::Proposed]);
+    let sim = common::sim::simulate(&scenario, &[common::scheme::Scheme::PROPOSED]);
     let rows = &sim.runs[0].rows;
     let late = |trace: &[SideRow], master: bool| {
         trace

@@ -237,7 +237,7 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let sent = std::mem::take(&mut forger.lock().unwrap().sent);
 
     let nominal = common::scenario::Scenario::from_toml(SCENARIO, "nominal-6s", Path::new("."), "nominal").unwrap();
-    let reference = common::sim::simulate(&nominal, &[common::node::Scheme::Proposed]);
+    let reference = common::sim::simulate(&nominal, &[common::scheme::Scheme::PROPOSED]);
     for (d, role) in ["slave", "master"].into_iter().enumerate() {
         let side = dir.path().join(role);
         let meta = json(&side.join("meta.json"));

@@ -511,7 +511,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
     let direct = "duration_s = 4.0\n[delay]\nm2s = { kind = \"constant\", delay_s = 0.0 }\ns2m = { kind = \"constant\", delay_s = 0.0 }\n";
     let sim_scenario =
         common::scenario::Scenario::from_toml(direct, "direct", std::path::Path::new("."), "direct").unwrap();
-    let reference = common::sim::simulate(&sim_scenario, &[common::node::Scheme::Proposed]);
+    let reference = common::sim::simulate(&sim_scenario, &[common::scheme::Scheme::PROPOSED]);
     for run in ["iso-a", "iso-b"] {
         let rows = common::output::read_side_trace(
             &std::fs::read_to_string(dir.path().join(run).join("slave").join("trace.csv")).unwrap(),

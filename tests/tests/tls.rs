@@ -406,7 +406,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     let sim = {
         let mut sc = common::scenario::Scenario::load(Path::new(&scen)).unwrap();
         sc.set_timing(DURATION_S, STEP_S).unwrap();
-        common::sim::simulate(&sc, &[common::node::Scheme::Proposed])
+        common::sim::simulate(&sc, &[common::scheme::Scheme::PROPOSED])
     };
     for (role, side, other) in [("master", &mm, &sm), ("slave", &sm, &mm)] {
         assert_eq!(side["completed"], true, "{role}: {side:#}");

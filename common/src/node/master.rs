@@ -1,0 +1,147 @@
+//! The master side: plant (1), operator (2) and the master's law.
+
+use super::{rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use crate::align::Alignment;
+use crate::sample::Sample;
+use crate::scheme::{Law, Predicted, Signals, Stage, StateVector};
+use crate::signal::Signal;
+use nalgebra::SVector;
+
+/// The master's own state: plant position and velocity, operator filter.
+type Plant = SVector<f64, 4>;
+const XM: usize = 0;
+const VM: usize = 1;
+const W1: usize = 2;
+const W2: usize = 3;
+
+/// Held over one master step.
+#[derive(Debug, Clone, Copy)]
+struct Held<H> {
+    safe: bool,
+    law: H,
+}
+
+/// The master side: plant (1), operator (2), the master's law `L`.
+#[derive(Debug, Clone)]
+pub struct MasterNode<L: Law> {
+    core: Core<L>,
+    x: Plant,
+    external_force: f64,
+    align: Alignment,
+}
+
+impl<L: Law> MasterNode<L> {
+    pub fn new(setup: NodeSetup, params: L::Params) -> Self {
+        let mut x = Plant::zeros();
+        x[XM] = setup.xm0;
+        x[VM] = setup.vm0;
+        let rest = [setup.xm0, 0.0, 0.0];
+        Self { core: Core::new(setup, params, rest), x, external_force: 0.0, align: Alignment::default() }
+    }
+
+    /// A master restarted mid-run: its plant resumes at rest at `xm` (the last recorded
+    /// position), the operator filter at zero, and it stays in safe mode until the
+    /// slave's copies have been transferred ([`crate::align`]). Its histories start at
+    /// its first step; lookups before it answer that step's values.
+    pub fn rejoin(setup: NodeSetup, params: L::Params, xm: f64) -> Self {
+        let mut node = Self::new(NodeSetup { xm0: xm, vm0: 0.0, ..setup }, params);
+        if L::ALIGNS {
+            node.align = Alignment::rejoined();
+        }
+        node
+    }
+
+    /// The law, for inspection.
+    pub fn law(&self) -> &L {
+        &self.core.law
+    }
+
+    #[inline]
+    fn fhext(&self, t: f64) -> f64 {
+        match self.core.setup.operator_force {
+            Signal::External => self.external_force,
+            ref s => s.at(t),
+        }
+    }
+
+    /// Safe mode from staleness and, when the law aligns, the re-alignment protocol.
+    fn safe(&mut self, t_ns: i64, stale: bool) -> bool {
+        if !L::ALIGNS {
+            return stale;
+        }
+        let core = &mut self.core;
+        let own = core.law.words(&core.z);
+        let peer = core.link.freshest.map(|s| (s.stamp_ns, s.sync));
+        let (step, bound) = (core.setup.step_ns, core.setup.delay_bound_ns);
+        if let Some(p) = self.align.master_step(t_ns, step, bound, stale, peer, own) {
+            core.law.realign(&mut core.z, &p.state);
+        }
+        self.align.latched || stale
+    }
+
+    /// The derivative of the master state at time `t` (s) with the held inputs, the
+    /// control, the predictions and the operator force `Fh`.
+    #[inline]
+    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, (f64, Predicted, f64)) {
+        let m = &self.core.setup.models;
+        let p = &m.params;
+        let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);
+        let fh = m.operator.output(w, xm) + self.fhext(t) + self.core.setup.operator_disturbance.at(t);
+        let dw = m.operator.derivative(w, xm);
+        // Safe mode: the master stops reflecting force and keeps its own impedance only;
+        // the law's state stands still (its inputs are stale), on both sides alike.
+        let (um, dz, predicted) = if held.safe {
+            (-p.alpha * fh - p.bm * vm - p.km * xm, L::State::zeros(), self.core.law.standing())
+        } else {
+            let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xm, v: vm, force: fh } }, z, &held.law);
+            (out.u, out.dz, out.predicted)
+        };
+        let mut dx = Plant::zeros();
+        dx[XM] = vm;
+        dx[VM] = (um + fh) / p.mm;
+        dx[W1] = dw[0];
+        dx[W2] = dw[1];
+        (dx, dz, (um, predicted, fh))
+    }
+}
+
+impl<L: Law> Node for MasterNode<L> {
+    fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
+        let setup = &self.core.setup;
+        let o: Observed = self.core.link.observe(setup, t_ns, arrived, true, setup.xs0);
+        let safe = self.safe(t_ns, o.stale);
+        let inputs = self.core.inputs(t_ns, &o, o.used.m2s_ns);
+        let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs) };
+        let t = t_ns as f64 * 1e-9;
+        let h = self.core.setup.step_ns as f64 * 1e-9;
+        let (next, next_z, (u, predicted, fh)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+        // With a proposal open, the words carried are the proposed state.
+        let words = self.align.proposal().map_or(self.core.law.words(&self.core.z), |p| p.state);
+        let sync = self.align.info(safe, words);
+        let sent = Signals { x: self.x[XM], v: self.x[VM], force: self.fhext(t) };
+        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fh, u, predicted, safe, sync });
+        self.x = next;
+        self.core.z = next_z;
+        sample
+    }
+
+    fn telemetry(&self) -> &Telemetry {
+        &self.core.last
+    }
+
+    fn set_peer_fault(&mut self, fault: bool) {
+        self.core.link.peer_fault = fault;
+    }
+
+    fn set_external_force(&mut self, force_n: f64) {
+        self.external_force = force_n;
+    }
+
+    fn law_state(&self) -> &[f64] {
+        self.core.z.as_slice()
+    }
+
+    fn boxed_clone(&self) -> Box<dyn Node> {
+        Box::new(self.clone())
+    }
+}

@@ -1,0 +1,322 @@
+//! The two side nodes, generic over a scheme's law ([`crate::scheme::Law`]). A
+//! [`MasterNode`] holds the master plant, the operator filter and the master's law; a
+//! [`SlaveNode`] the slave plant, the environment and the slave's law. Each is stepped
+//! with an explicit time and the samples that have arrived, and returns the sample to
+//! send: no clock, no socket. The simulator and the real-time binaries run this same
+//! code, through the object-safe [`Node`] that [`crate::scheme::Scheme::node`] builds.
+//!
+//! Within a step each node integrates its plant, filter and law state together with RK4,
+//! evaluating the control law at every stage from the local state; what comes from the
+//! other side (the freshest received sample) and the history lookups are held over the
+//! step (docs/model.md, Conventions). What every side shares lives in [`Link`]: the
+//! freshest sample, the delays used, staleness.
+
+mod master;
+mod slave;
+
+pub use master::MasterNode;
+pub use slave::SlaveNode;
+
+use crate::align::SyncInfo;
+use crate::delay::{ChannelDelay, DelayProfile};
+use crate::history::History;
+use crate::model::Models;
+use crate::sample::Sample;
+use crate::scheme::{Law, Predicted, Predictions, Scheme, Signals, StateVector, StepInputs};
+use crate::signal::Signal;
+use crate::trend::Trend;
+
+/// How a side obtains the `That` it uses for the artificial delays.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DelayEstimate {
+    /// From the clock stamps of its incoming samples: `That = t - stamp` of the freshest
+    /// one, used for every artificial delay.
+    Measured,
+    /// Its incoming delay for the other side's signals, and the delay the other side
+    /// measured (carried in each sample) for its own signals (case ii). That report is
+    /// the other direction's delay as it was one incoming delay ago.
+    PerDirection,
+    /// As [`DelayEstimate::PerDirection`], with the peer's reports extrapolated to the
+    /// current time by a least-squares line through the reports stamped within
+    /// `window_ns` of the freshest one ([`Trend`]).
+    PerDirectionTrend { window_ns: i64 },
+    /// A given profile `That(t)` for every artificial delay, read at the side's current
+    /// time (case i).
+    Profile(DelayProfile),
+    /// Each direction's true channel delay read at the side's current time
+    /// ([`ChannelDelay::age_on_arrival_ns`]): what no real side can know, the reference
+    /// the per-direction estimates are measured against.
+    Oracle { m2s: ChannelDelay, s2m: ChannelDelay },
+}
+
+/// Everything both nodes are built from; both sides must agree on it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeSetup {
+    pub models: Models,
+    pub scheme: Scheme,
+    /// The scenario's `[schemes.<name>]` table for `scheme` (empty if none), checked
+    /// when the scenario was loaded.
+    pub scheme_params: toml::Table,
+    pub estimate: DelayEstimate,
+    pub step_ns: i64,
+    /// How much history to keep: the delay bound plus a margin.
+    pub horizon_ns: i64,
+    /// The delay bound `T*` (Assumption 1): a side whose freshest sample is older than
+    /// this (or that has none once `T*` has passed) is in safe mode.
+    pub delay_bound_ns: i64,
+    pub xm0: f64,
+    pub vm0: f64,
+    pub xs0: f64,
+    pub vs0: f64,
+    /// The operator's external force `Fhext(t)` (master side only).
+    pub operator_force: Signal,
+    /// Additive disturbance on the real operator force, unknown to the predictors.
+    pub operator_disturbance: Signal,
+    /// Additive disturbance on the real environment force, unknown to the predictors.
+    pub environment_disturbance: Signal,
+}
+
+/// The delays a side uses for the signals of each direction, or `None` when nothing
+/// has arrived yet (lookups then answer the rest values).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct UsedDelays {
+    /// For `xm, vm, Fhext` and their predictions.
+    pub m2s_ns: Option<i64>,
+    /// For `xs, vs, Fe` and their predictions.
+    pub s2m_ns: Option<i64>,
+}
+
+/// The time to look a history up at for `t - delay`; before any sample, just before
+/// t = 0, where everything is at rest.
+pub fn lookup_time(t_ns: i64, delay: Option<i64>) -> i64 {
+    delay.map_or(-1, |d| t_ns - d)
+}
+
+/// Per-step values of a side, for its trace. Predictions are NaN under a scheme
+/// without them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Telemetry {
+    pub t_ns: i64,
+    /// Own position, velocity, the force on the plant from outside (Fh or Fe), control.
+    pub x: f64,
+    pub v: f64,
+    pub force: f64,
+    pub u: f64,
+    pub xmhat: f64,
+    pub vmhat: f64,
+    pub xshat: f64,
+    pub vshat: f64,
+    /// Age of the freshest received sample.
+    pub age_ns: Option<i64>,
+    pub used: UsedDelays,
+    /// In safe mode (stale, a peer fault, or latched until re-aligned, [`crate::align`]).
+    pub safe: bool,
+    /// The epoch of the alignment (see [`crate::align`]).
+    pub epoch: u32,
+}
+
+/// A side node of any scheme, as the simulator, the real-time shell and the replayer
+/// drive it.
+pub trait Node: std::fmt::Debug + Send {
+    /// Advances from `t_ns` to `t_ns + step` after taking in `arrived`; returns the
+    /// sample of the state at `t_ns`.
+    fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample;
+    /// The values of the last step, for the trace.
+    fn telemetry(&self) -> &Telemetry;
+    /// The plausibility gate says the peer is at fault ([`crate::gate`]): treated as a
+    /// stale link until cleared. Held until the next call.
+    fn set_peer_fault(&mut self, fault: bool);
+    /// Sets the operator's external force when the scenario's force is `external`; held
+    /// until the next call. Only the master has an operator.
+    fn set_external_force(&mut self, _force_n: f64) {}
+    /// The law's own state at the next step's start (the predictor copies
+    /// `zmhat1..4, zshat1..2` under the proposed scheme; empty without one).
+    fn law_state(&self) -> &[f64];
+    fn boxed_clone(&self) -> Box<dyn Node>;
+}
+
+impl Clone for Box<dyn Node> {
+    fn clone(&self) -> Self {
+        self.boxed_clone()
+    }
+}
+
+/// What a side knows of the link: the freshest sample, the peer's delay reports, and
+/// whether the gate says the peer is at fault.
+#[derive(Debug, Clone, Default)]
+struct Link {
+    freshest: Option<Sample>,
+    trend: Trend,
+    peer_fault: bool,
+}
+
+/// What [`Link::observe`] tells a node at the start of a step.
+#[derive(Debug, Clone, Copy)]
+struct Observed {
+    /// Age of the freshest sample.
+    incoming: Option<i64>,
+    used: UsedDelays,
+    /// The freshest sample's `(x, v, force)`, or the peer's rest values.
+    received: Signals,
+    /// Too old, none in time, or a peer fault.
+    stale: bool,
+}
+
+impl Link {
+    /// Takes in one received sample: only a fresher stamp replaces the current one, so
+    /// late, duplicated or reordered samples never move time backwards.
+    fn receive(&mut self, s: &Sample, estimate: &DelayEstimate) {
+        if self.freshest.is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
+            return;
+        }
+        self.freshest = Some(*s);
+        if let (DelayEstimate::PerDirectionTrend { window_ns }, Some(d)) = (estimate, s.delay_in_ns) {
+            self.trend.report(s.stamp_ns, d, *window_ns);
+        }
+    }
+
+    /// Takes in `arrived` and reads the link at `t_ns`; `peer_x0` is the peer's rest
+    /// position.
+    fn observe(&mut self, setup: &NodeSetup, t_ns: i64, arrived: &[Sample], master: bool, peer_x0: f64) -> Observed {
+        for s in arrived {
+            self.receive(s, &setup.estimate);
+        }
+        let incoming = self.freshest.map(|s| (t_ns - s.stamp_ns).max(0));
+        let freshest_report = self.freshest.and_then(|s| s.delay_in_ns);
+        let report = match setup.estimate {
+            DelayEstimate::PerDirectionTrend { .. } => self.trend.at(t_ns).or(freshest_report),
+            _ => freshest_report,
+        };
+        let per_direction = |other: Option<i64>| {
+            if master {
+                UsedDelays { m2s_ns: other, s2m_ns: incoming }
+            } else {
+                UsedDelays { m2s_ns: incoming, s2m_ns: other }
+            }
+        };
+        let used = match &setup.estimate {
+            DelayEstimate::Measured => UsedDelays { m2s_ns: incoming, s2m_ns: incoming },
+            DelayEstimate::PerDirection | DelayEstimate::PerDirectionTrend { .. } => per_direction(report.or(incoming)),
+            DelayEstimate::Profile(p) => {
+                let d = Some(p.delay_ns(t_ns));
+                UsedDelays { m2s_ns: d, s2m_ns: d }
+            }
+            DelayEstimate::Oracle { m2s, s2m } => {
+                UsedDelays { m2s_ns: Some(m2s.age_on_arrival_ns(t_ns)), s2m_ns: Some(s2m.age_on_arrival_ns(t_ns)) }
+            }
+        };
+        let received = self.freshest.map_or(Signals { x: peer_x0, v: 0.0, force: 0.0 }, |s| Signals {
+            x: s.x,
+            v: s.v,
+            force: s.force,
+        });
+        // Safe mode: the freshest sample is older than the delay bound, or nothing has
+        // come although the bound has passed.
+        let stale = match incoming {
+            Some(a) => a > setup.delay_bound_ns,
+            None => t_ns > setup.delay_bound_ns,
+        } || self.peer_fault;
+        Observed { incoming, used, received, stale }
+    }
+}
+
+/// What both node kinds share besides the link: the law, its state, the history of
+/// what the side sent, the sample count and the last telemetry.
+#[derive(Debug, Clone)]
+struct Core<L: Law> {
+    setup: NodeSetup,
+    law: L,
+    z: L::State,
+    link: Link,
+    /// What this side sent: `(x, v, force)` by stamp.
+    sent: History<3>,
+    seq: u64,
+    last: Telemetry,
+}
+
+impl<L: Law> Core<L> {
+    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3]) -> Self {
+        let (law, z) = L::new(&setup, params);
+        let sent = History::new(sent_rest, setup.horizon_ns);
+        Self { setup, law, z, link: Link::default(), sent, seq: 0, last: Telemetry::default() }
+    }
+
+    /// The law's inputs of a step: `sent_delay` is this side's outgoing delay.
+    fn inputs(&self, t_ns: i64, o: &Observed, sent_delay: Option<i64>) -> StepInputs<'_> {
+        let [x, v, force] = self.sent.at(lookup_time(t_ns, sent_delay));
+        StepInputs {
+            models: &self.setup.models,
+            t_ns,
+            used: o.used,
+            received: o.received,
+            sent_delayed: Signals { x, v, force },
+        }
+    }
+
+    /// After RK4 from the state at `t_ns`: records the sent values and the law's, fills
+    /// the telemetry, and returns the sample.
+    fn finish(&mut self, t_ns: i64, o: &Observed, s: Stepped) -> Sample {
+        let sent = s.sent;
+        self.sent.push(t_ns, [sent.x, sent.v, sent.force]);
+        self.law.record(t_ns, &self.z, s.predicted);
+        let Predictions { xmhat, vmhat, xshat, vshat } = self.law.predictions(&self.z, s.predicted);
+        self.last = Telemetry {
+            t_ns,
+            x: sent.x,
+            v: sent.v,
+            force: s.plant_force,
+            u: s.u,
+            xmhat,
+            vmhat,
+            xshat,
+            vshat,
+            age_ns: o.incoming,
+            used: o.used,
+            safe: s.safe,
+            epoch: s.sync.epoch,
+        };
+        let sample = Sample {
+            seq: self.seq,
+            stamp_ns: t_ns,
+            x: sent.x,
+            v: sent.v,
+            force: sent.force,
+            delay_in_ns: o.incoming,
+            sync: s.sync,
+        };
+        self.seq += 1;
+        sample
+    }
+}
+
+/// What a node's step produced, for [`Core::finish`].
+#[derive(Debug, Clone, Copy)]
+struct Stepped {
+    /// What the sample carries: `(xm, vm, Fhext)` or `(xs, vs, Fe)` at the step's start.
+    sent: Signals,
+    /// The force on the plant from outside: `Fh` at the master, `Fe` at the slave.
+    plant_force: f64,
+    u: f64,
+    predicted: Predicted,
+    safe: bool,
+    sync: SyncInfo,
+}
+
+/// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`
+/// reported at the first stage (the values at the step's start time).
+#[inline]
+fn rk4<X: StateVector, Z: StateVector, A>(
+    x: &X,
+    z: &Z,
+    t: f64,
+    h: f64,
+    mut f: impl FnMut(f64, &X, &Z) -> (X, Z, A),
+) -> (X, Z, A) {
+    let half = 0.5 * h;
+    let (k1, l1, aux) = f(t, x, z);
+    let (k2, l2, _) = f(t + half, &x.stage(&k1, half), &z.stage(&l1, half));
+    let (k3, l3, _) = f(t + half, &x.stage(&k2, half), &z.stage(&l2, half));
+    let (k4, l4, _) = f(t + h, &x.stage(&k3, h), &z.stage(&l3, h));
+    let h6 = h / 6.0;
+    (x.update([&k1, &k2, &k3, &k4], h6), z.update([&l1, &l2, &l3, &l4], h6), aux)
+}

@@ -1,0 +1,125 @@
+//! The slave side: plant (1), environment (3) and the slave's law.
+
+use super::{rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use crate::align::Alignment;
+use crate::sample::Sample;
+use crate::scheme::{Law, Predicted, Signals, Stage, StateVector};
+use nalgebra::SVector;
+
+/// The slave's own state: plant position and velocity.
+type Plant = SVector<f64, 2>;
+const XS: usize = 0;
+const VS: usize = 1;
+
+/// Held over one slave step.
+#[derive(Debug, Clone, Copy)]
+struct Held<H> {
+    /// In safe mode, the position the slave holds.
+    hold: Option<f64>,
+    law: H,
+}
+
+/// The slave side: plant (1), environment (3), the slave's law `L`.
+#[derive(Debug, Clone)]
+pub struct SlaveNode<L: Law> {
+    core: Core<L>,
+    x: Plant,
+    hold: Option<f64>,
+    align: Alignment,
+}
+
+impl<L: Law> SlaveNode<L> {
+    pub fn new(setup: NodeSetup, params: L::Params) -> Self {
+        let x = Plant::new(setup.xs0, setup.vs0);
+        let rest = [setup.xs0, 0.0, 0.0];
+        Self { core: Core::new(setup, params, rest), x, hold: None, align: Alignment::default() }
+    }
+
+    /// A slave restarted mid-run: its plant resumes at rest at `xs` (the last recorded
+    /// position), in safe mode until the master re-aligns the copies.
+    pub fn rejoin(setup: NodeSetup, params: L::Params, xs: f64) -> Self {
+        let mut node = Self::new(NodeSetup { xs0: xs, vs0: 0.0, ..setup }, params);
+        if L::ALIGNS {
+            node.align = Alignment::rejoined();
+        }
+        node
+    }
+
+    /// The law, for inspection.
+    pub fn law(&self) -> &L {
+        &self.core.law
+    }
+
+    /// See [`super::MasterNode`]'s: the slave follows the master's proposals.
+    fn safe(&mut self, t_ns: i64, stale: bool) -> bool {
+        if !L::ALIGNS {
+            return stale;
+        }
+        let core = &mut self.core;
+        let bound = core.setup.delay_bound_ns;
+        if let Some(p) = self.align.slave_step(t_ns, bound, stale, core.link.freshest.map(|s| s.sync)) {
+            core.law.realign(&mut core.z, &p.state);
+        }
+        self.align.latched || stale
+    }
+
+    /// The derivative of the slave state at time `t` (s) with the held inputs, the
+    /// control, the predictions and the environment force `Fe`.
+    #[inline]
+    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, (f64, Predicted, f64)) {
+        let m = &self.core.setup.models;
+        let p = &m.params;
+        let (xs, vs) = (x[XS], x[VS]);
+        let fe = p.friction(vs) + self.core.setup.environment_disturbance.at(t);
+        // Safe mode: the slave stops tracking and holds where it was, with damping,
+        // compensating the environment's force; the law's state stands still.
+        let (us, dz, predicted) = match held.hold {
+            Some(h) => (fe - p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing()),
+            None => {
+                let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xs, v: vs, force: fe } }, z, &held.law);
+                (out.u, out.dz, out.predicted)
+            }
+        };
+        (Plant::new(vs, (us - fe) / p.ms), dz, (us, predicted, fe))
+    }
+}
+
+impl<L: Law> Node for SlaveNode<L> {
+    fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
+        let setup = &self.core.setup;
+        let o: Observed = self.core.link.observe(setup, t_ns, arrived, false, setup.xm0);
+        let safe = self.safe(t_ns, o.stale);
+        self.hold = match (safe, self.hold) {
+            (false, _) => None,
+            (true, Some(h)) => Some(h),
+            (true, None) => Some(self.x[XS]),
+        };
+        let inputs = self.core.inputs(t_ns, &o, o.used.s2m_ns);
+        let held = Held { hold: self.hold, law: self.core.law.hold(&self.core.z, &inputs) };
+        let t = t_ns as f64 * 1e-9;
+        let h = self.core.setup.step_ns as f64 * 1e-9;
+        let (next, next_z, (u, predicted, fe)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+        let sync = self.align.info(safe, self.core.law.words(&self.core.z));
+        let sent = Signals { x: self.x[XS], v: self.x[VS], force: fe };
+        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fe, u, predicted, safe, sync });
+        self.x = next;
+        self.core.z = next_z;
+        sample
+    }
+
+    fn telemetry(&self) -> &Telemetry {
+        &self.core.last
+    }
+
+    fn set_peer_fault(&mut self, fault: bool) {
+        self.core.link.peer_fault = fault;
+    }
+
+    fn law_state(&self) -> &[f64] {
+        self.core.z.as_slice()
+    }
+
+    fn boxed_clone(&self) -> Box<dyn Node> {
+        Box::new(self.clone())
+    }
+}

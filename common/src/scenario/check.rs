@@ -1,0 +1,170 @@
+//! Validation helpers: each failure names the field.
+
+use super::*;
+
+pub(super) struct Checker<'a> {
+    pub(super) file: &'a str,
+    pub(super) base: &'a Path,
+}
+
+impl Checker<'_> {
+    pub(super) fn fail(&self, field: &str, message: impl Into<String>) -> ScenarioError {
+        ScenarioError::Field { file: self.file.to_string(), field: field.to_string(), message: message.into() }
+    }
+
+    pub(super) fn finite(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.fail(field, format!("must be a finite number, got {v}")))
+        }
+    }
+
+    pub(super) fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+        if self.finite(field, v)? > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.fail(field, format!("must be positive, got {v}")))
+        }
+    }
+
+    pub(super) fn trace(&self, field: &str, file: &Path) -> Result<PiecewiseLinear, ScenarioError> {
+        let path = self.base.join(file);
+        PiecewiseLinear::from_csv_path(&path).map_err(|e| self.fail(field, format!("{}: {e}", path.display())))
+    }
+
+    pub(super) fn signal(&self, field: &str, s: &SignalSpec) -> Result<Signal, ScenarioError> {
+        Ok(match s {
+            SignalSpec::Zero => Signal::Zero,
+            SignalSpec::Sine { amplitude, omega_rad_s, phase_rad, offset } => Signal::Sine {
+                amplitude: self.finite(&format!("{field}.amplitude"), *amplitude)?,
+                omega_rad_s: self.finite(&format!("{field}.omega_rad_s"), *omega_rad_s)?,
+                phase_rad: self.finite(&format!("{field}.phase_rad"), *phase_rad)?,
+                offset: self.finite(&format!("{field}.offset"), *offset)?,
+            },
+            SignalSpec::Trace { file } => Signal::Trace(self.trace(&format!("{field}.file"), file)?),
+            SignalSpec::External if field == "operator.force" => Signal::External,
+            SignalSpec::External => return Err(self.fail(field, "only operator.force can be external")),
+        })
+    }
+
+    /// Under arrival, `t - T(t) = s` has one solution and keeps samples in order only
+    /// while `T'(t) < 1`.
+    pub(super) fn order_preserving(
+        &self,
+        field: &str,
+        d: &DelaySpec,
+        profile: &DelayProfile,
+        convention: DelayConvention,
+    ) -> Result<(), ScenarioError> {
+        let (_, rise) = profile.slope_bounds();
+        if convention != DelayConvention::Arrival || rise < 1.0 {
+            return Ok(());
+        }
+        let why = "under convention = \"arrival\" the delay may not grow as fast as time (T' < 1), or later \
+                   samples would overtake earlier ones; lower it or use convention = \"departure\"";
+        Err(match d {
+            DelaySpec::Trace { .. } => {
+                self.fail(&format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
+            }
+            _ => self.fail(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
+        })
+    }
+
+    /// A profile as written; `convention` is that of the channel it drives (`None` for an
+    /// estimate, read at the side's own time).
+    pub(super) fn delay(
+        &self,
+        field: &str,
+        d: &DelaySpec,
+        bound_s: f64,
+        convention: Option<DelayConvention>,
+    ) -> Result<DelayProfile, ScenarioError> {
+        let jitter_of = |j: &Option<JitterSpec>| -> Result<Option<Jitter>, ScenarioError> {
+            match j {
+                None => Ok(None),
+                Some(j) => {
+                    let f = format!("{field}.jitter.bound_s");
+                    if self.finite(&f, j.bound_s)? < 0.0 {
+                        return Err(self.fail(&f, format!("must not be negative, got {}", j.bound_s)));
+                    }
+                    Ok(Some(Jitter { bound_s: j.bound_s, seed: j.seed }))
+                }
+            }
+        };
+        let profile = match d {
+            DelaySpec::Constant { delay_s, jitter } => DelayProfile {
+                shape: DelayShape::Constant { delay_s: self.finite(&format!("{field}.delay_s"), *delay_s)? },
+                jitter: jitter_of(jitter)?,
+            },
+            DelaySpec::Sine { mean_s, amplitude_s, omega_rad_s, phase_rad, jitter } => DelayProfile {
+                shape: DelayShape::Sine {
+                    mean_s: self.finite(&format!("{field}.mean_s"), *mean_s)?,
+                    amplitude_s: self.finite(&format!("{field}.amplitude_s"), *amplitude_s)?,
+                    omega_rad_s: self.finite(&format!("{field}.omega_rad_s"), *omega_rad_s)?,
+                    phase_rad: self.finite(&format!("{field}.phase_rad"), *phase_rad)?,
+                },
+                jitter: jitter_of(jitter)?,
+            },
+            DelaySpec::Trace { file, jitter } => DelayProfile {
+                shape: DelayShape::Trace(self.trace(&format!("{field}.file"), file)?),
+                jitter: jitter_of(jitter)?,
+            },
+        };
+        if let Some(convention) = convention {
+            self.order_preserving(field, d, &profile, convention)?;
+        }
+        let (lo, hi) = profile.bounds_s();
+        if lo < 0.0 {
+            return Err(self.fail(field, format!("the delay goes negative (down to {lo} s); a delay must be >= 0")));
+        }
+        if hi > bound_s {
+            return Err(
+                self.fail(field, format!("the delay reaches {hi} s, above the bound delay.bound_s = {bound_s} s"))
+            );
+        }
+        Ok(profile)
+    }
+}
+
+/// Rejects a closed-loop model with an eigenvalue in the closed right half-plane.
+pub(super) fn check_stable<const N: usize>(
+    c: &Checker,
+    field: &str,
+    what: &str,
+    a: &nalgebra::SMatrix<f64, N, N>,
+) -> Result<(), ScenarioError> {
+    let dynamic = nalgebra::DMatrix::from_iterator(N, N, a.iter().copied());
+    for ev in dynamic.complex_eigenvalues().iter() {
+        if ev.re >= 0.0 || ev.re.is_nan() {
+            return Err(c.fail(field, format!("the {what} is not stable: eigenvalue {:.4}{:+.4}i", ev.re, ev.im)));
+        }
+    }
+    Ok(())
+}
+
+/// FNV-1a over a sequence of byte slices: stable across builds and machines.
+pub fn fnv1a<'a>(parts: impl IntoIterator<Item = &'a [u8]>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &b in part {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The fields on which two parameter lists differ, as `field (ours X, theirs Y)`.
+pub fn differing_fields(ours: &[(String, String)], theirs: &[(String, String)]) -> Vec<String> {
+    let find = |list: &[(String, String)], k: &str| list.iter().find(|(f, _)| f == k).map(|(_, v)| v.clone());
+    let mut keys: Vec<&String> = ours.iter().chain(theirs).map(|(k, _)| k).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter_map(|k| {
+            let (a, b) = (find(ours, k), find(theirs, k));
+            (a != b).then(|| format!("{k} (ours {}, theirs {})", a.unwrap_or("-".into()), b.unwrap_or("-".into())))
+        })
+        .collect()
+}

@@ -1,0 +1,270 @@
+//! Scenario files: one TOML file holds everything a run needs. Defaults are the paper's
+//! Section V values; unknown fields are refused; validation happens once, here, with a
+//! message that names the field. See `scenarios/paper-nominal.toml` for every key.
+
+use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
+use crate::model::{Models, Params};
+use crate::node::{DelayEstimate, NodeSetup};
+use crate::pwl::PiecewiseLinear;
+use crate::scheme::Scheme;
+use crate::signal::Signal;
+use crate::target::TargetPoint;
+use std::path::Path;
+
+/// A scenario that could not be loaded: the file, the field, and what is wrong.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ScenarioError {
+    #[error("{file}: {message}")]
+    Read { file: String, message: String },
+    #[error("{file}:{line}:{column}: {message}")]
+    Syntax { file: String, line: usize, column: usize, message: String },
+    #[error("{file}: `{field}`: {message}")]
+    Field { file: String, field: String, message: String },
+}
+
+mod check;
+mod spec;
+#[cfg(test)]
+mod tests;
+
+use check::{check_stable, Checker};
+pub use check::{differing_fields, fnv1a};
+pub use spec::*;
+
+/// A validated scenario, ready to build nodes and simulations from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub models: Models,
+    pub initial: TargetPoint,
+    pub operator_force: Signal,
+    pub operator_disturbance: Signal,
+    pub environment_disturbance: Signal,
+    pub delay_m2s: ChannelDelay,
+    pub delay_s2m: ChannelDelay,
+    pub estimate: DelayEstimate,
+    pub delay_bound_s: f64,
+    pub schemes: Vec<Scheme>,
+    pub duration_s: f64,
+    pub step_ns: i64,
+    /// What the plausibility gate lets through (`[limits]`).
+    pub limits: crate::gate::Limits,
+    /// The file as written, for hashing and for reporting.
+    pub spec: ScenarioSpec,
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file; relative trace paths are resolved against
+    /// the file's folder.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ScenarioError::Read { file: file.clone(), message: e.to_string() })?;
+        let name = path.file_stem().map_or_else(|| "scenario".to_string(), |s| s.to_string_lossy().into_owned());
+        Self::from_toml(&text, &file, path.parent().unwrap_or(Path::new(".")), &name)
+    }
+
+    /// Parses and validates scenario text; `file` names it in errors.
+    pub fn from_toml(text: &str, file: &str, base: &Path, name: &str) -> Result<Self, ScenarioError> {
+        let spec: ScenarioSpec = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map_or((0, 0), |span| {
+                let before = &text[..span.start.min(text.len())];
+                (before.matches('\n').count() + 1, before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1)
+            });
+            ScenarioError::Syntax { file: file.to_string(), line, column, message: e.message().replace('\n', " ") }
+        })?;
+        Self::from_spec(spec, file, base, name)
+    }
+
+    /// Validates a parsed file.
+    pub fn from_spec(spec: ScenarioSpec, file: &str, base: &Path, name: &str) -> Result<Self, ScenarioError> {
+        let c = Checker { file, base };
+        for (name, table) in &spec.schemes {
+            let field = format!("schemes.{name}");
+            let scheme: Scheme = name.parse().map_err(|e: String| c.fail(&field, e))?;
+            scheme.check_params(table).map_err(|e| c.fail(&field, e))?;
+        }
+        let (m, s, o, e) = (&spec.master, &spec.slave, &spec.operator, &spec.environment);
+        let params = Params {
+            mm: c.positive("master.Mm", m.Mm)?,
+            bm: c.finite("master.Bm", m.Bm)?,
+            km: c.finite("master.Km", m.Km)?,
+            alpha: c.finite("master.alpha", m.alpha)?,
+            beta: c.finite("master.beta", m.beta)?,
+            ms: c.positive("slave.Ms", s.Ms)?,
+            bs: c.finite("slave.Bs", s.Bs)?,
+            ks: c.finite("slave.Ks", s.Ks)?,
+            kf: c.finite("slave.kf", s.kf)?,
+            bw: c.finite("slave.Bw", s.Bw)?,
+            kw: c.finite("slave.Kw", s.Kw)?,
+            mhd: c.positive("operator.Mhd", o.Mhd)?,
+            bhd: c.finite("operator.Bhd", o.Bhd)?,
+            khd: c.finite("operator.Khd", o.Khd)?,
+            mhn: c.finite("operator.Mhn", o.Mhn)?,
+            bhn: c.finite("operator.Bhn", o.Bhn)?,
+            khn: c.finite("operator.Khn", o.Khn)?,
+            sigma1: c.finite("environment.sigma1", e.sigma1)?,
+            delta: c.positive("environment.delta", e.delta)?,
+            f_n: c.finite("environment.fn", e.f_n)?,
+        };
+        let initial = TargetPoint {
+            xm: c.finite("master.x0", m.x0)?,
+            vm: c.finite("master.v0", m.v0)?,
+            xs: c.finite("slave.x0", s.x0)?,
+            vs: c.finite("slave.v0", s.v0)?,
+        };
+        let models = Models::new(&params);
+        check_stable(&c, "master", "master closed loop (7), Am,", &models.am)?;
+        check_stable(&c, "slave", "slave closed loop (9), As,", &models.a_s)?;
+        let op_char = nalgebra::Matrix2::new(0.0, 1.0, -models.operator.kh, -models.operator.bh);
+        check_stable(&c, "operator", "operator impedance denominator Mhd s^2 + Bhd s + Khd", &op_char)?;
+
+        let d = &spec.delay;
+        let bound_s = c.positive("delay.bound_s", d.bound_s)?;
+        let delay_m2s = ChannelDelay::new(c.delay("delay.m2s", &d.m2s, bound_s, Some(d.convention))?, d.convention);
+        let delay_s2m = ChannelDelay::new(c.delay("delay.s2m", &d.s2m, bound_s, Some(d.convention))?, d.convention);
+        if d.trend_window_s.is_some() && d.estimate != EstimateMode::PerDirectionTrend {
+            return Err(c.fail("delay.trend_window_s", "is only used with estimate = \"per-direction-trend\""));
+        }
+        let estimate = match (d.estimate, &d.estimate_profile) {
+            (EstimateMode::Measured, None) => DelayEstimate::Measured,
+            (EstimateMode::PerDirection, None) => DelayEstimate::PerDirection,
+            (EstimateMode::PerDirectionTrend, None) => {
+                let w = c.positive("delay.trend_window_s", d.trend_window_s.unwrap_or(DEFAULT_TREND_WINDOW_S))?;
+                if w > bound_s {
+                    return Err(
+                        c.fail("delay.trend_window_s", format!("{w} s is longer than delay.bound_s = {bound_s} s"))
+                    );
+                }
+                DelayEstimate::PerDirectionTrend { window_ns: (w * 1e9).round() as i64 }
+            }
+            (EstimateMode::Oracle, None) => DelayEstimate::Oracle { m2s: delay_m2s.clone(), s2m: delay_s2m.clone() },
+            (EstimateMode::Profile, Some(p)) => {
+                DelayEstimate::Profile(c.delay("delay.estimate_profile", p, bound_s, None)?)
+            }
+            (EstimateMode::Profile, None) => {
+                return Err(c.fail("delay.estimate_profile", "is required with estimate = \"profile\""))
+            }
+            (_, Some(_)) => return Err(c.fail("delay.estimate_profile", "is only used with estimate = \"profile\"")),
+        };
+        let mut scenario = Self {
+            name: name.to_string(),
+            models,
+            initial,
+            operator_force: c.signal("operator.force", &o.force)?,
+            operator_disturbance: c.signal("operator.disturbance", &o.disturbance)?,
+            environment_disturbance: c.signal("environment.disturbance", &e.disturbance)?,
+            delay_m2s,
+            delay_s2m,
+            estimate,
+            delay_bound_s: bound_s,
+            schemes: Scheme::select(&spec.scheme).map_err(|e| c.fail("scheme", e))?,
+            duration_s: 0.0,
+            step_ns: 0,
+            limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
+            spec: spec.clone(),
+        };
+        scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
+        Ok(scenario)
+    }
+
+    /// Sets duration and step (s), checking them; on error returns the field and why.
+    pub fn set_timing(&mut self, duration_s: f64, step_s: f64) -> Result<(), (&'static str, String)> {
+        if !(duration_s.is_finite() && duration_s > 0.0) {
+            return Err(("duration_s", format!("must be a positive number of seconds, got {duration_s}")));
+        }
+        if !(step_s.is_finite() && (1e-6..=0.1).contains(&step_s)) {
+            return Err(("step_s", format!("must be between 1e-6 and 0.1 s, got {step_s}")));
+        }
+        if step_s > duration_s {
+            return Err(("step_s", format!("{step_s} s is longer than duration_s = {duration_s} s")));
+        }
+        if duration_s / step_s > 1e8 {
+            return Err(("duration_s", format!("{duration_s} s at step {step_s} s is more than 1e8 steps")));
+        }
+        self.duration_s = duration_s;
+        self.step_ns = (step_s * 1e9).round() as i64;
+        self.spec.duration_s = duration_s;
+        self.spec.step_s = step_s;
+        Ok(())
+    }
+
+    /// Number of steps after t = 0 on the grid `[0, duration]`.
+    pub fn steps(&self) -> i64 {
+        (self.duration_s * 1e9 / self.step_ns as f64 + 1e-9).floor() as i64
+    }
+
+    /// The setup of both nodes for `scheme`.
+    pub fn node_setup(&self, scheme: Scheme) -> NodeSetup {
+        NodeSetup {
+            models: self.models.clone(),
+            scheme,
+            scheme_params: self.spec.schemes.get(scheme.name()).cloned().unwrap_or_default(),
+            estimate: self.estimate.clone(),
+            step_ns: self.step_ns,
+            horizon_ns: ((self.delay_bound_s + 0.25) * 1e9) as i64,
+            delay_bound_ns: (self.delay_bound_s * 1e9).round() as i64,
+            xm0: self.initial.xm,
+            vm0: self.initial.vm,
+            xs0: self.initial.xs,
+            vs0: self.initial.vs,
+            operator_force: self.operator_force.clone(),
+            operator_disturbance: self.operator_disturbance.clone(),
+            environment_disturbance: self.environment_disturbance.clone(),
+        }
+    }
+
+    /// Every value the predictors and controllers depend on, as `(field, value)`: both
+    /// sides of a networked run must agree on all of them.
+    pub fn predictor_fields(&self, scheme: Scheme) -> Vec<(String, String)> {
+        let p = &self.models.params;
+        let mut f: Vec<(String, String)> = [
+            ("master.Mm", p.mm),
+            ("master.Bm", p.bm),
+            ("master.Km", p.km),
+            ("master.alpha", p.alpha),
+            ("master.beta", p.beta),
+            ("master.x0", self.initial.xm),
+            ("master.v0", self.initial.vm),
+            ("slave.Ms", p.ms),
+            ("slave.Bs", p.bs),
+            ("slave.Ks", p.ks),
+            ("slave.kf", p.kf),
+            ("slave.Bw", p.bw),
+            ("slave.Kw", p.kw),
+            ("slave.x0", self.initial.xs),
+            ("slave.v0", self.initial.vs),
+            ("operator.Mhd", p.mhd),
+            ("operator.Bhd", p.bhd),
+            ("operator.Khd", p.khd),
+            ("operator.Mhn", p.mhn),
+            ("operator.Bhn", p.bhn),
+            ("operator.Khn", p.khn),
+            ("environment.sigma1", p.sigma1),
+            ("environment.delta", p.delta),
+            ("environment.fn", p.f_n),
+            ("delay.bound_s", self.delay_bound_s),
+            ("step_s", self.step_ns as f64 * 1e-9),
+        ]
+        .iter()
+        .map(|(k, v)| (k.to_string(), format!("{v:?}")))
+        .collect();
+        f.push(("scheme".into(), scheme.name().into()));
+        for (key, value) in self.spec.schemes.get(scheme.name()).into_iter().flatten() {
+            f.push((format!("schemes.{}.{key}", scheme.name()), value.to_string()));
+        }
+        f.push(("delay.estimate".into(), format!("{:?}", self.estimate)));
+        f
+    }
+
+    /// FNV-1a hash of [`Scenario::predictor_fields`].
+    pub fn predictor_hash(&self, scheme: Scheme) -> u64 {
+        fnv1a(self.predictor_fields(scheme).iter().flat_map(|(k, v)| [k.as_bytes(), b"=", v.as_bytes(), b"\n"]))
+    }
+
+    /// The paper's nominal scenario (all defaults).
+    pub fn paper() -> Self {
+        Self::from_spec(ScenarioSpec::default(), "<paper defaults>", Path::new("."), "paper-nominal")
+            .expect("the paper's defaults are valid")
+    }
+}

@@ -1,0 +1,253 @@
+//! The scenario file as written: every section with its defaults (the paper's).
+
+use crate::delay::DelayConvention;
+use crate::model::Params;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+fn one() -> f64 {
+    1.0
+}
+
+/// A force signal as written in the file.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SignalSpec {
+    Zero,
+    Sine {
+        amplitude: f64,
+        #[serde(default = "one")]
+        omega_rad_s: f64,
+        #[serde(default)]
+        phase_rad: f64,
+        #[serde(default)]
+        offset: f64,
+    },
+    /// A CSV of `t_s,value` rows, relative to the scenario file.
+    Trace {
+        file: PathBuf,
+    },
+    /// Published by another program on the run's operator-force key (networked runs).
+    External,
+}
+
+/// Jitter added to a delay profile.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JitterSpec {
+    /// Half-width of the uniform jitter (s).
+    pub bound_s: f64,
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// A delay profile as written in the file.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum DelaySpec {
+    Constant {
+        delay_s: f64,
+        jitter: Option<JitterSpec>,
+    },
+    Sine {
+        mean_s: f64,
+        amplitude_s: f64,
+        #[serde(default = "one")]
+        omega_rad_s: f64,
+        #[serde(default)]
+        phase_rad: f64,
+        jitter: Option<JitterSpec>,
+    },
+    /// A CSV of `t_s,delay_s` rows, relative to the scenario file.
+    Trace {
+        file: PathBuf,
+        jitter: Option<JitterSpec>,
+    },
+}
+
+impl DelaySpec {
+    fn paper() -> Self {
+        DelaySpec::Sine { mean_s: 0.4, amplitude_s: 0.2, omega_rad_s: 1.0, phase_rad: 0.0, jitter: None }
+    }
+}
+
+/// `[master]`: master actuator and controller, eqs. (1) and (5).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+#[allow(non_snake_case)]
+pub struct MasterSpec {
+    pub Mm: f64,
+    pub Bm: f64,
+    pub Km: f64,
+    pub alpha: f64,
+    pub beta: f64,
+    /// Initial position (rad) and velocity (rad/s).
+    pub x0: f64,
+    pub v0: f64,
+}
+
+impl Default for MasterSpec {
+    fn default() -> Self {
+        let p = Params::default();
+        Self { Mm: p.mm, Bm: p.bm, Km: p.km, alpha: p.alpha, beta: p.beta, x0: 0.1, v0: 0.0 }
+    }
+}
+
+/// `[slave]`: slave actuator and controller, eqs. (1) and (5).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+#[allow(non_snake_case)]
+pub struct SlaveSpec {
+    pub Ms: f64,
+    pub Bs: f64,
+    pub Ks: f64,
+    pub kf: f64,
+    pub Bw: f64,
+    pub Kw: f64,
+    pub x0: f64,
+    pub v0: f64,
+}
+
+impl Default for SlaveSpec {
+    fn default() -> Self {
+        let p = Params::default();
+        Self { Ms: p.ms, Bs: p.bs, Ks: p.ks, kf: p.kf, Bw: p.bw, Kw: p.kw, x0: 0.1, v0: 0.0 }
+    }
+}
+
+/// `[operator]`: the operator impedance, eq. (2), and the external force.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+#[allow(non_snake_case)]
+pub struct OperatorSpec {
+    pub Mhd: f64,
+    pub Bhd: f64,
+    pub Khd: f64,
+    pub Mhn: f64,
+    pub Bhn: f64,
+    pub Khn: f64,
+    /// `Fhext(t)`; the paper's is `5 sin t`.
+    pub force: SignalSpec,
+    /// Added to the real operator force; unknown to the predictors (case iii).
+    pub disturbance: SignalSpec,
+}
+
+impl Default for OperatorSpec {
+    fn default() -> Self {
+        let p = Params::default();
+        Self {
+            Mhd: p.mhd,
+            Bhd: p.bhd,
+            Khd: p.khd,
+            Mhn: p.mhn,
+            Bhn: p.bhn,
+            Khn: p.khn,
+            force: SignalSpec::Sine { amplitude: 5.0, omega_rad_s: 1.0, phase_rad: 0.0, offset: 0.0 },
+            disturbance: SignalSpec::Zero,
+        }
+    }
+}
+
+/// `[environment]`: tyre friction, eq. (3).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvironmentSpec {
+    pub sigma1: f64,
+    pub delta: f64,
+    #[serde(rename = "fn")]
+    pub f_n: f64,
+    /// Added to the real environment force; unknown to the predictors (case iii).
+    pub disturbance: SignalSpec,
+}
+
+impl Default for EnvironmentSpec {
+    fn default() -> Self {
+        let p = Params::default();
+        Self { sigma1: p.sigma1, delta: p.delta, f_n: p.f_n, disturbance: SignalSpec::Zero }
+    }
+}
+
+/// How the sides obtain the delay their controllers and predictors use.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimateMode {
+    Measured,
+    PerDirection,
+    /// Per direction, the peer's reports extrapolated to now by a linear trend.
+    PerDirectionTrend,
+    Profile,
+    /// The channel's true profiles, read at the side's time: a reference only.
+    Oracle,
+}
+
+/// The default window of the per-direction trend (s): a hundred reports at 1 kHz.
+pub const DEFAULT_TREND_WINDOW_S: f64 = 0.1;
+
+/// `[delay]`: the channel's delay per direction and how it is estimated.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DelaySection {
+    /// The delay bound `T*` of Assumption 1 (s): every profile must stay below it.
+    pub bound_s: f64,
+    /// How both directions read their profile: `"arrival"` (the paper's `x(t - T(t))`)
+    /// or `"departure"` (`s + T(s)`); see docs/model.md.
+    pub convention: DelayConvention,
+    pub m2s: DelaySpec,
+    pub s2m: DelaySpec,
+    pub estimate: EstimateMode,
+    /// With `estimate = "profile"`: the `That(t)` every artificial delay uses.
+    pub estimate_profile: Option<DelaySpec>,
+    /// With `estimate = "per-direction-trend"`: how far back (s) the peer's delay
+    /// reports are fitted (default [`DEFAULT_TREND_WINDOW_S`]).
+    pub trend_window_s: Option<f64>,
+}
+
+impl Default for DelaySection {
+    fn default() -> Self {
+        Self {
+            bound_s: 1.0,
+            convention: DelayConvention::Arrival,
+            m2s: DelaySpec::paper(),
+            s2m: DelaySpec::paper(),
+            estimate: EstimateMode::Measured,
+            estimate_profile: None,
+            trend_window_s: None,
+        }
+    }
+}
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ScenarioSpec {
+    pub duration_s: f64,
+    pub step_s: f64,
+    /// `"all"` (every registered scheme, in registry order) or one scheme's name.
+    pub scheme: String,
+    /// `[schemes.<name>]`: each scheme's own parameters ([`crate::scheme::Law::Params`]).
+    pub schemes: BTreeMap<String, toml::Table>,
+    pub master: MasterSpec,
+    pub slave: SlaveSpec,
+    pub operator: OperatorSpec,
+    pub environment: EnvironmentSpec,
+    pub delay: DelaySection,
+    pub limits: crate::gate::LimitsSection,
+}
+
+impl Default for ScenarioSpec {
+    fn default() -> Self {
+        Self {
+            duration_s: 20.0,
+            step_s: 0.001,
+            scheme: "all".into(),
+            schemes: BTreeMap::new(),
+            master: MasterSpec::default(),
+            slave: SlaveSpec::default(),
+            operator: OperatorSpec::default(),
+            environment: EnvironmentSpec::default(),
+            delay: DelaySection::default(),
+            limits: crate::gate::LimitsSection::default(),
+        }
+    }
+}

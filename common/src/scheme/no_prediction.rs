@@ -1,0 +1,71 @@
+//! The paper's comparison: the same impedance controllers fed with the delayed signals
+//! as they arrive, no prediction and no correction. Nothing of its own to integrate,
+//! record or align.
+
+use super::{Law, NoParams, Output, Predicted, Predictions, SchemeKind, Stage, StepInputs};
+use crate::model::Models;
+use crate::node::NodeSetup;
+use nalgebra::SVector;
+
+/// The no-prediction scheme.
+#[derive(Debug)]
+pub struct NoPrediction;
+
+impl SchemeKind for NoPrediction {
+    const NAME: &'static str = "no-prediction";
+    type Master = MasterLaw;
+    type Slave = SlaveLaw;
+}
+
+type Nothing = SVector<f64, 0>;
+
+const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
+
+/// `um` of eq. (5) with the received environment force.
+#[derive(Debug, Clone)]
+pub struct MasterLaw;
+
+/// `us` of eq. (5) with the received master position and velocity.
+#[derive(Debug, Clone)]
+pub struct SlaveLaw;
+
+macro_rules! stateless {
+    ($law:ty, $held:ty, |$i:ident| $hold:expr, |$p:ident, $s:ident, $h:ident| $u:expr) => {
+        impl Law for $law {
+            type Params = NoParams;
+            type State = Nothing;
+            type Held = $held;
+            const ALIGNS: bool = false;
+
+            fn new(_: &NodeSetup, _: NoParams) -> (Self, Nothing) {
+                (Self, Nothing::zeros())
+            }
+            fn hold(&self, _: &Nothing, $i: &StepInputs) -> $held {
+                $hold
+            }
+            #[inline]
+            fn rates(&self, m: &Models, $s: &Stage, _: &Nothing, $h: &$held) -> Output<Nothing> {
+                let $p = &m.params;
+                Output { u: $u, dz: Nothing::zeros(), predicted: Predicted::NONE }
+            }
+            fn record(&mut self, _: i64, _: &Nothing, _: Predicted) {}
+            fn standing(&self) -> Predicted {
+                Predicted::NONE
+            }
+            fn predictions(&self, _: &Nothing, _: Predicted) -> Predictions {
+                NO_PREDICTIONS
+            }
+            fn words(&self, _: &Nothing) -> [f64; 6] {
+                [0.0; 6]
+            }
+        }
+    };
+}
+
+stateless!(MasterLaw, f64, |i| i.received.force, |p, s, fe_r| {
+    -p.alpha * s.own.force - p.bm * s.own.v - p.km * s.own.x + p.beta * *fe_r
+});
+
+stateless!(SlaveLaw, (f64, f64), |i| (i.received.x, i.received.v), |p, s, r| {
+    (1.0 - p.kf) * s.own.force - p.bs * s.own.v - p.ks * s.own.x + p.bw * r.1 + p.kw * r.0
+});
