@@ -35,7 +35,7 @@ pub mod history;
 pub mod model;
 pub mod node;
 pub mod output;
-pub mod predictor;
+mod predictor;
 pub mod pwl;
 pub mod sample;
 pub mod scenario;
@@ -44,5 +44,14 @@ pub mod side;
 pub mod signal;
 pub mod sim;
 pub mod target;
-pub mod trend;
+mod trend;
 pub mod wire;
+
+// What users of the core call most, at the crate root.
+pub use node::{Node, NodeSetup, Telemetry};
+pub use sample::Sample;
+pub use scenario::Scenario;
+pub use scheme::{Law, Scheme, SchemeKind};
+pub use side::Side;
+pub use sim::{simulate, Simulation, Simulator};
+pub use wire::{decode, encode, Message, WireSample};

@@ -128,6 +128,15 @@ enum Inbound {
     Force(i64, common::wire::Force),
 }
 
+impl Inbound {
+    /// When it was received, on the local clock.
+    fn recv_ns(&self) -> i64 {
+        match self {
+            Inbound::Sample(r, _) | Inbound::Force(r, _) => *r,
+        }
+    }
+}
+
 /// Loads the scenario with the command line's overrides; errors are input errors.
 pub fn load(args: &SideArgs) -> Result<Scenario, SideError> {
     let mut s = Scenario::load(&args.scenario).map_err(|e| SideError::Input(e.into()))?;
@@ -346,7 +355,10 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 }
                 None => (Side::new(master, setup), 0),
             };
-            let mut pending: Vec<Inbound> = Vec::new();
+            // Kept in receive order; a loop that has fallen behind real time holds the
+            // samples received after its step's time here, and each step costs O(1) per
+            // sample however long the backlog (no sort, no shifting).
+            let mut pending: std::collections::VecDeque<Inbound> = std::collections::VecDeque::new();
             let mut arrived: Vec<WireSample> = Vec::new();
             let mut freshest: Option<(i64, i64)> = None; // (stamp, recv) in run time
             // Every sample of the run passes the plausibility gate before the node.
@@ -365,15 +377,18 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 // Every time below is on the master's clock (clocksync).
                 let applied = clock_loop.update();
                 let woke = clock_loop.sleep_until(deadline);
-                pending.extend(rx.try_iter());
+                for item in rx.try_iter() {
+                    // Receive stamps come from several callback threads: nearly ordered,
+                    // so an insertion lands at or near the back.
+                    let mut i = pending.len();
+                    while i > 0 && pending[i - 1].recv_ns() > item.recv_ns() {
+                        i -= 1;
+                    }
+                    pending.insert(i, item);
+                }
                 // What has arrived by the step's own time is given to the node, in
                 // arrival order; later arrivals wait for the next step, as in the simulator.
-                pending.sort_by_key(|i| match i {
-                    Inbound::Sample(r, _) | Inbound::Force(r, _) => *r,
-                });
-                let due = pending.partition_point(|i| match i {
-                    Inbound::Sample(r, _) | Inbound::Force(r, _) => clock_loop.to_reference(*r) <= deadline,
-                });
+                let due = pending.iter().take_while(|i| clock_loop.to_reference(i.recv_ns()) <= deadline).count();
                 arrived.clear();
                 for item in pending.drain(..due) {
                     match item {

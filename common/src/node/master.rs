@@ -1,6 +1,6 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
-use super::{rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
 use crate::align::Alignment;
 use crate::sample::Sample;
 use crate::scheme::{Law, Predicted, Signals, Stage, StateVector};
@@ -106,6 +106,8 @@ impl<L: Law> MasterNode<L> {
 }
 
 impl<L: Law> Node for MasterNode<L> {
+    node_from_core!();
+
     fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, true, setup.xs0);
@@ -125,23 +127,7 @@ impl<L: Law> Node for MasterNode<L> {
         sample
     }
 
-    fn telemetry(&self) -> &Telemetry {
-        &self.core.last
-    }
-
-    fn set_peer_fault(&mut self, fault: bool) {
-        self.core.link.peer_fault = fault;
-    }
-
     fn set_external_force(&mut self, force_n: f64) {
         self.external_force = force_n;
-    }
-
-    fn law_state(&self) -> &[f64] {
-        self.core.z.as_slice()
-    }
-
-    fn boxed_clone(&self) -> Box<dyn Node> {
-        Box::new(self.clone())
     }
 }

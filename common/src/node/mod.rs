@@ -141,6 +141,28 @@ impl Clone for Box<dyn Node> {
     }
 }
 
+/// The [`Node`] methods both node kinds answer from their [`Core`].
+macro_rules! node_from_core {
+    () => {
+        fn telemetry(&self) -> &Telemetry {
+            &self.core.last
+        }
+
+        fn set_peer_fault(&mut self, fault: bool) {
+            self.core.link.peer_fault = fault;
+        }
+
+        fn law_state(&self) -> &[f64] {
+            self.core.z.as_slice()
+        }
+
+        fn boxed_clone(&self) -> Box<dyn Node> {
+            Box::new(self.clone())
+        }
+    };
+}
+use node_from_core;
+
 /// What a side knows of the link: the freshest sample, the peer's delay reports, and
 /// whether the gate says the peer is at fault.
 #[derive(Debug, Clone, Default)]

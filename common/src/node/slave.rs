@@ -1,6 +1,6 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
-use super::{rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
 use crate::align::Alignment;
 use crate::sample::Sample;
 use crate::scheme::{Law, Predicted, Signals, Stage, StateVector};
@@ -85,6 +85,8 @@ impl<L: Law> SlaveNode<L> {
 }
 
 impl<L: Law> Node for SlaveNode<L> {
+    node_from_core!();
+
     fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, false, setup.xm0);
@@ -105,21 +107,5 @@ impl<L: Law> Node for SlaveNode<L> {
         self.x = next;
         self.core.z = next_z;
         sample
-    }
-
-    fn telemetry(&self) -> &Telemetry {
-        &self.core.last
-    }
-
-    fn set_peer_fault(&mut self, fault: bool) {
-        self.core.link.peer_fault = fault;
-    }
-
-    fn law_state(&self) -> &[f64] {
-        self.core.z.as_slice()
-    }
-
-    fn boxed_clone(&self) -> Box<dyn Node> {
-        Box::new(self.clone())
     }
 }
