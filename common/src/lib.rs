@@ -8,7 +8,8 @@
 //! - [`node`]: [`node::MasterNode`] and [`node::SlaveNode`], generic over a scheme's
 //!   law, and the object-safe [`node::Node`]; [`sample`]: what they send;
 //!   [`trend`]: the per-direction delay forecast they may use.
-//! - [`scheme`]: the scheme boundary ([`scheme::Law`]) and the registry of schemes:
+//! - [`law`]: the scheme boundary ([`law::Law`], what a scheme supplies per side);
+//!   [`setup`]: what nodes are built from; [`scheme`]: the registry of schemes,
 //!   [`scheme::proposed`] (the paper's) and [`scheme::no_prediction`].
 //! - [`side`]: a node of any scheme driven with wire samples (the shell's and replay's).
 //! - [`align`]: safe mode's latch and the re-alignment of the predictor copies after an
@@ -32,6 +33,7 @@ pub mod delay;
 pub mod forge;
 pub mod gate;
 pub mod history;
+pub mod law;
 pub mod model;
 pub mod node;
 pub mod output;
@@ -40,6 +42,7 @@ pub mod pwl;
 pub mod sample;
 pub mod scenario;
 pub mod scheme;
+pub mod setup;
 pub mod side;
 pub mod signal;
 pub mod sim;
@@ -48,10 +51,11 @@ mod trend;
 pub mod wire;
 
 // What users of the core call most, at the crate root.
+pub use law::Law;
 pub use node::{Node, NodeSetup, Telemetry};
 pub use sample::Sample;
 pub use scenario::Scenario;
-pub use scheme::{Law, Scheme, SchemeKind};
+pub use scheme::{Scheme, SchemeKind};
 pub use side::Side;
 pub use sim::{simulate, Simulation, Simulator};
 pub use wire::{decode, encode, Message, WireSample};

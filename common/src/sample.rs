@@ -16,6 +16,6 @@ pub struct Sample {
     /// The sender's measured incoming delay at the stamp (`None` before it has received
     /// anything).
     pub delay_in_ns: Option<i64>,
-    /// The sender's alignment state and its scheme's words ([`crate::scheme::Law::words`]).
+    /// The sender's alignment state and its scheme's words ([`crate::law::Law::words`]).
     pub sync: SyncInfo,
 }

@@ -3,9 +3,10 @@
 
 use crate::node::{Node, NodeSetup, Telemetry};
 use crate::sample::Sample;
+use crate::scheme::Scheme;
 use crate::wire::WireSample;
 
-/// A master or slave node of `setup.scheme`, taking and giving [`WireSample`]s.
+/// A master or slave node of any registered scheme, taking and giving [`WireSample`]s.
 #[derive(Debug)]
 pub struct Side {
     node: Box<dyn Node>,
@@ -13,15 +14,15 @@ pub struct Side {
 }
 
 impl Side {
-    /// The node of the master (`master`) or the slave built from `setup`.
-    pub fn new(master: bool, setup: NodeSetup) -> Self {
-        Self { node: setup.scheme.node(master, setup, None), arrived: Vec::new() }
+    /// The node of `scheme` of the master (`master`) or the slave built from `setup`.
+    pub fn new(scheme: Scheme, master: bool, setup: NodeSetup) -> Self {
+        Self { node: scheme.node(master, setup, None), arrived: Vec::new() }
     }
 
     /// The node restarted mid-run, its plant at rest at `x` (see
     /// [`crate::node::MasterNode::rejoin`]).
-    pub fn rejoin(master: bool, setup: NodeSetup, x: f64) -> Self {
-        Self { node: setup.scheme.node(master, setup, Some(x)), arrived: Vec::new() }
+    pub fn rejoin(scheme: Scheme, master: bool, setup: NodeSetup, x: f64) -> Self {
+        Self { node: scheme.node(master, setup, Some(x)), arrived: Vec::new() }
     }
 
     /// Steps with the other side's samples that have arrived; returns this side's sample.

@@ -351,9 +351,9 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                         if master { "master" } else { "slave" },
                         first as f64 * step_ns as f64 * 1e-9
                     );
-                    (Side::rejoin(master, setup, x), first)
+                    (Side::rejoin(scheme, master, setup, x), first)
                 }
-                None => (Side::new(master, setup), 0),
+                None => (Side::new(scheme, master, setup), 0),
             };
             // Kept in receive order; a loop that has fallen behind real time holds the
             // samples received after its step's time here, and each step costs O(1) per

@@ -91,9 +91,9 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             continue;
         }
         let mut node = if steps[a] == 0 {
-            Side::new(master, setup.clone())
+            Side::new(scheme, master, setup.clone())
         } else {
-            Side::rejoin(master, setup.clone(), trace[a].values[1])
+            Side::rejoin(scheme, master, setup.clone(), trace[a].values[1])
         };
         // The same gate as the process's, fresh with it.
         let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);

@@ -2,8 +2,8 @@
 
 use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
 use crate::align::Alignment;
+use crate::law::{Law, Predicted, Signals, Stage, StateVector};
 use crate::sample::Sample;
-use crate::scheme::{Law, Predicted, Signals, Stage, StateVector};
 use crate::signal::Signal;
 use nalgebra::SVector;
 

@@ -1,4 +1,4 @@
-//! The two side nodes, generic over a scheme's law ([`crate::scheme::Law`]). A
+//! The two side nodes, generic over a scheme's law ([`crate::law::Law`]). A
 //! [`MasterNode`] holds the master plant, the operator filter and the master's law; a
 //! [`SlaveNode`] the slave plant, the environment and the slave's law. Each is stepped
 //! with an explicit time and the samples that have arrived, and returns the sample to
@@ -18,79 +18,11 @@ pub use master::MasterNode;
 pub use slave::SlaveNode;
 
 use crate::align::SyncInfo;
-use crate::delay::{ChannelDelay, DelayProfile};
 use crate::history::History;
-use crate::model::Models;
+use crate::law::{Law, Predicted, Predictions, Signals, StateVector, StepInputs};
 use crate::sample::Sample;
-use crate::scheme::{Law, Predicted, Predictions, Scheme, Signals, StateVector, StepInputs};
-use crate::signal::Signal;
+pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
-
-/// How a side obtains the `That` it uses for the artificial delays.
-#[derive(Debug, Clone, PartialEq)]
-pub enum DelayEstimate {
-    /// From the clock stamps of its incoming samples: `That = t - stamp` of the freshest
-    /// one, used for every artificial delay.
-    Measured,
-    /// Its incoming delay for the other side's signals, and the delay the other side
-    /// measured (carried in each sample) for its own signals (case ii). That report is
-    /// the other direction's delay as it was one incoming delay ago.
-    PerDirection,
-    /// As [`DelayEstimate::PerDirection`], with the peer's reports extrapolated to the
-    /// current time by a least-squares line through the reports stamped within
-    /// `window_ns` of the freshest one ([`Trend`]).
-    PerDirectionTrend { window_ns: i64 },
-    /// A given profile `That(t)` for every artificial delay, read at the side's current
-    /// time (case i).
-    Profile(DelayProfile),
-    /// Each direction's true channel delay read at the side's current time
-    /// ([`ChannelDelay::age_on_arrival_ns`]): what no real side can know, the reference
-    /// the per-direction estimates are measured against.
-    Oracle { m2s: ChannelDelay, s2m: ChannelDelay },
-}
-
-/// Everything both nodes are built from; both sides must agree on it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NodeSetup {
-    pub models: Models,
-    pub scheme: Scheme,
-    /// The scenario's `[schemes.<name>]` table for `scheme` (empty if none), checked
-    /// when the scenario was loaded.
-    pub scheme_params: toml::Table,
-    pub estimate: DelayEstimate,
-    pub step_ns: i64,
-    /// How much history to keep: the delay bound plus a margin.
-    pub horizon_ns: i64,
-    /// The delay bound `T*` (Assumption 1): a side whose freshest sample is older than
-    /// this (or that has none once `T*` has passed) is in safe mode.
-    pub delay_bound_ns: i64,
-    pub xm0: f64,
-    pub vm0: f64,
-    pub xs0: f64,
-    pub vs0: f64,
-    /// The operator's external force `Fhext(t)` (master side only).
-    pub operator_force: Signal,
-    /// Additive disturbance on the real operator force, unknown to the predictors.
-    pub operator_disturbance: Signal,
-    /// Additive disturbance on the real environment force, unknown to the predictors.
-    pub environment_disturbance: Signal,
-}
-
-/// The delays a side uses for the signals of each direction, or `None` when nothing
-/// has arrived yet (lookups then answer the rest values).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct UsedDelays {
-    /// For `xm, vm, Fhext` and their predictions.
-    pub m2s_ns: Option<i64>,
-    /// For `xs, vs, Fe` and their predictions.
-    pub s2m_ns: Option<i64>,
-}
-
-/// The time to look a history up at for `t - delay`; before any sample, just before
-/// t = 0, where everything is at rest.
-pub fn lookup_time(t_ns: i64, delay: Option<i64>) -> i64 {
-    delay.map_or(-1, |d| t_ns - d)
-}
 
 /// Per-step values of a side, for its trace. Predictions are NaN under a scheme
 /// without them.

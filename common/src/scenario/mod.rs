@@ -198,7 +198,6 @@ impl Scenario {
     pub fn node_setup(&self, scheme: Scheme) -> NodeSetup {
         NodeSetup {
             models: self.models.clone(),
-            scheme,
             scheme_params: self.spec.schemes.get(scheme.name()).cloned().unwrap_or_default(),
             estimate: self.estimate.clone(),
             step_ns: self.step_ns,

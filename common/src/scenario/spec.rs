@@ -225,7 +225,7 @@ pub struct ScenarioSpec {
     pub step_s: f64,
     /// `"all"` (every registered scheme, in registry order) or one scheme's name.
     pub scheme: String,
-    /// `[schemes.<name>]`: each scheme's own parameters ([`crate::scheme::Law::Params`]).
+    /// `[schemes.<name>]`: each scheme's own parameters ([`crate::law::Law::Params`]).
     pub schemes: BTreeMap<String, toml::Table>,
     pub master: MasterSpec,
     pub slave: SlaveSpec,

@@ -4,13 +4,13 @@
 //! A node owns everything every scheme shares: the plant and the operator or the
 //! environment, RK4, the history of what it sent, the freshest received sample, the
 //! delays it uses, safe mode and the re-alignment protocol ([`crate::align`]), and the
-//! wire sample. A scheme supplies, for each side, a [`Law`]: its control law, its own
+//! wire sample. A scheme supplies, for each side, a [`Law`](crate::law::Law): its control law, its own
 //! state integrated with the plant, the history of that state, and the six words it
 //! carries in every sample.
 //!
 //! # Adding a scheme
 //! 1. Write `common/src/scheme/<name>.rs` with a master law and a slave law (each a
-//!    [`Law`]), their parameters (`Params`, read from the scenario's `[schemes.<name>]`
+//!    [`Law`](crate::law::Law)), their parameters (`Params`, read from the scenario's `[schemes.<name>]`
 //!    table; an empty struct with `#[serde(deny_unknown_fields)]` if there are none) and
 //!    a type implementing [`SchemeKind`] that names them. [`no_prediction`] is the
 //!    smallest example, [`proposed`] the paper's.
@@ -22,134 +22,10 @@
 pub mod no_prediction;
 pub mod proposed;
 
-use crate::model::Models;
-use crate::node::{self, Node, NodeSetup, UsedDelays};
-use nalgebra::SVector;
-use serde::de::DeserializeOwned;
+pub use crate::law::{Law, NoParams};
+use crate::node::{self, Node};
+use crate::setup::NodeSetup;
 use std::fmt::Debug;
-
-/// A state integrated by RK4: the node's plant and a law's own state are each one.
-pub trait StateVector: Copy + Debug + Send + 'static {
-    fn zeros() -> Self;
-    /// `self + k * s`, an intermediate RK4 stage.
-    fn stage(&self, k: &Self, s: f64) -> Self;
-    /// `self + (k1 + (k2 + k3) * 2 + k4) * h6`, the RK4 update.
-    fn update(&self, k: [&Self; 4], h6: f64) -> Self;
-    fn as_slice(&self) -> &[f64];
-}
-
-impl<const N: usize> StateVector for SVector<f64, N> {
-    fn zeros() -> Self {
-        SVector::zeros()
-    }
-    #[inline]
-    fn stage(&self, k: &Self, s: f64) -> Self {
-        self + k * s
-    }
-    #[inline]
-    fn update(&self, [k1, k2, k3, k4]: [&Self; 4], h6: f64) -> Self {
-        self + (k1 + (k2 + k3) * 2.0 + k4) * h6
-    }
-    fn as_slice(&self) -> &[f64] {
-        SVector::as_slice(self)
-    }
-}
-
-/// Position, velocity and force of one side.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Signals {
-    pub x: f64,
-    pub v: f64,
-    pub force: f64,
-}
-
-/// What a law sees once per step, before RK4.
-#[derive(Debug, Clone, Copy)]
-pub struct StepInputs<'a> {
-    pub models: &'a Models,
-    pub t_ns: i64,
-    /// The delays used for each direction's signals ([`crate::node::DelayEstimate`]).
-    pub used: UsedDelays,
-    /// The freshest received sample's `(x, v, force)`, or the peer's rest values
-    /// before one has arrived.
-    pub received: Signals,
-    /// What this side sent, looked up at `t - That` of its own outgoing direction: the
-    /// sample the peer has just received, as far as this side can tell.
-    pub sent_delayed: Signals,
-}
-
-/// What a law sees at each RK4 stage: the stage time (s) and this side's plant, with
-/// the force on it from outside (the operator's `Fh` at the master, `Fe` at the slave).
-#[derive(Debug, Clone, Copy)]
-pub struct Stage {
-    pub t: f64,
-    pub own: Signals,
-}
-
-/// The predicted velocities a law reports at a stage (NaN when it predicts nothing).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Predicted {
-    pub vmhat: f64,
-    pub vshat: f64,
-}
-
-impl Predicted {
-    pub const NONE: Predicted = Predicted { vmhat: f64::NAN, vshat: f64::NAN };
-}
-
-/// A law's answer at one stage: the control force, its state's derivative, and its
-/// predicted velocities.
-#[derive(Debug, Clone, Copy)]
-pub struct Output<Z> {
-    pub u: f64,
-    pub dz: Z,
-    pub predicted: Predicted,
-}
-
-/// The trace's prediction columns `(xmhat, vmhat, xshat, vshat)` (NaN when none).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Predictions {
-    pub xmhat: f64,
-    pub vmhat: f64,
-    pub xshat: f64,
-    pub vshat: f64,
-}
-
-/// One side's control law within a scheme. The node calls, every step:
-/// [`Law::hold`] once, [`Law::rates`] at each of the four RK4 stages (unless in safe
-/// mode, where the node applies its own safe law and the law's state stands still),
-/// then [`Law::record`] with the state at the step's start.
-pub trait Law: Clone + Debug + Send + 'static {
-    /// What it reads from the scenario's `[schemes.<name>]` table.
-    type Params: DeserializeOwned + Default + Debug;
-    /// Its own state, integrated with the plant in the same RK4 step.
-    type State: StateVector;
-    /// What it computes once per step and holds over the stages.
-    type Held: Copy;
-    /// Whether safe mode latches and the node re-aligns this state with the peer's
-    /// after an outage or a restart ([`crate::align`]); without it a side leaves safe
-    /// mode at the first fresh sample.
-    const ALIGNS: bool;
-
-    /// The law and its initial state for `setup` (with its rejoin values, if any).
-    fn new(setup: &NodeSetup, params: Self::Params) -> (Self, Self::State);
-    /// Once per step, before RK4.
-    fn hold(&self, z: &Self::State, inputs: &StepInputs) -> Self::Held;
-    /// The control, the state's derivative and the predictions at one stage.
-    fn rates(&self, models: &Models, stage: &Stage, z: &Self::State, held: &Self::Held) -> Output<Self::State>;
-    /// After RK4: records what later steps look up, `z` being the state at `t_ns` and
-    /// `predicted` what [`Law::rates`] reported at the first stage.
-    fn record(&mut self, t_ns: i64, z: &Self::State, predicted: Predicted);
-    /// What the predictions are in safe mode, standing still.
-    fn standing(&self) -> Predicted;
-    /// The trace's prediction columns for state `z`.
-    fn predictions(&self, z: &Self::State, predicted: Predicted) -> Predictions;
-    /// The six words every sample carries (`SyncInfo::state`).
-    fn words(&self, z: &Self::State) -> [f64; 6];
-    /// Re-alignment (only when [`Law::ALIGNS`]): the state becomes `words` and every
-    /// stored value of it its standing value.
-    fn realign(&mut self, _z: &mut Self::State, _words: &[f64; 6]) {}
-}
 
 /// A scheme: a name and a law for each side. See the module documentation.
 pub trait SchemeKind: 'static {
@@ -276,11 +152,6 @@ impl Scheme {
         (REGISTRY[self.0].build)(master, setup, rejoin_x)
     }
 }
-
-/// The parameters of a law that has none: an empty `[schemes.<name>]` table, or none.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NoParams {}
 
 impl Scheme {
     /// The schemes a word selects: `all`, or one scheme's name.

@@ -2,9 +2,10 @@
 //! as they arrive, no prediction and no correction. Nothing of its own to integrate,
 //! record or align.
 
-use super::{Law, NoParams, Output, Predicted, Predictions, SchemeKind, Stage, StepInputs};
+use super::SchemeKind;
+use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
 use crate::model::Models;
-use crate::node::NodeSetup;
+use crate::setup::NodeSetup;
 use nalgebra::SVector;
 
 /// The no-prediction scheme.

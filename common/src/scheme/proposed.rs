@@ -3,11 +3,12 @@
 //! (docs/model.md, sections 4 and 5). Both sides integrate a copy
 //! `(zmhat1..4, zshat1..2)`; the copies are re-aligned after outages ([`crate::align`]).
 
-use super::{Law, NoParams, Output, Predicted, Predictions, SchemeKind, Stage, StepInputs};
+use super::SchemeKind;
 use crate::history::History;
+use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
 use crate::model::Models;
-use crate::node::{lookup_time, NodeSetup};
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs, PredictorRates};
+use crate::setup::{lookup_time, NodeSetup};
 use nalgebra::{SVector, Vector2, Vector4};
 
 /// The proposed scheme.
