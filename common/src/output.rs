@@ -1,99 +1,207 @@
-//! The files every runner writes: the per-step trace as CSV and the error summary as
-//! JSON. Formatting only; the caller owns the writer.
+//! The files every runner writes: the per-step traces and the inbox as CSV, one typed
+//! row per line ([`Record`]), and the error summary as JSON. Formatting only; the
+//! caller owns the writer.
+//!
+//! Every record is a flat serde struct: its field names are the header, in order, and
+//! the header is the format's version (README, "File formats"). Numbers are written in
+//! Rust's `Display` form, the shortest digits that read back to the same `f64`, never
+//! with an exponent; flags as `0`/`1`. Times and delays in seconds unless the column
+//! says `_ns`; NaN where a value does not exist (predictions under no prediction, a
+//! delay before the first sample).
 
-use crate::gate::Verdict;
-use crate::node::{Telemetry, UsedDelays};
-use crate::sim::{ErrorSummary, Row};
-use std::io::{self, Write};
+mod inbox;
+mod side;
+mod trace;
 
-/// The trace's columns, in order. Times and delays in seconds; NaN where a value does
-/// not exist (predictions under no prediction, a delay before the first sample).
-pub const TRACE_COLUMNS: &[&str] = &[
-    "scheme",
-    "t_s",
-    "xm",
-    "vm",
-    "xs",
-    "vs",
-    "fh",
-    "fe",
-    "um",
-    "us",
-    "xm_r",
-    "vm_r",
-    "xs_r",
-    "vs_r",
-    "exm",
-    "exs",
-    "xmhat_m",
-    "vmhat_m",
-    "xshat_m",
-    "vshat_m",
-    "xmhat_s",
-    "vmhat_s",
-    "xshat_s",
-    "vshat_s",
-    "delay_m2s_s",
-    "delay_s2m_s",
-    "age_m2s_s",
-    "age_s2m_s",
-    "that_m_m2s_s",
-    "that_m_s2m_s",
-    "that_s_m2s_s",
-    "that_s_s2m_s",
-];
+pub use inbox::InboxRow;
+pub use side::SideRow;
+pub use trace::TraceRow;
 
-fn secs(ns: Option<i64>) -> f64 {
+use crate::sim::ErrorSummary;
+use serde::de::{DeserializeOwned, Visitor};
+use serde::{Deserializer, Serialize};
+use std::io;
+use std::marker::PhantomData;
+
+/// One row of a CSV file that this crate defines.
+pub trait Record: Serialize + DeserializeOwned {
+    /// What the file is, for messages: "side trace".
+    const WHAT: &'static str;
+    /// The format version: what this type writes and reads, identified in a file by its
+    /// header ([`Record::columns`]). A change of columns is a new version.
+    const VERSION: u32 = 1;
+
+    /// The header's column names: the struct's fields, in order.
+    fn columns() -> &'static [&'static str] {
+        field_names::<Self>()
+    }
+
+    /// The row as one CSV line, without its newline.
+    fn line(&self) -> String {
+        let mut w = csv::WriterBuilder::new().has_headers(false).buffer_capacity(512).from_writer(Vec::new());
+        // A flat struct of numbers and strings always serializes; writing to memory cannot fail.
+        w.serialize(self).expect("a record serializes");
+        let mut bytes = w.into_inner().expect("writing to memory");
+        bytes.pop();
+        String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
+    }
+
+    /// Reads a whole file: the header, checked, then every complete row. A last line
+    /// without its newline (torn by a crash mid-write) is left out.
+    fn read(text: &str) -> Result<Vec<Self>, RecordError> {
+        let complete = text.rfind('\n').map_or("", |i| &text[..=i]);
+        let Some(head) = complete.split_inclusive('\n').next() else {
+            return Err(RecordError::new::<Self>(1, "no header line".into()));
+        };
+        let got = head.trim_end_matches(['\n', '\r']);
+        let want = Self::columns().join(",");
+        if got != want {
+            let v = Self::VERSION;
+            return Err(RecordError::new::<Self>(1, format!("unknown header `{got}` (version {v} is `{want}`)")));
+        }
+        Self::read_rows(&complete[head.len()..], 2)
+    }
+
+    /// Reads rows without a header (what follows the header, or a file's new tail);
+    /// `first_line` numbers the first of them in messages. Every line must be complete.
+    fn read_rows(rows: &str, first_line: u64) -> Result<Vec<Self>, RecordError> {
+        let columns = Self::columns();
+        let mut reader = csv::ReaderBuilder::new().has_headers(false).flexible(true).from_reader(rows.as_bytes());
+        let mut record = csv::StringRecord::new();
+        let mut out = Vec::new();
+        loop {
+            let line = first_line + reader.position().line() - 1;
+            match reader.read_record(&mut record) {
+                Ok(true) => {}
+                Ok(false) => return Ok(out),
+                Err(e) => return Err(RecordError::new::<Self>(line, e.to_string())),
+            }
+            let line = record.position().map_or(line, |p| first_line + p.line() - 1);
+            if record.len() != columns.len() {
+                let what = format!("{} fields, the header has {}", record.len(), columns.len());
+                return Err(RecordError::new::<Self>(line, what));
+            }
+            out.push(record.deserialize(None).map_err(|e| {
+                let what = match e.kind() {
+                    csv::ErrorKind::Deserialize { err, .. } => match err.field() {
+                        Some(i) => {
+                            let i = i as usize;
+                            format!("column `{}` is `{}`: {}", columns[i], &record[i], err.kind())
+                        }
+                        None => err.kind().to_string(),
+                    },
+                    other => format!("{other:?}"),
+                };
+                RecordError::new::<Self>(line, what)
+            })?);
+        }
+    }
+}
+
+/// A record file that does not read: which file, which line, what is wrong.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what} line {line}: {why}")]
+pub struct RecordError {
+    pub what: &'static str,
+    pub line: u64,
+    pub why: String,
+}
+
+impl RecordError {
+    fn new<R: Record>(line: u64, why: String) -> Self {
+        Self { what: R::WHAT, line, why }
+    }
+}
+
+/// Writes a record file: the header at creation, then one row per [`RecordWriter::write`].
+#[derive(Debug)]
+pub struct RecordWriter<W: io::Write, R> {
+    w: csv::Writer<W>,
+    row: PhantomData<fn(&R)>,
+}
+
+impl<W: io::Write, R: Record> RecordWriter<W, R> {
+    pub fn new(w: W) -> io::Result<Self> {
+        let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(w);
+        w.write_record(R::columns())?;
+        Ok(Self { w, row: PhantomData })
+    }
+
+    pub fn write(&mut self, row: &R) -> io::Result<()> {
+        Ok(self.w.serialize(row)?)
+    }
+
+    /// Flushes what is buffered and gives the writer back.
+    pub fn finish(self) -> io::Result<W> {
+        self.w.into_inner().map_err(|e| e.into_error())
+    }
+}
+
+/// The field names of a struct, from its derived `Deserialize` (which names them to
+/// the deserializer before reading anything).
+fn field_names<R: DeserializeOwned>() -> &'static [&'static str] {
+    struct Names(&'static [&'static str]);
+    impl<'de> Deserializer<'de> for &mut Names {
+        type Error = serde::de::value::Error;
+        fn deserialize_any<V: Visitor<'de>>(self, _: V) -> Result<V::Value, Self::Error> {
+            Err(serde::de::Error::custom("not a struct"))
+        }
+        fn deserialize_struct<V: Visitor<'de>>(
+            self,
+            _: &'static str,
+            fields: &'static [&'static str],
+            _: V,
+        ) -> Result<V::Value, Self::Error> {
+            self.0 = fields;
+            Err(serde::de::Error::custom("only the names were wanted"))
+        }
+        serde::forward_to_deserialize_any! {
+            bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+            option unit unit_struct newtype_struct seq tuple tuple_struct map enum identifier ignored_any
+        }
+    }
+    let mut names = Names(&[]);
+    let _ = R::deserialize(&mut names);
+    names.0
+}
+
+/// Serializes an `f64` in `Display` form (the csv crate's own form would write `1e-9`
+/// and `1.0` where the files have always had `0.000000001` and `1`).
+pub(crate) fn plain<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(v)
+}
+
+/// A flag as `0` or `1`.
+pub(crate) mod flag {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &bool, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_u8(u8::from(*v))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
+        match u8::deserialize(d)? {
+            0 => Ok(false),
+            1 => Ok(true),
+            n => Err(serde::de::Error::custom(format!("a flag is 0 or 1, not {n}"))),
+        }
+    }
+}
+
+/// Nanoseconds (`None`: none) as seconds, NaN for none.
+pub(crate) fn secs(ns: Option<i64>) -> f64 {
     ns.map_or(f64::NAN, |n| n as f64 * 1e-9)
 }
 
-/// Writes the header line.
-pub fn write_trace_header(w: &mut impl Write) -> io::Result<()> {
-    writeln!(w, "{}", TRACE_COLUMNS.join(","))
+/// Seconds as recorded back to nanoseconds (NaN: none).
+pub(crate) fn nanos(s: f64) -> Option<i64> {
+    (!s.is_nan()).then(|| (s * 1e9).round() as i64)
 }
 
-/// Writes one row; `scheme` is the scheme's file name.
-pub fn write_trace_row(w: &mut impl Write, scheme: &str, r: &Row) -> io::Result<()> {
-    let (m, s): (&Telemetry, &Telemetry) = (&r.master, &r.slave);
-    let (um, us): (UsedDelays, UsedDelays) = (m.used, s.used);
-    let values = [
-        r.t_ns as f64 * 1e-9,
-        m.x,
-        m.v,
-        s.x,
-        s.v,
-        m.force,
-        s.force,
-        m.u,
-        s.u,
-        r.target.xm,
-        r.target.vm,
-        r.target.xs,
-        r.target.vs,
-        r.exm(),
-        r.exs(),
-        m.xmhat,
-        m.vmhat,
-        m.xshat,
-        m.vshat,
-        s.xmhat,
-        s.vmhat,
-        s.xshat,
-        s.vshat,
-        r.delay_m2s_s,
-        r.delay_s2m_s,
-        secs(s.age_ns),
-        secs(m.age_ns),
-        secs(um.m2s_ns),
-        secs(um.s2m_ns),
-        secs(us.m2s_ns),
-        secs(us.s2m_ns),
-    ];
-    w.write_all(scheme.as_bytes())?;
-    for v in values {
-        write!(w, ",{v}")?;
-    }
-    w.write_all(b"\n")
+/// For JSON files that this workspace writes: serde_json writes a NaN `f64` as `null`;
+/// `#[serde(deserialize_with = "common::output::null_as_nan")]` reads it back as NaN.
+pub fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// The error fields of one scheme as a JSON object.
@@ -101,264 +209,5 @@ pub fn errors_json(e: &ErrorSummary) -> serde_json::Value {
     serde_json::json!({ "rms_exm": e.rms_exm, "max_exm": e.max_exm, "rms_exs": e.rms_exs, "max_exs": e.max_exs })
 }
 
-/// The trace one side of a networked run writes, one row per step. `force` is Fh on the
-/// master and Fe on the slave; `measured_delay_s` is receive time minus stamp of the
-/// freshest received sample; `lateness_s` how late the step started after its deadline;
-/// `compute_s` how long the step took; `safe` is 1 in safe mode, `epoch` the predictor
-/// copies' epoch ([`crate::align`]); `clock_offset_s` the clock offset applied at the
-/// step (this process's clock minus the master's, which is the reference: 0 on the
-/// master) and `clock_offset_err_s` its error bound. Every time is on the master's clock.
-pub const SIDE_TRACE_COLUMNS: &[&str] = &[
-    "t_s",
-    "x",
-    "v",
-    "force",
-    "u",
-    "xmhat",
-    "vmhat",
-    "xshat",
-    "vshat",
-    "age_in_s",
-    "that_m2s_s",
-    "that_s2m_s",
-    "measured_delay_s",
-    "lateness_s",
-    "compute_s",
-    "safe",
-    "epoch",
-    "clock_offset_s",
-    "clock_offset_err_s",
-];
-
-/// One side-trace row (no newline).
-pub fn side_trace_row(
-    t: &Telemetry,
-    measured_delay_ns: Option<i64>,
-    lateness_ns: i64,
-    compute_ns: i64,
-    clock_offset_ns: Option<i64>,
-    clock_offset_err_ns: Option<i64>,
-) -> String {
-    let values = [
-        t.t_ns as f64 * 1e-9,
-        t.x,
-        t.v,
-        t.force,
-        t.u,
-        t.xmhat,
-        t.vmhat,
-        t.xshat,
-        t.vshat,
-        secs(t.age_ns),
-        secs(t.used.m2s_ns),
-        secs(t.used.s2m_ns),
-        secs(measured_delay_ns),
-        lateness_ns as f64 * 1e-9,
-        compute_ns as f64 * 1e-9,
-        f64::from(u8::from(t.safe)),
-        f64::from(t.epoch),
-        secs(clock_offset_ns),
-        secs(clock_offset_err_ns),
-    ];
-    values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(",")
-}
-
-const SIDE_TRACE_WIDTH: usize = 19;
-
-/// A side-trace row read back.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SideRow {
-    pub values: [f64; SIDE_TRACE_WIDTH],
-}
-
-impl SideRow {
-    pub fn t_s(&self) -> f64 {
-        self.values[0]
-    }
-    pub fn measured_delay_s(&self) -> f64 {
-        self.values[12]
-    }
-    pub fn lateness_s(&self) -> f64 {
-        self.values[13]
-    }
-    pub fn compute_s(&self) -> f64 {
-        self.values[14]
-    }
-    pub fn clock_offset_s(&self) -> f64 {
-        self.values[17]
-    }
-    pub fn clock_offset_err_s(&self) -> f64 {
-        self.values[18]
-    }
-
-    /// The node's telemetry part, as recorded (delays rounded to ns).
-    pub fn telemetry(&self) -> Telemetry {
-        let v = &self.values;
-        let ns = |s: f64| if s.is_nan() { None } else { Some((s * 1e9).round() as i64) };
-        Telemetry {
-            t_ns: (v[0] * 1e9).round() as i64,
-            x: v[1],
-            v: v[2],
-            force: v[3],
-            u: v[4],
-            xmhat: v[5],
-            vmhat: v[6],
-            xshat: v[7],
-            vshat: v[8],
-            age_ns: ns(v[9]),
-            used: UsedDelays { m2s_ns: ns(v[10]), s2m_ns: ns(v[11]) },
-            safe: v[15] != 0.0,
-            epoch: v[16] as u32,
-        }
-    }
-}
-
-/// Parses a side trace; a torn last line (a crash mid-write) is left out.
-pub fn read_side_trace(text: &str) -> Result<Vec<SideRow>, String> {
-    let mut lines = text.lines();
-    let header = lines.next().ok_or("empty trace")?;
-    if header != SIDE_TRACE_COLUMNS.join(",") {
-        return Err(format!("unexpected trace header `{header}`"));
-    }
-    let mut rows = Vec::new();
-    let complete = text.ends_with('\n');
-    let all: Vec<&str> = lines.collect();
-    for (i, line) in all.iter().enumerate() {
-        let parsed: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
-        match parsed {
-            Ok(v) if v.len() == SIDE_TRACE_WIDTH => rows.push(SideRow { values: v.try_into().expect("a full row") }),
-            _ if i + 1 == all.len() && !complete => break,
-            _ => return Err(format!("trace line {}: `{line}` is not {} numbers", i + 2, SIDE_TRACE_COLUMNS.len())),
-        }
-    }
-    Ok(rows)
-}
-
-/// The inbox a side writes: every message of its run it took in, with the step it was
-/// judged at, its receive time (ns since the run's start) and its content. The `sync_*`
-/// columns are the sample's [`crate::align::SyncInfo`]; `verdict` is the plausibility
-/// gate's ([`crate::gate::Verdict::name`]: only `accepted` rows reach the node) and
-/// `clock_err_ns` the receiver's clock offset bound it was judged with, so that replay
-/// re-runs the gate on exactly the same inputs.
-pub const INBOX_COLUMNS: &[&str] = &[
-    "step",
-    "recv_ns",
-    "kind",
-    "seq",
-    "stamp_ns",
-    "x",
-    "v",
-    "force",
-    "delay_in_ns",
-    "sync_epoch",
-    "sync_safe",
-    "sync_confirmed",
-    "sync_proposal",
-    "sync_resume_ns",
-    "sync_z1",
-    "sync_z2",
-    "sync_z3",
-    "sync_z4",
-    "sync_z5",
-    "sync_z6",
-    "verdict",
-    "clock_err_ns",
-];
-
-/// One inbox row for a received sample, with the gate's verdict on it.
-pub fn inbox_sample_row(
-    step: i64,
-    recv_ns: i64,
-    kind: &str,
-    s: &crate::wire::WireSample,
-    verdict: Verdict,
-    clock_err_ns: i64,
-) -> String {
-    let y = &s.sync;
-    let z = y.state.map(|v| v.to_string()).join(",");
-    format!(
-        "{step},{recv_ns},{kind},{},{},{},{},{},{},{},{},{},{},{},{z},{},{clock_err_ns}",
-        s.seq,
-        s.stamp_ns,
-        s.x,
-        s.v,
-        s.force,
-        s.delay_in_ns,
-        y.epoch,
-        u8::from(y.safe),
-        u8::from(y.confirmed),
-        y.proposal,
-        y.resume_ns,
-        verdict.name()
-    )
-}
-
-/// One inbox row for an external operator force.
-pub fn inbox_force_row(step: i64, recv_ns: i64, seq: u64, force_n: f64, verdict: Verdict) -> String {
-    format!("{step},{recv_ns},force,{seq},0,0,0,{force_n},-1,0,0,0,0,0,0,0,0,0,0,0,{},0", verdict.name())
-}
-
-/// An inbox row read back.
-#[derive(Debug, Clone, PartialEq)]
-pub struct InboxRow {
-    pub step: i64,
-    pub recv_ns: i64,
-    pub kind: String,
-    pub sample: crate::wire::WireSample,
-    pub verdict: Verdict,
-    pub clock_err_ns: i64,
-}
-
-/// Parses an inbox; a torn last line is left out.
-pub fn read_inbox(text: &str, run_id: u64) -> Result<Vec<InboxRow>, String> {
-    let mut lines = text.lines();
-    let header = lines.next().ok_or("empty inbox")?;
-    if header != INBOX_COLUMNS.join(",") {
-        return Err(format!("unexpected inbox header `{header}`"));
-    }
-    let complete = text.ends_with('\n');
-    let all: Vec<&str> = lines.collect();
-    let mut rows = Vec::new();
-    for (i, line) in all.iter().enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
-        let parsed = (|| -> Option<InboxRow> {
-            if f.len() != INBOX_COLUMNS.len() {
-                return None;
-            }
-            let mut state = [0.0; 6];
-            for (z, text) in state.iter_mut().zip(&f[14..20]) {
-                *z = text.parse().ok()?;
-            }
-            Some(InboxRow {
-                step: f[0].parse().ok()?,
-                recv_ns: f[1].parse().ok()?,
-                kind: f[2].to_string(),
-                sample: crate::wire::WireSample {
-                    run_id,
-                    seq: f[3].parse().ok()?,
-                    stamp_ns: f[4].parse().ok()?,
-                    x: f[5].parse().ok()?,
-                    v: f[6].parse().ok()?,
-                    force: f[7].parse().ok()?,
-                    delay_in_ns: f[8].parse().ok()?,
-                    sync: crate::align::SyncInfo {
-                        epoch: f[9].parse().ok()?,
-                        safe: f[10].parse::<u8>().ok()? != 0,
-                        confirmed: f[11].parse::<u8>().ok()? != 0,
-                        proposal: f[12].parse().ok()?,
-                        resume_ns: f[13].parse().ok()?,
-                        state,
-                    },
-                },
-                verdict: Verdict::from_name(f[20])?,
-                clock_err_ns: f[21].parse().ok()?,
-            })
-        })();
-        match parsed {
-            Some(r) => rows.push(r),
-            None if i + 1 == all.len() && !complete => break,
-            None => return Err(format!("inbox line {}: `{line}` is malformed", i + 2)),
-        }
-    }
-    Ok(rows)
-}
+#[cfg(test)]
+mod tests;

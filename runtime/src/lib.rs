@@ -11,6 +11,7 @@
 //! - [`record`]: incremental CSV recording on a writer thread that never holds up the loop.
 //! - [`health`]: safe-mode time by reason and the loop's lateness, in constant memory.
 //! - [`meta`]: the side's meta.json (its space reserved at the start) and `main`.
+//! - [`report`]: meta.json and the emulator's emulator.json read back into their types.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start.
 //! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close.
 
@@ -22,6 +23,7 @@ pub mod keys;
 pub mod meta;
 pub mod net;
 pub mod record;
+pub mod report;
 pub mod side;
 
 /// Zenoh's own thread pools, unless the user sets `ZENOH_RUNTIME`: every pool hands its

@@ -10,8 +10,9 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-/// What a side writes to meta.json at the end.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// What a side writes to meta.json at the end, and what its readers read back (a NaN
+/// is written as `null` and read back as NaN).
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Meta {
     pub role: String,
     pub scheme: String,
@@ -55,29 +56,43 @@ pub struct Meta {
     pub hellos_answered: u64,
     pub overruns: u64,
     /// The loop's lateness (step start minus deadline, on the monotonic clock), s.
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub lateness_p50_s: f64,
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub lateness_p99_s: f64,
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub lateness_max_s: f64,
     /// Safe-mode time by reason, and its episodes.
     pub safe_mode: crate::health::SafeLog,
     /// Where the run's length came from: "own" (the master), "master" (a follower).
     pub length_from: String,
     /// Every `trace_every`-th step is in trace.csv (and each stretch's first and last).
+    #[serde(default = "every_step")]
     pub trace_every: u64,
     /// What the recorders wrote and lost (disk full, I/O error, writer behind).
     pub recording: Recording,
     /// Wall-clock steps injected with `--wall-step` (s), and the wall clock minus this
     /// process's monotonic clock at the end (s): steps and slews the loop did not follow.
     pub wall_clock_steps_s: Vec<f64>,
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub wall_minus_monotonic_s: f64,
     /// CPU time (user + system) of the whole process, and the loop's wall time.
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub cpu_s: f64,
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub wall_s: f64,
     /// The final clock offset estimate (this clock minus the master's; 0 on the master),
     /// its error bound, and the clock exchanges (on the master: requests answered).
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub clock_offset_s: f64,
+    #[serde(deserialize_with = "common::output::null_as_nan")]
     pub clock_offset_err_s: f64,
     pub clock_exchanges: u64,
+}
+
+/// `trace_every` of a run from before the flag existed.
+fn every_step() -> u64 {
+    1
 }
 
 /// What the trace and inbox recorders wrote and lost.

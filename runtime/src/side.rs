@@ -21,7 +21,7 @@ use crate::record::Recorder;
 use anyhow::{anyhow, Context};
 use common::gate::{judge_force, Gate, Observed, Verdict};
 use common::node::{Scheme, Side};
-use common::output::{inbox_force_row, inbox_sample_row, side_trace_row, INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
+use common::output::{InboxRow, Record, SideRow};
 use common::scenario::{fnv1a, Scenario};
 use common::wire::{decode, encode, Hello, Message, Role, WireSample};
 use std::path::{Path, PathBuf};
@@ -314,7 +314,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     );
     let setup = scenario.node_setup(scheme);
     let (trace, inbox, resume_x) = if rejoining {
-        let (trace, last) = Recorder::append(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?;
+        let (trace, last) = Recorder::append(&out.join("trace.csv"), SideRow::columns())?;
         let x = last_position(last.as_deref()).unwrap_or_else(|why| {
             tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
             if master {
@@ -323,11 +323,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 setup.xs0
             }
         });
-        (trace, Recorder::append(&out.join("inbox.csv"), INBOX_COLUMNS)?.0, Some(x))
+        (trace, Recorder::append(&out.join("inbox.csv"), InboxRow::columns())?.0, Some(x))
     } else {
         (
-            Recorder::create(&out.join("trace.csv"), SIDE_TRACE_COLUMNS)?,
-            Recorder::create(&out.join("inbox.csv"), INBOX_COLUMNS)?,
+            Recorder::create(&out.join("trace.csv"), SideRow::columns())?,
+            Recorder::create(&out.join("inbox.csv"), InboxRow::columns())?,
             None,
         )
     };
@@ -397,7 +397,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                             // The bound of the offset applied now (none known: no future check).
                             let err_ns = applied.map_or(i64::MAX / 4, |e| e.err_ns);
                             let verdict = gate.judge(s.reading(), recv_run, err_ns);
-                            inbox.row(inbox_sample_row(k, recv_run, kind, &s, verdict, err_ns));
+                            inbox.row(InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns).line());
                             match verdict {
                                 Verdict::Accepted => {
                                     freshest = Some((s.stamp_ns, recv_run));
@@ -412,7 +412,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                         Inbound::Force(recv, f) => {
                             let verdict = judge_force(&limits, f.force_n);
                             let recv_run = clock_loop.to_reference(recv) - start;
-                            inbox.row(inbox_force_row(k, recv_run, f.seq, f.force_n, verdict));
+                            inbox.row(InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict).line());
                             if verdict == Verdict::Accepted {
                                 node.set_external_force(f.force_n);
                             } else {
@@ -478,8 +478,8 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 }
                 let (offset_ns, err_ns) = (applied.map(|e| e.offset_ns), applied.map(|e| e.err_ns));
                 if k % every == 0 || k == first || k == steps {
-                    let row = side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns);
-                    trace.row(row);
+                    let row = SideRow::new(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns);
+                    trace.row(row.line());
                 }
                 k += 1;
             }
@@ -572,6 +572,6 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
 /// The position in a side's last trace row, where a restarted plant resumes.
 fn last_position(row: Option<&str>) -> Result<f64, String> {
     let row = row.ok_or("trace.csv has no rows")?;
-    let rows = common::output::read_side_trace(&format!("{}\n{row}\n", SIDE_TRACE_COLUMNS.join(",")))?;
-    Ok(rows[0].values[1])
+    let rows = SideRow::read_rows(&format!("{row}\n"), 2).map_err(|e| e.to_string())?;
+    rows.first().map(|r| r.x).ok_or_else(|| "trace.csv's last line is empty".into())
 }

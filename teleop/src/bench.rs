@@ -17,9 +17,11 @@ use crate::sweep::{execute, Axis};
 use crate::Failure;
 use anyhow::{anyhow, Context};
 use common::node::Scheme;
+use common::output::{Record, SideRow};
 use common::scenario::Scenario;
 use common::sim::{simulate, simulate_target};
 use runtime::clock::now_unix_ns;
+use runtime::report::{read_json, EmulatorSummary};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -215,7 +217,7 @@ pub fn raw_sink(args: &RawSinkArgs) -> Result<(), Failure> {
 
 /// Offers `rate` samples per second for `seconds` to an emulator (zero delay) and
 /// returns its report.
-fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> anyhow::Result<serde_json::Value> {
+fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> anyhow::Result<EmulatorSummary> {
     let run = format!("cap{}x{}", std::process::id(), rate as u64);
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -297,8 +299,7 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
         anyhow::Ok(())
     })?;
     emulator.wait(Duration::from_secs(30))?;
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("emulator.json"))?)?;
-    Ok(report)
+    read_json(&out.join("emulator.json"))
 }
 
 /// Ten master/slave pairs at 1 kHz through one emulator: overruns and lateness.
@@ -353,20 +354,18 @@ fn many_pairs(scenario: &Path, pairs: usize, seconds: f64, dir: &Path) -> anyhow
     for r in &runs {
         for role in ["master", "slave"] {
             let d = dir.join(r).join(role);
-            let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("meta.json"))?)?;
-            overruns += meta["overruns"].as_u64().unwrap_or(0);
-            steps += meta["steps_run"].as_i64().unwrap_or(0);
-            cpu += meta["cpu_s"].as_f64().unwrap_or(f64::NAN);
-            let rows = common::output::read_side_trace(&std::fs::read_to_string(d.join("trace.csv"))?)
-                .map_err(|e| anyhow!(e))?;
-            worst_p99 = worst_p99.max(stats(rows.iter().map(|r| r.lateness_s()).collect())[1]);
+            let meta: runtime::meta::Meta = read_json(&d.join("meta.json"))?;
+            overruns += meta.overruns;
+            steps += meta.steps_run;
+            cpu += meta.cpu_s;
+            let rows = SideRow::read(&std::fs::read_to_string(d.join("trace.csv"))?)?;
+            worst_p99 = worst_p99.max(stats(rows.iter().map(|r| r.lateness_s).collect())[1]);
         }
     }
-    let emu: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("emulator").join("emulator.json"))?)?;
+    let emu: EmulatorSummary = read_json(&dir.join("emulator").join("emulator.json"))?;
     Ok(serde_json::json!({
         "pairs": pairs, "steps": steps, "overruns": overruns, "worst_lateness_p99_s": worst_p99,
-        "cpu_s_all_sides": cpu, "emulator_cpu_s": emu["cpu_s"], "release_err_p99_s": emu["m2s"]["release_err_p99_s"],
+        "cpu_s_all_sides": cpu, "emulator_cpu_s": emu.cpu_s, "release_err_p99_s": emu.m2s.release_err_p99_s,
     }))
 }
 
@@ -477,12 +476,12 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         let net = run_scheme(&zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), &Default::default())?;
         let side = |s: &str| -> anyhow::Result<[f64; 3]> {
             let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
-            let rows = common::output::read_side_trace(&std::fs::read_to_string(&p)?).map_err(|e| anyhow!(e))?;
-            Ok(stats(rows.iter().map(|r| r.lateness_s()).collect()))
+            let rows = SideRow::read(&std::fs::read_to_string(&p)?)?;
+            Ok(stats(rows.iter().map(|r| r.lateness_s).collect()))
         };
         let (m, s) = (side("master")?, side("slave")?);
         let l = &net.loop_timing;
-        let emu_cpu = net.emulator.as_ref().and_then(|e| e["cpu_s"].as_f64()).unwrap_or(f64::NAN) / args.seconds;
+        let emu_cpu = net.emulator.as_ref().map_or(f64::NAN, |e| e.cpu_s) / args.seconds;
         let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
         say(format!(
             "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
@@ -564,11 +563,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     let mut cap = Vec::new();
     for rate in [1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0] {
         let r = emulator_at_rate(&zero, rate, 3.0, out)?;
-        let (p50, p99, fwd) = (
-            g(&r["m2s"]["release_err_p50_s"]),
-            g(&r["m2s"]["release_err_p99_s"]),
-            r["m2s"]["forwarded"].as_u64().unwrap_or(0),
-        );
+        let (p50, p99, fwd) = (r.m2s.release_err_p50_s, r.m2s.release_err_p99_s, r.m2s.forwarded);
         say(format!(
             "  {:>6} samples/s: forwarded {fwd:>6} of {:>6}, release error p50 {:>8.1}, p99 {:>9.1}",
             rate,

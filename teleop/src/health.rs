@@ -7,6 +7,7 @@
 use crate::launch::Options;
 use crate::run::Endings;
 use common::scenario::Scenario;
+use runtime::meta::Meta;
 
 /// The exit code of `teleop run` and `teleop soak` for a degraded run.
 pub const DEGRADED_EXIT_CODE: u8 = 3;
@@ -27,37 +28,40 @@ impl Health {
     }
 }
 
-fn f(v: &serde_json::Value) -> f64 {
-    v.as_f64().unwrap_or(f64::NAN)
+/// Safe-mode time by reason in words, in the order summary.json lists the reasons (by name).
+fn by_reason(log: &runtime::health::SafeLog) -> Vec<String> {
+    let named = serde_json::json!(log.by_reason);
+    let each = named.as_object().into_iter().flatten();
+    each.map(|(k, v)| format!("{k} {:.3} s", v.as_f64().unwrap_or(f64::NAN))).collect()
 }
 
 /// Assesses a finished run from its processes' endings and the sides' meta.json
-/// (`Null` when a side wrote none); `emulator_report` says whether emulator.json exists.
+/// (`None` when a side wrote none); `emulator_report` says whether emulator.json exists.
 pub fn assess(
     scenario: &Scenario,
     opts: &Options,
     endings: &Endings,
-    master: &serde_json::Value,
-    slave: &serde_json::Value,
+    master: Option<&Meta>,
+    slave: Option<&Meta>,
     emulator_report: bool,
 ) -> Health {
     let mut h = Health::default();
-    let start_ns = master["start_unix_ns"].as_i64().or_else(|| slave["start_unix_ns"].as_i64());
+    let start_ns = master.or(slave).map(|m| m.start_unix_ns);
     let duration_s = scenario.duration_s;
     let mut processes = serde_json::Map::new();
     for (name, status, at_ns) in endings {
         let at_s = start_ns.map(|s| (at_ns - s) as f64 * 1e-9);
-        let meta = match *name {
-            "master" => Some(master),
-            "slave" => Some(slave),
-            _ => None,
+        let (side, meta) = match *name {
+            "master" => (true, master),
+            "slave" => (true, slave),
+            _ => (false, None),
         };
-        let incomplete = meta.is_some_and(|m| m["completed"] != true);
+        let incomplete = side && meta.is_none_or(|m| !m.completed);
         let before_end = at_s.is_some_and(|t| t < duration_s - 0.5);
-        let early = status.as_deref() != Some("exit 0") || incomplete || (meta.is_none() && before_end);
+        let early = status.as_deref() != Some("exit 0") || incomplete || (!side && before_end);
         processes.insert(
             name.to_string(),
-            serde_json::json!({ "ended": status, "at_s": at_s, "early": early, "completed": meta.map(|m| m["completed"].clone()) }),
+            serde_json::json!({ "ended": status, "at_s": at_s, "early": early, "completed": meta.map(|m| m.completed) }),
         );
         if early {
             let when = at_s.map_or(String::new(), |t| format!(" at about {t:.1} s of {duration_s} s"));
@@ -72,18 +76,15 @@ pub fn assess(
     let mut safe = serde_json::Map::new();
     let mut recording = serde_json::Map::new();
     for (role, m) in [("master", master), ("slave", slave)] {
-        if m.is_null() {
+        let Some(m) = m else {
             h.reasons.push(format!("the {role} wrote no meta.json"));
             continue;
-        }
-        let log = &m["safe_mode"];
-        safe.insert(role.into(), log.clone());
-        let total = f(&log["total_s"]);
+        };
+        let log = &m.safe_mode;
+        safe.insert(role.into(), serde_json::json!(log));
+        let total = log.total_s;
         if total > 0.0 {
-            let by: Vec<String> = log["by_reason"]
-                .as_object()
-                .map(|o| o.iter().map(|(k, v)| format!("{k} {:.3} s", f(v))).collect())
-                .unwrap_or_default();
+            let by = by_reason(log);
             let line = format!("the {role} was in safe mode for {total:.3} s ({})", by.join(", "));
             if opts.scheduled_outage() {
                 h.excused.push(line + ", during a scheduled blackout");
@@ -91,14 +92,13 @@ pub fn assess(
                 h.reasons.push(line);
             }
         }
-        recording.insert(role.into(), m["recording"].clone());
-        for file in ["trace", "inbox"] {
-            let r = &m["recording"][file];
-            if r["rows_lost"].as_u64().unwrap_or(0) > 0 {
+        recording.insert(role.into(), serde_json::json!(m.recording));
+        for (file, r) in [("trace", &m.recording.trace), ("inbox", &m.recording.inbox)] {
+            if r.rows_lost > 0 {
                 h.reasons.push(format!(
                     "the {role} lost {} rows of its {file}.csv ({})",
-                    r["rows_lost"],
-                    r["error"].as_str().unwrap_or("the writer fell behind")
+                    r.rows_lost,
+                    r.error.as_deref().unwrap_or("the writer fell behind")
                 ));
             }
         }
@@ -118,12 +118,12 @@ pub fn assess(
 mod tests {
     use super::*;
 
-    fn meta(safe_s: f64, completed: bool) -> serde_json::Value {
-        serde_json::json!({
-            "start_unix_ns": 1_000_000_000i64, "completed": completed,
-            "safe_mode": { "total_s": safe_s, "by_reason": { "stale": safe_s }, "episodes": [] },
-            "recording": { "trace": { "rows_lost": 0 }, "inbox": { "rows_lost": 0 } },
-        })
+    fn meta(safe_s: f64, completed: bool) -> Meta {
+        let mut safe_mode = runtime::health::SafeLog::default();
+        for k in 0..(safe_s * 1000.0).round() as i64 {
+            safe_mode.step(k as f64 * 0.001, 0.001, Some(runtime::health::SafeReason::Stale));
+        }
+        Meta { start_unix_ns: 1_000_000_000, completed, safe_mode, ..Meta::default() }
     }
 
     #[test]
@@ -132,11 +132,12 @@ mod tests {
         let scenario = Scenario::load(&path).unwrap();
         let ok = |name| (name, Some("exit 0".to_string()), 1_000_000_000 + 21_000_000_000);
         let endings = vec![ok("channel-emulator"), ok("slave"), ok("master")];
-        let h = assess(&scenario, &Options::default(), &endings, &meta(0.0, true), &meta(0.0, true), true);
+        let h = assess(&scenario, &Options::default(), &endings, Some(&meta(0.0, true)), Some(&meta(0.0, true)), true);
         assert!(!h.degraded(), "{:?}", h.reasons);
         let mut killed = endings.clone();
         killed[0] = ("channel-emulator", Some("killed by SIGKILL".into()), 1_000_000_000 + 3_000_000_000);
-        let h = assess(&scenario, &Options::default(), &killed, &meta(17.2, true), &meta(17.25, true), false);
+        let h =
+            assess(&scenario, &Options::default(), &killed, Some(&meta(17.2, true)), Some(&meta(17.25, true)), false);
         assert_eq!(h.reasons[0], "channel-emulator ended before the others at about 3.0 s of 20 s (killed by SIGKILL)");
         assert!(
             h.reasons.iter().any(|r| r == "the slave was in safe mode for 17.250 s (stale 17.250 s)"),
@@ -145,7 +146,12 @@ mod tests {
         );
         assert_eq!(h.report["processes"]["channel-emulator"]["early"], true);
         let blackout = Options { blackout_m2s: vec!["2:3".into()], ..Options::default() };
-        let h = assess(&scenario, &blackout, &endings, &meta(1.5, true), &meta(1.5, true), true);
+        let h = assess(&scenario, &blackout, &endings, Some(&meta(1.5, true)), Some(&meta(1.5, true)), true);
         assert!(!h.degraded() && h.excused.len() == 2, "{:?} {:?}", h.reasons, h.excused);
+        // A side that wrote no meta.json: its run counts as incomplete.
+        let h = assess(&scenario, &Options::default(), &endings, Some(&meta(0.0, true)), None, true);
+        assert!(h.reasons.iter().any(|r| r == "the slave wrote no meta.json"), "{:?}", h.reasons);
+        assert!(h.reasons.iter().any(|r| r.starts_with("slave ended before") && r.ends_with("its run incomplete)")));
+        assert_eq!(h.report["processes"]["slave"]["completed"], serde_json::Value::Null);
     }
 }

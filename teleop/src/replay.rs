@@ -19,31 +19,16 @@ use crate::Failure;
 use anyhow::{anyhow, Context};
 use common::gate::{judge_force, Gate, Observed, Verdict};
 use common::node::Side;
-use common::output::{read_inbox, read_side_trace};
+use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
 use common::wire::WireSample;
-use serde::Deserialize;
+use runtime::meta::Meta;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
     /// A side's output folder (with meta.json, scenario.toml, inbox.csv, trace.csv).
     pub side_dir: PathBuf,
-}
-
-#[derive(Debug, Deserialize)]
-struct Meta {
-    role: String,
-    scheme: String,
-    run_id: u64,
-    step_ns: i64,
-    /// `--trace-every`: the trace has every Nth step (1 in runs from before it existed).
-    #[serde(default = "every_step")]
-    trace_every: i64,
-}
-
-fn every_step() -> i64 {
-    1
 }
 
 /// Outcome of a replay: how many steps matched, or the first difference.
@@ -66,8 +51,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             .with_context(|| format!("cannot read {}", dir.join(name).display()))
             .map_err(Failure::Input)
     };
-    let meta: Meta =
-        serde_json::from_str(&read("meta.json")?).map_err(|e| Failure::Input(anyhow!("meta.json: {e}")))?;
+    let meta: Meta = runtime::report::read_json(&dir.join("meta.json")).map_err(Failure::Input)?;
     let mut scenario = Scenario::load(&dir.join("scenario.toml")).map_err(|e| Failure::Input(e.into()))?;
     let scheme = match meta.scheme.as_str() {
         "proposed" => common::node::Scheme::Proposed,
@@ -75,14 +59,14 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
         other => return Err(Failure::Input(anyhow!("meta.json: unknown scheme `{other}`"))),
     };
     scenario.step_ns = meta.step_ns;
-    let trace = read_side_trace(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
-    let inbox = read_inbox(&read("inbox.csv")?, meta.run_id).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
+    let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
+    let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
     let master = meta.role == "master";
     let setup = scenario.node_setup(scheme);
     let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
     // Stretches [a, b) of rows: a new one after every gap longer than the trace's
     // spacing (a rejoin; with --trace-every N a restart must take over N steps).
-    let every = meta.trace_every.max(1);
+    let every = meta.trace_every.max(1) as i64;
     let mut bounds = vec![0];
     bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
     bounds.push(steps.len());
@@ -96,7 +80,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
         let mut node = if steps[a] == 0 {
             Side::new(master, setup.clone())
         } else {
-            Side::rejoin(master, setup.clone(), trace[a].values[1])
+            Side::rejoin(master, setup.clone(), trace[a].x)
         };
         // The same gate as the process's, fresh with it.
         let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);
@@ -120,24 +104,24 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             }
             while next < inbox.len() && inbox[next].step == k {
                 let item = &inbox[next];
-                let verdict = if item.kind == "force" {
-                    judge_force(&scenario.limits, item.sample.force)
+                let verdict = if item.is_force() {
+                    judge_force(&scenario.limits, item.force)
                 } else {
-                    gate.judge(item.sample.reading(), item.recv_ns, item.clock_err_ns)
+                    gate.judge(item.sample(meta.run_id).reading(), item.recv_ns, item.clock_err_ns)
                 };
                 if verdict != item.verdict {
                     let mismatch = Some(format!(
                         "step {k}: the inbox says `{}` for the {} sample stamped {} ns, the gate `{}`",
                         item.verdict.name(),
                         item.kind,
-                        item.sample.stamp_ns,
+                        item.stamp_ns,
                         verdict.name()
                     ));
                     return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
                 }
-                match (verdict, item.kind == "force") {
-                    (Verdict::Accepted, true) => node.set_external_force(item.sample.force),
-                    (Verdict::Accepted, false) => arrived.push(item.sample),
+                match (verdict, item.is_force()) {
+                    (Verdict::Accepted, true) => node.set_external_force(item.force),
+                    (Verdict::Accepted, false) => arrived.push(item.sample(meta.run_id)),
                     _ => {}
                 }
                 next += 1;
@@ -147,8 +131,8 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             if k != steps[i] {
                 continue;
             }
-            let got = common::output::side_trace_row(node.telemetry(), None, 0, 0, None, None);
-            let want = common::output::side_trace_row(&trace[i].telemetry(), None, 0, 0, None, None);
+            let got = SideRow::new(node.telemetry(), None, 0, 0, None, None).line();
+            let want = trace[i].node_part().line();
             if got != want {
                 let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
                 return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });

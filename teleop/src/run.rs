@@ -7,9 +7,11 @@
 use crate::{default_out, load_scenario, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::node::Scheme;
-use common::output::{read_inbox, read_side_trace, SideRow};
+use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
+use runtime::meta::Meta;
+use runtime::report::{read_json, EmulatorSummary};
 use std::path::{Path, PathBuf};
 
 use std::time::{Duration, Instant};
@@ -98,7 +100,7 @@ pub struct NetRun {
     pub run: SchemeRun,
     pub delay: serde_json::Value,
     pub loop_timing: serde_json::Value,
-    pub emulator: Option<serde_json::Value>,
+    pub emulator: Option<EmulatorSummary>,
     /// Each process's final clock offset estimate: `{role: {offset_s, err_s, exchanges}}`.
     pub clock: serde_json::Value,
     /// Safe mode, processes that ended early, lost recordings; whether that degraded the run.
@@ -121,22 +123,17 @@ fn sorted(mut v: Vec<f64>) -> Vec<f64> {
 /// Measured minus injected delay of every sample a side received: its age on receipt,
 /// `recv - stamp`, minus the delay the channel gave it, `release(stamp) - stamp` (the
 /// profile read at the arrival or the departure time as the convention says).
-fn delay_errors(
-    dir: &Path,
-    run_id: u64,
-    channel: &common::delay::ChannelDelay,
-    direct: bool,
-) -> anyhow::Result<serde_json::Value> {
-    let inbox = read_inbox(&std::fs::read_to_string(dir.join("inbox.csv"))?, run_id)
+fn delay_errors(dir: &Path, channel: &common::delay::ChannelDelay, direct: bool) -> anyhow::Result<serde_json::Value> {
+    let inbox = InboxRow::read(&std::fs::read_to_string(dir.join("inbox.csv"))?)
         .map_err(|e| anyhow!("{}: {e}", dir.display()))?;
     let err = sorted(
         inbox
             .iter()
-            .filter(|r| r.kind != "force" && r.verdict == common::gate::Verdict::Accepted)
+            .filter(|r| !r.is_force() && r.verdict == common::gate::Verdict::Accepted)
             .map(|r| {
-                let stamp = r.sample.stamp_ns;
+                let stamp = r.stamp_ns;
                 let injected = if direct { 0 } else { channel.release_ns(stamp) - stamp };
-                (r.recv_ns - r.sample.stamp_ns - injected) as f64 * 1e-9
+                (r.recv_ns - r.stamp_ns - injected) as f64 * 1e-9
             })
             .collect(),
     );
@@ -148,23 +145,28 @@ fn delay_errors(
     }))
 }
 
-fn loop_timing(rows: &[SideRow], meta: &serde_json::Value) -> serde_json::Value {
-    let late = sorted(rows.iter().map(|r| r.lateness_s()).collect());
-    let compute = sorted(rows.iter().map(|r| r.compute_s()).collect());
+/// `meta` is `None` when the side wrote no meta.json.
+fn loop_timing(rows: &[SideRow], meta: Option<&Meta>) -> serde_json::Value {
+    let late = sorted(rows.iter().map(|r| r.lateness_s).collect());
+    let compute = sorted(rows.iter().map(|r| r.compute_s).collect());
     serde_json::json!({
         "lateness_p50_s": percentile(&late, 0.5),
         "lateness_p99_s": percentile(&late, 0.99),
         "lateness_max_s": late.last().copied().unwrap_or(f64::NAN),
         "compute_p50_s": percentile(&compute, 0.5),
-        "overruns": meta["overruns"],
-        "cpu_s": meta["cpu_s"],
-        "cpu_fraction": meta["cpu_s"].as_f64().unwrap_or(f64::NAN) / meta["wall_s"].as_f64().unwrap_or(f64::NAN),
+        "overruns": meta.map(|m| m.overruns),
+        "cpu_s": meta.map(|m| m.cpu_s),
+        "cpu_fraction": meta.map_or(f64::NAN, |m| m.cpu_s / m.wall_s),
     })
 }
 
-fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
-    serde_json::from_str(&std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?)
-        .with_context(|| format!("{} is not JSON", path.display()))
+/// A JSON file of a finished run; `None` if there is none (a process that did not
+/// finish), and a warning if there is one that does not read.
+pub(crate) fn read_if_there<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
+    if !path.exists() {
+        return None;
+    }
+    read_json(path).map_err(|e| tracing::warn!("{e:#}")).ok()
 }
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,
@@ -256,17 +258,17 @@ fn gather(
     endings: &Endings,
 ) -> anyhow::Result<NetRun> {
     let direct = opts.direct;
-    let side = |role: &str| -> anyhow::Result<(Vec<SideRow>, serde_json::Value)> {
+    let side = |role: &str| -> anyhow::Result<(Vec<SideRow>, Option<Meta>)> {
         let d = dir.join(role);
-        let rows = read_side_trace(&std::fs::read_to_string(d.join("trace.csv"))?)
+        let rows = SideRow::read(&std::fs::read_to_string(d.join("trace.csv"))?)
             .map_err(|e| anyhow!("{}: {e}", d.display()))?;
         // A side that did not finish has no meta.json: its health says so.
-        Ok((rows, read_json(&d.join("meta.json")).unwrap_or(serde_json::Value::Null)))
+        Ok((rows, read_if_there(&d.join("meta.json"))))
     };
     let ((mrows, mmeta), (srows, smeta)) = (side("master")?, side("slave")?);
     let target = simulate_target(scenario);
     // Rows of the same step on both sides (every step, or every Nth with --trace-every).
-    let step_of = |r: &SideRow| (r.t_s() * 1e9 / scenario.step_ns as f64).round() as i64;
+    let step_of = |r: &SideRow| (r.t_s * 1e9 / scenario.step_ns as f64).round() as i64;
     let slave_at: std::collections::HashMap<i64, &SideRow> = srows.iter().map(|r| (step_of(r), r)).collect();
     let rows: Vec<Row> = mrows
         .iter()
@@ -285,20 +287,20 @@ fn gather(
         })
         .collect();
     let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
-    let run_id = runtime::side::run_id(run);
     let delay = serde_json::json!({
-        "m2s": delay_errors(&dir.join("slave"), run_id, &scenario.delay_m2s, direct)?,
-        "s2m": delay_errors(&dir.join("master"), run_id, &scenario.delay_s2m, direct)?,
+        "m2s": delay_errors(&dir.join("slave"), &scenario.delay_m2s, direct)?,
+        "s2m": delay_errors(&dir.join("master"), &scenario.delay_s2m, direct)?,
     });
-    let loop_timing =
-        serde_json::json!({ "master": loop_timing(&mrows, &mmeta), "slave": loop_timing(&srows, &smeta) });
-    let emulator = if direct { None } else { read_json(&dir.join("emulator").join("emulator.json")).ok() };
-    let side_clock = |m: &serde_json::Value| serde_json::json!({ "offset_s": m["clock_offset_s"], "err_s": m["clock_offset_err_s"], "exchanges": m["clock_exchanges"] });
-    let mut clock = serde_json::json!({ "master": side_clock(&mmeta), "slave": side_clock(&smeta) });
+    let (mmeta, smeta) = (mmeta.as_ref(), smeta.as_ref());
+    let loop_timing = serde_json::json!({ "master": loop_timing(&mrows, mmeta), "slave": loop_timing(&srows, smeta) });
+    let emulator: Option<EmulatorSummary> =
+        if direct { None } else { read_if_there(&dir.join("emulator").join("emulator.json")) };
+    let side_clock = |m: Option<&Meta>| serde_json::json!({ "offset_s": m.map(|m| m.clock_offset_s), "err_s": m.map(|m| m.clock_offset_err_s), "exchanges": m.map(|m| m.clock_exchanges) });
+    let mut clock = serde_json::json!({ "master": side_clock(mmeta), "slave": side_clock(smeta) });
     if let Some(em) = &emulator {
-        clock["emulator"] = em["clock"][run].clone();
+        clock["emulator"] = serde_json::to_value(em.clock.get(run))?;
     }
-    let health = crate::health::assess(scenario, opts, endings, &mmeta, &smeta, emulator.is_some() || direct);
+    let health = crate::health::assess(scenario, opts, endings, mmeta, smeta, emulator.is_some() || direct);
     Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock, health })
 }
 
@@ -340,7 +342,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             "rms_exs": e.rms_exs / s.rms_exs, "max_exs": e.max_exs / s.max_exs,
         });
         if let Some(em) = &net.emulator {
-            entry["emulator"] = em.clone();
+            entry["emulator"] = serde_json::to_value(em).map_err(anyhow::Error::from)?;
         }
         entry["health"] = net.health.report.clone();
         for line in &net.health.reasons {

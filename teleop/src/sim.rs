@@ -2,9 +2,8 @@
 
 use crate::{default_out, load_scenario, Failure, SchemeArg};
 use anyhow::Context;
-use common::output::{errors_json, write_trace_header, write_trace_row};
+use common::output::{errors_json, RecordWriter, TraceRow};
 use common::sim::{simulate, Simulation};
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
@@ -62,14 +61,14 @@ pub fn write_outputs(
 ) -> anyhow::Result<()> {
     let trace_path = out.join("trace.csv");
     let file = std::fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
-    let mut w = BufWriter::new(file);
-    write_trace_header(&mut w)?;
+    let cannot = || format!("cannot write {}", trace_path.display());
+    let mut w = RecordWriter::new(file).with_context(cannot)?;
     for run in &sim.runs {
         for row in &run.rows {
-            write_trace_row(&mut w, run.scheme.name(), row)?;
+            w.write(&TraceRow::new(run.scheme.name(), row)).with_context(cannot)?;
         }
     }
-    w.flush().with_context(|| format!("cannot write {}", trace_path.display()))?;
+    w.finish().with_context(cannot)?;
 
     let mut summary = serde_json::Map::new();
     for run in &sim.runs {

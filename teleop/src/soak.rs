@@ -10,6 +10,7 @@
 use crate::launch::{launch, Options};
 use crate::{load_scenario, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
+use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -37,48 +38,45 @@ pub struct SoakArgs {
     pub out: Option<PathBuf>,
 }
 
-/// The complete lines appended to a file since the last call.
+/// The complete rows appended to a record file since the last call.
 #[derive(Debug)]
-struct Tail {
+struct Tail<R> {
     path: PathBuf,
     offset: u64,
-    header: Option<Vec<String>>,
+    /// The next line's number (1: the header is still to come).
+    line: u64,
+    row: std::marker::PhantomData<R>,
 }
 
-impl Tail {
+impl<R: Record> Tail<R> {
     fn new(path: PathBuf) -> Self {
-        Self { path, offset: 0, header: None }
+        Self { path, offset: 0, line: 1, row: std::marker::PhantomData }
     }
 
-    /// New complete rows as column-name lookups (`col(name)` on each row).
-    fn rows(&mut self) -> Vec<Vec<String>> {
+    /// New complete rows; a file that does not read is reported once and then ignored.
+    fn rows(&mut self) -> Vec<R> {
         let Ok(mut f) = std::fs::File::open(&self.path) else { return Vec::new() };
         let mut buf = Vec::new();
-        if f.seek(SeekFrom::Start(self.offset)).and_then(|_| f.read_to_end(&mut buf)).is_err() {
+        if self.line == 0 || f.seek(SeekFrom::Start(self.offset)).and_then(|_| f.read_to_end(&mut buf)).is_err() {
             return Vec::new();
         }
         let Some(end) = buf.iter().rposition(|&b| b == b'\n') else { return Vec::new() };
         self.offset += end as u64 + 1;
-        let text = String::from_utf8_lossy(&buf[..end]);
-        let mut out = Vec::new();
-        for line in text.lines() {
-            let cells: Vec<String> = line.split(',').map(str::to_string).collect();
-            if self.header.is_none() {
-                self.header = Some(cells);
-            } else {
-                out.push(cells);
+        let text = String::from_utf8_lossy(&buf[..=end]);
+        let lines = text.matches('\n').count() as u64;
+        let read = if self.line == 1 { R::read(&text) } else { R::read_rows(&text, self.line) };
+        match read {
+            Ok(rows) => {
+                self.line += lines;
+                rows
+            }
+            Err(e) => {
+                tracing::warn!("{}: {e}: no longer watched", self.path.display());
+                self.line = 0;
+                Vec::new()
             }
         }
-        out
     }
-
-    fn col(&self, name: &str) -> Option<usize> {
-        self.header.as_ref()?.iter().position(|c| c == name)
-    }
-}
-
-fn num(row: &[String], i: Option<usize>) -> f64 {
-    i.and_then(|i| row.get(i)).and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
 }
 
 /// One interval's raw figures, before percentiles.
@@ -125,8 +123,8 @@ struct Watch<'a> {
     scenario: &'a Scenario,
     dir: PathBuf,
     every_s: f64,
-    traces: [Tail; 2],
-    inboxes: [Tail; 2],
+    traces: [Tail<SideRow>; 2],
+    inboxes: [Tail<InboxRow>; 2],
     buckets: BTreeMap<i64, Bucket>,
     cpu_before: BTreeMap<&'static str, f64>,
     /// The last RSS and CPU time read of each process while it ran.
@@ -152,22 +150,17 @@ impl Watch<'_> {
         }
         let step_s = self.scenario.step_ns as f64 * 1e-9;
         for i in 0..2 {
-            let rows = self.traces[i].rows();
-            let tr = &self.traces[i];
-            let (t, late, comp, safe) = (tr.col("t_s"), tr.col("lateness_s"), tr.col("compute_s"), tr.col("safe"));
-            let (off, err) = (tr.col("clock_offset_s"), tr.col("clock_offset_err_s"));
-            for r in rows {
-                let t_s = num(&r, t);
-                let (l, c) = (num(&r, late), num(&r, comp));
+            for r in self.traces[i].rows() {
+                let (t_s, l, c) = (r.t_s, r.lateness_s, r.compute_s);
                 if i == 0 {
                     self.latest_t = self.latest_t.max(t_s);
                 }
                 let b = self.bucket(t_s);
                 b.lateness[i].push(l);
                 b.overruns[i] += u64::from(l + c > step_s);
-                b.safe_rows[i] += u64::from(num(&r, safe) == 1.0);
+                b.safe_rows[i] += u64::from(r.safe);
                 if i == 1 {
-                    let (o, e) = (num(&r, off), num(&r, err));
+                    let (o, e) = (r.clock_offset_s, r.clock_offset_err_s);
                     if o.is_finite() {
                         b.offset = Some((o, b.offset.map_or(e, |(_, m)| m.max(e))));
                     }
@@ -175,17 +168,14 @@ impl Watch<'_> {
             }
             // The master's inbox holds s2m samples; the slave's m2s.
             let channel = if i == 0 { &self.scenario.delay_s2m } else { &self.scenario.delay_m2s };
-            let rows = self.inboxes[i].rows();
-            let ib = &self.inboxes[i];
-            let (step, recv, stamp, kind) = (ib.col("step"), ib.col("recv_ns"), ib.col("stamp_ns"), ib.col("kind"));
-            for r in rows {
-                if kind.and_then(|k| r.get(k)).is_some_and(|k| k == "force") {
+            for r in self.inboxes[i].rows() {
+                if r.is_force() {
                     continue;
                 }
-                let (recv_ns, stamp_ns) = (num(&r, recv) as i64, num(&r, stamp) as i64);
+                let (recv_ns, stamp_ns) = (r.recv_ns, r.stamp_ns);
                 // Measured minus injected: the age on receipt minus what the channel gave it.
                 let err = (recv_ns - channel.release_ns(stamp_ns)) as f64 * 1e-9;
-                self.bucket(num(&r, step) * step_s).delay_err[i].push(err);
+                self.bucket(r.step as f64 * step_s).delay_err[i].push(err);
             }
         }
     }
@@ -308,13 +298,13 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
         let pids: Vec<(&'static str, u32)> =
             PROCS.iter().filter_map(|n| pids.iter().find(|p| p.0 == *n).copied()).collect();
         let csv = std::fs::File::create(dir.join("soak.csv")).context("cannot create soak.csv")?;
-        let tail = |side: &str, f: &str| Tail::new(dir.join(side).join(f));
+        let file = |side: &str, f: &str| dir.join(side).join(f);
         let mut watch = Watch {
             scenario: &scenario,
             dir: dir.clone(),
             every_s: args.every,
-            traces: [tail("master", "trace.csv"), tail("slave", "trace.csv")],
-            inboxes: [tail("master", "inbox.csv"), tail("slave", "inbox.csv")],
+            traces: [Tail::new(file("master", "trace.csv")), Tail::new(file("slave", "trace.csv"))],
+            inboxes: [Tail::new(file("master", "inbox.csv")), Tail::new(file("slave", "inbox.csv"))],
             buckets: BTreeMap::new(),
             cpu_before: BTreeMap::new(),
             usage: BTreeMap::new(),
@@ -337,15 +327,10 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
         if let Some(e) = failed {
             return Err(e.into());
         }
-        let meta = |side: &str| {
-            std::fs::read_to_string(dir.join(side).join("meta.json"))
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-                .unwrap_or(serde_json::Value::Null)
-        };
+        let meta = |side: &str| crate::run::read_if_there::<runtime::meta::Meta>(&dir.join(side).join("meta.json"));
         let (m, s) = (meta("master"), meta("slave"));
         let emulator = dir.join("emulator").join("emulator.json").exists();
-        let health = crate::health::assess(&scenario, &opts, &endings, &m, &s, emulator);
+        let health = crate::health::assess(&scenario, &opts, &endings, m.as_ref(), s.as_ref(), emulator);
         degraded.extend(health.reasons.iter().map(|r| format!("{}: {r}", scheme.name())));
         let entry =
             serde_json::json!({ "intervals": watch.rows, "health": health.report, "last_interval": watch.reported });
@@ -375,14 +360,19 @@ mod tests {
     fn a_tail_reads_only_complete_new_lines() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.csv");
-        std::fs::write(&path, "a,b\n1,2\n3,").unwrap();
-        let mut t = Tail::new(path.clone());
-        assert_eq!(t.rows(), vec![vec!["1".to_string(), "2".to_string()]]);
-        assert_eq!(t.col("b"), Some(1));
+        let row = |t_s: f64| SideRow { t_s, ..SideRow::default() }.line();
+        let (one, two) = (row(1.0), row(2.0));
+        std::fs::write(&path, format!("{}\n{one}\n{}", SideRow::columns().join(","), &two[..3])).unwrap();
+        let mut t = Tail::<SideRow>::new(path.clone());
+        assert_eq!(t.rows().iter().map(|r| r.t_s).collect::<Vec<_>>(), [1.0]);
         let mut f = std::fs::OpenOptions::new().append(true).open(&path).unwrap();
-        f.write_all(b"4\n5,6\n").unwrap();
-        assert_eq!(t.rows().len(), 2);
+        f.write_all(format!("{}\n{}\n", &two[3..], row(3.0)).as_bytes()).unwrap();
+        assert_eq!(t.rows().iter().map(|r| r.t_s).collect::<Vec<_>>(), [2.0, 3.0]);
         assert!(t.rows().is_empty());
+        // A bad row: reported, and the file is no longer read.
+        f.write_all(b"x\n").unwrap();
+        f.write_all(format!("{}\n", row(4.0)).as_bytes()).unwrap();
+        assert!(t.rows().is_empty() && t.rows().is_empty());
     }
 
     #[test]

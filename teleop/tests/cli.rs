@@ -1,5 +1,6 @@
 //! The `teleop` binary as a user runs it: outputs, exit codes, one-line errors.
 
+use common::output::{Record, TraceRow};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -34,11 +35,9 @@ fn sim_writes_trace_summary_and_figure() {
     assert!(table.contains("proposed") && table.contains("no-prediction") && table.contains("rms exm"), "{table}");
 
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
-    let mut lines = trace.lines();
-    assert_eq!(lines.next().unwrap(), common::output::TRACE_COLUMNS.join(","));
-    let rows: Vec<&str> = lines.collect();
+    assert_eq!(trace.lines().next().unwrap(), TraceRow::columns().join(","));
+    let rows = TraceRow::read(&trace).unwrap();
     assert_eq!(rows.len(), 2 * 2001, "2 schemes x 2001 grid points");
-    assert!(rows.iter().all(|r| r.split(',').count() == common::output::TRACE_COLUMNS.len()));
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -52,6 +51,11 @@ fn sim_writes_trace_summary_and_figure() {
     s.set_timing(2.0, 0.001).unwrap();
     let sim = common::sim::simulate(&s, &[common::node::Scheme::Proposed]);
     assert_eq!(summary["proposed"]["rms_exm"].as_f64().unwrap(), sim.runs[0].errors.rms_exm);
+    let lines = |rows: Vec<String>| rows.join("\n");
+    assert_eq!(
+        lines(rows[..2001].iter().map(|r| r.line()).collect()),
+        lines(sim.runs[0].rows.iter().map(|r| TraceRow::new("proposed", r).line()).collect())
+    );
 
     let svg = std::fs::read_to_string(out.join("figure.svg")).unwrap();
     assert!(svg.starts_with("<svg") || svg.contains("<svg"), "an SVG");

@@ -5,6 +5,9 @@
 
 pub mod side_cli;
 
+pub use runtime::meta::Meta;
+pub use runtime::report::EmulatorSummary;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -129,8 +132,18 @@ pub fn run_to_end(exe: &Path, args: &[String], logs: &Path, name: &str, limit: D
     (status, p.log_text())
 }
 
-/// Reads a JSON file.
+/// Reads a JSON file without a type of its own (summary.json, soak.json).
 pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// Reads a side's meta.json.
+pub fn read_meta(path: &Path) -> Meta {
+    runtime::report::read_json(path).unwrap_or_else(|e| panic!("{e:#}"))
+}
+
+/// Reads the emulator's emulator.json.
+pub fn read_emulator(path: &Path) -> EmulatorSummary {
+    runtime::report::read_json(path).unwrap_or_else(|e| panic!("{e:#}"))
 }

@@ -19,6 +19,7 @@
 //! emulator, which counts them. Without the access-control section in the generated
 //! configurations this test fails (checked by hand, see the README).
 
+use common::output::{InboxRow, Record};
 use common::wire::{encode, ClockReply, Message, Role, WireSample};
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -153,10 +154,6 @@ fn expect_success(p: &mut Proc, deadline: Instant) {
 
 fn wait_for_log(p: &Proc, text: &str) {
     wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
-}
-
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
 /// How many of a sender's `steps` samples arrive by its last step under paper-nominal's
@@ -346,29 +343,30 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     );
     assert!(least_peers >= 3, "an intruder lost its links during the forging ({least_peers} peers)");
 
-    let meta = |role: &str| json(&out(role).join("meta.json"));
+    let meta = |role: &str| read_meta(&out(role).join("meta.json"));
     let (mm, sm) = (meta("master"), meta("slave"));
-    let emu = json(&out("emulator").join("emulator.json"));
-    eprintln!("master meta: {mm}\nslave meta: {sm}\nemulator: {emu}");
+    let emu = read_emulator(&out("emulator").join("emulator.json"));
+    eprintln!("master meta: {mm:?}\nslave meta: {sm:?}\nemulator: {emu:?}");
     // Nothing forged was counted anywhere: every dropped_* counter of both sides is zero.
-    for (name, side) in [("master", &mm), ("slave", &sm)] {
-        let dropped: Vec<(&String, u64)> = side
-            .as_object()
-            .unwrap()
-            .iter()
-            .filter(|(k, _)| k.starts_with("dropped_"))
-            .map(|(k, v)| (k, u(v)))
-            .collect();
-        assert!(dropped.len() >= 5, "{name}: counters missing: {side}");
+    for (name, m) in [("master", &mm), ("slave", &sm)] {
+        let dropped = [
+            ("undecodable", m.dropped_undecodable),
+            ("other_run", m.dropped_other_run),
+            ("wrong_kind", m.dropped_wrong_kind),
+            ("implausible", m.dropped_implausible),
+            ("jump", m.dropped_jump),
+            ("bad_stamp", m.dropped_bad_stamp),
+            ("stale", m.dropped_stale),
+        ];
         assert!(dropped.iter().all(|(_, n)| *n == 0), "{name}: {dropped:?}");
     }
     // The emulator saw only the two sides' samples, and on s2m/tx the control.
-    let e = |dir: &str, f: &str| u(&emu[dir][f]);
-    assert_eq!((e("m2s", "undecodable"), e("m2s", "other_run")), (0, 0), "emulator m2s: {emu}");
-    assert_eq!(e("s2m", "undecodable"), 0, "emulator s2m: {emu}");
-    assert!(e("m2s", "received") <= u(&mm["steps_run"]), "emulator m2s: {emu}");
-    assert!(e("s2m", "received") - e("s2m", "other_run") <= u(&sm["steps_run"]), "emulator s2m: {emu}");
-    let got = e("s2m", "other_run");
+    let (m2s, s2m) = (&emu.m2s, &emu.s2m);
+    assert_eq!((m2s.undecodable, m2s.other_run), (0, 0), "emulator m2s: {m2s:?}");
+    assert_eq!(s2m.undecodable, 0, "emulator s2m: {s2m:?}");
+    assert!(m2s.received <= mm.steps_run as u64, "emulator m2s: {m2s:?}");
+    assert!(s2m.received - s2m.other_run <= sm.steps_run as u64, "emulator s2m: {s2m:?}");
+    let got = s2m.other_run;
     eprintln!("control: the emulator counted {got} of the second slave's {control} samples on its own key");
     assert!(got as f64 >= 0.5 * control as f64 && got <= control, "control: {got} of {control} reached the emulator");
     // No forged clock reply reached the witness; the master's did.
@@ -379,16 +377,12 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     // forgeries, which a Zenoh session delivers to its own subscribers).
     assert_eq!(slave2_heard.1, 0, "slave2 heard the run");
 
-    for (role, side, other, dir) in [("master", &mm, &sm, "s2m"), ("slave", &sm, &mm, "m2s")] {
-        assert_eq!(side["completed"], true, "{role}: {side:#}");
-        let inbox =
-            common::output::read_inbox(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap(), 0).unwrap();
-        assert!(
-            inbox.iter().all(|r| r.sample.x != MARKER_X && r.sample.seq < MARKER_SEQ),
-            "a forged sample is in the {role} inbox"
-        );
-        let (sent, got) = (u(&other["steps_run"]), u(&side["received"]));
-        assert!(got <= e(dir, "forwarded"), "{role} received {got}, more than the emulator forwarded: {emu}");
+    for (role, side, other, lane) in [("master", &mm, &sm, s2m), ("slave", &sm, &mm, m2s)] {
+        assert!(side.completed, "{role}: {side:#?}");
+        let inbox = InboxRow::read(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap()).unwrap();
+        assert!(inbox.iter().all(|r| r.x != MARKER_X && r.seq < MARKER_SEQ), "a forged sample is in the {role} inbox");
+        let (sent, got) = (other.steps_run as u64, side.received);
+        assert!(got <= lane.forwarded, "{role} received {got}, more than the emulator forwarded: {lane:?}");
         eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
         // A loose bound: on this shared 2-core machine a starved process's publishers drop
         // samples (congestion control "drop", on purpose); the soak test measures the

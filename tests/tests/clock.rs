@@ -8,7 +8,7 @@
 //! clock, so `--clock-offset` makes the only difference between them, and the true offset
 //! is known exactly.
 
-use common::output::{read_side_trace, SideRow};
+use common::output::{Record, SideRow};
 use std::path::Path;
 use std::time::{Duration, Instant};
 use tests::*;
@@ -50,7 +50,7 @@ fn teleop_run(extra: &[&str], out: &Path) -> serde_json::Value {
 
 fn trace(out: &Path, side: &str) -> Vec<SideRow> {
     let path = out.join("proposed").join(side).join("trace.csv");
-    read_side_trace(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    SideRow::read(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 fn pct(sorted: &[f64], q: f64) -> f64 {
@@ -59,7 +59,7 @@ fn pct(sorted: &[f64], q: f64) -> f64 {
 
 /// Sorted |v| of the steps after `SETTLED_S` where `v` is defined.
 fn settled(rows: &[SideRow], v: impl Fn(&SideRow) -> f64) -> Vec<f64> {
-    let late: Vec<&SideRow> = rows.iter().filter(|r| r.t_s() >= SETTLED_S).collect();
+    let late: Vec<&SideRow> = rows.iter().filter(|r| r.t_s >= SETTLED_S).collect();
     let mut out: Vec<f64> = late.iter().map(|r| v(r).abs()).filter(|x| x.is_finite()).collect();
     assert!(out.len() as f64 >= 0.9 * late.len() as f64, "{} of {} steps defined", out.len(), late.len());
     out.sort_by(f64::total_cmp);
@@ -86,8 +86,8 @@ fn delays_and_fidelity(name: &str, out: &Path, e: &serde_json::Value) -> Vec<Str
         // The freshest sample's stamp is the step's time minus the measured delay, to
         // within a step (0.2 ms of profile at most); the channel gave it release - stamp.
         let errs = settled(&trace(out, side), |r| {
-            let m = r.measured_delay_s();
-            let stamp = ((r.t_s() - m) * 1e9) as i64;
+            let m = r.measured_delay_s;
+            let stamp = ((r.t_s - m) * 1e9) as i64;
             m - (channel.release_ns(stamp) - stamp) as f64 * 1e-9
         });
         eprintln!("{name}: {side} |measured - injected delay|: {}", ms(&errs));
@@ -119,13 +119,13 @@ fn delays_and_fidelity(name: &str, out: &Path, e: &serde_json::Value) -> Vec<Str
 /// machine lengthens every round trip).
 fn check_offset(name: &str, rows: &[SideRow], want_s: f64) -> Vec<String> {
     for r in rows {
-        let (got, err) = (r.clock_offset_s(), r.clock_offset_err_s());
-        assert!(got.is_finite() && err.is_finite(), "{name}: no clock estimate at t = {}", r.t_s());
+        let (got, err) = (r.clock_offset_s, r.clock_offset_err_s);
+        assert!(got.is_finite() && err.is_finite(), "{name}: no clock estimate at t = {}", r.t_s);
         // The true offset is exactly known here.
-        assert!((got - want_s).abs() <= err + 1e-9, "{name} at t = {}: {got} ± {err}, truth {want_s}", r.t_s());
+        assert!((got - want_s).abs() <= err + 1e-9, "{name} at t = {}: {got} ± {err}, truth {want_s}", r.t_s);
     }
-    let off = settled(rows, |r| r.clock_offset_s() - want_s);
-    let err = settled(rows, |r| r.clock_offset_err_s());
+    let off = settled(rows, |r| r.clock_offset_s - want_s);
+    let err = settled(rows, |r| r.clock_offset_err_s);
     eprintln!("{name}: |estimate - truth| {}; error bound {}", ms(&off), ms(&err));
     if pct(&off, 0.9) > TOLERANCE_S || pct(&err, 0.9) > TOLERANCE_S {
         return vec![format!("{name}: |estimate - truth| {}; error bound {}", ms(&off), ms(&err))];
@@ -154,7 +154,7 @@ fn attempt(dir: &Path) -> Vec<String> {
     let mut problems = check_offset("slave, no offset", &trace(&base_out, "slave"), 0.0);
     problems.extend(check_offset("slave, offset", &trace(&off_out, "slave"), slave_truth));
     for out in [&base_out, &off_out] {
-        assert!(trace(out, "master").iter().all(|r| r.clock_offset_s() == 0.0 && r.clock_offset_err_s() == 0.0));
+        assert!(trace(out, "master").iter().all(|r| r.clock_offset_s == 0.0 && r.clock_offset_err_s == 0.0));
     }
     let clock = &off["clock"];
     eprintln!("final estimates: {clock}");

@@ -80,22 +80,22 @@ fn a_full_disk_loses_recording_not_control() {
     }
     drop(emulator);
     let log = slave.log_text();
-    let meta = json(&copy.join("meta.json"));
-    let rec = &meta["recording"];
-    eprintln!("slave recording on a full disk: {rec}");
+    let meta = read_meta(&copy.join("meta.json"));
+    let rec = &meta.recording;
+    eprintln!("slave recording on a full disk: {rec:?}");
     // It kept controlling: every step run, on time, and the master saw it all along.
-    assert_eq!(meta["completed"], true, "{meta}");
-    let lost = rec["trace"]["rows_lost"].as_u64().unwrap() + rec["inbox"]["rows_lost"].as_u64().unwrap();
-    assert!(lost > 1000, "rows lost: {rec}");
+    assert!(meta.completed, "{meta:?}");
+    let lost = rec.trace.rows_lost + rec.inbox.rows_lost;
+    assert!(lost > 1000, "rows lost: {rec:?}");
     let errors: Vec<&str> = log.lines().filter(|l| l.contains("cannot write")).collect();
     assert!(!errors.is_empty() && errors.len() <= 2, "one error line per file: {errors:?}");
     assert!(errors[0].contains("No space left on device"), "{errors:?}");
-    let err = rec["trace"]["error"].as_str().or(rec["inbox"]["error"].as_str()).unwrap_or_default();
-    assert!(err.contains("No space left"), "{rec}");
-    let mmeta = json(&dir.path().join("master").join("meta.json"));
+    let err = rec.trace.error.as_deref().or(rec.inbox.error.as_deref()).unwrap_or_default();
+    assert!(err.contains("No space left"), "{rec:?}");
+    let mmeta = read_meta(&dir.path().join("master").join("meta.json"));
     // The timing baseline is the master of the same run, on a disk with room: this
     // machine's load from other work shows in both.
-    let timing = |m: &serde_json::Value| (m["lateness_p99_s"].as_f64().unwrap(), m["overruns"].as_u64().unwrap());
+    let timing = |m: &Meta| (m.lateness_p99_s, m.overruns);
     let ((p99, overruns), (mp99, movr)) = (timing(&meta), timing(&mmeta));
     eprintln!(
         "loops of 8001 steps: slave (disk full) lateness p99 {:.3} ms, {overruns} overruns; master (room) {:.3} ms, {movr}",
@@ -104,10 +104,10 @@ fn a_full_disk_loses_recording_not_control() {
     );
     // The loop finished on schedule, and was not late much more often than the master's
     // (generous: both share two cores with other work, and one run's stalls are chance).
-    let wall_s = meta["wall_s"].as_f64().unwrap();
+    let wall_s = meta.wall_s;
     assert!((wall_s - 8.0).abs() < 0.5, "the slave's loop ended on time: {wall_s} s");
-    assert!(overruns <= 3 * movr + 200, "the slave's loop kept its timing: {meta}");
-    assert_eq!(mmeta["safe_mode"]["total_s"].as_f64(), Some(0.0), "the master never lost the slave: {mmeta}");
-    assert_eq!(meta["safe_mode"]["total_s"].as_f64(), Some(0.0), "{meta}");
+    assert!(overruns <= 3 * movr + 200, "the slave's loop kept its timing: {meta:?}");
+    assert_eq!(mmeta.safe_mode.total_s, 0.0, "the master never lost the slave: {mmeta:?}");
+    assert_eq!(meta.safe_mode.total_s, 0.0, "{meta:?}");
     assert!(!log.contains("panicked"), "{log}");
 }

@@ -8,10 +8,10 @@
 //! sin t) so that a fault and the recovery fit in 10 s, while a stall of the machine
 //! shorter than 0.45 s does not trip safe mode.
 
-use common::output::{read_inbox, read_side_trace, SideRow};
+use common::output::{InboxRow, Record, SideRow};
 use std::path::PathBuf;
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, json, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, read_emulator, read_meta, wait_until, Proc};
 
 const BOUND_S: f64 = 0.75;
 const STEP_S: f64 = 0.001;
@@ -76,11 +76,11 @@ impl Run {
         if text.is_empty() {
             return Vec::new();
         }
-        read_side_trace(&text).unwrap_or_else(|e| panic!("{role} trace: {e}"))
+        SideRow::read(&text).unwrap_or_else(|e| panic!("{role} trace: {e}"))
     }
 
     fn last_t(&self, role: &str) -> f64 {
-        self.trace(role).last().map_or(-1.0, |r| r.t_s())
+        self.trace(role).last().map_or(-1.0, |r| r.t_s)
     }
 }
 
@@ -90,13 +90,6 @@ fn finish(procs: &mut [Proc]) {
         assert!(status.success(), "{} exited with {status}:\n{}", p.name, p.log_text());
     }
 }
-
-// Trace columns (common::output::SIDE_TRACE_COLUMNS).
-const X: usize = 1;
-const XMHAT: usize = 5;
-const XSHAT: usize = 7;
-const SAFE: usize = 15;
-const EPOCH: usize = 16;
 
 /// What one side's trace shows about a fault that starts at `fault_s`.
 #[derive(Debug)]
@@ -112,26 +105,26 @@ struct Episode {
 
 fn episode(rows: &[SideRow], fault_s: f64) -> Episode {
     for r in rows {
-        for &v in &r.values[..9] {
-            assert!(v.is_nan() || (v.is_finite() && v.abs() < 100.0), "t = {}: {:?}", r.t_s(), r.values);
+        for v in [r.t_s, r.x, r.v, r.force, r.u, r.xmhat, r.vmhat, r.xshat, r.vshat] {
+            assert!(v.is_nan() || (v.is_finite() && v.abs() < 100.0), "t = {}: {r:?}", r.t_s);
         }
-        assert!(r.values[X].abs() < 5.0, "bounded: {:?}", r.values);
+        assert!(r.x.abs() < 5.0, "bounded: {r:?}");
     }
-    if let Some(r) = rows.iter().find(|r| r.t_s() < fault_s && r.values[SAFE] == 1.0) {
-        panic!("safe mode at t = {} s, before the fault: nothing arrived within T* (a stall of the machine?)", r.t_s());
+    if let Some(r) = rows.iter().find(|r| r.t_s < fault_s && r.safe) {
+        panic!("safe mode at t = {} s, before the fault: nothing arrived within T* (a stall of the machine?)", r.t_s);
     }
-    let entry = rows.iter().find(|r| r.t_s() >= fault_s && r.values[SAFE] == 1.0).expect("entered safe mode");
-    let resume = rows.windows(2).rfind(|w| w[1].values[EPOCH] != w[0].values[EPOCH]).expect("re-aligned")[1];
+    let entry = rows.iter().find(|r| r.t_s >= fault_s && r.safe).expect("entered safe mode");
+    let resume = rows.windows(2).rfind(|w| w[1].epoch != w[0].epoch).expect("re-aligned")[1];
     Episode {
-        enter_s: entry.t_s(),
-        resume_s: resume.t_s(),
-        epoch: resume.values[EPOCH] as u32,
-        safe_after: rows.iter().any(|r| r.t_s() >= resume.t_s() && r.values[SAFE] == 1.0),
+        enter_s: entry.t_s,
+        resume_s: resume.t_s,
+        epoch: resume.epoch,
+        safe_after: rows.iter().any(|r| r.t_s >= resume.t_s && r.safe),
     }
 }
 
 fn row_at(rows: &[SideRow], t_s: f64) -> SideRow {
-    *rows.iter().find(|r| (r.t_s() - t_s).abs() < STEP_S / 2.0).unwrap_or_else(|| panic!("no row at t = {t_s}"))
+    *rows.iter().find(|r| (r.t_s - t_s).abs() < STEP_S / 2.0).unwrap_or_else(|| panic!("no row at t = {t_s}"))
 }
 
 /// Both sides resume at the same step with bit-identical predictor copies, stay out of
@@ -142,15 +135,15 @@ fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
     assert!(!m.safe_after && !sl.safe_after, "out of safe mode after the resume: {m:?} {sl:?}");
     let (mr, sr) = (run.trace("master"), run.trace("slave"));
     let (a, b) = (row_at(&mr, m.resume_s), row_at(&sr, sl.resume_s));
-    assert_eq!((a.values[XMHAT], a.values[XSHAT]), (b.values[XMHAT], b.values[XSHAT]), "copies at the resume");
+    assert_eq!((a.xmhat, a.xshat), (b.xmhat, b.xshat), "copies at the resume");
     // After the resume the copies are fed nearly the same numbers again: they differ by
     // what the two sides' measured delays differ by (jitter, and any stall of a loop),
     // as in a fault-free run. Reported, not asserted: it depends on the machine's load.
     let gap = mr
         .iter()
-        .filter(|r| r.t_s() >= m.resume_s)
-        .filter_map(|r| sr.iter().find(|q| (q.t_s() - r.t_s()).abs() < STEP_S / 2.0).map(|q| (r, q)))
-        .map(|(r, q)| (r.values[XMHAT] - q.values[XMHAT]).abs().max((r.values[XSHAT] - q.values[XSHAT]).abs()))
+        .filter(|r| r.t_s >= m.resume_s)
+        .filter_map(|r| sr.iter().find(|q| (q.t_s - r.t_s).abs() < STEP_S / 2.0).map(|q| (r, q)))
+        .map(|(r, q)| (r.xmhat - q.xmhat).abs().max((r.xshat - q.xshat).abs()))
         .fold(0.0, f64::max);
     // Tracking against the fault-free simulation over the last second.
     let scenario = common::scenario::Scenario::load(&run.dir.path().join("faults.toml")).unwrap();
@@ -159,10 +152,10 @@ fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
     let late = |trace: &[SideRow], master: bool| {
         trace
             .iter()
-            .filter(|r| r.t_s() >= scenario.duration_s - 1.0)
+            .filter(|r| r.t_s >= scenario.duration_s - 1.0)
             .map(|r| {
-                let k = (r.t_s() / STEP_S).round() as usize;
-                (r.values[X] - if master { rows[k].master.x } else { rows[k].slave.x }).abs()
+                let k = (r.t_s / STEP_S).round() as usize;
+                (r.x - if master { rows[k].master.x } else { rows[k].slave.x }).abs()
             })
             .fold(0.0, f64::max)
     };
@@ -177,8 +170,8 @@ fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
 
 /// The stamp of the freshest sample a side had received before `t_s`.
 fn last_stamp_before(run: &Run, role: &str, t_s: f64) -> f64 {
-    let inbox = read_inbox(&std::fs::read_to_string(run.out(role).join("inbox.csv")).unwrap(), 0).unwrap();
-    inbox.iter().map(|r| r.sample.stamp_ns).filter(|&st| (st as f64) < t_s * 1e9).max().expect("samples") as f64 * 1e-9
+    let inbox = InboxRow::read(&std::fs::read_to_string(run.out(role).join("inbox.csv")).unwrap()).unwrap();
+    inbox.iter().map(|r| r.stamp_ns).filter(|&st| (st as f64) < t_s * 1e9).max().expect("samples") as f64 * 1e-9
 }
 
 fn replay(run: &Run, role: &str) -> String {
@@ -203,7 +196,7 @@ fn blackout(name: &str, m2s: bool, s2m: bool) {
         run.spawn("master", "master", &[]),
     ];
     finish(&mut procs);
-    let emu = json(&run.out("emulator").join("emulator.json"));
+    let emu = read_emulator(&run.out("emulator").join("emulator.json"));
     let (m, sl) = (episode(&run.trace("master"), 2.0), episode(&run.trace("slave"), 2.0));
     for (role, e, dark) in [("master", &m, s2m), ("slave", &sl, m2s)] {
         if dark {
@@ -215,14 +208,14 @@ fn blackout(name: &str, m2s: bool, s2m: bool) {
             eprintln!("{name}: {role} safe at {:.3} s (re-aligning with the blind side)", e.enter_s);
         }
     }
-    for (dir, dark) in [("m2s", m2s), ("s2m", s2m)] {
-        let blacked = emu[dir]["blacked_out"].as_u64().unwrap();
-        assert_eq!(blacked > 1000, dark, "{dir}: {blacked} samples blacked out: {emu}");
+    for (dir, lane, dark) in [("m2s", &emu.m2s, m2s), ("s2m", &emu.s2m, s2m)] {
+        let blacked = lane.blacked_out;
+        assert_eq!(blacked > 1000, dark, "{dir}: {blacked} samples blacked out: {emu:?}");
     }
     for role in ["master", "slave"] {
-        let meta = json(&run.out(role).join("meta.json"));
-        assert_eq!(meta["completed"], true, "{meta}");
-        assert!(meta["safe_entries"].as_u64().unwrap() >= 1 && meta["realignments"].as_u64().unwrap() >= 1, "{meta}");
+        let meta = read_meta(&run.out(role).join("meta.json"));
+        assert!(meta.completed, "{meta:?}");
+        assert!(meta.safe_entries >= 1 && meta.realignments >= 1, "{meta:?}");
         replay(&run, role);
     }
     assert_realigned(&run, &m, &sl);
@@ -258,7 +251,7 @@ fn crash_and_rejoin(victim: &str) {
     let lost = survivor_t - victim_t;
     eprintln!("{victim} killed: its trace ends at {victim_t:.3} s, the {survivor}'s is at {survivor_t:.3} s");
     assert!(victim_t >= 2.0 && lost < 0.05, "the victim's trace ends {lost} s before the survivor's");
-    let inbox = read_inbox(&std::fs::read_to_string(run.out(victim).join("inbox.csv")).unwrap(), 0).unwrap();
+    let inbox = InboxRow::read(&std::fs::read_to_string(run.out(victim).join("inbox.csv")).unwrap()).unwrap();
     let inbox_last = inbox.last().map_or(0, |r| r.step) as f64 * STEP_S;
     assert!(victim_t - inbox_last < 0.05, "the inbox ends at {inbox_last} s, the trace at {victim_t} s");
     std::thread::sleep(Duration::from_millis(1000));
@@ -276,14 +269,14 @@ fn crash_and_rejoin(victim: &str) {
     assert!(latency > BOUND_S && latency < BOUND_S + 0.02, "entry latency {latency} s");
     // The survivor kept recording every step; the victim's trace has the crash's gap.
     let st = run.trace(survivor);
-    assert!(st.windows(2).all(|w| (w[1].t_s() - w[0].t_s() - STEP_S).abs() < 1e-9), "survivor trace has a gap");
+    assert!(st.windows(2).all(|w| (w[1].t_s - w[0].t_s - STEP_S).abs() < 1e-9), "survivor trace has a gap");
     let vt = run.trace(victim);
-    let gaps = vt.windows(2).filter(|w| (w[1].t_s() - w[0].t_s() - STEP_S).abs() > 1e-9).count();
+    let gaps = vt.windows(2).filter(|w| (w[1].t_s - w[0].t_s - STEP_S).abs() > 1e-9).count();
     assert_eq!(gaps, 1, "one gap in the victim's trace");
-    let meta = json(&run.out(victim).join("meta.json"));
-    assert_eq!(meta["completed"], true, "{meta}");
-    assert!(meta["rejoined_at_s"].as_f64().unwrap() > victim_t, "{meta}");
-    assert_eq!(json(&run.out(survivor).join("meta.json"))["completed"], true);
+    let meta = read_meta(&run.out(victim).join("meta.json"));
+    assert!(meta.completed, "{meta:?}");
+    assert!(meta.rejoined_at_s.is_some_and(|t| t > victim_t), "{meta:?}");
+    assert!(read_meta(&run.out(survivor).join("meta.json")).completed);
     for role in ["master", "slave"] {
         let text = replay(&run, role);
         eprintln!(

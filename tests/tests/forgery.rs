@@ -7,12 +7,12 @@
 //! one it would have run without them, and replay must be identical. About 10 s.
 
 use common::gate::{Limits, Verdict};
-use common::output::{read_inbox, read_side_trace, InboxRow};
+use common::output::{InboxRow, Record, RecordWriter, SideRow};
 use common::wire::{decode, encode, Message, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, json, run_to_end, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, read_meta, run_to_end, wait_until, Proc};
 use zenoh::Wait;
 
 fn s(v: &str) -> String {
@@ -98,7 +98,7 @@ fn side_args(dir: &Path, role: &str, ports: [u16; 3]) -> Vec<String> {
 }
 
 fn inbox(dir: &Path) -> Vec<InboxRow> {
-    read_inbox(&std::fs::read_to_string(dir.join("inbox.csv")).unwrap(), 0).unwrap()
+    InboxRow::read(&std::fs::read_to_string(dir.join("inbox.csv")).unwrap()).unwrap()
 }
 
 fn replay(dir: &Path, logs: &Path) -> String {
@@ -115,12 +115,11 @@ fn without_forgeries(side: &Path, to: &Path) -> PathBuf {
     for f in ["meta.json", "scenario.toml", "trace.csv"] {
         std::fs::copy(side.join(f), to.join(f)).unwrap();
     }
-    let text = std::fs::read_to_string(side.join("inbox.csv")).unwrap();
-    let kept: Vec<&str> = text
-        .lines()
-        .filter(|l| l.split(',').nth(3).and_then(|q| q.parse::<u64>().ok()).is_none_or(|q| q < MARKER_SEQ))
-        .collect();
-    std::fs::write(to.join("inbox.csv"), kept.join("\n") + "\n").unwrap();
+    let mut w = RecordWriter::new(std::fs::File::create(to.join("inbox.csv")).unwrap()).unwrap();
+    for row in inbox(side).iter().filter(|r| r.seq < MARKER_SEQ) {
+        w.write(row).unwrap();
+    }
+    w.finish().unwrap();
     to.to_path_buf()
 }
 
@@ -240,18 +239,13 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
     let reference = common::sim::simulate(&nominal, &[common::node::Scheme::Proposed]);
     for (d, role) in ["slave", "master"].into_iter().enumerate() {
         let side = dir.path().join(role);
-        let meta = json(&side.join("meta.json"));
-        let n = |k: &str| meta[k].as_u64().unwrap_or_else(|| panic!("{k} in {meta}"));
+        let meta = read_meta(&side.join("meta.json"));
+        let counts = (meta.dropped_implausible, meta.dropped_jump, meta.dropped_bad_stamp, meta.dropped_stale);
         eprintln!(
-            "{role}: implausible {}, jump {}, bad stamp {}, stale {}, peer faults {}, safe entries {}",
-            n("dropped_implausible"),
-            n("dropped_jump"),
-            n("dropped_bad_stamp"),
-            n("dropped_stale"),
-            n("peer_faults"),
-            n("safe_entries")
+            "{role}: implausible, jump, bad stamp, stale {counts:?}, peer faults {}, safe entries {}",
+            meta.peer_faults, meta.safe_entries
         );
-        assert_eq!(meta["completed"], true, "{meta}");
+        assert!(meta.completed, "{meta:?}");
         // Each forgery is in the inbox with the verdict of its kind, counted in its
         // counter; no genuine sample was taken for a forgery, and none was stale or old
         // because of one (none was accepted, so none was ever the freshest): whatever
@@ -259,17 +253,16 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         // delivers some over a second late).
         let rows = inbox(&side);
         for &(seq, kind) in &sent[d] {
-            let row =
-                rows.iter().find(|r| r.sample.seq == seq).unwrap_or_else(|| panic!("{role}: {kind:?} not received"));
+            let row = rows.iter().find(|r| r.seq == seq).unwrap_or_else(|| panic!("{role}: {kind:?} not received"));
             assert_eq!(row.verdict, kind.verdict(), "{role}: {kind:?}: {row:?}");
         }
-        let genuine: Vec<&InboxRow> = rows.iter().filter(|r| r.sample.seq < MARKER_SEQ).collect();
+        let genuine: Vec<&InboxRow> = rows.iter().filter(|r| r.seq < MARKER_SEQ).collect();
         let count = |v: Verdict| genuine.iter().filter(|r| r.verdict == v).count() as u64;
         assert!(genuine.iter().all(|r| !r.verdict.is_forgery()), "{role}: a genuine sample was taken for a forgery");
         assert_eq!(
-            (n("dropped_implausible"), n("dropped_jump"), n("dropped_bad_stamp"), n("dropped_stale"), n("peer_faults")),
-            (2, 1, 1 + count(Verdict::Old), count(Verdict::Stale), 0),
-            "{role}: {meta}"
+            (counts, meta.peer_faults),
+            ((2, 1, 1 + count(Verdict::Old), count(Verdict::Stale)), 0),
+            "{role}: {meta:?}"
         );
         // (About 4600 due; a machine loaded with other work delivered as few as 1859.)
         assert!(genuine.len() > 1000, "{role}: {} genuine samples", genuine.len());
@@ -277,11 +270,11 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         // is exactly the one the genuine samples give.
         replay(&side, dir.path());
         replay(&without_forgeries(&side, &dir.path().join(format!("{role}-clean"))), dir.path());
-        let trace = read_side_trace(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
+        let trace = SideRow::read(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
         let worst = trace
             .iter()
             .zip(&reference.runs[0].rows)
-            .map(|(r, sim)| (r.values[1] - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
+            .map(|(r, sim)| (r.x - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
             .fold(0.0, f64::max);
         // Against the simulation only a sanity bound: the networked run's own distance
         // from it is the machine's (4.98e-3 and 1.46e-2 rad with a few builds running
@@ -304,7 +297,7 @@ s2m = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1, omega_rad_s = 1.0 }
 
 /// The steps (run time, s) at which a side's trace enters and leaves safe mode.
 fn safe_stretches(side: &Path) -> (Vec<f64>, Vec<f64>) {
-    let rows = read_side_trace(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
+    let rows = SideRow::read(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
     let (mut enter, mut leave, mut was) = (Vec::new(), Vec::new(), false);
     for r in &rows {
         let t = r.telemetry();
@@ -338,40 +331,39 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
     let flooded = forger.lock().unwrap().flooded[0];
 
     let slave = dir.path().join("slave");
-    let meta = json(&slave.join("meta.json"));
-    let n = |m: &serde_json::Value, k: &str| m[k].as_u64().unwrap_or_else(|| panic!("{k} in {m}"));
+    let meta = read_meta(&slave.join("meta.json"));
     let rows = inbox(&slave);
-    let forged: Vec<&InboxRow> = rows.iter().filter(|r| r.sample.seq >= MARKER_SEQ).collect();
+    let forged: Vec<&InboxRow> = rows.iter().filter(|r| r.seq >= MARKER_SEQ).collect();
     let (first, last) = (forged[0].recv_ns as f64 * 1e-9, forged[forged.len() - 1].recv_ns as f64 * 1e-9);
     let (enter, leave) = safe_stretches(&slave);
     let (m_enter, m_leave) = safe_stretches(&dir.path().join("master"));
     eprintln!(
-        "{flooded} forged sent, {} received from {first:.3} s to {last:.3} s; slave safe {enter:?} -> {leave:?}, master {m_enter:?} -> {m_leave:?}; {meta}",
+        "{flooded} forged sent, {} received from {first:.3} s to {last:.3} s; slave safe {enter:?} -> {leave:?}, master {m_enter:?} -> {m_leave:?}; {meta:?}",
         forged.len()
     );
     assert!(forged.iter().all(|r| r.verdict == Verdict::Implausible));
-    assert_eq!(forged.len() as u64, n(&meta, "dropped_implausible"));
+    assert_eq!(forged.len() as u64, meta.dropped_implausible);
     assert!(forged.len() as u64 > flooded / 2, "{} of {flooded} forged samples arrived", forged.len());
     // No genuine sample was taken for a forgery (a loaded machine may deliver some late
     // enough to be old or stale).
-    assert!(rows.iter().filter(|r| r.sample.seq < MARKER_SEQ).all(|r| !r.verdict.is_forgery()));
+    assert!(rows.iter().filter(|r| r.seq < MARKER_SEQ).all(|r| !r.verdict.is_forgery()));
     // A peer fault, each logged once (more than one when a clump of ten genuine samples
     // came through between two bursts: 6 at a load average of 12); the slave safe from
     // the flood's start to its end, and both sides out of safe mode together after it,
     // re-aligned.
-    let faults = n(&meta, "peer_faults");
+    let faults = meta.peer_faults;
     let log = procs[1].log_text();
-    assert!(faults >= 1 && log.matches("peer fault at").count() as u64 == faults, "{meta}\n{log}");
-    let trace = read_side_trace(&std::fs::read_to_string(slave.join("trace.csv")).unwrap()).unwrap();
+    assert!(faults >= 1 && log.matches("peer fault at").count() as u64 == faults, "{meta:?}\n{log}");
+    let trace = SideRow::read(&std::fs::read_to_string(slave.join("trace.csv")).unwrap()).unwrap();
     let during = trace.iter().map(|r| r.telemetry()).filter(|t| (first + 0.1..=last).contains(&(t.t_ns as f64 * 1e-9)));
     assert!(during.clone().count() > 500 && during.clone().all(|t| t.safe), "the slave was not safe throughout");
     assert!(leave.last().is_some_and(|&t| t > last), "slave leaves safe mode at {leave:?}, flood until {last}");
     assert_eq!(leave.last(), m_leave.last(), "both sides resume at the same step");
     assert!(enter.len() == leave.len() && m_enter.len() == m_leave.len(), "both end the run out of safe mode");
     for role in ["slave", "master"] {
-        let m = json(&dir.path().join(role).join("meta.json"));
-        assert_eq!(m["completed"], true, "{m}");
-        assert!(n(&m, "realignments") >= 1, "{role}: {m}");
+        let m = read_meta(&dir.path().join(role).join("meta.json"));
+        assert!(m.completed, "{m:?}");
+        assert!(m.realignments >= 1, "{role}: {m:?}");
         replay(&dir.path().join(role), dir.path());
     }
 }

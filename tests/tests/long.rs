@@ -6,7 +6,7 @@
 //! run says so and exits 3, and the loops schedule on the monotonic clock, so that a
 //! wall-clock step of a process changes nothing.
 
-use common::output::{read_inbox, read_side_trace, SideRow};
+use common::output::{InboxRow, Record, SideRow};
 use std::path::Path;
 use std::time::Duration;
 use tests::*;
@@ -32,7 +32,7 @@ fn teleop_run(seconds: f64, extra: &[&str], out: &Path) -> (Option<i32>, String)
 
 fn trace(out: &Path, side: &str) -> Vec<SideRow> {
     let path = out.join("proposed").join(side).join("trace.csv");
-    read_side_trace(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    SideRow::read(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// The networked errors are within 10 % of the simulation's (as in networked.rs).
@@ -60,22 +60,22 @@ fn check_clean(name: &str, seconds: f64, code: Option<i32>, log: &str, out: &Pat
         problems.push(format!("{name}: degraded: {}", e["health"]["reasons"]));
     }
     for side in ["master", "slave"] {
-        let meta = json(&out.join("proposed").join(side).join("meta.json"));
-        assert_eq!(meta["completed"], true, "{name} {side}: {meta}");
-        assert_eq!(meta["steps_planned"].as_i64(), Some((seconds * 1000.0).round() as i64 + 1), "{name}: {meta}");
+        let meta = read_meta(&out.join("proposed").join(side).join("meta.json"));
+        assert!(meta.completed, "{name} {side}: {meta:?}");
+        assert_eq!(meta.steps_planned, (seconds * 1000.0).round() as i64 + 1, "{name}: {meta:?}");
         let rows = trace(out, side);
-        let end = rows.last().unwrap().t_s();
+        let end = rows.last().unwrap().t_s;
         assert!((end - seconds).abs() < 1e-9, "{name} {side}: ends at {end}");
-        let safe = rows.iter().filter(|r| r.values[15] != 0.0).count();
-        if safe > 0 || f(&meta["safe_mode"]["total_s"]) != 0.0 {
-            problems.push(format!("{name} {side}: {safe} safe steps: {}", meta["safe_mode"]));
+        let safe = rows.iter().filter(|r| r.safe).count();
+        if safe > 0 || meta.safe_mode.total_s != 0.0 {
+            problems.push(format!("{name} {side}: {safe} safe steps: {:?}", meta.safe_mode));
         }
     }
     // The slave received the master's samples to the end: the freshest it had at the
     // last step was stamped within the channel's delay (0.2-0.6 s) of it.
     let last = trace(out, "slave").last().copied().unwrap();
-    if last.measured_delay_s() >= 0.65 {
-        problems.push(format!("{name}: the slave's freshest sample at the end is {} s old", last.measured_delay_s()));
+    if last.measured_delay_s >= 0.65 {
+        problems.push(format!("{name}: the slave's freshest sample at the end is {} s old", last.measured_delay_s));
     }
     eprintln!("{name}: fidelity {}", e["fidelity"]);
     problems.extend(fidelity_problems(name, &e));
@@ -134,11 +134,12 @@ fn a_run_longer_than_the_scenario_file_keeps_its_channel_to_the_end() {
         // received samples stamped in the run's last second.
         for side in ["master", "slave"] {
             let text = std::fs::read_to_string(out.join("proposed").join(side).join("inbox.csv")).unwrap();
-            let last = read_inbox(&text, 0).unwrap().iter().map(|r| r.sample.stamp_ns).max().unwrap_or(0);
+            let last = InboxRow::read(&text).unwrap().iter().map(|r| r.stamp_ns).max().unwrap_or(0);
             assert!(last >= 59_000_000_000, "{side}: the freshest sample received was stamped {last} ns");
         }
-        let emu = &json(&out.join("summary.json"))["proposed"]["emulator"];
-        eprintln!("60 s: emulator forwarded m2s {} s2m {}", emu["m2s"]["forwarded"], emu["s2m"]["forwarded"]);
+        let emu: EmulatorSummary =
+            serde_json::from_value(json(&out.join("summary.json"))["proposed"]["emulator"].clone()).unwrap();
+        eprintln!("60 s: emulator forwarded m2s {} s2m {}", emu.m2s.forwarded, emu.s2m.forwarded);
         Vec::new()
     });
     let emu = std::fs::read_to_string(out.join("proposed").join("emulator.log")).unwrap();
@@ -190,7 +191,7 @@ fn a_run_whose_emulator_is_killed_is_reported_degraded_with_exit_code_3() {
     for side in ["master", "slave"] {
         // The summary's safe-mode time is the trace's, to the step.
         let rows = trace(&out, side);
-        let in_trace = rows.iter().filter(|r| r.values[15] == 1.0).count() as f64 * 0.001;
+        let in_trace = rows.iter().filter(|r| r.safe).count() as f64 * 0.001;
         let reported = f(&health["safe_mode"][side]["total_s"]);
         eprintln!(
             "{side}: safe mode {reported:.3} s in summary.json, {in_trace:.3} s in the trace; {}",
@@ -212,25 +213,25 @@ fn wall_steps(name: &str, flags: &[&str], want: &[(&str, f64)]) {
     let (_dir, _out) = clean_run(name, 6.0, flags, |out| {
         let mut problems = Vec::new();
         for &(side, step_s) in want {
-            let meta = json(&out.join("proposed").join(side).join("meta.json"));
+            let meta = read_meta(&out.join("proposed").join(side).join("meta.json"));
             // The step happened: the wall clock is now `step_s` off the monotonic clock ...
-            assert_eq!(meta["wall_clock_steps_s"], serde_json::json!([step_s]), "{name} {side}: {meta}");
-            let moved = f(&meta["wall_minus_monotonic_s"]);
+            assert_eq!(meta.wall_clock_steps_s, [step_s], "{name} {side}: {meta:?}");
+            let moved = meta.wall_minus_monotonic_s;
             assert!((moved - step_s).abs() < 0.05, "{name} {side}: the wall clock moved {moved} s");
             // ... and the loop neither stalled nor burst: a step back on the wall clock's
             // schedule would stall one step 2 s, one forward run 2000 steps late back to
             // back (lateness up to 2 s); no step within 0.5 s of it may start 50 ms late.
             let rows = trace(out, side);
             let at = if side == "slave" { 2.0 } else { 3.0 };
-            let near: Vec<f64> = rows.iter().filter(|r| (r.t_s() - at).abs() < 0.5).map(|r| r.lateness_s()).collect();
+            let near: Vec<f64> = rows.iter().filter(|r| (r.t_s - at).abs() < 0.5).map(|r| r.lateness_s).collect();
             assert!(near.len() >= 999, "{name} {side}: {} rows near the step", near.len());
             let worst = near.iter().copied().fold(0.0, f64::max);
             eprintln!(
                 "{name}: {side} stepped {step_s:+} s at {at} s: worst lateness within 0.5 s of it {:.3} ms; \
                  in the run {} overruns, lateness p99 {:.3} ms",
                 worst * 1e3,
-                meta["overruns"],
-                f(&meta["lateness_p99_s"]) * 1e3
+                meta.overruns,
+                meta.lateness_p99_s * 1e3
             );
             if worst >= 0.050 {
                 problems.push(format!("{name} {side}: worst lateness {worst} s near the step"));
@@ -239,8 +240,8 @@ fn wall_steps(name: &str, flags: &[&str], want: &[(&str, f64)]) {
         // Stamps stayed on the common time: the slave's offset estimate (truth 0: one
         // host, one monotonic clock) is within its bound at every step.
         for r in trace(out, "slave") {
-            let (o, b) = (r.clock_offset_s(), r.clock_offset_err_s());
-            assert!(o.abs() <= b + 2e-5, "{name}: t = {}: offset {o} s beyond its bound {b} s", r.t_s());
+            let (o, b) = (r.clock_offset_s, r.clock_offset_err_s);
+            assert!(o.abs() <= b + 2e-5, "{name}: t = {}: offset {o} s beyond its bound {b} s", r.t_s);
         }
         problems
     });

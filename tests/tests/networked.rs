@@ -2,6 +2,7 @@
 //! real binaries for a few seconds of real time (plus about two seconds of handshake),
 //! so this file takes about a minute; each wait is bounded.
 
+use common::output::{InboxRow, Record, SideRow};
 use std::path::Path;
 use std::time::Duration;
 use tests::*;
@@ -79,7 +80,7 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
             // The control key stays quiet during the run: running sides answer only the
             // announcements of joining peers (once two echoed each other thousands of
             // times a second).
-            let answered = json(&side_dir.join("meta.json"))["hellos_answered"].as_u64().unwrap();
+            let answered = read_meta(&side_dir.join("meta.json")).hellos_answered;
             assert!(answered < 50, "{scheme}/{side} answered {answered} announcements during a 4 s run");
             let (status, log) = run_to_end(
                 &bin("teleop"),
@@ -118,15 +119,14 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
 /// Sorted |measured age - profile| over the samples a side received after the first
 /// second, the profile read at the receive time (`at_receive`) or at the stamp.
 fn reading_errors(side_dir: &Path, channel: &common::delay::ChannelDelay, at_receive: bool) -> Vec<f64> {
-    let meta = json(&side_dir.join("meta.json"));
     let text = std::fs::read_to_string(side_dir.join("inbox.csv")).unwrap();
-    let rows = common::output::read_inbox(&text, meta["run_id"].as_u64().unwrap()).unwrap();
+    let rows = InboxRow::read(&text).unwrap();
     let mut errs: Vec<f64> = rows
         .iter()
-        .filter(|r| r.kind != "force" && r.recv_ns > 1_000_000_000)
+        .filter(|r| !r.is_force() && r.recv_ns > 1_000_000_000)
         .map(|r| {
-            let at = if at_receive { r.recv_ns } else { r.sample.stamp_ns };
-            ((r.recv_ns - r.sample.stamp_ns) as f64 * 1e-9 - channel.profile.shape_at_s(at as f64 * 1e-9)).abs()
+            let at = if at_receive { r.recv_ns } else { r.stamp_ns };
+            ((r.recv_ns - r.stamp_ns) as f64 * 1e-9 - channel.profile.shape_at_s(at as f64 * 1e-9)).abs()
         })
         .collect();
     errs.sort_by(f64::total_cmp);
@@ -315,20 +315,19 @@ fn sigterm_stops_cleanly_with_complete_outputs() {
         assert!(status.success(), "{} exited with {status}: {}", p.name, p.log_text());
     }
     for role in ["master", "slave"] {
-        let meta = json(&out(role).join("meta.json"));
-        assert_eq!(meta["completed"], false, "{meta}");
-        let steps = meta["steps_run"].as_i64().unwrap();
-        assert!(steps > 500 && steps < 20_001, "{meta}");
+        let meta = read_meta(&out(role).join("meta.json"));
+        assert!(!meta.completed, "{meta:?}");
+        let steps = meta.steps_run;
+        assert!(steps > 500 && steps < 20_001, "{meta:?}");
         let text = std::fs::read_to_string(out(role).join("trace.csv")).unwrap();
         assert!(text.ends_with('\n'), "the last row is complete");
-        let rows = common::output::read_side_trace(&text).unwrap();
+        let rows = SideRow::read(&text).unwrap();
         assert_eq!(rows.len() as i64, steps, "every step that ran is in the trace");
-        let inbox =
-            common::output::read_inbox(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap(), 0).unwrap();
+        let inbox = InboxRow::read(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap()).unwrap();
         assert!(inbox.len() > 100, "{role} inbox has {}", inbox.len());
     }
-    let emu = json(&out("emulator").join("emulator.json"));
-    assert!(emu["m2s"]["forwarded"].as_u64().unwrap() > 100, "{emu}");
+    let emu = read_emulator(&out("emulator").join("emulator.json"));
+    assert!(emu.m2s.forwarded > 100, "{emu:?}");
 }
 
 #[test]
@@ -365,13 +364,12 @@ fn the_operator_force_can_come_from_another_program() {
         assert!(status.success(), "{}: {}", p.name, p.log_text());
     }
     let master_dir = dir.path().join("master");
-    let inbox = common::output::read_inbox(&std::fs::read_to_string(master_dir.join("inbox.csv")).unwrap(), 0).unwrap();
-    let forces: Vec<f64> = inbox.iter().filter(|r| r.kind == "force").map(|r| r.sample.force).collect();
+    let inbox = InboxRow::read(&std::fs::read_to_string(master_dir.join("inbox.csv")).unwrap()).unwrap();
+    let forces: Vec<f64> = inbox.iter().filter(|r| r.is_force()).map(|r| r.force).collect();
     assert!(forces.len() > 300 && forces.iter().all(|&f| f == 3.0), "{} force samples", forces.len());
     // A constant 3 N pushes the master towards its static gain (1-alpha)/(Km - (1-alpha) Khn/Khd) * 3 = 1 rad.
-    let rows =
-        common::output::read_side_trace(&std::fs::read_to_string(master_dir.join("trace.csv")).unwrap()).unwrap();
-    let xm_end = rows.last().unwrap().values[1];
+    let rows = SideRow::read(&std::fs::read_to_string(master_dir.join("trace.csv")).unwrap()).unwrap();
+    let xm_end = rows.last().unwrap().x;
     assert!(xm_end > 0.5, "xm at the end: {xm_end}");
     let (status, log) = run_to_end(
         &bin("teleop"),
@@ -479,33 +477,22 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         assert!(status.success(), "{}: {}", p.name, p.log_text());
     }
     let _ = session.close().wait();
-    let answered = json(&dir.path().join("iso-a").join("master").join("meta.json"))["hellos_answered"].as_u64();
-    assert!(answered.is_some_and(|n| (1..50).contains(&n)), "run a's master answered {answered:?} announcements");
-    let meta = json(&dir.path().join("iso-a").join("slave").join("meta.json"));
-    assert!(
-        meta["dropped_other_run"].as_u64().unwrap() >= sent_foreign * 9 / 10,
-        "{meta} after {sent_foreign} foreign samples"
-    );
-    assert!(
-        meta["dropped_undecodable"].as_u64().unwrap() >= sent_garbage * 9 / 10,
-        "{meta} after {sent_garbage} bad datagrams"
-    );
-    assert!(
-        meta["dropped_bad_stamp"].as_u64().unwrap() >= sent_bad_stamp * 9 / 10,
-        "{meta} after {sent_bad_stamp} mistimed samples"
-    );
+    let answered = read_meta(&dir.path().join("iso-a").join("master").join("meta.json")).hellos_answered;
+    assert!((1..50).contains(&answered), "run a's master answered {answered} announcements");
+    let meta = read_meta(&dir.path().join("iso-a").join("slave").join("meta.json"));
+    assert!(meta.dropped_other_run >= sent_foreign * 9 / 10, "{meta:?} after {sent_foreign} foreign samples");
+    assert!(meta.dropped_undecodable >= sent_garbage * 9 / 10, "{meta:?} after {sent_garbage} bad datagrams");
+    assert!(meta.dropped_bad_stamp >= sent_bad_stamp * 9 / 10, "{meta:?} after {sent_bad_stamp} mistimed samples");
     // Nothing of it reached the node: every sample the gate accepted is run a's
     // master's; the mistimed ones are in the inbox with their verdict, for replay.
-    let inbox = common::output::read_inbox(
-        &std::fs::read_to_string(dir.path().join("iso-a").join("slave").join("inbox.csv")).unwrap(),
-        0,
-    )
-    .unwrap();
+    let inbox =
+        InboxRow::read(&std::fs::read_to_string(dir.path().join("iso-a").join("slave").join("inbox.csv")).unwrap())
+            .unwrap();
     use common::gate::Verdict;
-    assert!(inbox.iter().all(|r| r.sample.x != 9.0 || r.verdict != Verdict::Accepted), "a foreign sample was used");
-    let mistimed = inbox.iter().filter(|r| r.sample.x == 9.0);
+    assert!(inbox.iter().all(|r| r.x != 9.0 || r.verdict != Verdict::Accepted), "a foreign sample was used");
+    let mistimed = inbox.iter().filter(|r| r.x == 9.0);
     assert!(mistimed.clone().all(|r| matches!(r.verdict, Verdict::Future | Verdict::Old)), "mistimed samples");
-    assert_eq!(mistimed.count() as u64, meta["dropped_bad_stamp"].as_u64().unwrap());
+    assert_eq!(mistimed.count() as u64, meta.dropped_bad_stamp);
     // Both runs still follow the simulation of the same scenario over a channel with no
     // delay of its own (--direct: a loopback hop of well under one step).
     let direct = "duration_s = 4.0\n[delay]\nm2s = { kind = \"constant\", delay_s = 0.0 }\ns2m = { kind = \"constant\", delay_s = 0.0 }\n";
@@ -513,14 +500,12 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         common::scenario::Scenario::from_toml(direct, "direct", std::path::Path::new("."), "direct").unwrap();
     let reference = common::sim::simulate(&sim_scenario, &[common::node::Scheme::Proposed]);
     for run in ["iso-a", "iso-b"] {
-        let rows = common::output::read_side_trace(
-            &std::fs::read_to_string(dir.path().join(run).join("slave").join("trace.csv")).unwrap(),
-        )
-        .unwrap();
-        let worst =
-            rows.iter().zip(&reference.runs[0].rows).map(|(r, s)| (r.values[1] - s.slave.x).abs()).fold(0.0, f64::max);
-        let meta = json(&dir.path().join(run).join("slave").join("meta.json"));
-        assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation\n{meta}");
+        let rows =
+            SideRow::read(&std::fs::read_to_string(dir.path().join(run).join("slave").join("trace.csv")).unwrap())
+                .unwrap();
+        let worst = rows.iter().zip(&reference.runs[0].rows).map(|(r, s)| (r.x - s.slave.x).abs()).fold(0.0, f64::max);
+        let meta = read_meta(&dir.path().join(run).join("slave").join("meta.json"));
+        assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation\n{meta:?}");
         let (status, log) = run_to_end(
             &bin("teleop"),
             &[s("replay"), dir.path().join(run).join("slave").display().to_string()],

@@ -17,6 +17,7 @@
 //! that keeps every run's files and `soak.json` (default: a temporary folder), and
 //! `TELEOP_SOAK_PARALLEL=1` runs the transports at the same time, under the same load.
 
+use common::output::{Record, SideRow};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tests::*;
@@ -53,21 +54,19 @@ fn trace_figures(trace: &Path) -> (Vec<f64>, Vec<f64>) {
     use std::io::BufRead;
     let file = std::fs::File::open(trace).unwrap_or_else(|e| panic!("{}: {e}", trace.display()));
     let mut lines = std::io::BufReader::new(file).lines();
-    let header = lines.next().unwrap().unwrap();
-    let col = |name: &str| header.split(',').position(|c| c == name).unwrap_or_else(|| panic!("no column {name}"));
-    let (t, delay, late) = (col("t_s"), col("measured_delay_s"), col("lateness_s"));
+    assert_eq!(lines.next().unwrap().unwrap(), SideRow::columns().join(","), "{}", trace.display());
     let (mut errs, mut lateness) = (Vec::new(), Vec::new());
-    for line in lines {
-        let line = line.unwrap();
-        let f: Vec<&str> = line.split(',').collect();
-        let get = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
-        let (t_s, d) = (get(t), get(delay));
+    // Row by row: the long version's traces are hundreds of megabytes.
+    for (k, line) in lines.enumerate() {
+        let rows = SideRow::read_rows(&(line.unwrap() + "\n"), k as u64 + 2);
+        let r = rows.unwrap_or_else(|e| panic!("{}: {e}", trace.display()))[0];
+        let (t_s, d) = (r.t_s, r.measured_delay_s);
         if t_s >= 1.0 && d.is_finite() {
             // The injected delay of paper-nominal for the sample stamped t - d.
             errs.push((d - nominal_injected_delay_s(t_s - d)).abs());
         }
-        if get(late).is_finite() {
-            lateness.push(get(late));
+        if r.lateness_s.is_finite() {
+            lateness.push(r.lateness_s);
         }
     }
     errs.sort_by(f64::total_cmp);
@@ -84,10 +83,6 @@ struct Soak {
     /// p99 (s), overruns.
     sides: Vec<(u64, u64, f64, f64, f64, u64)>,
     wall_s: f64,
-}
-
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or(0)
 }
 
 fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
@@ -163,25 +158,18 @@ fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
     }
     let mut sides = Vec::new();
     if survived.is_ok() {
-        let meta = |role: &str| json(&out(role).join("meta.json"));
+        let meta = |role: &str| read_meta(&out(role).join("meta.json"));
         let (mm, sm) = (meta("master"), meta("slave"));
         for (role, side, other) in [("master", &mm, &sm), ("slave", &sm, &mm)] {
-            if side["completed"] != true {
-                survived = Err(format!("{role} did not complete: {side}"));
+            if !side.completed {
+                survived = Err(format!("{role} did not complete: {side:?}"));
             }
-            let sent = u(&other["steps_run"]);
+            let sent = other.steps_run as u64;
             let end = (sent.max(1) - 1) as f64 * step_s;
             let due =
                 (0..sent).filter(|k| *k as f64 * step_s + nominal_injected_delay_s(*k as f64 * step_s) <= end).count();
             let (errs, late) = trace_figures(&out(role).join("trace.csv"));
-            sides.push((
-                u(&side["received"]),
-                due as u64,
-                pct(&errs, 0.5),
-                pct(&errs, 0.99),
-                pct(&late, 0.99),
-                u(&side["overruns"]),
-            ));
+            sides.push((side.received, due as u64, pct(&errs, 0.5), pct(&errs, 0.99), pct(&late, 0.99), side.overruns));
         }
     }
     Soak { transport: transport.to_string(), survived, sides, wall_s: t0.elapsed().as_secs_f64() }

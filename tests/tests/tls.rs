@@ -19,6 +19,7 @@
 //! on the master-to-slave keys are counted by the emulator and the slave. The strangers
 //! send on the slave-to-master keys as well, where no counter may move at all.
 
+use common::output::{InboxRow, Record, SideRow};
 use common::wire::{encode, Message, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -181,10 +182,6 @@ fn expect_success(p: &mut Proc, deadline: Instant) {
 
 fn wait_for_log(p: &Proc, text: &str) {
     wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
-}
-
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
 /// How many of a sender's `steps` samples (one per `STEP_S` from stamp 0) arrive no
@@ -350,41 +347,34 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     // (eclipse-zenoh/zenoh#2557), and on a link with traffic both ways, as the trusted
     // peer's with the emulator, up to a few per cent of its samples went missing, even
     // with congestion control "block"; never over TCP.
-    let meta = |role: &str| json(&out(role).join("meta.json"));
+    let meta = |role: &str| read_meta(&out(role).join("meta.json"));
     let (mm, sm) = (meta("master"), meta("slave"));
-    let emu = json(&out("emulator").join("emulator.json"));
-    eprintln!("master meta: {mm}\nslave meta: {sm}\nemulator: {emu}");
+    let emu = read_emulator(&out("emulator").join("emulator.json"));
+    eprintln!("master meta: {mm:?}\nslave meta: {sm:?}\nemulator: {emu:?}");
     for (name, side) in [("master", &mm), ("slave", &sm)] {
-        for field in ["dropped_undecodable", "dropped_wrong_kind"] {
-            assert_eq!(u(&side[field]), 0, "{name} {field}: {side:#}");
-        }
+        let counts = (side.dropped_undecodable, side.dropped_wrong_kind);
+        assert_eq!(counts, (0, 0), "{name} dropped_undecodable, dropped_wrong_kind: {side:#?}");
     }
-    assert_eq!(u(&mm["dropped_other_run"]), 0, "{mm}");
-    assert_eq!(u(&emu["s2m"]["other_run"]), 0, "{emu}");
-    for (dir, sender) in [("m2s", &mm), ("s2m", &sm)] {
-        let e = &emu[dir];
-        assert_eq!(u(&e["undecodable"]), 0, "emulator {dir}: {e}");
-        assert!(u(&e["received"]) - u(&e["other_run"]) <= u(&sender["steps_run"]), "emulator {dir}: {e}");
-        assert_eq!(
-            u(&e["forwarded"]),
-            u(&e["received"]) - u(&e["other_run"]) - u(&e["lost"]) - u(&e["blacked_out"]),
-            "emulator {dir}: {e}"
-        );
+    assert_eq!(mm.dropped_other_run, 0, "{mm:?}");
+    assert_eq!(emu.s2m.other_run, 0, "{emu:?}");
+    for (dir, e, sender) in [("m2s", &emu.m2s, &mm), ("s2m", &emu.s2m, &sm)] {
+        assert_eq!(e.undecodable, 0, "emulator {dir}: {e:?}");
+        assert!(e.received - e.other_run <= sender.steps_run as u64, "emulator {dir}: {e:?}");
+        assert_eq!(e.forwarded, e.received - e.other_run - e.lost - e.blacked_out, "emulator {dir}: {e:?}");
     }
-    for (what, n) in [("emulator m2s", u(&emu["m2s"]["other_run"])), ("slave", u(&sm["dropped_other_run"]))] {
+    for (what, n) in [("emulator m2s", emu.m2s.other_run), ("slave", sm.dropped_other_run)] {
         eprintln!("{what}: counted {n} foreign samples of the trusted peer's {trusted_puts}");
         assert!(
             n as f64 >= 0.5 * trusted_puts as f64 && n <= trusted_puts,
             "{what} counted {n} foreign samples of the trusted peer's {trusted_puts}"
         );
     }
-    for (role, dir) in [("master", "s2m"), ("slave", "m2s")] {
+    for (role, lane) in [("master", &emu.s2m), ("slave", &emu.m2s)] {
         let side = if role == "master" { &mm } else { &sm };
-        assert!(u(&side["received"]) - u(&side["dropped_other_run"]) <= u(&emu[dir]["forwarded"]), "{role}: {side}");
-        let inbox =
-            common::output::read_inbox(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap(), 0).unwrap();
+        assert!(side.received - side.dropped_other_run <= lane.forwarded, "{role}: {side:?}");
+        let inbox = InboxRow::read(&std::fs::read_to_string(out(role).join("inbox.csv")).unwrap()).unwrap();
         assert!(
-            inbox.iter().all(|r| r.sample.x != MARKER_X && r.sample.seq < MARKER_SEQ),
+            inbox.iter().all(|r| r.x != MARKER_X && r.seq < MARKER_SEQ),
             "a stranger's sample is in the {role} inbox"
         );
         // Each side's trajectory is exactly the one its inbox gives.
@@ -409,20 +399,19 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         common::sim::simulate(&sc, &[common::node::Scheme::Proposed])
     };
     for (role, side, other) in [("master", &mm, &sm), ("slave", &sm, &mm)] {
-        assert_eq!(side["completed"], true, "{role}: {side:#}");
-        let sent = u(&other["steps_run"]);
+        assert!(side.completed, "{role}: {side:#?}");
+        let sent = other.steps_run as u64;
         let could = due(sent, nominal_delay);
-        let got = u(&side["received"]) - u(&side["dropped_other_run"]);
+        let got = side.received - side.dropped_other_run;
         eprintln!("{role}: received {got} of the other's {sent} samples ({could} due before the end)");
         assert!(got as f64 >= 0.5 * could as f64, "{role} received {got} of the {could} samples due");
         // The measured delay follows the injected 0.4 + 0.2 sin(t) (p90, not the max: a
         // scheduling stall delays some samples for real).
-        let rows =
-            common::output::read_side_trace(&std::fs::read_to_string(out(role).join("trace.csv")).unwrap()).unwrap();
+        let rows = SideRow::read(&std::fs::read_to_string(out(role).join("trace.csv")).unwrap()).unwrap();
         let mut errs: Vec<f64> = rows
             .iter()
-            .filter(|r| r.values[0] >= 1.0 && r.values[12].is_finite())
-            .map(|r| (r.values[12] - nominal_delay(r.values[0] - r.values[12])).abs())
+            .filter(|r| r.t_s >= 1.0 && r.measured_delay_s.is_finite())
+            .map(|r| (r.measured_delay_s - nominal_delay(r.t_s - r.measured_delay_s)).abs())
             .collect();
         let late_steps = ((DURATION_S - 1.0) / STEP_S) as usize;
         assert!(errs.len() > late_steps * 9 / 10, "{role}: {} steps after 1 s with a measured delay", errs.len());
@@ -433,7 +422,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         let worst = rows
             .iter()
             .zip(&sim.runs[0].rows)
-            .map(|(r, s)| (r.values[1] - if role == "master" { s.master.x } else { s.slave.x }).abs())
+            .map(|(r, s)| (r.x - if role == "master" { s.master.x } else { s.slave.x }).abs())
             .fold(0.0, f64::max);
         eprintln!("{role}: strays at most {worst:.2e} rad from the simulation");
         assert!(worst < 0.02, "{role}: strays {worst} rad from the simulation");

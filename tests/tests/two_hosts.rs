@@ -21,6 +21,7 @@
 //! passes, except under CI (`CI=true`, root, iproute2 installed by `.ci/run`), where a
 //! skip fails.
 
+use common::output::{Record, SideRow};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -220,33 +221,17 @@ fn expect_success(p: &mut Proc, deadline: Instant) {
 /// One side's results.
 #[derive(Debug)]
 struct Side {
-    meta: serde_json::Value,
+    meta: Meta,
     /// (t_s, measured_delay_s) of every step.
     delays: Vec<(f64, f64)>,
 }
 
 fn read_side(dir: &Path) -> Side {
-    let meta = json(&dir.join("meta.json"));
+    let meta = read_meta(&dir.join("meta.json"));
     let path = dir.join("trace.csv");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("trace.csv header").split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no {name} in {header:?}"));
-    let (t, m) = (col("t_s"), col("measured_delay_s"));
-    let delays = lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let num = |i: usize| {
-                f[i].parse::<f64>().unwrap_or_else(|e| panic!("{}: bad field {i} in `{l}`: {e}", path.display()))
-            };
-            (num(t), num(m))
-        })
-        .collect();
-    Side { meta, delays }
-}
-
-fn u(v: &serde_json::Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+    let rows = SideRow::read(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    Side { meta, delays: rows.iter().map(|r| (r.t_s, r.measured_delay_s)).collect() }
 }
 
 /// How many of a sender's `steps` samples (one per ms from stamp 0) arrive no later
@@ -258,11 +243,11 @@ fn due(steps: u64, delay: impl Fn(f64) -> f64) -> u64 {
 
 fn check_completed_and_received(m: &Side, sl: &Side, delay: impl Fn(f64) -> f64 + Copy) {
     for (name, side, other) in [("master", m, sl), ("slave", sl, m)] {
-        assert_eq!(side.meta["completed"], serde_json::Value::Bool(true), "{name} meta.json: {:#}", side.meta);
-        assert_eq!(side.meta["steps_run"], side.meta["steps_planned"], "{name} meta.json: {:#}", side.meta);
-        let sent = u(&other.meta["steps_run"]);
+        assert!(side.meta.completed, "{name} meta.json: {:#?}", side.meta);
+        assert_eq!(side.meta.steps_run, side.meta.steps_planned, "{name} meta.json: {:#?}", side.meta);
+        let sent = other.meta.steps_run as u64;
         let could = due(sent, delay);
-        let got = u(&side.meta["received"]);
+        let got = side.meta.received;
         assert!(
             got as f64 >= 0.9 * could as f64,
             "{name} received {got} samples, fewer than 90 % of the {could} (of {sent}) that were due before the end"
@@ -328,10 +313,10 @@ fn master_and_slave_in_two_namespaces_through_the_emulator() {
 
     let (m, sl) = (read_side(&out("master")), read_side(&out("slave")));
     check_completed_and_received(&m, &sl, nominal_delay);
-    let emu = json(&out("emulator").join("emulator.json"));
-    for (dir, sender) in [("m2s", &m), ("s2m", &sl)] {
-        let (fwd, sent) = (u(&emu[dir]["forwarded"]), u(&sender.meta["steps_run"]));
-        assert!(fwd as f64 >= 0.9 * sent as f64, "emulator {dir} forwarded {fwd} of {sent}: {emu:#}");
+    let emu = read_emulator(&out("emulator").join("emulator.json"));
+    for (dir, lane, sender) in [("m2s", &emu.m2s, &m), ("s2m", &emu.s2m, &sl)] {
+        let (fwd, sent) = (lane.forwarded, sender.meta.steps_run as u64);
+        assert!(fwd as f64 >= 0.9 * sent as f64, "emulator {dir} forwarded {fwd} of {sent}: {emu:#?}");
     }
     // The master measures the slave-to-master delay, the slave the master-to-slave one:
     // both follow the injected 0.4 + 0.2 sin(t), to a step and the emulator's release error.

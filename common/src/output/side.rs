@@ -1,0 +1,117 @@
+//! The trace one side of a networked run writes, one row per recorded step.
+
+use super::{flag, nanos, plain, secs, Record};
+use crate::node::{Telemetry, UsedDelays};
+use serde::{Deserialize, Serialize};
+
+/// One step of one side. `force` is Fh on the master and Fe on the slave; `age_in_s`
+/// the age of the freshest received sample the node used; `that_*_s` the delays it
+/// used; `measured_delay_s` is receive time minus stamp of the freshest received sample;
+/// `lateness_s` how late the step started after its deadline; `compute_s` how long the
+/// step took; `safe` is 1 in safe mode, `epoch` the predictor copies' epoch
+/// ([`crate::align`]); `clock_offset_s` the clock offset applied at the step (this
+/// process's clock minus the master's, which is the reference: 0 on the master) and
+/// `clock_offset_err_s` its error bound. Every time is on the master's clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SideRow {
+    #[serde(serialize_with = "plain")]
+    pub t_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub x: f64,
+    #[serde(serialize_with = "plain")]
+    pub v: f64,
+    #[serde(serialize_with = "plain")]
+    pub force: f64,
+    #[serde(serialize_with = "plain")]
+    pub u: f64,
+    #[serde(serialize_with = "plain")]
+    pub xmhat: f64,
+    #[serde(serialize_with = "plain")]
+    pub vmhat: f64,
+    #[serde(serialize_with = "plain")]
+    pub xshat: f64,
+    #[serde(serialize_with = "plain")]
+    pub vshat: f64,
+    #[serde(serialize_with = "plain")]
+    pub age_in_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_m2s_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_s2m_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub measured_delay_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub lateness_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub compute_s: f64,
+    #[serde(with = "flag")]
+    pub safe: bool,
+    pub epoch: u32,
+    #[serde(serialize_with = "plain")]
+    pub clock_offset_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub clock_offset_err_s: f64,
+}
+
+impl Record for SideRow {
+    const WHAT: &'static str = "side trace";
+}
+
+impl SideRow {
+    /// The row of a step: the node's telemetry `t` and the loop's own figures (ns).
+    pub fn new(
+        t: &Telemetry,
+        measured_delay_ns: Option<i64>,
+        lateness_ns: i64,
+        compute_ns: i64,
+        clock_offset_ns: Option<i64>,
+        clock_offset_err_ns: Option<i64>,
+    ) -> Self {
+        Self {
+            t_s: t.t_ns as f64 * 1e-9,
+            x: t.x,
+            v: t.v,
+            force: t.force,
+            u: t.u,
+            xmhat: t.xmhat,
+            vmhat: t.vmhat,
+            xshat: t.xshat,
+            vshat: t.vshat,
+            age_in_s: secs(t.age_ns),
+            that_m2s_s: secs(t.used.m2s_ns),
+            that_s2m_s: secs(t.used.s2m_ns),
+            measured_delay_s: secs(measured_delay_ns),
+            lateness_s: lateness_ns as f64 * 1e-9,
+            compute_s: compute_ns as f64 * 1e-9,
+            safe: t.safe,
+            epoch: t.epoch,
+            clock_offset_s: secs(clock_offset_ns),
+            clock_offset_err_s: secs(clock_offset_err_ns),
+        }
+    }
+
+    /// The node's telemetry part, as recorded (times rounded to ns).
+    pub fn telemetry(&self) -> Telemetry {
+        Telemetry {
+            t_ns: (self.t_s * 1e9).round() as i64,
+            x: self.x,
+            v: self.v,
+            force: self.force,
+            u: self.u,
+            xmhat: self.xmhat,
+            vmhat: self.vmhat,
+            xshat: self.xshat,
+            vshat: self.vshat,
+            age_ns: nanos(self.age_in_s),
+            used: UsedDelays { m2s_ns: nanos(self.that_m2s_s), s2m_ns: nanos(self.that_s2m_s) },
+            safe: self.safe,
+            epoch: self.epoch,
+        }
+    }
+
+    /// The step's telemetry alone: the loop's figures left out (as none or zero), so
+    /// that a replay, which has no loop, can be compared with the recording.
+    pub fn node_part(&self) -> Self {
+        Self::new(&self.telemetry(), None, 0, 0, None, None)
+    }
+}

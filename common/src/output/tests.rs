@@ -1,0 +1,184 @@
+use super::*;
+use crate::gate::Verdict;
+use crate::node::{Telemetry, UsedDelays};
+use proptest::prelude::*;
+
+fn float() -> impl Strategy<Value = f64> {
+    prop_oneof![any::<f64>(), -1e3..1e3f64, Just(f64::NAN), Just(-0.0), Just(f64::INFINITY), Just(1e-9)]
+}
+
+fn floats(n: usize) -> impl Strategy<Value = Vec<String>> {
+    prop::collection::vec(float().prop_map(|v| v.to_string()), n)
+}
+
+/// The cells of one line, as the hand-written formatter joined them: every number in
+/// `Display` form. Reads back to a row that writes the same line, and a row written
+/// and read again is the same row.
+fn round_trip<R: Record + PartialEq + std::fmt::Debug>(cells: &[String]) -> Result<(), TestCaseError> {
+    prop_assert_eq!(cells.len(), R::columns().len());
+    let line = cells.join(",");
+    let rows = R::read_rows(&format!("{line}\n"), 2).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    prop_assert_eq!(rows.len(), 1);
+    prop_assert_eq!(&rows[0].line(), &line);
+    let file = format!("{}\n{}\n", R::columns().join(","), rows[0].line());
+    let again = R::read(&file).map_err(|e| TestCaseError::fail(e.to_string()))?;
+    if !line.contains("NaN") {
+        prop_assert_eq!(&again[0], &rows[0]);
+    }
+    Ok(())
+}
+
+fn flag() -> impl Strategy<Value = String> {
+    prop_oneof![Just("0".to_string()), Just("1".to_string())]
+}
+
+fn side_cells() -> impl Strategy<Value = Vec<String>> {
+    (floats(15), flag(), any::<u32>(), floats(2)).prop_map(|(mut a, safe, epoch, b)| {
+        a.push(safe);
+        a.push(epoch.to_string());
+        a.extend(b);
+        a
+    })
+}
+
+fn inbox_cells() -> impl Strategy<Value = Vec<String>> {
+    let head = (any::<i64>(), any::<i64>(), "[a-z, \"]{1,8}", any::<u64>(), any::<i64>(), floats(3), any::<i64>());
+    let sync = (any::<u32>(), flag(), flag(), any::<u32>(), any::<i64>(), floats(6));
+    let tail = (prop::sample::select(Verdict::ALL.to_vec()), any::<i64>());
+    (head, sync, tail).prop_map(
+        |((step, recv, kind, seq, stamp, xvf, din), (ep, sa, co, pr, re, z), (verdict, err))| {
+            let kind = if kind.contains([',', '"']) { format!("\"{}\"", kind.replace('"', "\"\"")) } else { kind };
+            let mut c = vec![step.to_string(), recv.to_string(), kind, seq.to_string(), stamp.to_string()];
+            c.extend(xvf);
+            c.extend([din.to_string(), ep.to_string(), sa, co, pr.to_string(), re.to_string()]);
+            c.extend(z);
+            c.extend([verdict.name().to_string(), err.to_string()]);
+            c
+        },
+    )
+}
+
+proptest! {
+    #[test]
+    fn a_simulation_trace_row_round_trips_in_the_hand_written_format(
+        scheme in "[a-z-]{1,14}", values in floats(31)
+    ) {
+        let mut cells = vec![scheme];
+        cells.extend(values);
+        round_trip::<TraceRow>(&cells)?;
+    }
+
+    #[test]
+    fn a_side_trace_row_round_trips_in_the_hand_written_format(cells in side_cells()) {
+        round_trip::<SideRow>(&cells)?;
+    }
+
+    #[test]
+    fn an_inbox_row_round_trips_in_the_hand_written_format(cells in inbox_cells()) {
+        round_trip::<InboxRow>(&cells)?;
+    }
+
+    #[test]
+    fn a_sample_comes_back_from_its_inbox_row(cells in inbox_cells(), run_id in any::<u64>()) {
+        let row = &InboxRow::read_rows(&format!("{}\n", cells.join(",")), 2).unwrap()[0];
+        let again = InboxRow::of_sample(row.step, row.recv_ns, &row.kind, &row.sample(run_id), row.verdict, row.clock_err_ns);
+        prop_assert_eq!(again.line(), row.line());
+        prop_assert_eq!(row.sample(run_id).run_id, run_id);
+    }
+
+    /// What a loop records (times in ns up to 10^6 s) comes back as it was.
+    #[test]
+    fn telemetry_comes_back_from_its_side_row(
+        t_ns in 0i64..1_000_000_000_000_000, values in prop::collection::vec(float(), 8),
+        ns in prop::collection::vec(prop::option::of(-1_000_000_000_000i64..1_000_000_000_000_000), 5),
+        lateness_ns in any::<i32>(), safe in any::<bool>(), epoch in any::<u32>(),
+    ) {
+        let t = Telemetry {
+            t_ns, x: values[0], v: values[1], force: values[2], u: values[3],
+            xmhat: values[4], vmhat: values[5], xshat: values[6], vshat: values[7],
+            age_ns: ns[0], used: UsedDelays { m2s_ns: ns[1], s2m_ns: ns[2] }, safe, epoch,
+        };
+        let row = SideRow::new(&t, ns[3], i64::from(lateness_ns), 0, ns[4], None);
+        let back = SideRow::read_rows(&format!("{}\n", row.line()), 2).unwrap()[0];
+        let got = back.telemetry();
+        prop_assert_eq!((got.t_ns, got.age_ns, got.used, got.safe, got.epoch), (t.t_ns, t.age_ns, t.used, t.safe, t.epoch));
+        prop_assert_eq!(SideRow::new(&got, None, 0, 0, None, None).line(), SideRow::new(&t, None, 0, 0, None, None).line());
+        prop_assert_eq!(back.node_part().line(), SideRow::new(&t, None, 0, 0, None, None).line());
+    }
+}
+
+#[test]
+fn the_headers_are_the_field_names_in_order() {
+    assert_eq!(TraceRow::columns().len(), 32);
+    assert_eq!(&TraceRow::columns()[..3], ["scheme", "t_s", "xm"]);
+    assert_eq!(SideRow::columns().len(), 19);
+    assert_eq!(SideRow::columns()[15], "safe");
+    assert_eq!(InboxRow::columns().len(), 22);
+    assert_eq!(InboxRow::columns()[21], "clock_err_ns");
+    // A written line has one field per column.
+    assert_eq!(SideRow::default().line().split(',').count(), SideRow::columns().len());
+    assert_eq!(TraceRow::default().line().split(',').count(), TraceRow::columns().len());
+}
+
+#[test]
+fn a_force_row_is_the_force_and_zeros() {
+    let row = InboxRow::of_force(3, 5_000_000, 7, -1.5e-9, Verdict::Implausible);
+    assert_eq!(row.line(), "3,5000000,force,7,0,0,0,-0.0000000015,-1,0,0,0,0,0,0,0,0,0,0,0,implausible,0");
+    assert!(row.is_force());
+}
+
+#[test]
+fn a_torn_last_line_is_left_out_and_a_header_alone_is_no_rows() {
+    let head = SideRow::columns().join(",");
+    let full = SideRow::new(&Default::default(), Some(3), 4, 5, None, Some(1)).line();
+    let text = format!("{head}\n{full}\n{}", &full[..full.len() - 3]);
+    assert_eq!(SideRow::read(&text).unwrap().len(), 1);
+    assert_eq!(SideRow::read(&format!("{head}\n")).unwrap(), vec![]);
+    assert_eq!(SideRow::read(&format!("{head}\r\n{full}\r\n")).unwrap().len(), 1);
+}
+
+#[test]
+fn bad_input_is_named_by_line_and_column() {
+    let head = SideRow::columns().join(",");
+    let good = SideRow::default().line();
+    let err = |text: &str| SideRow::read(text).unwrap_err().to_string();
+    assert_eq!(err(""), "side trace line 1: no header line");
+    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 1 is `t_s,x,v,"));
+    let with = |i: usize, v: &str| {
+        let mut cells: Vec<&str> = good.split(',').collect();
+        cells[i] = v;
+        format!("{head}\n{good}\n{}\n", cells.join(","))
+    };
+    assert_eq!(err(&with(1, "zero")), "side trace line 3: column `x` is `zero`: invalid float literal");
+    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 20 fields, the header has 19");
+    assert!(err(&with(15, "2")).ends_with("a flag is 0 or 1, not 2"), "{}", err(&with(15, "2")));
+    let inbox = InboxRow::of_force(0, 0, 0, 1.0, Verdict::Accepted).line().replace("accepted", "maybe");
+    let e = InboxRow::read(&format!("{}\n{inbox}\n", InboxRow::columns().join(","))).unwrap_err().to_string();
+    assert!(e.starts_with("inbox line 2: ") && e.contains("unknown verdict `maybe` (known: accepted, "), "{e}");
+}
+
+#[test]
+fn the_writer_writes_the_header_then_the_lines() {
+    let rows = [SideRow { x: 0.5, epoch: 2, safe: true, ..Default::default() }, SideRow::default()];
+    let mut w = RecordWriter::<_, SideRow>::new(Vec::new()).unwrap();
+    for r in &rows {
+        w.write(r).unwrap();
+    }
+    let text = String::from_utf8(w.finish().unwrap()).unwrap();
+    assert_eq!(text, format!("{}\n{}\n{}\n", SideRow::columns().join(","), rows[0].line(), rows[1].line()));
+    assert_eq!(SideRow::read(&text).unwrap(), rows);
+    let empty = RecordWriter::<_, InboxRow>::new(Vec::new()).unwrap().finish().unwrap();
+    assert_eq!(String::from_utf8(empty).unwrap(), InboxRow::columns().join(",") + "\n");
+}
+
+#[test]
+fn json_null_reads_as_nan() {
+    #[derive(serde::Deserialize)]
+    struct T {
+        #[serde(deserialize_with = "null_as_nan")]
+        a: f64,
+    }
+    assert!(serde_json::from_str::<T>(r#"{"a": null}"#).unwrap().a.is_nan());
+    assert_eq!(serde_json::from_str::<T>(r#"{"a": 2.5}"#).unwrap().a, 2.5);
+    assert!(serde_json::from_str::<T>(r#"{"a": "x"}"#).is_err());
+}

@@ -1,0 +1,121 @@
+//! The trace `teleop sim` and `teleop run` write: both sides and the target at every
+//! step, one row per scheme and step.
+
+use super::{plain, secs, Record};
+use crate::sim::Row;
+use serde::{Deserialize, Serialize};
+
+/// One step of one scheme: `scheme` is the scheme's file name; `_m`/`_s` name the side
+/// whose copy a prediction is, `_r` the delay-free target, `exm`/`exs` the errors from
+/// it; `age_m2s_s` is the age of the slave's freshest master sample and `age_s2m_s` the
+/// master's freshest slave sample; `that_<side>_<direction>_s` the delay the side used.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TraceRow {
+    pub scheme: String,
+    #[serde(serialize_with = "plain")]
+    pub t_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub xm: f64,
+    #[serde(serialize_with = "plain")]
+    pub vm: f64,
+    #[serde(serialize_with = "plain")]
+    pub xs: f64,
+    #[serde(serialize_with = "plain")]
+    pub vs: f64,
+    #[serde(serialize_with = "plain")]
+    pub fh: f64,
+    #[serde(serialize_with = "plain")]
+    pub fe: f64,
+    #[serde(serialize_with = "plain")]
+    pub um: f64,
+    #[serde(serialize_with = "plain")]
+    pub us: f64,
+    #[serde(serialize_with = "plain")]
+    pub xm_r: f64,
+    #[serde(serialize_with = "plain")]
+    pub vm_r: f64,
+    #[serde(serialize_with = "plain")]
+    pub xs_r: f64,
+    #[serde(serialize_with = "plain")]
+    pub vs_r: f64,
+    #[serde(serialize_with = "plain")]
+    pub exm: f64,
+    #[serde(serialize_with = "plain")]
+    pub exs: f64,
+    #[serde(serialize_with = "plain")]
+    pub xmhat_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub vmhat_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub xshat_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub vshat_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub xmhat_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub vmhat_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub xshat_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub vshat_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub delay_m2s_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub delay_s2m_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub age_m2s_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub age_s2m_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_m_m2s_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_m_s2m_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_s_m2s_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub that_s_s2m_s: f64,
+}
+
+impl Record for TraceRow {
+    const WHAT: &'static str = "simulation trace";
+}
+
+impl TraceRow {
+    pub fn new(scheme: &str, r: &Row) -> Self {
+        let (m, s) = (&r.master, &r.slave);
+        Self {
+            scheme: scheme.to_string(),
+            t_s: r.t_ns as f64 * 1e-9,
+            xm: m.x,
+            vm: m.v,
+            xs: s.x,
+            vs: s.v,
+            fh: m.force,
+            fe: s.force,
+            um: m.u,
+            us: s.u,
+            xm_r: r.target.xm,
+            vm_r: r.target.vm,
+            xs_r: r.target.xs,
+            vs_r: r.target.vs,
+            exm: r.exm(),
+            exs: r.exs(),
+            xmhat_m: m.xmhat,
+            vmhat_m: m.vmhat,
+            xshat_m: m.xshat,
+            vshat_m: m.vshat,
+            xmhat_s: s.xmhat,
+            vmhat_s: s.vmhat,
+            xshat_s: s.xshat,
+            vshat_s: s.vshat,
+            delay_m2s_s: r.delay_m2s_s,
+            delay_s2m_s: r.delay_s2m_s,
+            age_m2s_s: secs(s.age_ns),
+            age_s2m_s: secs(m.age_ns),
+            that_m_m2s_s: secs(m.used.m2s_ns),
+            that_m_s2m_s: secs(m.used.s2m_ns),
+            that_s_m2s_s: secs(s.used.m2s_ns),
+            that_s_s2m_s: secs(s.used.s2m_ns),
+        }
+    }
+}
