@@ -23,7 +23,9 @@ use serde::{Deserializer, Serialize};
 use std::io;
 use std::marker::PhantomData;
 
-/// One row of a CSV file that this crate defines.
+/// One row of a CSV file that this crate defines. A new file is a flat struct deriving
+/// `Serialize` and `Deserialize`, with `#[serde(serialize_with = "plain")]` on each
+/// `f64` and `#[serde(with = "flag")]` on each `bool`, and an `impl Record` naming it.
 pub trait Record: Serialize + DeserializeOwned {
     /// What the file is, for messages: "side trace".
     const WHAT: &'static str;

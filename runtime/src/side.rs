@@ -572,6 +572,6 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
 /// The position in a side's last trace row, where a restarted plant resumes.
 fn last_position(row: Option<&str>) -> Result<f64, String> {
     let row = row.ok_or("trace.csv has no rows")?;
-    let rows = SideRow::read_rows(&format!("{row}\n"), 2).map_err(|e| e.to_string())?;
+    let rows = SideRow::read_rows(&format!("{row}\n"), 1).map_err(|e| format!("its last row: {}", e.why))?;
     rows.first().map(|r| r.x).ok_or_else(|| "trace.csv's last line is empty".into())
 }

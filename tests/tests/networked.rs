@@ -95,16 +95,16 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     }
     // And the replay has power: a tampered inbox is detected.
     let inbox = out.join("proposed").join("slave").join("inbox.csv");
-    let text = std::fs::read_to_string(&inbox).unwrap();
-    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut rows = InboxRow::read(&std::fs::read_to_string(&inbox).unwrap()).unwrap();
     // A sample the node keeps: the last one given at its step (an earlier one of the
     // same step is superseded before it is used, in 10-30 % of the lines).
-    let step = |l: &str| l.split(',').next().unwrap().to_string();
-    let k = (lines.len() / 2..lines.len() - 1).find(|&i| step(&lines[i]) != step(&lines[i + 1])).unwrap();
-    let mut fields: Vec<String> = lines[k].split(',').map(String::from).collect();
-    fields[5] = format!("{}", fields[5].parse::<f64>().unwrap() + 1e-6);
-    lines[k] = fields.join(",");
-    std::fs::write(&inbox, lines.join("\n") + "\n").unwrap();
+    let k = (rows.len() / 2..rows.len() - 1).find(|&i| rows[i].step != rows[i + 1].step).unwrap();
+    rows[k].x += 1e-6;
+    let mut w = common::output::RecordWriter::new(std::fs::File::create(&inbox).unwrap()).unwrap();
+    for r in &rows {
+        w.write(r).unwrap();
+    }
+    w.finish().unwrap();
     let (status, log) = run_to_end(
         &bin("teleop"),
         &[s("replay"), inbox.parent().unwrap().display().to_string()],

@@ -182,3 +182,13 @@ fn json_null_reads_as_nan() {
     assert_eq!(serde_json::from_str::<T>(r#"{"a": 2.5}"#).unwrap().a, 2.5);
     assert!(serde_json::from_str::<T>(r#"{"a": "x"}"#).is_err());
 }
+
+/// README, "File formats", lists each header as it is.
+#[test]
+fn the_readme_lists_every_header() {
+    let readme = include_str!("../../../README.md");
+    for header in [TraceRow::columns(), SideRow::columns(), InboxRow::columns()] {
+        let header = format!("`{}`", header.join(","));
+        assert!(readme.contains(&header), "README.md lacks {header}");
+    }
+}
