@@ -18,13 +18,13 @@ use runtime::clocksync::{ClockSync, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
 use runtime::net::ZenohArgs;
+use runtime::program::Failure;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
 #[derive(Debug, Parser)]
@@ -244,13 +244,7 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     .await
                     .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.tx(dir)))?,
             );
-            let publisher = session
-                .declare_publisher(keys.rx(dir))
-                .priority(Priority::RealTime)
-                .congestion_control(CongestionControl::Drop)
-                .express(true)
-                .await
-                .map_err(|e| anyhow!("cannot declare {}: {e}", keys.rx(dir)))?;
+            let publisher = runtime::net::real_time_publisher(&session, keys.rx(dir)).await?;
             lanes.push(Lane {
                 id,
                 start: 0,
@@ -435,32 +429,8 @@ async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    runtime::default_zenoh_threads();
-    let cli: Cli = match runtime::parse_args() {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    runtime::init_logging();
-    let rt = match runtime::async_runtime() {
-        Ok(r) => r,
-        Err(code) => return code,
-    };
-    let plan = match plan(cli) {
-        Ok(p) => p,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(2);
-        }
-    };
-    let stop = Arc::new(AtomicBool::new(false));
-    match rt.block_on(async {
-        runtime::spawn_signal_handler(stop.clone());
-        run(plan, stop).await
-    }) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    runtime::program::main(runtime::program::LogTargets::Shown, |cli: Cli| {
+        let plan = plan(cli).map_err(Failure::Input)?;
+        runtime::program::block_on(|stop| async move { run(plan, stop).await.map_err(Failure::Run) })
+    })
 }

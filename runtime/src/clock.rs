@@ -6,10 +6,11 @@
 //! time is the master's such clock, and [`crate::clocksync`] estimates how far every
 //! other process's is from it (from the same monotonic readings). Sleeping until an
 //! absolute deadline without drift is here too; `--wall-step` steps the wall clock, for
-//! tests.
+//! tests. A loop reads time through the [`Clock`] trait, so that its unit tests can run
+//! it on a [`ManualClock`].
 
 use std::sync::atomic::{AtomicI64, Ordering};
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// The host's wall clock, ns since the Unix epoch, plus every `--wall-step` applied so far.
@@ -75,6 +76,57 @@ impl LocalClock {
     /// Sleeps until `deadline_ns` on this clock, then returns the time it woke.
     pub fn sleep_until(self, deadline_ns: i64) -> i64 {
         sleep_until(deadline_ns - self.artificial_offset_ns) + self.artificial_offset_ns
+    }
+}
+
+/// A clock a loop runs on: a reading and an absolute-deadline sleep, both in ns on the
+/// same clock. The real ones are [`LocalClock`] and the disciplined clock of
+/// [`crate::clocksync`]; tests use a [`ManualClock`].
+pub trait Clock {
+    /// Now on this clock.
+    fn now_ns(&self) -> i64;
+    /// Sleeps until `deadline_ns` on this clock, then returns the time it woke (never
+    /// before the deadline).
+    fn sleep_until(&self, deadline_ns: i64) -> i64;
+}
+
+impl Clock for LocalClock {
+    fn now_ns(&self) -> i64 {
+        LocalClock::now_ns(*self)
+    }
+
+    fn sleep_until(&self, deadline_ns: i64) -> i64 {
+        LocalClock::sleep_until(*self, deadline_ns)
+    }
+}
+
+/// For tests: a clock that moves only when told. A sleep jumps to its deadline (or
+/// returns at once when the clock is already past it, as a late real sleep would);
+/// clones share one time, so that a test can move it while a loop holds it.
+#[derive(Debug, Clone, Default)]
+pub struct ManualClock {
+    now_ns: Arc<AtomicI64>,
+}
+
+impl ManualClock {
+    /// A clock that reads `now_ns`.
+    pub fn new(now_ns: i64) -> Self {
+        Self { now_ns: Arc::new(AtomicI64::new(now_ns)) }
+    }
+
+    /// Moves the clock on by `ns` (a stall, a slow send).
+    pub fn advance(&self, ns: i64) {
+        self.now_ns.fetch_add(ns, Ordering::Relaxed);
+    }
+}
+
+impl Clock for ManualClock {
+    fn now_ns(&self) -> i64 {
+        self.now_ns.load(Ordering::Relaxed)
+    }
+
+    fn sleep_until(&self, deadline_ns: i64) -> i64 {
+        self.now_ns.fetch_max(deadline_ns, Ordering::Relaxed).max(deadline_ns)
     }
 }
 
@@ -208,6 +260,19 @@ mod tests {
             let e = ClockArgs { clock_offset: bad, wall_steps: vec![] }.clock().unwrap_err().to_string();
             assert!(e.starts_with("--clock-offset: "), "{e}");
         }
+    }
+
+    #[test]
+    fn a_manual_clock_moves_when_told_and_sleeps_to_the_deadline() {
+        let clock = ManualClock::new(1_000);
+        let shared = clock.clone();
+        assert_eq!(Clock::now_ns(&clock), 1_000);
+        assert_eq!(clock.sleep_until(1_500), 1_500);
+        shared.advance(2_000);
+        assert_eq!(clock.now_ns(), 3_500, "clones share one time");
+        // Already past the deadline: wakes at once, late, and the clock stays put.
+        assert_eq!(clock.sleep_until(2_000), 3_500);
+        assert_eq!(clock.now_ns(), 3_500);
     }
 
     #[test]

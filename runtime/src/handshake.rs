@@ -14,24 +14,39 @@
 //! The [`Start`] also carries the run's planned end (its step and last step): the
 //! master's length is the run's, and every follower (the emulator, a rejoining side)
 //! ends with it whatever duration it was given; [`check_length`] names a disagreement.
+//!
+//! The protocol is the sans-IO [`Handshake`] ([`machine`]); [`lead`], [`follow`] and
+//! [`answer_during_run`] feed it the control key's messages and a timer over Zenoh.
 
 use crate::clocksync::ClockView;
-use common::scenario::differing_fields;
-use common::wire::{encode, Ack, Hello, Message, Role, Start};
+use common::wire::{encode, Hello, Message, Start};
 use std::time::Duration;
 use tokio::sync::mpsc::UnboundedReceiver;
 use zenoh::Wait;
 
+pub mod machine;
+
+pub use machine::{Action, Handshake, Input, Now};
+
 /// How far in the future the master puts the start instant.
 pub const START_LEAD_NS: i64 = 1_000_000_000;
 
-/// Why a handshake failed: the parameters disagree (bad input) or nobody answered.
+/// Why a handshake failed: the parameters disagree (bad input), nobody answered, the
+/// master contradicted itself, or we were told to stop.
 #[derive(Debug, thiserror::Error)]
 pub enum HandshakeError {
     #[error("parameter mismatch with the {peer}: {fields}")]
     Mismatch { peer: &'static str, fields: String },
     #[error("{0}")]
     Timeout(String),
+    /// Two different start instants for the same run: a restarted master, or a second
+    /// master on the same run name.
+    #[error(
+        "the master changed the start instant (from {} to {} ns on its clock): a restarted master, or two on one run",
+        .old.start_unix_ns,
+        .new.start_unix_ns
+    )]
+    StartChanged { old: Start, new: Start },
     #[error("interrupted before the start")]
     Interrupted,
 }
@@ -51,12 +66,8 @@ impl Control {
         let _ = self.publisher.put(encode(m)).wait();
     }
 
-    fn check(&self, h: &Hello) -> Result<(), HandshakeError> {
-        if h.param_hash == self.me.param_hash {
-            return Ok(());
-        }
-        let fields = differing_fields(&self.me.params, &h.params);
-        Err(HandshakeError::Mismatch { peer: h.role.name(), fields: fields.join(", ") })
+    fn now(&self) -> Now {
+        Now { ns: self.clock.reference_now_ns(), synchronised: self.clock.estimate().is_some() }
     }
 }
 
@@ -90,66 +101,8 @@ pub async fn lead(
     timeout: Duration,
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Start, HandshakeError> {
-    let run_id = ctl.me.run_id;
-    let clock = ctl.clock.clone();
-    let now_unix_ns = || clock.reference_now_ns();
-    let deadline = now_unix_ns() + timeout.as_nanos() as i64;
-    let (mut slave, mut emulator) = (!expect_slave, !expect_emulator);
-    // Set when a running slave tells us the run's start: we are rejoining it.
-    let mut running: Option<Start> = None;
-    let mut tick = tokio::time::interval(Duration::from_millis(100));
-    while !(slave && (emulator || running.is_some())) {
-        if interrupted(stop) {
-            return Err(HandshakeError::Interrupted);
-        }
-        if now_unix_ns() > deadline {
-            let missing = if slave { "the channel emulator" } else { "the slave" };
-            return Err(HandshakeError::Timeout(format!(
-                "{missing} did not answer within {} s",
-                timeout.as_secs_f64()
-            )));
-        }
-        tokio::select! {
-            _ = tick.tick() => ctl.say(&Message::Hello(ctl.me.clone())),
-            Some(m) = ctl.inbox.recv() => match m {
-                Message::Hello(h) if h.run_id == run_id => match h.role {
-                    Role::Slave => { ctl.check(&h)?; slave = true; }
-                    Role::Emulator => emulator = true,
-                    Role::Master => {}
-                },
-                // Nobody else sends a start before ours: a peer of a run in progress.
-                Message::Start(s) if s.run_id == run_id && expect_slave => running = Some(s),
-                _ => {}
-            },
-        }
-    }
-    if let Some(start) = running {
-        return Ok(start);
-    }
-    let (step_ns, last_step) = length;
-    let start = Start { run_id, start_unix_ns: now_unix_ns() + START_LEAD_NS, step_ns, last_step };
-    let (mut slave_ack, mut emulator_ack) = (!expect_slave, !expect_emulator);
-    let mut tick = tokio::time::interval(Duration::from_millis(20));
-    while !(slave_ack && emulator_ack) {
-        if interrupted(stop) {
-            return Err(HandshakeError::Interrupted);
-        }
-        if now_unix_ns() > start.start_unix_ns - START_LEAD_NS / 5 {
-            return Err(HandshakeError::Timeout("the peers did not acknowledge the start instant in time".into()));
-        }
-        tokio::select! {
-            _ = tick.tick() => {
-                ctl.say(&Message::Hello(ctl.me.clone()));
-                ctl.say(&Message::Start(start));
-            }
-            Some(m) = ctl.inbox.recv() => if let Message::Ack(a) = m {
-                if a.run_id == run_id && a.start_unix_ns == start.start_unix_ns {
-                    match a.role { Role::Slave => slave_ack = true, Role::Emulator => emulator_ack = true, Role::Master => {} }
-                }
-            },
-        }
-    }
-    Ok(start)
+    let machine = Handshake::lead(ctl.me.clone(), length, expect_slave, expect_emulator, timeout, ctl.now());
+    drive(ctl, machine, stop).await
 }
 
 /// The slave's and the emulator's side: checks the master's parameters (unless
@@ -161,82 +114,64 @@ pub async fn follow(
     timeout: Option<Duration>,
     stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Start, HandshakeError> {
-    let run_id = ctl.me.run_id;
-    let clock = ctl.clock.clone();
-    let now_unix_ns = || clock.reference_now_ns();
-    let deadline = timeout.map(|t| now_unix_ns() + t.as_nanos() as i64);
-    let mut master_ok = !check;
-    let mut unsynchronised_start = false;
-    let mut start: Option<Start> = None;
-    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    let machine = Handshake::follow(ctl.me.clone(), check, timeout, ctl.now());
+    drive(ctl, machine, stop).await
+}
+
+/// Feeds `machine` the control key's messages and its timer until it starts or fails.
+async fn drive(
+    ctl: &mut Control,
+    mut machine: Handshake,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Start, HandshakeError> {
+    let mut period = machine.tick_period();
+    let mut tick = tokio::time::interval(period);
     loop {
         if interrupted(stop) {
             return Err(HandshakeError::Interrupted);
         }
-        let now = now_unix_ns();
-        if let Some(s) = start {
-            // Keep acknowledging until shortly before the start, in case an Ack was lost.
-            if now > s.start_unix_ns - START_LEAD_NS / 5 {
-                return Ok(s);
+        let input = tokio::select! {
+            _ = tick.tick() => Input::Tick,
+            Some(m) = ctl.inbox.recv() => Input::Message(m),
+        };
+        for action in machine.on(input, ctl.now()) {
+            match action {
+                Action::Send(m) => ctl.say(&m),
+                Action::Started(start) => return Ok(start),
+                Action::Failed(e) => return Err(e),
             }
-        } else if deadline.is_some_and(|d| now > d) {
-            let what =
-                if unsynchronised_start { "the master answered no clock request" } else { "no master started the run" };
-            let limit = timeout.map_or(0.0, |t| t.as_secs_f64());
-            return Err(HandshakeError::Timeout(format!("{what} within {limit} s")));
         }
-        tokio::select! {
-            _ = tick.tick() => ctl.say(&Message::Hello(ctl.me.clone())),
-            Some(m) = ctl.inbox.recv() => match m {
-                Message::Hello(h) if h.run_id == run_id && h.role == Role::Master => {
-                    if check { ctl.check(&h)?; }
-                    master_ok = true;
-                }
-                // Without an offset estimate the start instant cannot be put on this
-                // clock: wait for one (the master repeats the start every 20 ms).
-                Message::Start(s) if s.run_id == run_id && master_ok && clock.estimate().is_none() => {
-                    unsynchronised_start = true;
-                }
-                Message::Start(s) if s.run_id == run_id && master_ok => {
-                    if start.is_some_and(|old| old != s) {
-                        return Err(HandshakeError::Timeout("the master changed the start instant".into()));
-                    }
-                    start = Some(s);
-                    ctl.say(&Message::Ack(Ack { run_id, role: ctl.me.role, start_unix_ns: s.start_unix_ns }));
-                }
-                _ => {}
-            },
+        if machine.tick_period() != period {
+            // The new phase has just said its piece: its next tick is one period away.
+            period = machine.tick_period();
+            tick = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         }
     }
 }
 
 /// During the run: answers every peer that announces itself (a restarted process) with
-/// our [`Hello`] (marked running, so that it is not answered in turn: two running
-/// processes must not echo each other) and, if its parameters match, the run's
-/// [`Start`], until `done` is set. Returns the control channel for the farewell and how
-/// many announcements it answered.
+/// our [`Hello`] and, if its parameters match, the run's [`Start`] (see
+/// [`Handshake::running`]), until `done` is set. Returns the control channel for the
+/// farewell and how many announcements it answered.
 pub async fn answer_during_run(
-    mut ctl: Control,
+    ctl: Control,
     start: Start,
     done: std::sync::Arc<tokio::sync::Notify>,
 ) -> (Control, u64) {
-    let run_id = ctl.me.run_id;
-    ctl.me.running = true;
-    let mut answered = 0u64;
+    let mut machine = Handshake::running(ctl.me.clone(), start);
+    let mut ctl = ctl;
     loop {
         tokio::select! {
-            _ = done.notified() => return (ctl, answered),
+            _ = done.notified() => return (ctl, machine.answered()),
             m = ctl.inbox.recv() => match m {
-                Some(Message::Hello(h)) if h.run_id == run_id && h.role != ctl.me.role && !h.running => {
-                    ctl.say(&Message::Hello(ctl.me.clone()));
-                    answered += 1;
-                    if h.role == Role::Emulator || ctl.check(&h).is_ok() {
-                        tracing::info!("the {} (re)joins the run", h.role.name());
-                        ctl.say(&Message::Start(start));
+                Some(m) => {
+                    for action in machine.on(Input::Message(m), ctl.now()) {
+                        if let Action::Send(m) = action {
+                            ctl.say(&m);
+                        }
                     }
                 }
-                Some(_) => {}
-                None => return (ctl, answered),
+                None => return (ctl, machine.answered()),
             },
         }
     }

@@ -4,15 +4,21 @@
 //!
 //! - [`keys`]: every Zenoh key expression of a run, built in one place.
 //! - [`net`]: the Zenoh flags shared by all binaries and the session they open.
-//! - [`clock`]: this process's clock (the monotonic clock mapped to Unix time, optionally
-//!   offset), absolute-deadline sleep, and the `--wall-step` fault.
+//! - [`clock`]: the [`clock::Clock`] trait; this process's clock (the monotonic clock
+//!   mapped to Unix time, optionally offset), absolute-deadline sleep, the `--wall-step`
+//!   fault, and a manual clock for tests.
 //! - [`clocksync`]: the master's clock is the reference; the others estimate their offset
-//!   from it (NTP's four timestamps) and apply it to every stamp and deadline.
+//!   from it (NTP's four timestamps) and apply it to every stamp and deadline; the pure
+//!   filter and slew are [`clocksync::ntp`].
 //! - [`record`]: incremental CSV recording on a writer thread that never holds up the loop.
 //! - [`health`]: safe-mode time by reason and the loop's lateness, in constant memory.
 //! - [`meta`]: the side's meta.json (its space reserved at the start) and `main`.
-//! - [`handshake`]: who is there, do the parameters agree, when do we start.
-//! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close.
+//! - [`handshake`]: who is there, do the parameters agree, when do we start: a sans-IO
+//!   state machine ([`handshake::Handshake`]) and the Zenoh code that drives it.
+//! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close;
+//!   the loop's body is [`side::stepper`], stepped with explicit times.
+//! - [`program`]: what every binary's `main` shares: the command line, logging, the
+//!   async runtime and signals, and one [`program::Failure`] with its exit codes.
 
 pub mod clock;
 pub mod clocksync;
@@ -21,6 +27,7 @@ pub mod health;
 pub mod keys;
 pub mod meta;
 pub mod net;
+pub mod program;
 pub mod record;
 pub mod side;
 
@@ -36,64 +43,6 @@ pub fn default_zenoh_threads() {
             "(rx:(handover:app),acc:(handover:app),net:(handover:app),tx:(handover:app),app:(worker_threads:1))",
         );
     }
-}
-
-/// Parses the command line of every binary: `--help` and `--version` go to stdout
-/// (exit 0), any other error is its first line on stderr (exit 2).
-pub fn parse_args<T: clap::Parser>() -> Result<T, std::process::ExitCode> {
-    T::try_parse().map_err(|e| {
-        if e.use_stderr() {
-            let text = e.render().to_string();
-            eprintln!("{} (try --help)", text.lines().next().unwrap_or("error: invalid arguments"));
-            std::process::ExitCode::from(2)
-        } else {
-            let _ = e.print();
-            std::process::ExitCode::SUCCESS
-        }
-    })
-}
-
-/// The async runtime the binaries run their sessions on (two workers); on failure the
-/// error is printed and the exit code is 1.
-pub fn async_runtime() -> Result<tokio::runtime::Runtime, std::process::ExitCode> {
-    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().map_err(|e| {
-        eprintln!("error: cannot start the async runtime: {e}");
-        std::process::ExitCode::from(1)
-    })
-}
-
-/// Logs to stderr; `RUST_LOG` wins; Zenoh is quiet unless asked.
-pub fn init_logging() {
-    use tracing_subscriber::EnvFilter;
-    let filter =
-        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn,zenoh_transport=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
-}
-
-/// Sets `stop` on Ctrl-C or SIGTERM, so that loops end cleanly and flush their files.
-pub fn spawn_signal_handler(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
-    tokio::spawn(async move {
-        let ctrl_c = tokio::signal::ctrl_c();
-        #[cfg(unix)]
-        {
-            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(t) => t,
-                Err(_) => return,
-            };
-            tokio::select! {
-                _ = ctrl_c => {}
-                _ = term.recv() => {}
-            }
-        }
-        #[cfg(not(unix))]
-        let _ = ctrl_c.await;
-        tracing::info!("stopping: signal received");
-        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-    });
 }
 
 /// User plus system CPU time of this process so far (s).

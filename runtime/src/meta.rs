@@ -2,13 +2,12 @@
 //! are reserved at the start, so that a disk that fills up during the run still gets
 //! the account of what was lost. Also the `main` of `master` and `slave`.
 
-use crate::side::{run, SideArgs, SideError};
+use crate::program::{block_on, LogTargets};
+use crate::side::{run, SideArgs};
 use anyhow::Context;
 use common::wire::Role;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 /// What a side writes to meta.json at the end.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -111,39 +110,16 @@ pub(crate) fn write_reserved(path: &Path, text: &str) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes.
+/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes
+/// ([`crate::program::main`]).
 pub fn main(role: Role) -> std::process::ExitCode {
-    use clap::Parser;
-    crate::default_zenoh_threads();
-    #[derive(Debug, Parser)]
+    #[derive(Debug, clap::Parser)]
     #[command(version, about = "One side of a networked teleoperation run (see the README)")]
     struct Cli {
         #[command(flatten)]
         args: SideArgs,
     }
-    let cli: Cli = match crate::parse_args() {
-        Ok(c) => c,
-        Err(code) => return code,
-    };
-    crate::init_logging();
-    let runtime = match crate::async_runtime() {
-        Ok(r) => r,
-        Err(code) => return code,
-    };
-    let stop = Arc::new(AtomicBool::new(false));
-    let result = runtime.block_on(async {
-        crate::spawn_signal_handler(stop.clone());
-        run(role, &cli.args, stop).await
-    });
-    match result {
-        Ok(_) => std::process::ExitCode::SUCCESS,
-        Err(SideError::Input(e)) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::from(2)
-        }
-        Err(SideError::Run(e)) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::from(1)
-        }
-    }
+    crate::program::main(LogTargets::Shown, |cli: Cli| {
+        block_on(|stop| async move { run(role, &cli.args, stop).await.map(drop) })
+    })
 }

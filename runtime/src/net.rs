@@ -1,7 +1,10 @@
-//! The Zenoh flags every binary shares, and opening the session they describe.
+//! The Zenoh flags every binary shares, opening the session they describe, and the one
+//! way a real-time publisher is declared.
 
 use anyhow::{anyhow, Context};
 use std::path::PathBuf;
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
 
 /// Zenoh session flags: peer mode, multicast scouting off unless asked.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -59,4 +62,19 @@ impl ZenohArgs {
         let config = self.config()?;
         zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("cannot open the Zenoh session")
     }
+}
+
+/// Declares the publisher of a real-time stream (samples, clock exchanges, the
+/// emulator's releases): Zenoh's highest priority, dropped rather than queued when the
+/// link is congested (a late sample is worth nothing), and sent at once instead of
+/// batched. The clock exchanges take the same path as the samples, so that the offset
+/// error is half the paths' asymmetry.
+pub async fn real_time_publisher(session: &zenoh::Session, key: String) -> anyhow::Result<Publisher<'static>> {
+    session
+        .declare_publisher(key.clone())
+        .priority(Priority::RealTime)
+        .congestion_control(CongestionControl::Drop)
+        .express(true)
+        .await
+        .map_err(|e| anyhow!("cannot declare the publisher on {key}: {e}"))
 }

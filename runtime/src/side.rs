@@ -12,24 +12,25 @@
 use crate::clock::ClockArgs;
 use crate::clocksync::ClockSync;
 use crate::handshake::{self, Control, HandshakeError};
-use crate::health::SafeReason;
 use crate::keys::{Direction, Keys};
 pub use crate::meta::{main, Meta};
 use crate::meta::{reserve, write_reserved, Recording};
-use crate::net::ZenohArgs;
+use crate::net::{real_time_publisher, ZenohArgs};
+pub use crate::program::Failure;
 use crate::record::Recorder;
 use anyhow::{anyhow, Context};
-use common::gate::{judge_force, Gate, Observed, Verdict};
-use common::node::{Scheme, Side};
-use common::output::{inbox_force_row, inbox_sample_row, side_trace_row, INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
+use common::node::Scheme;
+use common::output::{INBOX_COLUMNS, SIDE_TRACE_COLUMNS};
 use common::scenario::{fnv1a, Scenario};
-use common::wire::{decode, encode, Hello, Message, Role, WireSample};
+use common::wire::{decode, encode, Hello, Message, Role};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-use zenoh::qos::{CongestionControl, Priority};
+use stepper::{Inbound, LoopPlan, Stepper};
 use zenoh::Wait;
+
+pub mod stepper;
 
 /// The scheme one process runs.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -85,21 +86,6 @@ pub struct SideArgs {
     pub zenoh: ZenohArgs,
 }
 
-/// A side's failure: bad input (exit code 2) or a failure while running (exit code 1).
-#[derive(Debug, thiserror::Error)]
-pub enum SideError {
-    #[error("{0:#}")]
-    Input(anyhow::Error),
-    #[error("{0:#}")]
-    Run(anyhow::Error),
-}
-
-impl From<anyhow::Error> for SideError {
-    fn from(e: anyhow::Error) -> Self {
-        SideError::Run(e)
-    }
-}
-
 /// The numeric identity of a run name.
 pub fn run_id(run: &str) -> u64 {
     fnv1a([run.as_bytes()])
@@ -109,27 +95,6 @@ pub fn run_id(run: &str) -> u64 {
 /// already overruns about 1 % of the steps (BENCHMARKS.md); 10 kHz is the limit.
 pub const MIN_STEP_NS: i64 = 100_000;
 
-#[derive(Debug, Default, Clone, Copy)]
-struct LoopCounts {
-    implausible: u64,
-    jump: u64,
-    bad_stamp: u64,
-    stale: u64,
-    peer_faults: u64,
-    safe_entries: u64,
-    safe_steps: u64,
-    realignments: u64,
-    epoch: u32,
-}
-
-/// What the loop learns about its own health, in constant memory.
-#[derive(Debug, Default)]
-struct Health {
-    safe: crate::health::SafeLog,
-    lateness: crate::health::Lateness,
-    wall_steps_s: Vec<f64>,
-}
-
 #[derive(Debug, Default)]
 struct Counters {
     received: AtomicU64,
@@ -138,21 +103,16 @@ struct Counters {
     wrong_kind: AtomicU64,
 }
 
-enum Inbound {
-    Sample(i64, WireSample),
-    Force(i64, common::wire::Force),
-}
-
 /// Loads the scenario with the command line's overrides; errors are input errors.
-pub fn load(args: &SideArgs) -> Result<Scenario, SideError> {
-    let mut s = Scenario::load(&args.scenario).map_err(|e| SideError::Input(e.into()))?;
+pub fn load(args: &SideArgs) -> Result<Scenario, Failure> {
+    let mut s = Scenario::load(&args.scenario).map_err(|e| Failure::Input(e.into()))?;
     let duration = args.duration.unwrap_or(s.duration_s);
     let step = args.step.unwrap_or(s.step_ns as f64 * 1e-9);
     s.set_timing(duration, step).map_err(|(field, why)| {
-        SideError::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
+        Failure::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
     })?;
     if s.step_ns < MIN_STEP_NS {
-        return Err(SideError::Input(anyhow!(
+        return Err(Failure::Input(anyhow!(
             "step_s = {step} s is a {:.0} Hz loop; the real-time sides hold at most {:.0} Hz (step_s >= {} s)",
             1.0 / step,
             1e9 / MIN_STEP_NS as f64,
@@ -163,27 +123,21 @@ pub fn load(args: &SideArgs) -> Result<Scenario, SideError> {
 }
 
 /// Runs one side to the end of the scenario or until `stop` is set.
-pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, SideError> {
+pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, Failure> {
     let master = role == Role::Master;
     let scenario = load(args)?;
     let scheme = Scheme::from(args.scheme);
-    let keys = Keys::new(&args.run).map_err(SideError::Input)?;
+    let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let id = run_id(&args.run);
-    let clock = args.clock.clock().map_err(SideError::Input)?;
+    let clock = args.clock.clock().map_err(Failure::Input)?;
     let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::copy(&args.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
     reserve(&out.join("meta.json"))?;
 
-    let session = args.zenoh.open().await.map_err(SideError::Input)?;
+    let session = args.zenoh.open().await.map_err(Failure::Input)?;
     let (own, peer) = if master { (Direction::M2s, Direction::S2m) } else { (Direction::S2m, Direction::M2s) };
-    let publisher = session
-        .declare_publisher(keys.tx(own))
-        .priority(Priority::RealTime)
-        .congestion_control(CongestionControl::Drop)
-        .express(true)
-        .await
-        .map_err(|e| anyhow!("cannot declare the sample publisher: {e}"))?;
+    let publisher = real_time_publisher(&session, keys.tx(own)).await?;
 
     // Samples from the peer: decoded in the callback, checked, queued with their
     // receive time for the loop.
@@ -257,7 +211,9 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         },
     };
     tracing::info!("{} waiting for its peers on teleop/{}/ ({} scheme)", role.name(), keys.run(), scheme.name());
-    let timeout = Duration::from_secs_f64(args.handshake_timeout.max(0.1));
+    let timeout = Duration::try_from_secs_f64(args.handshake_timeout.max(0.1)).map_err(|_| {
+        Failure::Input(anyhow!("--handshake-timeout: must be a number of seconds, got {}", args.handshake_timeout))
+    })?;
     let own_length = (scenario.step_ns, scenario.steps());
     let handshake = if master {
         handshake::lead(&mut ctl, own_length, true, !args.direct, timeout, &stop).await
@@ -273,11 +229,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 tokio::time::sleep(Duration::from_millis(60)).await;
             }
             let _ = session.close().await;
-            return Err(SideError::Input(anyhow!("{e}: refusing to start")));
+            return Err(Failure::Input(anyhow!("{e}: refusing to start")));
         }
         Err(e) => {
             let _ = session.close().await;
-            return Err(SideError::Run(anyhow!("{e}")));
+            return Err(Failure::Run(anyhow!("{e}")));
         }
     };
     sync.set_running();
@@ -335,162 +291,50 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let answering = tokio::spawn(handshake::answer_during_run(ctl, whole, done.clone()));
     let step_ns = whole.step_ns;
     let steps = whole.last_step;
-    let every = args.trace_every as i64;
     let mut wall = crate::clock::WallSteps::new(&args.clock.wall_steps);
-    let horizon_ns = setup.horizon_ns;
-    let bound_ns = setup.delay_bound_ns;
-    let limits = scenario.limits;
-    let kind = if master { "slave" } else { "master" };
+    let mut plan = LoopPlan {
+        master,
+        run_id: id,
+        start_ns: start,
+        step_ns,
+        first_step: 0,
+        last_step: steps,
+        trace_every: args.trace_every as i64,
+        limits: scenario.limits,
+        horizon_ns: setup.horizon_ns,
+        delay_bound_ns: setup.delay_bound_ns,
+    };
     let loop_stop = stop.clone();
     let mut clock_loop = clock_view.disciplined();
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
         .name(format!("{}-loop", role.name()))
-        .spawn(move || -> (i64, i64, u64, LoopCounts, Recorder, Recorder, Health) {
+        .spawn(move || {
             crate::clock::precise_timers();
-            let (mut node, first) = match resume_x {
-                Some(x) => {
-                    clock_loop.update();
-                    let first = (clock_loop.now_ns() - start).div_euclid(step_ns) + 2;
-                    tracing::warn!(
-                        "{} rejoins the run at t = {:.3} s, its plant at rest at x = {x:.6}; safe mode until re-aligned",
-                        if master { "master" } else { "slave" },
-                        first as f64 * step_ns as f64 * 1e-9
-                    );
-                    (Side::rejoin(master, setup, x), first)
-                }
-                None => (Side::new(master, setup), 0),
-            };
-            let mut pending: Vec<Inbound> = Vec::new();
-            let mut arrived: Vec<WireSample> = Vec::new();
-            let mut freshest: Option<(i64, i64)> = None; // (stamp, recv) in run time
-            // Every sample of the run passes the plausibility gate before the node.
-            let mut gate = Gate::new(&limits, !master, horizon_ns);
-            let mut counts = LoopCounts::default();
-            let mut was_safe = false;
-            let mut peer_fault = false;
-            let mut epoch = 0u32;
-            let mut overruns = 0u64;
-            let mut health = Health::default();
-            let mut k = first;
-            while k <= steps && !loop_stop.load(Ordering::Relaxed) {
-                let t_ns = k * step_ns;
-                let deadline = start + t_ns;
-                wall.poll(t_ns);
-                // Every time below is on the master's clock (clocksync).
-                let applied = clock_loop.update();
-                let woke = clock_loop.sleep_until(deadline);
-                pending.extend(rx.try_iter());
-                // What has arrived by the step's own time is given to the node, in
-                // arrival order; later arrivals wait for the next step, as in the simulator.
-                pending.sort_by_key(|i| match i {
-                    Inbound::Sample(r, _) | Inbound::Force(r, _) => *r,
-                });
-                let due = pending.partition_point(|i| match i {
-                    Inbound::Sample(r, _) | Inbound::Force(r, _) => clock_loop.to_reference(*r) <= deadline,
-                });
-                arrived.clear();
-                for item in pending.drain(..due) {
-                    match item {
-                        Inbound::Sample(recv, s) => {
-                            let recv_run = clock_loop.to_reference(recv) - start;
-                            // The bound of the offset applied now (none known: no future check).
-                            let err_ns = applied.map_or(i64::MAX / 4, |e| e.err_ns);
-                            let verdict = gate.judge(s.reading(), recv_run, err_ns);
-                            inbox.row(inbox_sample_row(k, recv_run, kind, &s, verdict, err_ns));
-                            match verdict {
-                                Verdict::Accepted => {
-                                    freshest = Some((s.stamp_ns, recv_run));
-                                    arrived.push(s);
-                                }
-                                Verdict::Implausible => counts.implausible += 1,
-                                Verdict::Jump => counts.jump += 1,
-                                Verdict::Future | Verdict::Old => counts.bad_stamp += 1,
-                                Verdict::Stale => counts.stale += 1,
-                            }
-                        }
-                        Inbound::Force(recv, f) => {
-                            let verdict = judge_force(&limits, f.force_n);
-                            let recv_run = clock_loop.to_reference(recv) - start;
-                            inbox.row(inbox_force_row(k, recv_run, f.seq, f.force_n, verdict));
-                            if verdict == Verdict::Accepted {
-                                node.set_external_force(f.force_n);
-                            } else {
-                                counts.implausible += 1;
-                            }
-                        }
-                    }
-                }
-                if gate.peer_fault() != peer_fault {
-                    peer_fault = gate.peer_fault();
-                    let t_s = t_ns as f64 * 1e-9;
-                    if peer_fault {
-                        counts.peer_faults += 1;
-                        tracing::warn!(
-                            "peer fault at t = {t_s:.3} s: {} implausible {kind} samples in a row (forged, or a faulty peer); safe mode until genuine samples return",
-                            limits.fault_after
-                        );
-                    } else {
-                        tracing::info!("peer fault over at t = {t_s:.3} s: {} plausible samples in a row", limits.fault_after);
-                    }
-                }
-                node.set_peer_fault(peer_fault);
-                let sample = node.step(id, t_ns, &arrived);
-                let bytes = encode(&if master { Message::Master(sample) } else { Message::Slave(sample) });
-                let _ = publisher.put(bytes).wait();
-                let done = clock_loop.now_ns();
-                if done > deadline + step_ns {
-                    overruns += 1;
-                }
-                let measured = freshest.map(|(stamp, recv)| recv - stamp);
-                let tel = node.telemetry();
-                if tel.safe {
-                    counts.safe_steps += 1;
-                }
-                let t_s = t_ns as f64 * 1e-9;
-                let reason = tel.safe.then(|| {
-                    if peer_fault {
-                        SafeReason::Forgery
-                    } else {
-                        SafeReason::of_age(tel.age_ns, bound_ns)
-                    }
-                });
-                health.safe.step(t_s, step_ns as f64 * 1e-9, reason);
-                health.lateness.add(woke - deadline);
-                if let (Some(r), false) = (reason, was_safe) {
-                    counts.safe_entries += 1;
-                    match tel.age_ns {
-                        Some(a) if r == SafeReason::Stale => tracing::warn!(
-                            "safe mode at t = {t_s:.3} s: the freshest sample is {:.3} s old, over the delay bound",
-                            a as f64 * 1e-9
-                        ),
-                        _ => tracing::warn!("safe mode at t = {t_s:.3} s: {}", r.describe()),
-                    }
-                } else if !tel.safe && was_safe {
-                    tracing::info!("safe mode left at t = {t_s:.3} s");
-                }
-                was_safe = tel.safe;
-                if tel.epoch != epoch {
-                    counts.realignments += 1;
-                    epoch = tel.epoch;
-                    counts.epoch = epoch;
-                    tracing::info!("predictor copies re-aligned at t = {t_s:.3} s (epoch {epoch})");
-                }
-                let (offset_ns, err_ns) = (applied.map(|e| e.offset_ns), applied.map(|e| e.err_ns));
-                if k % every == 0 || k == first || k == steps {
-                    let row = side_trace_row(node.telemetry(), measured, woke - deadline, done - woke, offset_ns, err_ns);
-                    trace.row(row);
-                }
-                k += 1;
+            if let Some(x) = resume_x {
+                clock_loop.update();
+                plan.first_step = stepper::rejoin_step(clock_loop.now_ns(), start, step_ns);
+                tracing::warn!(
+                    "{} rejoins the run at t = {:.3} s, its plant at rest at x = {x:.6}; safe mode until re-aligned",
+                    if master { "master" } else { "slave" },
+                    plan.first_step as f64 * step_ns as f64 * 1e-9
+                );
             }
-            health.wall_steps_s = std::mem::take(&mut wall.applied_s);
-            (first, k, overruns, counts, trace, inbox, health)
+            let node = stepper::node(master, setup, resume_x);
+            let mut looped = Stepper::new(plan, node, trace, inbox);
+            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample| {
+                let bytes = encode(&if master { Message::Master(*sample) } else { Message::Slave(*sample) });
+                let _ = publisher.put(bytes).wait();
+            });
+            (looped.finish(), std::mem::take(&mut wall.applied_s))
         })
         .context("cannot start the loop thread")?;
-    let (first, end, overruns, counts, trace, inbox, health) = tokio::task::spawn_blocking(move || looped.join())
+    let (stepped, wall_steps_s) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
+    let stepper::Stepped { first, end, counts, health, trace, inbox } = stepped;
+    let overruns = counts.overruns;
     done.notify_one();
     let (ctl, hellos_answered) = answering.await.map_err(|e| anyhow!("{e}"))?;
     let steps_run = end - first;
@@ -542,7 +386,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         length_from: length_from.into(),
         trace_every: args.trace_every,
         recording,
-        wall_clock_steps_s: health.wall_steps_s,
+        wall_clock_steps_s: wall_steps_s,
         wall_minus_monotonic_s: crate::clock::wall_minus_monotonic_ns() as f64 * 1e-9,
         cpu_s: crate::cpu_seconds(),
         wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,

@@ -9,7 +9,7 @@ use crate::run::Endings;
 use common::scenario::Scenario;
 
 /// The exit code of `teleop run` and `teleop soak` for a degraded run.
-pub const DEGRADED_EXIT_CODE: u8 = 3;
+pub const DEGRADED_EXIT_CODE: u8 = runtime::program::DEGRADED_EXIT_CODE;
 
 /// A run's health: the report for summary.json and the reasons it was degraded.
 #[derive(Debug, Clone, Default)]

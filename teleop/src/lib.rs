@@ -80,21 +80,8 @@ impl From<SchemeArg> for common::scenario::SchemeChoice {
 }
 
 /// A command's failure: bad input (exit 2), a failure while running (exit 1), or a
-/// degraded run (exit 3).
-#[derive(Debug)]
-pub enum Failure {
-    Input(anyhow::Error),
-    Run(anyhow::Error),
-    /// The run went through but was degraded (safe mode, a process gone, recording
-    /// lost) without a fault the user scheduled: exit code 3 (`health`).
-    Degraded(anyhow::Error),
-}
-
-impl From<anyhow::Error> for Failure {
-    fn from(e: anyhow::Error) -> Self {
-        Failure::Run(e)
-    }
-}
+/// degraded run (exit 3); the same for every binary of the workspace.
+pub use runtime::program::Failure;
 
 /// Runs one parsed command.
 pub fn run(cli: Cli) -> Result<(), Failure> {
@@ -120,16 +107,4 @@ pub fn load_scenario(path: &Path) -> Result<common::scenario::Scenario, Failure>
 /// The default output folder for a scenario: `runs/<name>`.
 pub fn default_out(name: &str) -> PathBuf {
     Path::new("runs").join(name)
-}
-
-/// Logs to stderr; `RUST_LOG` wins, the default is `info` for our crates.
-pub fn init_logging() {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .try_init();
 }
