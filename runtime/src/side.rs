@@ -16,7 +16,7 @@ use crate::keys::{Direction, Keys};
 pub use crate::meta::{main, Meta};
 use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
-pub use crate::program::Failure;
+use crate::program::Failure;
 use crate::record::Recorder;
 use anyhow::{anyhow, Context};
 use common::node::Scheme;

@@ -88,11 +88,6 @@ impl<C: Clock + Clone> DisciplinedClock<C> {
         self.applied
     }
 
-    /// The offset and bound the last [`Self::update`] applied.
-    pub fn applied(&self) -> Option<Estimate> {
-        self.applied
-    }
-
     /// A local clock reading on the master's clock.
     pub fn to_reference(&self, local_ns: i64) -> i64 {
         to_reference(self.applied, local_ns)

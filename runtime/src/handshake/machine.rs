@@ -143,11 +143,6 @@ impl Handshake {
         }
     }
 
-    /// This process's announcement.
-    pub fn hello(&self) -> &Hello {
-        &self.me
-    }
-
     /// Takes `input` in at `now`; returns what to do.
     pub fn on(&mut self, input: Input, now: Now) -> Vec<Action> {
         let mut actions = Vec::new();
