@@ -3,7 +3,7 @@
 
 use anyhow::{anyhow, Context};
 use std::path::PathBuf;
-use zenoh::pubsub::Publisher;
+use zenoh::pubsub::{Publisher, PublisherBuilder};
 use zenoh::qos::{CongestionControl, Priority};
 
 /// Zenoh session flags: peer mode, multicast scouting off unless asked.
@@ -64,17 +64,20 @@ impl ZenohArgs {
     }
 }
 
-/// Declares the publisher of a real-time stream (samples, clock exchanges, the
-/// emulator's releases): Zenoh's highest priority, dropped rather than queued when the
-/// link is congested (a late sample is worth nothing), and sent at once instead of
-/// batched. The clock exchanges take the same path as the samples, so that the offset
-/// error is half the paths' asymmetry.
-pub async fn real_time_publisher(session: &zenoh::Session, key: String) -> anyhow::Result<Publisher<'static>> {
+/// The publisher of a real-time stream (samples, clock exchanges, the emulator's
+/// releases, an external force), to `.await` or `.wait()` on: Zenoh's highest priority,
+/// dropped rather than queued when the link is congested (a late sample is worth
+/// nothing), and sent at once instead of batched. The clock exchanges take the same path
+/// as the samples, so that the offset error is half the paths' asymmetry.
+pub fn real_time(session: &zenoh::Session, key: String) -> PublisherBuilder<'_, 'static> {
     session
-        .declare_publisher(key.clone())
+        .declare_publisher(key)
         .priority(Priority::RealTime)
         .congestion_control(CongestionControl::Drop)
         .express(true)
-        .await
-        .map_err(|e| anyhow!("cannot declare the publisher on {key}: {e}"))
+}
+
+/// Declares a [`real_time`] publisher on `key`; the error names the key.
+pub async fn real_time_publisher(session: &zenoh::Session, key: String) -> anyhow::Result<Publisher<'static>> {
+    real_time(session, key.clone()).await.map_err(|e| anyhow!("cannot declare the publisher on {key}: {e}"))
 }

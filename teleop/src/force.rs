@@ -50,11 +50,7 @@ pub fn run(args: &ForceArgs) -> Result<(), Failure> {
     let config = args.zenoh.config().map_err(Failure::Input)?;
     let session =
         zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
-    let publisher = session
-        .declare_publisher(keys.operator_force())
-        .priority(zenoh::qos::Priority::RealTime)
-        .congestion_control(zenoh::qos::CongestionControl::Drop)
-        .express(true)
+    let publisher = runtime::net::real_time(&session, keys.operator_force())
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.operator_force()))?;
     let period_ns = (1e9 / args.rate) as i64;
