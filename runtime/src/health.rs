@@ -146,7 +146,7 @@ impl Lateness {
         if self.n == 0 {
             return f64::NAN;
         }
-        let want = ((self.n - 1) as f64 * q).round() as u64;
+        let want = crate::stats::rank(self.n, q);
         let mut seen = 0u64;
         for (i, &c) in self.bins.iter().enumerate() {
             seen += c;

@@ -13,6 +13,7 @@
 //! - [`meta`]: the side's meta.json (its space reserved at the start) and `main`.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start.
 //! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close.
+//! - [`stats`]: the one percentile rule, for every figure that reports one.
 
 pub mod clock;
 pub mod clocksync;
@@ -23,6 +24,7 @@ pub mod meta;
 pub mod net;
 pub mod record;
 pub mod side;
+pub mod stats;
 
 /// Zenoh's own thread pools, unless the user sets `ZENOH_RUNTIME`: every pool hands its
 /// work to one application thread. On a small machine running master, slave and

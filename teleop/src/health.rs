@@ -47,7 +47,7 @@ pub fn assess(
     let mut processes = serde_json::Map::new();
     for (name, status, at_ns) in endings {
         let at_s = start_ns.map(|s| (at_ns - s) as f64 * 1e-9);
-        let meta = match *name {
+        let meta = match name.as_str() {
             "master" => Some(master),
             "slave" => Some(slave),
             _ => None,
@@ -130,12 +130,12 @@ mod tests {
     fn a_killed_emulator_and_safe_mode_degrade_a_run_a_scheduled_blackout_does_not() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-nominal.toml");
         let scenario = Scenario::load(&path).unwrap();
-        let ok = |name| (name, Some("exit 0".to_string()), 1_000_000_000 + 21_000_000_000);
+        let ok = |name: &str| (name.to_string(), Some("exit 0".to_string()), 1_000_000_000 + 21_000_000_000);
         let endings = vec![ok("channel-emulator"), ok("slave"), ok("master")];
         let h = assess(&scenario, &Options::default(), &endings, &meta(0.0, true), &meta(0.0, true), true);
         assert!(!h.degraded(), "{:?}", h.reasons);
         let mut killed = endings.clone();
-        killed[0] = ("channel-emulator", Some("killed by SIGKILL".into()), 1_000_000_000 + 3_000_000_000);
+        killed[0] = ("channel-emulator".into(), Some("killed by SIGKILL".into()), 1_000_000_000 + 3_000_000_000);
         let h = assess(&scenario, &Options::default(), &killed, &meta(17.2, true), &meta(17.25, true), false);
         assert_eq!(h.reasons[0], "channel-emulator ended before the others at about 3.0 s of 20 s (killed by SIGKILL)");
         assert!(

@@ -3,7 +3,7 @@
 //! points. Colours run from dark (low) to yellow (high), each panel on its own scale,
 //! printed in its caption.
 
-use crate::sweep::{Axis, PointResult};
+use crate::grid::{Axis, PointResult};
 use anyhow::anyhow;
 use common::node::Scheme;
 use plotters::prelude::*;

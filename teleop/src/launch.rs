@@ -1,99 +1,14 @@
 //! Starting and watching the three processes of a networked run on this machine
 //! (`teleop run`, `teleop soak`, `teleop bench`): the emulator, the slave and the master
 //! on free localhost ports with explicit endpoints, each with its log; when each one
-//! ended and how, so that a run can name a process that ended before the others.
+//! ended and how, so that a run can name a process that ended before the others. Each
+//! process is a [`Proc`] (`crate::child`).
 
-use anyhow::{anyhow, Context};
+pub use crate::child::Proc;
+use anyhow::anyhow;
 use common::node::Scheme;
 use common::scenario::Scenario;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::{Duration, Instant};
-
-/// A child process that is killed if still running when dropped.
-#[derive(Debug)]
-pub(crate) struct Proc {
-    pub(crate) name: &'static str,
-    pub(crate) child: Child,
-    log: PathBuf,
-    /// How and when (this process's clock, ns) it ended, once seen.
-    pub(crate) ended: Option<(ExitStatus, i64)>,
-}
-
-impl Proc {
-    pub(crate) fn spawn(name: &'static str, exe: &Path, args: &[String], log: PathBuf) -> anyhow::Result<Self> {
-        let file = std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
-        let child = Command::new(exe)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(file.try_clone()?)
-            .stderr(file)
-            .spawn()
-            .with_context(|| format!("cannot start {}", exe.display()))?;
-        Ok(Self { name, child, log, ended: None })
-    }
-
-    /// Notes the exit if it has happened; true once ended.
-    pub(crate) fn poll(&mut self) -> bool {
-        if self.ended.is_none() {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                self.ended = Some((status, runtime::clock::now_unix_ns()));
-            }
-        }
-        self.ended.is_some()
-    }
-
-    fn terminate(&mut self) {
-        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-    }
-
-    /// The last lines of its log, joined.
-    pub(crate) fn log_tail(&self, lines: usize) -> String {
-        let log = std::fs::read_to_string(&self.log).unwrap_or_default();
-        let tail: Vec<&str> = log.lines().rev().take(lines).collect::<Vec<_>>().into_iter().rev().collect();
-        tail.join(" | ")
-    }
-
-    /// Waits up to `limit` for the exit; on time-out sends SIGTERM, then kills. Returns
-    /// the exit status (None if it had to be killed).
-    pub(crate) fn wait_status(&mut self, limit: Duration) -> Option<ExitStatus> {
-        let t0 = Instant::now();
-        while !self.poll() {
-            if t0.elapsed() > limit {
-                self.terminate();
-                std::thread::sleep(Duration::from_secs(2));
-                let _ = self.child.kill();
-                let _ = self.child.wait();
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        self.ended.map(|(s, _)| s)
-    }
-
-    /// Waits up to `limit`; an error unless it exited with success.
-    pub(crate) fn wait(&mut self, limit: Duration) -> anyhow::Result<()> {
-        match self.wait_status(limit) {
-            Some(s) if s.success() => Ok(()),
-            Some(s) => Err(anyhow!("{} exited with {s}: {}", self.name, self.log_tail(5))),
-            None => {
-                Err(anyhow!("{} did not finish within {} s (log: {})", self.name, limit.as_secs(), self.log.display()))
-            }
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            self.terminate();
-            std::thread::sleep(Duration::from_millis(300));
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
 
 /// A binary of this workspace: next to the running `teleop`.
 pub fn sibling(name: &str) -> anyhow::Result<PathBuf> {

@@ -3,13 +3,16 @@
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
 //! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
 //! watches a long networked run minute by minute. Commands live in their own modules;
-//! [`launch`] starts and watches a run's processes, [`health`] says whether a run was
+//! [`launch`] starts and watches a run's processes ([`child`] is the one child-process
+//! helper, the tests' too), [`health`] says whether a run was
 //! degraded, [`figure`] draws the paper-style figure.
 
 pub mod analyze;
 pub mod bench;
+pub mod child;
 pub mod figure;
 pub mod force;
+pub mod grid;
 pub mod health;
 pub mod heatmap;
 pub mod launch;

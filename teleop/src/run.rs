@@ -10,6 +10,7 @@ use common::node::Scheme;
 use common::output::{read_inbox, read_side_trace, SideRow};
 use common::scenario::Scenario;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
+use runtime::stats::{percentile, sorted_finite};
 use std::path::{Path, PathBuf};
 
 use std::time::{Duration, Instant};
@@ -105,19 +106,6 @@ pub struct NetRun {
     pub health: crate::health::Health,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
-fn sorted(mut v: Vec<f64>) -> Vec<f64> {
-    v.retain(|x| x.is_finite());
-    v.sort_by(f64::total_cmp);
-    v
-}
-
 /// Measured minus injected delay of every sample a side received: its age on receipt,
 /// `recv - stamp`, minus the delay the channel gave it, `release(stamp) - stamp` (the
 /// profile read at the arrival or the departure time as the convention says).
@@ -129,7 +117,7 @@ fn delay_errors(
 ) -> anyhow::Result<serde_json::Value> {
     let inbox = read_inbox(&std::fs::read_to_string(dir.join("inbox.csv"))?, run_id)
         .map_err(|e| anyhow!("{}: {e}", dir.display()))?;
-    let err = sorted(
+    let err = sorted_finite(
         inbox
             .iter()
             .filter(|r| r.kind != "force" && r.verdict == common::gate::Verdict::Accepted)
@@ -149,8 +137,8 @@ fn delay_errors(
 }
 
 fn loop_timing(rows: &[SideRow], meta: &serde_json::Value) -> serde_json::Value {
-    let late = sorted(rows.iter().map(|r| r.lateness_s()).collect());
-    let compute = sorted(rows.iter().map(|r| r.compute_s()).collect());
+    let late = sorted_finite(rows.iter().map(|r| r.lateness_s()).collect());
+    let compute = sorted_finite(rows.iter().map(|r| r.compute_s()).collect());
     serde_json::json!({
         "lateness_p50_s": percentile(&late, 0.5),
         "lateness_p99_s": percentile(&late, 0.99),
@@ -169,7 +157,7 @@ fn read_json(path: &Path) -> anyhow::Result<serde_json::Value> {
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,
 /// when, on this process's clock)`.
-pub(crate) type Endings = Vec<(&'static str, Option<String>, i64)>;
+pub(crate) type Endings = Vec<(String, Option<String>, i64)>;
 
 /// Waits for a launched run: until the master ends (or `limit`), then up to 20 s for
 /// the others. Returns how each ended.
@@ -198,7 +186,7 @@ pub(crate) fn supervise(procs: &mut [Proc], limit: Duration, mut tick: impl FnMu
                 p.log_tail(2)
             );
         }
-        endings.push((p.name, desc, at));
+        endings.push((p.name.clone(), desc, at));
     }
     endings.reverse();
     endings
@@ -214,6 +202,34 @@ fn describe(s: std::process::ExitStatus) -> String {
             Err(_) => format!("killed by signal {sig}"),
         },
         _ => s.to_string(),
+    }
+}
+
+/// The rows a side has written to its trace so far, counted from the bytes appended
+/// since the last call (only those are read): `teleop run`'s progress.
+#[derive(Debug)]
+struct TraceRows {
+    path: PathBuf,
+    read: u64,
+    lines: u64,
+}
+
+impl TraceRows {
+    fn new(path: PathBuf) -> Self {
+        Self { path, read: 0, lines: 0 }
+    }
+
+    /// Complete rows after the header, so far (0 before the file exists).
+    fn count(&mut self) -> u64 {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut appended = Vec::new();
+        let read = std::fs::File::open(&self.path)
+            .and_then(|mut f| f.seek(SeekFrom::Start(self.read)).and_then(|_| f.read_to_end(&mut appended)));
+        if read.is_ok() {
+            self.read += appended.len() as u64;
+            self.lines += appended.iter().filter(|&&b| b == b'\n').count() as u64;
+        }
+        self.lines.saturating_sub(1)
     }
 }
 
@@ -233,11 +249,11 @@ pub fn run_scheme(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_prefix(scheme.name());
-    let master_trace = dir.join("master").join("trace.csv");
+    let mut master_rows = TraceRows::new(dir.join("master").join("trace.csv"));
     let limit = Duration::from_secs_f64(scenario.duration_s + 45.0);
     let endings = supervise(&mut launched.procs, limit, || {
-        let rows = std::fs::metadata(&master_trace).map(|m| m.len() / 334).unwrap_or(0);
-        let t = (rows * opts.trace_every) as f64 * scenario.step_ns as f64 * 1e-9;
+        // The master writes one row per `trace_every` steps it has run.
+        let t = (master_rows.count() * opts.trace_every.max(1)) as f64 * scenario.step_ns as f64 * 1e-9;
         bar.set_position((t * 10.0) as u64);
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
     });
@@ -439,5 +455,25 @@ fn print_tables(scenario: &Scenario, summary: &serde_json::Map<String, serde_jso
         for line in e["health"]["reasons"].as_array().into_iter().flatten() {
             println!("  {}", line.as_str().unwrap_or_default());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn trace_rows_are_counted_as_they_are_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("trace.csv");
+        let mut rows = TraceRows::new(path.clone());
+        assert_eq!(rows.count(), 0, "no file yet");
+        let mut f = std::fs::File::create(&path).unwrap();
+        write!(f, "t_s,x\n0,1\n0.001,1").unwrap();
+        assert_eq!(rows.count(), 1, "the header and one complete row");
+        write!(f, ".5\n0.002,2\n0.003,3\n").unwrap();
+        assert_eq!(rows.count(), 4, "the partial row completed, two more");
+        assert_eq!(rows.count(), 4, "nothing new");
     }
 }

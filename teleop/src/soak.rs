@@ -91,12 +91,10 @@ struct Bucket {
     offset: Option<(f64, f64)>,
 }
 
+/// Sorts `v` in place and takes its `q` quantile (`runtime::stats::percentile`).
 fn pct(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    runtime::stats::percentile(v, q)
 }
 
 /// RSS (bytes) and CPU time (s) of a running process, from /proc.
@@ -304,9 +302,10 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
             dir.display()
         );
         let mut launched = launch(&args.scenario, &scenario, scheme, &dir, &opts)?;
-        let pids: Vec<(&'static str, u32)> = launched.procs.iter().map(|p| (p.name, p.child.id())).collect();
-        let pids: Vec<(&'static str, u32)> =
-            PROCS.iter().filter_map(|n| pids.iter().find(|p| p.0 == *n).copied()).collect();
+        let pids: Vec<(&'static str, u32)> = PROCS
+            .iter()
+            .filter_map(|n| launched.procs.iter().find(|p| p.name == *n).map(|p| (*n, p.child.id())))
+            .collect();
         let csv = std::fs::File::create(dir.join("soak.csv")).context("cannot create soak.csv")?;
         let tail = |side: &str, f: &str| Tail::new(dir.join(side).join(f));
         let mut watch = Watch {

@@ -6,7 +6,7 @@
 pub mod side_cli;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::ExitStatus;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -52,63 +52,20 @@ pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// A spawned child with its log file; killed on drop.
-#[derive(Debug)]
-pub struct Proc {
-    pub name: String,
-    pub child: Child,
-    pub log: PathBuf,
+/// The one child-process helper, `teleop run`'s too: stdout and stderr to a log file,
+/// stopped by its `Drop` guard, its log printed when a test fails.
+pub use teleop::child::Proc;
+
+/// Starts `exe args`, stdout and stderr to `<logs>/<name>.log`.
+pub fn spawn(name: &str, exe: &Path, args: &[String], logs: &Path) -> Proc {
+    Proc::spawn(name, exe, args, logs.join(format!("{name}.log"))).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
-impl Proc {
-    /// Starts `exe args`, stdout and stderr to `<logs>/<name>.log`.
-    pub fn spawn(name: &str, exe: &Path, args: &[String], logs: &Path) -> Proc {
-        let log = logs.join(format!("{name}.log"));
-        let file = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(exe)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(file.try_clone().expect("log file"))
-            .stderr(file)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {}: {e}", exe.display()));
-        Proc { name: name.to_string(), child, log }
-    }
-
-    /// Waits for the exit, at most `limit`; `None` if it is still running.
-    pub fn wait_for(&mut self, limit: Duration) -> Option<ExitStatus> {
-        let t0 = Instant::now();
-        loop {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                return Some(s);
-            }
-            if t0.elapsed() > limit {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    /// Sends SIGTERM.
-    pub fn terminate(&self) {
-        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
-    }
-
-    pub fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-        if std::thread::panicking() {
-            eprintln!("----- log of {} ({}) -----\n{}", self.name, self.log.display(), self.log_text());
-        }
-    }
+/// The `q` quantile of ascending `sorted` values (`runtime::stats::percentile`, the
+/// workspace's one rule); a percentile of no values fails the test instead of being NaN.
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    assert!(!sorted.is_empty(), "a percentile of no values");
+    runtime::stats::percentile(sorted, q)
 }
 
 /// Polls `cond` every 20 ms until it holds or `limit` passes; panics naming `what`.
@@ -122,7 +79,7 @@ pub fn wait_until(mut cond: impl FnMut() -> bool, limit: Duration, what: &str) {
 
 /// Runs a command to completion within `limit`, returning its exit status and output.
 pub fn run_to_end(exe: &Path, args: &[String], logs: &Path, name: &str, limit: Duration) -> (ExitStatus, String) {
-    let mut p = Proc::spawn(name, exe, args, logs);
+    let mut p = spawn(name, exe, args, logs);
     let status = p
         .wait_for(limit)
         .unwrap_or_else(|| panic!("{name} did not finish within {} s:\n{}", limit.as_secs(), p.log_text()));

@@ -249,11 +249,11 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         }
         a
     };
-    let mut emulator = Proc::spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
+    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
     wait_for_log(&emulator, "channel emulator waiting");
-    let mut slave = Proc::spawn("slave", &bin("slave"), &args("slave", true), logs);
+    let mut slave = spawn("slave", &bin("slave"), &args("slave", true), logs);
     wait_for_log(&slave, "slave waiting for its peers");
-    let mut master = Proc::spawn("master", &bin("master"), &args("master", true), logs);
+    let mut master = spawn("master", &bin("master"), &args("master", true), logs);
 
     eprintln!("{transport}: pki and processes started after {:.1} s", t0.elapsed().as_secs_f64());
     let ca = load_ca(&pki);

@@ -53,10 +53,6 @@ fn trace(out: &Path, side: &str) -> Vec<SideRow> {
     read_side_trace(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn pct(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 /// Sorted |v| of the steps after `SETTLED_S` where `v` is defined.
 fn settled(rows: &[SideRow], v: impl Fn(&SideRow) -> f64) -> Vec<f64> {
     let late: Vec<&SideRow> = rows.iter().filter(|r| r.t_s() >= SETTLED_S).collect();
@@ -69,9 +65,9 @@ fn settled(rows: &[SideRow], v: impl Fn(&SideRow) -> f64) -> Vec<f64> {
 fn ms(sorted: &[f64]) -> String {
     format!(
         "p50 {:.3} ms, p90 {:.3} ms, max {:.3} ms",
-        pct(sorted, 0.5) * 1e3,
-        pct(sorted, 0.9) * 1e3,
-        pct(sorted, 1.0) * 1e3
+        percentile(sorted, 0.5) * 1e3,
+        percentile(sorted, 0.9) * 1e3,
+        percentile(sorted, 1.0) * 1e3
     )
 }
 
@@ -91,7 +87,7 @@ fn delays_and_fidelity(name: &str, out: &Path, e: &serde_json::Value) -> Vec<Str
             m - (channel.release_ns(stamp) - stamp) as f64 * 1e-9
         });
         eprintln!("{name}: {side} |measured - injected delay|: {}", ms(&errs));
-        if pct(&errs, 0.5) > TOLERANCE_S || pct(&errs, 0.9) > DELAY_P90_S {
+        if percentile(&errs, 0.5) > TOLERANCE_S || percentile(&errs, 0.9) > DELAY_P90_S {
             problems.push(format!("{name} {side} delay error: {}", ms(&errs)));
         }
     }
@@ -127,7 +123,7 @@ fn check_offset(name: &str, rows: &[SideRow], want_s: f64) -> Vec<String> {
     let off = settled(rows, |r| r.clock_offset_s() - want_s);
     let err = settled(rows, |r| r.clock_offset_err_s());
     eprintln!("{name}: |estimate - truth| {}; error bound {}", ms(&off), ms(&err));
-    if pct(&off, 0.9) > TOLERANCE_S || pct(&err, 0.9) > TOLERANCE_S {
+    if percentile(&off, 0.9) > TOLERANCE_S || percentile(&err, 0.9) > TOLERANCE_S {
         return vec![format!("{name}: |estimate - truth| {}; error bound {}", ms(&off), ms(&err))];
     }
     vec![]

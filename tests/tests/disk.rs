@@ -54,7 +54,7 @@ fn a_full_disk_loses_recording_not_control() {
     };
     let mut emu = common("emulator", dir.path());
     emu.extend([s("--listen"), endpoint(pe)]);
-    let emulator = Proc::spawn("emulator", &bin("channel-emulator"), &emu, dir.path());
+    let emulator = spawn("emulator", &bin("channel-emulator"), &emu, dir.path());
     // The slave, in its own mount namespace with a 1.5 MB tmpfs for its outputs; the
     // files are copied out before the namespace (and the tmpfs) goes.
     let small = dir.path().join("small");
@@ -70,10 +70,10 @@ fn a_full_disk_loses_recording_not_control() {
     );
     let mut args = vec![s("-m"), s("--propagation"), s("private"), s("sh"), s("-c"), script, s("sh")];
     args.extend(slave);
-    let mut slave = Proc::spawn("slave", Path::new("unshare"), &args, dir.path());
+    let mut slave = spawn("slave", Path::new("unshare"), &args, dir.path());
     let mut m = common("master", dir.path());
     m.extend([s("--listen"), endpoint(pm), s("--connect"), endpoint(ps), s("--connect"), endpoint(pe)]);
-    let mut master = Proc::spawn("master", &bin("master"), &m, dir.path());
+    let mut master = spawn("master", &bin("master"), &m, dir.path());
     for p in [&mut master, &mut slave] {
         let status = p.wait_for(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not finish", p.name));
         assert!(status.success(), "{} exited with {status}:\n{}", p.name, p.log_text());

@@ -11,7 +11,7 @@
 use common::output::{read_inbox, read_side_trace, SideRow};
 use std::path::PathBuf;
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, json, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, json, spawn, wait_until, Proc};
 
 const BOUND_S: f64 = 0.75;
 const STEP_S: f64 = 0.001;
@@ -68,7 +68,7 @@ impl Run {
         let exe = bin(if role == "emulator" { "channel-emulator" } else { role });
         let mut args = self.args(role);
         args.extend_from_slice(extra);
-        Proc::spawn(log, &exe, &args, self.dir.path())
+        spawn(log, &exe, &args, self.dir.path())
     }
 
     fn trace(&self, role: &str) -> Vec<SideRow> {
@@ -242,7 +242,7 @@ fn a_one_way_blackout_is_survived_and_the_copies_realigned() {
 }
 
 /// Kills `victim` with SIGKILL at about 2 s, starts it again with the same command line
-/// a second later, and checks the crash, the rejoin and the re-alignment.
+/// once the survivor is in safe mode, and checks the crash, the rejoin and the re-alignment.
 fn crash_and_rejoin(victim: &str) {
     let run = Run::new(&format!("crash-{victim}"));
     let survivor = if victim == "slave" { "master" } else { "slave" };
@@ -261,7 +261,10 @@ fn crash_and_rejoin(victim: &str) {
     let inbox = read_inbox(&std::fs::read_to_string(run.out(victim).join("inbox.csv")).unwrap(), 0).unwrap();
     let inbox_last = inbox.last().map_or(0, |r| r.step) as f64 * STEP_S;
     assert!(victim_t - inbox_last < 0.05, "the inbox ends at {inbox_last} s, the trace at {victim_t} s");
-    std::thread::sleep(Duration::from_millis(1000));
+    // Restart only once the survivor has noticed the crash (T* + a step after the last
+    // sample it had), so that the victim is really absent for a while.
+    let survivor_safe = || run.trace(survivor).last().is_some_and(|r| r.t_s() > victim_t && r.values[SAFE] == 1.0);
+    wait_until(survivor_safe, Duration::from_secs(10), &format!("the {survivor} to enter safe mode"));
     let restarted = run.spawn(victim, &format!("{victim}-restarted"), &[]);
     let mut procs = [master, slave, emulator, restarted];
     // The killed child is reaped already; wait for the other three.

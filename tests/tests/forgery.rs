@@ -12,7 +12,7 @@ use common::wire::{decode, encode, Message, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, json, run_to_end, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, json, run_to_end, spawn, wait_until, Proc};
 use zenoh::Wait;
 
 fn s(v: &str) -> String {
@@ -131,7 +131,7 @@ fn spawn_run(dir: &Path, scenario_text: &str, ports: [u16; 3]) -> Vec<Proc> {
         .iter()
         .map(|&role| {
             let exe = bin(if role == "emulator" { "channel-emulator" } else { role });
-            Proc::spawn(role, &exe, &side_args(dir, role, ports), dir)
+            spawn(role, &exe, &side_args(dir, role, ports), dir)
         })
         .collect()
 }

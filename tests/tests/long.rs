@@ -168,7 +168,7 @@ fn a_run_whose_emulator_is_killed_is_reported_degraded_with_exit_code_3() {
     let out = dir.path().join("killed");
     let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string()];
     args.extend([s("--duration"), s("8"), s("--scheme"), s("proposed"), s("--out"), out.display().to_string()]);
-    let mut teleop = Proc::spawn("teleop-run", &bin("teleop"), &args, dir.path());
+    let mut teleop = spawn("teleop-run", &bin("teleop"), &args, dir.path());
     let master_trace = out.join("proposed").join("master").join("trace.csv");
     wait_until(
         || std::fs::metadata(&master_trace).is_ok_and(|m| m.len() > 3000 * 250),

@@ -157,18 +157,17 @@ fn convention_run(dir: &Path, convention: &str, attempt: u32) -> Vec<String> {
         let side_dir = out.join("proposed").join(side);
         let own = reading_errors(&side_dir, channel, convention == "arrival");
         let other = reading_errors(&side_dir, channel, convention != "arrival");
-        let pct = |v: &[f64], q: f64| v[((v.len() - 1) as f64 * q) as usize];
         eprintln!(
             "{convention} {dir}: |age - T(read as {convention})| p50 {:.3} ms p90 {:.3} ms; read the other way p50 {:.1} ms",
-            pct(&own, 0.5) * 1e3,
-            pct(&own, 0.9) * 1e3,
-            pct(&other, 0.5) * 1e3
+            percentile(&own, 0.5) * 1e3,
+            percentile(&own, 0.9) * 1e3,
+            percentile(&other, 0.5) * 1e3
         );
-        if !(own.len() > 2000 && pct(&own, 0.5) < 0.002 && pct(&own, 0.9) < 0.005) {
+        if !(own.len() > 2000 && percentile(&own, 0.5) < 0.002 && percentile(&own, 0.9) < 0.005) {
             problems.push(format!("{convention} {dir}: the age does not follow its own reading"));
         }
         // 0.2 cos t of slope over a 0.2-0.6 s delay: tens of ms the other way.
-        assert!(pct(&other, 0.5) > 0.01, "{convention} {dir}: the other reading fits too well");
+        assert!(percentile(&other, 0.5) > 0.01, "{convention} {dir}: the other reading fits too well");
     }
     problems
 }
@@ -230,8 +229,8 @@ fn a_parameter_mismatch_is_refused_naming_the_field() {
     slave_args.extend([s("--listen"), endpoint(port), s("--handshake-timeout"), s("20")]);
     let mut master_args = common(&scenario("paper-nominal.toml"), "master");
     master_args.extend([s("--connect"), endpoint(port), s("--handshake-timeout"), s("20")]);
-    let mut slave = Proc::spawn("slave", &bin("slave"), &slave_args, dir.path());
-    let mut master = Proc::spawn("master", &bin("master"), &master_args, dir.path());
+    let mut slave = spawn("slave", &bin("slave"), &slave_args, dir.path());
+    let mut master = spawn("master", &bin("master"), &master_args, dir.path());
     for p in [&mut master, &mut slave] {
         let status = p.wait_for(Duration::from_secs(30)).unwrap_or_else(|| panic!("{} kept running", p.name));
         let log = p.log_text();
@@ -251,7 +250,7 @@ fn sigterm_stops_cleanly_with_complete_outputs() {
     let (pm, ps, pe) = (free_port(), free_port(), free_port());
     let scen = scenario("paper-nominal.toml").display().to_string();
     let out = |role: &str| dir.path().join(role);
-    let emulator = Proc::spawn(
+    let emulator = spawn(
         "emulator",
         &bin("channel-emulator"),
         &[
@@ -265,7 +264,7 @@ fn sigterm_stops_cleanly_with_complete_outputs() {
         ],
         dir.path(),
     );
-    let slave = Proc::spawn(
+    let slave = spawn(
         "slave",
         &bin("slave"),
         &[
@@ -281,7 +280,7 @@ fn sigterm_stops_cleanly_with_complete_outputs() {
         ],
         dir.path(),
     );
-    let master = Proc::spawn(
+    let master = spawn(
         "master",
         &bin("master"),
         &[
@@ -344,8 +343,8 @@ fn the_operator_force_can_come_from_another_program() {
         a.extend(connect.into_iter().flat_map(|c| [s("--connect"), endpoint(c)]));
         a
     };
-    let mut slave = Proc::spawn("slave", &bin("slave"), &side("slave", ps, None), dir.path());
-    let mut master = Proc::spawn("master", &bin("master"), &side("master", pm, Some(ps)), dir.path());
+    let mut slave = spawn("slave", &bin("slave"), &side("slave", ps, None), dir.path());
+    let mut master = spawn("master", &bin("master"), &side("master", pm, Some(ps)), dir.path());
     let force_args = [
         s("force"),
         s("--run"),
@@ -359,7 +358,7 @@ fn the_operator_force_can_come_from_another_program() {
         s("--connect"),
         endpoint(pm),
     ];
-    let mut driver = Proc::spawn("force", &bin("teleop"), &force_args, dir.path());
+    let mut driver = spawn("force", &bin("teleop"), &force_args, dir.path());
     for p in [&mut master, &mut slave, &mut driver] {
         let status = p.wait_for(Duration::from_secs(40)).unwrap_or_else(|| panic!("{} kept running", p.name));
         assert!(status.success(), "{}: {}", p.name, p.log_text());
@@ -414,7 +413,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
             endpoint(ports[i]),
         ]);
         a.extend(ports[..i].iter().flat_map(|&p| [s("--connect"), endpoint(p)]));
-        procs.push(Proc::spawn(&format!("{run}-{role}"), &bin(role), &a, dir.path()));
+        procs.push(spawn(&format!("{run}-{role}"), &bin(role), &a, dir.path()));
     }
     // The stranger: publishes run b's samples and garbage on run a's master-to-slave key.
     let mut config = zenoh::Config::default();

@@ -40,13 +40,6 @@ fn free_port_for(transport: &str) -> u16 {
     }
 }
 
-fn pct(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 /// |measured - injected delay| after t = 1 s and the loop lateness, from a side's
 /// trace, streamed (a 10-minute trace is a few hundred MB): sorted.
 fn trace_figures(trace: &Path) -> (Vec<f64>, Vec<f64>) {
@@ -139,11 +132,11 @@ fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
         }
         a
     };
-    let mut emulator = Proc::spawn("emulator", &bin("channel-emulator"), &args("emulator", &flags[0].1, false), dir);
+    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", &flags[0].1, false), dir);
     wait_until(|| emulator.log_text().contains("channel emulator waiting"), Duration::from_secs(20), "the emulator");
-    let mut slave = Proc::spawn("slave", &bin("slave"), &args("slave", &flags[1].1, true), dir);
+    let mut slave = spawn("slave", &bin("slave"), &args("slave", &flags[1].1, true), dir);
     wait_until(|| slave.log_text().contains("slave waiting"), Duration::from_secs(20), "the slave");
-    let mut master = Proc::spawn("master", &bin("master"), &args("master", &flags[2].1, true), dir);
+    let mut master = spawn("master", &bin("master"), &args("master", &flags[2].1, true), dir);
     let limit = Duration::from_secs_f64(duration_s + 60.0);
     let mut survived = Ok(());
     for p in [&mut master, &mut slave, &mut emulator] {
@@ -177,9 +170,9 @@ fn soak(transport: &str, duration_s: f64, step_s: f64, dir: &Path) -> Soak {
             sides.push((
                 u(&side["received"]),
                 due as u64,
-                pct(&errs, 0.5),
-                pct(&errs, 0.99),
-                pct(&late, 0.99),
+                runtime::stats::percentile(&errs, 0.5),
+                runtime::stats::percentile(&errs, 0.99),
+                runtime::stats::percentile(&late, 0.99),
                 u(&side["overruns"]),
             ));
         }

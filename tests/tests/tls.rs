@@ -194,10 +194,6 @@ fn due(steps: u64, delay: impl Fn(f64) -> f64) -> u64 {
     (0..steps).filter(|k| *k as f64 * STEP_S + delay(*k as f64 * STEP_S) <= end).count() as u64
 }
 
-fn pct(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 #[test]
 fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     let _one = exclusive();
@@ -228,12 +224,11 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         }
         a
     };
-    let mut emulator =
-        Proc::spawn("emulator", &bin("channel-emulator"), &args("emulator", &emu_cfg, pe, &[], false), logs);
+    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", &emu_cfg, pe, &[], false), logs);
     wait_for_log(&emulator, "channel emulator waiting");
-    let mut slave = Proc::spawn("slave", &bin("slave"), &args("slave", &slave_cfg, ps, &[pe], true), logs);
+    let mut slave = spawn("slave", &bin("slave"), &args("slave", &slave_cfg, ps, &[pe], true), logs);
     wait_for_log(&slave, "slave waiting for its peers");
-    let mut master = Proc::spawn("master", &bin("master"), &args("master", &master_cfg, pm, &[ps, pe], true), logs);
+    let mut master = spawn("master", &bin("master"), &args("master", &master_cfg, pm, &[ps, pe], true), logs);
 
     // The trusted peer connects to the emulator and learns the others by gossip.
     let trusted = Peer::open("trusted peer", Some(&trusted_cfg), &[tls(pe)]);
@@ -427,7 +422,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         let late_steps = ((DURATION_S - 1.0) / STEP_S) as usize;
         assert!(errs.len() > late_steps * 9 / 10, "{role}: {} steps after 1 s with a measured delay", errs.len());
         errs.sort_by(f64::total_cmp);
-        let (p50, p90) = (pct(&errs, 0.5), pct(&errs, 0.9));
+        let (p50, p90) = (percentile(&errs, 0.5), percentile(&errs, 0.9));
         eprintln!("{role}: |measured - injected delay| p50 {:.2} ms, p90 {:.2} ms", p50 * 1e3, p90 * 1e3);
         assert!(p50 <= 0.005 && p90 <= 0.050, "{role}: measured delay off the profile: p50 {p50}, p90 {p90}");
         let worst = rows

@@ -201,7 +201,7 @@ fn spawn_in(ns: &str, name: &str, exe: &str, args: &[String], logs: &Path) -> Pr
     let mut full = vec![s("netns"), s("exec"), s(ns), bin(exe).display().to_string()];
     full.push(scenario("paper-nominal.toml").display().to_string());
     full.extend(args.iter().cloned());
-    Proc::spawn(name, Path::new("ip"), &full, logs)
+    spawn(name, Path::new("ip"), &full, logs)
 }
 
 fn wait_for_log(p: &Proc, text: &str) {
@@ -287,12 +287,8 @@ fn delay_errors(name: &str, side: &Side, expected: impl Fn(f64) -> f64) -> Vec<f
     errs
 }
 
-fn pct(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 fn quantiles(sorted: &[f64]) -> String {
-    let ms = |q: f64| pct(sorted, q) * 1e3;
+    let ms = |q: f64| percentile(sorted, q) * 1e3;
     format!("p50 {:.2} ms, p90 {:.2} ms, p99 {:.2} ms, max {:.2} ms", ms(0.5), ms(0.9), ms(0.99), ms(1.0))
 }
 
@@ -340,7 +336,7 @@ fn master_and_slave_in_two_namespaces_through_the_emulator() {
     for (name, side) in [("master", &m), ("slave", &sl)] {
         let errs = delay_errors(name, side, nominal_delay);
         eprintln!("{name}: |measured - profile| over {} steps: {}", errs.len(), quantiles(&errs));
-        let (p50, p90) = (pct(&errs, 0.5), pct(&errs, 0.9));
+        let (p50, p90) = (percentile(&errs, 0.5), percentile(&errs, 0.9));
         assert!(p50 <= 0.003 && p90 <= 0.010, "{name}: measured delay off the profile: {}", quantiles(&errs));
     }
     drop((master, slave, emulator));
@@ -387,7 +383,7 @@ fn master_and_slave_in_two_namespaces_direct_through_a_router() {
     for (name, side) in [("master", &m), ("slave", &sl)] {
         let errs = delay_errors(name, side, |_| 0.0);
         eprintln!("{name}: measured delay: {}", quantiles(&errs));
-        let (p50, p90) = (pct(&errs, 0.5), pct(&errs, 0.9));
+        let (p50, p90) = (percentile(&errs, 0.5), percentile(&errs, 0.9));
         assert!(p50 <= 0.003 && p90 <= 0.010, "{name}: direct delay not small: {}", quantiles(&errs));
     }
     // And the samples did cross the emulator namespace's forwarding, both ways.

@@ -1,0 +1,156 @@
+//! One lane: one direction of one run, sans IO. It takes the bytes that came in on the
+//! direction's key, keeps only that direction's samples of its run (master samples
+//! master-to-slave, slave samples slave-to-master), drops those stamped in a blackout
+//! window or lost, and holds the rest in its delay line until their release. Everything
+//! else is counted where it belongs: another run's samples, wrong-kind messages and
+//! undecodable bytes.
+
+use crate::summary::DirectionStats;
+use common::channel::{DelayLine, LossProcess};
+use common::wire::{decode, Message};
+use runtime::keys::Direction;
+
+/// What a lane did with one message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// Held in the delay line until its release.
+    Queued,
+    /// Stamped in a blackout window.
+    BlackedOut,
+    /// Dropped by the loss process.
+    Lost,
+    /// A sample of another run.
+    OtherRun,
+    /// This run's message, but not a sample of this direction.
+    WrongKind,
+    /// Not a message of this wire version.
+    Undecodable,
+}
+
+/// One direction of one run.
+#[derive(Debug)]
+pub struct Lane {
+    /// The run's id (`runtime::side::run_id`).
+    pub id: u64,
+    /// Which samples it carries.
+    pub direction: Direction,
+    /// The run's start, on its master's clock (0 until the handshake says).
+    pub start: i64,
+    pub line: DelayLine<Vec<u8>>,
+    pub loss: LossProcess,
+    /// Blackout windows, ns of run time.
+    pub dark: Vec<(i64, i64)>,
+    pub stats: DirectionStats,
+}
+
+impl Lane {
+    pub fn new(
+        id: u64,
+        direction: Direction,
+        line: DelayLine<Vec<u8>>,
+        loss: LossProcess,
+        dark: Vec<(i64, i64)>,
+    ) -> Self {
+        Self { id, direction, start: 0, line, loss, dark, stats: DirectionStats::default() }
+    }
+
+    /// Takes one message that came in on the direction's key, and counts it.
+    pub fn receive(&mut self, bytes: Vec<u8>) -> Admission {
+        self.stats.received += 1;
+        let own = |m: &Message| match (self.direction, m) {
+            (Direction::M2s, Message::Master(s)) | (Direction::S2m, Message::Slave(s)) => Some(s.stamp_ns),
+            _ => None,
+        };
+        let admission = match decode(&bytes) {
+            Ok(Message::Master(s) | Message::Slave(s)) if s.run_id != self.id => Admission::OtherRun,
+            Ok(m) => match own(&m) {
+                Some(stamp_ns) if self.dark.iter().any(|&(a, b)| (a..b).contains(&stamp_ns)) => Admission::BlackedOut,
+                Some(_) if self.loss.lose() => Admission::Lost,
+                Some(stamp_ns) => {
+                    self.line.push(stamp_ns, bytes);
+                    Admission::Queued
+                }
+                None => Admission::WrongKind,
+            },
+            Err(_) => Admission::Undecodable,
+        };
+        let counter = match admission {
+            Admission::Queued => None,
+            Admission::BlackedOut => Some(&mut self.stats.blacked_out),
+            Admission::Lost => Some(&mut self.stats.lost),
+            Admission::OtherRun => Some(&mut self.stats.other_run),
+            Admission::WrongKind => Some(&mut self.stats.wrong_kind),
+            Admission::Undecodable => Some(&mut self.stats.undecodable),
+        };
+        if let Some(c) = counter {
+            *c += 1;
+        }
+        admission
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::channel::Loss;
+    use common::wire::{encode, Hello, Role, WireSample};
+
+    const RUN: u64 = 7;
+
+    fn lane(direction: Direction, loss: Loss, dark: Vec<(i64, i64)>) -> Lane {
+        let delay = common::scenario::Scenario::paper().delay_m2s;
+        Lane::new(RUN, direction, DelayLine::new(delay, false), LossProcess::new(loss, 1), dark)
+    }
+
+    fn sample(run_id: u64, stamp_ns: i64) -> WireSample {
+        WireSample { run_id, seq: 0, stamp_ns, x: 0.0, v: 0.0, force: 0.0, delay_in_ns: -1, sync: Default::default() }
+    }
+
+    #[test]
+    fn a_lane_takes_only_its_own_directions_samples_of_its_run() {
+        for (direction, own, other) in [
+            (Direction::M2s, Message::Master(sample(RUN, 5)), Message::Slave(sample(RUN, 5))),
+            (Direction::S2m, Message::Slave(sample(RUN, 5)), Message::Master(sample(RUN, 5))),
+        ] {
+            let mut l = lane(direction, Loss::None, vec![]);
+            assert_eq!(l.receive(encode(&own)), Admission::Queued, "{direction:?}");
+            assert_eq!(l.receive(encode(&other)), Admission::WrongKind, "{direction:?}: the other direction's sample");
+            let hello = Hello { run_id: RUN, role: Role::Master, param_hash: 0, params: vec![], running: false };
+            assert_eq!(l.receive(encode(&Message::Hello(hello))), Admission::WrongKind);
+            let foreign = Message::Master(sample(RUN + 1, 5));
+            assert_eq!(l.receive(encode(&foreign)), Admission::OtherRun);
+            assert_eq!(l.receive(encode(&Message::Slave(sample(RUN + 1, 5)))), Admission::OtherRun);
+            assert_eq!(l.receive(vec![0xff, 1, 2]), Admission::Undecodable);
+            let s = &l.stats;
+            assert_eq!((s.received, s.wrong_kind, s.other_run, s.undecodable), (6, 2, 2, 1), "{direction:?}");
+            assert_eq!((s.lost, s.blacked_out, l.line.len()), (0, 0, 1), "{direction:?}");
+        }
+    }
+
+    #[test]
+    fn blackouts_and_losses_are_counted_and_not_queued() {
+        // Dark from 1 s to 2 s: a sample stamped 1 s is dropped, one stamped 2 s is not.
+        let mut l = lane(Direction::M2s, Loss::None, vec![(1_000_000_000, 2_000_000_000)]);
+        assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 1_000_000_000)))), Admission::BlackedOut);
+        assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 2_000_000_000)))), Admission::Queued);
+        assert_eq!((l.stats.blacked_out, l.line.len()), (1, 1));
+        // Bernoulli p = 1 loses every sample of the lane's direction, and only those.
+        let mut l = lane(Direction::S2m, Loss::Bernoulli { p: 1.0 }, vec![]);
+        assert_eq!(l.receive(encode(&Message::Slave(sample(RUN, 5)))), Admission::Lost);
+        assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 5)))), Admission::WrongKind);
+        assert_eq!((l.stats.lost, l.stats.wrong_kind, l.line.len()), (1, 1, 0));
+    }
+
+    #[test]
+    fn a_queued_sample_comes_out_unchanged_at_its_release() {
+        let mut l = lane(Direction::M2s, Loss::None, vec![]);
+        let bytes = encode(&Message::Master(sample(RUN, 0)));
+        l.receive(bytes.clone());
+        let release = l.line.next_release_ns().expect("queued");
+        // paper-nominal: T(t) = 0.4 + 0.2 sin t read at the arrival: out at t - T(t) = 0.
+        let t = release as f64 * 1e-9;
+        assert!((t - 0.4 - 0.2 * t.sin()).abs() < 1e-8, "{t}");
+        assert_eq!(l.line.pop_due(release - 1), None);
+        assert_eq!(l.line.pop_due(release), Some((release, bytes)));
+    }
+}

@@ -1,0 +1,210 @@
+//! 4. The emulator's capacity: release error against offered sample rate, and ten
+//!    master/slave pairs at 1 kHz through one emulator.
+
+use super::{stats, zenoh_config, BenchArgs, Report};
+use crate::run::{free_port, sibling, Proc};
+use crate::Failure;
+use anyhow::anyhow;
+use std::path::Path;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// Offers `rate` samples per second for `seconds` to an emulator (zero delay) and
+/// returns its report.
+fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> anyhow::Result<serde_json::Value> {
+    let run = format!("cap{}x{}", std::process::id(), rate as u64);
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let out = dir.join(format!("emulator-{}", rate as u64));
+    let args = vec![
+        scenario.display().to_string(),
+        "--run".into(),
+        run.clone(),
+        "--out".into(),
+        out.display().to_string(),
+        "--listen".into(),
+        endpoint.clone(),
+    ];
+    let mut emulator = Proc::spawn(
+        "channel-emulator",
+        &sibling("channel-emulator")?,
+        &args,
+        dir.join(format!("emulator-{}.log", rate as u64)),
+    )?;
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    rt.block_on(async {
+        let session = zenoh::open(zenoh_config(None, &[endpoint])?).await.map_err(|e| anyhow!("{e}"))?;
+        let keys = runtime::keys::Keys::new(&run)?;
+        let id = runtime::side::run_id(&run);
+        let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
+        let _sub = session
+            .declare_subscriber(keys.control())
+            .callback(move |s| {
+                if let Ok(m) = common::wire::decode(&s.payload().to_bytes()) {
+                    let _ = ctl_tx.send(m);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        let control = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
+        let me = common::wire::Hello {
+            run_id: id,
+            role: common::wire::Role::Master,
+            param_hash: 0,
+            params: vec![],
+            running: false,
+        };
+        // The emulator takes this process's clock as the run's reference, as a master's.
+        let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
+        let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let (period, count) = ((1e9 / rate) as i64, (seconds * rate) as u64);
+        // The emulator forwards until this length's end (plus the delay bound).
+        let length = (period, count as i64);
+        let start = runtime::handshake::lead(&mut ctl, length, false, true, Duration::from_secs(20), &stop).await;
+        let start = start.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
+        let publisher = session
+            .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
+            .priority(zenoh::qos::Priority::RealTime)
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .express(true)
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        runtime::clock::sleep_until(start);
+        for seq in 0..count {
+            let t = seq as i64 * period;
+            runtime::clock::sleep_until(start + t);
+            let s = common::wire::WireSample {
+                run_id: id,
+                seq,
+                stamp_ns: t,
+                x: 0.0,
+                v: 0.0,
+                force: 0.0,
+                delay_in_ns: -1,
+                sync: Default::default(),
+            };
+            let _ = publisher.put(common::wire::encode(&common::wire::Message::Master(s))).wait();
+        }
+        for role in [common::wire::Role::Master, common::wire::Role::Slave] {
+            let _ = ctl.publisher.put(common::wire::encode(&common::wire::Message::Bye { run_id: id, role })).wait();
+        }
+        let _ = session.close().await;
+        anyhow::Ok(())
+    })?;
+    emulator.wait(Duration::from_secs(30))?;
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("emulator.json"))?)?;
+    Ok(report)
+}
+
+/// Ten master/slave pairs at 1 kHz through one emulator: overruns and lateness.
+fn many_pairs(scenario: &Path, pairs: usize, seconds: f64, dir: &Path) -> anyhow::Result<serde_json::Value> {
+    std::fs::create_dir_all(dir)?;
+    let runs: Vec<String> = (0..pairs).map(|i| format!("pair{}x{i}", std::process::id())).collect();
+    let pe = free_port()?;
+    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let mut emu_args = vec![
+        scenario.display().to_string(),
+        "--out".into(),
+        dir.join("emulator").display().to_string(),
+        "--listen".into(),
+        ep(pe),
+    ];
+    for r in &runs {
+        emu_args.extend(["--run".into(), r.clone()]);
+    }
+    let mut procs =
+        vec![Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &emu_args, dir.join("emulator.log"))?];
+    for r in &runs {
+        let (pm, ps) = (free_port()?, free_port()?);
+        let side = |role: &str, listen: u16, connect: Vec<u16>| {
+            let mut a = vec![
+                scenario.display().to_string(),
+                "--run".into(),
+                r.clone(),
+                "--duration".into(),
+                seconds.to_string(),
+            ];
+            a.extend(["--out".into(), dir.join(r).join(role).display().to_string(), "--listen".into(), ep(listen)]);
+            a.extend(connect.into_iter().flat_map(|c| ["--connect".to_string(), ep(c)]));
+            a
+        };
+        procs.push(Proc::spawn(
+            "slave",
+            &sibling("slave")?,
+            &side("slave", ps, vec![pe]),
+            dir.join(format!("{r}-slave.log")),
+        )?);
+        procs.push(Proc::spawn(
+            "master",
+            &sibling("master")?,
+            &side("master", pm, vec![ps, pe]),
+            dir.join(format!("{r}-master.log")),
+        )?);
+    }
+    for p in procs.iter_mut().rev() {
+        p.wait(Duration::from_secs_f64(seconds + 60.0))?;
+    }
+    let (mut overruns, mut steps, mut worst_p99, mut cpu) = (0u64, 0i64, 0.0f64, 0.0f64);
+    for r in &runs {
+        for role in ["master", "slave"] {
+            let d = dir.join(r).join(role);
+            let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("meta.json"))?)?;
+            overruns += meta["overruns"].as_u64().unwrap_or(0);
+            steps += meta["steps_run"].as_i64().unwrap_or(0);
+            cpu += meta["cpu_s"].as_f64().unwrap_or(f64::NAN);
+            let rows = common::output::read_side_trace(&std::fs::read_to_string(d.join("trace.csv"))?)
+                .map_err(|e| anyhow!(e))?;
+            worst_p99 = worst_p99.max(stats(rows.iter().map(|r| r.lateness_s()).collect())[1]);
+        }
+    }
+    let emu: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("emulator").join("emulator.json"))?)?;
+    Ok(serde_json::json!({
+        "pairs": pairs, "steps": steps, "overruns": overruns, "worst_lateness_p99_s": worst_p99,
+        "cpu_s_all_sides": cpu, "emulator_cpu_s": emu["cpu_s"], "release_err_p99_s": emu["m2s"]["release_err_p99_s"],
+    }))
+}
+
+/// Measures and reports section 4: rates through the zero-delay scenario `zero`, the ten
+/// pairs on the nominal one.
+pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path, nominal: &Path) -> Result<(), Failure> {
+    let (out, us) = (&args.out, |x: f64| x * 1e6);
+    let g = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    report.say(
+        "4. emulator capacity (zero delay, 3 s per rate; release error = actual - scheduled publish, microseconds)"
+            .into(),
+    );
+    let mut best = 0.0;
+    let mut cap = Vec::new();
+    for rate in [1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0] {
+        let r = emulator_at_rate(zero, rate, 3.0, out)?;
+        let (p50, p99, fwd) = (
+            g(&r["m2s"]["release_err_p50_s"]),
+            g(&r["m2s"]["release_err_p99_s"]),
+            r["m2s"]["forwarded"].as_u64().unwrap_or(0),
+        );
+        report.say(format!(
+            "  {:>6} samples/s: forwarded {fwd:>6} of {:>6}, release error p50 {:>8.1}, p99 {:>9.1}",
+            rate,
+            (rate * 3.0) as u64,
+            us(p50),
+            us(p99)
+        ));
+        if p99 < 1e-3 && fwd as f64 >= 0.99 * rate * 3.0 {
+            best = rate;
+        }
+        cap.push(
+            serde_json::json!({ "rate": rate, "forwarded": fwd, "release_err_p50_s": p50, "release_err_p99_s": p99 }),
+        );
+    }
+    report.say(format!("  highest rate with p99 release error under 1 ms (and 99 % forwarded): {best} samples/s"));
+    let pairs = many_pairs(nominal, 10, args.seconds, &out.join("pairs"))?;
+    report.say(format!(
+        "  10 master/slave pairs at 1 kHz through one emulator: {} overruns in {} steps, worst p99 lateness {:.1}, sides' CPU {:.0} % of a core in all, emulator {:.0} %",
+        pairs["overruns"], pairs["steps"], us(g(&pairs["worst_lateness_p99_s"])),
+        g(&pairs["cpu_s_all_sides"]) / args.seconds * 100.0, g(&pairs["emulator_cpu_s"]) / args.seconds * 100.0
+    ));
+    report.insert("emulator", serde_json::json!({ "rates": cap, "max_rate_p99_under_1ms": best, "ten_pairs": pairs }));
+    Ok(())
+}

@@ -1,0 +1,111 @@
+//! 2. Real time: loop lateness and overruns of master and slave at 1 kHz and 5 kHz with
+//!    the emulator on the same machine, against a plain tokio-sleep loop and a plain
+//!    `std::thread::sleep` loop; CPU per process.
+
+use super::{stats, BenchArgs, Report};
+use crate::run::run_scheme;
+use crate::Failure;
+use anyhow::anyhow;
+use common::node::Scheme;
+use runtime::clock::now_unix_ns;
+use std::path::Path;
+use std::time::Duration;
+
+/// A plain-sleep loop on absolute deadlines (`std::thread::sleep` alone): lateness (s).
+fn std_sleep_loop(steps: usize, period_ns: i64) -> Vec<f64> {
+    let start = now_unix_ns() + 50_000_000;
+    (0..steps)
+        .map(|k| {
+            let deadline = start + k as i64 * period_ns;
+            let left = deadline - now_unix_ns();
+            if left > 0 {
+                std::thread::sleep(Duration::from_nanos(left as u64));
+            }
+            (now_unix_ns() - deadline) as f64 * 1e-9
+        })
+        .collect()
+}
+
+/// A plain tokio-sleep loop on absolute deadlines: lateness (s) of each step.
+fn tokio_sleep_loop(steps: usize, period_ns: u64) -> anyhow::Result<Vec<f64>> {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    Ok(rt.block_on(async move {
+        let start = tokio::time::Instant::now() + Duration::from_millis(50);
+        let mut late = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let deadline = start + Duration::from_nanos(period_ns * k as u64);
+            tokio::time::sleep_until(deadline).await;
+            late.push(tokio::time::Instant::now().duration_since(deadline).as_secs_f64());
+        }
+        late
+    }))
+}
+
+/// Measures and reports section 2 on the zero-delay scenario `zero`; returns the 1 kHz
+/// run's measured minus injected delay (section 3 compares it with the raw pair).
+pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Result<serde_json::Value, Failure> {
+    let (out, us) = (&args.out, |x: f64| x * 1e6);
+    let mut scenario = crate::load_scenario(zero)?;
+    report.say(format!(
+        "2. real time ({} s each; lateness = start of a step after its deadline; microseconds)",
+        args.seconds
+    ));
+    report.say(format!(
+        "  {:<34} {:>8} {:>8} {:>9} {:>10} {:>22}",
+        "loop", "p50", "p99", "max", "overruns", "CPU master/slave/emu"
+    ));
+    let mut rt = serde_json::Map::new();
+    let mut transport = None;
+    for (rate, step) in [(1000u32, 0.001), (5000, 0.0002)] {
+        tracing::info!("2/4 real time at {rate} Hz");
+        let n = (args.seconds * rate as f64) as usize;
+        let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
+        let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
+        scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
+        let net = run_scheme(zero, &scenario, Scheme::Proposed, &out.join(format!("rt-{rate}")), &Default::default())?;
+        let side = |s: &str| -> anyhow::Result<[f64; 3]> {
+            let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
+            let rows = common::output::read_side_trace(&std::fs::read_to_string(&p)?).map_err(|e| anyhow!(e))?;
+            Ok(stats(rows.iter().map(|r| r.lateness_s()).collect()))
+        };
+        let (m, s) = (side("master")?, side("slave")?);
+        let l = &net.loop_timing;
+        let emu_cpu = net.emulator.as_ref().and_then(|e| e["cpu_s"].as_f64()).unwrap_or(f64::NAN) / args.seconds;
+        let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
+        for (what, v) in [("plain tokio sleep", base), ("std::thread::sleep", plain)] {
+            report.say(format!(
+                "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
+                format!("{rate} Hz baseline: {what}"),
+                us(v[0]),
+                us(v[1]),
+                us(v[2]),
+                "-"
+            ));
+        }
+        report.say(format!(
+            "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10} {:>8.0}% {:>5.0}% {:>5.0}%",
+            format!("{rate} Hz master"),
+            us(m[0]),
+            us(m[1]),
+            us(m[2]),
+            l["master"]["overruns"],
+            frac(&l["master"]) * 100.0,
+            frac(&l["slave"]) * 100.0,
+            emu_cpu * 100.0
+        ));
+        report.say(format!(
+            "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
+            format!("{rate} Hz slave"),
+            us(s[0]),
+            us(s[1]),
+            us(s[2]),
+            l["slave"]["overruns"]
+        ));
+        rt.insert(format!("{rate}hz"), serde_json::json!({ "tokio_sleep_lateness_s": base, "std_sleep_lateness_s": plain, "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu }));
+        if rate == 1000 {
+            transport = Some(net.delay.clone());
+        }
+    }
+    report.insert("real_time", serde_json::Value::Object(rt));
+    Ok(transport.unwrap_or_default())
+}
