@@ -26,7 +26,9 @@ use std::path::{Path, PathBuf};
 
 use data::{decimate, finite, padded_range};
 use legend::Role;
-use plotters::element::{DashedPathElement, IntoDynElement, MultiLineText, PathElement};
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
+use plotters::element::{DashedPathElement, IntoDynElement, PathElement};
 use plotters::prelude::{
     ChartBuilder, Color, DashedLineSeries, DrawingArea, IntoDrawingArea, IntoFont, LineSeries, RGBColor, SVGBackend,
     TextStyle, BLACK, TRANSPARENT, WHITE,
@@ -133,9 +135,6 @@ const LEGEND_INSET: f64 = 5.0;
 const GLYPH_LEN: i32 = (LEGEND_GLYPH - 8 * S) as i32;
 const LINE_W: u32 = 2 * S;
 const THIN_W: u32 = S;
-const X_LABELS: usize = 11;
-const Y_LABELS: usize = 6;
-const GRID: RGBColor = RGBColor(215, 215, 215);
 
 /// A sans-serif text style of `size` displayed pixels.
 fn font(size: u32) -> TextStyle<'static> {
@@ -185,16 +184,6 @@ fn render_svg(fig: &Figure) -> Result<String, FigureError> {
     Ok(svg::polish(&buf, WIDTH / S, height / S))
 }
 
-/// Legend box size in pixels, computed the way plotters lays it out.
-fn legend_size(labels: &[&str], font: &TextStyle) -> Result<(u32, u32), FigureError> {
-    let mut text = MultiLineText::<_, &str>::new((0, 0), font);
-    for l in labels {
-        text.push_line(*l);
-    }
-    let (w, h) = text.estimate_dimension().map_err(draw_err)?;
-    Ok((w.max(0) as u32 + LEGEND_GLYPH + 2 * LEGEND_MARGIN, h.max(0) as u32 + 2 * LEGEND_MARGIN))
-}
-
 fn draw_panel(
     area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
     panel: &Panel,
@@ -217,7 +206,7 @@ fn draw_panel(
     let (legend_pos, y_range) = if labels.is_empty() {
         (None, y_range)
     } else {
-        let size = legend_size(&labels, &font(16))?;
+        let size = legend::size(&labels, &font(16), LEGEND_GLYPH, LEGEND_MARGIN).map_err(FigureError::Draw)?;
         let (pos, y) = legend::place(&curves, x_range, y_range, (plot_w, plot_h), size, LEGEND_INSET);
         (Some(pos), y)
     };
@@ -230,10 +219,14 @@ fn draw_panel(
         .y_label_area_size(Y_AREA)
         .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
         .map_err(draw_err)?;
+    // Plotters' own tick format, without the rounding residue of a tick at zero ("-0.0").
+    let span = y_range.1 - y_range.0;
+    let y_fmt = |v: &f64| RangedCoordf64::format(if v.abs() < 1e-9 * span { &0.0 } else { v });
     let mut mesh = chart.configure_mesh();
-    mesh.x_labels(X_LABELS)
-        .y_labels(Y_LABELS)
-        .bold_line_style(GRID.stroke_width(THIN_W))
+    mesh.x_labels(11)
+        .y_labels(6)
+        .y_label_formatter(&y_fmt)
+        .bold_line_style(RGBColor(215, 215, 215).stroke_width(THIN_W))
         .light_line_style(TRANSPARENT)
         .axis_style(BLACK.stroke_width(THIN_W))
         .set_all_tick_mark_size(5 * S)

@@ -2,7 +2,8 @@
 //! the plot corner where it hides no data, or else the one needing the least extra
 //! y-headroom, with the y-range stretched so that the data clear it.
 
-use plotters::prelude::{Color, RGBColor, SeriesLabelPosition, ShapeStyle, BLACK};
+use plotters::element::MultiLineText;
+use plotters::prelude::{Color, RGBColor, SeriesLabelPosition, ShapeStyle, TextStyle, BLACK};
 
 /// Visual role of a series, chosen from its label.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,6 +55,17 @@ impl Role {
     pub(super) fn dashed(self) -> bool {
         self == Role::Desired
     }
+}
+
+/// The legend box's size in pixels for `labels`, computed the way plotters lays it out
+/// (`glyph` pixels for the line sample, `margin` around).
+pub(super) fn size(labels: &[&str], font: &TextStyle, glyph: u32, margin: u32) -> Result<(u32, u32), String> {
+    let mut text = MultiLineText::<_, &str>::new((0, 0), font);
+    for l in labels {
+        text.push_line(*l);
+    }
+    let (w, h) = text.estimate_dimension().map_err(|e| format!("{e:?}"))?;
+    Ok((w.max(0) as u32 + glyph + 2 * margin, h.max(0) as u32 + 2 * margin))
 }
 
 /// `(min, max)` of the normalised y of `curves` (normalised points) inside the
