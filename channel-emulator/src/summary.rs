@@ -50,3 +50,25 @@ impl DirectionStats {
         self.release_err_max_s = self.errors.max_s();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_figures_sum_over_lanes_and_are_written_by_name() {
+        let mut lane = DirectionStats { received: 3, other_run: 1, wrong_kind: 1, forwarded: 1, ..Default::default() };
+        lane.errors.add(1_000);
+        let mut all = DirectionStats::default();
+        all.absorb(&lane);
+        all.absorb(&lane);
+        all.finish();
+        assert_eq!((all.received, all.other_run, all.wrong_kind, all.forwarded), (6, 2, 2, 2));
+        // Two release errors of 1 us (1000 ns), in the histogram's 1 us bins.
+        let one_us = 1_000.0 * 1e-9;
+        assert_eq!((all.release_err_p50_s, all.release_err_max_s), (one_us, one_us));
+        let json = serde_json::to_value(&all).unwrap();
+        assert_eq!((json["wrong_kind"].as_u64(), json["other_run"].as_u64()), (Some(2), Some(2)));
+        assert!(json.get("errors").is_none(), "the histogram stays out of emulator.json");
+    }
+}
