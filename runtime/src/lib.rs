@@ -20,6 +20,7 @@
 //!   the loop's body is [`side::stepper`], stepped with explicit times.
 //! - [`program`]: what every binary's `main` shares: the command line, logging, the
 //!   async runtime and signals, and one [`program::Failure`] with its exit codes.
+//! - [`stats`]: the one percentile rule, for every figure that reports one.
 
 pub mod clock;
 pub mod clocksync;
@@ -32,6 +33,7 @@ pub mod program;
 pub mod record;
 pub mod report;
 pub mod side;
+pub mod stats;
 
 /// Zenoh's own thread pools, unless the user sets `ZENOH_RUNTIME`: every pool hands its
 /// work to one application thread. On a small machine running master, slave and

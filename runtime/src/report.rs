@@ -58,6 +58,10 @@ pub struct LaneStats {
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub release_err_p99_s: f64,
     pub undecodable: u64,
+    /// Messages of this run that are not this direction's samples (absent before the
+    /// emulator counted them: read as 0).
+    #[serde(default)]
+    pub wrong_kind: u64,
 }
 
 /// A clock offset estimate at the end of a run (NaN: none).
@@ -80,6 +84,7 @@ mod tests {
         serde_json::json!({
             "received": n + 4, "undecodable": 0, "other_run": 0, "lost": 1, "blacked_out": 3, "forwarded": n,
             "release_err_p50_s": err_s, "release_err_p99_s": err_s * 5.0, "release_err_max_s": err_s * 50.0,
+            "wrong_kind": 2,
         })
     }
 

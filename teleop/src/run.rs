@@ -12,6 +12,7 @@ use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
 use runtime::meta::Meta;
 use runtime::report::{read_json, EmulatorSummary};
+use runtime::stats::{percentile, sorted_finite};
 use std::path::{Path, PathBuf};
 
 use std::time::{Duration, Instant};
@@ -107,26 +108,13 @@ pub struct NetRun {
     pub health: crate::health::Health,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
-fn sorted(mut v: Vec<f64>) -> Vec<f64> {
-    v.retain(|x| x.is_finite());
-    v.sort_by(f64::total_cmp);
-    v
-}
-
 /// Measured minus injected delay of every sample a side received: its age on receipt,
 /// `recv - stamp`, minus the delay the channel gave it, `release(stamp) - stamp` (the
 /// profile read at the arrival or the departure time as the convention says).
 fn delay_errors(dir: &Path, channel: &common::delay::ChannelDelay, direct: bool) -> anyhow::Result<serde_json::Value> {
     let inbox = InboxRow::read(&std::fs::read_to_string(dir.join("inbox.csv"))?)
         .map_err(|e| anyhow!("{}: {e}", dir.display()))?;
-    let err = sorted(
+    let err = sorted_finite(
         inbox
             .iter()
             .filter(|r| !r.is_force() && r.verdict == common::gate::Verdict::Accepted)
@@ -147,8 +135,8 @@ fn delay_errors(dir: &Path, channel: &common::delay::ChannelDelay, direct: bool)
 
 /// `meta` is `None` when the side wrote no meta.json.
 fn loop_timing(rows: &[SideRow], meta: Option<&Meta>) -> serde_json::Value {
-    let late = sorted(rows.iter().map(|r| r.lateness_s).collect());
-    let compute = sorted(rows.iter().map(|r| r.compute_s).collect());
+    let late = sorted_finite(rows.iter().map(|r| r.lateness_s).collect());
+    let compute = sorted_finite(rows.iter().map(|r| r.compute_s).collect());
     serde_json::json!({
         "lateness_p50_s": percentile(&late, 0.5),
         "lateness_p99_s": percentile(&late, 0.99),
@@ -171,7 +159,7 @@ pub(crate) fn read_if_there<T: serde::de::DeserializeOwned>(path: &Path) -> Opti
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,
 /// when, on this process's clock)`.
-pub(crate) type Endings = Vec<(&'static str, Option<String>, i64)>;
+pub(crate) type Endings = Vec<(String, Option<String>, i64)>;
 
 /// Waits for a launched run: until the master ends (or `limit`), then up to 20 s for
 /// the others. Returns how each ended.
@@ -200,7 +188,7 @@ pub(crate) fn supervise(procs: &mut [Proc], limit: Duration, mut tick: impl FnMu
                 p.log_tail(2)
             );
         }
-        endings.push((p.name, desc, at));
+        endings.push((p.name.clone(), desc, at));
     }
     endings.reverse();
     endings
@@ -216,6 +204,34 @@ fn describe(s: std::process::ExitStatus) -> String {
             Err(_) => format!("killed by signal {sig}"),
         },
         _ => s.to_string(),
+    }
+}
+
+/// The rows a side has written to its trace so far, counted from the bytes appended
+/// since the last call (only those are read): `teleop run`'s progress.
+#[derive(Debug)]
+struct TraceRows {
+    path: PathBuf,
+    read: u64,
+    lines: u64,
+}
+
+impl TraceRows {
+    fn new(path: PathBuf) -> Self {
+        Self { path, read: 0, lines: 0 }
+    }
+
+    /// Complete rows after the header, so far (0 before the file exists).
+    fn count(&mut self) -> u64 {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut appended = Vec::new();
+        let read = std::fs::File::open(&self.path)
+            .and_then(|mut f| f.seek(SeekFrom::Start(self.read)).and_then(|_| f.read_to_end(&mut appended)));
+        if read.is_ok() {
+            self.read += appended.len() as u64;
+            self.lines += appended.iter().filter(|&&b| b == b'\n').count() as u64;
+        }
+        self.lines.saturating_sub(1)
     }
 }
 
@@ -235,11 +251,11 @@ pub fn run_scheme(
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_prefix(scheme.name());
-    let master_trace = dir.join("master").join("trace.csv");
+    let mut master_rows = TraceRows::new(dir.join("master").join("trace.csv"));
     let limit = Duration::from_secs_f64(scenario.duration_s + 45.0);
     let endings = supervise(&mut launched.procs, limit, || {
-        let rows = std::fs::metadata(&master_trace).map(|m| m.len() / 334).unwrap_or(0);
-        let t = (rows * opts.trace_every) as f64 * scenario.step_ns as f64 * 1e-9;
+        // The master writes one row per `trace_every` steps it has run.
+        let t = (master_rows.count() * opts.trace_every.max(1)) as f64 * scenario.step_ns as f64 * 1e-9;
         bar.set_position((t * 10.0) as u64);
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
     });
@@ -441,5 +457,25 @@ fn print_tables(scenario: &Scenario, summary: &serde_json::Map<String, serde_jso
         for line in e["health"]["reasons"].as_array().into_iter().flatten() {
             println!("  {}", line.as_str().unwrap_or_default());
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn trace_rows_are_counted_as_they_are_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("trace.csv");
+        let mut rows = TraceRows::new(path.clone());
+        assert_eq!(rows.count(), 0, "no file yet");
+        let mut f = std::fs::File::create(&path).unwrap();
+        write!(f, "t_s,x\n0,1\n0.001,1").unwrap();
+        assert_eq!(rows.count(), 1, "the header and one complete row");
+        write!(f, ".5\n0.002,2\n0.003,3\n").unwrap();
+        assert_eq!(rows.count(), 4, "the partial row completed, two more");
+        assert_eq!(rows.count(), 4, "nothing new");
     }
 }

@@ -4,8 +4,8 @@
 use super::*;
 use crate::clock::ManualClock;
 use crate::clocksync::ClockView;
-use common::scheme::Scheme;
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 
 const MS: i64 = 1_000_000;
 const RUN: u64 = 99;
@@ -37,7 +37,12 @@ fn plan(first_step: i64, last_step: i64, trace_every: i64) -> LoopPlan {
 }
 
 fn stepper(first_step: i64, last_step: i64, trace_every: i64) -> Stepper<Vec<String>> {
-    Stepper::new(plan(first_step, last_step, trace_every), node(Scheme::NO_PREDICTION, true, setup(), None), Vec::new(), Vec::new())
+    Stepper::new(
+        plan(first_step, last_step, trace_every),
+        node(Scheme::NO_PREDICTION, true, setup(), None),
+        Vec::new(),
+        Vec::new(),
+    )
 }
 
 /// A slave sample stamped at `stamp_us` of run time, at rest at `x`.
