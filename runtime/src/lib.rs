@@ -12,7 +12,7 @@
 //!   filter and slew are [`clocksync::ntp`].
 //! - [`record`]: incremental CSV recording on a writer thread that never holds up the loop.
 //! - [`health`]: safe-mode time by reason and the loop's lateness, in constant memory.
-//! - [`meta`]: the side's meta.json (its space reserved at the start) and `main`.
+//! - [`meta`]: the side's meta.json (its space reserved at the start).
 //! - [`report`]: meta.json and the emulator's emulator.json read back into their types.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start: a sans-IO
 //!   state machine ([`handshake::Handshake`]) and the Zenoh code that drives it.

@@ -2,10 +2,7 @@
 //! are reserved at the start, so that a disk that fills up during the run still gets
 //! the account of what was lost. Also the `main` of `master` and `slave`.
 
-use crate::program::{block_on, LogTargets};
-use crate::side::{run, SideArgs};
 use anyhow::Context;
-use common::wire::Role;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -123,18 +120,4 @@ pub(crate) fn write_reserved(path: &Path, text: &str) -> anyhow::Result<()> {
         .and_then(|()| f.set_len(text.len() as u64))
         .and_then(|()| f.sync_all())
         .with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes
-/// ([`crate::program::main`]).
-pub fn main(role: Role) -> std::process::ExitCode {
-    #[derive(Debug, clap::Parser)]
-    #[command(version, about = "One side of a networked teleoperation run (see the README)")]
-    struct Cli {
-        #[command(flatten)]
-        args: SideArgs,
-    }
-    crate::program::main(LogTargets::Shown, |cli: Cli| {
-        block_on(|stop| async move { run(role, &cli.args, stop).await.map(drop) })
-    })
 }

@@ -13,7 +13,7 @@ use crate::clock::ClockArgs;
 use crate::clocksync::ClockSync;
 use crate::handshake::{self, Control, HandshakeError};
 use crate::keys::{Direction, Keys};
-pub use crate::meta::{main, Meta};
+pub use crate::meta::Meta;
 use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
@@ -402,4 +402,18 @@ fn last_position(row: Option<&str>) -> Result<f64, String> {
     let row = row.ok_or("trace.csv has no rows")?;
     let rows = SideRow::read_rows(&format!("{row}\n"), 1).map_err(|e| format!("its last row: {}", e.why))?;
     rows.first().map(|r| r.x).ok_or_else(|| "trace.csv's last line is empty".into())
+}
+
+/// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes
+/// ([`crate::program::main`]).
+pub fn main(role: Role) -> std::process::ExitCode {
+    #[derive(Debug, clap::Parser)]
+    #[command(version, about = "One side of a networked teleoperation run (see the README)")]
+    struct Cli {
+        #[command(flatten)]
+        args: SideArgs,
+    }
+    crate::program::main(crate::program::LogTargets::Shown, |cli: Cli| {
+        crate::program::block_on(|stop| async move { run(role, &cli.args, stop).await.map(drop) })
+    })
 }

@@ -4,8 +4,7 @@
 //! with [`DEGRADED_EXIT_CODE`] when a run was degraded by something the user did not
 //! schedule (blackouts given on the command line are scheduled).
 
-use crate::launch::Options;
-use crate::run::Endings;
+use crate::launch::{Endings, Options};
 use common::scenario::Scenario;
 use runtime::meta::Meta;
 

@@ -127,3 +127,7 @@ pub(crate) fn launch(
     procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
     Ok(Launched { procs, run })
 }
+
+/// How each process of a run ended: `(name, status or None if it had to be killed,
+/// when, on this process's clock)`.
+pub(crate) type Endings = Vec<(String, Option<String>, i64)>;

@@ -4,6 +4,7 @@
 //! same trace, summary and figure as `teleop sim`, plus the measured delay error, the
 //! loop timing and a fidelity table against the deterministic simulation.
 
+use crate::launch::Endings;
 use crate::{default_out, load_scenario, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
@@ -156,10 +157,6 @@ pub(crate) fn read_if_there<T: serde::de::DeserializeOwned>(path: &Path) -> Opti
     }
     read_json(path).map_err(|e| tracing::warn!("{e:#}")).ok()
 }
-
-/// How each process of a run ended: `(name, status or None if it had to be killed,
-/// when, on this process's clock)`.
-pub(crate) type Endings = Vec<(String, Option<String>, i64)>;
 
 /// Waits for a launched run: until the master ends (or `limit`), then up to 20 s for
 /// the others. Returns how each ended.
