@@ -94,11 +94,6 @@ impl<const N: usize> History<N> {
         self.samples.partition_point(|&(t, _)| t <= t_ns)
     }
 
-    /// Time of the newest sample.
-    pub fn newest_ns(&self) -> Option<i64> {
-        self.samples.back().map(|s| s.0)
-    }
-
     /// How many samples are kept.
     pub fn len(&self) -> usize {
         self.samples.len()

@@ -2,7 +2,7 @@
 //! environment, and the closed-loop models in observable canonical form that the
 //! predictors integrate. Every matrix is computed from the parameters.
 
-use nalgebra::{Complex, Matrix2, Matrix4, Vector2, Vector4};
+use nalgebra::{Matrix2, Matrix4, Vector2, Vector4};
 
 /// The physical and controller parameters of Section V. Field names are the paper's
 /// symbols; defaults are the paper's values.
@@ -137,10 +137,6 @@ impl Poly {
     /// The coefficient of `s^i` (0 beyond the stored degree).
     pub fn coef(&self, i: usize) -> f64 {
         self.0.get(i).copied().unwrap_or(0.0)
-    }
-
-    pub fn eval(&self, s: Complex<f64>) -> Complex<f64> {
-        self.0.iter().rev().fold(Complex::new(0.0, 0.0), |acc, &c| acc * s + c)
     }
 }
 

@@ -20,6 +20,7 @@
 //!   the loop's body is [`side::stepper`], stepped with explicit times.
 //! - [`program`]: what every binary's `main` shares: the command line, logging, the
 //!   async runtime and signals, and one [`program::Failure`] with its exit codes.
+//! - [`scenario_args`]: the scenario file and timing flags every running command shares.
 //! - [`stats`]: the one percentile rule, for every figure that reports one.
 
 pub mod clock;
@@ -32,6 +33,7 @@ pub mod net;
 pub mod program;
 pub mod record;
 pub mod report;
+pub mod scenario_args;
 pub mod side;
 pub mod stats;
 

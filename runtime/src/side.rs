@@ -18,6 +18,7 @@ use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
 use crate::record::Recorder;
+use crate::scenario_args::ScenarioArgs;
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
 use common::scenario::{fnv1a, Scenario};
@@ -35,18 +36,11 @@ pub mod stepper;
 /// The flags of `master` and `slave`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SideArgs {
-    /// The scenario file (TOML); both sides must load the same parameters.
-    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     /// The scheme to run: a registered scheme's name (an unknown one lists them).
     #[arg(long, default_value = "proposed")]
     pub scheme: Scheme,
-    /// Run time in seconds (default: the scenario's duration_s).
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
-    /// Loop period and integration step in seconds (default: the scenario's step_s);
-    /// both sides must use the same.
-    #[arg(long, allow_negative_numbers = true)]
-    pub step: Option<f64>,
     /// The run's name: its key space teleop/<run>/ and its identity in every sample.
     #[arg(long, default_value = "default")]
     pub run: String,
@@ -89,12 +83,8 @@ struct Counters {
 
 /// Loads the scenario with the command line's overrides; errors are input errors.
 pub fn load(args: &SideArgs) -> Result<Scenario, Failure> {
-    let mut s = Scenario::load(&args.scenario).map_err(|e| Failure::Input(e.into()))?;
-    let duration = args.duration.unwrap_or(s.duration_s);
-    let step = args.step.unwrap_or(s.step_ns as f64 * 1e-9);
-    s.set_timing(duration, step).map_err(|(field, why)| {
-        Failure::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
-    })?;
+    let s = args.scenario.load()?;
+    let step = s.step_ns as f64 * 1e-9;
     if s.step_ns < MIN_STEP_NS {
         return Err(Failure::Input(anyhow!(
             "step_s = {step} s is a {:.0} Hz loop; the real-time sides hold at most {:.0} Hz (step_s >= {} s)",
@@ -116,7 +106,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let clock = args.clock.clock().map_err(Failure::Input)?;
     let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    std::fs::copy(&args.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
+    std::fs::copy(&args.scenario.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
     reserve(&out.join("meta.json"))?;
 
     let session = args.zenoh.open().await.map_err(Failure::Input)?;
@@ -230,7 +220,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             "master"
         }
     } else {
-        let given = master || args.duration.is_some();
+        let given = master || args.scenario.duration.is_some();
         if let Some(line) = handshake::check_length(given.then_some(own_length), &start) {
             tracing::warn!("{line}");
         } else {

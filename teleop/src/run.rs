@@ -5,7 +5,7 @@
 //! loop timing and a fidelity table against the deterministic simulation.
 
 use crate::launch::Endings;
-use crate::{default_out, load_scenario, Failure, SchemeArg};
+use crate::{default_out, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
@@ -20,17 +20,11 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// The scenario file (TOML).
-    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub scenario: runtime::scenario_args::ScenarioArgs,
     /// Which schemes to run, one networked run each (default: the scenario's `scheme`).
     #[arg(long)]
     pub scheme: Option<SchemeArg>,
-    /// Run time in seconds (default: the scenario's `duration_s`).
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
-    /// Loop period and integration step in seconds (default: the scenario's step_s).
-    #[arg(long, allow_negative_numbers = true)]
-    pub step: Option<f64>,
     /// Output folder (default: runs/<scenario name>-net).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -318,12 +312,7 @@ fn gather(
 }
 
 pub fn run(args: &RunArgs) -> Result<(), Failure> {
-    let mut scenario = load_scenario(&args.scenario)?;
-    let duration = args.duration.unwrap_or(scenario.duration_s);
-    let step = args.step.unwrap_or(scenario.step_ns as f64 * 1e-9);
-    scenario.set_timing(duration, step).map_err(|(field, why)| {
-        Failure::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
-    })?;
+    let mut scenario = args.scenario.load()?;
     if let Some(s) = &args.scheme {
         scenario.schemes = s.0.clone();
     }
@@ -343,7 +332,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             if args.direct { ", direct" } else { "" }
         );
         let dir = out.join(scheme.name());
-        let net = run_scheme(&args.scenario, &scenario, scheme, &dir, &args.options())?;
+        let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &args.options())?;
         let mut entry = common::output::errors_json(&net.run.errors);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();

@@ -1,6 +1,6 @@
 //! `teleop sim`: the deterministic simulation of a scenario.
 
-use crate::{default_out, load_scenario, Failure, SchemeArg};
+use crate::{default_out, Failure, SchemeArg};
 use anyhow::Context;
 use common::output::{errors_json, RecordWriter, TraceRow};
 use common::sim::{simulate, Simulation};
@@ -8,29 +8,18 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
-    /// The scenario file (TOML), e.g. scenarios/paper-nominal.toml.
-    pub scenario: PathBuf,
+    #[command(flatten)]
+    pub scenario: runtime::scenario_args::ScenarioArgs,
     /// Which schemes to run (default: the scenario's `scheme`).
     #[arg(long)]
     pub scheme: Option<SchemeArg>,
-    /// Integration step in seconds (default: the scenario's `step_s`).
-    #[arg(long, allow_negative_numbers = true)]
-    pub step: Option<f64>,
-    /// Simulated duration in seconds (default: the scenario's `duration_s`).
-    #[arg(long, allow_negative_numbers = true)]
-    pub duration: Option<f64>,
     /// Output folder (default: runs/<scenario name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
 }
 
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
-    let mut scenario = load_scenario(&args.scenario)?;
-    let (duration, step) =
-        (args.duration.unwrap_or(scenario.duration_s), args.step.unwrap_or(scenario.step_ns as f64 * 1e-9));
-    scenario.set_timing(duration, step).map_err(|(field, why)| {
-        Failure::Input(anyhow::anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
-    })?;
+    let mut scenario = args.scenario.load()?;
     if let Some(s) = &args.scheme {
         scenario.schemes = s.0.clone();
     }

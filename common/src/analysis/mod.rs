@@ -16,7 +16,7 @@ mod report;
 
 pub use hinf::{hinf_norm, HinfNorm};
 pub use nalgebra::Complex;
-pub use passivity::{passivity, passivity_lambda_min, FrequencyGrid, Passivity, TargetGains};
+pub use passivity::{passivity, passivity_lambda_min, FrequencyGrid, Passivity};
 pub use report::{report, Report};
 
 use nalgebra::DMatrix;

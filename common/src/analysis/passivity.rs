@@ -20,38 +20,12 @@
 //! `lambda_min < -1e-12 * max(1, ||G(jw)||_F)`.
 
 use super::{argmax, golden_max, log_grid, C64};
+use crate::model::Params;
 
 /// Relative threshold under which a negative `lambda_min` is treated as rounding.
 const PASSIVITY_NEG_RTOL: f64 = 1e-12;
 /// Relative tolerance of band-edge bisection in [`passivity`].
 const EDGE_RTOL: f64 = 1e-9;
-
-/// Gains of the target master/slave impedances and coordination filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TargetGains {
-    /// Master target mass `Mm`.
-    pub mm: f64,
-    /// Master target damping `Bm`.
-    pub bm: f64,
-    /// Master target stiffness `Km`.
-    pub km: f64,
-    /// Force-sharing factor `alpha`.
-    pub alpha: f64,
-    /// Force-scaling factor `beta` (`N = beta`).
-    pub beta: f64,
-    /// Slave target mass `Ms`.
-    pub ms: f64,
-    /// Slave target damping `Bs`.
-    pub bs: f64,
-    /// Slave target stiffness `Ks`.
-    pub ks: f64,
-    /// Slave force gain `kf`.
-    pub kf: f64,
-    /// Coordination damping `Bw` of `W = Bw s + Kw`.
-    pub bw: f64,
-    /// Coordination stiffness `Kw` of `W = Bw s + Kw`.
-    pub kw: f64,
-}
 
 /// Log-spaced frequency grid (rad/s), endpoints included.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,7 +76,7 @@ pub struct Passivity {
 }
 
 /// Entries of `G(jw)` of the target two-port `[vm; vs] = G [Fh; -Fe]`.
-fn target_g(g: &TargetGains, w: f64) -> [[C64; 2]; 2] {
+fn target_g(g: &Params, w: f64) -> [[C64; 2]; 2] {
     let s = C64::new(0.0, w);
     let ym = 1.0 / (s * s * g.mm + s * g.bm + g.km);
     let ys = 1.0 / (s * s * g.ms + s * g.bs + g.ks);
@@ -130,7 +104,7 @@ fn hermitian_lambda_min(p: f64, q: f64, m: C64) -> f64 {
 }
 
 /// `(lambda_min, negativity threshold)` at `w`.
-fn lambda_and_threshold(g: &TargetGains, w: f64) -> (f64, f64) {
+fn lambda_and_threshold(g: &Params, w: f64) -> (f64, f64) {
     let m = target_g(g, w);
     let lam = hermitian_lambda_min(2.0 * m[0][0].re, 2.0 * m[1][1].re, m[0][1] + m[1][0].conj());
     let norm_f = m.iter().flatten().map(|z| z.norm_sqr()).sum::<f64>().sqrt();
@@ -140,7 +114,7 @@ fn lambda_and_threshold(g: &TargetGains, w: f64) -> (f64, f64) {
 /// `lambda_min(G(jw) + G(jw)^H)` of the target two-port, in closed form for
 /// the 2x2 Hermitian matrix.  Non-negative for all `w` iff the two-port is
 /// passive.
-pub fn passivity_lambda_min(g: &TargetGains, w_rad_s: f64) -> f64 {
+pub fn passivity_lambda_min(g: &Params, w_rad_s: f64) -> f64 {
     lambda_and_threshold(g, w_rad_s).0
 }
 
@@ -153,7 +127,7 @@ pub fn passivity_lambda_min(g: &TargetGains, w_rad_s: f64) -> f64 {
 ///
 /// Panics unless `0 < grid.w_min_rad_s < grid.w_max_rad_s < inf` and
 /// `grid.points >= 2`.
-pub fn passivity(g: &TargetGains, grid: &FrequencyGrid) -> Passivity {
+pub fn passivity(g: &Params, grid: &FrequencyGrid) -> Passivity {
     let ws = grid.frequencies();
     let vals: Vec<(f64, f64)> = ws.iter().map(|&w| lambda_and_threshold(g, w)).collect();
     let is_neg = |w: f64| {
@@ -222,25 +196,13 @@ mod tests {
         (a - b).abs() / b.abs()
     }
 
-    fn paper_gains() -> TargetGains {
-        TargetGains {
-            mm: 0.03,
-            bm: 0.5,
-            km: 2.0,
-            alpha: 0.5,
-            beta: 1.0,
-            ms: 0.04,
-            bs: 0.5,
-            ks: 4.0,
-            kf: 2.0,
-            bw: 0.2,
-            kw: 0.5,
-        }
+    fn paper_gains() -> Params {
+        Params::default()
     }
 
     /// Eigenvalues of a 2x2 Hermitian matrix via the real symmetric 4x4
     /// embedding [[Re, -Im], [Im, Re]] (each eigenvalue appears twice).
-    fn lambda_min_direct(g: &TargetGains, w: f64) -> f64 {
+    fn lambda_min_direct(g: &Params, w: f64) -> f64 {
         let m = target_g(g, w);
         let h = DMatrix::from_fn(2, 2, |i, j| m[i][j] + m[j][i].conj());
         let r = DMatrix::from_fn(4, 4, |i, j| {
@@ -282,7 +244,7 @@ mod tests {
     fn passive_case_has_no_bands() {
         // alpha = 1, beta = 0 leaves only G22 = kf Ys s, whose real part
         // kf Bs w^2 / |Ks - Ms w^2 + j Bs w|^2 is >= 0: lambda_min = 0.
-        let g = TargetGains { alpha: 1.0, beta: 0.0, ..paper_gains() };
+        let g = Params { alpha: 1.0, beta: 0.0, ..paper_gains() };
         let p = passivity(&g, &FrequencyGrid::default());
         assert!(p.negative_bands_rad_s.is_empty(), "{p:?}");
         assert!(p.min.abs() < 1e-15, "{p:?}");

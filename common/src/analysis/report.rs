@@ -1,28 +1,8 @@
 //! The paper's analysis of one scenario's models: what `teleop analyze` reports.
 
-use super::{
-    eigenvalues, hinf_norm, passivity, AnalysisError, Complex, FrequencyGrid, HinfNorm, Passivity, TargetGains,
-};
-use crate::model::{Models, Params};
+use super::{eigenvalues, hinf_norm, passivity, AnalysisError, Complex, FrequencyGrid, HinfNorm, Passivity};
+use crate::model::Models;
 use nalgebra::{DMatrix, DVector};
-
-impl From<&Params> for TargetGains {
-    fn from(p: &Params) -> Self {
-        Self {
-            mm: p.mm,
-            bm: p.bm,
-            km: p.km,
-            alpha: p.alpha,
-            beta: p.beta,
-            ms: p.ms,
-            bs: p.bs,
-            ks: p.ks,
-            kf: p.kf,
-            bw: p.bw,
-            kw: p.kw,
-        }
-    }
-}
 
 /// Everything `teleop analyze` reports for one set of models.
 #[derive(Debug, Clone)]
@@ -59,6 +39,6 @@ pub fn report(m: &Models, grid: &FrequencyGrid) -> Result<Report, AnalysisError>
         gamma_slave: hinf_norm(&a_s, &bns, &DMatrix::identity(2, 2))?,
         gamma_master_position: hinf_norm(&am, &bf, &last_row(4))?,
         gamma_slave_position: hinf_norm(&a_s, &bns, &last_row(2))?,
-        passivity: passivity(&TargetGains::from(&m.params), grid),
+        passivity: passivity(&m.params, grid),
     })
 }

@@ -1,7 +1,6 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
 use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::align::Alignment;
 use crate::law::{Law, Predicted, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use crate::signal::Signal;
@@ -27,7 +26,6 @@ pub struct MasterNode<L: Law> {
     core: Core<L>,
     x: Plant,
     external_force: f64,
-    align: Alignment,
 }
 
 impl<L: Law> MasterNode<L> {
@@ -36,7 +34,7 @@ impl<L: Law> MasterNode<L> {
         x[XM] = setup.xm0;
         x[VM] = setup.vm0;
         let rest = [setup.xm0, 0.0, 0.0];
-        Self { core: Core::new(setup, params, rest), x, external_force: 0.0, align: Alignment::default() }
+        Self { core: Core::new(setup, params, rest), x, external_force: 0.0 }
     }
 
     /// A master restarted mid-run: its plant resumes at rest at `xm` (the last recorded
@@ -45,15 +43,8 @@ impl<L: Law> MasterNode<L> {
     /// its first step; lookups before it answer that step's values.
     pub fn rejoin(setup: NodeSetup, params: L::Params, xm: f64) -> Self {
         let mut node = Self::new(NodeSetup { xm0: xm, vm0: 0.0, ..setup }, params);
-        if L::ALIGNS {
-            node.align = Alignment::rejoined();
-        }
+        node.core.rejoined();
         node
-    }
-
-    /// The law, for inspection.
-    pub fn law(&self) -> &L {
-        &self.core.law
     }
 
     #[inline]
@@ -73,10 +64,10 @@ impl<L: Law> MasterNode<L> {
         let own = core.law.words(&core.z);
         let peer = core.link.freshest.map(|s| (s.stamp_ns, s.sync));
         let (step, bound) = (core.setup.step_ns, core.setup.delay_bound_ns);
-        if let Some(p) = self.align.master_step(t_ns, step, bound, stale, peer, own) {
+        if let Some(p) = core.align.master_step(t_ns, step, bound, stale, peer, own) {
             core.law.realign(&mut core.z, &p.state);
         }
-        self.align.latched || stale
+        core.align.latched || stale
     }
 
     /// The derivative of the master state at time `t` (s) with the held inputs, the
@@ -118,8 +109,8 @@ impl<L: Law> Node for MasterNode<L> {
         let h = self.core.setup.step_ns as f64 * 1e-9;
         let (next, next_z, (u, predicted, fh)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
         // With a proposal open, the words carried are the proposed state.
-        let words = self.align.proposal().map_or(self.core.law.words(&self.core.z), |p| p.state);
-        let sync = self.align.info(safe, words);
+        let words = self.core.align.proposal().map_or(self.core.law.words(&self.core.z), |p| p.state);
+        let sync = self.core.align.info(safe, words);
         let sent = Signals { x: self.x[XM], v: self.x[VM], force: self.fhext(t) };
         let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fh, u, predicted, safe, sync });
         self.x = next;

@@ -17,7 +17,7 @@ mod slave;
 pub use master::MasterNode;
 pub use slave::SlaveNode;
 
-use crate::align::SyncInfo;
+use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
 use crate::law::{Law, Predicted, Predictions, Signals, StateVector, StepInputs};
 use crate::sample::Sample;
@@ -186,13 +186,32 @@ struct Core<L: Law> {
     sent: History<3>,
     seq: u64,
     last: Telemetry,
+    /// Safe mode's latch and the re-alignment protocol (used when `L::ALIGNS`).
+    align: Alignment,
 }
 
 impl<L: Law> Core<L> {
+    /// A side restarted mid-run: latched in safe mode until re-aligned, when the law
+    /// aligns ([`crate::align`]).
+    fn rejoined(&mut self) {
+        if L::ALIGNS {
+            self.align = Alignment::rejoined();
+        }
+    }
+
     fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3]) -> Self {
         let (law, z) = L::new(&setup, params);
         let sent = History::new(sent_rest, setup.horizon_ns);
-        Self { setup, law, z, link: Link::default(), sent, seq: 0, last: Telemetry::default() }
+        Self {
+            setup,
+            law,
+            z,
+            link: Link::default(),
+            sent,
+            seq: 0,
+            last: Telemetry::default(),
+            align: Alignment::default(),
+        }
     }
 
     /// The law's inputs of a step: `sent_delay` is this side's outgoing delay.

@@ -1,7 +1,6 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
 use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::align::Alignment;
 use crate::law::{Law, Predicted, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use nalgebra::SVector;
@@ -25,29 +24,21 @@ pub struct SlaveNode<L: Law> {
     core: Core<L>,
     x: Plant,
     hold: Option<f64>,
-    align: Alignment,
 }
 
 impl<L: Law> SlaveNode<L> {
     pub fn new(setup: NodeSetup, params: L::Params) -> Self {
         let x = Plant::new(setup.xs0, setup.vs0);
         let rest = [setup.xs0, 0.0, 0.0];
-        Self { core: Core::new(setup, params, rest), x, hold: None, align: Alignment::default() }
+        Self { core: Core::new(setup, params, rest), x, hold: None }
     }
 
     /// A slave restarted mid-run: its plant resumes at rest at `xs` (the last recorded
     /// position), in safe mode until the master re-aligns the copies.
     pub fn rejoin(setup: NodeSetup, params: L::Params, xs: f64) -> Self {
         let mut node = Self::new(NodeSetup { xs0: xs, vs0: 0.0, ..setup }, params);
-        if L::ALIGNS {
-            node.align = Alignment::rejoined();
-        }
+        node.core.rejoined();
         node
-    }
-
-    /// The law, for inspection.
-    pub fn law(&self) -> &L {
-        &self.core.law
     }
 
     /// See [`super::MasterNode`]'s: the slave follows the master's proposals.
@@ -57,10 +48,10 @@ impl<L: Law> SlaveNode<L> {
         }
         let core = &mut self.core;
         let bound = core.setup.delay_bound_ns;
-        if let Some(p) = self.align.slave_step(t_ns, bound, stale, core.link.freshest.map(|s| s.sync)) {
+        if let Some(p) = core.align.slave_step(t_ns, bound, stale, core.link.freshest.map(|s| s.sync)) {
             core.law.realign(&mut core.z, &p.state);
         }
-        self.align.latched || stale
+        core.align.latched || stale
     }
 
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
@@ -101,7 +92,7 @@ impl<L: Law> Node for SlaveNode<L> {
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
         let (next, next_z, (u, predicted, fe)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
-        let sync = self.align.info(safe, self.core.law.words(&self.core.z));
+        let sync = self.core.align.info(safe, self.core.law.words(&self.core.z));
         let sent = Signals { x: self.x[XS], v: self.x[VS], force: fe };
         let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fe, u, predicted, safe, sync });
         self.x = next;
