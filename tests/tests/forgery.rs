@@ -252,8 +252,25 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         // genuine samples are old or stale came so from the channel (a loaded machine
         // delivers some over a second late).
         let rows = inbox(&side);
+        // The gate judges staleness before continuity: a jump forgery that a machine
+        // stall delivers after a fresher genuine sample was accepted is stale, and
+        // dropped as such. Only then is `stale` the right verdict for it.
+        let mut overtaken = 0;
         for &(seq, kind) in &sent[d] {
             let row = rows.iter().find(|r| r.seq == seq).unwrap_or_else(|| panic!("{role}: {kind:?} not received"));
+            let fresher_before = || {
+                rows.iter().any(|g| {
+                    g.seq < MARKER_SEQ
+                        && g.verdict == Verdict::Accepted
+                        && g.recv_ns <= row.recv_ns
+                        && g.stamp_ns >= row.stamp_ns
+                })
+            };
+            if kind == Kind::Jump && row.verdict == Verdict::Stale && fresher_before() {
+                eprintln!("{role}: the jump forgery arrived after a fresher genuine sample: stale");
+                overtaken += 1;
+                continue;
+            }
             assert_eq!(row.verdict, kind.verdict(), "{role}: {kind:?}: {row:?}");
         }
         let genuine: Vec<&InboxRow> = rows.iter().filter(|r| r.seq < MARKER_SEQ).collect();
@@ -261,7 +278,7 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         assert!(genuine.iter().all(|r| !r.verdict.is_forgery()), "{role}: a genuine sample was taken for a forgery");
         assert_eq!(
             (counts, meta.peer_faults),
-            ((2, 1, 1 + count(Verdict::Old), count(Verdict::Stale)), 0),
+            ((2, 1 - overtaken, 1 + count(Verdict::Old), count(Verdict::Stale) + overtaken), 0),
             "{role}: {meta:?}"
         );
         // (About 4600 due; a machine loaded with other work delivered as few as 1859.)
