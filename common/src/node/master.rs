@@ -64,10 +64,8 @@ impl<L: Law> MasterNode<L> {
         let own = core.law.words(&core.z);
         let peer = core.link.freshest.map(|s| (s.stamp_ns, s.sync));
         let (step, bound) = (core.setup.step_ns, core.setup.delay_bound_ns);
-        if let Some(p) = core.align.master_step(t_ns, step, bound, stale, peer, own) {
-            core.law.realign(&mut core.z, &p.state);
-        }
-        core.align.latched || stale
+        let proposal = core.align.master_step(t_ns, step, bound, stale, peer, own);
+        core.settle(proposal, stale)
     }
 
     /// The derivative of the master state at time `t` (s) with the held inputs, the

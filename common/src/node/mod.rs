@@ -199,6 +199,15 @@ impl<L: Law> Core<L> {
         }
     }
 
+    /// Applies the re-alignment the protocol returned for this step, if any, and says
+    /// whether the side is in safe mode (latched until re-aligned, or stale).
+    fn settle(&mut self, proposal: Option<crate::align::Proposal>, stale: bool) -> bool {
+        if let Some(p) = proposal {
+            self.law.realign(&mut self.z, &p.state);
+        }
+        self.align.latched || stale
+    }
+
     fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3]) -> Self {
         let (law, z) = L::new(&setup, params);
         let sent = History::new(sent_rest, setup.horizon_ns);

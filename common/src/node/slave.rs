@@ -48,10 +48,8 @@ impl<L: Law> SlaveNode<L> {
         }
         let core = &mut self.core;
         let bound = core.setup.delay_bound_ns;
-        if let Some(p) = core.align.slave_step(t_ns, bound, stale, core.link.freshest.map(|s| s.sync)) {
-            core.law.realign(&mut core.z, &p.state);
-        }
-        core.align.latched || stale
+        let proposal = core.align.slave_step(t_ns, bound, stale, core.link.freshest.map(|s| s.sync));
+        core.settle(proposal, stale)
     }
 
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
