@@ -56,7 +56,7 @@ impl Lane {
 
     /// Takes one message that came in on the direction's key, and counts it.
     pub fn receive(&mut self, bytes: Vec<u8>) -> Admission {
-        self.stats.received += 1;
+        self.stats.counts.received += 1;
         let own = |m: &Message| match (self.direction, m) {
             (Direction::M2s, Message::Master(s)) | (Direction::S2m, Message::Slave(s)) => Some(s.stamp_ns),
             _ => None,
@@ -76,11 +76,11 @@ impl Lane {
         };
         let counter = match admission {
             Admission::Queued => None,
-            Admission::BlackedOut => Some(&mut self.stats.blacked_out),
-            Admission::Lost => Some(&mut self.stats.lost),
-            Admission::OtherRun => Some(&mut self.stats.other_run),
-            Admission::WrongKind => Some(&mut self.stats.wrong_kind),
-            Admission::Undecodable => Some(&mut self.stats.undecodable),
+            Admission::BlackedOut => Some(&mut self.stats.counts.blacked_out),
+            Admission::Lost => Some(&mut self.stats.counts.lost),
+            Admission::OtherRun => Some(&mut self.stats.counts.other_run),
+            Admission::WrongKind => Some(&mut self.stats.counts.wrong_kind),
+            Admission::Undecodable => Some(&mut self.stats.counts.undecodable),
         };
         if let Some(c) = counter {
             *c += 1;
@@ -121,7 +121,7 @@ mod tests {
             assert_eq!(l.receive(encode(&foreign)), Admission::OtherRun);
             assert_eq!(l.receive(encode(&Message::Slave(sample(RUN + 1, 5)))), Admission::OtherRun);
             assert_eq!(l.receive(vec![0xff, 1, 2]), Admission::Undecodable);
-            let s = &l.stats;
+            let s = &l.stats.counts;
             assert_eq!((s.received, s.wrong_kind, s.other_run, s.undecodable), (6, 2, 2, 1), "{direction:?}");
             assert_eq!((s.lost, s.blacked_out, l.line.len()), (0, 0, 1), "{direction:?}");
         }
@@ -133,12 +133,12 @@ mod tests {
         let mut l = lane(Direction::M2s, Loss::None, vec![(1_000_000_000, 2_000_000_000)]);
         assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 1_000_000_000)))), Admission::BlackedOut);
         assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 2_000_000_000)))), Admission::Queued);
-        assert_eq!((l.stats.blacked_out, l.line.len()), (1, 1));
+        assert_eq!((l.stats.counts.blacked_out, l.line.len()), (1, 1));
         // Bernoulli p = 1 loses every sample of the lane's direction, and only those.
         let mut l = lane(Direction::S2m, Loss::Bernoulli { p: 1.0 }, vec![]);
         assert_eq!(l.receive(encode(&Message::Slave(sample(RUN, 5)))), Admission::Lost);
         assert_eq!(l.receive(encode(&Message::Master(sample(RUN, 5)))), Admission::WrongKind);
-        assert_eq!((l.stats.lost, l.stats.wrong_kind, l.line.len()), (1, 1, 0));
+        assert_eq!((l.stats.counts.lost, l.stats.counts.wrong_kind, l.line.len()), (1, 1, 0));
     }
 
     #[test]

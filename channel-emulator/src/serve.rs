@@ -11,6 +11,7 @@ use common::wire::{decode, Hello, Message, Role};
 use runtime::clocksync::{ClockSync, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
+use runtime::report::{ClockEstimate, EmulatorSummary};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -160,7 +161,7 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             for Outlet { lane, clock: run_clock, publisher } in lanes.iter_mut() {
                 while let Some((release, bytes)) = lane.line.pop_due(run_clock.to_reference(now) - lane.start) {
                     let _ = publisher.put(bytes).wait();
-                    lane.stats.forwarded += 1;
+                    lane.stats.counts.forwarded += 1;
                     lane.stats.errors.add(run_clock.now_ns() - (lane.start + release));
                 }
             }
@@ -174,51 +175,41 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     .await?;
 
     // Per direction over all runs at the top, and per run when there are several.
-    let mut report = serde_json::Map::new();
-    let mut per_run = serde_json::Map::new();
+    let mut report = EmulatorSummary::default();
     let mut all: [DirectionStats; 2] = Default::default();
     for (l, outlet) in lanes.into_iter().enumerate() {
         let (r, d) = (l / 2, l % 2);
-        let mut stats = outlet.lane.stats;
-        all[d].absorb(&stats);
-        stats.finish();
+        all[d].absorb(&outlet.lane.stats);
         if names.len() > 1 {
-            let entry = per_run.entry(names[r].clone()).or_insert_with(|| serde_json::json!({}));
-            entry[["m2s", "s2m"][d]] = serde_json::to_value(&stats)?;
+            let run = report.runs.entry(names[r].clone()).or_default();
+            *[&mut run.m2s, &mut run.s2m][d] = outlet.lane.stats.finish();
         }
     }
-    for (d, mut stats) in all.into_iter().enumerate() {
-        stats.finish();
-        let dir = ["m2s", "s2m"][d];
+    for (d, stats) in all.iter().enumerate() {
+        let stats = stats.finish();
         tracing::info!(
-            "{dir}: forwarded {} of {} (lost {}), release error p50 {:.1} us, p99 {:.1} us",
+            "{}: forwarded {} of {} (lost {}), release error p50 {:.1} us, p99 {:.1} us",
+            ["m2s", "s2m"][d],
             stats.forwarded,
             stats.received,
             stats.lost,
             stats.release_err_p50_s * 1e6,
             stats.release_err_p99_s * 1e6
         );
-        report.insert(dir.into(), serde_json::to_value(&stats)?);
-    }
-    if names.len() > 1 {
-        report.insert("runs".into(), serde_json::Value::Object(per_run));
+        *[&mut report.m2s, &mut report.s2m][d] = stats;
     }
     // Each run's final clock offset estimate: this clock minus that run's master's.
-    let mut clocks = serde_json::Map::new();
     for (name, sync) in names.iter().zip(&syncs) {
         let (view, est) = (sync.view(), sync.view().estimate());
         let s = |ns: Option<i64>| ns.map_or(f64::NAN, |n| n as f64 * 1e-9);
-        clocks.insert(
-            name.clone(),
-            serde_json::json!({
-                "offset_s": s(est.map(|e| e.offset_ns)),
-                "err_s": s(est.map(|e| e.err_ns)),
-                "exchanges": view.exchanges(),
-            }),
-        );
+        let estimate = ClockEstimate {
+            offset_s: s(est.map(|e| e.offset_ns)),
+            err_s: s(est.map(|e| e.err_ns)),
+            exchanges: view.exchanges(),
+        };
+        report.clock.insert(name.clone(), estimate);
     }
-    report.insert("clock".into(), serde_json::Value::Object(clocks));
-    report.insert("cpu_s".into(), serde_json::json!(runtime::cpu_seconds()));
+    report.cpu_s = runtime::cpu_seconds();
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
         .context("cannot write emulator.json")?;
     drop(subs);

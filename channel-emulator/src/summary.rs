@@ -1,53 +1,43 @@
-//! The per-direction figures the emulator writes to `emulator.json`: what it received
-//! and what became of it, and its release error (actual minus scheduled publish time).
+//! The per-direction figures the emulator writes to `emulator.json`
+//! ([`runtime::report::EmulatorSummary`], the one type it is written from and read back
+//! into): what each direction received and what became of it, and its release error
+//! (actual minus scheduled publish time).
 
-use serde::Serialize;
+use runtime::health::Lateness;
+use runtime::report::LaneStats;
 
-/// One direction's figures (of one run, or summed over all runs).
-#[derive(Debug, Default, Serialize)]
+/// One direction's counts and its release errors in a histogram (constant memory), of
+/// one run or summed over all runs.
+#[derive(Debug, Default, Clone)]
 pub struct DirectionStats {
-    /// Messages that came in on the direction's key.
-    pub received: u64,
-    /// Bytes that were no message of this wire version.
-    pub undecodable: u64,
-    /// Samples of another run.
-    pub other_run: u64,
-    /// Messages of this run that are not this direction's samples (a slave sample on
-    /// the master-to-slave key, a Hello, ...): never forwarded.
-    pub wrong_kind: u64,
-    /// Samples the loss process dropped.
-    pub lost: u64,
-    /// Samples stamped in a blackout window.
-    pub blacked_out: u64,
-    /// Samples published on the receiving side's key.
-    pub forwarded: u64,
-    /// Release error (actual minus scheduled publish time), median, s.
-    pub release_err_p50_s: f64,
-    pub release_err_p99_s: f64,
-    pub release_err_max_s: f64,
-    /// Release errors in a histogram (`runtime::health::Lateness`): constant memory.
-    #[serde(skip)]
-    pub errors: runtime::health::Lateness,
+    /// The counts; the release-error fields are filled in by [`DirectionStats::finish`].
+    pub counts: LaneStats,
+    pub errors: Lateness,
 }
 
 impl DirectionStats {
     /// Adds another lane's counts and release errors in.
     pub fn absorb(&mut self, o: &DirectionStats) {
-        self.received += o.received;
-        self.undecodable += o.undecodable;
-        self.other_run += o.other_run;
-        self.wrong_kind += o.wrong_kind;
-        self.lost += o.lost;
-        self.blacked_out += o.blacked_out;
-        self.forwarded += o.forwarded;
+        let (c, n) = (&mut self.counts, &o.counts);
+        c.received += n.received;
+        c.undecodable += n.undecodable;
+        c.other_run += n.other_run;
+        c.wrong_kind += n.wrong_kind;
+        c.lost += n.lost;
+        c.blacked_out += n.blacked_out;
+        c.forwarded += n.forwarded;
         self.errors.merge(&o.errors);
     }
 
-    /// Reads the release-error percentiles off the histogram.
-    pub fn finish(&mut self) {
-        self.release_err_p50_s = self.errors.quantile_s(0.5);
-        self.release_err_p99_s = self.errors.quantile_s(0.99);
-        self.release_err_max_s = self.errors.max_s();
+    /// The figures as written: the counts with the release-error percentiles read off
+    /// the histogram (NaN without any release).
+    pub fn finish(&self) -> LaneStats {
+        LaneStats {
+            release_err_p50_s: self.errors.quantile_s(0.5),
+            release_err_p99_s: self.errors.quantile_s(0.99),
+            release_err_max_s: self.errors.max_s(),
+            ..self.counts.clone()
+        }
     }
 }
 
@@ -57,18 +47,26 @@ mod tests {
 
     #[test]
     fn the_figures_sum_over_lanes_and_are_written_by_name() {
-        let mut lane = DirectionStats { received: 3, other_run: 1, wrong_kind: 1, forwarded: 1, ..Default::default() };
+        let counts = LaneStats { received: 3, other_run: 1, wrong_kind: 1, forwarded: 1, ..Default::default() };
+        let mut lane = DirectionStats { counts, ..Default::default() };
         lane.errors.add(1_000);
         let mut all = DirectionStats::default();
         all.absorb(&lane);
         all.absorb(&lane);
-        all.finish();
+        let all = all.finish();
         assert_eq!((all.received, all.other_run, all.wrong_kind, all.forwarded), (6, 2, 2, 2));
         // Two release errors of 1 us (1000 ns), in the histogram's 1 us bins.
         let one_us = 1_000.0 * 1e-9;
         assert_eq!((all.release_err_p50_s, all.release_err_max_s), (one_us, one_us));
         let json = serde_json::to_value(&all).unwrap();
         assert_eq!((json["wrong_kind"].as_u64(), json["other_run"].as_u64()), (Some(2), Some(2)));
-        assert!(json.get("errors").is_none(), "the histogram stays out of emulator.json");
+    }
+
+    #[test]
+    fn a_direction_without_releases_reads_nan_and_is_written_as_null() {
+        let none = DirectionStats::default().finish();
+        assert!(none.release_err_p50_s.is_nan() && none.release_err_max_s.is_nan());
+        let json = serde_json::to_value(&none).unwrap();
+        assert!(json["release_err_p99_s"].is_null());
     }
 }

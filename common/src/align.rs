@@ -63,7 +63,7 @@ pub struct Proposal {
 
 /// How far ahead of the proposal its resume time lies: three delay bounds (proposal,
 /// acceptance, confirmation) and a margin.
-pub fn resume_lead_ns(delay_bound_ns: i64) -> i64 {
+fn resume_lead_ns(delay_bound_ns: i64) -> i64 {
     3 * delay_bound_ns + 50_000_000
 }
 

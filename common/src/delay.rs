@@ -72,7 +72,7 @@ impl DelayProfile {
 
     /// The jitter (s) of the sample stamped `stamp_ns`; 0 without jitter.
     #[inline]
-    pub fn jitter_s(&self, stamp_ns: i64) -> f64 {
+    fn jitter_s(&self, stamp_ns: i64) -> f64 {
         self.jitter.map_or(0.0, |j| j.bound_s * (2.0 * unit_hash(j.seed, stamp_ns) - 1.0))
     }
 
@@ -93,7 +93,7 @@ impl DelayProfile {
     }
 
     /// Lower and upper bounds of the deterministic part over all time.
-    pub fn shape_bounds_s(&self) -> (f64, f64) {
+    fn shape_bounds_s(&self) -> (f64, f64) {
         match &self.shape {
             DelayShape::Constant { delay_s } => (*delay_s, *delay_s),
             DelayShape::Sine { mean_s, amplitude_s, .. } => (mean_s - amplitude_s.abs(), mean_s + amplitude_s.abs()),

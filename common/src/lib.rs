@@ -55,7 +55,7 @@ pub use law::Law;
 pub use node::{Node, NodeSetup, Telemetry};
 pub use sample::Sample;
 pub use scenario::Scenario;
-pub use scheme::{Scheme, SchemeKind};
+pub use scheme::Scheme;
 pub use side::Side;
 pub use sim::{simulate, Simulation, Simulator};
 pub use wire::{decode, encode, Message, WireSample};

@@ -115,7 +115,7 @@ impl OperatorFilter {
 pub struct Poly(pub Vec<f64>);
 
 impl Poly {
-    pub fn mul(&self, other: &Poly) -> Poly {
+    fn mul(&self, other: &Poly) -> Poly {
         let mut c = vec![0.0; self.0.len() + other.0.len() - 1];
         for (i, a) in self.0.iter().enumerate() {
             for (j, b) in other.0.iter().enumerate() {
@@ -125,17 +125,17 @@ impl Poly {
         Poly(c)
     }
 
-    pub fn add_scaled(&self, k: f64, other: &Poly) -> Poly {
+    fn add_scaled(&self, k: f64, other: &Poly) -> Poly {
         let n = self.0.len().max(other.0.len());
         Poly((0..n).map(|i| self.0.get(i).unwrap_or(&0.0) + k * other.0.get(i).unwrap_or(&0.0)).collect())
     }
 
-    pub fn scale(&self, k: f64) -> Poly {
+    fn scale(&self, k: f64) -> Poly {
         Poly(self.0.iter().map(|c| k * c).collect())
     }
 
     /// The coefficient of `s^i` (0 beyond the stored degree).
-    pub fn coef(&self, i: usize) -> f64 {
+    fn coef(&self, i: usize) -> f64 {
         self.0.get(i).copied().unwrap_or(0.0)
     }
 }

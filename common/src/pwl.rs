@@ -51,7 +51,7 @@ impl PiecewiseLinear {
     }
 
     /// Parses CSV text, see [`PiecewiseLinear::from_csv_path`].
-    pub fn from_csv_str(text: &str) -> Result<Self, PwlError> {
+    fn from_csv_str(text: &str) -> Result<Self, PwlError> {
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .comment(Some(b'#'))

@@ -40,7 +40,7 @@ impl<S> VirtualChannel<S> {
 
     /// Moves every sample that has arrived by `t_ns` into `out` (cleared first), with
     /// its arrival time.
-    pub fn deliver_timed(&mut self, t_ns: i64, out: &mut Vec<(i64, S)>) {
+    fn deliver_timed(&mut self, t_ns: i64, out: &mut Vec<(i64, S)>) {
         out.clear();
         while self.queue.front().is_some_and(|f| f.0 <= t_ns) {
             out.extend(self.queue.pop_front());

@@ -267,8 +267,15 @@ fn gather(
     let direct = opts.direct;
     let side = |role: &str| -> anyhow::Result<(Vec<SideRow>, Option<Meta>)> {
         let d = dir.join(role);
-        let rows = SideRow::read(&std::fs::read_to_string(d.join("trace.csv"))?)
-            .map_err(|e| anyhow!("{}: {e}", d.display()))?;
+        let path = d.join("trace.csv");
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "the {role} left no trace (its log: {}): cannot read {}",
+                dir.join(format!("{role}.log")).display(),
+                path.display()
+            )
+        })?;
+        let rows = SideRow::read(&text).map_err(|e| anyhow!("{}: {e}", d.display()))?;
         // A side that did not finish has no meta.json: its health says so.
         Ok((rows, read_if_there(&d.join("meta.json"))))
     };

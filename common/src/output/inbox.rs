@@ -57,7 +57,7 @@ impl Record for InboxRow {
 }
 
 /// The kind of an external operator force's row.
-pub const FORCE_KIND: &str = "force";
+const FORCE_KIND: &str = "force";
 
 impl InboxRow {
     /// A received sample from side `kind`, with the gate's verdict on it.

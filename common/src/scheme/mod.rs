@@ -9,31 +9,20 @@
 //! carries in every sample.
 //!
 //! # Adding a scheme
-//! 1. Write `common/src/scheme/<name>.rs` with a master law and a slave law (each a
-//!    [`Law`](crate::law::Law)), their parameters (`Params`, read from the scenario's `[schemes.<name>]`
-//!    table; an empty struct with `#[serde(deny_unknown_fields)]` if there are none) and
-//!    a type implementing [`SchemeKind`] that names them. [`no_prediction`] is the
-//!    smallest example, [`proposed`] the paper's.
-//! 2. Declare the module below and add one line to the `schemes!` registry.
+//! 1. Write `common/src/scheme/<module>.rs` with a master law `MasterLaw` and a slave
+//!    law `SlaveLaw` (each a [`Law`](crate::law::Law)) and their parameters (`Params`,
+//!    read from the scenario's `[schemes.<name>]` table; [`NoParams`] if there are none).
+//!    [`no_prediction`] is the smallest example, [`proposed`] the paper's.
+//! 2. Add one line to the `schemes!` registry below: `CONST = "name": module`. It
+//!    declares the module and gives the scheme its constant and its name.
 //!
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
-
-pub mod no_prediction;
-pub mod proposed;
 
 pub use crate::law::{Law, NoParams};
 use crate::node::{self, Node};
 use crate::setup::NodeSetup;
 use std::fmt::Debug;
-
-/// A scheme: a name and a law for each side. See the module documentation.
-pub trait SchemeKind: 'static {
-    /// The name in scenario files, on the command line and in `meta.json`.
-    const NAME: &'static str;
-    type Master: Law;
-    type Slave: Law;
-}
 
 /// A registered scheme, by its place in the registry.
 #[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -66,8 +55,8 @@ struct Entry {
 }
 
 impl Entry {
-    const fn of<K: SchemeKind>() -> Self {
-        Entry { name: K::NAME, build: build::<K>, check: check::<K> }
+    const fn of<M: Law, S: Law>(name: &'static str) -> Self {
+        Entry { name, build: build::<M, S>, check: check::<M, S> }
     }
 }
 
@@ -75,49 +64,50 @@ fn params<L: Law>(table: &toml::Table) -> Result<L::Params, String> {
     toml::Value::Table(table.clone()).try_into().map_err(|e: toml::de::Error| e.message().to_string())
 }
 
-fn check<K: SchemeKind>(table: &toml::Table) -> Result<(), String> {
-    params::<K::Master>(table).map(drop)?;
-    params::<K::Slave>(table).map(drop)
+fn check<M: Law, S: Law>(table: &toml::Table) -> Result<(), String> {
+    params::<M>(table).map(drop)?;
+    params::<S>(table).map(drop)
 }
 
-fn build<K: SchemeKind>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
+fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
     // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
     if master {
-        let p = params::<K::Master>(&table).unwrap_or_default();
+        let p = params::<M>(&table).unwrap_or_default();
         Box::new(match rejoin_x {
-            Some(x) => node::MasterNode::<K::Master>::rejoin(setup, p, x),
-            None => node::MasterNode::<K::Master>::new(setup, p),
+            Some(x) => node::MasterNode::<M>::rejoin(setup, p, x),
+            None => node::MasterNode::<M>::new(setup, p),
         })
     } else {
-        let p = params::<K::Slave>(&table).unwrap_or_default();
+        let p = params::<S>(&table).unwrap_or_default();
         Box::new(match rejoin_x {
-            Some(x) => node::SlaveNode::<K::Slave>::rejoin(setup, p, x),
-            None => node::SlaveNode::<K::Slave>::new(setup, p),
+            Some(x) => node::SlaveNode::<S>::rejoin(setup, p, x),
+            None => node::SlaveNode::<S>::new(setup, p),
         })
     }
 }
 
-/// The registry: one line per scheme, `CONST: module::Kind`, in the order `all` runs
-/// them.
+/// The registry: one line per scheme, `CONST = "name": module`, in the order `all`
+/// runs them; `module` holds the scheme's `MasterLaw` and `SlaveLaw`.
 macro_rules! schemes {
     (@consts $i:expr;) => {};
-    (@consts $i:expr; $k:ident : $t:ty, $($rest:tt)*) => {
+    (@consts $i:expr; $k:ident = $name:literal : $m:ident, $($rest:tt)*) => {
         impl Scheme {
-            #[doc = concat!("The `", stringify!($t), "` scheme.")]
+            #[doc = concat!("The `", $name, "` scheme ([`", stringify!($m), "`]).")]
             pub const $k: Scheme = Scheme($i);
         }
         schemes!(@consts $i + 1; $($rest)*);
     };
-    ($($k:ident : $t:ty),+ $(,)?) => {
-        const REGISTRY: &[Entry] = &[$(Entry::of::<$t>()),+];
-        schemes!(@consts 0; $($k : $t,)+);
+    ($($k:ident = $name:literal : $m:ident),+ $(,)?) => {
+        $(pub mod $m;)+
+        const REGISTRY: &[Entry] = &[$(Entry::of::<$m::MasterLaw, $m::SlaveLaw>($name)),+];
+        schemes!(@consts 0; $($k = $name : $m,)+);
     };
 }
 
 schemes! {
-    PROPOSED: proposed::Proposed,
-    NO_PREDICTION: no_prediction::NoPrediction,
+    PROPOSED = "proposed": proposed,
+    NO_PREDICTION = "no-prediction": no_prediction,
 }
 
 impl Scheme {

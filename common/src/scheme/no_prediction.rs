@@ -2,21 +2,10 @@
 //! as they arrive, no prediction and no correction. Nothing of its own to integrate,
 //! record or align.
 
-use super::SchemeKind;
 use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
-
-/// The no-prediction scheme.
-#[derive(Debug)]
-pub struct NoPrediction;
-
-impl SchemeKind for NoPrediction {
-    const NAME: &'static str = "no-prediction";
-    type Master = MasterLaw;
-    type Slave = SlaveLaw;
-}
 
 type Nothing = SVector<f64, 0>;
 

@@ -3,23 +3,12 @@
 //! (docs/model.md, sections 4 and 5). Both sides integrate a copy
 //! `(zmhat1..4, zshat1..2)`; the copies are re-aligned after outages ([`crate::align`]).
 
-use super::SchemeKind;
 use crate::history::History;
-use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Law, NoParams, Output, Predicted, Predictions, Signals, Stage, StepInputs};
 use crate::model::Models;
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs, PredictorRates};
 use crate::setup::{lookup_time, NodeSetup};
 use nalgebra::{SVector, Vector2, Vector4};
-
-/// The proposed scheme.
-#[derive(Debug)]
-pub struct Proposed;
-
-impl SchemeKind for Proposed {
-    const NAME: &'static str = "proposed";
-    type Master = MasterLaw;
-    type Slave = SlaveLaw;
-}
 
 /// A copy of the predictor pair: `[zmhat1..4, zshat1..2]`.
 pub type Copies = SVector<f64, 6>;
@@ -80,6 +69,17 @@ pub trait Controller: Clone + std::fmt::Debug + Send + 'static {
     fn predictor(held: &Self::Held) -> &PredictorInputs;
 }
 
+/// The predictor pair's delayed inputs from the master's and the slave's delayed
+/// signals (one of them received, the other looked up in what this side sent) and the
+/// history rows `hm`, `hs` of the predictions at the delayed times.
+fn predictor_inputs(i: &StepInputs, hm: [f64; 4], hs: [f64; 4], master: Signals, slave: Signals) -> PredictorInputs {
+    PredictorInputs::new(
+        i.models,
+        DelayedSignals { xs: slave.x, vs: slave.v, xm: master.x, fhext: master.force },
+        DelayedPredictions { xshat: hs[H_XSHAT], vshat: hs[H_VSHAT], xmhat: hm[H_XMHAT] },
+    )
+}
+
 /// `um` of eq. (5).
 #[derive(Debug, Clone)]
 pub struct MasterController;
@@ -95,15 +95,10 @@ impl Controller for MasterController {
     type Held = MasterHeld;
 
     fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> MasterHeld {
-        let (r, own) = (i.received, i.sent_delayed);
         MasterHeld {
-            fe_r: r.force,
+            fe_r: i.received.force,
             fehat_h: i.models.params.friction(hs[H_VSHAT]),
-            predictor: PredictorInputs::new(
-                i.models,
-                DelayedSignals { xs: r.x, vs: r.v, xm: own.x, fhext: own.force },
-                DelayedPredictions { xshat: hs[H_XSHAT], vshat: hs[H_VSHAT], xmhat: hm[H_XMHAT] },
-            ),
+            predictor: predictor_inputs(i, hm, hs, i.sent_delayed, i.received),
         }
     }
 
@@ -137,17 +132,12 @@ impl Controller for SlaveController {
     type Held = SlaveHeld;
 
     fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> SlaveHeld {
-        let (r, own) = (i.received, i.sent_delayed);
         SlaveHeld {
-            xm_r: r.x,
-            vm_r: r.v,
+            xm_r: i.received.x,
+            vm_r: i.received.v,
             xmhat_h: hm[H_XMHAT],
             vmhat_h: hm[H_VMHAT],
-            predictor: PredictorInputs::new(
-                i.models,
-                DelayedSignals { xs: own.x, vs: own.v, xm: r.x, fhext: r.force },
-                DelayedPredictions { xshat: hs[H_XSHAT], vshat: hs[H_VSHAT], xmhat: hm[H_XMHAT] },
-            ),
+            predictor: predictor_inputs(i, hm, hs, i.received, i.sent_delayed),
         }
     }
 
