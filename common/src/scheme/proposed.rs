@@ -60,13 +60,14 @@ pub type SlaveLaw = PredictiveLaw<SlaveController>;
 /// What differs between the two sides of the proposed scheme: what is held over a step
 /// and the control law.
 pub trait Controller: Clone + std::fmt::Debug + Send + 'static {
+    /// Whether this is the master's: its own delayed signals are the master's.
+    const MASTER: bool;
     type Held: Copy;
     /// From the step's inputs and the predictions looked up at `t - That_m2s` (`hm`)
     /// and `t - That_s2m` (`hs`).
     fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> Self::Held;
     /// The control force at a stage, with the predictors' rates `r` there.
     fn control(m: &Models, s: &Stage, z: &Copies, r: &PredictorRates, held: &Self::Held) -> f64;
-    fn predictor(held: &Self::Held) -> &PredictorInputs;
 }
 
 /// The predictor pair's delayed inputs from the master's and the slave's delayed
@@ -88,17 +89,16 @@ pub struct MasterController;
 pub struct MasterHeld {
     fe_r: f64,
     fehat_h: f64,
-    predictor: PredictorInputs,
 }
 
 impl Controller for MasterController {
+    const MASTER: bool = true;
     type Held = MasterHeld;
 
-    fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> MasterHeld {
+    fn hold(i: &StepInputs, _: [f64; 4], hs: [f64; 4]) -> MasterHeld {
         MasterHeld {
             fe_r: i.received.force,
             fehat_h: i.models.params.friction(hs[H_VSHAT]),
-            predictor: predictor_inputs(i, hm, hs, i.sent_delayed, i.received),
         }
     }
 
@@ -108,10 +108,6 @@ impl Controller for MasterController {
         let fehat = p.friction(r.vshat);
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
         -p.alpha * fh - p.bm * vm - p.km * xm + p.beta * fehat + p.beta * (held.fe_r - held.fehat_h)
-    }
-
-    fn predictor(held: &MasterHeld) -> &PredictorInputs {
-        &held.predictor
     }
 }
 
@@ -125,19 +121,18 @@ pub struct SlaveHeld {
     vm_r: f64,
     xmhat_h: f64,
     vmhat_h: f64,
-    predictor: PredictorInputs,
 }
 
 impl Controller for SlaveController {
+    const MASTER: bool = false;
     type Held = SlaveHeld;
 
-    fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> SlaveHeld {
+    fn hold(i: &StepInputs, hm: [f64; 4], _: [f64; 4]) -> SlaveHeld {
         SlaveHeld {
             xm_r: i.received.x,
             vm_r: i.received.v,
             xmhat_h: hm[H_XMHAT],
             vmhat_h: hm[H_VMHAT],
-            predictor: predictor_inputs(i, hm, hs, i.received, i.sent_delayed),
         }
     }
 
@@ -151,16 +146,12 @@ impl Controller for SlaveController {
             + p.bw * (held.vm_r - held.vmhat_h)
             + p.kw * (held.xm_r - held.xmhat_h)
     }
-
-    fn predictor(held: &SlaveHeld) -> &PredictorInputs {
-        &held.predictor
-    }
 }
 
 impl<C: Controller> Law for PredictiveLaw<C> {
     type Params = NoParams;
     type State = Copies;
-    type Held = C::Held;
+    type Held = (PredictorInputs, C::Held);
     const ALIGNS: bool = true;
 
     fn new(setup: &NodeSetup, _: NoParams) -> (Self, Copies) {
@@ -168,15 +159,16 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         (Self { history, controller: std::marker::PhantomData }, initial(setup))
     }
 
-    fn hold(&self, _: &Copies, i: &StepInputs) -> C::Held {
+    fn hold(&self, _: &Copies, i: &StepInputs) -> Self::Held {
         let hm = self.history.at(lookup_time(i.t_ns, i.used.m2s_ns));
         let hs = if i.used.m2s_ns == i.used.s2m_ns { hm } else { self.history.at(lookup_time(i.t_ns, i.used.s2m_ns)) };
-        C::hold(i, hm, hs)
+        let (master, slave) = if C::MASTER { (i.sent_delayed, i.received) } else { (i.received, i.sent_delayed) };
+        (predictor_inputs(i, hm, hs, master, slave), C::hold(i, hm, hs))
     }
 
     #[inline]
-    fn rates(&self, m: &Models, s: &Stage, z: &Copies, held: &C::Held) -> Output<Copies> {
-        let r = rates(m, z, C::predictor(held));
+    fn rates(&self, m: &Models, s: &Stage, z: &Copies, (inputs, held): &Self::Held) -> Output<Copies> {
+        let r = rates(m, z, inputs);
         let u = C::control(m, s, z, &r, held);
         Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat } }
     }
