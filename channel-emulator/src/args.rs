@@ -63,6 +63,9 @@ pub struct Cli {
     pub clock: ClockArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    /// The release thread's real-time mode (`--rt`, as the sides').
+    #[command(flatten)]
+    pub rt: runtime::rt::RtArgs,
 }
 
 /// `p` if it is a probability, else an error naming `--flag`.
@@ -142,6 +145,8 @@ pub struct Plan {
     pub runs: Vec<Keys>,
     pub out: PathBuf,
     pub clock: LocalClock,
+    /// Real-time mode for the release thread, checked (`--rt`).
+    pub realtime: Option<runtime::rt::RealTime>,
 }
 
 /// Validates the command line and loads the scenario.
@@ -156,7 +161,8 @@ pub fn plan(cli: Cli) -> anyhow::Result<Plan> {
     if let Some(t) = cli.handshake_timeout.filter(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(anyhow!("--handshake-timeout: must be a positive number of seconds, got {t}"));
     }
-    Ok(Plan { cli, scenario, profiles, losses, dark, runs, out, clock })
+    let realtime = cli.rt.prepare().map_err(|e| anyhow!(e))?;
+    Ok(Plan { cli, scenario, profiles, losses, dark, runs, out, clock, realtime })
 }
 
 #[cfg(test)]

@@ -35,7 +35,7 @@ struct Served {
 /// Serves every run of `plan` until each has ended (or `stop`), then writes
 /// `emulator.json`.
 pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let Plan { cli, scenario, profiles, losses, dark, runs, out, clock } = plan;
+    let Plan { cli, scenario, profiles, losses, dark, runs, out, clock, realtime } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
     // Lane 2 r + d carries direction d of run r.
@@ -135,6 +135,9 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
 
     let lanes = tokio::task::spawn_blocking(move || {
         runtime::clock::precise_timers();
+        // Checked by `plan` at start-up; the guard hands the pool thread back under the
+        // normal policy.
+        let _rt = realtime.map(|r| r.enter().map_err(|e| tracing::error!("{e}")));
         let spin_ns = 150_000;
         loop {
             for lane in lanes.iter_mut() {

@@ -22,6 +22,8 @@
 //!   async runtime and signals, and one [`program::Failure`] with its exit codes.
 //! - [`scenario_args`]: the scenario file and timing flags every running command shares.
 //! - [`stats`]: the one percentile rule, for every figure that reports one.
+//! - [`rt`]: the opt-in real-time mode of a loop thread (`--rt`: SCHED_FIFO, locked
+//!   memory, CPU affinity), checked at start-up.
 
 pub mod clock;
 pub mod clocksync;
@@ -33,6 +35,7 @@ pub mod net;
 pub mod program;
 pub mod record;
 pub mod report;
+pub mod rt;
 pub mod scenario_args;
 pub mod side;
 pub mod stats;

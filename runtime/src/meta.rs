@@ -51,6 +51,10 @@ pub struct Meta {
     /// overlapping our start, or a restarted peer (a few each).
     pub hellos_answered: u64,
     pub overruns: u64,
+    /// Whether the loop thread ran in real-time mode (`--rt`: it entered SCHED_FIFO, the
+    /// process's memory locked).
+    #[serde(default)]
+    pub rt: bool,
     /// The loop's lateness (step start minus deadline, on the monotonic clock), s.
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub lateness_p50_s: f64,

@@ -62,6 +62,8 @@ pub struct SideArgs {
     pub clock: ClockArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub rt: crate::rt::RtArgs,
 }
 
 /// The numeric identity of a run name.
@@ -100,6 +102,7 @@ pub fn load(args: &SideArgs) -> Result<Scenario, Failure> {
 pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, Failure> {
     let master = role == Role::Master;
     let scenario = load(args)?;
+    let realtime = args.rt.prepare().map_err(|e| Failure::Input(anyhow!(e)))?;
     let scheme = args.scheme;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let id = run_id(&args.run);
@@ -285,6 +288,8 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .name(format!("{}-loop", role.name()))
         .spawn(move || {
             crate::clock::precise_timers();
+            // Checked by `prepare` at start-up; kept until the loop ends.
+            let entered = realtime.and_then(|r| r.enter().map_err(|e| tracing::error!("{e}")).ok());
             if let Some(x) = resume_x {
                 clock_loop.update();
                 plan.first_step = stepper::rejoin_step(clock_loop.now_ns(), start, step_ns);
@@ -300,10 +305,12 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                 let bytes = encode(&if master { Message::Master(*sample) } else { Message::Slave(*sample) });
                 let _ = publisher.put(bytes).wait();
             });
-            (looped.finish(), std::mem::take(&mut wall.applied_s))
+            let rt = entered.is_some();
+            drop(entered);
+            (looped.finish(), std::mem::take(&mut wall.applied_s), rt)
         })
         .context("cannot start the loop thread")?;
-    let (stepped, wall_steps_s) = tokio::task::spawn_blocking(move || looped.join())
+    let (stepped, wall_steps_s, rt) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
@@ -337,6 +344,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         steps_planned: steps + 1,
         steps_run,
         completed: end == steps + 1,
+        rt,
         received: counters.received.load(Ordering::Relaxed),
         dropped_undecodable: counters.undecodable.load(Ordering::Relaxed),
         dropped_other_run: counters.other_run.load(Ordering::Relaxed),

@@ -45,6 +45,8 @@ pub struct Options {
     pub blackout_s2m: Vec<String>,
     /// The sides' `--trace-every`.
     pub trace_every: u64,
+    /// Every process with `--rt`.
+    pub rt: bool,
 }
 
 impl Options {
@@ -88,6 +90,7 @@ pub(crate) fn launch(
         a.extend(opts.wall_steps.iter().filter(|(r, _)| r == role).map(|(_, w)| format!("--wall-step={w}")));
         a
     };
+    let rt: Vec<String> = if opts.rt { vec!["--rt".into()] } else { vec![] };
     let side_args = |role: &str, listen: u16, connect: Vec<u16>| -> Vec<String> {
         let mut a = vec![scen.clone(), "--scheme".into(), scheme.name().into(), "--duration".into(), duration.clone()];
         a.extend(["--step".into(), step.clone()]);
@@ -103,6 +106,7 @@ pub(crate) fn launch(
             a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
         }
         a.extend(fault_flags(role));
+        a.extend(rt.clone());
         a
     };
     let mut procs = Vec::new();
@@ -118,6 +122,7 @@ pub(crate) fn launch(
         // It waits for its master however long the sides take to come up.
         args.extend(["--handshake-timeout".into(), "60".into()]);
         args.extend(fault_flags("emulator"));
+        args.extend(rt.clone());
         procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
     }
     let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };

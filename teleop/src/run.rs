@@ -49,6 +49,10 @@ pub struct RunArgs {
     /// Each side writes every Nth step to its trace.csv (long sessions; inboxes stay complete).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub trace_every: u64,
+    /// Master, slave and emulator in real-time mode (each one's `--rt`: its loop thread
+    /// under SCHED_FIFO, memory locked; needs root or CAP_SYS_NICE and CAP_IPC_LOCK).
+    #[arg(long)]
+    pub rt: bool,
 }
 
 impl RunArgs {
@@ -60,6 +64,7 @@ impl RunArgs {
             blackout_m2s: self.blackout_m2s.clone(),
             blackout_s2m: self.blackout_s2m.clone(),
             trace_every: self.trace_every,
+            rt: self.rt,
         }
     }
 }

@@ -1,6 +1,7 @@
 //! 2. Real time: loop lateness and overruns of master and slave at 1 kHz and 5 kHz with
 //!    the emulator on the same machine, against a plain tokio-sleep loop and a plain
-//!    `std::thread::sleep` loop; CPU per process.
+//!    `std::thread::sleep` loop; CPU per process; at 1 kHz the pair once more in
+//!    real-time mode (`--rt`), when this process may use it.
 
 use super::{stats, BenchArgs, Report};
 use crate::run::run_scheme;
@@ -63,16 +64,6 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
         let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
         scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
-        let net = run_scheme(zero, &scenario, Scheme::PROPOSED, &out.join(format!("rt-{rate}")), &Default::default())?;
-        let side = |s: &str| -> anyhow::Result<[f64; 3]> {
-            let p = out.join(format!("rt-{rate}")).join(s).join("trace.csv");
-            let rows = SideRow::read(&std::fs::read_to_string(&p)?)?;
-            Ok(stats(rows.iter().map(|r| r.lateness_s).collect()))
-        };
-        let (m, s) = (side("master")?, side("slave")?);
-        let l = &net.loop_timing;
-        let emu_cpu = net.emulator.as_ref().map_or(f64::NAN, |e| e.cpu_s) / args.seconds;
-        let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
         for (what, v) in [("plain tokio sleep", base), ("std::thread::sleep", plain)] {
             report.say(format!(
                 "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
@@ -83,29 +74,65 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
                 "-"
             ));
         }
-        report.say(format!(
-            "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10} {:>8.0}% {:>5.0}% {:>5.0}%",
-            format!("{rate} Hz master"),
-            us(m[0]),
-            us(m[1]),
-            us(m[2]),
-            l["master"]["overruns"],
-            frac(&l["master"]) * 100.0,
-            frac(&l["slave"]) * 100.0,
-            emu_cpu * 100.0
-        ));
-        report.say(format!(
-            "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
-            format!("{rate} Hz slave"),
-            us(s[0]),
-            us(s[1]),
-            us(s[2]),
-            l["slave"]["overruns"]
-        ));
-        rt.insert(format!("{rate}hz"), serde_json::json!({ "tokio_sleep_lateness_s": base, "std_sleep_lateness_s": plain, "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu }));
-        if rate == 1000 {
-            transport = Some(net.delay.clone());
+        // The pair as it runs by default, then (at 1 kHz) in real-time mode.
+        let modes: &[bool] = if rate == 1000 { &[false, true] } else { &[false] };
+        let mut pairs = serde_json::Map::new();
+        for &realtime in modes {
+            let tag = if realtime { " --rt" } else { "" };
+            if realtime {
+                if let Err(e) = (runtime::rt::RtArgs { rt: true, ..Default::default() }).probe() {
+                    report.say(format!("  {rate} Hz master/slave --rt: not measured: {e}"));
+                    continue;
+                }
+            }
+            let dir = out.join(format!("rt-{rate}{}", if realtime { "-rt" } else { "" }));
+            let opts = crate::run::Options { rt: realtime, ..Default::default() };
+            let net = run_scheme(zero, &scenario, Scheme::PROPOSED, &dir, &opts)?;
+            let side = |s: &str| -> anyhow::Result<[f64; 3]> {
+                let rows = SideRow::read(&std::fs::read_to_string(dir.join(s).join("trace.csv"))?)?;
+                Ok(stats(rows.iter().map(|r| r.lateness_s).collect()))
+            };
+            let (m, s) = (side("master")?, side("slave")?);
+            let l = &net.loop_timing;
+            let emu_cpu = net.emulator.as_ref().map_or(f64::NAN, |e| e.cpu_s) / args.seconds;
+            let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
+            report.say(format!(
+                "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10} {:>8.0}% {:>5.0}% {:>5.0}%",
+                format!("{rate} Hz master{tag}"),
+                us(m[0]),
+                us(m[1]),
+                us(m[2]),
+                l["master"]["overruns"],
+                frac(&l["master"]) * 100.0,
+                frac(&l["slave"]) * 100.0,
+                emu_cpu * 100.0
+            ));
+            report.say(format!(
+                "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
+                format!("{rate} Hz slave{tag}"),
+                us(s[0]),
+                us(s[1]),
+                us(s[2]),
+                l["slave"]["overruns"]
+            ));
+            if realtime {
+                report.say(format!(
+                    "  {:<34} master {:.2} x, slave {:.2} x the std::thread::sleep p99",
+                    format!("{rate} Hz --rt p99 lateness"),
+                    m[1] / plain[1],
+                    s[1] / plain[1]
+                ));
+            }
+            let key = if realtime { "rt" } else { "default" };
+            pairs.insert(key.into(), serde_json::json!({ "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu }));
+            if rate == 1000 && !realtime {
+                transport = Some(net.delay.clone());
+            }
         }
+        rt.insert(
+            format!("{rate}hz"),
+            serde_json::json!({ "tokio_sleep_lateness_s": base, "std_sleep_lateness_s": plain, "pair": pairs }),
+        );
     }
     report.insert("real_time", serde_json::Value::Object(rt));
     Ok(transport.unwrap_or_default())

@@ -1,0 +1,214 @@
+//! The opt-in real-time mode of a loop (`--rt`): the loop thread alone under SCHED_FIFO,
+//! the whole process's memory locked (`mlockall`, so that no page fault stalls a step),
+//! and, with `--rt-cpu`, the loop thread pinned to one CPU. Everything is checked at
+//! start-up, before any peer is contacted, so that a missing privilege is one line and
+//! exit code 2 rather than a run that silently is not real-time.
+
+use nix::sched::{sched_getaffinity, sched_setaffinity, CpuSet};
+use nix::sys::mman::{mlockall, MlockAllFlags};
+use nix::unistd::Pid;
+use thread_priority::{
+    set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy, RealtimeThreadSchedulePolicy,
+    ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+};
+
+/// The real-time flags every loop-running binary shares.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct RtArgs {
+    /// Real-time mode: the loop thread under SCHED_FIFO at --rt-priority, all memory
+    /// locked, the loop thread pinned to --rt-cpu if given. Needs root, or CAP_SYS_NICE
+    /// and CAP_IPC_LOCK, or RLIMIT_RTPRIO and RLIMIT_MEMLOCK large enough (`ulimit -r`,
+    /// `ulimit -l`); refused with one line otherwise.
+    #[arg(long)]
+    pub rt: bool,
+    /// SCHED_FIFO priority of the loop thread with --rt (1-98; 99 is the kernel's own).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(1..=98))]
+    pub rt_priority: u8,
+    /// Pin the loop thread to this CPU with --rt (default: wherever the kernel puts it).
+    #[arg(long)]
+    pub rt_cpu: Option<usize>,
+}
+
+/// Real-time mode, checked: what a loop thread enters with [`RealTime::enter`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RealTime {
+    priority: u8,
+    cpu: Option<usize>,
+}
+
+impl RtArgs {
+    /// The flags as given to a child process (empty without `--rt`).
+    pub fn to_args(&self) -> Vec<String> {
+        if !self.rt {
+            return vec![];
+        }
+        let mut a = vec!["--rt".to_string(), "--rt-priority".into(), self.rt_priority.to_string()];
+        if let Some(c) = self.rt_cpu {
+            a.extend(["--rt-cpu".into(), c.to_string()]);
+        }
+        a
+    }
+
+    /// Without `--rt`, `None`. With it: locks the process's memory, current and future,
+    /// then [`RtArgs::probe`]s; the error says what is missing.
+    pub fn prepare(&self) -> Result<Option<RealTime>, String> {
+        if !self.rt {
+            return Ok(None);
+        }
+        if self.rt_priority == 0 || self.rt_priority > 98 {
+            return Err(format!("--rt-priority {}: must be 1 to 98", self.rt_priority));
+        }
+        mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(|e| {
+            format!(
+                "--rt: cannot lock memory (mlockall: {}); needs root or CAP_IPC_LOCK, or a larger RLIMIT_MEMLOCK (ulimit -l)",
+                e.desc()
+            )
+        })?;
+        self.probe().map(Some)
+    }
+
+    /// Checks, without locking any memory, that this process may run a thread under
+    /// SCHED_FIFO at the priority and on the CPU asked for: a probe thread takes the
+    /// policy and ends, so the check leaves no thread behind under SCHED_FIFO.
+    pub fn probe(&self) -> Result<RealTime, String> {
+        let rt = RealTime { priority: self.rt_priority, cpu: self.rt_cpu };
+        if let Some(cpu) = rt.cpu {
+            let allowed = allowed_cpus()?;
+            if !allowed.contains(&cpu) {
+                return Err(format!("--rt-cpu {cpu}: this process may run only on CPUs {allowed:?}"));
+            }
+        }
+        std::thread::Builder::new()
+            .name("rt-probe".into())
+            .spawn(move || rt.enter().map(drop))
+            .map_err(|e| format!("--rt: cannot start a thread: {e}"))?
+            .join()
+            .map_err(|_| "--rt: the probe thread panicked".to_string())??;
+        Ok(rt)
+    }
+}
+
+impl RealTime {
+    /// Puts the calling thread under SCHED_FIFO (and on its CPU); the guard puts it back
+    /// under the normal policy when dropped, for threads that outlive their loop.
+    pub fn enter(self) -> Result<RtGuard, String> {
+        let value = ThreadPriorityValue::try_from(self.priority).map_err(|e| format!("--rt-priority: {e}"))?;
+        let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+        set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Crossplatform(value), fifo).map_err(|e| {
+            let why = match e {
+                thread_priority::Error::OS(code) => nix::errno::Errno::from_raw(code).desc().to_string(),
+                other => other.to_string(),
+            };
+            format!(
+                "--rt: SCHED_FIFO at priority {} is not permitted ({why}); needs root or CAP_SYS_NICE, or RLIMIT_RTPRIO >= {} (ulimit -r)",
+                self.priority, self.priority
+            )
+        })?;
+        let guard = RtGuard { _not_send: std::marker::PhantomData };
+        if let Some(cpu) = self.cpu {
+            let mut set = CpuSet::new();
+            set.set(cpu).map_err(|e| format!("--rt-cpu {cpu}: {e}"))?;
+            sched_setaffinity(Pid::from_raw(0), &set)
+                .map_err(|e| format!("--rt-cpu {cpu}: cannot pin the loop thread ({e})"))?;
+        }
+        Ok(guard)
+    }
+}
+
+/// The calling thread under SCHED_FIFO until dropped (on the thread that entered).
+#[derive(Debug)]
+pub struct RtGuard {
+    _not_send: std::marker::PhantomData<*const ()>,
+}
+
+impl Drop for RtGuard {
+    fn drop(&mut self) {
+        let normal = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other);
+        let _ = set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Crossplatform(0u8.try_into().unwrap_or_default()),
+            normal,
+        );
+        if let Ok(all) = allowed_cpus_set() {
+            let _ = sched_setaffinity(Pid::from_raw(0), &all);
+        }
+    }
+}
+
+/// The CPUs the process may run on (its affinity at start-up, from the main thread's
+/// point of view: the calling thread's).
+fn allowed_cpus() -> Result<Vec<usize>, String> {
+    let set = allowed_cpus_set()?;
+    Ok((0..CpuSet::count()).filter(|&c| set.is_set(c).unwrap_or(false)).collect())
+}
+
+fn allowed_cpus_set() -> Result<CpuSet, String> {
+    sched_getaffinity(Pid::from_raw(0)).map_err(|e| format!("cannot read the CPU affinity: {e}"))
+}
+
+/// The scheduling policy and real-time priority of the calling thread as the kernel
+/// reports them (`1`, the priority, under SCHED_FIFO; `0`, `0` under SCHED_OTHER), from
+/// fields 41 and 40 of `/proc/thread-self/stat`.
+pub fn current_policy() -> Result<(i32, i32), String> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").map_err(|e| format!("/proc/thread-self/stat: {e}"))?;
+    // Fields after the command name (which may hold spaces) start at field 3.
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or_default();
+    let field = |n: usize| rest.split_whitespace().nth(n - 3).and_then(|f| f.parse().ok());
+    match (field(41), field(40)) {
+        (Some(policy), Some(priority)) => Ok((policy, priority)),
+        _ => Err("/proc/thread-self/stat: no policy field".into()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn without_rt_nothing_is_prepared_and_no_flag_is_passed_on() {
+        let off = RtArgs::default();
+        assert_eq!(off.prepare(), Ok(None));
+        assert!(off.to_args().is_empty());
+        let on = RtArgs { rt: true, rt_priority: 70, rt_cpu: Some(1) };
+        assert_eq!(on.to_args(), ["--rt", "--rt-priority", "70", "--rt-cpu", "1"]);
+    }
+
+    #[test]
+    fn a_cpu_the_process_may_not_use_is_refused_naming_it() {
+        let far = CpuSet::count() + 3;
+        let e = RtArgs { rt: true, rt_priority: 80, rt_cpu: Some(far) }.probe().unwrap_err();
+        assert!(e.starts_with(&format!("--rt-cpu {far}: this process may run only on CPUs")), "{e}");
+    }
+
+    /// With the privilege (root here), a thread enters SCHED_FIFO and leaves it when the
+    /// guard drops; without it the error names what is missing (the test accepts either,
+    /// asserting what each must say).
+    #[test]
+    fn a_thread_enters_fifo_and_the_guard_puts_it_back() {
+        let rt = RealTime { priority: 10, cpu: None };
+        let seen = std::thread::spawn(move || {
+            let inside = rt.enter().map(|g| (current_policy(), g));
+            match inside {
+                Ok((inside, guard)) => {
+                    drop(guard);
+                    Ok((inside, current_policy()))
+                }
+                Err(e) => Err(e),
+            }
+        })
+        .join()
+        .unwrap();
+        match seen {
+            Ok((inside, after)) => {
+                assert_eq!(inside, Ok((SCHED_FIFO, 10)));
+                assert_eq!(after, Ok((0, 0)), "SCHED_OTHER after the guard");
+            }
+            Err(e) => {
+                assert!(e.contains("SCHED_FIFO at priority 10 is not permitted") && e.contains("ulimit -r"), "{e}")
+            }
+        }
+    }
+
+    /// Linux's number of the policy.
+    const SCHED_FIFO: i32 = 1;
+}
