@@ -3,7 +3,8 @@
 //! master-to-slave, slave samples slave-to-master), drops those stamped in a blackout
 //! window or lost, and holds the rest in its delay line until their release. Everything
 //! else is counted where it belongs: another run's samples, wrong-kind messages and
-//! undecodable bytes.
+//! undecodable bytes. [`Lane::release_due`] hands out what is due, both to the release
+//! thread and, on arrival, to the subscriber (the fast path).
 
 use crate::summary::DirectionStats;
 use common::channel::{DelayLine, LossProcess};
@@ -87,6 +88,24 @@ impl Lane {
         }
         admission
     }
+
+    /// Hands every sample due by `now_ns` (run time) to `publish` with its release time,
+    /// earliest first, and counts it forwarded. The release thread calls it when a
+    /// release falls due; the subscriber calls it right after [`Lane::receive`] (the fast
+    /// path), so a sample already due when it arrives (zero delay, or a late arrival) goes
+    /// out at once instead of waiting for the release thread to wake.
+    /// `publish` sends one and returns how late it went out (ns after its release), which
+    /// goes into the lane's release-error histogram.
+    pub fn release_due(&mut self, now_ns: i64, mut publish: impl FnMut(i64, Vec<u8>) -> i64) -> usize {
+        let mut n = 0;
+        while let Some((release, bytes)) = self.line.pop_due(now_ns) {
+            let late_ns = publish(release, bytes);
+            self.stats.errors.add(late_ns);
+            n += 1;
+        }
+        self.stats.counts.forwarded += n as u64;
+        n
+    }
 }
 
 #[cfg(test)]
@@ -152,5 +171,88 @@ mod tests {
         assert!((t - 0.4 - 0.2 * t.sin()).abs() < 1e-8, "{t}");
         assert_eq!(l.line.pop_due(release - 1), None);
         assert_eq!(l.line.pop_due(release), Some((release, bytes)));
+    }
+
+    use proptest::prelude::*;
+
+    /// Decodes what a lane hands out into `(now, release, seq)`.
+    fn released(out: &mut Vec<(i64, i64, u64)>, now: i64) -> impl FnMut(i64, Vec<u8>) -> i64 + '_ {
+        move |release, bytes| {
+            let Ok(Message::Master(s)) = decode(&bytes) else { panic!("not a master sample") };
+            out.push((now, release, s.seq));
+            now - release
+        }
+    }
+
+    proptest! {
+        /// The fast path and the release thread together, over random stamps, arrival
+        /// lateness, profiles (constant or sine, with or without jitter, both
+        /// conventions), order preservation and wake-ups: every queued sample comes out
+        /// exactly once, never before its release time, and at the first call at or after
+        /// both its arrival and its release (none is held back).
+        #[test]
+        fn nothing_is_released_early_twice_or_late(
+            gaps in proptest::collection::vec(0i64..3_000_000, 1..120),
+            lateness in proptest::collection::vec(0i64..50_000_000, 120),
+            wakes in proptest::collection::vec(0i64..4_000_000, 1..400),
+            mean_ms in 0i64..300,
+            amplitude_ms in 0i64..100,
+            jitter_ms in 0i64..20,
+            departure in any::<bool>(),
+            preserve_order in any::<bool>(),
+        ) {
+            use common::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
+            let amplitude_ms = amplitude_ms.min(mean_ms);
+            let shape = if amplitude_ms == 0 {
+                DelayShape::Constant { delay_s: mean_ms as f64 * 1e-3 }
+            } else {
+                // omega = 1 rad/s keeps T' < 1 (the arrival reading's condition).
+                DelayShape::Sine { mean_s: mean_ms as f64 * 1e-3, amplitude_s: amplitude_ms as f64 * 1e-3, omega_rad_s: 1.0, phase_rad: 0.0 }
+            };
+            let jitter = (jitter_ms > 0 && jitter_ms <= mean_ms - amplitude_ms)
+                .then_some(Jitter { bound_s: jitter_ms as f64 * 1e-3, seed: 3 });
+            let convention = if departure { DelayConvention::Departure } else { DelayConvention::Arrival };
+            let delay = ChannelDelay::new(DelayProfile { shape, jitter }, convention);
+            let line = DelayLine::new(delay, preserve_order);
+            let mut l = Lane::new(RUN, Direction::M2s, line, LossProcess::new(Loss::None, 1), vec![]);
+            // Arrivals: stamps increase by `gaps`, each arrives `lateness` after its stamp
+            // (the subscriber: receive, then release what is due); the release thread
+            // wakes at the `wakes` instants. Events in time order.
+            let mut stamp = 0i64;
+            let mut events: Vec<(i64, Option<(u64, i64)>)> = Vec::new();
+            let mut arrived = std::collections::HashMap::new();
+            for (k, gap) in gaps.iter().enumerate() {
+                stamp += gap;
+                events.push((stamp + lateness[k], Some((k as u64, stamp))));
+                arrived.insert(k as u64, stamp + lateness[k]);
+            }
+            let mut t = 0;
+            for w in &wakes {
+                t += w;
+                events.push((t, None));
+            }
+            events.sort_by_key(|e| e.0);
+            let mut out = Vec::new();
+            for &(now, arrival) in &events {
+                if let Some((seq, stamp_ns)) = arrival {
+                    let bytes = encode(&Message::Master(WireSample { seq, ..sample(RUN, stamp_ns) }));
+                    prop_assert_eq!(l.receive(bytes), Admission::Queued);
+                }
+                l.release_due(now, released(&mut out, now));
+            }
+            // What is left goes at the end, as the release thread drains its lines.
+            let end = events.last().map_or(0, |e| e.0) + 10_000_000_000;
+            l.release_due(end, released(&mut out, end));
+            let calls: Vec<i64> = events.iter().map(|e| e.0).chain([end]).collect();
+            let mut seen = std::collections::HashSet::new();
+            for &(now, release, seq) in &out {
+                prop_assert!(seen.insert(seq), "sample {} released twice", seq);
+                prop_assert!(now >= release, "sample {} out at {} before its release {}", seq, now, release);
+                let first = calls.iter().copied().find(|&c| c >= release.max(arrived[&seq]));
+                prop_assert_eq!(Some(now), first, "sample {} held back", seq);
+            }
+            prop_assert_eq!(seen.len(), gaps.len(), "every sample out once");
+            prop_assert_eq!(l.stats.counts.forwarded, gaps.len() as u64);
+        }
     }
 }

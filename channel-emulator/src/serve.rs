@@ -8,21 +8,68 @@ use crate::summary::DirectionStats;
 use anyhow::{anyhow, Context};
 use common::channel::{DelayLine, LossProcess};
 use common::wire::{decode, Hello, Message, Role};
+use runtime::clock::LocalClock;
 use runtime::clocksync::{ClockSync, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
 use runtime::report::{ClockEstimate, EmulatorSummary};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::Wait;
 
 /// A lane with its IO: this process's clock converted to the run's master's, and the
-/// publisher on the receiving side's key.
+/// publisher on the receiving side's key. The direction's subscriber and the release
+/// thread share it: the subscriber takes each message in and publishes at once what is
+/// already due (the fast path), the release thread publishes the rest at their release.
 struct Outlet {
     lane: Lane,
     clock: DisciplinedClock,
     publisher: zenoh::pubsub::Publisher<'static>,
+    /// Messages that came before the run's start was known, taken in when it is.
+    early: Vec<Vec<u8>>,
+    started: bool,
+}
+
+impl Outlet {
+    /// Publishes every sample due by now (on `local`), each release error recorded.
+    fn release(&mut self, local: LocalClock) -> usize {
+        self.clock.update();
+        let now = self.clock.to_reference(local.now_ns()) - self.lane.start;
+        let Outlet { lane, clock, publisher, .. } = self;
+        let start = lane.start;
+        lane.release_due(now, |release, bytes| {
+            let _ = publisher.put(bytes).wait();
+            clock.now_ns() - (start + release)
+        })
+    }
+
+    /// The subscriber's part: takes one message in and publishes what is due; whether
+    /// something is left for the release thread.
+    fn take(&mut self, bytes: Vec<u8>, local: LocalClock) -> bool {
+        if !self.started {
+            self.early.push(bytes);
+            return false;
+        }
+        self.lane.receive(bytes);
+        self.release(local);
+        !self.lane.line.is_empty()
+    }
+
+    /// The run starts at `start_ns` (its master's clock): what came early is taken in.
+    fn begin(&mut self, start_ns: i64, local: LocalClock) {
+        self.lane.start = start_ns;
+        self.started = true;
+        for bytes in std::mem::take(&mut self.early) {
+            self.lane.receive(bytes);
+        }
+        self.release(local);
+    }
+}
+
+/// An outlet, locked (a panic elsewhere leaves its counts readable).
+fn lock(o: &Mutex<Outlet>) -> std::sync::MutexGuard<'_, Outlet> {
+    o.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// One run the emulator serves: its keys, its control channel, the byes seen.
@@ -38,26 +85,19 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     let Plan { cli, scenario, profiles, losses, dark, runs, out, clock, realtime } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
-    // Lane 2 r + d carries direction d of run r.
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, Vec<u8>)>();
+    // Lane 2 r + d carries direction d of run r. A subscriber wakes the release thread
+    // when it leaves a sample waiting.
+    let (wake, woken) = std::sync::mpsc::channel::<()>();
     let mut subs = Vec::new();
-    let mut lanes = Vec::new();
+    let mut lanes: Vec<Arc<Mutex<Outlet>>> = Vec::new();
     let mut served = Vec::new();
     let mut syncs = Vec::new();
     for (r, keys) in runs.into_iter().enumerate() {
         let id = runtime::side::run_id(keys.run());
         let sync = ClockSync::start(&session, &keys, id, Role::Emulator, clock).await?;
         for (d, dir) in [Direction::M2s, Direction::S2m].into_iter().enumerate() {
-            let (tx, lane) = (tx.clone(), 2 * r + d);
-            subs.push(
-                session
-                    .declare_subscriber(keys.tx(dir))
-                    .callback(move |s| drop(tx.send((lane, s.payload().to_bytes().into_owned()))))
-                    .await
-                    .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.tx(dir)))?,
-            );
-            let publisher = runtime::net::real_time_publisher(&session, keys.rx(dir)).await?;
-            lanes.push(Outlet {
+            let lane = 2 * r + d;
+            let outlet = Arc::new(Mutex::new(Outlet {
                 lane: Lane::new(
                     id,
                     dir,
@@ -66,8 +106,23 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     dark[d].clone(),
                 ),
                 clock: sync.view().disciplined(),
-                publisher,
-            });
+                publisher: runtime::net::real_time_publisher(&session, keys.rx(dir)).await?,
+                early: Vec::new(),
+                started: false,
+            }));
+            let (o, wake) = (outlet.clone(), wake.clone());
+            subs.push(
+                session
+                    .declare_subscriber(keys.tx(dir))
+                    .callback(move |s| {
+                        if lock(&o).take(s.payload().to_bytes().into_owned(), clock) {
+                            let _ = wake.send(());
+                        }
+                    })
+                    .await
+                    .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.tx(dir)))?,
+            );
+            lanes.push(outlet);
         }
         let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
         let byes = Arc::new(std::sync::atomic::AtomicU32::new(0));
@@ -113,8 +168,8 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             start.duration_s(),
             start.step_ns as f64 * 1e-6
         );
-        lanes[2 * r].lane.start = start.start_unix_ns;
-        lanes[2 * r + 1].lane.start = start.start_unix_ns;
+        lock(&lanes[2 * r]).begin(start.start_unix_ns, clock);
+        lock(&lanes[2 * r + 1]).begin(start.start_unix_ns, clock);
         served[r] = Some((sv, start));
     }
     let served: Vec<(Served, common::wire::Start)> = served.into_iter().flatten().collect();
@@ -140,37 +195,33 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         let _rt = realtime.map(|r| r.enter().map_err(|e| tracing::error!("{e}")));
         let spin_ns = 150_000;
         loop {
-            for lane in lanes.iter_mut() {
-                lane.clock.update();
-            }
             let now = clock.now_ns();
-            if let Some(lane) = lanes.first() {
-                wall.poll(lane.clock.to_reference(now) - lane.lane.start);
-            }
-            let next = lanes
-                .iter()
-                .filter_map(|l| l.lane.line.next_release_ns().map(|r| l.clock.to_local(l.lane.start + r)))
-                .min();
-            let wait = next.map_or(10_000_000, |n| (n - now).clamp(0, 10_000_000));
-            let item = if wait > spin_ns {
-                rx.recv_timeout(Duration::from_nanos((wait - spin_ns) as u64)).ok()
-            } else {
-                rx.try_recv().ok()
-            };
-            if let Some((i, bytes)) = item {
-                lanes[i].lane.receive(bytes);
-            }
-            let now = clock.now_ns();
-            for Outlet { lane, clock: run_clock, publisher } in lanes.iter_mut() {
-                while let Some((release, bytes)) = lane.line.pop_due(run_clock.to_reference(now) - lane.start) {
-                    let _ = publisher.put(bytes).wait();
-                    lane.stats.counts.forwarded += 1;
-                    lane.stats.errors.add(run_clock.now_ns() - (lane.start + release));
+            let mut next = None;
+            for (l, outlet) in lanes.iter().enumerate() {
+                let mut o = lock(outlet);
+                o.clock.update();
+                if l == 0 {
+                    wall.poll(o.clock.to_reference(now) - o.lane.start);
                 }
+                let release = o.lane.line.next_release_ns().map(|r| o.clock.to_local(o.lane.start + r));
+                next = match (next, release) {
+                    (Some(a), Some(b)) => Some(std::cmp::min(a, b)),
+                    (a, b) => a.or(b),
+                };
             }
-            let drained = lanes.iter().all(|l| l.lane.line.is_empty());
+            let wait = next.map_or(10_000_000, |n: i64| (n - now).clamp(0, 10_000_000));
+            if wait > spin_ns {
+                let _ = woken.recv_timeout(Duration::from_nanos((wait - spin_ns) as u64));
+            }
+            while woken.try_recv().is_ok() {}
+            let mut drained = true;
+            for outlet in &lanes {
+                let mut o = lock(outlet);
+                o.release(clock);
+                drained &= o.lane.line.is_empty();
+            }
             let all_done = byes.iter().all(|b| b.load(Ordering::Relaxed) >= 2);
-            if stop.load(Ordering::Relaxed) || (drained && all_done) || now > end_unix {
+            if stop.load(Ordering::Relaxed) || (drained && all_done) || clock.now_ns() > end_unix {
                 break lanes;
             }
         }
@@ -180,12 +231,15 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     // Per direction over all runs at the top, and per run when there are several.
     let mut report = EmulatorSummary::default();
     let mut all: [DirectionStats; 2] = Default::default();
-    for (l, outlet) in lanes.into_iter().enumerate() {
+    // The subscribers go first: nothing is counted after the figures are read.
+    drop(subs);
+    for (l, outlet) in lanes.iter().enumerate() {
         let (r, d) = (l / 2, l % 2);
-        all[d].absorb(&outlet.lane.stats);
+        let stats = &lock(outlet).lane.stats;
+        all[d].absorb(stats);
         if names.len() > 1 {
             let run = report.runs.entry(names[r].clone()).or_default();
-            *[&mut run.m2s, &mut run.s2m][d] = outlet.lane.stats.finish();
+            *[&mut run.m2s, &mut run.s2m][d] = stats.finish();
         }
     }
     for (d, stats) in all.iter().enumerate() {
@@ -215,7 +269,6 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     report.cpu_s = runtime::cpu_seconds();
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
         .context("cannot write emulator.json")?;
-    drop(subs);
     drop(served);
     drop(syncs);
     session.close().await.map_err(|e| anyhow!("{e}"))?;
