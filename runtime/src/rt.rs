@@ -13,7 +13,7 @@ use thread_priority::{
 };
 
 /// The real-time flags every loop-running binary shares.
-#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+#[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct RtArgs {
     /// Real-time mode: the loop thread under SCHED_FIFO at --rt-priority, all memory
     /// locked, the loop thread pinned to --rt-cpu if given. Needs root, or CAP_SYS_NICE
@@ -22,11 +22,22 @@ pub struct RtArgs {
     #[arg(long)]
     pub rt: bool,
     /// SCHED_FIFO priority of the loop thread with --rt (1-98; 99 is the kernel's own).
-    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(u8).range(1..=98))]
+    #[arg(long, default_value_t = DEFAULT_PRIORITY, value_parser = clap::value_parser!(u8).range(1..=98))]
     pub rt_priority: u8,
     /// Pin the loop thread to this CPU with --rt (default: wherever the kernel puts it).
     #[arg(long)]
     pub rt_cpu: Option<usize>,
+}
+
+/// The loop thread's SCHED_FIFO priority unless `--rt-priority` says otherwise: above
+/// the kernel's threaded interrupt handlers (50), below its own watchdogs (99).
+pub const DEFAULT_PRIORITY: u8 = 80;
+
+impl Default for RtArgs {
+    /// Off, with the command line's defaults.
+    fn default() -> Self {
+        Self { rt: false, rt_priority: DEFAULT_PRIORITY, rt_cpu: None }
+    }
 }
 
 /// Real-time mode, checked: what a loop thread enters with [`RealTime::enter`].
@@ -168,6 +179,7 @@ mod tests {
     fn without_rt_nothing_is_prepared_and_no_flag_is_passed_on() {
         let off = RtArgs::default();
         assert_eq!(off.prepare(), Ok(None));
+        assert_eq!(off.rt_priority, DEFAULT_PRIORITY, "the same default as the command line's");
         assert!(off.to_args().is_empty());
         let on = RtArgs { rt: true, rt_priority: 70, rt_cpu: Some(1) };
         assert_eq!(on.to_args(), ["--rt", "--rt-priority", "70", "--rt-cpu", "1"]);
