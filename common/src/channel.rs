@@ -77,6 +77,43 @@ impl LossProcess {
     }
 }
 
+/// What a channel drops besides delaying, per direction: a loss model and blackout
+/// windows of stamps (ns of run time, `[from, to)`). The simulator's channel applies
+/// it; a networked run hands the same to the emulator (`--loss-*`, `--gilbert-*`,
+/// `--blackout-*`, `--seed`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Impairment {
+    pub loss: Loss,
+    pub blackouts: Vec<(i64, i64)>,
+}
+
+impl Default for Impairment {
+    fn default() -> Self {
+        Self { loss: Loss::None, blackouts: Vec::new() }
+    }
+}
+
+/// An [`Impairment`] with its loss process: decides, sample by sample in the order
+/// they are sent, which ones are dropped, as the emulator does (a blacked-out sample
+/// draws nothing from the loss process).
+#[derive(Debug, Clone)]
+pub struct Dropper {
+    blackouts: Vec<(i64, i64)>,
+    loss: LossProcess,
+}
+
+impl Dropper {
+    /// `seed` as the emulator's lane of this direction: the run's seed, plus 1 for s2m.
+    pub fn new(i: &Impairment, seed: u64) -> Self {
+        Self { blackouts: i.blackouts.clone(), loss: LossProcess::new(i.loss.clone(), seed) }
+    }
+
+    /// Whether the sample stamped `stamp_ns` is dropped.
+    pub fn drops(&mut self, stamp_ns: i64) -> bool {
+        self.blackouts.iter().any(|&(a, b)| (a..b).contains(&stamp_ns)) || self.loss.lose()
+    }
+}
+
 /// Samples waiting for their release time, earliest first.
 #[derive(Debug)]
 pub struct DelayLine<T> {

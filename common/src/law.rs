@@ -56,6 +56,41 @@ pub struct StepInputs<'a> {
     /// What this side sent, looked up at `t - That` of its own outgoing direction: the
     /// sample the peer has just received, as far as this side can tell.
     pub sent_delayed: Signals,
+    /// The freshest received sample's six words ([`Law::sent_words`] of the peer), zero
+    /// before one has arrived.
+    pub received_words: [f64; 6],
+    /// The freshest received sample's stamp (`None` before one has arrived).
+    pub received_stamp_ns: Option<i64>,
+    /// Whether a fresher sample than the step before's arrived in this step.
+    pub fresh: bool,
+    /// This side's port energy counters at `t` (over `[0, t)`), kept by the node.
+    pub energy: Energy,
+}
+
+/// A side's port to the communication channel, as its law reports it at a stage: at the
+/// master, `v` is the master's velocity and `f` the force it displays from the channel,
+/// and the channel takes in the power `f v`; at the slave, `v` is the velocity command
+/// the channel delivers and `f` the force the slave returns, and the channel gives out
+/// the power `f v` (docs/model.md, "Energy").
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Port {
+    pub v: f64,
+    pub f: f64,
+}
+
+/// A side's cumulative port energy (J): what flowed into the channel at its port and
+/// what flowed out of it, each non-decreasing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Energy {
+    pub e_in: f64,
+    pub e_out: f64,
+}
+
+impl Energy {
+    /// The counters after a step of `h` s with `power` (W) into the channel.
+    pub fn after(self, power: f64, h: f64) -> Energy {
+        Energy { e_in: self.e_in + h * power.max(0.0), e_out: self.e_out + h * (-power).max(0.0) }
+    }
 }
 
 /// What a law sees at each RK4 stage: the stage time (s) and this side's plant, with
@@ -77,13 +112,14 @@ impl Predicted {
     pub const NONE: Predicted = Predicted { vmhat: f64::NAN, vshat: f64::NAN };
 }
 
-/// A law's answer at one stage: the control force, its state's derivative, and its
-/// predicted velocities.
+/// A law's answer at one stage: the control force, its state's derivative, its
+/// predicted velocities and its port.
 #[derive(Debug, Clone, Copy)]
 pub struct Output<Z> {
     pub u: f64,
     pub dz: Z,
     pub predicted: Predicted,
+    pub port: Port,
 }
 
 /// The trace's prediction columns `(xmhat, vmhat, xshat, vshat)` (NaN when none).
@@ -124,8 +160,18 @@ pub trait Law: Clone + Debug + Send + 'static {
     fn standing(&self) -> Predicted;
     /// The trace's prediction columns for state `z`.
     fn predictions(&self, z: &Self::State, predicted: Predicted) -> Predictions;
-    /// The six words every sample carries (`SyncInfo::state`).
+    /// The six words every sample carries (`SyncInfo::state`), and what re-alignment
+    /// proposes.
     fn words(&self, z: &Self::State) -> [f64; 6];
+    /// The six words the sample of a step carries, given what [`Law::hold`] returned and
+    /// the port of the first stage (`None` in safe mode); [`Law::words`] unless the law
+    /// sends what it computed in the step (a wave, energy counters).
+    fn sent_words(&self, z: &Self::State, _held: &Self::Held, _port: Option<Port>) -> [f64; 6] {
+        self.words(z)
+    }
+    /// Once per step, after RK4, with what [`Law::hold`] returned: for a law that
+    /// carries something from step to step outside its integrated state.
+    fn after(&mut self, _held: &Self::Held) {}
     /// Re-alignment (only when [`Law::ALIGNS`]): the state becomes `words` and every
     /// stored value of it its standing value.
     fn realign(&mut self, _z: &mut Self::State, _words: &[f64; 6]) {}

@@ -17,7 +17,7 @@ pub use inbox::InboxRow;
 pub use side::SideRow;
 pub use trace::TraceRow;
 
-use crate::sim::ErrorSummary;
+use crate::sim::{EnergySummary, ErrorSummary, SchemeRun};
 use serde::de::{DeserializeOwned, Visitor};
 use serde::{Deserializer, Serialize};
 use std::io;
@@ -204,6 +204,23 @@ pub(crate) fn nanos(s: f64) -> Option<i64> {
 /// `#[serde(deserialize_with = "common::output::null_as_nan")]` reads it back as NaN.
 pub fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// One scheme's entry of summary.json: its error fields, then its energy
+/// ([`EnergySummary`]).
+pub fn summary_json(run: &SchemeRun) -> serde_json::Value {
+    let mut v = errors_json(&run.errors);
+    let e = EnergySummary::of(&run.rows);
+    for (k, x) in [
+        ("e_in_m", e.e_in_m),
+        ("e_out_m", e.e_out_m),
+        ("e_in_s", e.e_in_s),
+        ("e_out_s", e.e_out_s),
+        ("channel_energy_min", e.channel_energy_min),
+    ] {
+        v[k] = serde_json::json!(x);
+    }
+    v
 }
 
 /// The error fields of one scheme as a JSON object.

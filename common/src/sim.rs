@@ -3,6 +3,7 @@
 //! its stamp (the emulator's function), with the delay-free target loop run beside them
 //! on the same grid.
 
+use crate::channel::Dropper;
 use crate::delay::ChannelDelay;
 use crate::forge::{Direction, Forgery, Injector};
 use crate::gate::Gate;
@@ -20,15 +21,24 @@ use std::collections::VecDeque;
 pub struct VirtualChannel<S> {
     delay: ChannelDelay,
     queue: VecDeque<(i64, S)>,
+    dropper: Option<Dropper>,
 }
 
 impl<S> VirtualChannel<S> {
     pub fn new(delay: ChannelDelay) -> Self {
-        Self { delay, queue: VecDeque::new() }
+        Self { delay, queue: VecDeque::new(), dropper: None }
     }
 
-    /// Puts a sample stamped `stamp_ns` on the wire.
+    /// A channel that also drops what `dropper` says ([`crate::channel::Impairment`]).
+    pub fn dropping(delay: ChannelDelay, dropper: Dropper) -> Self {
+        Self { dropper: Some(dropper), ..Self::new(delay) }
+    }
+
+    /// Puts a sample stamped `stamp_ns` on the wire (unless the channel drops it).
     pub fn send(&mut self, stamp_ns: i64, sample: S) {
+        if self.dropper.as_mut().is_some_and(|d| d.drops(stamp_ns)) {
+            return;
+        }
         let arrival_ns = self.delay.release_ns(stamp_ns);
         // After every queued sample with an arrival <= this one: ties keep send order.
         let mut i = self.queue.len();
@@ -77,6 +87,12 @@ impl Row {
     pub fn exs(&self) -> f64 {
         self.slave.x - self.target.xs
     }
+    /// The energy stored in the channel at the row's time: what flowed in at both ports
+    /// minus what flowed out (docs/model.md, "Energy").
+    pub fn channel_energy(&self) -> f64 {
+        let (m, s) = (&self.master.energy, &self.slave.energy);
+        (m.e_in + s.e_in) - (m.e_out + s.e_out)
+    }
 }
 
 /// RMS and maximum of the tracking errors over the grid (docs/model.md, Conventions).
@@ -102,6 +118,43 @@ impl ErrorSummary {
         }
         let n = n.max(1) as f64;
         Self { rms_exm: (sm / n).sqrt(), max_exm: mm, rms_exs: (ss / n).sqrt(), max_exs: ms }
+    }
+}
+
+/// The port energy of a run (J, docs/model.md "Energy"): each side's counters at the
+/// last row and the lowest the energy stored in the channel fell over the rows (below
+/// zero when the channel generated energy; NaN if it ever was NaN).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnergySummary {
+    pub e_in_m: f64,
+    pub e_out_m: f64,
+    pub e_in_s: f64,
+    pub e_out_s: f64,
+    pub channel_energy_min: f64,
+}
+
+impl EnergySummary {
+    pub fn of(rows: &[Row]) -> Self {
+        let last = rows.last().map_or((Default::default(), Default::default()), |r| (r.master.energy, r.slave.energy));
+        let channel_energy_min = rows.iter().map(Row::channel_energy).fold(f64::INFINITY, |lo, e| {
+            if e.is_nan() || lo.is_nan() {
+                f64::NAN
+            } else {
+                lo.min(e)
+            }
+        });
+        Self {
+            e_in_m: last.0.e_in,
+            e_out_m: last.0.e_out,
+            e_in_s: last.1.e_in,
+            e_out_s: last.1.e_out,
+            channel_energy_min: if rows.is_empty() { 0.0 } else { channel_energy_min },
+        }
+    }
+
+    /// What flowed into the channel at both ports.
+    pub fn exchanged(&self) -> f64 {
+        self.e_in_m + self.e_in_s
     }
 }
 
@@ -185,8 +238,11 @@ impl Simulator {
             inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
             master: scheme.node(true, setup.clone(), None),
             slave: scheme.node(false, setup, None),
-            m2s: VirtualChannel::new(s.delay_m2s.clone()),
-            s2m: VirtualChannel::new(s.delay_s2m.clone()),
+            m2s: VirtualChannel::dropping(s.delay_m2s.clone(), Dropper::new(&s.impairments[0], s.loss_seed)),
+            s2m: VirtualChannel::dropping(
+                s.delay_s2m.clone(),
+                Dropper::new(&s.impairments[1], s.loss_seed.wrapping_add(1)),
+            ),
             to_master: Vec::new(),
             to_slave: Vec::new(),
             delay_m2s: s.delay_m2s.clone(),

@@ -333,11 +333,11 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         );
         let dir = out.join(scheme.name());
         let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &args.options())?;
-        let mut entry = common::output::errors_json(&net.run.errors);
+        let mut entry = common::output::summary_json(&net.run);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();
         entry["clock"] = net.clock.clone();
-        entry["simulation"] = common::output::errors_json(&sim_run.errors);
+        entry["simulation"] = common::output::summary_json(sim_run);
         let (e, s) = (&net.run.errors, &sim_run.errors);
         entry["fidelity"] = serde_json::json!({
             "rms_exm": e.rms_exm / s.rms_exm, "max_exm": e.max_exm / s.max_exm,

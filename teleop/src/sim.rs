@@ -2,7 +2,7 @@
 
 use crate::{default_out, Failure, SchemeArg};
 use anyhow::Context;
-use common::output::{errors_json, RecordWriter, TraceRow};
+use common::output::{summary_json, RecordWriter, TraceRow};
 use common::sim::{simulate, Simulation};
 use std::path::{Path, PathBuf};
 
@@ -61,7 +61,7 @@ pub fn write_outputs(
 
     let mut summary = serde_json::Map::new();
     for run in &sim.runs {
-        summary.insert(run.scheme.name().to_string(), errors_json(&run.errors));
+        summary.insert(run.scheme.name().to_string(), summary_json(run));
     }
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")

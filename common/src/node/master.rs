@@ -1,7 +1,7 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
 use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::law::{Law, Predicted, Signals, Stage, StateVector};
+use crate::law::{Law, Port, Predicted, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use crate::signal::Signal;
 use nalgebra::SVector;
@@ -71,7 +71,13 @@ impl<L: Law> MasterNode<L> {
     /// The derivative of the master state at time `t` (s) with the held inputs, the
     /// control, the predictions and the operator force `Fh`.
     #[inline]
-    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, (f64, Predicted, f64)) {
+    fn rates(
+        &self,
+        t: f64,
+        x: &Plant,
+        z: &L::State,
+        held: &Held<L::Held>,
+    ) -> (Plant, L::State, (f64, Predicted, f64, Option<Port>)) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);
@@ -79,18 +85,18 @@ impl<L: Law> MasterNode<L> {
         let dw = m.operator.derivative(w, xm);
         // Safe mode: the master stops reflecting force and keeps its own impedance only;
         // the law's state stands still (its inputs are stale), on both sides alike.
-        let (um, dz, predicted) = if held.safe {
-            (-p.alpha * fh - p.bm * vm - p.km * xm, L::State::zeros(), self.core.law.standing())
+        let (um, dz, predicted, port) = if held.safe {
+            (-p.alpha * fh - p.bm * vm - p.km * xm, L::State::zeros(), self.core.law.standing(), None)
         } else {
             let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xm, v: vm, force: fh } }, z, &held.law);
-            (out.u, out.dz, out.predicted)
+            (out.u, out.dz, out.predicted, Some(out.port))
         };
         let mut dx = Plant::zeros();
         dx[XM] = vm;
         dx[VM] = (um + fh) / p.mm;
         dx[W1] = dw[0];
         dx[W2] = dw[1];
-        (dx, dz, (um, predicted, fh))
+        (dx, dz, (um, predicted, fh, port))
     }
 }
 
@@ -105,12 +111,18 @@ impl<L: Law> Node for MasterNode<L> {
         let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs) };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
-        let (next, next_z, (u, predicted, fh)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+        let (next, next_z, (u, predicted, fh, port)) =
+            rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
         // With a proposal open, the words carried are the proposed state.
-        let words = self.core.align.proposal().map_or(self.core.law.words(&self.core.z), |p| p.state);
+        let words = match self.core.align.proposal() {
+            Some(p) => p.state,
+            None => self.core.law.sent_words(&self.core.z, &held.law, port),
+        };
+        self.core.law.after(&held.law);
         let sync = self.core.align.info(safe, words);
         let sent = Signals { x: self.x[XM], v: self.x[VM], force: self.fhext(t) };
-        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fh, u, predicted, safe, sync });
+        let stepped = Stepped { sent, plant_force: fh, u, predicted, safe, sync, port: port.unwrap_or_default() };
+        let sample = self.core.finish(t_ns, &o, stepped, true);
         self.x = next;
         self.core.z = next_z;
         sample

@@ -19,7 +19,7 @@ pub use slave::SlaveNode;
 
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
-use crate::law::{Law, Predicted, Predictions, Signals, StateVector, StepInputs};
+use crate::law::{Energy, Law, Port, Predicted, Predictions, Signals, StateVector, StepInputs};
 use crate::sample::Sample;
 pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
@@ -45,6 +45,12 @@ pub struct Telemetry {
     pub safe: bool,
     /// The epoch of the alignment (see [`crate::align`]).
     pub epoch: u32,
+    /// The port the law reported at the step's start (zero in safe mode, where the side
+    /// is cut off from the channel), the power into the channel there (W: `f v` at the
+    /// master, `-f v` at the slave) and the port's energy counters over `[0, t)`.
+    pub port: Port,
+    pub power: f64,
+    pub energy: Energy,
 }
 
 /// A side node of any scheme, as the simulator, the real-time shell and the replayer
@@ -114,26 +120,30 @@ struct Observed {
     received: Signals,
     /// Too old, none in time, or a peer fault.
     stale: bool,
+    /// A fresher sample arrived in this step.
+    fresh: bool,
 }
 
 impl Link {
     /// Takes in one received sample: only a fresher stamp replaces the current one, so
     /// late, duplicated or reordered samples never move time backwards.
-    fn receive(&mut self, s: &Sample, estimate: &DelayEstimate) {
+    fn receive(&mut self, s: &Sample, estimate: &DelayEstimate) -> bool {
         if self.freshest.is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
-            return;
+            return false;
         }
         self.freshest = Some(*s);
         if let (DelayEstimate::PerDirectionTrend { window_ns }, Some(d)) = (estimate, s.delay_in_ns) {
             self.trend.report(s.stamp_ns, d, *window_ns);
         }
+        true
     }
 
     /// Takes in `arrived` and reads the link at `t_ns`; `peer_x0` is the peer's rest
     /// position.
     fn observe(&mut self, setup: &NodeSetup, t_ns: i64, arrived: &[Sample], master: bool, peer_x0: f64) -> Observed {
+        let mut fresh = false;
         for s in arrived {
-            self.receive(s, &setup.estimate);
+            fresh |= self.receive(s, &setup.estimate);
         }
         let incoming = self.freshest.map(|s| (t_ns - s.stamp_ns).max(0));
         let freshest_report = self.freshest.and_then(|s| s.delay_in_ns);
@@ -170,7 +180,7 @@ impl Link {
             Some(a) => a > setup.delay_bound_ns,
             None => t_ns > setup.delay_bound_ns,
         } || self.peer_fault;
-        Observed { incoming, used, received, stale }
+        Observed { incoming, used, received, stale, fresh }
     }
 }
 
@@ -188,6 +198,8 @@ struct Core<L: Law> {
     last: Telemetry,
     /// Safe mode's latch and the re-alignment protocol (used when `L::ALIGNS`).
     align: Alignment,
+    /// The port's energy counters at the next step's start.
+    energy: Energy,
 }
 
 impl<L: Law> Core<L> {
@@ -220,6 +232,7 @@ impl<L: Law> Core<L> {
             seq: 0,
             last: Telemetry::default(),
             align: Alignment::default(),
+            energy: Energy::default(),
         }
     }
 
@@ -232,13 +245,27 @@ impl<L: Law> Core<L> {
             used: o.used,
             received: o.received,
             sent_delayed: Signals { x, v, force },
+            received_words: self.link.freshest.map_or([0.0; 6], |s| s.sync.state),
+            received_stamp_ns: self.link.freshest.map(|s| s.stamp_ns),
+            fresh: o.fresh,
+            energy: self.energy,
         }
+    }
+
+    /// The power into the channel at this side's port (`f v` at the master, `-f v` at
+    /// the slave), and the counters advanced over the step.
+    fn account(&mut self, port: Port, master: bool) -> f64 {
+        let power = if master { port.f * port.v } else { -port.f * port.v };
+        self.energy = self.energy.after(power, self.setup.step_ns as f64 * 1e-9);
+        power
     }
 
     /// After RK4 from the state at `t_ns`: records the sent values and the law's, fills
     /// the telemetry, and returns the sample.
-    fn finish(&mut self, t_ns: i64, o: &Observed, s: Stepped) -> Sample {
+    fn finish(&mut self, t_ns: i64, o: &Observed, s: Stepped, master: bool) -> Sample {
         let sent = s.sent;
+        let energy = self.energy;
+        let power = self.account(s.port, master);
         self.sent.push(t_ns, [sent.x, sent.v, sent.force]);
         self.law.record(t_ns, &self.z, s.predicted);
         let Predictions { xmhat, vmhat, xshat, vshat } = self.law.predictions(&self.z, s.predicted);
@@ -256,6 +283,9 @@ impl<L: Law> Core<L> {
             used: o.used,
             safe: s.safe,
             epoch: s.sync.epoch,
+            port: s.port,
+            power,
+            energy,
         };
         let sample = Sample {
             seq: self.seq,
@@ -282,6 +312,8 @@ struct Stepped {
     predicted: Predicted,
     safe: bool,
     sync: SyncInfo,
+    /// The first stage's port (zero in safe mode).
+    port: Port,
 }
 
 /// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`

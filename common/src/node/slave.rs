@@ -1,7 +1,7 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
 use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::law::{Law, Predicted, Signals, Stage, StateVector};
+use crate::law::{Law, Port, Predicted, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use nalgebra::SVector;
 
@@ -55,21 +55,27 @@ impl<L: Law> SlaveNode<L> {
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
     /// control, the predictions and the environment force `Fe`.
     #[inline]
-    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, (f64, Predicted, f64)) {
+    fn rates(
+        &self,
+        t: f64,
+        x: &Plant,
+        z: &L::State,
+        held: &Held<L::Held>,
+    ) -> (Plant, L::State, (f64, Predicted, f64, Option<Port>)) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xs, vs) = (x[XS], x[VS]);
         let fe = p.friction(vs) + self.core.setup.environment_disturbance.at(t);
         // Safe mode: the slave stops tracking and holds where it was, with damping,
         // compensating the environment's force; the law's state stands still.
-        let (us, dz, predicted) = match held.hold {
-            Some(h) => (fe - p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing()),
+        let (us, dz, predicted, port) = match held.hold {
+            Some(h) => (fe - p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing(), None),
             None => {
                 let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xs, v: vs, force: fe } }, z, &held.law);
-                (out.u, out.dz, out.predicted)
+                (out.u, out.dz, out.predicted, Some(out.port))
             }
         };
-        (Plant::new(vs, (us - fe) / p.ms), dz, (us, predicted, fe))
+        (Plant::new(vs, (us - fe) / p.ms), dz, (us, predicted, fe, port))
     }
 }
 
@@ -89,10 +95,14 @@ impl<L: Law> Node for SlaveNode<L> {
         let held = Held { hold: self.hold, law: self.core.law.hold(&self.core.z, &inputs) };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
-        let (next, next_z, (u, predicted, fe)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
-        let sync = self.core.align.info(safe, self.core.law.words(&self.core.z));
+        let (next, next_z, (u, predicted, fe, port)) =
+            rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+        let words = self.core.law.sent_words(&self.core.z, &held.law, port);
+        self.core.law.after(&held.law);
+        let sync = self.core.align.info(safe, words);
         let sent = Signals { x: self.x[XS], v: self.x[VS], force: fe };
-        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fe, u, predicted, safe, sync });
+        let stepped = Stepped { sent, plant_force: fe, u, predicted, safe, sync, port: port.unwrap_or_default() };
+        let sample = self.core.finish(t_ns, &o, stepped, false);
         self.x = next;
         self.core.z = next_z;
         sample

@@ -1,6 +1,7 @@
 //! The trace one side of a networked run writes, one row per recorded step.
 
 use super::{flag, nanos, plain, secs, Record};
+use crate::law::{Energy, Port};
 use crate::node::{Telemetry, UsedDelays};
 use serde::{Deserialize, Serialize};
 
@@ -106,6 +107,10 @@ impl SideRow {
             used: UsedDelays { m2s_ns: nanos(self.that_m2s_s), s2m_ns: nanos(self.that_s2m_s) },
             safe: self.safe,
             epoch: self.epoch,
+            // Not recorded in a side's trace (its columns predate the energy).
+            port: Port { v: f64::NAN, f: f64::NAN },
+            power: f64::NAN,
+            energy: Energy { e_in: f64::NAN, e_out: f64::NAN },
         }
     }
 

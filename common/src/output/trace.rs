@@ -8,7 +8,11 @@ use serde::{Deserialize, Serialize};
 /// One step of one scheme: `scheme` is the scheme's file name; `_m`/`_s` name the side
 /// whose copy a prediction is, `_r` the delay-free target, `exm`/`exs` the errors from
 /// it; `age_m2s_s` is the age of the slave's freshest master sample and `age_s2m_s` the
-/// master's freshest slave sample; `that_<side>_<direction>_s` the delay the side used.
+/// master's freshest slave sample; `that_<side>_<direction>_s` the delay the side used;
+/// `port_v_<side>`, `port_f_<side>` the side's port to the channel, `power_<side>` the
+/// power into the channel there, `e_in_<side>`, `e_out_<side>` its energy counters over
+/// `[0, t)` and `e_channel` the energy stored in the channel, `e_in_m + e_in_s - e_out_m
+/// - e_out_s` (docs/model.md, "Energy").
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TraceRow {
     pub scheme: String,
@@ -74,6 +78,28 @@ pub struct TraceRow {
     pub that_s_m2s_s: f64,
     #[serde(serialize_with = "plain")]
     pub that_s_s2m_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub port_v_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub port_f_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub power_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_in_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_out_m: f64,
+    #[serde(serialize_with = "plain")]
+    pub port_v_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub port_f_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub power_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_in_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_out_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_channel: f64,
 }
 
 impl Record for TraceRow {
@@ -116,6 +142,17 @@ impl TraceRow {
             that_m_s2m_s: secs(m.used.s2m_ns),
             that_s_m2s_s: secs(s.used.m2s_ns),
             that_s_s2m_s: secs(s.used.s2m_ns),
+            port_v_m: m.port.v,
+            port_f_m: m.port.f,
+            power_m: m.power,
+            e_in_m: m.energy.e_in,
+            e_out_m: m.energy.e_out,
+            port_v_s: s.port.v,
+            port_f_s: s.port.f,
+            power_s: s.power,
+            e_in_s: s.energy.e_in,
+            e_out_s: s.energy.e_out,
+            e_channel: r.channel_energy(),
         }
     }
 }

@@ -20,6 +20,44 @@ impl Checker<'_> {
         }
     }
 
+    /// `[channel]` resolved: each direction's loss model and blackout windows (ns).
+    pub(super) fn channel(&self, c: &super::ChannelSection) -> Result<[crate::channel::Impairment; 2], ScenarioError> {
+        let one = |dir: &str, loss: &super::LossSpec, windows: &[[f64; 2]]| {
+            let p = |name: &str, v: f64| {
+                let field = format!("channel.loss_{dir}.{name}");
+                if (0.0..=1.0).contains(&v) {
+                    Ok(v)
+                } else {
+                    Err(self.fail(&field, format!("a probability must be in [0, 1], got {v}")))
+                }
+            };
+            use crate::channel::Loss;
+            let loss = match *loss {
+                super::LossSpec::None => Loss::None,
+                super::LossSpec::Bernoulli { p: q } => Loss::Bernoulli { p: p("p", q)? },
+                super::LossSpec::GilbertElliott { p_gb, p_bg, loss_good, loss_bad } => Loss::GilbertElliott {
+                    p_gb: p("p_gb", p_gb)?,
+                    p_bg: p("p_bg", p_bg)?,
+                    loss_good: p("loss_good", loss_good)?,
+                    loss_bad: p("loss_bad", loss_bad)?,
+                },
+            };
+            let blackouts = windows
+                .iter()
+                .map(|&[a, b]| {
+                    if a.is_finite() && b.is_finite() && 0.0 <= a && a < b {
+                        Ok(((a * 1e9).round() as i64, (b * 1e9).round() as i64))
+                    } else {
+                        let why = format!("a window is [from_s, to_s] with 0 <= from_s < to_s, got [{a}, {b}]");
+                        Err(self.fail(&format!("channel.blackout_{dir}"), why))
+                    }
+                })
+                .collect::<Result<_, _>>()?;
+            Ok(crate::channel::Impairment { loss, blackouts })
+        };
+        Ok([one("m2s", &c.loss_m2s, &c.blackout_m2s)?, one("s2m", &c.loss_s2m, &c.blackout_s2m)?])
+    }
+
     pub(super) fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
         if self.finite(field, v)? > 0.0 {
             Ok(v)

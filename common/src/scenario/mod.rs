@@ -49,6 +49,9 @@ pub struct Scenario {
     pub step_ns: i64,
     /// What the plausibility gate lets through (`[limits]`).
     pub limits: crate::gate::Limits,
+    /// What each direction drops (`[channel]`): m2s, s2m, and the loss seed.
+    pub impairments: [crate::channel::Impairment; 2],
+    pub loss_seed: u64,
     /// The file as written, for hashing and for reporting.
     pub spec: ScenarioSpec,
 }
@@ -162,6 +165,8 @@ impl Scenario {
             duration_s: 0.0,
             step_ns: 0,
             limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
+            impairments: c.channel(&spec.channel)?,
+            loss_seed: spec.channel.seed,
             spec: spec.clone(),
         };
         scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;

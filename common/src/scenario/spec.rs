@@ -217,6 +217,39 @@ impl Default for DelaySection {
     }
 }
 
+/// A loss model as written (`[channel]`).
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum LossSpec {
+    #[default]
+    None,
+    /// Each sample independently with probability `p`.
+    Bernoulli { p: f64 },
+    /// Two-state Markov chain per sample ([`crate::channel::Loss::GilbertElliott`]).
+    GilbertElliott { p_gb: f64, p_bg: f64, loss_good: f64, loss_bad: f64 },
+}
+
+/// `[channel]`: what the channel drops besides delaying, per direction. The simulator
+/// applies it; `teleop run` hands it to the channel emulator.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChannelSection {
+    pub loss_m2s: LossSpec,
+    pub loss_s2m: LossSpec,
+    /// The loss processes' seed (m2s draws from `seed`, s2m from `seed + 1`, as the
+    /// emulator's lanes).
+    pub seed: u64,
+    /// Blackout windows `[from_s, to_s]` of stamps whose samples are all dropped.
+    pub blackout_m2s: Vec<[f64; 2]>,
+    pub blackout_s2m: Vec<[f64; 2]>,
+}
+
+impl Default for ChannelSection {
+    fn default() -> Self {
+        Self { loss_m2s: LossSpec::None, loss_s2m: LossSpec::None, seed: 1, blackout_m2s: vec![], blackout_s2m: vec![] }
+    }
+}
+
 /// The file as written.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -232,6 +265,7 @@ pub struct ScenarioSpec {
     pub operator: OperatorSpec,
     pub environment: EnvironmentSpec,
     pub delay: DelaySection,
+    pub channel: ChannelSection,
     pub limits: crate::gate::LimitsSection,
 }
 
@@ -247,6 +281,7 @@ impl Default for ScenarioSpec {
             operator: OperatorSpec::default(),
             environment: EnvironmentSpec::default(),
             delay: DelaySection::default(),
+            channel: ChannelSection::default(),
             limits: crate::gate::LimitsSection::default(),
         }
     }

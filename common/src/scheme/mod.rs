@@ -21,6 +21,7 @@
 
 pub mod no_prediction;
 pub mod proposed;
+pub mod wave;
 
 pub use crate::law::{Law, NoParams};
 use crate::node::{self, Node};
@@ -118,6 +119,7 @@ macro_rules! schemes {
 schemes! {
     PROPOSED: proposed::Proposed,
     NO_PREDICTION: no_prediction::NoPrediction,
+    WAVE: wave::Wave,
 }
 
 impl Scheme {

@@ -3,7 +3,7 @@
 //! record or align.
 
 use super::SchemeKind;
-use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Law, NoParams, Output, Port, Predicted, Predictions, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -31,7 +31,7 @@ pub struct MasterLaw;
 pub struct SlaveLaw;
 
 macro_rules! stateless {
-    ($law:ty, $held:ty, |$i:ident| $hold:expr, |$p:ident, $s:ident, $h:ident| $u:expr) => {
+    ($law:ty, $held:ty, |$i:ident| $hold:expr, |$p:ident, $s:ident, $h:ident| $u:expr, $port:expr) => {
         impl Law for $law {
             type Params = NoParams;
             type State = Nothing;
@@ -47,7 +47,7 @@ macro_rules! stateless {
             #[inline]
             fn rates(&self, m: &Models, $s: &Stage, _: &Nothing, $h: &$held) -> Output<Nothing> {
                 let $p = &m.params;
-                Output { u: $u, dz: Nothing::zeros(), predicted: Predicted::NONE }
+                Output { u: $u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: $port }
             }
             fn record(&mut self, _: i64, _: &Nothing, _: Predicted) {}
             fn standing(&self) -> Predicted {
@@ -63,10 +63,19 @@ macro_rules! stateless {
     };
 }
 
-stateless!(MasterLaw, f64, |i| i.received.force, |p, s, fe_r| {
-    -p.alpha * s.own.force - p.bm * s.own.v - p.km * s.own.x + p.beta * *fe_r
-});
+// The master displays `beta Fe(t-T)`; the slave is commanded `vm(t-T)` and returns `Fe`.
+stateless!(
+    MasterLaw,
+    f64,
+    |i| i.received.force,
+    |p, s, fe_r| { -p.alpha * s.own.force - p.bm * s.own.v - p.km * s.own.x + p.beta * *fe_r },
+    Port { v: s.own.v, f: p.beta * *fe_r }
+);
 
-stateless!(SlaveLaw, (f64, f64), |i| (i.received.x, i.received.v), |p, s, r| {
-    (1.0 - p.kf) * s.own.force - p.bs * s.own.v - p.ks * s.own.x + p.bw * r.1 + p.kw * r.0
-});
+stateless!(
+    SlaveLaw,
+    (f64, f64),
+    |i| (i.received.x, i.received.v),
+    |p, s, r| { (1.0 - p.kf) * s.own.force - p.bs * s.own.v - p.ks * s.own.x + p.bw * r.1 + p.kw * r.0 },
+    Port { v: r.1, f: s.own.force }
+);

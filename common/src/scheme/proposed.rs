@@ -5,7 +5,7 @@
 
 use super::SchemeKind;
 use crate::history::History;
-use crate::law::{Law, NoParams, Output, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Law, NoParams, Output, Port, Predicted, Predictions, Stage, StepInputs};
 use crate::model::Models;
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs, PredictorRates};
 use crate::setup::{lookup_time, NodeSetup};
@@ -77,6 +77,9 @@ pub trait Controller: Clone + std::fmt::Debug + Send + 'static {
     fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> Self::Held;
     /// The control force at a stage, with the predictors' rates `r` there.
     fn control(m: &Models, s: &Stage, z: &Copies, r: &PredictorRates, held: &Self::Held) -> f64;
+    /// The side's port at a stage: the force the master displays (`beta` times the
+    /// corrected predicted `Fe`), or the slave's corrected predicted `vm` and its `Fe`.
+    fn port(m: &Models, s: &Stage, r: &PredictorRates, held: &Self::Held) -> Port;
     fn predictor(held: &Self::Held) -> &PredictorInputs;
 }
 
@@ -113,6 +116,12 @@ impl Controller for MasterController {
         let fehat = p.friction(r.vshat);
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
         -p.alpha * fh - p.bm * vm - p.km * xm + p.beta * fehat + p.beta * (held.fe_r - held.fehat_h)
+    }
+
+    #[inline]
+    fn port(m: &Models, s: &Stage, r: &PredictorRates, held: &MasterHeld) -> Port {
+        let p = &m.params;
+        Port { v: s.own.v, f: p.beta * p.friction(r.vshat) + p.beta * (held.fe_r - held.fehat_h) }
     }
 
     fn predictor(held: &MasterHeld) -> &PredictorInputs {
@@ -162,6 +171,11 @@ impl Controller for SlaveController {
             + p.kw * (held.xm_r - held.xmhat_h)
     }
 
+    #[inline]
+    fn port(_: &Models, s: &Stage, r: &PredictorRates, held: &SlaveHeld) -> Port {
+        Port { v: r.vmhat + (held.vm_r - held.vmhat_h), f: s.own.force }
+    }
+
     fn predictor(held: &SlaveHeld) -> &PredictorInputs {
         &held.predictor
     }
@@ -188,7 +202,8 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     fn rates(&self, m: &Models, s: &Stage, z: &Copies, held: &C::Held) -> Output<Copies> {
         let r = rates(m, z, C::predictor(held));
         let u = C::control(m, s, z, &r, held);
-        Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat } }
+        let port = C::port(m, s, &r, held);
+        Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat }, port }
     }
 
     fn record(&mut self, t_ns: i64, z: &Copies, predicted: Predicted) {

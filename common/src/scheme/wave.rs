@@ -1,0 +1,251 @@
+//! Wave variables (Niemeyer and Slotine; Anderson and Spong's scattering view): the
+//! master sends `u = (b vm + Fm)/sqrt(2b)`, the slave sends `w = (b vsd - Fs)/sqrt(2b)`,
+//! each in the first of its sample's six words. The master displays the force `Fm`
+//! decoded from its velocity and the received `w`; the slave tracks the velocity `vsd`
+//! decoded from the received `u` and its own coupling force `Fs` with a local PD. The
+//! options of `[schemes.wave]`: the time-varying delay correction, position drift
+//! correction and what a step without a new sample uses. docs/model.md, "Wave
+//! variables", gives the discrete-time equations.
+
+use super::SchemeKind;
+use crate::law::{Law, Output, Port, Predicted, Predictions, Stage, StepInputs};
+use crate::model::Models;
+use crate::setup::NodeSetup;
+use nalgebra::SVector;
+use serde::Deserialize;
+
+/// The wave-variable scheme.
+#[derive(Debug)]
+pub struct Wave;
+
+impl SchemeKind for Wave {
+    const NAME: &'static str = "wave";
+    type Master = MasterLaw;
+    type Slave = SlaveLaw;
+}
+
+/// What a step without a new sample uses as the received wave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Gap {
+    /// The last received wave again (the plain scheme).
+    Hold,
+    /// A zero wave: nothing received carries no energy.
+    Zero,
+}
+
+/// Position drift correction at the slave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Drift {
+    /// The slave's reference is the integral of the decoded velocity alone.
+    None,
+    /// The reference is also pulled towards the received master position,
+    /// `xsd' = vsd + drift_gain (xm(t-T) - xsd)`.
+    Position,
+}
+
+/// `[schemes.wave]`, read by both sides.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WaveParams {
+    /// The wave impedance `b` (N m s/rad).
+    pub b: f64,
+    /// The slave's coupling `Fs = kd (vsd - vs) + kp (xsd - xs)` (N m s/rad, N m/rad).
+    pub kd: f64,
+    pub kp: f64,
+    /// Scale each received wave so that the squared gains over the steps a sample is
+    /// used sum to at most its stamp advance in steps: the discrete form of
+    /// `sqrt(1 - T')` (Lozano, Chopra and Spong), which keeps the channel passive when
+    /// the delay varies.
+    pub delay_correction: bool,
+    pub drift: Drift,
+    /// The gain of [`Drift::Position`] (1/s).
+    pub drift_gain: f64,
+    /// What a step without a new sample uses.
+    pub on_gap: Gap,
+}
+
+impl Default for WaveParams {
+    fn default() -> Self {
+        Self {
+            b: 1.0,
+            kd: 1.0,
+            kp: 4.0,
+            delay_correction: false,
+            drift: Drift::None,
+            drift_gain: 1.0,
+            on_gap: Gap::Hold,
+        }
+    }
+}
+
+/// The received wave's gain: which sample it is and how much of its budget is left.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Budget {
+    stamp_ns: Option<i64>,
+    /// What is left of the sum of squared gains the current sample may still use.
+    left: f64,
+}
+
+/// The gain of the received wave in a step and the budget after it (docs/model.md,
+/// "Wave variables"): a new sample brings its stamp advance over the one before in
+/// steps (1 for the first); the step uses `g^2 = min(1, left)` of it.
+fn gain(p: &WaveParams, budget: Budget, inputs: &StepInputs, step_ns: i64) -> (f64, Budget) {
+    let fresh = inputs.fresh;
+    let stamp = inputs.received_stamp_ns;
+    if stamp.is_none() {
+        return (0.0, budget);
+    }
+    if !p.delay_correction {
+        let g = if fresh || p.on_gap == Gap::Hold { 1.0 } else { 0.0 };
+        return (g, Budget { stamp_ns: stamp, left: 0.0 });
+    }
+    let left = match (fresh, budget.stamp_ns, stamp) {
+        (true, Some(before), Some(now)) => (now - before) as f64 / step_ns as f64,
+        (true, None, _) => 1.0,
+        _ if p.on_gap == Gap::Zero => 0.0,
+        _ => budget.left,
+    };
+    let g2 = left.min(1.0);
+    (g2.sqrt(), Budget { stamp_ns: stamp, left: left - g2 })
+}
+
+type Nothing = SVector<f64, 0>;
+type Reference = SVector<f64, 1>;
+
+const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
+
+/// Held over a step: the received wave, scaled, the received master position, and
+/// the budget after the step.
+#[derive(Debug, Clone, Copy)]
+pub struct Held {
+    wave: f64,
+    xm_r: f64,
+    budget: Budget,
+}
+
+/// Both sides' laws share the parameters, the budget and the step.
+#[derive(Debug, Clone)]
+pub struct Side {
+    p: WaveParams,
+    budget: Budget,
+    step_ns: i64,
+}
+
+impl Side {
+    fn new(setup: &NodeSetup, p: WaveParams) -> Self {
+        Self { p, budget: Budget::default(), step_ns: setup.step_ns }
+    }
+
+    fn hold(&self, i: &StepInputs) -> Held {
+        let (g, budget) = gain(&self.p, self.budget, i, self.step_ns);
+        Held { wave: g * i.received_words[0], xm_r: i.received.x, budget }
+    }
+}
+
+/// The master: `Fm = b vm - sqrt(2b) w`, `um = -alpha Fh - Bm vm - Km xm - Fm`, sends
+/// `u = sqrt(2b) vm - w`.
+#[derive(Debug, Clone)]
+pub struct MasterLaw(Side);
+
+/// The slave: `Fs = (kd (sqrt(2/b) u - vs) + kp (xsd - xs)) / (1 + kd/b)`, `us = Fs`,
+/// `vsd = (sqrt(2b) u - Fs)/b`, sends `w = u - sqrt(2/b) Fs`.
+#[derive(Debug, Clone)]
+pub struct SlaveLaw(Side);
+
+/// What both laws answer alike.
+macro_rules! wave_common {
+    () => {
+        type Params = WaveParams;
+        type Held = Held;
+        const ALIGNS: bool = false;
+
+        fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
+            self.0.hold(i)
+        }
+        fn after(&mut self, held: &Held) {
+            self.0.budget = held.budget;
+        }
+        fn record(&mut self, _: i64, _: &Self::State, _: Predicted) {}
+        fn standing(&self) -> Predicted {
+            Predicted::NONE
+        }
+        fn predictions(&self, _: &Self::State, _: Predicted) -> Predictions {
+            NO_PREDICTIONS
+        }
+        /// A zero wave: what a side cut off from the channel (safe mode) sends.
+        fn words(&self, _: &Self::State) -> [f64; 6] {
+            [0.0; 6]
+        }
+    };
+}
+
+impl Law for MasterLaw {
+    type State = Nothing;
+    wave_common!();
+
+    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Nothing) {
+        (Self(Side::new(setup, p)), Nothing::zeros())
+    }
+
+    #[inline]
+    fn rates(&self, m: &Models, s: &Stage, _: &Nothing, held: &Held) -> Output<Nothing> {
+        let (p, b) = (&m.params, self.0.p.b);
+        let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
+        let f_m = b * vm - (2.0 * b).sqrt() * held.wave;
+        let u = -p.alpha * fh - p.bm * vm - p.km * xm - f_m;
+        Output { u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: Port { v: vm, f: f_m } }
+    }
+
+    fn sent_words(&self, _: &Nothing, _: &Held, port: Option<Port>) -> [f64; 6] {
+        let b = self.0.p.b;
+        [port.map_or(0.0, |p| (b * p.v + p.f) / (2.0 * b).sqrt()), 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+}
+
+impl Law for SlaveLaw {
+    type State = Reference;
+    wave_common!();
+
+    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Reference) {
+        (Self(Side::new(setup, p)), Reference::new(setup.xs0))
+    }
+
+    #[inline]
+    fn rates(&self, _: &Models, s: &Stage, z: &Reference, held: &Held) -> Output<Reference> {
+        let WaveParams { b, kd, kp, drift, drift_gain, .. } = self.0.p;
+        let (xs, vs) = (s.own.x, s.own.v);
+        let u = held.wave;
+        let f_s = (kd * ((2.0 / b).sqrt() * u - vs) + kp * (z[0] - xs)) / (1.0 + kd / b);
+        let vsd = ((2.0 * b).sqrt() * u - f_s) / b;
+        let pull = if drift == Drift::Position { drift_gain * (held.xm_r - z[0]) } else { 0.0 };
+        Output { u: f_s, dz: Reference::new(vsd + pull), predicted: Predicted::NONE, port: Port { v: vsd, f: f_s } }
+    }
+
+    fn sent_words(&self, _: &Reference, _: &Held, port: Option<Port>) -> [f64; 6] {
+        let b = self.0.p.b;
+        [port.map_or(0.0, |p| (b * p.v - p.f) / (2.0 * b).sqrt()), 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The port power is the wave power balance, `F v = (u^2 - w^2)/2` at the master
+    /// and `Fs vsd = (u^2 - w^2)/2` at the slave, by hand from the definitions.
+    #[test]
+    fn port_power_is_the_wave_power_balance() {
+        let b = 2.5_f64;
+        let (vm, w_in) = (0.7, -0.3);
+        let f_m = b * vm - (2.0 * b).sqrt() * w_in;
+        let u = (b * vm + f_m) / (2.0 * b).sqrt();
+        assert!((f_m * vm - 0.5 * (u * u - w_in * w_in)).abs() < 1e-14);
+        let (u_in, f_s) = (0.4, 0.9);
+        let vsd = ((2.0 * b).sqrt() * u_in - f_s) / b;
+        let w = (b * vsd - f_s) / (2.0 * b).sqrt();
+        assert!((f_s * vsd - 0.5 * (u_in * u_in - w * w)).abs() < 1e-14);
+        assert!((w - (u_in - (2.0 / b).sqrt() * f_s)).abs() < 1e-15);
+    }
+}
