@@ -28,7 +28,7 @@ fn a_constant_delay_is_the_same_channel_under_both_conventions() {
                   s2m = { kind = \"constant\", delay_s = 0.4, jitter = { bound_s = 0.002, seed = 6 } }\n";
     let run = |c: &str| rows_bits(&from_toml(&format!("duration_s = 8.0\n[delay]\nconvention = \"{c}\"\n{delays}")));
     let (a, d) = (run("arrival"), run("departure"));
-    assert_eq!(a.len(), 2 * 8001 * 6);
+    assert_eq!(a.len(), Scheme::all().len() * 8001 * 6);
     assert!(a == d, "a constant delay must give bit-identical runs under arrival and departure");
 }
 

@@ -3,6 +3,8 @@
 //! claims of Section V for every scenario in `scenarios/`.
 
 use common::scenario::{Scenario, ScenarioSpec};
+use common::scheme::tdpa::TdpaParams;
+use common::scheme::wave::WaveParams;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Simulator};
 use std::path::{Path, PathBuf};
@@ -134,7 +136,9 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
         let at = |step_s: f64| {
             let mut s = load(name);
             s.set_timing(s.duration_s, step_s).unwrap();
-            simulate(&s, &Scheme::all())
+            // The paper's schemes: the TDPA controllers act per step by design (at 1 ms
+            // -> 0.5 ms its nominal rms exs moves by 4.5 %, not at first order).
+            simulate(&s, &[Scheme::PROPOSED, Scheme::NO_PREDICTION])
         };
         let (a, b, c) = (at(0.001), at(0.0005), at(0.00025));
         for ((ra, rb), rc) in a.runs.iter().zip(&b.runs).zip(&c.runs) {
@@ -207,6 +211,10 @@ fn per_direction_estimates_help_under_asymmetric_delay() {
 fn the_scenario_files_are_the_papers_values() {
     // The nominal file spells out every default; it must equal the built-in paper values.
     let file = load("paper-nominal");
-    assert_eq!(file.spec, ScenarioSpec::default());
+    assert_eq!(ScenarioSpec { schemes: Default::default(), ..file.spec.clone() }, ScenarioSpec::default());
+    // Its [schemes.*] tables spell out each scheme's defaults.
+    let table = |name: &str| toml::Value::Table(file.spec.schemes[name].clone());
+    assert_eq!(table("wave").try_into::<WaveParams>().unwrap(), WaveParams::default());
+    assert_eq!(table("tdpa").try_into::<TdpaParams>().unwrap(), TdpaParams::default());
     assert_eq!(simulate_target(&file).len(), 20_001);
 }

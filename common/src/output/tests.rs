@@ -61,7 +61,7 @@ fn inbox_cells() -> impl Strategy<Value = Vec<String>> {
 proptest! {
     #[test]
     fn a_simulation_trace_row_round_trips_in_the_hand_written_format(
-        scheme in "[a-z-]{1,14}", values in floats(31)
+        scheme in "[a-z-]{1,14}", values in floats(42)
     ) {
         let mut cells = vec![scheme];
         cells.extend(values);
@@ -97,6 +97,7 @@ proptest! {
             t_ns, x: values[0], v: values[1], force: values[2], u: values[3],
             xmhat: values[4], vmhat: values[5], xshat: values[6], vshat: values[7],
             age_ns: ns[0], used: UsedDelays { m2s_ns: ns[1], s2m_ns: ns[2] }, safe, epoch,
+            ..Telemetry::default()
         };
         let row = SideRow::new(&t, ns[3], i64::from(lateness_ns), 0, ns[4], None);
         let back = SideRow::read_rows(&format!("{}\n", row.line()), 2).unwrap()[0];
@@ -109,8 +110,12 @@ proptest! {
 
 #[test]
 fn the_headers_are_the_field_names_in_order() {
-    assert_eq!(TraceRow::columns().len(), 32);
+    assert_eq!(TraceRow::columns().len(), 43);
     assert_eq!(&TraceRow::columns()[..3], ["scheme", "t_s", "xm"]);
+    // The energy columns come after the 32 of the first version.
+    assert_eq!(TraceRow::columns()[31], "that_s_s2m_s");
+    assert_eq!(&TraceRow::columns()[32..34], ["port_v_m", "port_f_m"]);
+    assert_eq!(TraceRow::columns()[42], "e_channel");
     assert_eq!(SideRow::columns().len(), 19);
     assert_eq!(SideRow::columns()[15], "safe");
     assert_eq!(InboxRow::columns().len(), 22);

@@ -104,6 +104,8 @@ pub struct TraceRow {
 
 impl Record for TraceRow {
     const WHAT: &'static str = "simulation trace";
+    /// Version 1 ended at `that_s_s2m_s`; version 2 appends the energy columns.
+    const VERSION: u32 = 2;
 }
 
 impl TraceRow {

@@ -10,7 +10,7 @@ fn empty_file_is_the_paper() {
     assert_eq!(Scenario { name: "paper-nominal".into(), ..s.clone() }, Scenario::paper());
     assert_eq!(s.step_ns, 1_000_000);
     assert_eq!(s.steps(), 20_000);
-    assert_eq!(s.schemes, vec![Scheme::PROPOSED, Scheme::NO_PREDICTION]);
+    assert_eq!(s.schemes, vec![Scheme::PROPOSED, Scheme::NO_PREDICTION, Scheme::WAVE, Scheme::TDPA]);
 }
 
 #[test]
@@ -50,8 +50,14 @@ fn errors_name_the_field() {
             "[operator]\nforce = { kind = \"trace\", file = \"missing.csv\" }\n",
             "s.toml: `operator.force.file`: ./missing.csv: cannot read",
         ),
-        ("scheme = \"best\"\n", "s.toml: `scheme`: unknown scheme `best` (known: proposed, no-prediction), or `all`"),
-        ("[schemes.best]\n", "s.toml: `schemes.best`: unknown scheme `best` (known: proposed, no-prediction)"),
+        (
+            "scheme = \"best\"\n",
+            "s.toml: `scheme`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa), or `all`",
+        ),
+        (
+            "[schemes.best]\n",
+            "s.toml: `schemes.best`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa)",
+        ),
         ("[schemes.proposed]\ngain = 2.0\n", "s.toml: `schemes.proposed`: unknown field `gain`"),
         ("[limits]\nposition_rad = 0.0\n", "s.toml: `limits.position_rad`: must be positive, got 0"),
         ("[limits]\nslave = { force_n = -1.0 }\n", "s.toml: `limits.slave.force_n`: must be positive, got -1"),
@@ -59,6 +65,14 @@ fn errors_name_the_field() {
         ("[limits]\nfault_after = 0\n", "s.toml: `limits.fault_after`: must be at least 1"),
         ("[limits]\nmaster = { mass = 1.0 }\n", "unknown field `mass`"),
         ("[master\n", "s.toml:1:"),
+        ("[schemes.wave]\nb = 0.0\n", "s.toml: `schemes.wave`: b: the wave impedance must be positive, got 0"),
+        ("[schemes.wave]\non_gap = \"skip\"\n", "s.toml: `schemes.wave`: unknown variant `skip`"),
+        ("[schemes.tdpa]\nkd = -1.0\n", "s.toml: `schemes.tdpa`: kd: must be a finite number, not negative, got -1"),
+        (
+            "[channel]\nloss_s2m = { kind = \"bernoulli\", p = 1.5 }\n",
+            "s.toml: `channel.loss_s2m.p`: a probability must be in [0, 1]",
+        ),
+        ("[channel]\nblackout_m2s = [[2.0, 1.0]]\n", "s.toml: `channel.blackout_m2s`: a window is [from_s, to_s]"),
     ];
     for (text, want) in cases {
         let got = load(text).unwrap_err();

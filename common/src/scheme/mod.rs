@@ -21,6 +21,7 @@
 
 pub mod no_prediction;
 pub mod proposed;
+pub mod tdpa;
 pub mod wave;
 
 pub use crate::law::{Law, NoParams};
@@ -120,6 +121,7 @@ schemes! {
     PROPOSED: proposed::Proposed,
     NO_PREDICTION: no_prediction::NoPrediction,
     WAVE: wave::Wave,
+    TDPA: tdpa::Tdpa,
 }
 
 impl Scheme {

@@ -45,9 +45,10 @@ pub enum Drift {
     Position,
 }
 
-/// `[schemes.wave]`, read by both sides.
+/// `[schemes.wave]`, read by both sides; checked at load (`b > 0`, gains finite and
+/// not negative).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields, default, try_from = "Unchecked")]
 pub struct WaveParams {
     /// The wave impedance `b` (N m s/rad).
     pub b: f64,
@@ -64,6 +65,42 @@ pub struct WaveParams {
     pub drift_gain: f64,
     /// What a step without a new sample uses.
     pub on_gap: Gap,
+}
+
+/// [`WaveParams`] as written, before the check.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct Unchecked {
+    b: f64,
+    kd: f64,
+    kp: f64,
+    delay_correction: bool,
+    drift: Drift,
+    drift_gain: f64,
+    on_gap: Gap,
+}
+
+impl Default for Unchecked {
+    fn default() -> Self {
+        let WaveParams { b, kd, kp, delay_correction, drift, drift_gain, on_gap } = WaveParams::default();
+        Self { b, kd, kp, delay_correction, drift, drift_gain, on_gap }
+    }
+}
+
+impl TryFrom<Unchecked> for WaveParams {
+    type Error = String;
+    fn try_from(u: Unchecked) -> Result<Self, String> {
+        if !(u.b.is_finite() && u.b > 0.0) {
+            return Err(format!("b: the wave impedance must be positive, got {}", u.b));
+        }
+        for (name, v) in [("kd", u.kd), ("kp", u.kp), ("drift_gain", u.drift_gain)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name}: must be a finite number, not negative, got {v}"));
+            }
+        }
+        let Unchecked { b, kd, kp, delay_correction, drift, drift_gain, on_gap } = u;
+        Ok(Self { b, kd, kp, delay_correction, drift, drift_gain, on_gap })
+    }
 }
 
 impl Default for WaveParams {
@@ -231,8 +268,6 @@ impl Law for SlaveLaw {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
-
     /// The port power is the wave power balance, `F v = (u^2 - w^2)/2` at the master
     /// and `Fs vsd = (u^2 - w^2)/2` at the slave, by hand from the definitions.
     #[test]

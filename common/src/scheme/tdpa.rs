@@ -1,0 +1,205 @@
+//! The time-domain passivity approach (Hannaford and Ryu; Ryu, Artigas, Preusche et al.,
+//! the time-delay power network) on a position-force architecture. The master sends its
+//! position and velocity (the sample's `x`, `v`) and its port's energy counters
+//! `(E_in, E_out)` in words 0-1; the slave tracks the received position with a PD and
+//! sends its coupling force in word 0 and its counters in words 1-2. A passivity
+//! observer at each port compares the energy that has left the channel there with the
+//! energy that entered at the other port (the received counter, monotone, so late, lost
+//! or reordered samples only make it conservative); a passivity controller dissipates
+//! exactly the excess: impedance type at the master (a damping force), admittance type
+//! at the slave (a velocity correction, integrated into its reference position).
+//! docs/model.md, "Time-domain passivity", gives the discrete-time equations.
+
+use super::SchemeKind;
+use crate::law::{Energy, Law, Output, Port, Predicted, Predictions, Stage, StepInputs};
+use crate::model::Models;
+use crate::setup::NodeSetup;
+use nalgebra::SVector;
+use serde::Deserialize;
+
+/// The TDPA scheme.
+#[derive(Debug)]
+pub struct Tdpa;
+
+impl SchemeKind for Tdpa {
+    const NAME: &'static str = "tdpa";
+    type Master = MasterLaw;
+    type Slave = SlaveLaw;
+}
+
+/// `[schemes.tdpa]`, read by both sides; checked at load (gains finite, not negative).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default, try_from = "Unchecked")]
+pub struct TdpaParams {
+    /// The slave's coupling `Fs = kp (xd - xs) - kd vs` (N m/rad, N m s/rad).
+    pub kp: f64,
+    pub kd: f64,
+    /// The passivity controllers act; `false` leaves the observers watching only.
+    pub controller: bool,
+}
+
+/// [`TdpaParams`] as written, before the check.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct Unchecked {
+    kp: f64,
+    kd: f64,
+    controller: bool,
+}
+
+impl Default for Unchecked {
+    fn default() -> Self {
+        let TdpaParams { kp, kd, controller } = TdpaParams::default();
+        Self { kp, kd, controller }
+    }
+}
+
+impl TryFrom<Unchecked> for TdpaParams {
+    type Error = String;
+    fn try_from(Unchecked { kp, kd, controller }: Unchecked) -> Result<Self, String> {
+        for (name, v) in [("kp", kp), ("kd", kd)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name}: must be a finite number, not negative, got {v}"));
+            }
+        }
+        Ok(Self { kp, kd, controller })
+    }
+}
+
+impl Default for TdpaParams {
+    fn default() -> Self {
+        Self { kp: 4.0, kd: 0.5, controller: true }
+    }
+}
+
+type Nothing = SVector<f64, 0>;
+/// The slave's reference offset `delta`: `xd = xm(t-T) - delta`.
+type Offset = SVector<f64, 1>;
+
+const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
+
+/// Held over a step: the received signal the port uses, the energy the observer allows
+/// out at this port before the step (the peer's `E_in` received minus own `E_out`),
+/// the own counters (sent) and the received master position (slave).
+#[derive(Debug, Clone, Copy)]
+pub struct Held {
+    received: f64,
+    xm_r: f64,
+    allowed: f64,
+    energy: Energy,
+}
+
+/// The part both sides share.
+#[derive(Debug, Clone)]
+pub struct Side {
+    p: TdpaParams,
+    h: f64,
+}
+
+impl Side {
+    fn new(setup: &NodeSetup, p: TdpaParams) -> Self {
+        Self { p, h: setup.step_ns as f64 * 1e-9 }
+    }
+
+    /// The observed energy after a step whose power out of the channel here is
+    /// `out_w`: what the observer allows minus what leaves in the step.
+    fn observed(&self, held: &Held, out_w: f64) -> f64 {
+        held.allowed - self.h * out_w.max(0.0)
+    }
+}
+
+/// The master: displays the slave's coupling force `Fs(t-T)`, plus the impedance
+/// controller's damping `a vm` with `a = -W / (h vm^2)` when the observed `W < 0`;
+/// `um = -alpha Fh - Bm vm - Km xm - F`.
+#[derive(Debug, Clone)]
+pub struct MasterLaw(Side);
+
+/// The slave: `Fs = kp (xm(t-T) - delta - xs) - kd vs`, `us = Fs`; its port velocity
+/// is `vm(t-T) - c Fs` with the admittance controller's `c = -W / (h Fs^2)` when the
+/// observed `W < 0`, and `delta' = c Fs`.
+#[derive(Debug, Clone)]
+pub struct SlaveLaw(Side);
+
+/// What both laws answer alike.
+macro_rules! tdpa_common {
+    () => {
+        type Params = TdpaParams;
+        type Held = Held;
+        const ALIGNS: bool = false;
+
+        fn record(&mut self, _: i64, _: &Self::State, _: Predicted) {}
+        fn standing(&self) -> Predicted {
+            Predicted::NONE
+        }
+        fn predictions(&self, _: &Self::State, _: Predicted) -> Predictions {
+            NO_PREDICTIONS
+        }
+        fn words(&self, _: &Self::State) -> [f64; 6] {
+            [0.0; 6]
+        }
+    };
+}
+
+impl Law for MasterLaw {
+    type State = Nothing;
+    tdpa_common!();
+
+    fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Nothing) {
+        (Self(Side::new(setup, p)), Nothing::zeros())
+    }
+
+    fn hold(&self, _: &Nothing, i: &StepInputs) -> Held {
+        let w = &i.received_words;
+        Held { received: w[0], xm_r: 0.0, allowed: w[1] - i.energy.e_out, energy: i.energy }
+    }
+
+    #[inline]
+    fn rates(&self, m: &Models, s: &Stage, _: &Nothing, held: &Held) -> Output<Nothing> {
+        let p = &m.params;
+        let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
+        let mut f = held.received;
+        // Power out of the channel at the master: -F vm.
+        let w = self.0.observed(held, -f * vm);
+        if self.0.p.controller && w < 0.0 && vm != 0.0 {
+            f += -w / (self.0.h * vm * vm) * vm;
+        }
+        let u = -p.alpha * fh - p.bm * vm - p.km * xm - f;
+        Output { u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: Port { v: vm, f } }
+    }
+
+    fn sent_words(&self, _: &Nothing, held: &Held, _: Option<Port>) -> [f64; 6] {
+        [held.energy.e_in, held.energy.e_out, 0.0, 0.0, 0.0, 0.0]
+    }
+}
+
+impl Law for SlaveLaw {
+    type State = Offset;
+    tdpa_common!();
+
+    fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Offset) {
+        (Self(Side::new(setup, p)), Offset::zeros())
+    }
+
+    fn hold(&self, _: &Offset, i: &StepInputs) -> Held {
+        let w = &i.received_words;
+        Held { received: i.received.v, xm_r: i.received.x, allowed: w[0] - i.energy.e_out, energy: i.energy }
+    }
+
+    #[inline]
+    fn rates(&self, _: &Models, s: &Stage, z: &Offset, held: &Held) -> Output<Offset> {
+        let TdpaParams { kp, kd, controller } = self.0.p;
+        let (xs, vs) = (s.own.x, s.own.v);
+        let f = kp * (held.xm_r - z[0] - xs) - kd * vs;
+        let mut v = held.received;
+        // Power out of the channel at the slave: Fs v.
+        let w = self.0.observed(held, f * v);
+        if controller && w < 0.0 && f != 0.0 {
+            v -= -w / (self.0.h * f * f) * f;
+        }
+        Output { u: f, dz: Offset::new(held.received - v), predicted: Predicted::NONE, port: Port { v, f } }
+    }
+
+    fn sent_words(&self, _: &Offset, held: &Held, port: Option<Port>) -> [f64; 6] {
+        [port.map_or(0.0, |p| p.f), held.energy.e_in, held.energy.e_out, 0.0, 0.0, 0.0]
+    }
+}
