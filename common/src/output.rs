@@ -9,10 +9,12 @@
 //! says `_ns`; NaN where a value does not exist (predictions under no prediction, a
 //! delay before the first sample).
 
+mod compare;
 mod inbox;
 mod side;
 mod trace;
 
+pub use compare::CompareRow;
 pub use inbox::InboxRow;
 pub use side::SideRow;
 pub use trace::TraceRow;

@@ -2,7 +2,8 @@
 //! and writes its trace, summary and figure; `teleop analyze` prints the paper's
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
 //! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
-//! watches a long networked run minute by minute. Commands live in their own modules;
+//! watches a long networked run minute by minute; `teleop compare` runs every scheme
+//! under every channel condition. Commands live in their own modules;
 //! [`launch`] starts and watches a run's processes ([`child`] is the one child-process
 //! helper, the tests' too), [`health`] says whether a run was
 //! degraded, [`figure`] draws the paper-style figure.
@@ -10,6 +11,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod child;
+pub mod compare;
 pub mod figure;
 pub mod force;
 pub mod grid;
@@ -39,6 +41,9 @@ pub enum Command {
     /// Simulate a scenario deterministically; print the error table and write
     /// trace.csv, summary.json and figure.svg.
     Sim(sim::SimArgs),
+    /// Run every scheme under every channel condition (the scenario's delays, twice
+    /// those, jitter, loss, bursts, a blackout); write compare.csv, compare.md, compare.svg.
+    Compare(compare::CompareArgs),
     /// Print the closed-loop matrices, eigenvalues, gamma_min and the passivity test.
     Analyze(analyze::AnalyzeArgs),
     /// Run a scenario networked on this machine: channel emulator, slave and master as
@@ -85,6 +90,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Sim(args) => sim::run(&args),
         Command::Analyze(args) => analyze::run(&args),
+        Command::Compare(args) => compare::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Bench(args) => bench::run(&args),

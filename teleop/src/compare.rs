@@ -1,0 +1,191 @@
+//! `teleop compare`: every scheme under every channel condition, side by side. Each
+//! condition turns the scenario file into a cell scenario ([`condition`]), written to
+//! `DIR/cells/<condition>.toml` so that `teleop sim` (or `teleop run`) of that file gives
+//! the same cell again; each scheme runs in it in the simulator, or networked with
+//! `--networked`. Writes compare.csv ([`common::output::CompareRow`]), compare.md (the
+//! table it prints) and compare.svg ([`figure`]).
+
+pub mod condition;
+mod figure;
+
+use crate::{default_out, Failure};
+use anyhow::{anyhow, Context};
+use common::output::{CompareRow, RecordWriter};
+use common::scenario::Scenario;
+use common::scheme::Scheme;
+use common::sim::{simulate_scheme, simulate_target};
+use condition::Condition;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub scenario: runtime::scenario_args::ScenarioArgs,
+    /// The schemes to compare, comma-separated (default: every registered scheme).
+    #[arg(long, value_delimiter = ',')]
+    pub schemes: Option<Vec<Scheme>>,
+    /// A TOML file of `[[condition]]` tables (name, delay_scale, jitter_s, loss,
+    /// blackout_s) instead of the default six.
+    #[arg(long)]
+    pub conditions: Option<PathBuf>,
+    /// Run each cell as a real networked run (emulator, slave and master processes)
+    /// instead of the simulator.
+    #[arg(long)]
+    pub networked: bool,
+    /// Output folder (default: runs/<scenario name>-compare).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// One condition's cell scenario: its table, loaded, and where it was written.
+struct Cell {
+    condition: Condition,
+    scenario: Scenario,
+    path: PathBuf,
+}
+
+/// The cell scenarios of every condition, written into `out/cells`.
+fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &Path) -> Result<Vec<Cell>, Failure> {
+    let file = &args.scenario.scenario;
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("cannot read {}", file.display()))
+        .map_err(Failure::Input)?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| Failure::Input(anyhow!("{}: {e}", file.display())))?;
+    // The timing as the flags made it, written into every cell.
+    table.insert("duration_s".into(), base.duration_s.into());
+    table.insert("step_s".into(), (base.step_ns as f64 * 1e-9).into());
+    let folder = file.parent().unwrap_or(Path::new("."));
+    let dir = out.join("cells");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut cells = Vec::new();
+    for condition in conditions {
+        let name = &condition.name;
+        let t = condition.apply(&table, folder).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
+        let text = toml::to_string(&t).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+        let scenario = Scenario::from_toml(&text, &path.display().to_string(), folder, &base.name)
+            .map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
+        cells.push(Cell { condition, scenario, path });
+    }
+    Ok(cells)
+}
+
+/// Every scheme of `schemes` in one cell, simulated.
+fn simulate_cell(cell: &Cell, schemes: &[Scheme]) -> Vec<CompareRow> {
+    let s = &cell.scenario;
+    let target = simulate_target(s);
+    let limit = s.limits.master.position_rad.min(s.limits.slave.position_rad);
+    schemes
+        .iter()
+        .map(|&scheme| CompareRow::of(&cell.condition.name, &simulate_scheme(s, scheme, &target), limit, false))
+        .collect()
+}
+
+/// Every scheme of `schemes` in one cell, each a networked run in `out/net/<cell>/`.
+fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<Vec<CompareRow>> {
+    let s = &cell.scenario;
+    let limit = s.limits.master.position_rad.min(s.limits.slave.position_rad);
+    // The blackout also as the emulator's scheduled fault, so that the health report
+    // excuses the safe mode it causes.
+    let window = cell.condition.blackout_s.map(|[a, b]| vec![format!("{a}:{b}")]).unwrap_or_default();
+    let opts = crate::launch::Options {
+        blackout_m2s: window.clone(),
+        blackout_s2m: window,
+        trace_every: 1,
+        ..crate::launch::Options::default()
+    };
+    let mut rows = Vec::new();
+    for &scheme in schemes {
+        let dir = out.join("net").join(&cell.condition.name).join(scheme.name());
+        tracing::info!("networked cell: {} under {}", scheme.name(), cell.condition.name);
+        let net = crate::run::run_scheme(&cell.path, s, scheme, &dir, &opts)?;
+        for line in &net.health.reasons {
+            tracing::warn!("{} under {}: {line}", scheme.name(), cell.condition.name);
+        }
+        rows.push(CompareRow::of(&cell.condition.name, &net.run, limit, true));
+    }
+    Ok(rows)
+}
+
+pub fn run(args: &CompareArgs) -> Result<(), Failure> {
+    let base = args.scenario.load()?;
+    let schemes = args.schemes.clone().unwrap_or_else(Scheme::all);
+    if schemes.is_empty() {
+        return Err(Failure::Input(anyhow!("--schemes: name at least one scheme")));
+    }
+    let conditions = match &args.conditions {
+        Some(path) => Condition::load(path).map_err(Failure::Input)?,
+        None => Condition::defaults(base.duration_s),
+    };
+    if args.networked {
+        for bin in ["master", "slave", "channel-emulator"] {
+            crate::launch::sibling(bin).map_err(Failure::Input)?;
+        }
+    }
+    let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-compare", base.name)));
+    let cells = cells(args, &base, conditions, &out)?;
+    let rows: Vec<CompareRow> = if args.networked {
+        let mut rows = Vec::new();
+        for cell in &cells {
+            rows.extend(network_cell(cell, &schemes, &out).map_err(Failure::Run)?);
+        }
+        rows
+    } else {
+        // One thread per condition: cells are independent and deterministic.
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = cells.iter().map(|c| scope.spawn(|| simulate_cell(c, &schemes))).collect();
+            handles.into_iter().flat_map(|h| h.join().expect("a simulation does not panic")).collect()
+        })
+    };
+    write(&out, &rows, &base.name).map_err(Failure::Run)?;
+    print_table(&rows);
+    tracing::info!("compared {} schemes under {} conditions; wrote {}", schemes.len(), cells.len(), out.display());
+    Ok(())
+}
+
+/// The table on stdout: what compare.md holds.
+#[allow(clippy::print_stdout)]
+fn print_table(rows: &[CompareRow]) {
+    print!("{}", table(rows));
+}
+
+/// Writes compare.csv, compare.md and compare.svg into `out`.
+fn write(out: &Path, rows: &[CompareRow], title: &str) -> anyhow::Result<()> {
+    let path = out.join("compare.csv");
+    let cannot = || format!("cannot write {}", path.display());
+    let file = std::fs::File::create(&path).with_context(cannot)?;
+    let mut w = RecordWriter::new(file).with_context(cannot)?;
+    for row in rows {
+        w.write(row).with_context(cannot)?;
+    }
+    w.finish().with_context(cannot)?;
+    let md = out.join("compare.md");
+    std::fs::write(&md, table(rows)).with_context(|| format!("cannot write {}", md.display()))?;
+    figure::write(&out.join("compare.svg"), rows, title)
+}
+
+/// The Markdown table of every cell, in the order run.
+pub fn table(rows: &[CompareRow]) -> String {
+    let mut s = String::from(
+        "| condition | scheme | rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|---|\n",
+    );
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {} |\n",
+            r.condition,
+            r.scheme,
+            r.rms_exm,
+            r.max_exm,
+            r.rms_exs,
+            r.max_exs,
+            r.rms_xm_xs,
+            r.rms_force_error,
+            r.channel_energy_min,
+            if r.bounded { "yes" } else { "no" }
+        );
+    }
+    s
+}
