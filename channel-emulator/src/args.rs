@@ -28,23 +28,25 @@ pub struct Cli {
     /// Slave-to-master profile instead of the scenario's.
     #[arg(long, value_name = "PROFILE")]
     pub s2m: Option<String>,
-    /// Bernoulli loss probability master-to-slave.
-    #[arg(long, default_value_t = 0.0)]
-    pub loss_m2s: f64,
-    /// Bernoulli loss probability slave-to-master.
-    #[arg(long, default_value_t = 0.0)]
-    pub loss_s2m: f64,
+    /// Bernoulli loss probability master-to-slave (default: the scenario's
+    /// `[channel] loss_m2s`).
+    #[arg(long)]
+    pub loss_m2s: Option<f64>,
+    /// Bernoulli loss probability slave-to-master (default: `[channel] loss_s2m`).
+    #[arg(long)]
+    pub loss_s2m: Option<f64>,
     /// Gilbert-Elliott loss master-to-slave: p_good_to_bad,p_bad_to_good,loss_good,loss_bad.
     #[arg(long, value_name = "P,P,P,P")]
     pub gilbert_m2s: Option<String>,
     /// Gilbert-Elliott loss slave-to-master.
     #[arg(long, value_name = "P,P,P,P")]
     pub gilbert_s2m: Option<String>,
-    /// Seed of the loss processes.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// Seed of the loss processes (default: the scenario's `[channel] seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Drop every master-to-slave sample stamped in FROM:TO (seconds of run time), a
-    /// blackout of that direction, e.g. 4:7 (repeatable).
+    /// blackout of that direction, e.g. 4:7 (repeatable; added to the scenario's
+    /// `[channel] blackout_m2s`).
     #[arg(long, value_name = "FROM:TO")]
     pub blackout_m2s: Vec<String>,
     /// Drop every slave-to-master sample stamped in FROM:TO (repeatable).
@@ -71,6 +73,15 @@ pub fn probability(flag: &str, p: f64) -> anyhow::Result<f64> {
         Ok(p)
     } else {
         Err(anyhow!("--{flag}: a probability must be in [0, 1], got {p}"))
+    }
+}
+
+/// A direction's loss model: Gilbert-Elliott if `gilbert` is given, else Bernoulli `p`
+/// (none for 0), else the scenario's `scenario`.
+pub fn loss_or(flag: &str, p: Option<f64>, gilbert: &Option<String>, scenario: &Loss) -> anyhow::Result<Loss> {
+    match (p, gilbert) {
+        (None, None) => Ok(scenario.clone()),
+        (p, g) => loss(flag, p.unwrap_or(0.0), g),
     }
 }
 
@@ -139,6 +150,8 @@ pub struct Plan {
     pub profiles: [ChannelDelay; 2],
     pub losses: [Loss; 2],
     pub dark: [Vec<(i64, i64)>; 2],
+    /// The loss processes' seed: lane `i` draws from `seed + i`.
+    pub seed: u64,
     pub runs: Vec<Keys>,
     pub out: PathBuf,
     pub clock: LocalClock,
@@ -148,15 +161,27 @@ pub struct Plan {
 pub fn plan(cli: Cli) -> anyhow::Result<Plan> {
     let scenario = Scenario::load(&cli.scenario).map_err(|e| anyhow!("{e}"))?;
     let profiles = [profile(&scenario, "m2s", &cli.m2s)?, profile(&scenario, "s2m", &cli.s2m)?];
-    let losses = [loss("m2s", cli.loss_m2s, &cli.gilbert_m2s)?, loss("s2m", cli.loss_s2m, &cli.gilbert_s2m)?];
-    let dark = [blackouts("m2s", &cli.blackout_m2s)?, blackouts("s2m", &cli.blackout_s2m)?];
+    let [im, is] = &scenario.impairments;
+    let losses = [
+        loss_or("m2s", cli.loss_m2s, &cli.gilbert_m2s, &im.loss)?,
+        loss_or("s2m", cli.loss_s2m, &cli.gilbert_s2m, &is.loss)?,
+    ];
+    let with_scenario = |mut w: Vec<(i64, i64)>, from: &[(i64, i64)]| {
+        w.extend_from_slice(from);
+        w
+    };
+    let dark = [
+        with_scenario(blackouts("m2s", &cli.blackout_m2s)?, &im.blackouts),
+        with_scenario(blackouts("s2m", &cli.blackout_s2m)?, &is.blackouts),
+    ];
+    let seed = cli.seed.unwrap_or(scenario.loss_seed);
     let runs: Vec<Keys> = cli.run.iter().map(|r| Keys::new(r)).collect::<anyhow::Result<_>>()?;
     let out = cli.out.clone().unwrap_or_else(|| Path::new("runs").join(&cli.run[0]).join("emulator"));
     let clock = cli.clock.clock()?;
     if let Some(t) = cli.handshake_timeout.filter(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(anyhow!("--handshake-timeout: must be a positive number of seconds, got {t}"));
     }
-    Ok(Plan { cli, scenario, profiles, losses, dark, runs, out, clock })
+    Ok(Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock })
 }
 
 #[cfg(test)]

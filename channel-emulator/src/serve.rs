@@ -34,7 +34,7 @@ struct Served {
 /// Serves every run of `plan` until each has ended (or `stop`), then writes
 /// `emulator.json`.
 pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let Plan { cli, scenario, profiles, losses, dark, runs, out, clock } = plan;
+    let Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
     // Lane 2 r + d carries direction d of run r.
@@ -61,7 +61,7 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     id,
                     dir,
                     DelayLine::new(profiles[d].clone(), cli.preserve_order),
-                    LossProcess::new(losses[d].clone(), cli.seed.wrapping_add(lane as u64)),
+                    LossProcess::new(losses[d].clone(), seed.wrapping_add(lane as u64)),
                     dark[d].clone(),
                 ),
                 clock: sync.view().disciplined(),
