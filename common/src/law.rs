@@ -131,6 +131,10 @@ pub struct Predictions {
     pub vshat: f64,
 }
 
+impl Predictions {
+    pub const NONE: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
+}
+
 /// One side's control law within a scheme. The node calls, every step:
 /// [`Law::hold`] once, [`Law::rates`] at each of the four RK4 stages (unless in safe
 /// mode, where the node applies its own safe law and the law's state stands still),

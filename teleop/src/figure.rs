@@ -16,7 +16,7 @@
 //! `font-family="sans-serif"`; no font file is read when the figure is made.
 
 mod data;
-mod legend;
+pub(crate) mod legend;
 mod paper;
 mod svg;
 

@@ -1,7 +1,7 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
-use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::law::{Law, Port, Predicted, Signals, Stage, StateVector};
+use super::{node_from_core, rk4, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use crate::signal::Signal;
 use nalgebra::SVector;
@@ -71,13 +71,7 @@ impl<L: Law> MasterNode<L> {
     /// The derivative of the master state at time `t` (s) with the held inputs, the
     /// control, the predictions and the operator force `Fh`.
     #[inline]
-    fn rates(
-        &self,
-        t: f64,
-        x: &Plant,
-        z: &L::State,
-        held: &Held<L::Held>,
-    ) -> (Plant, L::State, (f64, Predicted, f64, Option<Port>)) {
+    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);

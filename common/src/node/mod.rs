@@ -301,6 +301,11 @@ impl<L: Law> Core<L> {
     }
 }
 
+/// What a side's rates report at a stage besides the derivatives: the control, the
+/// predictions, the force on the plant from outside and the law's port (`None` in safe
+/// mode).
+type Aux = (f64, Predicted, f64, Option<Port>);
+
 /// What a node's step produced, for [`Core::finish`].
 #[derive(Debug, Clone, Copy)]
 struct Stepped {

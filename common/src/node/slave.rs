@@ -1,7 +1,7 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
-use super::{node_from_core, rk4, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
-use crate::law::{Law, Port, Predicted, Signals, Stage, StateVector};
+use super::{node_from_core, rk4, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use nalgebra::SVector;
 
@@ -55,13 +55,7 @@ impl<L: Law> SlaveNode<L> {
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
     /// control, the predictions and the environment force `Fe`.
     #[inline]
-    fn rates(
-        &self,
-        t: f64,
-        x: &Plant,
-        z: &L::State,
-        held: &Held<L::Held>,
-    ) -> (Plant, L::State, (f64, Predicted, f64, Option<Port>)) {
+    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xs, vs) = (x[XS], x[VS]);

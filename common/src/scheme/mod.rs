@@ -19,6 +19,23 @@
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
 
+/// The [`Law`] methods of a law that predicts and records nothing and whose words,
+/// unless [`Law::sent_words`] says otherwise, are zero.
+macro_rules! without_predictions {
+    () => {
+        fn record(&mut self, _: i64, _: &Self::State, _: $crate::law::Predicted) {}
+        fn standing(&self) -> $crate::law::Predicted {
+            $crate::law::Predicted::NONE
+        }
+        fn predictions(&self, _: &Self::State, _: $crate::law::Predicted) -> $crate::law::Predictions {
+            $crate::law::Predictions::NONE
+        }
+        fn words(&self, _: &Self::State) -> [f64; 6] {
+            [0.0; 6]
+        }
+    };
+}
+
 pub mod no_prediction;
 pub mod proposed;
 pub mod tdpa;

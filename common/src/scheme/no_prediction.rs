@@ -3,7 +3,7 @@
 //! record or align.
 
 use super::SchemeKind;
-use crate::law::{Law, NoParams, Output, Port, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Law, NoParams, Output, Port, Predicted, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -19,8 +19,6 @@ impl SchemeKind for NoPrediction {
 }
 
 type Nothing = SVector<f64, 0>;
-
-const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
 
 /// `um` of eq. (5) with the received environment force.
 #[derive(Debug, Clone)]
@@ -49,16 +47,7 @@ macro_rules! stateless {
                 let $p = &m.params;
                 Output { u: $u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: $port }
             }
-            fn record(&mut self, _: i64, _: &Nothing, _: Predicted) {}
-            fn standing(&self) -> Predicted {
-                Predicted::NONE
-            }
-            fn predictions(&self, _: &Nothing, _: Predicted) -> Predictions {
-                NO_PREDICTIONS
-            }
-            fn words(&self, _: &Nothing) -> [f64; 6] {
-                [0.0; 6]
-            }
+            without_predictions!();
         }
     };
 }

@@ -11,7 +11,7 @@
 //! docs/model.md, "Time-domain passivity", gives the discrete-time equations.
 
 use super::SchemeKind;
-use crate::law::{Energy, Law, Output, Port, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Energy, Law, Output, Port, Predicted, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -76,8 +76,6 @@ type Nothing = SVector<f64, 0>;
 /// The slave's reference offset `delta`: `xd = xm(t-T) - delta`.
 type Offset = SVector<f64, 1>;
 
-const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
-
 /// Held over a step: the received signal the port uses, the energy the observer allows
 /// out at this port before the step (the peer's `E_in` received minus own `E_out`),
 /// the own counters (sent) and the received master position (slave).
@@ -127,16 +125,8 @@ macro_rules! tdpa_common {
         type Held = Held;
         const ALIGNS: bool = false;
 
-        fn record(&mut self, _: i64, _: &Self::State, _: Predicted) {}
-        fn standing(&self) -> Predicted {
-            Predicted::NONE
-        }
-        fn predictions(&self, _: &Self::State, _: Predicted) -> Predictions {
-            NO_PREDICTIONS
-        }
-        fn words(&self, _: &Self::State) -> [f64; 6] {
-            [0.0; 6]
-        }
+        // Zero words: what a side cut off from the channel (safe mode) sends.
+        without_predictions!();
     };
 }
 

@@ -8,7 +8,7 @@
 //! variables", gives the discrete-time equations.
 
 use super::SchemeKind;
-use crate::law::{Law, Output, Port, Predicted, Predictions, Stage, StepInputs};
+use crate::law::{Law, Output, Port, Predicted, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -151,8 +151,6 @@ fn gain(p: &WaveParams, budget: Budget, inputs: &StepInputs, step_ns: i64) -> (f
 type Nothing = SVector<f64, 0>;
 type Reference = SVector<f64, 1>;
 
-const NO_PREDICTIONS: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
-
 /// Held over a step: the received wave, scaled, the received master position, and
 /// the budget after the step.
 #[derive(Debug, Clone, Copy)]
@@ -204,17 +202,8 @@ macro_rules! wave_common {
         fn after(&mut self, held: &Held) {
             self.0.budget = held.budget;
         }
-        fn record(&mut self, _: i64, _: &Self::State, _: Predicted) {}
-        fn standing(&self) -> Predicted {
-            Predicted::NONE
-        }
-        fn predictions(&self, _: &Self::State, _: Predicted) -> Predictions {
-            NO_PREDICTIONS
-        }
-        /// A zero wave: what a side cut off from the channel (safe mode) sends.
-        fn words(&self, _: &Self::State) -> [f64; 6] {
-            [0.0; 6]
-        }
+        // Zero words: what a side cut off from the channel (safe mode) sends.
+        without_predictions!();
     };
 }
 

@@ -8,14 +8,7 @@ use plotters::prelude::*;
 use std::path::Path;
 
 /// The schemes' colours, in the order they first appear.
-const COLOURS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
+const COLOURS: [RGBColor; 8] = crate::figure::legend::PALETTE;
 
 type Metric = (&'static str, fn(&CompareRow) -> f64);
 

@@ -14,7 +14,8 @@ pub(super) enum Role {
     Other(usize),
 }
 
-const PALETTE: [RGBColor; 8] = [
+/// Distinct colours, the schemes' beyond the paper's two.
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 150, 0),
     RGBColor(230, 120, 0),
     RGBColor(130, 0, 170),
