@@ -1,5 +1,5 @@
 //! The sweep's heat map: one panel per error (rms exm, rms exs) and per scheme, plus the
-//! proposed / no-prediction ratio, over the first two grid axes; grey cells are invalid
+//! proposed / no-prediction ratio when both ran, over the first two grid axes; grey cells are invalid
 //! points. Colours run from dark (low) to yellow (high), each panel on its own scale,
 //! printed in its caption.
 
@@ -47,14 +47,16 @@ pub fn write_heatmap(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[
                 Box::new(move |errs: &[common::sim::ErrorSummary]| get(&errs[k])),
             ));
         }
-        if schemes.len() == 2 {
+        let at = |s: Scheme| schemes.iter().position(|&x| x == s);
+        if let (Some(p), Some(n)) = (at(Scheme::PROPOSED), at(Scheme::NO_PREDICTION)) {
             panels.push((
                 format!("ratio {field}, proposed / no-prediction"),
-                Box::new(move |errs: &[common::sim::ErrorSummary]| get(&errs[0]) / get(&errs[1])),
+                Box::new(move |errs: &[common::sim::ErrorSummary]| get(&errs[p]) / get(&errs[n])),
             ));
         }
     }
-    let cols = if schemes.len() == 2 { 3 } else { schemes.len() };
+    let ratio = schemes.contains(&Scheme::PROPOSED) && schemes.contains(&Scheme::NO_PREDICTION);
+    let cols = schemes.len() + usize::from(ratio);
     let rows = panels.len().div_ceil(cols);
     let mut svg = String::new();
     {

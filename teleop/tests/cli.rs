@@ -37,7 +37,8 @@ fn sim_writes_trace_summary_and_figure() {
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     assert_eq!(trace.lines().next().unwrap(), TraceRow::columns().join(","));
     let rows = TraceRow::read(&trace).unwrap();
-    assert_eq!(rows.len(), 2 * 2001, "2 schemes x 2001 grid points");
+    let schemes = common::scheme::Scheme::all().len();
+    assert_eq!(rows.len(), schemes * 2001, "every scheme x 2001 grid points");
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
