@@ -199,6 +199,19 @@ mod tests {
     }
 
     #[test]
+    fn a_dropper_drops_what_is_stamped_in_a_blackout_without_drawing_from_the_loss() {
+        let i = Impairment { loss: Loss::Bernoulli { p: 0.5 }, blackouts: vec![(10, 20)] };
+        let mut d = Dropper::new(&i, 7);
+        let mut reference = LossProcess::new(Loss::Bernoulli { p: 0.5 }, 7);
+        let got: Vec<bool> = (0..30).map(|t| d.drops(t)).collect();
+        let want: Vec<bool> = (0..30).map(|t| (10..20).contains(&t) || reference.lose()).collect();
+        assert_eq!(got, want);
+        assert!(got[10..20].iter().all(|&x| x));
+        let mut none = Dropper::new(&Impairment::default(), 1);
+        assert!((0..1000).all(|t| !none.drops(t)));
+    }
+
+    #[test]
     fn bernoulli_loss_rate_and_gilbert_bursts() {
         let mut b = LossProcess::new(Loss::Bernoulli { p: 0.1 }, 1);
         let lost = (0..100_000).filter(|_| b.lose()).count();

@@ -185,3 +185,14 @@ pub trait Law: Clone + Debug + Send + 'static {
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoParams {}
+
+#[cfg(test)]
+mod tests {
+    use super::Energy;
+
+    #[test]
+    fn energy_counters_split_the_power_by_its_sign() {
+        let e = Energy::default().after(2.0, 0.001).after(-3.0, 0.001).after(0.5, 0.002);
+        assert_eq!(e, Energy { e_in: 0.002 + 0.001, e_out: 0.003 });
+    }
+}

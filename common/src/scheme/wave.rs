@@ -257,6 +257,55 @@ impl Law for SlaveLaw {
 
 #[cfg(test)]
 mod tests {
+    use super::{gain, Budget, Gap, WaveParams};
+    use crate::law::{Energy, Signals, StepInputs};
+    use crate::model::{Models, Params};
+    use crate::setup::UsedDelays;
+
+    fn inputs(models: &Models, stamp_ms: Option<i64>, fresh: bool) -> StepInputs<'_> {
+        StepInputs {
+            models,
+            t_ns: 0,
+            used: UsedDelays { m2s_ns: None, s2m_ns: None },
+            received: Signals::default(),
+            sent_delayed: Signals::default(),
+            received_words: [0.0; 6],
+            received_stamp_ns: stamp_ms.map(|ms| ms * 1_000_000),
+            fresh,
+            energy: Energy::default(),
+        }
+    }
+
+    /// The correction's budget by hand: a sample 3 steps after the previous one may be
+    /// used for three full steps, then nothing; without the correction a held wave has
+    /// gain 1 and a zero one 0.
+    #[test]
+    fn the_delay_correction_spends_each_samples_stamp_advance() {
+        let m = Models::new(&Params::default());
+        let corrected = WaveParams { delay_correction: true, ..WaveParams::default() };
+        let step = 1_000_000;
+        let (g, b) = gain(&corrected, Budget::default(), &inputs(&m, Some(10), true), step);
+        assert_eq!((g, b.left), (1.0, 0.0));
+        let (g, b) = gain(&corrected, b, &inputs(&m, Some(10), false), step);
+        assert_eq!((g, b.left), (0.0, 0.0));
+        let (g, b) = gain(&corrected, b, &inputs(&m, Some(13), true), step);
+        assert_eq!((g, b.left), (1.0, 2.0));
+        let (_, b) = gain(&corrected, b, &inputs(&m, Some(13), false), step);
+        let (g, b) = gain(&corrected, b, &inputs(&m, Some(13), false), step);
+        assert_eq!((g, b.left), (1.0, 0.0));
+        let (g, _) = gain(&corrected, b, &inputs(&m, Some(13), false), step);
+        assert_eq!(g, 0.0);
+        // Half a step of budget: g^2 = 0.5.
+        let (g, _) =
+            gain(&corrected, Budget { stamp_ns: Some(13_000_000), left: 0.5 }, &inputs(&m, Some(13), false), step);
+        assert!((g * g - 0.5).abs() < 1e-15);
+        let held = WaveParams::default();
+        assert_eq!(gain(&held, Budget::default(), &inputs(&m, Some(13), false), step).0, 1.0);
+        let zero = WaveParams { on_gap: Gap::Zero, ..held };
+        assert_eq!(gain(&zero, Budget::default(), &inputs(&m, Some(13), false), step).0, 0.0);
+        // Nothing received yet: no wave.
+        assert_eq!(gain(&held, Budget::default(), &inputs(&m, None, false), step).0, 0.0);
+    }
     /// The port power is the wave power balance, `F v = (u^2 - w^2)/2` at the master
     /// and `Fs vsd = (u^2 - w^2)/2` at the slave, by hand from the definitions.
     #[test]
