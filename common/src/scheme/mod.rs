@@ -12,12 +12,31 @@
 //! 1. Write `common/src/scheme/<module>.rs` with a master law `MasterLaw` and a slave
 //!    law `SlaveLaw` (each a [`Law`](crate::law::Law)) and their parameters (`Params`,
 //!    read from the scenario's `[schemes.<name>]` table; [`NoParams`] if there are none).
-//!    [`no_prediction`] is the smallest example, [`proposed`] the paper's.
+//!    [`no_prediction`] is the smallest example, [`proposed`] the paper's, [`wave`] and
+//!    [`tdpa`] the two that exchange other words than the plant's; a law that predicts
+//!    nothing takes its prediction methods from `without_predictions!`.
 //! 2. Add one line to the `schemes!` registry below: `CONST = "name": module`. It
 //!    declares the module and gives the scheme its constant and its name.
 //!
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
+
+/// The [`Law`] methods of a law that predicts and records nothing and whose words,
+/// unless [`Law::sent_words`] says otherwise, are zero.
+macro_rules! without_predictions {
+    () => {
+        fn record(&mut self, _: i64, _: &Self::State, _: $crate::law::Predicted) {}
+        fn standing(&self) -> $crate::law::Predicted {
+            $crate::law::Predicted::NONE
+        }
+        fn predictions(&self, _: &Self::State, _: $crate::law::Predicted) -> $crate::law::Predictions {
+            $crate::law::Predictions::NONE
+        }
+        fn words(&self, _: &Self::State) -> [f64; 6] {
+            [0.0; 6]
+        }
+    };
+}
 
 pub use crate::law::{Law, NoParams};
 use crate::node::{self, Node};
@@ -108,6 +127,8 @@ macro_rules! schemes {
 schemes! {
     PROPOSED = "proposed": proposed,
     NO_PREDICTION = "no-prediction": no_prediction,
+    WAVE = "wave": wave,
+    TDPA = "tdpa": tdpa,
 }
 
 impl Scheme {
