@@ -14,6 +14,8 @@
 //! - [`side`]: a node of any scheme driven with wire samples (the shell's and replay's).
 //! - [`align`]: safe mode's latch and the re-alignment of the predictor copies after an
 //!   outage or a restart.
+//! - [`plant`]: where a side's plant is (simulated, external device, ROS 2 robot), the
+//!   judging of a device's measured state, and the reference device's plant.
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
 //! - [`delay`], [`signal`], [`pwl`]: delay profiles, force signals, CSV traces.
 //! - [`target`]: the delay-free target loop the errors are measured against.
@@ -37,6 +39,7 @@ pub mod law;
 pub mod model;
 pub mod node;
 pub mod output;
+pub mod plant;
 mod predictor;
 pub mod pwl;
 pub mod sample;

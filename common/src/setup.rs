@@ -2,6 +2,7 @@
 
 use crate::delay::{ChannelDelay, DelayProfile};
 use crate::model::Models;
+use crate::plant::PlantSetup;
 use crate::signal::Signal;
 
 /// How a side obtains the `That` it uses for the artificial delays.
@@ -51,6 +52,9 @@ pub struct NodeSetup {
     pub operator_disturbance: Signal,
     /// Additive disturbance on the real environment force, unknown to the predictors.
     pub environment_disturbance: Signal,
+    /// Where each side's plant is: integrated by the node, or measured from a device.
+    pub master_plant: PlantSetup,
+    pub slave_plant: PlantSetup,
 }
 
 /// The delays a side uses for the signals of each direction, or `None` when nothing

@@ -37,6 +37,12 @@ impl Side {
         self.node.set_external_force(force_n);
     }
 
+    /// A measured state of this side's external plant, stamped in run time (see
+    /// [`Node::set_plant_state`]).
+    pub fn set_plant_state(&mut self, state: crate::plant::PlantState) {
+        self.node.set_plant_state(state);
+    }
+
     /// See [`Node::set_peer_fault`].
     pub fn set_peer_fault(&mut self, fault: bool) {
         self.node.set_peer_fault(fault);

@@ -103,6 +103,34 @@ pub struct Force {
     pub force_n: f64,
 }
 
+/// A measured state of a side's external plant, from its device driver on
+/// `teleop/<run>/<side>/plant/state` ([`crate::plant`]): `stamp_ns` is when it was
+/// measured, Unix time (ns) on the clock of the host the side runs on; `x`, `v` the
+/// position (rad) and velocity (rad/s); `force_n` the measured force from outside (the
+/// operator's on the master, the environment's on the slave, N·m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantState {
+    pub run_id: u64,
+    pub seq: u64,
+    pub stamp_ns: i64,
+    pub x: f64,
+    pub v: f64,
+    pub force_n: f64,
+}
+
+/// A side's command to its external plant on `teleop/<run>/<side>/plant/command`:
+/// `step` is the step number (from 0 at the run's start), `stamp_ns` the step's
+/// instant as Unix time (ns) on the side's host clock, `t_ns` its run time
+/// (`step * step_ns`), `force_n` the force (N·m), already saturated.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlantCommand {
+    pub run_id: u64,
+    pub step: u64,
+    pub stamp_ns: i64,
+    pub t_ns: i64,
+    pub force_n: f64,
+}
+
 /// A clock client (slave, emulator) asks the master for its time: `t1_ns` is the
 /// client's clock when it sent the request (NTP's origin timestamp).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -142,6 +170,9 @@ pub enum Message {
     /// Clock synchronisation (`runtime::clocksync`), on keys of their own.
     ClockRequest(ClockRequest),
     ClockReply(ClockReply),
+    /// An external plant's device and its side ([`crate::plant`]).
+    PlantState(PlantState),
+    PlantCommand(PlantCommand),
 }
 
 /// Why bytes were not a message.
@@ -200,6 +231,12 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
             s.sync.state.iter().try_for_each(|&z| finite("sync.state", z))
         }
         Message::Force(f) => finite("force_n", f.force_n),
+        Message::PlantState(p) => {
+            finite("x", p.x)?;
+            finite("v", p.v)?;
+            finite("force_n", p.force_n)
+        }
+        Message::PlantCommand(c) => finite("force_n", c.force_n),
         _ => Ok(()),
     }
 }
@@ -310,6 +347,34 @@ mod tests {
     }
 
     #[test]
+    fn golden_bytes_of_a_plant_state_and_command() {
+        // What a device driver publishes and receives (README, "Connecting a device").
+        let state = PlantState { run_id: 7, seq: 2, stamp_ns: -3, x: 0.5, v: -1.0, force_n: 2.0 };
+        let mut want = vec![3u8, 9, 0, 0, 0]; // version 3, variant 9 as u32
+        want.extend(7u64.to_le_bytes());
+        want.extend(2u64.to_le_bytes());
+        want.extend((-3i64).to_le_bytes());
+        want.extend(0.5f64.to_le_bytes());
+        want.extend((-1.0f64).to_le_bytes());
+        want.extend(2.0f64.to_le_bytes());
+        assert_eq!(encode(&Message::PlantState(state)), want);
+        assert_eq!(want.len(), 53);
+        let command = PlantCommand { run_id: 7, step: 4, stamp_ns: 5, t_ns: 6, force_n: -1.5 };
+        let mut want = vec![3u8, 10, 0, 0, 0];
+        want.extend(7u64.to_le_bytes());
+        want.extend(4u64.to_le_bytes());
+        want.extend(5i64.to_le_bytes());
+        want.extend(6i64.to_le_bytes());
+        want.extend((-1.5f64).to_le_bytes());
+        assert_eq!(encode(&Message::PlantCommand(command)), want);
+        assert_eq!(want.len(), 45);
+        let nan = encode(&Message::PlantState(PlantState { v: f64::NAN, ..state }));
+        assert_eq!(decode(&nan), Err(WireError::NonFinite("v")));
+        let inf = encode(&Message::PlantCommand(PlantCommand { force_n: f64::INFINITY, ..command }));
+        assert_eq!(decode(&inf), Err(WireError::NonFinite("force_n")));
+    }
+
+    #[test]
     fn rejects_what_is_not_a_message() {
         let good = encode(&Message::Master(sample()));
         assert_eq!(decode(&[]), Err(WireError::Empty));
@@ -364,6 +429,8 @@ mod tests {
                 t2_ns: 11,
                 t3_ns: 12,
             }),
+            Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, x: 4.0, v: 5.0, force_n: 6.0 }),
+            Message::PlantCommand(PlantCommand { run_id: 1, step: 2, stamp_ns: 3, t_ns: 4, force_n: 5.0 }),
         ];
         for m in messages {
             assert_eq!(decode(&encode(&m)).unwrap(), m);
@@ -401,6 +468,8 @@ mod tests {
                 t2_ns: 3,
                 t3_ns: 4,
             })),
+            encode(&Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, x: 4.0, v: 5.0, force_n: 6.0 })),
+            encode(&Message::PlantCommand(PlantCommand { run_id: 1, step: 2, stamp_ns: 3, t_ns: 4, force_n: 5.0 })),
         ];
         let mut rng = crate::channel::Rng::new(0x5eed);
         let (mut decoded, mut rejected) = (0u64, 0u64);

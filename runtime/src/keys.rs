@@ -76,6 +76,17 @@ impl Keys {
         format!("teleop/{}/clock/reply", self.run)
     }
 
+    /// An external plant's measured state, published by its device driver (README,
+    /// "Connecting a device or a robot"); `side` is `master` or `slave`.
+    pub fn plant_state(&self, side: &str) -> String {
+        format!("teleop/{}/{side}/plant/state", self.run)
+    }
+
+    /// The side's command to its external plant.
+    pub fn plant_command(&self, side: &str) -> String {
+        format!("teleop/{}/{side}/plant/command", self.run)
+    }
+
     /// The operator's external force, published by a device driver (see README).
     pub fn operator_force(&self) -> String {
         format!("teleop/{}/operator/force", self.run)

@@ -84,6 +84,10 @@ pub struct Meta {
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub clock_offset_err_s: f64,
     pub clock_exchanges: u64,
+    /// An external plant's account (`runtime::side::plant::PlantMeta`); absent for a
+    /// simulated plant.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plant: Option<crate::side::plant::PlantMeta>,
 }
 
 /// `trace_every` of a run from before the flag existed.

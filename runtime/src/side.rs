@@ -31,6 +31,7 @@ use std::time::Duration;
 use stepper::{Inbound, LoopPlan, Stepper};
 use zenoh::Wait;
 
+pub mod plant;
 pub mod stepper;
 
 /// The flags of `master` and `slave`.
@@ -156,6 +157,16 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         None
     };
 
+    let plant_kind = scenario.plant(master).kind;
+    let mut plant = if scenario.plant(master).external() {
+        if plant_kind == common::plant::PlantKind::Ros2 {
+            return Err(Failure::Input(anyhow!("slave.plant.kind = \"ros2\" is not implemented in this build")));
+        }
+        Some(plant::PlantLink::open(&session, &keys, role.name(), id, clock, tx.clone()).await?)
+    } else {
+        None
+    };
+
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
     let control_sub = session
         .declare_subscriber(keys.control())
@@ -242,7 +253,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         est.offset_ns as f64 * 1e-6,
         est.err_ns as f64 * 1e-6
     );
-    let setup = scenario.node_setup(scheme);
+    let setup = scenario.side_setup(scheme);
     let (trace, inbox, resume_x) = if rejoining {
         let (trace, last) = Recorder::append(&out.join("trace.csv"), SideRow::columns())?;
         let x = last_position(last.as_deref()).unwrap_or_else(|why| {
@@ -277,6 +288,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         limits: scenario.limits,
         horizon_ns: setup.horizon_ns,
         delay_bound_ns: setup.delay_bound_ns,
+        external_plant: plant.is_some(),
     };
     let loop_stop = stop.clone();
     let mut clock_loop = clock_view.disciplined();
@@ -296,14 +308,18 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             }
             let node = stepper::node(scheme, master, setup, resume_x);
             let mut looped = Stepper::new(plan, node, trace, inbox);
-            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample| {
+            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample, command| {
+                // The device first: its command is what the step is late for.
+                if let (Some(p), Some(c)) = (plant.as_mut(), command) {
+                    p.command(c);
+                }
                 let bytes = encode(&if master { Message::Master(*sample) } else { Message::Slave(*sample) });
                 let _ = publisher.put(bytes).wait();
             });
-            (looped.finish(), std::mem::take(&mut wall.applied_s))
+            (looped.finish(), std::mem::take(&mut wall.applied_s), plant)
         })
         .context("cannot start the loop thread")?;
-    let (stepped, wall_steps_s) = tokio::task::spawn_blocking(move || looped.join())
+    let (stepped, wall_steps_s, plant) = tokio::task::spawn_blocking(move || looped.join())
         .await
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
@@ -367,6 +383,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
         clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
         clock_exchanges: clock_view.exchanges(),
+        plant: plant.as_ref().map(|p| p.meta(plant_kind.name(), &counts)),
     };
     write_reserved(
         &out.join("meta.json"),
@@ -374,6 +391,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     )?;
     drop(sample_sub);
     drop(force_sub);
+    drop(plant);
     drop(control_sub);
     session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
     tracing::info!(

@@ -45,6 +45,9 @@ pub struct Options {
     pub blackout_s2m: Vec<String>,
     /// The sides' `--trace-every`.
     pub trace_every: u64,
+    /// The sides (`master`, `slave`) whose reference device (`teleop device`) is started
+    /// too, connected to its side.
+    pub external: Vec<String>,
 }
 
 impl Options {
@@ -125,6 +128,13 @@ pub(crate) fn launch(
     procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join("slave.log"))?);
     let master = side_args("master", pm, peers(vec![ps, pe]));
     procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
+    for side in &opts.external {
+        let port = if side == "master" { pm } else { ps };
+        let mut a = vec!["device".into(), scen.clone(), "--role".into(), side.clone(), "--run".into(), run.clone()];
+        a.extend(["--duration".into(), duration.clone(), "--step".into(), step.clone(), "--connect".into(), ep(port)]);
+        let name = format!("{side}-device");
+        procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);
+    }
     Ok(Launched { procs, run })
 }
 

@@ -10,6 +10,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod child;
+pub mod device;
 pub mod figure;
 pub mod force;
 pub mod grid;
@@ -49,6 +50,9 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Simulate a grid of scenario parameters in parallel; write sweep.csv and heatmap.svg.
     Sweep(sweep::SweepArgs),
+    /// A reference device process for a side whose plant is external: simulates its
+    /// plant and operator (or environment) and speaks the plant keys (a driver template).
+    Device(device::DeviceArgs),
     /// Publish the operator's external force on a run's force key (a device driver's role).
     Force(force::ForceArgs),
     /// Measure speed and timing (simulation, real time, transport, emulator capacity),
@@ -90,6 +94,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Bench(args) => bench::run(&args),
         Command::Soak(args) => soak::run(&args),
         Command::Force(args) => force::run(&args),
+        Command::Device(args) => device::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Pki(args) => pki::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),

@@ -12,6 +12,10 @@
 //! restarted process ran it. The last steps before a crash are checked only up to the
 //! last inbox row the crash left (the two files are cut at slightly different points).
 //!
+//! A side with an external plant took its device's measured states: they are in the
+//! inbox too (kind `device`, stamped in run time) and are given to the node at the
+//! recorded steps.
+//!
 //! A trace written with `--trace-every N` has every Nth step: the node is still run at
 //! every step from the complete inbox, and only the recorded rows are compared.
 
@@ -59,7 +63,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
     let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
     let master = meta.role == "master";
-    let setup = scenario.node_setup(scheme);
+    let setup = scenario.side_setup(scheme);
     let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
     // Stretches [a, b) of rows: a new one after every gap longer than the trace's
     // spacing (a rejoin; with --trace-every N a restart must take over N steps).
@@ -101,6 +105,11 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             }
             while next < inbox.len() && inbox[next].step == k {
                 let item = &inbox[next];
+                if item.is_plant_state() {
+                    node.set_plant_state(item.plant_state());
+                    next += 1;
+                    continue;
+                }
                 let verdict = if item.is_force() {
                     judge_force(&scenario.limits, item.force)
                 } else {

@@ -49,6 +49,18 @@ pub struct RunArgs {
     /// Each side writes every Nth step to its trace.csv (long sessions; inboxes stay complete).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub trace_every: u64,
+    /// Also start a reference device (`teleop device`) for each side named (master,
+    /// slave or both: `--external master,slave`), whose plant the scenario says is
+    /// external.
+    #[arg(long, value_delimiter = ',', value_parser = parse_side)]
+    pub external: Vec<String>,
+}
+
+fn parse_side(role: &str) -> Result<String, String> {
+    match role {
+        "master" | "slave" => Ok(role.to_string()),
+        _ => Err(format!("`{role}`: the sides are master and slave")),
+    }
 }
 
 impl RunArgs {
@@ -60,6 +72,7 @@ impl RunArgs {
             blackout_m2s: self.blackout_m2s.clone(),
             blackout_s2m: self.blackout_s2m.clone(),
             trace_every: self.trace_every,
+            external: self.external.clone(),
         }
     }
 }
@@ -318,6 +331,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     }
     for bin in ["master", "slave", "channel-emulator"] {
         sibling(bin).map_err(Failure::Input)?;
+    }
+    for side in &args.external {
+        let plant = scenario.plant(side == "master");
+        if plant.kind != common::plant::PlantKind::External {
+            return Err(Failure::Input(anyhow!(
+                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\"",
+                plant.kind.name()
+            )));
+        }
     }
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-net", scenario.name)));
     let mut runs = Vec::new();

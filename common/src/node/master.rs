@@ -18,6 +18,9 @@ const W2: usize = 3;
 struct Held<H> {
     safe: bool,
     law: H,
+    /// With an external plant, the measured operator force `Fh` (held over the step:
+    /// the plant is measured, not integrated).
+    measured_fh: Option<f64>,
 }
 
 /// The master side: plant (1), operator (2), the master's law `L`.
@@ -34,7 +37,7 @@ impl<L: Law> MasterNode<L> {
         x[XM] = setup.xm0;
         x[VM] = setup.vm0;
         let rest = [setup.xm0, 0.0, 0.0];
-        Self { core: Core::new(setup, params, rest), x, external_force: 0.0 }
+        Self { core: Core::new(setup, params, rest, true), x, external_force: 0.0 }
     }
 
     /// A master restarted mid-run: its plant resumes at rest at `xm` (the last recorded
@@ -75,7 +78,9 @@ impl<L: Law> MasterNode<L> {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);
-        let fh = m.operator.output(w, xm) + self.fhext(t) + self.core.setup.operator_disturbance.at(t);
+        let fh = held
+            .measured_fh
+            .unwrap_or_else(|| m.operator.output(w, xm) + self.fhext(t) + self.core.setup.operator_disturbance.at(t));
         let dw = m.operator.derivative(w, xm);
         // Safe mode: the master stops reflecting force and keeps its own impedance only;
         // the law's state stands still (its inputs are stale), on both sides alike.
@@ -86,8 +91,10 @@ impl<L: Law> MasterNode<L> {
             (out.u, out.dz, out.predicted)
         };
         let mut dx = Plant::zeros();
-        dx[XM] = vm;
-        dx[VM] = (um + fh) / p.mm;
+        if held.measured_fh.is_none() {
+            dx[XM] = vm;
+            dx[VM] = (um + fh) / p.mm;
+        }
         dx[W1] = dw[0];
         dx[W2] = dw[1];
         (dx, dz, (um, predicted, fh))
@@ -100,17 +107,40 @@ impl<L: Law> Node for MasterNode<L> {
     fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, true, setup.xs0);
-        let safe = self.safe(t_ns, o.stale);
+        // An external plant is measured: its freshest state replaces the integrated one,
+        // and the operator filter (the operator's model) runs on the measured position.
+        let device = self.core.measured(t_ns);
+        let mut measured_fh = device.map(|_| 0.0);
+        if let Some(s) = device.and_then(|d| d.state) {
+            // Measured `age` before the step: the position carried forward to the step.
+            self.x[XM] = s.x + s.v * device.and_then(|d| d.age_ns).unwrap_or(0) as f64 * 1e-9;
+            self.x[VM] = s.v;
+            measured_fh = Some(s.force);
+        }
+        let fault = device.is_some_and(|d| d.fault);
+        let safe = self.safe(t_ns, o.stale || fault);
         let inputs = self.core.inputs(t_ns, &o, o.used.m2s_ns);
-        let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs) };
+        let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs), measured_fh };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
         let (next, next_z, (u, predicted, fh)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
         // With a proposal open, the words carried are the proposed state.
         let words = self.core.align.proposal().map_or(self.core.law.words(&self.core.z), |p| p.state);
         let sync = self.core.align.info(safe, words);
-        let sent = Signals { x: self.x[XM], v: self.x[VM], force: self.fhext(t) };
-        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fh, u, predicted, safe, sync });
+        // Measured, Fhext is what the operator adds to the impedance the model has of them.
+        let fhext = match measured_fh {
+            Some(fh) => fh - self.core.setup.models.operator.output([self.x[W1], self.x[W2]], self.x[XM]),
+            None => self.fhext(t),
+        };
+        // A device at fault is commanded no force at all.
+        let u = match device {
+            Some(d) if d.fault => 0.0,
+            Some(_) => self.core.plant.saturate(u),
+            None => u,
+        };
+        let sent = Signals { x: self.x[XM], v: self.x[VM], force: fhext };
+        let stepped = Stepped { sent, plant_force: fh, u, predicted, safe, sync, device };
+        let sample = self.core.finish(t_ns, &o, stepped);
         self.x = next;
         self.core.z = next_z;
         sample

@@ -20,6 +20,7 @@ pub use slave::SlaveNode;
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
 use crate::law::{Law, Predicted, Predictions, Signals, StateVector, StepInputs};
+use crate::plant::{Device, PlantSetup, PlantState};
 use crate::sample::Sample;
 pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
@@ -45,6 +46,12 @@ pub struct Telemetry {
     pub safe: bool,
     /// The epoch of the alignment (see [`crate::align`]).
     pub epoch: u32,
+    /// With an external plant: the age of the device's freshest measured state (`None`:
+    /// none yet, or a simulated plant), and whether the device is at fault (no state,
+    /// or one older than the plant's `state_timeout_s`: safe mode). `u` is then the
+    /// command sent to the device, saturated.
+    pub device_age_ns: Option<i64>,
+    pub device_fault: bool,
 }
 
 /// A side node of any scheme, as the simulator, the real-time shell and the replayer
@@ -61,6 +68,9 @@ pub trait Node: std::fmt::Debug + Send {
     /// Sets the operator's external force when the scenario's force is `external`; held
     /// until the next call. Only the master has an operator.
     fn set_external_force(&mut self, _force_n: f64) {}
+    /// Takes in a measured state of this side's external plant ([`crate::plant`]); the
+    /// freshest is held. Ignored by a simulated plant.
+    fn set_plant_state(&mut self, state: PlantState);
     /// The law's own state at the next step's start (the predictor copies
     /// `zmhat1..4, zshat1..2` under the proposed scheme; empty without one).
     fn law_state(&self) -> &[f64];
@@ -82,6 +92,12 @@ macro_rules! node_from_core {
 
         fn set_peer_fault(&mut self, fault: bool) {
             self.core.link.peer_fault = fault;
+        }
+
+        fn set_plant_state(&mut self, state: crate::plant::PlantState) {
+            if self.core.plant.external() {
+                self.core.device.receive(state);
+            }
         }
 
         fn law_state(&self) -> &[f64] {
@@ -188,6 +204,9 @@ struct Core<L: Law> {
     last: Telemetry,
     /// Safe mode's latch and the re-alignment protocol (used when `L::ALIGNS`).
     align: Alignment,
+    /// This side's plant, and what it knows of its device when external.
+    plant: PlantSetup,
+    device: Device,
 }
 
 impl<L: Law> Core<L> {
@@ -208,8 +227,9 @@ impl<L: Law> Core<L> {
         self.align.latched || stale
     }
 
-    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3]) -> Self {
+    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3], master: bool) -> Self {
         let (law, z) = L::new(&setup, params);
+        let plant = if master { setup.master_plant } else { setup.slave_plant };
         let sent = History::new(sent_rest, setup.horizon_ns);
         Self {
             setup,
@@ -220,7 +240,18 @@ impl<L: Law> Core<L> {
             seq: 0,
             last: Telemetry::default(),
             align: Alignment::default(),
+            plant,
+            device: Device::default(),
         }
+    }
+
+    /// With an external plant: the device's freshest state (if any), its age and
+    /// whether it is at fault at `t_ns`.
+    fn measured(&self, t_ns: i64) -> Option<Measured> {
+        self.plant.external().then(|| {
+            let (age_ns, fault) = self.device.judge(t_ns, &self.plant);
+            Measured { state: self.device.freshest, age_ns, fault }
+        })
     }
 
     /// The law's inputs of a step: `sent_delay` is this side's outgoing delay.
@@ -256,6 +287,8 @@ impl<L: Law> Core<L> {
             used: o.used,
             safe: s.safe,
             epoch: s.sync.epoch,
+            device_age_ns: s.device.and_then(|m| m.age_ns),
+            device_fault: s.device.is_some_and(|m| m.fault),
         };
         let sample = Sample {
             seq: self.seq,
@@ -282,6 +315,15 @@ struct Stepped {
     predicted: Predicted,
     safe: bool,
     sync: SyncInfo,
+    device: Option<Measured>,
+}
+
+/// An external plant's device as a node reads it at a step's start.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    state: Option<PlantState>,
+    age_ns: Option<i64>,
+    fault: bool,
 }
 
 /// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`

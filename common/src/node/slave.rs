@@ -16,6 +16,10 @@ struct Held<H> {
     /// In safe mode, the position the slave holds.
     hold: Option<f64>,
     law: H,
+    /// With an external plant, the measured environment force `Fe` (held over the step).
+    measured_fe: Option<f64>,
+    /// The device is at fault: hold with damping alone (its force is not known).
+    fault: bool,
 }
 
 /// The slave side: plant (1), environment (3), the slave's law `L`.
@@ -30,7 +34,7 @@ impl<L: Law> SlaveNode<L> {
     pub fn new(setup: NodeSetup, params: L::Params) -> Self {
         let x = Plant::new(setup.xs0, setup.vs0);
         let rest = [setup.xs0, 0.0, 0.0];
-        Self { core: Core::new(setup, params, rest), x, hold: None }
+        Self { core: Core::new(setup, params, rest, false), x, hold: None }
     }
 
     /// A slave restarted mid-run: its plant resumes at rest at `xs` (the last recorded
@@ -59,17 +63,19 @@ impl<L: Law> SlaveNode<L> {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xs, vs) = (x[XS], x[VS]);
-        let fe = p.friction(vs) + self.core.setup.environment_disturbance.at(t);
+        let fe = held.measured_fe.unwrap_or_else(|| p.friction(vs) + self.core.setup.environment_disturbance.at(t));
         // Safe mode: the slave stops tracking and holds where it was, with damping,
         // compensating the environment's force; the law's state stands still.
         let (us, dz, predicted) = match held.hold {
+            Some(h) if held.fault => (-p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing()),
             Some(h) => (fe - p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing()),
             None => {
                 let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xs, v: vs, force: fe } }, z, &held.law);
                 (out.u, out.dz, out.predicted)
             }
         };
-        (Plant::new(vs, (us - fe) / p.ms), dz, (us, predicted, fe))
+        let dx = if held.measured_fe.is_some() { Plant::zeros() } else { Plant::new(vs, (us - fe) / p.ms) };
+        (dx, dz, (us, predicted, fe))
     }
 }
 
@@ -79,20 +85,32 @@ impl<L: Law> Node for SlaveNode<L> {
     fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, false, setup.xm0);
-        let safe = self.safe(t_ns, o.stale);
+        // An external plant is measured: its freshest state replaces the integrated one.
+        let device = self.core.measured(t_ns);
+        let mut measured_fe = device.map(|_| 0.0);
+        if let Some(s) = device.and_then(|d| d.state) {
+            // Measured `age` before the step: the position carried forward to the step.
+            let age_s = device.and_then(|d| d.age_ns).unwrap_or(0) as f64 * 1e-9;
+            self.x = Plant::new(s.x + s.v * age_s, s.v);
+            measured_fe = Some(s.force);
+        }
+        let fault = device.is_some_and(|d| d.fault);
+        let safe = self.safe(t_ns, o.stale || fault);
         self.hold = match (safe, self.hold) {
             (false, _) => None,
             (true, Some(h)) => Some(h),
             (true, None) => Some(self.x[XS]),
         };
         let inputs = self.core.inputs(t_ns, &o, o.used.s2m_ns);
-        let held = Held { hold: self.hold, law: self.core.law.hold(&self.core.z, &inputs) };
+        let held = Held { hold: self.hold, law: self.core.law.hold(&self.core.z, &inputs), measured_fe, fault };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
         let (next, next_z, (u, predicted, fe)) = rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
         let sync = self.core.align.info(safe, self.core.law.words(&self.core.z));
         let sent = Signals { x: self.x[XS], v: self.x[VS], force: fe };
-        let sample = self.core.finish(t_ns, &o, Stepped { sent, plant_force: fe, u, predicted, safe, sync });
+        let u = if device.is_some() { self.core.plant.saturate(u) } else { u };
+        let stepped = Stepped { sent, plant_force: fe, u, predicted, safe, sync, device };
+        let sample = self.core.finish(t_ns, &o, stepped);
         self.x = next;
         self.core.z = next_z;
         sample

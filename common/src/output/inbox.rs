@@ -9,7 +9,9 @@ use serde::{Deserialize, Serialize};
 /// One message taken in: the step it was judged at, its receive time (ns since the
 /// run's start), `kind` (`master` or `slave`: a sample from that side; `force`: an
 /// external operator force, in `force`, with the sample's other fields zero and
-/// `delay_in_ns` -1) and its content. The `sync_*` columns are the sample's
+/// `delay_in_ns` -1; `device`: a measured state of the side's external plant, its
+/// stamp in run time, `x`, `v`, `force` the measured values, the sync fields zero) and
+/// its content. The `sync_*` columns are the sample's
 /// [`SyncInfo`] (`sync_z1..6` its `state`); `verdict` is the plausibility gate's
 /// ([`Verdict::name`]: only `accepted` rows reach the node) and `clock_err_ns` the
 /// receiver's clock offset bound it was judged with, so that replay re-runs the gate on
@@ -58,6 +60,8 @@ impl Record for InboxRow {
 
 /// The kind of an external operator force's row.
 pub const FORCE_KIND: &str = "force";
+/// The kind of an external plant's measured state.
+pub const DEVICE_KIND: &str = "device";
 
 impl InboxRow {
     /// A received sample from side `kind`, with the gate's verdict on it.
@@ -103,6 +107,30 @@ impl InboxRow {
             sync: SyncInfo::default(),
         };
         Self::of_sample(step, recv_ns, FORCE_KIND, &none, verdict, 0)
+    }
+
+    /// A measured state of the side's external plant (stamped in run time).
+    pub fn of_plant_state(step: i64, recv_ns: i64, seq: u64, s: &crate::plant::PlantState) -> Self {
+        let row = WireSample {
+            run_id: 0,
+            seq,
+            stamp_ns: s.stamp_ns,
+            x: s.x,
+            v: s.v,
+            force: s.force,
+            delay_in_ns: -1,
+            sync: SyncInfo::default(),
+        };
+        Self::of_sample(step, recv_ns, DEVICE_KIND, &row, Verdict::Accepted, 0)
+    }
+
+    pub fn is_plant_state(&self) -> bool {
+        self.kind == DEVICE_KIND
+    }
+
+    /// The measured state of a [`DEVICE_KIND`] row.
+    pub fn plant_state(&self) -> crate::plant::PlantState {
+        crate::plant::PlantState { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
     }
 
     pub fn is_force(&self) -> bool {

@@ -11,7 +11,11 @@ use serde::{Deserialize, Serialize};
 /// step took; `safe` is 1 in safe mode, `epoch` the predictor copies' epoch
 /// ([`crate::align`]); `clock_offset_s` the clock offset applied at the step (this
 /// process's clock minus the master's, which is the reference: 0 on the master) and
-/// `clock_offset_err_s` its error bound. Every time is on the master's clock.
+/// `clock_offset_err_s` its error bound. With an external plant ([`crate::plant`]),
+/// `device_age_s` is the age of the device's freshest measured state the step used
+/// (NaN before one has come, and for a simulated plant), `device_fault` 1 when it was
+/// missing or older than the plant's `state_timeout_s`, and `u` the command sent to the
+/// device. Every time is on the master's clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SideRow {
     #[serde(serialize_with = "plain")]
@@ -51,6 +55,10 @@ pub struct SideRow {
     pub clock_offset_s: f64,
     #[serde(serialize_with = "plain")]
     pub clock_offset_err_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub device_age_s: f64,
+    #[serde(with = "flag")]
+    pub device_fault: bool,
 }
 
 impl Record for SideRow {
@@ -87,6 +95,8 @@ impl SideRow {
             epoch: t.epoch,
             clock_offset_s: secs(clock_offset_ns),
             clock_offset_err_s: secs(clock_offset_err_ns),
+            device_age_s: secs(t.device_age_ns),
+            device_fault: t.device_fault,
         }
     }
 
@@ -106,6 +116,8 @@ impl SideRow {
             used: UsedDelays { m2s_ns: nanos(self.that_m2s_s), s2m_ns: nanos(self.that_s2m_s) },
             safe: self.safe,
             epoch: self.epoch,
+            device_age_ns: nanos(self.device_age_s),
+            device_fault: self.device_fault,
         }
     }
 

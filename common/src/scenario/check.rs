@@ -28,6 +28,59 @@ impl Checker<'_> {
         }
     }
 
+    /// `[<side>.plant]`.
+    pub(super) fn plant(&self, side: &str, p: &PlantSpec) -> Result<PlantSetup, ScenarioError> {
+        let field = |f: &str| format!("{side}.plant.{f}");
+        let timeout = self.positive(&field("state_timeout_s"), p.state_timeout_s)?;
+        let limit = self.positive(&field("command_limit"), p.command_limit)?;
+        if p.kind == PlantKind::Ros2 && side == "master" {
+            return Err(self.fail(
+                &field("kind"),
+                "\"ros2\" is for the slave only (a robot); the master's device is \"external\"",
+            ));
+        }
+        match (&p.ros2, p.kind) {
+            (Some(_), k) if k != PlantKind::Ros2 => {
+                return Err(self.fail(&field("ros2"), "is only used with kind = \"ros2\""));
+            }
+            (Some(r), _) => self.ros2(&field("ros2"), r)?,
+            _ => {}
+        }
+        Ok(PlantSetup { kind: p.kind, state_timeout_ns: (timeout * 1e9).round() as i64, command_limit_n: limit })
+    }
+
+    fn ros2(&self, field: &str, r: &Ros2Spec) -> Result<(), ScenarioError> {
+        for (name, topic) in [("state_topic", &r.state_topic), ("command_topic", &r.command_topic)] {
+            let ok = topic.starts_with('/')
+                && topic.len() > 1
+                && !topic.ends_with('/')
+                && topic[1..].split('/').all(|c| {
+                    !c.is_empty()
+                        && c.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+                        && !c.starts_with(|ch: char| ch.is_ascii_digit())
+                });
+            if !ok {
+                return Err(self.fail(
+                    &format!("{field}.{name}"),
+                    format!("`{topic}` is not an absolute ROS 2 topic name (/name/of/topic: letters, digits, '_')"),
+                ));
+            }
+        }
+        if r.joint.is_empty() {
+            return Err(self.fail(&format!("{field}.joint"), "must name a joint"));
+        }
+        if r.distro != "jazzy" {
+            return Err(self.fail(
+                &format!("{field}.distro"),
+                format!("`{}`: only \"jazzy\" (rmw_zenoh's Jazzy key and token layout) is implemented", r.distro),
+            ));
+        }
+        if r.domain_id > 232 {
+            return Err(self.fail(&format!("{field}.domain_id"), format!("must be 0..=232, got {}", r.domain_id)));
+        }
+        Ok(())
+    }
+
     pub(super) fn trace(&self, field: &str, file: &Path) -> Result<PiecewiseLinear, ScenarioError> {
         let path = self.base.join(file);
         PiecewiseLinear::from_csv_path(&path).map_err(|e| self.fail(field, format!("{}: {e}", path.display())))

@@ -5,6 +5,7 @@
 use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
 use crate::model::{Models, Params};
 use crate::node::{DelayEstimate, NodeSetup};
+use crate::plant::{PlantKind, PlantSetup};
 use crate::pwl::PiecewiseLinear;
 use crate::scheme::Scheme;
 use crate::signal::Signal;
@@ -49,6 +50,9 @@ pub struct Scenario {
     pub step_ns: i64,
     /// What the plausibility gate lets through (`[limits]`).
     pub limits: crate::gate::Limits,
+    /// Where each side's plant is (`[master.plant]`, `[slave.plant]`).
+    pub master_plant: PlantSetup,
+    pub slave_plant: PlantSetup,
     /// The file as written, for hashing and for reporting.
     pub spec: ScenarioSpec,
 }
@@ -162,6 +166,8 @@ impl Scenario {
             duration_s: 0.0,
             step_ns: 0,
             limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
+            master_plant: c.plant("master", &m.plant)?,
+            slave_plant: c.plant("slave", &s.plant)?,
             spec: spec.clone(),
         };
         scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
@@ -194,8 +200,21 @@ impl Scenario {
         (self.duration_s * 1e9 / self.step_ns as f64 + 1e-9).floor() as i64
     }
 
-    /// The setup of both nodes for `scheme`.
+    /// The setup of both nodes for `scheme` in one process (the simulator): every plant
+    /// simulated, whatever `[<side>.plant]` says. [`Scenario::side_setup`] is the
+    /// networked sides'.
     pub fn node_setup(&self, scheme: Scheme) -> NodeSetup {
+        let simulated = |p: &PlantSetup| PlantSetup { kind: PlantKind::Simulated, ..*p };
+        NodeSetup {
+            master_plant: simulated(&self.master_plant),
+            slave_plant: simulated(&self.slave_plant),
+            ..self.side_setup(scheme)
+        }
+    }
+
+    /// The setup of a networked side for `scheme`: its plant where `[<side>.plant]`
+    /// says it is.
+    pub fn side_setup(&self, scheme: Scheme) -> NodeSetup {
         NodeSetup {
             models: self.models.clone(),
             scheme_params: self.spec.schemes.get(scheme.name()).cloned().unwrap_or_default(),
@@ -210,7 +229,23 @@ impl Scenario {
             operator_force: self.operator_force.clone(),
             operator_disturbance: self.operator_disturbance.clone(),
             environment_disturbance: self.environment_disturbance.clone(),
+            master_plant: self.master_plant,
+            slave_plant: self.slave_plant,
         }
+    }
+
+    /// The plant of the master (`master`) or the slave.
+    pub fn plant(&self, master: bool) -> &PlantSetup {
+        if master {
+            &self.master_plant
+        } else {
+            &self.slave_plant
+        }
+    }
+
+    /// The slave's ROS 2 interface, when its plant is `ros2` (the defaults filled in).
+    pub fn ros2(&self) -> Option<Ros2Spec> {
+        (self.slave_plant.kind == PlantKind::Ros2).then(|| self.spec.slave.plant.ros2.clone().unwrap_or_default())
     }
 
     /// Every value the predictors and controllers depend on, as `(field, value)`: both

@@ -85,12 +85,72 @@ pub struct MasterSpec {
     /// Initial position (rad) and velocity (rad/s).
     pub x0: f64,
     pub v0: f64,
+    /// `[master.plant]`: where the master's plant is.
+    pub plant: PlantSpec,
 }
 
 impl Default for MasterSpec {
     fn default() -> Self {
         let p = Params::default();
-        Self { Mm: p.mm, Bm: p.bm, Km: p.km, alpha: p.alpha, beta: p.beta, x0: 0.1, v0: 0.0 }
+        Self {
+            Mm: p.mm,
+            Bm: p.bm,
+            Km: p.km,
+            alpha: p.alpha,
+            beta: p.beta,
+            x0: 0.1,
+            v0: 0.0,
+            plant: PlantSpec::default(),
+        }
+    }
+}
+
+/// `[master.plant]`, `[slave.plant]`: where a side's plant is ([`crate::plant`]).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSpec {
+    /// `"simulated"` (the node integrates it), `"external"` (a device process over
+    /// Zenoh) or `"ros2"` (slave only: a ROS 2 robot through rmw_zenoh).
+    pub kind: crate::plant::PlantKind,
+    /// A measured state older than this (s), or none, is a device fault.
+    pub state_timeout_s: f64,
+    /// Commands are saturated to +-this (N·m).
+    pub command_limit: f64,
+    /// `[slave.plant.ros2]`: topics, joint, domain and distribution (kind = "ros2").
+    pub ros2: Option<Ros2Spec>,
+}
+
+impl Default for PlantSpec {
+    fn default() -> Self {
+        Self { kind: crate::plant::PlantKind::Simulated, state_timeout_s: 0.05, command_limit: 100.0, ros2: None }
+    }
+}
+
+/// `[slave.plant.ros2]`: the robot's ROS 2 interface.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Spec {
+    /// The `sensor_msgs/msg/JointState` topic the robot publishes.
+    pub state_topic: String,
+    /// The `std_msgs/msg/Float64MultiArray` topic of its forward effort controller.
+    pub command_topic: String,
+    /// The joint (by name in JointState) this side teleoperates.
+    pub joint: String,
+    /// `ROS_DOMAIN_ID`.
+    pub domain_id: u32,
+    /// The distribution whose rmw_zenoh key and token layout is used (`jazzy`).
+    pub distro: String,
+}
+
+impl Default for Ros2Spec {
+    fn default() -> Self {
+        Self {
+            state_topic: "/joint_states".into(),
+            command_topic: "/effort_controller/commands".into(),
+            joint: "joint1".into(),
+            domain_id: 0,
+            distro: "jazzy".into(),
+        }
     }
 }
 
@@ -107,12 +167,24 @@ pub struct SlaveSpec {
     pub Kw: f64,
     pub x0: f64,
     pub v0: f64,
+    /// `[slave.plant]`: where the slave's plant is.
+    pub plant: PlantSpec,
 }
 
 impl Default for SlaveSpec {
     fn default() -> Self {
         let p = Params::default();
-        Self { Ms: p.ms, Bs: p.bs, Ks: p.ks, kf: p.kf, Bw: p.bw, Kw: p.kw, x0: 0.1, v0: 0.0 }
+        Self {
+            Ms: p.ms,
+            Bs: p.bs,
+            Ks: p.ks,
+            kf: p.kf,
+            Bw: p.bw,
+            Kw: p.kw,
+            x0: 0.1,
+            v0: 0.0,
+            plant: PlantSpec::default(),
+        }
     }
 }
 

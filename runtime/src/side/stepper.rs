@@ -18,7 +18,7 @@ use common::node::NodeSetup;
 use common::output::{InboxRow, Record, SideRow};
 use common::scheme::Scheme;
 use common::side::Side;
-use common::wire::{Force, WireSample};
+use common::wire::{Force, PlantCommand, PlantState, WireSample};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
@@ -30,12 +30,15 @@ pub enum Inbound {
     Sample(i64, WireSample),
     /// An external operator force (master only).
     Force(i64, Force),
+    /// A measured state of this side's external plant (its stamp on this process's
+    /// clock too, converted like the receive time).
+    Plant(i64, PlantState),
 }
 
 impl Inbound {
     fn received_ns(&self) -> i64 {
         match self {
-            Inbound::Sample(r, _) | Inbound::Force(r, _) => *r,
+            Inbound::Sample(r, _) | Inbound::Force(r, _) | Inbound::Plant(r, _) => *r,
         }
     }
 }
@@ -88,6 +91,8 @@ pub struct LoopPlan {
     /// How old a sample may be (the gate) and the delay bound (safe mode's reason).
     pub horizon_ns: i64,
     pub delay_bound_ns: i64,
+    /// The side's plant is external: it takes the device's states and commands it.
+    pub external_plant: bool,
 }
 
 /// When a step woke, on the master's clock, and the clock offset applied for it.
@@ -110,6 +115,12 @@ pub struct LoopCounts {
     pub realignments: u64,
     pub epoch: u32,
     pub overruns: u64,
+    /// External plant: measured states taken in (the freshest due at a step), states
+    /// superseded by a fresher one due at the same step, and the times the device was
+    /// found at fault (no state, or one older than its timeout).
+    pub plant_states: u64,
+    pub plant_superseded: u64,
+    pub device_faults: u64,
 }
 
 /// What the loop learns about its own health, in constant memory.
@@ -141,6 +152,7 @@ pub struct Stepper<R> {
     /// (stamp, recv) of the freshest accepted sample, in run time.
     freshest: Option<(i64, i64)>,
     was_safe: bool,
+    was_device_fault: bool,
     peer_fault: bool,
     epoch: u32,
     k: i64,
@@ -174,6 +186,7 @@ impl<R: RowSink> Stepper<R> {
             arrived: Vec::new(),
             freshest: None,
             was_safe: false,
+            was_device_fault: false,
             peer_fault: false,
             epoch: 0,
             open: None,
@@ -218,6 +231,7 @@ impl<R: RowSink> Stepper<R> {
         }
         let due = self.pending.iter().take_while(|i| to_reference(now.applied, i.received_ns()) <= deadline_ns).count();
         self.arrived.clear();
+        let mut plant: Option<(i64, PlantState)> = None;
         for item in self.pending.drain(..due) {
             match item {
                 Inbound::Sample(recv, s) => {
@@ -247,7 +261,24 @@ impl<R: RowSink> Stepper<R> {
                         self.counts.implausible += 1;
                     }
                 }
+                // Only the freshest of a step's states is used; the others are counted.
+                Inbound::Plant(recv, p) => {
+                    if let Some((_, older)) = plant.replace((recv, p)) {
+                        if older.stamp_ns > p.stamp_ns {
+                            plant = Some((recv, older));
+                        }
+                        self.counts.plant_superseded += 1;
+                    }
+                }
             }
+        }
+        if let Some((recv, p)) = plant {
+            let recv_run = to_reference(now.applied, recv) - start;
+            let stamp_ns = to_reference(now.applied, p.stamp_ns) - start;
+            let state = common::plant::PlantState { stamp_ns, x: p.x, v: p.v, force: p.force_n };
+            self.inbox.row(InboxRow::of_plant_state(k, recv_run, p.seq, &state).line());
+            self.counts.plant_states += 1;
+            self.node.set_plant_state(state);
         }
         if self.gate.peer_fault() != self.peer_fault {
             self.peer_fault = self.gate.peer_fault();
@@ -287,7 +318,9 @@ impl<R: RowSink> Stepper<R> {
         }
         let t_s = t_ns as f64 * 1e-9;
         let reason = tel.safe.then(|| {
-            if self.peer_fault {
+            if tel.device_fault {
+                SafeReason::DeviceFault
+            } else if self.peer_fault {
                 SafeReason::Forgery
             } else {
                 SafeReason::of_age(tel.age_ns, self.plan.delay_bound_ns)
@@ -308,6 +341,19 @@ impl<R: RowSink> Stepper<R> {
             tracing::info!("safe mode left at t = {t_s:.3} s");
         }
         self.was_safe = tel.safe;
+        if tel.device_fault && !self.was_device_fault {
+            self.counts.device_faults += 1;
+            match tel.device_age_ns {
+                Some(a) => tracing::warn!(
+                    "device fault at t = {t_s:.3} s: its freshest state is {:.3} s old, over its timeout; safe mode",
+                    a as f64 * 1e-9
+                ),
+                None => tracing::warn!("device fault at t = {t_s:.3} s: no state from the device yet; safe mode"),
+            }
+        } else if !tel.device_fault && self.was_device_fault {
+            tracing::info!("device fault over at t = {t_s:.3} s: fresh states again");
+        }
+        self.was_device_fault = tel.device_fault;
         if tel.epoch != self.epoch {
             self.counts.realignments += 1;
             self.epoch = tel.epoch;
@@ -327,6 +373,20 @@ impl<R: RowSink> Stepper<R> {
             self.trace.row(row.line());
         }
         self.k += 1;
+    }
+
+    /// The command of the step just run for an external plant: the node's `u` (already
+    /// saturated), stamped with the step's instant on this process's clock.
+    pub fn command(&self, woke: &Woke) -> Option<PlantCommand> {
+        let open = self.open.as_ref()?;
+        let tel = self.node.telemetry();
+        self.plan.external_plant.then(|| PlantCommand {
+            run_id: self.plan.run_id,
+            step: self.k as u64,
+            stamp_ns: open.deadline_ns + woke.applied.map_or(0, |e| e.offset_ns),
+            t_ns: tel.t_ns,
+            force_n: tel.u,
+        })
     }
 
     /// The counts so far.
@@ -350,14 +410,14 @@ impl<R: RowSink> Stepper<R> {
 /// Steps `stepper` to its last step, or until `stop` is set, on `clock` (the master's
 /// clock as this process disciplines it): applies the scheduled wall-clock steps, takes
 /// the clock offset in, sleeps until the step's deadline, steps with what `inbound` has
-/// brought, and `publish`es the sample.
+/// brought, and `publish`es the sample (and the command, for an external plant).
 pub fn run<C: Clock + Clone, R: RowSink>(
     stepper: &mut Stepper<R>,
     clock: &mut DisciplinedClock<C>,
     inbound: &Receiver<Inbound>,
     wall: &mut WallSteps,
     stop: &AtomicBool,
-    mut publish: impl FnMut(&WireSample),
+    mut publish: impl FnMut(&WireSample, Option<&PlantCommand>),
 ) {
     while let (Some(t_ns), Some(deadline_ns)) = (stepper.t_ns(), stepper.deadline_ns()) {
         if stop.load(Ordering::Relaxed) {
@@ -366,8 +426,9 @@ pub fn run<C: Clock + Clone, R: RowSink>(
         wall.poll(t_ns);
         let applied = clock.update();
         let woke_ns = clock.sleep_until(deadline_ns);
-        let sample = stepper.step(Woke { woke_ns, applied }, inbound.try_iter());
-        publish(&sample);
+        let woke = Woke { woke_ns, applied };
+        let sample = stepper.step(woke, inbound.try_iter());
+        publish(&sample, stepper.command(&woke).as_ref());
         stepper.sent(clock.now_ns());
     }
 }

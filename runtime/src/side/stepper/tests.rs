@@ -33,6 +33,7 @@ fn plan(first_step: i64, last_step: i64, trace_every: i64) -> LoopPlan {
         limits: Limits::default(),
         horizon_ns: setup.horizon_ns,
         delay_bound_ns: setup.delay_bound_ns,
+        external_plant: false,
     }
 }
 
@@ -178,7 +179,7 @@ fn a_stalled_loop_counts_its_overruns_and_catches_up() {
     let mut s = stepper(0, 9, 1);
     let mut published = Vec::new();
     let stop = AtomicBool::new(false);
-    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |sample| {
+    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |sample, _| {
         published.push((sample.seq, sample.stamp_ns, clock.now_ns() - START));
         if sample.seq == 3 {
             clock.advance(2_500_000);
@@ -199,7 +200,7 @@ fn a_stalled_loop_counts_its_overruns_and_catches_up() {
     // Told to stop, the loop steps no more.
     let mut s = stepper(0, 9, 1);
     stop.store(true, Ordering::Relaxed);
-    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |_| panic!("nothing to publish"));
+    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |_, _| panic!("nothing to publish"));
     assert_eq!(s.finish().end, 0);
 }
 

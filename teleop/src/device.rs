@@ -1,0 +1,217 @@
+//! `teleop device SCENARIO --role master|slave --run R [--rate HZ]`: the reference
+//! device process of a side whose plant is external (`[master.plant]` or
+//! `[slave.plant] kind = "external"`). It simulates that side's plant with its operator
+//! (master) or environment (slave) at its own rate, holding the last command between
+//! its steps, and publishes the measured state, exactly as the driver of a real device
+//! would.
+//!
+//! **This is the template for driver authors.** A driver for a real haptic device or
+//! robot does the same four things, in any language (the bytes are in the README,
+//! "Connecting a device or a robot"):
+//! 1. subscribe to `teleop/<run>/<side>/plant/command` and keep the latest command
+//!    (a `PlantCommand`: run id, step, stamp, run time, force);
+//! 2. at its own rate, apply the latest command's force to the actuator (hold it
+//!    between commands; apply none before the first, and none when commands stop);
+//! 3. read position, velocity and the measured force from outside (the operator's on
+//!    a master device, the environment's on a robot) at the same instant;
+//! 4. publish them as a `PlantState` on `teleop/<run>/<side>/plant/state`, stamped with
+//!    the host's clock (Unix time, ns) when they were read: the side runs on the same
+//!    host (or one whose clock is synchronised with it) and judges their age by it.
+//!
+//! Only [`SimulatedDevice`] (steps 2 and 3) is particular to this reference device: it
+//! needs the run's time for the operator's force `Fhext(t)`, and takes it from the
+//! commands (`stamp_ns - t_ns` is the run's start on the host clock). It ends when no
+//! command has come for `--idle-exit` seconds after the first one (the run is over).
+
+use crate::Failure;
+use anyhow::anyhow;
+use common::plant::SimulatedDevice;
+use common::wire::{decode, encode, Message, PlantCommand, PlantState};
+use runtime::keys::Keys;
+use runtime::net::ZenohArgs;
+use runtime::scenario_args::ScenarioArgs;
+use std::sync::{Arc, Mutex};
+use zenoh::Wait;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DeviceRole {
+    Master,
+    Slave,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DeviceArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Whose plant this device is.
+    #[arg(long)]
+    pub role: DeviceRole,
+    /// The run's name (as given to master and slave).
+    #[arg(long, default_value = "default")]
+    pub run: String,
+    /// The device's own rate (steps per second): it integrates, reads and publishes
+    /// this often, whatever the side's loop rate.
+    #[arg(long, default_value_t = 2000.0)]
+    pub rate: f64,
+    /// Play a ROS 2 ros2_control robot over rmw_zenoh's keys instead (the slave only;
+    /// the scenario's `[slave.plant] kind = "ros2"`).
+    #[arg(long)]
+    pub ros2: bool,
+    /// Seconds to wait for the side's first command.
+    #[arg(long, default_value_t = 60.0)]
+    pub wait: f64,
+    /// End when no command has come for this many seconds after the first.
+    #[arg(long, default_value_t = 2.0)]
+    pub idle_exit: f64,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+/// The latest command and when it came (host clock, ns), from the subscriber.
+#[derive(Debug, Default)]
+struct Inbox {
+    latest: Option<(PlantCommand, i64)>,
+    commands: u64,
+    dropped: u64,
+    /// Receive time minus stamp of each command (ns; the first million).
+    latency_ns: Vec<i64>,
+}
+
+/// How the device integrates between its steps: the command held, the run's time
+/// from the commands.
+#[derive(Debug)]
+pub struct Stepping {
+    device: SimulatedDevice,
+    /// Run time (s) the plant has been integrated to; `None` before the first command.
+    t_s: Option<f64>,
+    max_h_s: f64,
+}
+
+impl Stepping {
+    pub fn new(device: SimulatedDevice, period_s: f64) -> Self {
+        Self { device, t_s: None, max_h_s: period_s }
+    }
+
+    /// Integrates to run time `t_s` with `command_n` held (in pieces no longer than the
+    /// period), and returns what the device measures then. A device that first hears
+    /// of the run at `t_s` starts there (at 0 if the run has only just begun).
+    pub fn advance_to(&mut self, t_s: f64, command_n: f64) -> (f64, f64, f64) {
+        let from = *self.t_s.get_or_insert(if t_s < 0.5 { 0.0 } else { t_s });
+        let mut t = from;
+        while t < t_s {
+            let h = (t_s - t).min(self.max_h_s);
+            self.device.advance(t, h, command_n);
+            t += h;
+        }
+        self.t_s = Some(t.max(from));
+        self.device.measure(t.max(from))
+    }
+
+    /// What the device measures while the run has not started (at rest).
+    pub fn at_rest(&self) -> (f64, f64, f64) {
+        self.device.measure(0.0)
+    }
+}
+
+pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
+    let scenario = args.scenario.load()?;
+    let keys = Keys::new(&args.run).map_err(Failure::Input)?;
+    let master = args.role == DeviceRole::Master;
+    if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {
+        return Err(Failure::Input(anyhow!("--rate: must be in [1, 20000] steps per second, got {}", args.rate)));
+    }
+    for (name, v) in [("--wait", args.wait), ("--idle-exit", args.idle_exit)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(Failure::Input(anyhow!("{name}: must be a positive number of seconds, got {v}")));
+        }
+    }
+    if args.ros2 {
+        if master {
+            return Err(Failure::Input(anyhow!("--ros2: a ROS 2 robot is the slave's plant (--role slave)")));
+        }
+        return Err(Failure::Input(anyhow!("--ros2: not implemented in this build")));
+    }
+    let side = if master { "master" } else { "slave" };
+    let run_id = runtime::side::run_id(&args.run);
+    let config = args.zenoh.config().map_err(Failure::Input)?;
+    let session =
+        zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
+    let inbox = Arc::new(Mutex::new(Inbox::default()));
+    let sub = {
+        let inbox = inbox.clone();
+        session
+            .declare_subscriber(keys.plant_command(side))
+            .callback(move |sample| {
+                let now = runtime::clock::now_unix_ns();
+                let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
+                match decode(&sample.payload().to_bytes()) {
+                    Ok(Message::PlantCommand(c)) if c.run_id == run_id => {
+                        i.commands += 1;
+                        if i.latency_ns.len() < 1_000_000 {
+                            i.latency_ns.push(now - c.stamp_ns);
+                        }
+                        if i.latest.is_none_or(|(l, _)| c.step > l.step) {
+                            i.latest = Some((c, now));
+                        }
+                    }
+                    _ => i.dropped += 1,
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.plant_command(side)))?
+    };
+    let publisher = runtime::net::real_time(&session, keys.plant_state(side))
+        .wait()
+        .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
+    let setup = scenario.node_setup(common::scheme::Scheme::PROPOSED);
+    let (x0, v0, force, disturbance) = if master {
+        (setup.xm0, setup.vm0, setup.operator_force.clone(), setup.operator_disturbance.clone())
+    } else {
+        (setup.xs0, setup.vs0, common::signal::Signal::Zero, setup.environment_disturbance.clone())
+    };
+    let period_ns = (1e9 / args.rate).round() as i64;
+    let mut stepping =
+        Stepping::new(SimulatedDevice::new(master, &setup.models, x0, v0, force, disturbance), period_ns as f64 * 1e-9);
+    tracing::info!("{side} device on {} at {} Hz, waiting for commands", keys.plant_state(side), args.rate);
+    let began = runtime::clock::now_unix_ns();
+    let (wait_ns, idle_ns) = ((args.wait * 1e9) as i64, (args.idle_exit * 1e9) as i64);
+    let mut next = began;
+    let mut seq = 0u64;
+    let outcome = loop {
+        runtime::clock::sleep_until(next);
+        let now = runtime::clock::now_unix_ns();
+        next += period_ns;
+        let latest = inbox.lock().unwrap_or_else(|e| e.into_inner()).latest;
+        let (x, v, f) = match latest {
+            None if now - began > wait_ns => {
+                break Err(anyhow!("no command on {} within {} s", keys.plant_command(side), args.wait))
+            }
+            None => stepping.at_rest(),
+            Some((_, recv)) if now - recv > idle_ns => break Ok(()),
+            // The run's start on this clock is the command's stamp minus its run time.
+            Some((c, _)) => stepping.advance_to((now - (c.stamp_ns - c.t_ns)) as f64 * 1e-9, c.force_n),
+        };
+        let state = PlantState { run_id, seq, stamp_ns: now, x, v, force_n: f };
+        let _ = publisher.put(encode(&Message::PlantState(state))).wait();
+        seq += 1;
+    };
+    let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
+    tracing::info!("{side} device done: {seq} states published, {} commands taken, {} dropped", i.commands, i.dropped);
+    let lat: Vec<f64> = i.latency_ns.iter().map(|&n| n as f64 * 1e-6).collect();
+    let lat = runtime::stats::sorted_finite(lat);
+    if !lat.is_empty() {
+        let q = |p| runtime::stats::percentile(&lat, p);
+        // A line for scripts and tests (README, "Connecting a device or a robot").
+        tracing::info!(
+            "command latency (receive minus step instant) ms: p50 {:.3} p90 {:.3} p99 {:.3}",
+            q(0.5),
+            q(0.9),
+            q(0.99)
+        );
+    }
+    i.latency_ns.clear();
+    drop(i);
+    drop(sub);
+    let _ = session.close().wait();
+    outcome.map_err(Failure::Run)
+}

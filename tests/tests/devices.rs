@@ -1,0 +1,339 @@
+//! External plants (issue 12) against the real processes: each side's plant is a
+//! `teleop device` process over Zenoh (`teleop/<run>/<side>/plant/{state,command}`).
+//! The networked run with both plants external tracks the in-process simulation of the
+//! same scenario; a device killed mid-run puts its side in safe mode within the state
+//! timeout plus one step, and the side resumes when the device is started again;
+//! garbage, non-finite and foreign states on the state key are dropped and counted and
+//! never reach the node. Each test runs a few seconds of real time plus the handshake;
+//! every wait and every sending loop is bounded.
+
+use common::output::{InboxRow, Record, SideRow};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tests::*;
+use zenoh::Wait;
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+/// paper-nominal with the plants named external, a state timeout of 0.2 s (a stall of
+/// this shared machine shorter than that is not a device fault), written into `dir`.
+fn external_scenario(dir: &Path, sides: &[&str], extra: &str) -> PathBuf {
+    let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+    for side in sides {
+        text.push_str(&format!("\n[{side}.plant]\nkind = \"external\"\nstate_timeout_s = 0.2\n"));
+    }
+    text.push_str(extra);
+    let path = dir.join("external.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+fn trace(dir: &Path) -> Vec<SideRow> {
+    SideRow::read(&std::fs::read_to_string(dir.join("trace.csv")).unwrap()).unwrap()
+}
+
+fn inbox(dir: &Path) -> Vec<InboxRow> {
+    InboxRow::read(&std::fs::read_to_string(dir.join("inbox.csv")).unwrap()).unwrap()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.retain(|x| x.is_finite());
+    v.sort_by(f64::total_cmp);
+    percentile(&v, 0.5)
+}
+
+/// The device log's `command latency ... p50 X` figure (ms).
+fn command_latency_p50_ms(log: &Path) -> f64 {
+    let text = std::fs::read_to_string(log).unwrap();
+    let line = text.lines().rfind(|l| l.contains("command latency")).unwrap_or_else(|| panic!("no latency in {text}"));
+    line.split("p50 ").nth(1).and_then(|t| t.split(' ').next()).and_then(|v| v.parse().ok()).unwrap()
+}
+
+/// `teleop replay` of one side's folder must say identical.
+fn replays_exactly(side_dir: &Path) {
+    let args = vec![s("replay"), side_dir.display().to_string()];
+    let (status, log) = run_to_end(&bin("teleop"), &args, side_dir, "replay", Duration::from_secs(60));
+    assert!(status.success() && log.contains("identical"), "replay of {}:\n{log}", side_dir.display());
+}
+
+/// Both plants external, each driven by a `teleop device` at 2 kHz that `teleop run
+/// --external master,slave` starts: the rms errors are within 10 % of the in-process
+/// simulation of the same scenario (which integrates the same plants itself), no safe
+/// mode, and both sides replay exactly from their inboxes (which hold the device states
+/// they took). A stall of this shared machine longer than the timeout spoils a run (the
+/// plant runs on in real time with a held command), so a spoilt first attempt gets one
+/// more, as in `networked.rs`.
+#[test]
+fn external_plants_driven_by_device_processes_track_the_in_process_run() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let path = external_scenario(dir.path(), &["master", "slave"], "");
+    let attempt = |k: u32| -> (Vec<String>, serde_json::Value, PathBuf) {
+        let out = dir.path().join(format!("run-{k}"));
+        let args: Vec<String> = ["run", path.to_str().unwrap(), "--scheme", "proposed", "--duration", "6"]
+            .iter()
+            .map(|a| a.to_string())
+            .chain([s("--external"), s("master,slave"), s("--out"), out.display().to_string()])
+            .collect();
+        let (status, log) =
+            run_to_end(&bin("teleop"), &args, dir.path(), &format!("teleop-run-{k}"), Duration::from_secs(120));
+        let summary = json(&out.join("summary.json"));
+        let e = &summary["proposed"];
+        let mut problems = Vec::new();
+        if !status.success() {
+            problems.push(format!("teleop run exited {status}: {}", log.lines().last().unwrap_or("")));
+        }
+        for field in ["rms_exm", "rms_exs"] {
+            let ratio = f(&e["fidelity"][field]);
+            if !(0.9..=1.1).contains(&ratio) {
+                problems.push(format!("{field}: networked/simulated = {ratio}"));
+            }
+        }
+        (problems, summary, out)
+    };
+    let (mut problems, mut summary, mut out) = attempt(1);
+    if !problems.is_empty() {
+        eprintln!("first attempt spoilt ({problems:?}); trying once more");
+        (problems, summary, out) = attempt(2);
+    }
+    let e = &summary["proposed"];
+    assert!(problems.is_empty(), "{problems:?}\n{e:#}");
+    let run = out.join("proposed");
+    for side in ["master", "slave"] {
+        let meta = read_meta(&run.join(side).join("meta.json"));
+        let plant = meta.plant.as_ref().expect("an external plant's account");
+        assert!(meta.completed, "{side}: {meta:?}");
+        assert_eq!(plant.kind, "external");
+        assert!(plant.taken > 5000 && plant.commands_sent == 6001, "{side}: {plant:?}");
+        assert_eq!((plant.dropped_undecodable, plant.dropped_foreign, plant.device_faults), (0, 0, 0), "{side}");
+        let rows = trace(&run.join(side));
+        assert!(rows.iter().all(|r| !r.device_fault && r.device_age_s.is_finite()), "{side}: a device fault");
+        let age_ms = median(rows.iter().map(|r| r.device_age_s * 1e3).collect());
+        let cmd_ms = command_latency_p50_ms(&run.join(format!("{side}-device.log")));
+        eprintln!(
+            "{side}: rms ratio {:.4}; state age at use p50 {age_ms:.3} ms; command latency p50 {cmd_ms:.3} ms",
+            f(&e["fidelity"][if side == "master" { "rms_exm" } else { "rms_exs" }])
+        );
+        replays_exactly(&run.join(side));
+    }
+    eprintln!(
+        "rms exm {:.5} (simulated {:.5}), rms exs {:.5} (simulated {:.5})",
+        f(&e["rms_exm"]),
+        f(&e["simulation"]["rms_exm"]),
+        f(&e["rms_exs"]),
+        f(&e["simulation"]["rms_exs"])
+    );
+}
+
+/// A run's three processes and the master's device, by hand, in `dir`.
+struct Run {
+    dir: PathBuf,
+    scenario: PathBuf,
+    name: String,
+    ports: [u16; 3],
+}
+
+impl Run {
+    fn new(dir: &Path, name: &str) -> Run {
+        // A shorter delay bound than the paper's, so that a re-alignment fits (faults.rs).
+        let extra = "\n[delay]\nbound_s = 0.75\nm2s = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1 }\n\
+                     s2m = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1 }\n";
+        let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+        let at = text.find("[delay]").unwrap();
+        text.truncate(at); // the sections from [delay] on: theirs below, the rest defaults
+        let path = dir.join("device.toml");
+        std::fs::write(&path, format!("{text}{extra}\n[master.plant]\nkind = \"external\"\nstate_timeout_s = 0.2\n"))
+            .unwrap();
+        Run { dir: dir.into(), scenario: path, name: name.into(), ports: [free_port(), free_port(), free_port()] }
+    }
+
+    fn spawn(&self, role: &str, log: &str, duration_s: f64) -> Proc {
+        let [pm, ps, pe] = self.ports;
+        let mut a = vec![self.scenario.display().to_string(), s("--run"), self.name.clone()];
+        let (exe, net) = match role {
+            "emulator" => ("channel-emulator", vec![s("--listen"), endpoint(pe)]),
+            "slave" => ("slave", vec![s("--listen"), endpoint(ps), s("--connect"), endpoint(pe)]),
+            "master" => (
+                "master",
+                vec![s("--listen"), endpoint(pm), s("--connect"), endpoint(ps), s("--connect"), endpoint(pe)],
+            ),
+            _ => ("teleop", vec![s("--role"), s("master"), s("--connect"), endpoint(pm)]),
+        };
+        match exe {
+            "teleop" => a.insert(0, s("device")),
+            "channel-emulator" => a.extend([s("--out"), self.dir.join(role).display().to_string()]),
+            _ => {
+                a.extend([s("--out"), self.dir.join(role).display().to_string()]);
+                a.extend([s("--scheme"), s("proposed"), s("--duration"), duration_s.to_string()]);
+            }
+        }
+        a.extend(net);
+        spawn(log, &bin(exe), &a, &self.dir)
+    }
+
+    fn last_t(&self, role: &str) -> f64 {
+        let text = std::fs::read_to_string(self.dir.join(role).join("trace.csv")).unwrap_or_default();
+        let last = text.lines().last().unwrap_or("");
+        last.split(',').next().and_then(|t| t.parse().ok()).unwrap_or(-1.0)
+    }
+}
+
+fn finish(procs: &mut [Proc]) {
+    for p in procs.iter_mut() {
+        let status = p.wait_for(Duration::from_secs(60)).unwrap_or_else(|| panic!("{} did not finish", p.name));
+        assert!(status.success(), "{} exited with {status}:\n{}", p.name, p.log_text());
+    }
+}
+
+/// The master's device is killed (SIGKILL) at about 3 s of a 9 s run and started again
+/// at about 5 s. The master enters safe mode (reason `device_fault`) at the first step
+/// more than `state_timeout_s` after the last state it took, so within the timeout plus
+/// one step; it commands no force meanwhile, keeps recording every step, resumes once
+/// the new device's states come (and the copies are re-aligned), and finishes; no NaN;
+/// meta.json counts the fault.
+#[test]
+fn a_killed_device_puts_its_side_in_safe_mode_until_it_is_started_again() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let run = Run::new(dir.path(), &format!("dev{}k", std::process::id()));
+    let duration = 9.0;
+    let mut procs = vec![run.spawn("emulator", "emulator", duration), run.spawn("slave", "slave", duration)];
+    procs.push(run.spawn("master", "master", duration));
+    let mut device = run.spawn("device", "device-1", duration);
+    wait_until(|| run.last_t("master") >= 3.0, Duration::from_secs(60), "the master at 3 s");
+    device.child.kill().unwrap();
+    let _ = device.wait_for(Duration::from_secs(5));
+    let killed_at = run.last_t("master");
+    wait_until(|| run.last_t("master") >= 5.0, Duration::from_secs(30), "the master at 5 s");
+    let restarted_at = run.last_t("master");
+    procs.push(run.spawn("device", "device-2", duration));
+    finish(&mut procs);
+    eprintln!("device killed at about {killed_at:.3} s, started again at about {restarted_at:.3} s");
+
+    let master = dir.path().join("master");
+    let rows = trace(&master);
+    let step = 0.001;
+    assert_eq!(rows.len(), (duration / step) as usize + 1, "every step recorded");
+    for r in &rows {
+        for v in [r.x, r.v, r.force, r.u] {
+            assert!(v.is_finite(), "t = {}: {r:?}", r.t_s);
+        }
+    }
+    assert!(!rows.iter().any(|r| r.t_s < killed_at - 0.5 && r.safe), "safe mode before the kill");
+    let entry = rows.iter().find(|r| r.device_fault).expect("a device fault");
+    assert!(entry.safe && entry.u == 0.0, "safe mode, no force at the fault: {entry:?}");
+    // The last state the master took before the fault, from its inbox.
+    let states: Vec<InboxRow> = inbox(&master).into_iter().filter(|r| r.is_plant_state()).collect();
+    let entry_step = (entry.t_s / step).round() as i64;
+    let last = states.iter().filter(|r| r.step < entry_step).last().expect("states before the fault");
+    let after_s = entry.t_s - last.stamp_ns as f64 * 1e-9;
+    eprintln!("safe mode at {:.3} s, {:.4} s after the last state's stamp (timeout 0.2 s)", entry.t_s, after_s);
+    assert!(after_s > 0.2 && after_s <= 0.2 + step + 1e-9, "entered {after_s} s after the last state");
+    assert!(entry.t_s >= killed_at - 0.5 && entry.t_s <= restarted_at, "the fault is the kill's: {}", entry.t_s);
+    // Resumed: the fault ends after the restart and the side leaves safe mode for good.
+    let back = rows.iter().find(|r| r.t_s > entry.t_s && !r.device_fault).expect("fresh states again");
+    assert!(back.t_s >= restarted_at - 0.5, "fault over at {} s", back.t_s);
+    let out = rows.iter().rfind(|r| r.safe).expect("safe rows");
+    assert!(out.t_s < duration - 0.5, "still safe at {} s", out.t_s);
+    eprintln!("device fault over at {:.3} s, safe mode over at {:.3} s", back.t_s, out.t_s + step);
+    let meta = read_meta(&master.join("meta.json"));
+    let plant = meta.plant.as_ref().unwrap();
+    assert_eq!(plant.device_faults, 1, "{plant:?}");
+    assert!(
+        meta.completed && meta.safe_mode.by_reason.contains_key(&runtime::health::SafeReason::DeviceFault),
+        "{meta:?}"
+    );
+    replays_exactly(&master);
+}
+
+/// While the master's device drives the run, an intruder publishes on the master's
+/// state key every 5 ms for 3 s: garbage bytes, a state with a NaN velocity, one with
+/// an infinite force, a state of another run, and a peer's sample (a foreign kind);
+/// each forged state carries a marker position. The master counts every one as
+/// undecodable or foreign, none is in its inbox, the trajectory tracks the simulation
+/// as without them, and replay from the inbox is exact.
+#[test]
+fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let run = Run::new(dir.path(), &format!("dev{}g", std::process::id()));
+    let duration = 6.0;
+    let mut procs = vec![run.spawn("emulator", "emulator", duration), run.spawn("slave", "slave", duration)];
+    procs.push(run.spawn("master", "master", duration));
+    procs.push(run.spawn("device", "device", duration));
+    wait_until(|| run.last_t("master") >= 1.0, Duration::from_secs(60), "the master at 1 s");
+
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(run.ports[0]))).unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    let key = format!("teleop/{}/master/plant/state", run.name);
+    let publisher = session.declare_publisher(key).wait().unwrap();
+    let id = runtime::side::run_id(&run.name);
+    const MARK: f64 = 7.77;
+    let state = |run_id, v, force_n| {
+        let stamp_ns = runtime::clock::now_unix_ns() + 1_000_000;
+        common::wire::PlantState { run_id, seq: 0, stamp_ns, x: MARK, v, force_n }
+    };
+    let t0 = Instant::now();
+    let (mut rounds, mut undecodable, mut foreign) = (0u64, 0u64, 0u64);
+    while t0.elapsed() < Duration::from_secs(3) && rounds < 1000 {
+        use common::wire::{encode, Message};
+        let sample = common::wire::WireSample {
+            run_id: id,
+            seq: rounds,
+            stamp_ns: 0,
+            x: MARK,
+            v: 0.0,
+            force: 0.0,
+            delay_in_ns: -1,
+            sync: Default::default(),
+        };
+        for (bytes, bad) in [
+            (vec![3u8, 9, 0, 0], true),
+            (b"garbage".to_vec(), true),
+            (encode(&Message::PlantState(state(id, f64::NAN, 0.0))), true),
+            (encode(&Message::PlantState(state(id, 0.0, f64::INFINITY))), true),
+            (encode(&Message::PlantState(state(id ^ 1, 0.0, 0.0))), false),
+            (encode(&Message::Master(sample)), false),
+        ] {
+            publisher.put(bytes).wait().unwrap();
+            if bad {
+                undecodable += 1;
+            } else {
+                foreign += 1;
+            }
+        }
+        rounds += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    drop(publisher);
+    let _ = session.close().wait();
+    finish(&mut procs);
+
+    let master = dir.path().join("master");
+    let meta = read_meta(&master.join("meta.json"));
+    let plant = meta.plant.clone().unwrap();
+    eprintln!("sent {undecodable} undecodable and {foreign} foreign in {rounds} rounds; the master counted {plant:?}");
+    assert!(rounds > 100, "only {rounds} rounds");
+    // What reached the master's session is counted; on loopback that is all of it.
+    assert!(plant.dropped_undecodable >= undecodable * 9 / 10, "{plant:?}");
+    assert!(plant.dropped_foreign >= foreign * 9 / 10, "{plant:?}");
+    assert!(plant.dropped_undecodable <= undecodable && plant.dropped_foreign <= foreign, "{plant:?}");
+    assert_eq!(plant.device_faults, 0);
+    assert!(meta.completed && meta.safe_mode.total_s == 0.0, "{meta:?}");
+    let states: Vec<InboxRow> = inbox(&master).into_iter().filter(|r| r.is_plant_state()).collect();
+    assert!(states.len() as u64 == plant.taken && plant.taken > 1000, "{} states in the inbox", states.len());
+    assert!(states.iter().all(|r| r.x != MARK), "a forged state reached the node");
+    let rows = trace(&master);
+    assert!(rows.iter().all(|r| r.x != MARK && r.x.is_finite() && r.v.is_finite()));
+    replays_exactly(&master);
+}
