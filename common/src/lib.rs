@@ -16,6 +16,8 @@
 //!   outage or a restart.
 //! - [`plant`]: where a side's plant is (simulated, external device, ROS 2 robot), the
 //!   judging of a device's measured state, and the reference device's plant.
+//! - [`ros2`]: ROS 2 messages in CDR, rmw_zenoh's keys, attachments and liveliness
+//!   tokens (a ROS 2 robot as the slave's plant).
 //! - [`history`]: own-signal histories with linear interpolation for `t - That`.
 //! - [`delay`], [`signal`], [`pwl`]: delay profiles, force signals, CSV traces.
 //! - [`target`]: the delay-free target loop the errors are measured against.
@@ -42,6 +44,7 @@ pub mod output;
 pub mod plant;
 mod predictor;
 pub mod pwl;
+pub mod ros2;
 pub mod sample;
 pub mod scenario;
 pub mod scheme;

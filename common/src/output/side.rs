@@ -63,6 +63,8 @@ pub struct SideRow {
 
 impl Record for SideRow {
     const WHAT: &'static str = "side trace";
+    /// A trace from before external plants: a simulated plant's.
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static str] = &["NaN", "0"];
 }
 
 impl SideRow {

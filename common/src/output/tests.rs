@@ -33,10 +33,11 @@ fn flag() -> impl Strategy<Value = String> {
 }
 
 fn side_cells() -> impl Strategy<Value = Vec<String>> {
-    (floats(15), flag(), any::<u32>(), floats(2)).prop_map(|(mut a, safe, epoch, b)| {
+    (floats(15), flag(), any::<u32>(), floats(3), flag()).prop_map(|(mut a, safe, epoch, b, fault)| {
         a.push(safe);
         a.push(epoch.to_string());
         a.extend(b);
+        a.push(fault);
         a
     })
 }
@@ -92,16 +93,19 @@ proptest! {
         t_ns in 0i64..1_000_000_000_000_000, values in prop::collection::vec(float(), 8),
         ns in prop::collection::vec(prop::option::of(-1_000_000_000_000i64..1_000_000_000_000_000), 5),
         lateness_ns in any::<i32>(), safe in any::<bool>(), epoch in any::<u32>(),
+        device_age_ns in prop::option::of(0i64..1_000_000_000_000), device_fault in any::<bool>(),
     ) {
         let t = Telemetry {
             t_ns, x: values[0], v: values[1], force: values[2], u: values[3],
             xmhat: values[4], vmhat: values[5], xshat: values[6], vshat: values[7],
             age_ns: ns[0], used: UsedDelays { m2s_ns: ns[1], s2m_ns: ns[2] }, safe, epoch,
+            device_age_ns, device_fault,
         };
         let row = SideRow::new(&t, ns[3], i64::from(lateness_ns), 0, ns[4], None);
         let back = SideRow::read_rows(&format!("{}\n", row.line()), 2).unwrap()[0];
         let got = back.telemetry();
         prop_assert_eq!((got.t_ns, got.age_ns, got.used, got.safe, got.epoch), (t.t_ns, t.age_ns, t.used, t.safe, t.epoch));
+        prop_assert_eq!((got.device_age_ns, got.device_fault), (t.device_age_ns, t.device_fault));
         prop_assert_eq!(SideRow::new(&got, None, 0, 0, None, None).line(), SideRow::new(&t, None, 0, 0, None, None).line());
         prop_assert_eq!(back.node_part().line(), SideRow::new(&t, None, 0, 0, None, None).line());
     }
@@ -111,7 +115,8 @@ proptest! {
 fn the_headers_are_the_field_names_in_order() {
     assert_eq!(TraceRow::columns().len(), 32);
     assert_eq!(&TraceRow::columns()[..3], ["scheme", "t_s", "xm"]);
-    assert_eq!(SideRow::columns().len(), 19);
+    assert_eq!(SideRow::columns().len(), 21);
+    assert_eq!(&SideRow::columns()[19..], ["device_age_s", "device_fault"]);
     assert_eq!(SideRow::columns()[15], "safe");
     assert_eq!(InboxRow::columns().len(), 22);
     assert_eq!(InboxRow::columns()[21], "clock_err_ns");
@@ -138,6 +143,18 @@ fn a_torn_last_line_is_left_out_and_a_header_alone_is_no_rows() {
 }
 
 #[test]
+fn a_side_trace_from_before_external_plants_reads_as_a_simulated_plants() {
+    let old_head = SideRow::columns()[..19].join(",");
+    let row = SideRow { t_s: 0.5, x: 1.0, safe: true, ..SideRow::default() };
+    let line = row.line();
+    let old_line = line.rsplitn(3, ',').nth(2).unwrap();
+    let back = SideRow::read(&format!("{old_head}\n{old_line}\n")).unwrap();
+    assert_eq!(back.len(), 1);
+    assert!(back[0].device_age_s.is_nan() && !back[0].device_fault);
+    assert_eq!(back[0].line(), SideRow { device_age_s: f64::NAN, ..row }.line());
+}
+
+#[test]
 fn bad_input_is_named_by_line_and_column() {
     let head = SideRow::columns().join(",");
     let good = SideRow::default().line();
@@ -150,7 +167,7 @@ fn bad_input_is_named_by_line_and_column() {
         format!("{head}\n{good}\n{}\n", cells.join(","))
     };
     assert_eq!(err(&with(1, "zero")), "side trace line 3: column `x` is `zero`: invalid float literal");
-    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 20 fields, the header has 19");
+    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 22 fields, the header has 21");
     assert!(err(&with(15, "2")).ends_with("a flag is 0 or 1, not 2"), "{}", err(&with(15, "2")));
     let inbox = InboxRow::of_force(0, 0, 0, 1.0, Verdict::Accepted).line().replace("accepted", "maybe");
     let e = InboxRow::read(&format!("{}\n{inbox}\n", InboxRow::columns().join(","))).unwrap_err().to_string();
