@@ -224,10 +224,11 @@ impl RosNode {
     }
 
     /// `@ros2_lv/<domain>/<session>/<node_id>/<entity_id>/<MP|MS>/%/%/<node>/<mangled
-    /// topic>/<DDS type>/<hash>/<qos>`.
-    pub fn entity_token(&self, entity_id: u32, kind: EntityKind, topic: &str, ty: &RosType) -> String {
+    /// topic>/<DDS type>/<hash>/<qos>`, `qos` in rmw_zenoh's compact form (this side
+    /// declares [`QOS_KEEP_LAST_10`]).
+    pub fn entity_token(&self, entity_id: u32, kind: EntityKind, topic: &str, ty: &RosType, qos: &str) -> String {
         format!(
-            "@ros2_lv/{}/{}/{}/{entity_id}/{}/%/%/{}/{}/{}/{}/{QOS_KEEP_LAST_10}",
+            "@ros2_lv/{}/{}/{}/{entity_id}/{}/%/%/{}/{}/{}/{}/{qos}",
             self.domain_id,
             self.session_id,
             self.node_id,

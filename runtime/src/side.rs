@@ -32,6 +32,7 @@ use stepper::{Inbound, LoopPlan, Stepper};
 use zenoh::Wait;
 
 pub mod plant;
+pub mod ros2;
 pub mod stepper;
 
 /// The flags of `master` and `slave`.
@@ -158,13 +159,10 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     };
 
     let plant_kind = scenario.plant(master).kind;
-    let mut plant = if scenario.plant(master).external() {
-        if plant_kind == common::plant::PlantKind::Ros2 {
-            return Err(Failure::Input(anyhow!("slave.plant.kind = \"ros2\" is not implemented in this build")));
-        }
-        Some(plant::PlantLink::open(&session, &keys, role.name(), id, clock, tx.clone()).await?)
-    } else {
-        None
+    let mut plant = match (plant_kind, scenario.ros2()) {
+        (common::plant::PlantKind::Simulated, _) => None,
+        (common::plant::PlantKind::Ros2, Some(spec)) => Some(ros2::open(&session, &spec, id, clock, tx.clone()).await?),
+        _ => Some(plant::PlantLink::open(&session, &keys, role.name(), id, clock, tx.clone()).await?),
     };
 
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();

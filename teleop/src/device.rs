@@ -26,7 +26,8 @@
 use crate::Failure;
 use anyhow::anyhow;
 use common::plant::SimulatedDevice;
-use common::wire::{decode, encode, Message, PlantCommand, PlantState};
+use common::scenario::Scenario;
+use common::wire::{decode, encode, Message, PlantState};
 use runtime::keys::Keys;
 use runtime::net::ZenohArgs;
 use runtime::scenario_args::ScenarioArgs;
@@ -67,14 +68,59 @@ pub struct DeviceArgs {
     pub zenoh: ZenohArgs,
 }
 
-/// The latest command and when it came (host clock, ns), from the subscriber.
+/// The latest command as the device loop holds it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Latest {
+    pub force_n: f64,
+    /// When it came, on this host's clock (ns).
+    pub recv_ns: i64,
+    /// The run's start on this host's clock (ns), as the commands tell it.
+    pub start_ns: i64,
+    /// What orders the commands (the step, or the ROS 2 sequence number): only a later
+    /// one replaces the held one.
+    pub order: i64,
+}
+
+/// What the command subscriber hands the device loop.
 #[derive(Debug, Default)]
-struct Inbox {
-    latest: Option<(PlantCommand, i64)>,
-    commands: u64,
-    dropped: u64,
+pub struct Inbox {
+    pub latest: Option<Latest>,
+    pub commands: u64,
+    pub dropped: u64,
     /// Receive time minus stamp of each command (ns; the first million).
-    latency_ns: Vec<i64>,
+    pub latency_ns: Vec<i64>,
+}
+
+impl Inbox {
+    /// Takes in a decoded command stamped `stamp_ns` (host clock).
+    pub fn command(&mut self, c: Latest, stamp_ns: i64) {
+        self.commands += 1;
+        if self.latency_ns.len() < 1_000_000 {
+            self.latency_ns.push(c.recv_ns - stamp_ns);
+        }
+        if self.latest.is_none_or(|l| c.order > l.order) {
+            self.latest = Some(c);
+        }
+    }
+
+    /// Logs what came in, with the command latency line scripts and tests read.
+    pub fn report(&self, what: &str, published: u64) {
+        tracing::info!(
+            "{what} done: {published} states published, {} commands taken, {} dropped",
+            self.commands,
+            self.dropped
+        );
+        let lat = runtime::stats::sorted_finite(self.latency_ns.iter().map(|&n| n as f64 * 1e-6).collect());
+        if !lat.is_empty() {
+            let q = |p| runtime::stats::percentile(&lat, p);
+            tracing::info!(
+                "command latency (receive minus step instant) ms: p50 {:.3} p90 {:.3} p99 {:.3}",
+                q(0.5),
+                q(0.9),
+                q(0.99)
+            );
+        }
+    }
 }
 
 /// How the device integrates between its steps: the command held, the run's time
@@ -90,6 +136,19 @@ pub struct Stepping {
 impl Stepping {
     pub fn new(device: SimulatedDevice, period_s: f64) -> Self {
         Self { device, t_s: None, max_h_s: period_s }
+    }
+
+    /// The plant of the master (`master`) or the slave of `scenario`, with its operator
+    /// or environment, stepped at `rate_hz`.
+    pub fn of(scenario: &Scenario, master: bool, rate_hz: f64) -> Self {
+        let setup = scenario.node_setup(common::scheme::Scheme::PROPOSED);
+        let (x0, v0, force, disturbance) = if master {
+            (setup.xm0, setup.vm0, setup.operator_force.clone(), setup.operator_disturbance.clone())
+        } else {
+            (setup.xs0, setup.vs0, common::signal::Signal::Zero, setup.environment_disturbance.clone())
+        };
+        let device = SimulatedDevice::new(master, &setup.models, x0, v0, force, disturbance);
+        Self::new(device, 1.0 / rate_hz)
     }
 
     /// Integrates to run time `t_s` with `command_n` held (in pieces no longer than the
@@ -129,7 +188,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
         if master {
             return Err(Failure::Input(anyhow!("--ros2: a ROS 2 robot is the slave's plant (--role slave)")));
         }
-        return Err(Failure::Input(anyhow!("--ros2: not implemented in this build")));
+        return crate::ros2_device::run(args, &scenario);
     }
     let side = if master { "master" } else { "slave" };
     let run_id = runtime::side::run_id(&args.run);
@@ -142,17 +201,13 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
         session
             .declare_subscriber(keys.plant_command(side))
             .callback(move |sample| {
-                let now = runtime::clock::now_unix_ns();
+                let recv_ns = runtime::clock::now_unix_ns();
                 let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
                 match decode(&sample.payload().to_bytes()) {
+                    // The run's start on this clock is the command's stamp minus its run time.
                     Ok(Message::PlantCommand(c)) if c.run_id == run_id => {
-                        i.commands += 1;
-                        if i.latency_ns.len() < 1_000_000 {
-                            i.latency_ns.push(now - c.stamp_ns);
-                        }
-                        if i.latest.is_none_or(|(l, _)| c.step > l.step) {
-                            i.latest = Some((c, now));
-                        }
+                        let start_ns = c.stamp_ns - c.t_ns;
+                        i.command(Latest { force_n: c.force_n, recv_ns, start_ns, order: c.step as i64 }, c.stamp_ns);
                     }
                     _ => i.dropped += 1,
                 }
@@ -163,55 +218,49 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     let publisher = runtime::net::real_time(&session, keys.plant_state(side))
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
-    let setup = scenario.node_setup(common::scheme::Scheme::PROPOSED);
-    let (x0, v0, force, disturbance) = if master {
-        (setup.xm0, setup.vm0, setup.operator_force.clone(), setup.operator_disturbance.clone())
-    } else {
-        (setup.xs0, setup.vs0, common::signal::Signal::Zero, setup.environment_disturbance.clone())
-    };
-    let period_ns = (1e9 / args.rate).round() as i64;
-    let mut stepping =
-        Stepping::new(SimulatedDevice::new(master, &setup.models, x0, v0, force, disturbance), period_ns as f64 * 1e-9);
     tracing::info!("{side} device on {} at {} Hz, waiting for commands", keys.plant_state(side), args.rate);
+    let stepping = Stepping::of(&scenario, master, args.rate);
+    let outcome = drive(args, stepping, &inbox, &keys.plant_command(side), |seq, now, (x, v, f)| {
+        let state = PlantState { run_id, seq, stamp_ns: now, x, v, force_n: f };
+        let _ = publisher.put(encode(&Message::PlantState(state))).wait();
+    });
+    drop(sub);
+    let _ = session.close().wait();
+    let published = outcome?;
+    inbox.lock().unwrap_or_else(|e| e.into_inner()).report(&format!("{side} device"), published);
+    Ok(())
+}
+
+/// The device loop: every period, integrates to now with the latest command held (at
+/// rest before the first), and `publish`es `(seq, now, (x, v, force))`; ends `--idle-exit`
+/// seconds after the last command, or fails when none came within `--wait`. Returns how
+/// many states it published.
+pub fn drive(
+    args: &DeviceArgs,
+    mut stepping: Stepping,
+    inbox: &Mutex<Inbox>,
+    command_key: &str,
+    mut publish: impl FnMut(u64, i64, (f64, f64, f64)),
+) -> Result<u64, Failure> {
+    let period_ns = (1e9 / args.rate).round() as i64;
     let began = runtime::clock::now_unix_ns();
     let (wait_ns, idle_ns) = ((args.wait * 1e9) as i64, (args.idle_exit * 1e9) as i64);
     let mut next = began;
     let mut seq = 0u64;
-    let outcome = loop {
+    loop {
         runtime::clock::sleep_until(next);
         let now = runtime::clock::now_unix_ns();
         next += period_ns;
         let latest = inbox.lock().unwrap_or_else(|e| e.into_inner()).latest;
-        let (x, v, f) = match latest {
+        let measured = match latest {
             None if now - began > wait_ns => {
-                break Err(anyhow!("no command on {} within {} s", keys.plant_command(side), args.wait))
+                return Err(Failure::Run(anyhow!("no command on {command_key} within {} s", args.wait)))
             }
             None => stepping.at_rest(),
-            Some((_, recv)) if now - recv > idle_ns => break Ok(()),
-            // The run's start on this clock is the command's stamp minus its run time.
-            Some((c, _)) => stepping.advance_to((now - (c.stamp_ns - c.t_ns)) as f64 * 1e-9, c.force_n),
+            Some(l) if now - l.recv_ns > idle_ns => return Ok(seq),
+            Some(l) => stepping.advance_to((now - l.start_ns) as f64 * 1e-9, l.force_n),
         };
-        let state = PlantState { run_id, seq, stamp_ns: now, x, v, force_n: f };
-        let _ = publisher.put(encode(&Message::PlantState(state))).wait();
+        publish(seq, now, measured);
         seq += 1;
-    };
-    let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
-    tracing::info!("{side} device done: {seq} states published, {} commands taken, {} dropped", i.commands, i.dropped);
-    let lat: Vec<f64> = i.latency_ns.iter().map(|&n| n as f64 * 1e-6).collect();
-    let lat = runtime::stats::sorted_finite(lat);
-    if !lat.is_empty() {
-        let q = |p| runtime::stats::percentile(&lat, p);
-        // A line for scripts and tests (README, "Connecting a device or a robot").
-        tracing::info!(
-            "command latency (receive minus step instant) ms: p50 {:.3} p90 {:.3} p99 {:.3}",
-            q(0.5),
-            q(0.9),
-            q(0.99)
-        );
     }
-    i.latency_ns.clear();
-    drop(i);
-    drop(sub);
-    let _ = session.close().wait();
-    outcome.map_err(Failure::Run)
 }

@@ -131,6 +131,9 @@ pub(crate) fn launch(
     for side in &opts.external {
         let port = if side == "master" { pm } else { ps };
         let mut a = vec!["device".into(), scen.clone(), "--role".into(), side.clone(), "--run".into(), run.clone()];
+        if side == "slave" && scenario.ros2().is_some() {
+            a.push("--ros2".into());
+        }
         a.extend(["--duration".into(), duration.clone(), "--step".into(), step.clone(), "--connect".into(), ep(port)]);
         let name = format!("{side}-device");
         procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);

@@ -19,6 +19,7 @@ pub mod heatmap;
 pub mod launch;
 pub mod pki;
 pub mod replay;
+pub mod ros2_device;
 pub mod run;
 pub mod sim;
 pub mod soak;

@@ -334,9 +334,9 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     }
     for side in &args.external {
         let plant = scenario.plant(side == "master");
-        if plant.kind != common::plant::PlantKind::External {
+        if !plant.external() {
             return Err(Failure::Input(anyhow!(
-                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\"",
+                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\" or \"ros2\"",
                 plant.kind.name()
             )));
         }

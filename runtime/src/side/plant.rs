@@ -20,9 +20,9 @@ use zenoh::Wait;
 /// What came in on the state key, in meta.json's `plant`.
 #[derive(Debug, Default)]
 pub struct PlantCounters {
-    received: AtomicU64,
-    undecodable: AtomicU64,
-    foreign: AtomicU64,
+    pub(super) received: AtomicU64,
+    pub(super) undecodable: AtomicU64,
+    pub(super) foreign: AtomicU64,
 }
 
 /// meta.json's `plant` (for an external plant): its kind, what came in on the state key
@@ -42,14 +42,23 @@ pub struct PlantMeta {
     pub commands_sent: u64,
 }
 
+/// How commands go out: in the project's wire format, or as a ROS 2 robot's effort
+/// commands (`super::ros2`).
+#[derive(Debug)]
+pub(super) enum Commands {
+    Wire,
+    Ros2(super::ros2::Ros2Out),
+}
+
 /// The state subscriber and the command publisher of one side's external plant.
 #[derive(Debug)]
 pub struct PlantLink {
-    _states: zenoh::pubsub::Subscriber<()>,
-    commands: zenoh::pubsub::Publisher<'static>,
-    counters: Arc<PlantCounters>,
-    clock: LocalClock,
-    sent: u64,
+    pub(super) _states: zenoh::pubsub::Subscriber<()>,
+    pub(super) commands: zenoh::pubsub::Publisher<'static>,
+    pub(super) counters: Arc<PlantCounters>,
+    pub(super) clock: LocalClock,
+    pub(super) sent: u64,
+    pub(super) encoding: Commands,
 }
 
 impl PlantLink {
@@ -83,14 +92,20 @@ impl PlantLink {
             .await
             .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.plant_state(side)))?;
         let commands = crate::net::real_time_publisher(session, keys.plant_command(side)).await?;
-        Ok(Self { _states: states, commands, counters, clock, sent: 0 })
+        Ok(Self { _states: states, commands, counters, clock, sent: 0, encoding: Commands::Wire })
     }
 
     /// Sends one command, its stamp put on the host's clock.
     pub fn command(&mut self, c: &PlantCommand) {
         self.sent += 1;
         let c = PlantCommand { stamp_ns: c.stamp_ns.saturating_sub(self.clock.artificial_offset_ns), ..*c };
-        let _ = self.commands.put(encode(&Message::PlantCommand(c))).wait();
+        let _ = match &self.encoding {
+            Commands::Wire => self.commands.put(encode(&Message::PlantCommand(c))).wait(),
+            Commands::Ros2(out) => {
+                let (payload, attachment) = out.command(&c);
+                self.commands.put(payload).attachment(attachment).wait()
+            }
+        };
     }
 
     /// The figures for meta.json, with the loop's `counts`.

@@ -1,0 +1,113 @@
+//! The Zenoh end of a ROS 2 robot as the slave's plant (`[slave.plant] kind = "ros2"`),
+//! over the keys rmw_zenoh (Jazzy) gives its topics (`common::ros2`): the robot's
+//! `sensor_msgs/msg/JointState` come in on the state topic's key (CDR; the configured
+//! joint's position, velocity and effort, stamped by the header), the side's commands go
+//! out as `std_msgs/msg/Float64MultiArray` (one value, the joint's effort) on its forward
+//! effort controller's command topic, each with rmw_zenoh's attachment; the side
+//! declares the liveliness tokens of a node `teleop_slave` with that subscription and
+//! that publisher, so that ROS 2 tools list them.
+
+use super::plant::{Commands, PlantCounters, PlantLink};
+use super::stepper::Inbound;
+use crate::clock::LocalClock;
+use anyhow::anyhow;
+use common::ros2::{self, Attachment, EntityKind, Float64MultiArray, JointError, JointState, RosNode};
+use common::scenario::Ros2Spec;
+use common::wire::{PlantCommand, PlantState};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::Sender;
+use std::sync::Arc;
+
+/// The entity ids of the side's node: its subscription and its publisher.
+const SUBSCRIPTION_ID: u32 = 10;
+const PUBLISHER_ID: u32 = 11;
+
+/// A ROS 2 publisher's state: its GID and its liveliness tokens (held while it lives).
+#[derive(Debug)]
+pub struct Ros2Out {
+    gid: [u8; 16],
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+impl Ros2Out {
+    /// The payload and attachment of a command.
+    pub fn command(&self, c: &PlantCommand) -> (Vec<u8>, Vec<u8>) {
+        let msg = Float64MultiArray { data: vec![c.force_n], ..Default::default() };
+        let a = Attachment { sequence: c.step as i64, source_timestamp_ns: c.stamp_ns, gid: self.gid };
+        (ros2::to_cdr(&msg), a.to_bytes())
+    }
+}
+
+/// Declares liveliness tokens of `node` and its entities on `session`.
+pub async fn tokens(
+    session: &zenoh::Session,
+    node: &RosNode,
+    entities: &[(u32, EntityKind, &str, &ros2::RosType)],
+) -> anyhow::Result<Vec<zenoh::liveliness::LivelinessToken>> {
+    let mut keys = vec![node.token()];
+    keys.extend(
+        entities.iter().map(|(id, kind, topic, ty)| node.entity_token(*id, *kind, topic, ty, ros2::QOS_KEEP_LAST_10)),
+    );
+    let mut out = Vec::new();
+    for key in keys {
+        let token = session.liveliness().declare_token(key.clone()).await;
+        out.push(token.map_err(|e| anyhow!("cannot declare the liveliness token {key}: {e}"))?);
+    }
+    Ok(out)
+}
+
+/// Opens the ROS 2 robot's topics for the slave; states go to `tx` for the loop.
+pub async fn open(
+    session: &zenoh::Session,
+    spec: &Ros2Spec,
+    run_id: u64,
+    clock: LocalClock,
+    tx: Sender<Inbound>,
+) -> anyhow::Result<PlantLink> {
+    let state_key = ros2::topic_key(spec.domain_id, &spec.state_topic, &ros2::JOINT_STATE);
+    let command_key = ros2::topic_key(spec.domain_id, &spec.command_topic, &ros2::FLOAT64_MULTI_ARRAY);
+    let counters = Arc::new(PlantCounters::default());
+    let (c, joint, seq) = (counters.clone(), spec.joint.clone(), AtomicU64::new(0));
+    let states = session
+        .declare_subscriber(state_key.clone())
+        .callback(move |sample| {
+            let recv = clock.now_ns();
+            c.received.fetch_add(1, Ordering::Relaxed);
+            let reading = ros2::from_cdr::<JointState>(&sample.payload().to_bytes()).map(|js| js.reading(&joint));
+            match reading {
+                Ok(Ok(r)) => {
+                    let state = PlantState {
+                        run_id,
+                        seq: seq.fetch_add(1, Ordering::Relaxed),
+                        stamp_ns: r.stamp_ns.saturating_add(clock.artificial_offset_ns),
+                        x: r.position,
+                        v: r.velocity,
+                        force_n: r.effort,
+                    };
+                    let _ = tx.send(Inbound::Plant(recv, state));
+                }
+                Ok(Err(JointError::NonFinite(_))) | Err(_) => drop(c.undecodable.fetch_add(1, Ordering::Relaxed)),
+                Ok(Err(_)) => drop(c.foreign.fetch_add(1, Ordering::Relaxed)),
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe to {state_key}: {e}"))?;
+    let commands = crate::net::real_time_publisher(session, command_key).await?;
+    let node = RosNode {
+        domain_id: spec.domain_id,
+        session_id: session.zid().to_string(),
+        node_id: 0,
+        name: "teleop_slave".into(),
+    };
+    let tokens = tokens(
+        session,
+        &node,
+        &[
+            (SUBSCRIPTION_ID, EntityKind::Subscription, &spec.state_topic, &ros2::JOINT_STATE),
+            (PUBLISHER_ID, EntityKind::Publisher, &spec.command_topic, &ros2::FLOAT64_MULTI_ARRAY),
+        ],
+    )
+    .await?;
+    let out = Ros2Out { gid: node.gid(PUBLISHER_ID), _tokens: tokens };
+    Ok(PlantLink { _states: states, commands, counters, clock, sent: 0, encoding: Commands::Ros2(out) })
+}
