@@ -192,29 +192,15 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     }
     let side = if master { "master" } else { "slave" };
     let run_id = runtime::side::run_id(&args.run);
-    let config = args.zenoh.config().map_err(Failure::Input)?;
-    let session =
-        zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
-    let inbox = Arc::new(Mutex::new(Inbox::default()));
-    let sub = {
-        let inbox = inbox.clone();
-        session
-            .declare_subscriber(keys.plant_command(side))
-            .callback(move |sample| {
-                let recv_ns = runtime::clock::now_unix_ns();
-                let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
-                match decode(&sample.payload().to_bytes()) {
-                    // The run's start on this clock is the command's stamp minus its run time.
-                    Ok(Message::PlantCommand(c)) if c.run_id == run_id => {
-                        let start_ns = c.stamp_ns - c.t_ns;
-                        i.command(Latest { force_n: c.force_n, recv_ns, start_ns, order: c.step as i64 }, c.stamp_ns);
-                    }
-                    _ => i.dropped += 1,
-                }
-            })
-            .wait()
-            .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.plant_command(side)))?
-    };
+    // The run's start on this clock is the command's stamp minus its run time.
+    let (session, inbox, sub) =
+        open(args, &keys.plant_command(side), move |sample, recv_ns, _| match decode(&sample.payload().to_bytes()) {
+            Ok(Message::PlantCommand(c)) if c.run_id == run_id => {
+                let start_ns = c.stamp_ns - c.t_ns;
+                Some((Latest { force_n: c.force_n, recv_ns, start_ns, order: c.step as i64 }, c.stamp_ns))
+            }
+            _ => None,
+        })?;
     let publisher = runtime::net::real_time(&session, keys.plant_state(side))
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
@@ -229,6 +215,37 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     let published = outcome?;
     inbox.lock().unwrap_or_else(|e| e.into_inner()).report(&format!("{side} device"), published);
     Ok(())
+}
+
+/// A device's session, its commands' inbox and their subscriber.
+pub type Opened = (zenoh::Session, Arc<Mutex<Inbox>>, zenoh::pubsub::Subscriber<()>);
+
+/// Opens the device's session and subscribes to its commands on `key`, each judged by
+/// `take` (the sample, its receive time on the host clock in ns, the command held) into
+/// the command and its stamp on the host clock, or `None` to drop it.
+pub fn open(
+    args: &DeviceArgs,
+    key: &str,
+    take: impl Fn(&zenoh::sample::Sample, i64, Option<Latest>) -> Option<(Latest, i64)> + Send + Sync + 'static,
+) -> Result<Opened, Failure> {
+    let config = args.zenoh.config().map_err(Failure::Input)?;
+    let session =
+        zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
+    let inbox = Arc::new(Mutex::new(Inbox::default()));
+    let sink = inbox.clone();
+    let sub = session
+        .declare_subscriber(key.to_string())
+        .callback(move |sample| {
+            let recv_ns = runtime::clock::now_unix_ns();
+            let mut i = sink.lock().unwrap_or_else(|e| e.into_inner());
+            match take(&sample, recv_ns, i.latest) {
+                Some((c, stamp_ns)) => i.command(c, stamp_ns),
+                None => i.dropped += 1,
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow!("cannot subscribe to {key}: {e}"))?;
+    Ok((session, inbox, sub))
 }
 
 /// The device loop: every period, integrates to now with the latest command held (at

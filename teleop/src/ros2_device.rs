@@ -12,12 +12,11 @@
 //! receives (for the environment's disturbance, if the scenario has one), and any
 //! Float64MultiArray on the command topic is taken (ROS 2 has no way to tell them apart).
 
-use crate::device::{drive, DeviceArgs, Inbox, Latest, Stepping};
+use crate::device::{drive, DeviceArgs, Latest, Stepping};
 use crate::Failure;
 use anyhow::anyhow;
 use common::ros2::{self, Attachment, EntityKind, Float64MultiArray, Header, JointState, RosNode, Time};
 use common::scenario::Scenario;
-use std::sync::{Arc, Mutex};
 use zenoh::Wait;
 
 const PUBLISHER_ID: u32 = 10;
@@ -32,32 +31,14 @@ pub fn run(args: &DeviceArgs, scenario: &Scenario) -> Result<(), Failure> {
     })?;
     let state_key = ros2::topic_key(spec.domain_id, &spec.state_topic, &ros2::JOINT_STATE);
     let command_key = ros2::topic_key(spec.domain_id, &spec.command_topic, &ros2::FLOAT64_MULTI_ARRAY);
-    let config = args.zenoh.config().map_err(Failure::Input)?;
-    let session =
-        zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
-    let inbox = Arc::new(Mutex::new(Inbox::default()));
-    let sub = {
-        let inbox = inbox.clone();
-        session
-            .declare_subscriber(command_key.clone())
-            .callback(move |sample| {
-                let recv_ns = runtime::clock::now_unix_ns();
-                let attachment = sample.attachment().map(|a| a.to_bytes());
-                let attachment = attachment.as_deref().map(Attachment::from_bytes);
-                let command = ros2::from_cdr::<Float64MultiArray>(&sample.payload().to_bytes());
-                let mut i = inbox.lock().unwrap_or_else(|e| e.into_inner());
-                match (command, attachment) {
-                    (Ok(c), Some(Ok(a))) if c.data.first().is_some_and(|f| f.is_finite()) => {
-                        let start_ns = i.latest.map_or(recv_ns, |l| l.start_ns);
-                        let l = Latest { force_n: c.data[0], recv_ns, start_ns, order: a.sequence };
-                        i.command(l, a.source_timestamp_ns);
-                    }
-                    _ => i.dropped += 1,
-                }
-            })
-            .wait()
-            .map_err(|e| anyhow!("cannot subscribe to {command_key}: {e}"))?
-    };
+    let (session, inbox, sub) = crate::device::open(args, &command_key, |sample, recv_ns, held| {
+        let attachment = sample.attachment().map(|a| a.to_bytes());
+        let a = Attachment::from_bytes(attachment.as_deref()?).ok()?;
+        let c = ros2::from_cdr::<Float64MultiArray>(&sample.payload().to_bytes()).ok()?;
+        let force_n = c.data.first().copied().filter(|f| f.is_finite())?;
+        let start_ns = held.map_or(recv_ns, |l| l.start_ns);
+        Some((Latest { force_n, recv_ns, start_ns, order: a.sequence }, a.source_timestamp_ns))
+    })?;
     let publisher = runtime::net::real_time(&session, state_key.clone())
         .wait()
         .map_err(|e| anyhow!("cannot declare {state_key}: {e}"))?;

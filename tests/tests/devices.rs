@@ -231,7 +231,7 @@ fn a_killed_device_puts_its_side_in_safe_mode_until_it_is_started_again() {
     // The last state the master took before the fault, from its inbox.
     let states: Vec<InboxRow> = inbox(&master).into_iter().filter(|r| r.is_plant_state()).collect();
     let entry_step = (entry.t_s / step).round() as i64;
-    let last = states.iter().filter(|r| r.step < entry_step).last().expect("states before the fault");
+    let last = states.iter().rfind(|r| r.step < entry_step).expect("states before the fault");
     let after_s = entry.t_s - last.stamp_ns as f64 * 1e-9;
     eprintln!("safe mode at {:.3} s, {:.4} s after the last state's stamp (timeout 0.2 s)", entry.t_s, after_s);
     assert!(after_s > 0.2 && after_s <= 0.2 + step + 1e-9, "entered {after_s} s after the last state");

@@ -141,3 +141,229 @@ fn the_attachment_is_sequence_timestamp_and_gid_as_the_design_document_lays_it_o
     assert_ne!(node("a").gid(10), node("a").gid(11));
     assert_ne!(node("a").gid(10), node("b").gid(10));
 }
+
+// ---------------------------------------------------------------------------------
+// Against the real processes.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tests::*;
+use zenoh::Wait;
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+/// paper-nominal with a ROS 2 robot as the slave's plant (domain 7, the default topics
+/// and joint), written into `dir`.
+fn ros2_scenario(dir: &Path) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+    text.push_str("\n[slave.plant]\nkind = \"ros2\"\nstate_timeout_s = 0.2\n[slave.plant.ros2]\ndomain_id = 7\n");
+    let path = dir.join("ros2.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A Zenoh peer of the test listening on `port`, for the processes to connect to.
+fn listening_session(port: u16) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"{}\"]", endpoint(port))).unwrap();
+    zenoh::open(c).wait().unwrap()
+}
+
+/// The liveliness tokens under `@ros2_lv/<domain>/**` that `session` sees.
+fn tokens(session: &zenoh::Session, domain: u32) -> Vec<String> {
+    let replies = session.liveliness().get(format!("@ros2_lv/{domain}/**")).wait().unwrap();
+    let mut out = Vec::new();
+    while let Ok(Some(r)) = replies.recv_timeout(Duration::from_secs(2)) {
+        if let Ok(sample) = r.result() {
+            out.push(sample.key_expr().to_string());
+        }
+    }
+    out
+}
+
+/// `teleop device --ros2` plays the robot: its node's tokens are visible, it publishes
+/// JointState with the attachment on the state topic's key (at rest at the scenario's
+/// x0 before any command), and a Float64MultiArray command on the controller's key
+/// (with an attachment, as a ROS 2 publisher sends it) drives the joint: a positive
+/// effort of 1 N·m accelerates it forwards.
+#[test]
+fn the_simulated_robot_speaks_rmw_zenoh() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let path = ros2_scenario(dir.path());
+    let port = free_port();
+    let session = listening_session(port);
+    let joint_key = topic_key(7, "/joint_states", &JOINT_STATE);
+    let received = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(JointState, Attachment)>::new()));
+    let sink = received.clone();
+    let _sub = session
+        .declare_subscriber(joint_key.clone())
+        .callback(move |sample| {
+            let js = from_cdr::<JointState>(&sample.payload().to_bytes()).expect("CDR JointState");
+            let a = Attachment::from_bytes(&sample.attachment().expect("an attachment").to_bytes()).unwrap();
+            sink.lock().unwrap().push((js, a));
+        })
+        .wait()
+        .unwrap();
+    let args: Vec<String> = ["device", path.to_str().unwrap(), "--role", "slave", "--ros2", "--wait", "20"]
+        .iter()
+        .map(|a| a.to_string())
+        .chain([s("--connect"), endpoint(port), s("--idle-exit"), s("1")])
+        .collect();
+    let mut robot = spawn("robot", &bin("teleop"), &args, dir.path());
+    wait_until(|| received.lock().unwrap().len() > 200, Duration::from_secs(30), "the robot's joint states");
+    let found = tokens(&session, 7);
+    let zid_of = |t: &str| t.split('/').nth(2).map(str::to_string);
+    let robot_zid =
+        found.iter().find(|t| t.ends_with("/NN/%/%/teleop_robot")).and_then(|t| zid_of(t)).expect("node token");
+    let node = RosNode { domain_id: 7, session_id: robot_zid, node_id: 0, name: "teleop_robot".into() };
+    for want in [
+        node.token(),
+        node.entity_token(10, EntityKind::Publisher, "/joint_states", &JOINT_STATE, QOS_KEEP_LAST_10),
+        node.entity_token(
+            11,
+            EntityKind::Subscription,
+            "/effort_controller/commands",
+            &FLOAT64_MULTI_ARRAY,
+            QOS_KEEP_LAST_10,
+        ),
+    ] {
+        assert!(found.contains(&want), "{want} not among {found:?}");
+    }
+    {
+        let got = received.lock().unwrap();
+        let (js, a) = got.last().unwrap();
+        let r = js.reading("joint1").unwrap();
+        assert_eq!((r.position, r.velocity), (0.1, 0.0), "at rest at x0 before any command");
+        assert!(got.windows(2).all(|w| w[1].1.sequence == w[0].1.sequence + 1), "sequence numbers count up");
+        assert_eq!(a.gid, node.gid(10));
+        assert!((a.source_timestamp_ns - r.stamp_ns).abs() < 1_000_000, "the header and the attachment agree");
+    }
+    // Commands: 1 N·m for 0.5 s, as a ROS 2 publisher would send them.
+    let command_key = topic_key(7, "/effort_controller/commands", &FLOAT64_MULTI_ARRAY);
+    let publisher = session.declare_publisher(command_key).wait().unwrap();
+    let t0 = Instant::now();
+    let mut seq = 0i64;
+    while t0.elapsed() < Duration::from_millis(500) && seq < 1000 {
+        let payload = to_cdr(&Float64MultiArray { data: vec![1.0], ..Default::default() });
+        let a = Attachment { sequence: seq, source_timestamp_ns: runtime::clock::now_unix_ns(), gid: [9; 16] };
+        publisher.put(payload).attachment(a.to_bytes()).wait().unwrap();
+        seq += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let status = robot.wait_for(Duration::from_secs(20)).expect("the robot ends once commands stop");
+    assert!(status.success(), "{}", robot.log_text());
+    let got = received.lock().unwrap();
+    let last = got.last().unwrap().0.reading("joint1").unwrap();
+    eprintln!(
+        "after {seq} commands of 1 N·m: x = {:.4}, v = {:.4}, effort = {:.4}",
+        last.position, last.velocity, last.effort
+    );
+    assert!(last.position > 0.11 && last.velocity > 0.0, "pushed forwards: {last:?}");
+    assert_eq!(last.effort, common::model::Params::default().friction(last.velocity), "effort is the friction");
+    assert!(robot.log_text().contains(&format!("{seq} commands taken")), "{}", robot.log_text());
+}
+
+/// The slave with a ROS 2 plant declares its node's tokens (the joint-state
+/// subscription and the command publisher) as soon as it is up, before any peer.
+#[test]
+fn the_slave_declares_its_ros2_node_subscription_and_publisher() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let path = ros2_scenario(dir.path());
+    let port = free_port();
+    let session = listening_session(port);
+    let args: Vec<String> = [path.to_str().unwrap(), "--run", "tokens", "--handshake-timeout", "15", "--out"]
+        .iter()
+        .map(|a| a.to_string())
+        .chain([dir.path().join("slave").display().to_string(), s("--connect"), endpoint(port)])
+        .collect();
+    let _slave = spawn("slave", &bin("slave"), &args, dir.path());
+    let mut found = Vec::new();
+    wait_until(
+        || {
+            found = tokens(&session, 7);
+            found.iter().filter(|t| t.contains("/teleop_slave")).count() >= 3
+        },
+        Duration::from_secs(30),
+        "the slave's three tokens",
+    );
+    let zid =
+        found.iter().find(|t| t.ends_with("/NN/%/%/teleop_slave")).unwrap().split('/').nth(2).unwrap().to_string();
+    let node = RosNode { domain_id: 7, session_id: zid, node_id: 0, name: "teleop_slave".into() };
+    for want in [
+        node.token(),
+        node.entity_token(10, EntityKind::Subscription, "/joint_states", &JOINT_STATE, QOS_KEEP_LAST_10),
+        node.entity_token(
+            11,
+            EntityKind::Publisher,
+            "/effort_controller/commands",
+            &FLOAT64_MULTI_ARRAY,
+            QOS_KEEP_LAST_10,
+        ),
+    ] {
+        assert!(found.contains(&want), "{want} not among {found:?}");
+    }
+}
+
+/// The whole chain: master (simulated plant), emulator, and a slave whose plant is the
+/// simulated ROS 2 robot (`teleop run --external slave` starts `teleop device --ros2`):
+/// the rms errors are within 10 % of the in-process simulation; the slave replays
+/// exactly. A spoilt first attempt (a stall of this shared machine) gets one more.
+#[test]
+fn a_run_with_the_slave_as_a_ros2_robot_tracks_the_in_process_run() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let path = ros2_scenario(dir.path());
+    let attempt = |k: u32| {
+        let out = dir.path().join(format!("run-{k}"));
+        let args: Vec<String> = ["run", path.to_str().unwrap(), "--scheme", "proposed", "--duration", "6"]
+            .iter()
+            .map(|a| a.to_string())
+            .chain([s("--external"), s("slave"), s("--out"), out.display().to_string()])
+            .collect();
+        let (status, log) =
+            run_to_end(&bin("teleop"), &args, dir.path(), &format!("teleop-run-{k}"), Duration::from_secs(120));
+        let summary = json(&out.join("summary.json"));
+        let e = summary["proposed"].clone();
+        let ratio = |f: &str| e["fidelity"][f].as_f64().unwrap_or(f64::NAN);
+        let mut problems = Vec::new();
+        if !status.success() {
+            problems.push(format!("teleop run exited {status}: {}", log.lines().last().unwrap_or("")));
+        }
+        for f in ["rms_exm", "rms_exs"] {
+            if !(0.9..=1.1).contains(&ratio(f)) {
+                problems.push(format!("{f}: networked/simulated = {}", ratio(f)));
+            }
+        }
+        (problems, e, out)
+    };
+    let (mut problems, mut e, mut out) = attempt(1);
+    if !problems.is_empty() {
+        eprintln!("first attempt spoilt ({problems:?}); trying once more");
+        (problems, e, out) = attempt(2);
+    }
+    assert!(problems.is_empty(), "{problems:?}\n{e:#}");
+    let slave = out.join("proposed").join("slave");
+    let meta = read_meta(&slave.join("meta.json"));
+    let plant = meta.plant.clone().unwrap();
+    assert_eq!(plant.kind, "ros2");
+    assert!(plant.taken > 2000 && plant.dropped_undecodable == 0 && plant.dropped_foreign == 0, "{plant:?}");
+    eprintln!(
+        "ROS 2 slave: rms exm ratio {:.4}, rms exs ratio {:.4}; {plant:?}",
+        e["fidelity"]["rms_exm"].as_f64().unwrap(),
+        e["fidelity"]["rms_exs"].as_f64().unwrap()
+    );
+    let (status, log) = run_to_end(
+        &bin("teleop"),
+        &[s("replay"), slave.display().to_string()],
+        dir.path(),
+        "replay",
+        Duration::from_secs(60),
+    );
+    assert!(status.success() && log.contains("identical"), "{log}");
+}
