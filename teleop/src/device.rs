@@ -11,7 +11,8 @@
 //! 1. subscribe to `teleop/<run>/<side>/plant/command` and keep the latest command
 //!    (a `PlantCommand`: run id, step, stamp, run time, force);
 //! 2. at its own rate, apply the latest command's force to the actuator (hold it
-//!    between commands; apply none before the first, and none when commands stop);
+//!    between commands; apply none before the first, and none once the latest is older
+//!    than a watchdog timeout, `--command-timeout` here);
 //! 3. read position, velocity and the measured force from outside (the operator's on
 //!    a master device, the environment's on a robot) at the same instant;
 //! 4. publish them as a `PlantState` on `teleop/<run>/<side>/plant/state`, stamped with
@@ -64,6 +65,10 @@ pub struct DeviceArgs {
     /// End when no command has come for this many seconds after the first.
     #[arg(long, default_value_t = 2.0)]
     pub idle_exit: f64,
+    /// A command older than this many seconds is no longer applied (the device's
+    /// watchdog: zero force until a fresh one comes), as a real driver should do.
+    #[arg(long, default_value_t = 0.1)]
+    pub command_timeout: f64,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -173,13 +178,20 @@ impl Stepping {
 }
 
 pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
+    // A session of its own: where Linux groups the CPU time of a terminal session's
+    // processes (autogroup), a reference device started beside its side (by `teleop
+    // run --external`) would otherwise take its 2 kHz loop's time from the side's loop.
+    // Fails harmlessly when it already leads a process group.
+    let _ = nix::unistd::setsid();
     let scenario = args.scenario.load()?;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let master = args.role == DeviceRole::Master;
     if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {
         return Err(Failure::Input(anyhow!("--rate: must be in [1, 20000] steps per second, got {}", args.rate)));
     }
-    for (name, v) in [("--wait", args.wait), ("--idle-exit", args.idle_exit)] {
+    for (name, v) in
+        [("--wait", args.wait), ("--idle-exit", args.idle_exit), ("--command-timeout", args.command_timeout)]
+    {
         if !(v.is_finite() && v > 0.0) {
             return Err(Failure::Input(anyhow!("{name}: must be a positive number of seconds, got {v}")));
         }
@@ -249,7 +261,7 @@ pub fn open(
 }
 
 /// The device loop: every period, integrates to now with the latest command held (at
-/// rest before the first), and `publish`es `(seq, now, (x, v, force))`; ends `--idle-exit`
+/// rest before the first; no force once it is older than `--command-timeout`), and `publish`es `(seq, now, (x, v, force))`; ends `--idle-exit`
 /// seconds after the last command, or fails when none came within `--wait`. Returns how
 /// many states it published.
 pub fn drive(
@@ -262,6 +274,8 @@ pub fn drive(
     let period_ns = (1e9 / args.rate).round() as i64;
     let began = runtime::clock::now_unix_ns();
     let (wait_ns, idle_ns) = ((args.wait * 1e9) as i64, (args.idle_exit * 1e9) as i64);
+    let timeout_ns = (args.command_timeout * 1e9) as i64;
+    let mut timed_out = false;
     let mut next = began;
     let mut seq = 0u64;
     loop {
@@ -275,7 +289,17 @@ pub fn drive(
             }
             None => stepping.at_rest(),
             Some(l) if now - l.recv_ns > idle_ns => return Ok(seq),
-            Some(l) => stepping.advance_to((now - l.start_ns) as f64 * 1e-9, l.force_n),
+            Some(l) => {
+                let stale = now - l.recv_ns > timeout_ns;
+                if stale != timed_out {
+                    timed_out = stale;
+                    match stale {
+                        true => tracing::warn!("no fresh command for {} s: applying no force", args.command_timeout),
+                        false => tracing::info!("fresh commands again"),
+                    }
+                }
+                stepping.advance_to((now - l.start_ns) as f64 * 1e-9, if stale { 0.0 } else { l.force_n })
+            }
         };
         publish(seq, now, measured);
         seq += 1;
