@@ -63,7 +63,9 @@ pub struct SideRow {
 
 impl Record for SideRow {
     const WHAT: &'static str = "side trace";
-    /// A trace from before external plants: a simulated plant's.
+    /// 2: `device_age_s` and `device_fault` added.
+    const VERSION: u32 = 2;
+    /// A trace of version 1 (from before external plants): a simulated plant's.
     const ADDED_COLUMNS_DEFAULT: &'static [&'static str] = &["NaN", "0"];
 }
 

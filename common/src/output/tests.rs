@@ -160,7 +160,7 @@ fn bad_input_is_named_by_line_and_column() {
     let good = SideRow::default().line();
     let err = |text: &str| SideRow::read(text).unwrap_err().to_string();
     assert_eq!(err(""), "side trace line 1: no header line");
-    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 1 is `t_s,x,v,"));
+    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 2 is `t_s,x,v,"));
     let with = |i: usize, v: &str| {
         let mut cells: Vec<&str> = good.split(',').collect();
         cells[i] = v;
