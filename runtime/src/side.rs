@@ -165,6 +165,13 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         _ => Some(plant::PlantLink::open(&session, &keys, role.name(), id, clock, tx.clone()).await?),
     };
 
+    let watch = if scenario.spec.ros2_watch.enabled {
+        let params = scenario.models.params;
+        Some(ros2::Watch::open(&session, role.name(), &scenario.spec.ros2_watch, params).await?)
+    } else {
+        None
+    };
+
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
     let control_sub = session
         .declare_subscriber(keys.control())
@@ -306,13 +313,16 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             }
             let node = stepper::node(scheme, master, setup, resume_x);
             let mut looped = Stepper::new(plan, node, trace, inbox);
-            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample, command| {
+            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample, command, telemetry| {
                 // The device first: its command is what the step is late for.
                 if let (Some(p), Some(c)) = (plant.as_mut(), command) {
                     p.command(c);
                 }
                 let bytes = encode(&if master { Message::Master(*sample) } else { Message::Slave(*sample) });
                 let _ = publisher.put(bytes).wait();
+                if let Some(w) = &watch {
+                    w.step(telemetry.t_ns / step_ns, start + telemetry.t_ns, telemetry);
+                }
             });
             (looped.finish(), std::mem::take(&mut wall.applied_s), plant)
         })

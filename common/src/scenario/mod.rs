@@ -171,6 +171,13 @@ impl Scenario {
             spec: spec.clone(),
         };
         scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
+        let w = &spec.ros2_watch;
+        if w.domain_id > 232 {
+            return Err(c.fail("ros2_watch.domain_id", format!("must be 0..=232, got {}", w.domain_id)));
+        }
+        if w.every == 0 {
+            return Err(c.fail("ros2_watch.every", "must be at least 1 (a message every that many steps)"));
+        }
         Ok(scenario)
     }
 

@@ -305,6 +305,26 @@ pub struct ScenarioSpec {
     pub environment: EnvironmentSpec,
     pub delay: DelaySection,
     pub limits: crate::gate::LimitsSection,
+    /// `[ros2_watch]`: each side also publishes its state for ROS 2 tools (any plant).
+    pub ros2_watch: Ros2WatchSpec,
+}
+
+/// `[ros2_watch]`: each side publishes its state as `sensor_msgs/msg/JointState` on
+/// `/teleop/<side>/joint_state` and the master the force it reflects as
+/// `geometry_msgs/msg/WrenchStamped` on `/teleop/master/reflected_force`, every
+/// `every` steps, over rmw_zenoh's keys of `domain_id`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2WatchSpec {
+    pub enabled: bool,
+    pub domain_id: u32,
+    pub every: u32,
+}
+
+impl Default for Ros2WatchSpec {
+    fn default() -> Self {
+        Self { enabled: false, domain_id: 0, every: 10 }
+    }
 }
 
 impl Default for ScenarioSpec {
@@ -320,6 +340,7 @@ impl Default for ScenarioSpec {
             environment: EnvironmentSpec::default(),
             delay: DelaySection::default(),
             limits: crate::gate::LimitsSection::default(),
+            ros2_watch: Ros2WatchSpec::default(),
         }
     }
 }

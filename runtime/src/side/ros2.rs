@@ -111,3 +111,87 @@ pub async fn open(
     let out = Ros2Out { gid: node.gid(PUBLISHER_ID), _tokens: tokens };
     Ok(PlantLink { _states: states, commands, counters, clock, sent: 0, encoding: Commands::Ros2(out) })
 }
+
+/// `[ros2_watch]`: a side's state as `sensor_msgs/msg/JointState` on
+/// `/teleop/<side>/joint_state` (the joint named after the side: position, velocity,
+/// and the force on the plant from outside as effort) and, on the master, the force it
+/// reflects as `geometry_msgs/msg/WrenchStamped` on `/teleop/master/reflected_force`
+/// (`wrench.torque.z`, N m: the master's control minus its own impedance terms,
+/// `um + alpha Fh + Bm vm + Km xm`, 0 in safe mode), every `every` steps, from a node
+/// `teleop_<side>_watch` whose publishers have liveliness tokens.
+#[derive(Debug)]
+pub struct Watch {
+    side: &'static str,
+    every: i64,
+    params: common::model::Params,
+    state: (zenoh::pubsub::Publisher<'static>, [u8; 16]),
+    reflected: Option<(zenoh::pubsub::Publisher<'static>, [u8; 16])>,
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+impl Watch {
+    pub const STATE_ID: u32 = 10;
+    pub const REFLECTED_ID: u32 = 11;
+
+    /// The topics of `side` (`master` or `slave`).
+    pub fn topics(side: &str) -> (String, String) {
+        (format!("/teleop/{side}/joint_state"), "/teleop/master/reflected_force".to_string())
+    }
+
+    pub async fn open(
+        session: &zenoh::Session,
+        side: &'static str,
+        spec: &common::scenario::Ros2WatchSpec,
+        params: common::model::Params,
+    ) -> anyhow::Result<Self> {
+        let (state_topic, reflected_topic) = Self::topics(side);
+        let d = spec.domain_id;
+        let node = RosNode {
+            domain_id: d,
+            session_id: session.zid().to_string(),
+            node_id: 1,
+            name: format!("teleop_{side}_watch"),
+        };
+        let mut entities = vec![(Self::STATE_ID, EntityKind::Publisher, state_topic.as_str(), &ros2::JOINT_STATE)];
+        if side == "master" {
+            entities.push((Self::REFLECTED_ID, EntityKind::Publisher, reflected_topic.as_str(), &ros2::WRENCH_STAMPED));
+        }
+        let tokens = tokens(session, &node, &entities).await?;
+        let state =
+            crate::net::real_time_publisher(session, ros2::topic_key(d, &state_topic, &ros2::JOINT_STATE)).await?;
+        let reflected = if side == "master" {
+            let key = ros2::topic_key(d, &reflected_topic, &ros2::WRENCH_STAMPED);
+            Some((crate::net::real_time_publisher(session, key).await?, node.gid(Self::REFLECTED_ID)))
+        } else {
+            None
+        };
+        let every = spec.every as i64;
+        Ok(Self { side, every, params, state: (state, node.gid(Self::STATE_ID)), reflected, _tokens: tokens })
+    }
+
+    /// After a step: publishes when one is due (`stamp_ns`: the step's instant, Unix).
+    pub fn step(&self, step: i64, stamp_ns: i64, t: &common::node::Telemetry) {
+        use zenoh::Wait;
+        if step % self.every != 0 {
+            return;
+        }
+        let header = ros2::Header { stamp: ros2::Time::from_unix_ns(stamp_ns), frame_id: String::new() };
+        let attachment =
+            |gid| Attachment { sequence: step / self.every, source_timestamp_ns: stamp_ns, gid }.to_bytes();
+        let js = JointState {
+            header: header.clone(),
+            name: vec![self.side.to_string()],
+            position: vec![t.x],
+            velocity: vec![t.v],
+            effort: vec![t.force],
+        };
+        let _ = self.state.0.put(ros2::to_cdr(&js)).attachment(attachment(self.state.1)).wait();
+        if let Some((publisher, gid)) = &self.reflected {
+            let p = &self.params;
+            let reflected = if t.safe { 0.0 } else { t.u + p.alpha * t.force + p.bm * t.v + p.km * t.x };
+            let torque = ros2::Vector3 { x: 0.0, y: 0.0, z: reflected };
+            let w = ros2::WrenchStamped { header, wrench: ros2::Wrench { force: ros2::Vector3::default(), torque } };
+            let _ = publisher.put(ros2::to_cdr(&w)).attachment(attachment(*gid)).wait();
+        }
+    }
+}

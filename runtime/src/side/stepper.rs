@@ -417,7 +417,7 @@ pub fn run<C: Clock + Clone, R: RowSink>(
     inbound: &Receiver<Inbound>,
     wall: &mut WallSteps,
     stop: &AtomicBool,
-    mut publish: impl FnMut(&WireSample, Option<&PlantCommand>),
+    mut publish: impl FnMut(&WireSample, Option<&PlantCommand>, &common::node::Telemetry),
 ) {
     while let (Some(t_ns), Some(deadline_ns)) = (stepper.t_ns(), stepper.deadline_ns()) {
         if stop.load(Ordering::Relaxed) {
@@ -428,7 +428,7 @@ pub fn run<C: Clock + Clone, R: RowSink>(
         let woke_ns = clock.sleep_until(deadline_ns);
         let woke = Woke { woke_ns, applied };
         let sample = stepper.step(woke, inbound.try_iter());
-        publish(&sample, stepper.command(&woke).as_ref());
+        publish(&sample, stepper.command(&woke).as_ref(), stepper.node.telemetry());
         stepper.sent(clock.now_ns());
     }
 }

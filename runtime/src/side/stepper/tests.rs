@@ -179,7 +179,7 @@ fn a_stalled_loop_counts_its_overruns_and_catches_up() {
     let mut s = stepper(0, 9, 1);
     let mut published = Vec::new();
     let stop = AtomicBool::new(false);
-    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |sample, _| {
+    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |sample, _, _| {
         published.push((sample.seq, sample.stamp_ns, clock.now_ns() - START));
         if sample.seq == 3 {
             clock.advance(2_500_000);
@@ -200,7 +200,7 @@ fn a_stalled_loop_counts_its_overruns_and_catches_up() {
     // Told to stop, the loop steps no more.
     let mut s = stepper(0, 9, 1);
     stop.store(true, Ordering::Relaxed);
-    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |_, _| panic!("nothing to publish"));
+    run(&mut s, &mut disciplined, &rx, &mut WallSteps::default(), &stop, |_, _, _| panic!("nothing to publish"));
     assert_eq!(s.finish().end, 0);
 }
 
