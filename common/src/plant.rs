@@ -5,9 +5,10 @@
 //! command as an output (the telemetry's `u`), judged here sans IO: the freshest state
 //! by the step's time, its age, the device fault when it is older than the timeout, the
 //! command's saturation. The node carries the freshest state's position forward to the
-//! step's time by its velocity (`x + v age`), so that what it sends is continuous in
-//! its stamps whether or not a new state came in since the last step. [`SimulatedDevice`] is the plant and operator (or environment)
-//! a reference device process integrates between its own steps.
+//! step's time by its velocity (`x + v age`, the age at most the timeout), so that what
+//! it sends is continuous in its stamps whether or not a new state came in since the
+//! last step. [`SimulatedDevice`] is the plant and operator (or environment) a
+//! reference device process integrates between its own steps.
 
 use crate::model::{Models, OperatorFilter};
 use crate::signal::Signal;

@@ -64,9 +64,10 @@ fn the_slave_holds_with_damping_on_a_device_fault() {
     let t = *node.telemetry();
     assert!(t.device_fault && t.safe);
     let p = Scenario::paper().models.params;
-    // It holds where it was when safe mode began (the latest state carried forward
-    // 20 ms), from that state: -Bs vs - Ks (xs - hold), no environment term.
-    assert_eq!(t.x, 0.3 + 0.5 * 0.02);
+    // It holds where it was when safe mode began (the latest state carried forward by
+    // its velocity, no further than the 10 ms timeout), from that state:
+    // -Bs vs - Ks (xs - hold), no environment term.
+    assert_eq!(t.x, 0.3 + 0.5 * 0.01);
     assert_eq!(t.u, -p.bs * 0.5 - p.ks * (t.x - t.x));
     assert_ne!(t.u, t.force - p.bs * 0.5, "the environment term is left out");
 }

@@ -113,7 +113,7 @@ impl<L: Law> Node for MasterNode<L> {
         let mut measured_fh = device.map(|_| 0.0);
         if let Some(s) = device.and_then(|d| d.state) {
             // Measured `age` before the step: the position carried forward to the step.
-            self.x[XM] = s.x + s.v * device.and_then(|d| d.age_ns).unwrap_or(0) as f64 * 1e-9;
+            self.x[XM] = s.x + s.v * device.map_or(0.0, |d| d.forward_s);
             self.x[VM] = s.v;
             measured_fh = Some(s.force);
         }

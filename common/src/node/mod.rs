@@ -250,7 +250,9 @@ impl<L: Law> Core<L> {
     fn measured(&self, t_ns: i64) -> Option<Measured> {
         self.plant.external().then(|| {
             let (age_ns, fault) = self.device.judge(t_ns, &self.plant);
-            Measured { state: self.device.freshest, age_ns, fault }
+            // Carried forward no further than the timeout: a stale state is not guessed on.
+            let forward_s = age_ns.unwrap_or(0).min(self.plant.state_timeout_ns) as f64 * 1e-9;
+            Measured { state: self.device.freshest, age_ns, fault, forward_s }
         })
     }
 
@@ -324,6 +326,9 @@ struct Measured {
     state: Option<PlantState>,
     age_ns: Option<i64>,
     fault: bool,
+    /// How far (s) the position is carried forward by the velocity: the age, at most
+    /// the state timeout.
+    forward_s: f64,
 }
 
 /// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`

@@ -90,8 +90,7 @@ impl<L: Law> Node for SlaveNode<L> {
         let mut measured_fe = device.map(|_| 0.0);
         if let Some(s) = device.and_then(|d| d.state) {
             // Measured `age` before the step: the position carried forward to the step.
-            let age_s = device.and_then(|d| d.age_ns).unwrap_or(0) as f64 * 1e-9;
-            self.x = Plant::new(s.x + s.v * age_s, s.v);
+            self.x = Plant::new(s.x + s.v * device.map_or(0.0, |d| d.forward_s), s.v);
             measured_fe = Some(s.force);
         }
         let fault = device.is_some_and(|d| d.fault);
