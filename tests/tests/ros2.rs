@@ -263,7 +263,10 @@ fn the_simulated_robot_speaks_rmw_zenoh() {
         "after {seq} commands of 1 N·m: x = {:.4}, v = {:.4}, effort = {:.4}",
         last.position, last.velocity, last.effort
     );
-    assert!(last.position > 0.11 && last.velocity > 0.0, "pushed forwards: {last:?}");
+    // Pushed forwards while the commands came (then, with the watchdog's zero force, the
+    // friction stops it).
+    let fastest = got.iter().map(|(js, _)| js.reading("joint1").unwrap().velocity).fold(f64::MIN, f64::max);
+    assert!(last.position > 0.5 && fastest > 1.0, "pushed forwards: {last:?}, fastest {fastest}");
     assert_eq!(last.effort, common::model::Params::default().friction(last.velocity), "effort is the friction");
     assert!(robot.log_text().contains(&format!("{seq} commands taken")), "{}", robot.log_text());
 }
