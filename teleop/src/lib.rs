@@ -12,6 +12,7 @@ pub mod analyze;
 pub mod bench;
 pub mod child;
 pub mod compare;
+pub mod device;
 pub mod figure;
 pub mod force;
 pub mod grid;
@@ -20,6 +21,7 @@ pub mod heatmap;
 pub mod launch;
 pub mod pki;
 pub mod replay;
+pub mod ros2_device;
 pub mod run;
 pub mod sim;
 pub mod soak;
@@ -54,6 +56,9 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Simulate a grid of scenario parameters in parallel; write sweep.csv and heatmap.svg.
     Sweep(sweep::SweepArgs),
+    /// A reference device process for a side whose plant is external: simulates its
+    /// plant and operator (or environment) and speaks the plant keys (a driver template).
+    Device(device::DeviceArgs),
     /// Publish the operator's external force on a run's force key (a device driver's role).
     Force(force::ForceArgs),
     /// Measure speed and timing (simulation, real time, transport, emulator capacity),
@@ -96,6 +101,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Bench(args) => bench::run(&args),
         Command::Soak(args) => soak::run(&args),
         Command::Force(args) => force::run(&args),
+        Command::Device(args) => device::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Pki(args) => pki::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),

@@ -53,6 +53,18 @@ pub struct RunArgs {
     /// under SCHED_FIFO, memory locked; needs root or CAP_SYS_NICE and CAP_IPC_LOCK).
     #[arg(long)]
     pub rt: bool,
+    /// Also start a reference device (`teleop device`) for each side named (master,
+    /// slave or both: `--external master,slave`), whose plant the scenario says is
+    /// external.
+    #[arg(long, value_delimiter = ',', value_parser = parse_side)]
+    pub external: Vec<String>,
+}
+
+fn parse_side(role: &str) -> Result<String, String> {
+    match role {
+        "master" | "slave" => Ok(role.to_string()),
+        _ => Err(format!("`{role}`: the sides are master and slave")),
+    }
 }
 
 impl RunArgs {
@@ -65,6 +77,7 @@ impl RunArgs {
             blackout_s2m: self.blackout_s2m.clone(),
             trace_every: self.trace_every,
             rt: self.rt,
+            external: self.external.clone(),
         }
     }
 }
@@ -330,6 +343,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     }
     for bin in ["master", "slave", "channel-emulator"] {
         sibling(bin).map_err(Failure::Input)?;
+    }
+    for side in &args.external {
+        let plant = scenario.plant(side == "master");
+        if !plant.external() {
+            return Err(Failure::Input(anyhow!(
+                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\" or \"ros2\"",
+                plant.kind.name()
+            )));
+        }
     }
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-net", scenario.name)));
     let mut runs = Vec::new();

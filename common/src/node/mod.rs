@@ -20,6 +20,7 @@ pub use slave::SlaveNode;
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
 use crate::law::{Energy, Law, Port, Predicted, Predictions, Signals, StateVector, StepInputs};
+use crate::plant::{Device, PlantSetup, PlantState};
 use crate::sample::Sample;
 pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
@@ -51,6 +52,12 @@ pub struct Telemetry {
     pub port: Port,
     pub power: f64,
     pub energy: Energy,
+    /// With an external plant: the age of the device's freshest measured state (`None`:
+    /// none yet, or a simulated plant), and whether the device is at fault (no state,
+    /// or one older than the plant's `state_timeout_s`: safe mode). `u` is then the
+    /// command sent to the device, saturated.
+    pub device_age_ns: Option<i64>,
+    pub device_fault: bool,
 }
 
 /// A side node of any scheme, as the simulator, the real-time shell and the replayer
@@ -67,6 +74,9 @@ pub trait Node: std::fmt::Debug + Send {
     /// Sets the operator's external force when the scenario's force is `external`; held
     /// until the next call. Only the master has an operator.
     fn set_external_force(&mut self, _force_n: f64) {}
+    /// Takes in a measured state of this side's external plant ([`crate::plant`]); the
+    /// freshest is held. Ignored by a simulated plant.
+    fn set_plant_state(&mut self, state: PlantState);
     /// The law's own state at the next step's start (the predictor copies
     /// `zmhat1..4, zshat1..2` under the proposed scheme; empty without one).
     fn law_state(&self) -> &[f64];
@@ -88,6 +98,12 @@ macro_rules! node_from_core {
 
         fn set_peer_fault(&mut self, fault: bool) {
             self.core.link.peer_fault = fault;
+        }
+
+        fn set_plant_state(&mut self, state: crate::plant::PlantState) {
+            if self.core.plant.external() {
+                self.core.device.receive(state);
+            }
         }
 
         fn law_state(&self) -> &[f64] {
@@ -200,6 +216,9 @@ struct Core<L: Law> {
     align: Alignment,
     /// The port's energy counters at the next step's start.
     energy: Energy,
+    /// This side's plant, and what it knows of its device when external.
+    plant: PlantSetup,
+    device: Device,
 }
 
 impl<L: Law> Core<L> {
@@ -220,8 +239,9 @@ impl<L: Law> Core<L> {
         self.align.latched || stale
     }
 
-    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3]) -> Self {
+    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3], master: bool) -> Self {
         let (law, z) = L::new(&setup, params);
+        let plant = if master { setup.master_plant } else { setup.slave_plant };
         let sent = History::new(sent_rest, setup.horizon_ns);
         Self {
             setup,
@@ -233,7 +253,20 @@ impl<L: Law> Core<L> {
             last: Telemetry::default(),
             align: Alignment::default(),
             energy: Energy::default(),
+            plant,
+            device: Device::default(),
         }
+    }
+
+    /// With an external plant: the device's freshest state (if any), its age and
+    /// whether it is at fault at `t_ns`.
+    fn measured(&self, t_ns: i64) -> Option<Measured> {
+        self.plant.external().then(|| {
+            let (age_ns, fault) = self.device.judge(t_ns, &self.plant);
+            // Carried forward no further than the timeout: a stale state is not guessed on.
+            let forward_s = age_ns.unwrap_or(0).min(self.plant.state_timeout_ns) as f64 * 1e-9;
+            Measured { state: self.device.freshest, age_ns, fault, forward_s }
+        })
     }
 
     /// The law's inputs of a step: `sent_delay` is this side's outgoing delay.
@@ -286,6 +319,8 @@ impl<L: Law> Core<L> {
             port: s.port,
             power,
             energy,
+            device_age_ns: s.device.and_then(|m| m.age_ns),
+            device_fault: s.device.is_some_and(|m| m.fault),
         };
         let sample = Sample {
             seq: self.seq,
@@ -319,6 +354,18 @@ struct Stepped {
     sync: SyncInfo,
     /// The first stage's port (zero in safe mode).
     port: Port,
+    device: Option<Measured>,
+}
+
+/// An external plant's device as a node reads it at a step's start.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    state: Option<PlantState>,
+    age_ns: Option<i64>,
+    fault: bool,
+    /// How far (s) the position is carried forward by the velocity: the age, at most
+    /// the state timeout.
+    forward_s: f64,
 }
 
 /// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`

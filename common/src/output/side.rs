@@ -12,7 +12,11 @@ use serde::{Deserialize, Serialize};
 /// step took; `safe` is 1 in safe mode, `epoch` the predictor copies' epoch
 /// ([`crate::align`]); `clock_offset_s` the clock offset applied at the step (this
 /// process's clock minus the master's, which is the reference: 0 on the master) and
-/// `clock_offset_err_s` its error bound. Every time is on the master's clock.
+/// `clock_offset_err_s` its error bound. With an external plant ([`crate::plant`]),
+/// `device_age_s` is the age of the device's freshest measured state the step used
+/// (NaN before one has come, and for a simulated plant), `device_fault` 1 when it was
+/// missing or older than the plant's `state_timeout_s`, and `u` the command sent to the
+/// device. Every time is on the master's clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SideRow {
     #[serde(serialize_with = "plain")]
@@ -52,10 +56,18 @@ pub struct SideRow {
     pub clock_offset_s: f64,
     #[serde(serialize_with = "plain")]
     pub clock_offset_err_s: f64,
+    #[serde(serialize_with = "plain")]
+    pub device_age_s: f64,
+    #[serde(with = "flag")]
+    pub device_fault: bool,
 }
 
 impl Record for SideRow {
     const WHAT: &'static str = "side trace";
+    /// 2: `device_age_s` and `device_fault` added.
+    const VERSION: u32 = 2;
+    /// A trace of version 1 (from before external plants): a simulated plant's.
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static str] = &["NaN", "0"];
 }
 
 impl SideRow {
@@ -88,6 +100,8 @@ impl SideRow {
             epoch: t.epoch,
             clock_offset_s: secs(clock_offset_ns),
             clock_offset_err_s: secs(clock_offset_err_ns),
+            device_age_s: secs(t.device_age_ns),
+            device_fault: t.device_fault,
         }
     }
 
@@ -111,6 +125,8 @@ impl SideRow {
             port: Port { v: f64::NAN, f: f64::NAN },
             power: f64::NAN,
             energy: Energy { e_in: f64::NAN, e_out: f64::NAN },
+            device_age_ns: nanos(self.device_age_s),
+            device_fault: self.device_fault,
         }
     }
 

@@ -5,6 +5,7 @@
 use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
 use crate::model::{Models, Params};
 use crate::node::{DelayEstimate, NodeSetup};
+use crate::plant::{PlantKind, PlantSetup};
 use crate::pwl::PiecewiseLinear;
 use crate::scheme::Scheme;
 use crate::signal::Signal;
@@ -52,6 +53,9 @@ pub struct Scenario {
     /// What each direction drops (`[channel]`): m2s, s2m, and the loss seed.
     pub impairments: [crate::channel::Impairment; 2],
     pub loss_seed: u64,
+    /// Where each side's plant is (`[master.plant]`, `[slave.plant]`).
+    pub master_plant: PlantSetup,
+    pub slave_plant: PlantSetup,
     /// The file as written, for hashing and for reporting.
     pub spec: ScenarioSpec,
 }
@@ -167,9 +171,18 @@ impl Scenario {
             limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
             impairments: c.channel(&spec.channel)?,
             loss_seed: spec.channel.seed,
+            master_plant: c.plant("master", &m.plant)?,
+            slave_plant: c.plant("slave", &s.plant)?,
             spec: spec.clone(),
         };
         scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
+        let w = &spec.ros2_watch;
+        if w.domain_id > 232 {
+            return Err(c.fail("ros2_watch.domain_id", format!("must be 0..=232, got {}", w.domain_id)));
+        }
+        if w.every == 0 {
+            return Err(c.fail("ros2_watch.every", "must be at least 1 (a message every that many steps)"));
+        }
         Ok(scenario)
     }
 
@@ -199,8 +212,21 @@ impl Scenario {
         (self.duration_s * 1e9 / self.step_ns as f64 + 1e-9).floor() as i64
     }
 
-    /// The setup of both nodes for `scheme`.
+    /// The setup of both nodes for `scheme` in one process (the simulator): every plant
+    /// simulated, whatever `[<side>.plant]` says. [`Scenario::side_setup`] is the
+    /// networked sides'.
     pub fn node_setup(&self, scheme: Scheme) -> NodeSetup {
+        let simulated = |p: &PlantSetup| PlantSetup { kind: PlantKind::Simulated, ..*p };
+        NodeSetup {
+            master_plant: simulated(&self.master_plant),
+            slave_plant: simulated(&self.slave_plant),
+            ..self.side_setup(scheme)
+        }
+    }
+
+    /// The setup of a networked side for `scheme`: its plant where `[<side>.plant]`
+    /// says it is.
+    pub fn side_setup(&self, scheme: Scheme) -> NodeSetup {
         NodeSetup {
             models: self.models.clone(),
             scheme_params: self.spec.schemes.get(scheme.name()).cloned().unwrap_or_default(),
@@ -215,7 +241,23 @@ impl Scenario {
             operator_force: self.operator_force.clone(),
             operator_disturbance: self.operator_disturbance.clone(),
             environment_disturbance: self.environment_disturbance.clone(),
+            master_plant: self.master_plant,
+            slave_plant: self.slave_plant,
         }
+    }
+
+    /// The plant of the master (`master`) or the slave.
+    pub fn plant(&self, master: bool) -> &PlantSetup {
+        if master {
+            &self.master_plant
+        } else {
+            &self.slave_plant
+        }
+    }
+
+    /// The slave's ROS 2 interface, when its plant is `ros2` (the defaults filled in).
+    pub fn ros2(&self) -> Option<Ros2Spec> {
+        (self.slave_plant.kind == PlantKind::Ros2).then(|| self.spec.slave.plant.ros2.clone().unwrap_or_default())
     }
 
     /// Every value the predictors and controllers depend on, as `(field, value)`: both
