@@ -11,10 +11,12 @@
 
 mod inbox;
 mod side;
+pub mod topics;
 mod trace;
 
 pub use inbox::InboxRow;
 pub use side::SideRow;
+pub use topics::Topics;
 pub use trace::TraceRow;
 
 use crate::sim::ErrorSummary;

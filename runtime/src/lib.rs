@@ -10,7 +10,9 @@
 //! - [`clocksync`]: the master's clock is the reference; the others estimate their offset
 //!   from it (NTP's four timestamps) and apply it to every stamp and deadline; the pure
 //!   filter and slew are [`clocksync::ntp`].
-//! - [`record`]: incremental CSV recording on a writer thread that never holds up the loop.
+//! - [`record`]: incremental CSV recording on a writer thread that never holds up the
+//!   loop; the side's MCAP file on its own ([`record::tape`]).
+//! - [`mcap`]: MCAP files of the typed rows, written and read back.
 //! - [`health`]: safe-mode time by reason and the loop's lateness, in constant memory.
 //! - [`meta`]: the side's meta.json (its space reserved at the start).
 //! - [`report`]: meta.json and the emulator's emulator.json read back into their types.
@@ -28,6 +30,7 @@ pub mod clocksync;
 pub mod handshake;
 pub mod health;
 pub mod keys;
+pub mod mcap;
 pub mod meta;
 pub mod net;
 pub mod program;

@@ -91,11 +91,14 @@ fn every_step() -> u64 {
     1
 }
 
-/// What the trace and inbox recorders wrote and lost.
+/// What the trace and inbox recorders wrote and lost (rows and bytes of the CSV files;
+/// all zero for one not written, `--trace mcap`), and the MCAP file's (`None` without one).
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct Recording {
     pub trace: crate::record::RecordStats,
     pub inbox: crate::record::RecordStats,
+    #[serde(default)]
+    pub mcap: Option<crate::record::RecordStats>,
 }
 
 /// Room kept for meta.json from the start, so that it can be written at the end even

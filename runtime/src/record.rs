@@ -2,7 +2,8 @@
 //! writes and flushes whenever it has caught up, so that a crash loses at most the last
 //! few milliseconds and the real-time loop never waits for the disk: a full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
-//! once, never a step.
+//! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
+//! a [`Sink`] feeds one kind of row to either or both.
 
 use anyhow::Context;
 use std::io::Write;
@@ -10,6 +11,34 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
+
+pub mod tape;
+
+/// Where a side's loop puts one kind of row (trace or inbox): its CSV file, the side's
+/// MCAP file, or both (`--trace`).
+#[derive(Debug)]
+pub struct Sink {
+    pub csv: Option<Recorder>,
+    pub mcap: Option<tape::Feed>,
+}
+
+impl Sink {
+    /// Queues `row` for each file; never waits.
+    pub fn put<T: tape::Logged>(&self, row: &T) {
+        if let Some(csv) = &self.csv {
+            csv.row(row.line());
+        }
+        if let Some(feed) = &self.mcap {
+            feed.put(row.item());
+        }
+    }
+
+    /// Finishes the CSV file (what it wrote and lost; nothing without one) and lets go
+    /// of the MCAP feed.
+    pub fn finish(self) -> RecordStats {
+        self.csv.map(Recorder::finish).unwrap_or_default()
+    }
+}
 
 /// A CSV file being written by its own thread.
 #[derive(Debug)]
@@ -103,14 +132,8 @@ impl Recorder {
                 error = Some("the writer thread panicked".to_string());
             }
         }
-        let c = &self.counts;
-        RecordStats {
-            rows_written: c.written.load(Ordering::Relaxed),
-            bytes_written: c.bytes.load(Ordering::Relaxed),
-            rows_lost: c.lost.load(Ordering::Relaxed) + c.queue_full.load(Ordering::Relaxed),
-            rows_lost_queue_full: c.queue_full.load(Ordering::Relaxed),
-            error: error.or_else(|| c.error.lock().unwrap_or_else(|e| e.into_inner()).clone()),
-        }
+        let stats = self.counts.stats();
+        RecordStats { error: error.or(stats.error.clone()), ..stats }
     }
 }
 
@@ -120,12 +143,24 @@ impl Recorder {
 pub const QUEUE_ROWS: usize = 1 << 13;
 
 #[derive(Debug, Default)]
-struct Counts {
+pub(crate) struct Counts {
     written: AtomicU64,
     bytes: AtomicU64,
     lost: AtomicU64,
     queue_full: AtomicU64,
     error: Mutex<Option<String>>,
+}
+
+impl Counts {
+    fn stats(&self) -> RecordStats {
+        RecordStats {
+            rows_written: self.written.load(Ordering::Relaxed),
+            bytes_written: self.bytes.load(Ordering::Relaxed),
+            rows_lost: self.lost.load(Ordering::Relaxed) + self.queue_full.load(Ordering::Relaxed),
+            rows_lost_queue_full: self.queue_full.load(Ordering::Relaxed),
+            error: self.error.lock().unwrap_or_else(|e| e.into_inner()).clone(),
+        }
+    }
 }
 
 /// What a [`Recorder`] wrote and lost, for meta.json. After the first write error

@@ -1,12 +1,13 @@
 //! The flags every command that runs a scenario shares (`teleop sim`, `teleop run`,
-//! `master`, `slave`): the file and its timing overrides, loaded in one place.
+//! `master`, `slave`): the file and its timing overrides, loaded in one place, and which
+//! trace files to write.
 
 use crate::program::Failure;
 use anyhow::anyhow;
 use common::scenario::Scenario;
 use std::path::PathBuf;
 
-/// `SCENARIO [--duration S] [--step S]`.
+/// `SCENARIO [--duration S] [--step S] [--trace csv|mcap|both]`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ScenarioArgs {
     /// The scenario file (TOML), e.g. scenarios/paper-nominal.toml; the sides of a
@@ -19,6 +20,9 @@ pub struct ScenarioArgs {
     /// both sides of a networked run must use the same.
     #[arg(long, allow_negative_numbers = true)]
     pub step: Option<f64>,
+    /// Which trace files to write: CSV, MCAP (README, "Looking at a run") or both.
+    #[arg(long, value_enum, default_value_t = crate::mcap::TraceFormat::Both)]
+    pub trace: crate::mcap::TraceFormat,
 }
 
 impl ScenarioArgs {

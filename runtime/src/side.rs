@@ -17,7 +17,8 @@ pub use crate::meta::Meta;
 use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
-use crate::record::Recorder;
+use crate::record::tape;
+use crate::record::{Recorder, Sink};
 use crate::scenario_args::ScenarioArgs;
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
@@ -44,7 +45,7 @@ pub struct SideArgs {
     /// The run's name: its key space teleop/<run>/ and its identity in every sample.
     #[arg(long, default_value = "default")]
     pub run: String,
-    /// Folder for trace.csv, inbox.csv, meta.json (default: runs/<run>/<side>).
+    /// Folder for trace.csv, inbox.csv, trace.mcap, meta.json (default: runs/<run>/<side>).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// No channel emulator: take the peer's samples straight from its publisher and
@@ -243,24 +244,38 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         est.err_ns as f64 * 1e-6
     );
     let setup = scenario.node_setup(scheme);
-    let (trace, inbox, resume_x) = if rejoining {
-        let (trace, last) = Recorder::append(&out.join("trace.csv"), SideRow::columns())?;
-        let x = last_position(last.as_deref()).unwrap_or_else(|why| {
+    let format = args.scenario.trace;
+    let csv = |name: &str, columns: &[&str]| -> anyhow::Result<(Option<Recorder>, Option<String>)> {
+        let path = out.join(name);
+        Ok(match (format.csv(), rejoining) {
+            (false, _) => (None, None),
+            (true, true) => Recorder::append(&path, columns).map(|(r, last)| (Some(r), last))?,
+            (true, false) => (Some(Recorder::create(&path, columns)?), None),
+        })
+    };
+    let (trace, last) = csv("trace.csv", SideRow::columns())?;
+    let (inbox, _) = csv("inbox.csv", InboxRow::columns())?;
+    let resume_x = rejoining.then(|| {
+        last_position(last.as_deref()).unwrap_or_else(|why| {
             tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
             if master {
                 setup.xm0
             } else {
                 setup.xs0
             }
-        });
-        (trace, Recorder::append(&out.join("inbox.csv"), InboxRow::columns())?.0, Some(x))
+        })
+    });
+    let tape = if format.mcap() {
+        let pairs = [("role", role.name()), ("scheme", scheme.name()), ("run", &args.run)];
+        let mut pairs: Vec<(String, String)> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        pairs.extend([("start_unix_ns".into(), start.to_string()), ("step_ns".into(), whole.step_ns.to_string())]);
+        let scenario_text = std::fs::read(out.join("scenario.toml")).unwrap_or_default();
+        Some(crate::record::tape::Tape::create(&tape::path_in(&out, rejoining), role.name(), pairs, &scenario_text)?)
     } else {
-        (
-            Recorder::create(&out.join("trace.csv"), SideRow::columns())?,
-            Recorder::create(&out.join("inbox.csv"), InboxRow::columns())?,
-            None,
-        )
+        None
     };
+    let feed = || tape.as_ref().map(|t| t.feed());
+    let (trace, inbox) = (Sink { csv: trace, mcap: feed() }, Sink { csv: inbox, mcap: feed() });
     let done = Arc::new(tokio::sync::Notify::new());
     let answering = tokio::spawn(handshake::answer_during_run(ctl, whole, done.clone()));
     let step_ns = whole.step_ns;
@@ -316,8 +331,14 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
     let est_end = clock_view.estimate();
     drop(sync);
-    let recording = Recording { trace: trace.finish(), inbox: inbox.finish() };
-    for (name, r) in [("trace.csv", &recording.trace), ("inbox.csv", &recording.inbox)] {
+    let (trace, inbox) = (trace.finish(), inbox.finish());
+    let recording = Recording { trace, inbox, mcap: tape.map(crate::record::tape::Tape::finish) };
+    let files = [
+        ("trace.csv", Some(&recording.trace)),
+        ("inbox.csv", Some(&recording.inbox)),
+        ("trace.mcap", recording.mcap.as_ref()),
+    ];
+    for (name, r) in files.into_iter().filter_map(|(n, r)| Some((n, r?))) {
         if r.rows_lost > 0 {
             tracing::error!(
                 "{name}: {} rows written, {} lost ({})",

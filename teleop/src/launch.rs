@@ -45,6 +45,8 @@ pub struct Options {
     pub blackout_s2m: Vec<String>,
     /// The sides' `--trace-every`.
     pub trace_every: u64,
+    /// The sides' `--trace` (their CSV files are always wanted by `teleop run`).
+    pub side_trace: runtime::mcap::TraceFormat,
 }
 
 impl Options {
@@ -102,6 +104,7 @@ pub(crate) fn launch(
         if opts.trace_every > 1 {
             a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
         }
+        a.extend(["--trace".into(), opts.side_trace.name().into()]);
         a.extend(fault_flags(role));
         a
     };

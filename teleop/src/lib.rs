@@ -2,7 +2,8 @@
 //! and writes its trace, summary and figure; `teleop analyze` prints the paper's
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
 //! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
-//! watches a long networked run minute by minute. Commands live in their own modules;
+//! watches a long networked run minute by minute; `teleop export` writes an earlier
+//! run's MCAP trace from its CSV files ([`export`], which writes every trace.mcap). Commands live in their own modules;
 //! [`launch`] starts and watches a run's processes ([`child`] is the one child-process
 //! helper, the tests' too), [`health`] says whether a run was
 //! degraded, [`figure`] draws the paper-style figure.
@@ -10,6 +11,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod child;
+pub mod export;
 pub mod figure;
 pub mod force;
 pub mod grid;
@@ -60,6 +62,9 @@ pub enum Command {
     /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
+    /// Convert an earlier run's CSV files: `teleop export DIR --to mcap` writes
+    /// DIR/trace.mcap (README, "Looking at a run").
+    Export(export::ExportArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),
 }
@@ -92,6 +97,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Force(args) => force::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Pki(args) => pki::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }
 }

@@ -11,11 +11,11 @@ use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
+use runtime::mcap::TraceFormat;
 use runtime::meta::Meta;
 use runtime::report::{read_json, EmulatorSummary};
 use runtime::stats::{percentile, sorted_finite};
 use std::path::{Path, PathBuf};
-
 use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
@@ -60,6 +60,8 @@ impl RunArgs {
             blackout_m2s: self.blackout_m2s.clone(),
             blackout_s2m: self.blackout_s2m.clone(),
             trace_every: self.trace_every,
+            // The summary and replay read the sides' CSV files: they always write them.
+            side_trace: if self.scenario.trace.mcap() { TraceFormat::Both } else { TraceFormat::Csv },
         }
     }
 }
@@ -360,10 +362,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         simulate_target(&scenario)
     };
     let sim = Simulation { target, runs };
-    crate::sim::write_outputs(&out, &sim, &format!("{} (networked)", scenario.name), scenario.delay_m2s.convention)?;
+    let rows = crate::sim::trace_rows(&sim);
+    let (title, convention) = (format!("{} (networked)", scenario.name), scenario.delay_m2s.convention);
+    crate::sim::write_outputs(&out, &sim, &rows, &title, convention, args.scenario.trace)?;
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
+    if args.scenario.trace.mcap() {
+        write_joined_mcap(&out, &scenario, &args.scenario.scenario, &rows)?;
+    }
     print_tables(&scenario, &summary);
     tracing::info!("wrote {}", out.display());
     if degraded.is_empty() {
@@ -373,6 +380,26 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         tracing::error!("degraded run: {line}");
     }
     Err(Failure::Degraded(anyhow!("the run was degraded: {} (summary.json, `health`)", degraded.join("; "))))
+}
+
+/// DIR/trace.mcap: the joined trace, and each side's own record from its CSV files
+/// (whole across a rejoin, which splits the side's trace.mcap files).
+fn write_joined_mcap(
+    out: &Path,
+    scenario: &Scenario,
+    scenario_path: &Path,
+    rows: &[common::output::TraceRow],
+) -> anyhow::Result<()> {
+    let schemes: Vec<String> = scenario.schemes.iter().map(|s| s.name().to_string()).collect();
+    let sides = crate::export::side_records(out, &schemes)?;
+    let mut extras = crate::export::Extras::default();
+    extras.attachments.extend(crate::export::attachment(scenario_path, "application/toml"));
+    extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
+    extras.run = crate::sim::run_metadata(scenario, "run");
+    let t0 = Instant::now();
+    crate::export::write_trace(&out.join("trace.mcap"), rows, &sides, &extras)?;
+    crate::sim::log_written(&out.join("trace.mcap"), t0.elapsed());
+    Ok(())
 }
 
 #[allow(clippy::print_stdout)]

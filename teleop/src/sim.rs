@@ -28,7 +28,21 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let compute = started.elapsed();
     let out = args.out.clone().unwrap_or_else(|| default_out(&scenario.name));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_outputs(&out, &sim, &scenario.name, scenario.delay_m2s.convention)?;
+    let format = args.scenario.trace;
+    let rows = trace_rows(&sim);
+    let timings = write_outputs(&out, &sim, &rows, &scenario.name, scenario.delay_m2s.convention, format)?;
+    if format.mcap() {
+        let mut extras = crate::export::Extras::default();
+        extras.attachments.extend(crate::export::attachment(&args.scenario.scenario, "application/toml"));
+        extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
+        extras.run = run_metadata(&scenario, "sim");
+        let t0 = std::time::Instant::now();
+        crate::export::write_trace(&out.join("trace.mcap"), &rows, &[], &extras)?;
+        log_written(&out.join("trace.mcap"), t0.elapsed());
+    }
+    if let Some(csv) = timings {
+        log_written(&out.join("trace.csv"), csv);
+    }
     print_table(&scenario, &sim);
     tracing::info!(
         "simulated {} s in {:.1} ms of compute ({} schemes + target, step {} ms); wrote {}",
@@ -41,23 +55,59 @@ pub fn run(args: &SimArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Writes trace.csv, summary.json and figure.svg into `out`.
+/// The trace rows of a simulation, scheme after scheme.
+pub fn trace_rows(sim: &Simulation) -> Vec<TraceRow> {
+    sim.runs.iter().flat_map(|run| run.rows.iter().map(|row| TraceRow::new(run.scheme.name(), row))).collect()
+}
+
+/// The `run` metadata record of a trace.mcap: what was run, by which command.
+pub fn run_metadata(
+    scenario: &common::scenario::Scenario,
+    command: &str,
+) -> std::collections::BTreeMap<String, String> {
+    let schemes: Vec<&str> = scenario.schemes.iter().map(|s| s.name()).collect();
+    [
+        ("command", command.to_string()),
+        ("scenario", scenario.name.clone()),
+        ("schemes", schemes.join(",")),
+        ("duration_s", scenario.duration_s.to_string()),
+        ("step_ns", scenario.step_ns.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
+/// Logs a trace file's size and the time it took to write.
+pub fn log_written(path: &Path, took: std::time::Duration) {
+    let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
+    tracing::info!("{}: {bytes} bytes, written in {:.1} ms", path.display(), took.as_secs_f64() * 1e3);
+}
+
+/// Writes trace.csv (with `format` csv or both: then returns the time that took),
+/// summary.json and figure.svg into `out`.
 pub fn write_outputs(
     out: &Path,
     sim: &Simulation,
+    rows: &[TraceRow],
     title: &str,
     convention: common::delay::DelayConvention,
-) -> anyhow::Result<()> {
-    let trace_path = out.join("trace.csv");
-    let file = std::fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
-    let cannot = || format!("cannot write {}", trace_path.display());
-    let mut w = RecordWriter::new(file).with_context(cannot)?;
-    for run in &sim.runs {
-        for row in &run.rows {
-            w.write(&TraceRow::new(run.scheme.name(), row)).with_context(cannot)?;
+    format: runtime::mcap::TraceFormat,
+) -> anyhow::Result<Option<std::time::Duration>> {
+    let mut took = None;
+    if format.csv() {
+        let t0 = std::time::Instant::now();
+        let trace_path = out.join("trace.csv");
+        let file =
+            std::fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
+        let cannot = || format!("cannot write {}", trace_path.display());
+        let mut w = RecordWriter::new(std::io::BufWriter::new(file)).with_context(cannot)?;
+        for row in rows {
+            w.write(row).with_context(cannot)?;
         }
+        w.finish().with_context(cannot)?.into_inner().map_err(|e| e.into_error()).with_context(cannot)?.sync_all()?;
+        took = Some(t0.elapsed());
     }
-    w.finish().with_context(cannot)?;
 
     let mut summary = serde_json::Map::new();
     for run in &sim.runs {
@@ -68,7 +118,7 @@ pub fn write_outputs(
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
 
     crate::figure::write_simulation(&out.join("figure.svg"), sim, title, convention)?;
-    Ok(())
+    Ok(took)
 }
 
 #[allow(clippy::print_stdout)]

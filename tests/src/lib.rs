@@ -3,6 +3,7 @@
 //! put each child's log in a temporary folder and print it when a test fails, kill every
 //! child from a `Drop` guard, and wait with [`wait_until`], never a bare sleep.
 
+pub mod mcap_check;
 pub mod side_cli;
 
 pub use runtime::meta::Meta;

@@ -12,10 +12,11 @@ use crate::clock::{Clock, WallSteps};
 use crate::clocksync::view::to_reference;
 use crate::clocksync::{DisciplinedClock, Estimate};
 use crate::health::{Lateness, SafeLog, SafeReason};
-use crate::record::Recorder;
+use crate::record::tape::Logged;
+use crate::record::Sink;
 use common::gate::{judge_force, Gate, Limits, Observed, Verdict};
 use common::node::NodeSetup;
-use common::output::{InboxRow, Record, SideRow};
+use common::output::{InboxRow, SideRow};
 use common::scheme::Scheme;
 use common::side::Side;
 use common::wire::{Force, WireSample};
@@ -40,20 +41,21 @@ impl Inbound {
     }
 }
 
-/// Where the loop's rows go: a [`Recorder`] in a run, a `Vec` in a test.
+/// Where the loop's rows go: a [`Sink`] (CSV and MCAP writers) in a run, a `Vec` of
+/// CSV lines in a test.
 pub trait RowSink {
-    fn row(&mut self, line: String);
+    fn row<T: Logged>(&mut self, row: &T);
 }
 
-impl RowSink for Recorder {
-    fn row(&mut self, line: String) {
-        Recorder::row(self, line);
+impl RowSink for Sink {
+    fn row<T: Logged>(&mut self, row: &T) {
+        self.put(row);
     }
 }
 
 impl RowSink for Vec<String> {
-    fn row(&mut self, line: String) {
-        self.push(line);
+    fn row<T: Logged>(&mut self, row: &T) {
+        self.push(row.line());
     }
 }
 
@@ -225,7 +227,7 @@ impl<R: RowSink> Stepper<R> {
                     // The bound of the offset applied now (none known: no future check).
                     let err_ns = now.applied.map_or(i64::MAX / 4, |e| e.err_ns);
                     let verdict = self.gate.judge(s.reading(), recv_run, err_ns);
-                    self.inbox.row(InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns).line());
+                    self.inbox.row(&InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns));
                     match verdict {
                         Verdict::Accepted => {
                             self.freshest = Some((s.stamp_ns, recv_run));
@@ -240,7 +242,7 @@ impl<R: RowSink> Stepper<R> {
                 Inbound::Force(recv, f) => {
                     let verdict = judge_force(&self.plan.limits, f.force_n);
                     let recv_run = to_reference(now.applied, recv) - start;
-                    self.inbox.row(InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict).line());
+                    self.inbox.row(&InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict));
                     if verdict == Verdict::Accepted {
                         self.node.set_external_force(f.force_n);
                     } else {
@@ -324,7 +326,7 @@ impl<R: RowSink> Stepper<R> {
                 offset_ns,
                 err_ns,
             );
-            self.trace.row(row.line());
+            self.trace.row(&row);
         }
         self.k += 1;
     }

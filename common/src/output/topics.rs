@@ -1,0 +1,364 @@
+//! The MCAP topics of the typed rows (README, "Looking at a run"): each row type lists
+//! its topics once, in [`Topics::TOPICS`], each topic a schema name and its fields,
+//! every field a CSV column of the row read by one accessor. From that one table come
+//! the `ros2msg` schema text ([`Topic::schema_text`]), the CDR message ([`Topic::encode`])
+//! and the check that every column is on some topic; a new column is a new line there.
+//!
+//! A field keeps its CSV column's name and its value unrounded, so a client finds in the
+//! MCAP exactly what the CSV has. Messages are CDR (XCDR1, little-endian, the 4-byte
+//! encapsulation header `00 01 00 00`), encoded and decoded by the `cdr` crate.
+
+use super::{InboxRow, SideRow, TraceRow};
+use serde::de::{DeserializeSeed, SeqAccess, Visitor};
+use serde::ser::{SerializeTuple, Serializer};
+use std::fmt;
+
+/// The value of one field.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    F64(f64),
+    I64(i64),
+    U64(u64),
+    U32(u32),
+    Bool(bool),
+    Str(String),
+}
+
+impl Value {
+    /// The value as the CSV writes it (`Display`, flags as 0/1), for comparisons.
+    pub fn csv_text(&self) -> String {
+        match self {
+            Value::F64(v) => v.to_string(),
+            Value::I64(v) => v.to_string(),
+            Value::U64(v) => v.to_string(),
+            Value::U32(v) => v.to_string(),
+            Value::Bool(v) => u8::from(*v).to_string(),
+            Value::Str(v) => v.clone(),
+        }
+    }
+}
+
+/// How a field reads its value from a row; the variant is its `ros2msg` type.
+#[derive(Debug)]
+pub enum Get<R> {
+    F64(fn(&R) -> f64),
+    I64(fn(&R) -> i64),
+    U64(fn(&R) -> u64),
+    U32(fn(&R) -> u32),
+    Bool(fn(&R) -> bool),
+    Str(fn(&R) -> &str),
+}
+
+/// One field of a topic: its name (the CSV column's) and its accessor.
+#[derive(Debug)]
+pub struct Field<R: 'static> {
+    pub name: &'static str,
+    pub get: Get<R>,
+}
+
+/// The `ros2msg` type names, by the variant of [`Get`] / [`Value`].
+const F64: &str = "float64";
+const I64: &str = "int64";
+const U64: &str = "uint64";
+const U32: &str = "uint32";
+const BOOL: &str = "bool";
+const STR: &str = "string";
+
+impl<R> Field<R> {
+    fn ros_type(&self) -> &'static str {
+        match self.get {
+            Get::F64(_) => F64,
+            Get::I64(_) => I64,
+            Get::U64(_) => U64,
+            Get::U32(_) => U32,
+            Get::Bool(_) => BOOL,
+            Get::Str(_) => STR,
+        }
+    }
+
+    pub fn value(&self, row: &R) -> Value {
+        match &self.get {
+            Get::F64(f) => Value::F64(f(row)),
+            Get::I64(f) => Value::I64(f(row)),
+            Get::U64(f) => Value::U64(f(row)),
+            Get::U32(f) => Value::U32(f(row)),
+            Get::Bool(f) => Value::Bool(f(row)),
+            Get::Str(f) => Value::Str(f(row).to_string()),
+        }
+    }
+}
+
+/// One topic of a row type: its name under the file's prefix (`master/plant`), its
+/// schema's name (`teleop/msg/Plant`, the ROS 2 `package/msg/Type` form) and fields.
+#[derive(Debug)]
+pub struct Topic<R: 'static> {
+    pub name: &'static str,
+    pub schema: &'static str,
+    pub fields: &'static [Field<R>],
+}
+
+impl<R> Topic<R> {
+    /// The `ros2msg` schema: one `type name` line per field, in order.
+    pub fn schema_text(&self) -> String {
+        self.fields.iter().map(|f| format!("{} {}\n", f.ros_type(), f.name)).collect()
+    }
+
+    /// The CDR message of `row` on this topic, appended to `out`.
+    pub fn encode(&self, row: &R, out: &mut Vec<u8>) {
+        struct Msg<'a, R: 'static>(&'a Topic<R>, &'a R);
+        impl<R> serde::Serialize for Msg<'_, R> {
+            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                let mut t = s.serialize_tuple(self.0.fields.len())?;
+                for f in self.0.fields {
+                    match &f.get {
+                        Get::F64(g) => t.serialize_element(&g(self.1))?,
+                        Get::I64(g) => t.serialize_element(&g(self.1))?,
+                        Get::U64(g) => t.serialize_element(&g(self.1))?,
+                        Get::U32(g) => t.serialize_element(&g(self.1))?,
+                        Get::Bool(g) => t.serialize_element(&g(self.1))?,
+                        Get::Str(g) => t.serialize_element(g(self.1))?,
+                    }
+                }
+                t.end()
+            }
+        }
+        // Numbers, flags and strings into memory: CDR cannot refuse them.
+        cdr::serialize_into::<_, _, _, cdr::CdrLe>(out, &Msg(self, row), cdr::Infinite).expect("CDR of plain fields");
+    }
+}
+
+/// A row type recorded as MCAP: its topics and the time of a row.
+pub trait Topics: Sized + 'static {
+    const TOPICS: &'static [Topic<Self>];
+    /// The row's log time: ns of run time (negative ones are logged at 0).
+    fn log_time_ns(&self) -> i64;
+    /// A name the row puts between the file's prefix and the topic's (the scheme of a
+    /// simulation trace row), if any.
+    fn group(&self) -> Option<&str> {
+        None
+    }
+}
+
+/// Seconds of a row's `t_s` back to its step's ns.
+fn ns_of(t_s: f64) -> i64 {
+    (t_s * 1e9).round() as i64
+}
+
+/// `fields!(Row; F64 x, Str verdict => |r| r.verdict.name())`: the fields of a topic,
+/// each a CSV column, read as `r.column` unless an accessor is given.
+macro_rules! fields {
+    ($row:ty; $($kind:ident $name:ident $(=> $get:expr)?),* $(,)?) => {
+        &[$(Field::<$row> { name: stringify!($name), get: Get::$kind(fields!(@get $row, $name $(, $get)?)) }),*]
+    };
+    (@get $row:ty, $name:ident) => { |r: &$row| r.$name };
+    (@get $row:ty, $name:ident, $get:expr) => { $get };
+}
+
+impl Topics for TraceRow {
+    const TOPICS: &'static [Topic<Self>] = &[
+        Topic {
+            name: "master/plant",
+            schema: "teleop/msg/MasterPlant",
+            fields: fields!(TraceRow; F64 xm, F64 vm, F64 fh, F64 um),
+        },
+        Topic {
+            name: "slave/plant",
+            schema: "teleop/msg/SlavePlant",
+            fields: fields!(TraceRow; F64 xs, F64 vs, F64 fe, F64 us),
+        },
+        Topic {
+            name: "target",
+            schema: "teleop/msg/Target",
+            fields: fields!(TraceRow; F64 xm_r, F64 vm_r, F64 xs_r, F64 vs_r, F64 exm, F64 exs),
+        },
+        Topic {
+            name: "master/predictor",
+            schema: "teleop/msg/MasterCopy",
+            fields: fields!(TraceRow; F64 xmhat_m, F64 vmhat_m, F64 xshat_m, F64 vshat_m),
+        },
+        Topic {
+            name: "slave/predictor",
+            schema: "teleop/msg/SlaveCopy",
+            fields: fields!(TraceRow; F64 xmhat_s, F64 vmhat_s, F64 xshat_s, F64 vshat_s),
+        },
+        Topic {
+            name: "master/delay",
+            schema: "teleop/msg/MasterDelay",
+            fields: fields!(TraceRow; F64 that_m_m2s_s, F64 that_m_s2m_s, F64 age_s2m_s),
+        },
+        Topic {
+            name: "slave/delay",
+            schema: "teleop/msg/SlaveDelay",
+            fields: fields!(TraceRow; F64 that_s_m2s_s, F64 that_s_s2m_s, F64 age_m2s_s),
+        },
+        Topic {
+            name: "channel",
+            schema: "teleop/msg/Channel",
+            fields: fields!(TraceRow; F64 delay_m2s_s, F64 delay_s2m_s),
+        },
+    ];
+    fn log_time_ns(&self) -> i64 {
+        ns_of(self.t_s)
+    }
+    fn group(&self) -> Option<&str> {
+        Some(&self.scheme)
+    }
+}
+
+impl Topics for SideRow {
+    const TOPICS: &'static [Topic<Self>] = &[
+        Topic {
+            name: "plant",
+            schema: "teleop/msg/SidePlant",
+            fields: fields!(SideRow; F64 x, F64 v, F64 force, F64 u),
+        },
+        Topic {
+            name: "predictor",
+            schema: "teleop/msg/SideCopy",
+            fields: fields!(SideRow; F64 xmhat, F64 vmhat, F64 xshat, F64 vshat),
+        },
+        Topic {
+            name: "delay",
+            schema: "teleop/msg/SideDelay",
+            fields: fields!(SideRow; F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s),
+        },
+        Topic { name: "safe", schema: "teleop/msg/SideSafe", fields: fields!(SideRow; Bool safe, U32 epoch) },
+        Topic {
+            name: "loop",
+            schema: "teleop/msg/SideLoop",
+            fields: fields!(SideRow; F64 lateness_s, F64 compute_s, F64 clock_offset_s, F64 clock_offset_err_s),
+        },
+    ];
+    fn log_time_ns(&self) -> i64 {
+        ns_of(self.t_s)
+    }
+}
+
+impl Topics for InboxRow {
+    const TOPICS: &'static [Topic<Self>] = &[Topic {
+        name: "inbox",
+        schema: "teleop/msg/Inbox",
+        fields: fields!(InboxRow;
+            I64 step, I64 recv_ns, Str kind => |r: &InboxRow| r.kind.as_str(), U64 seq, I64 stamp_ns, F64 x, F64 v, F64 force,
+            I64 delay_in_ns, U32 sync_epoch, Bool sync_safe, Bool sync_confirmed, U32 sync_proposal, I64 sync_resume_ns,
+            F64 sync_z1, F64 sync_z2, F64 sync_z3, F64 sync_z4, F64 sync_z5, F64 sync_z6,
+            Str verdict => |r: &InboxRow| r.verdict.name(), I64 clock_err_ns),
+    }];
+    fn log_time_ns(&self) -> i64 {
+        self.recv_ns
+    }
+}
+
+/// A decoded message: each field's name and value, in the schema's order.
+pub type Fields = Vec<(String, Value)>;
+
+/// Decodes a CDR message by its `ros2msg` schema text (the flat schemas written here:
+/// one `type name` line per field, of the types above). Every error says what is wrong.
+pub fn decode(schema_text: &str, data: &[u8]) -> Result<Fields, String> {
+    let mut fields = Vec::new();
+    for line in schema_text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')) {
+        let mut words = line.split_whitespace();
+        let (Some(ty), Some(name), None) = (words.next(), words.next(), words.next()) else {
+            return Err(format!("schema line `{line}` is not `type name`"));
+        };
+        let ty = [F64, I64, U64, U32, BOOL, STR]
+            .into_iter()
+            .find(|t| *t == ty)
+            .ok_or_else(|| format!("schema line `{line}`: unknown type `{ty}`"))?;
+        fields.push((ty, name.to_string()));
+    }
+    let Some(body) = data.strip_prefix(&[0, 1, 0, 0]) else {
+        return Err(format!("not a little-endian CDR message (header {:02x?})", &data[..data.len().min(4)]));
+    };
+    struct Seed<'a>(&'a [(&'static str, String)]);
+    impl<'de> Visitor<'de> for Seed<'_> {
+        type Value = Vec<Value>;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            write!(f, "{} fields", self.0.len())
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<Value>, A::Error> {
+            let mut out = Vec::with_capacity(self.0.len());
+            for (ty, name) in self.0 {
+                let missing = || serde::de::Error::custom(format!("field `{name}` missing"));
+                out.push(match *ty {
+                    F64 => Value::F64(seq.next_element()?.ok_or_else(missing)?),
+                    I64 => Value::I64(seq.next_element()?.ok_or_else(missing)?),
+                    U64 => Value::U64(seq.next_element()?.ok_or_else(missing)?),
+                    U32 => Value::U32(seq.next_element()?.ok_or_else(missing)?),
+                    BOOL => Value::Bool(seq.next_element()?.ok_or_else(missing)?),
+                    _ => Value::Str(seq.next_element()?.ok_or_else(missing)?),
+                });
+            }
+            Ok(out)
+        }
+    }
+    impl<'de> DeserializeSeed<'de> for Seed<'_> {
+        type Value = Vec<Value>;
+        fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<Vec<Value>, D::Error> {
+            let n = self.0.len();
+            d.deserialize_tuple(n, self)
+        }
+    }
+    let mut reader = body;
+    let mut de = cdr::Deserializer::<_, _, cdr::LittleEndian>::new(&mut reader, cdr::Infinite);
+    let values = Seed(&fields).deserialize(&mut de).map_err(|e| format!("CDR: {e}"))?;
+    // The last field may be followed by padding only up to its alignment, never a field.
+    if reader.len() >= 8 {
+        return Err(format!("{} bytes after the last field", reader.len()));
+    }
+    Ok(fields.into_iter().map(|(_, n)| n).zip(values).collect())
+}
+
+/// The columns of `R` on none of its topics: empty for every row type (a test).
+pub fn unrecorded_columns<R: Topics + super::Record>() -> Vec<&'static str> {
+    let named: Vec<&str> = R::TOPICS.iter().flat_map(|t| t.fields.iter().map(|f| f.name)).collect();
+    R::columns().iter().copied().filter(|c| !named.contains(c) && *c != "t_s" && *c != "scheme").collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_column_is_on_a_topic() {
+        assert_eq!(unrecorded_columns::<TraceRow>(), Vec::<&str>::new());
+        assert_eq!(unrecorded_columns::<SideRow>(), Vec::<&str>::new());
+        assert_eq!(unrecorded_columns::<InboxRow>(), Vec::<&str>::new());
+    }
+
+    /// The bytes of a `SideSafe` message, derived by hand from XCDR1: the header, a bool
+    /// (1 byte), 3 bytes of padding to the uint32's alignment, the uint32 little-endian.
+    #[test]
+    fn cdr_bytes_are_xcdr1_little_endian() {
+        let row = SideRow { safe: true, epoch: 0x0102_0304, ..SideRow::default() };
+        let topic = SideRow::TOPICS.iter().find(|t| t.name == "safe").unwrap();
+        let mut out = Vec::new();
+        topic.encode(&row, &mut out);
+        assert_eq!(out, [0, 1, 0, 0, 1, 0, 0, 0, 4, 3, 2, 1]);
+        assert_eq!(topic.schema_text(), "bool safe\nuint32 epoch\n");
+        let plant = &SideRow::TOPICS[0];
+        let row = SideRow { x: 1.5, v: -0.25, force: f64::NAN, u: 1e-300, ..SideRow::default() };
+        out.clear();
+        plant.encode(&row, &mut out);
+        let mut want = vec![0, 1, 0, 0];
+        for v in [1.5f64, -0.25, f64::NAN, 1e-300] {
+            want.extend(v.to_le_bytes());
+        }
+        assert_eq!(out, want);
+    }
+
+    #[test]
+    fn decode_reads_back_every_type_and_names_what_is_wrong() {
+        let row = InboxRow::of_force(7, 1234, 9, -2.5, crate::gate::Verdict::Accepted);
+        let topic = &InboxRow::TOPICS[0];
+        let mut out = Vec::new();
+        topic.encode(&row, &mut out);
+        let fields = decode(&topic.schema_text(), &out).unwrap();
+        let want: Fields = topic.fields.iter().map(|f| (f.name.to_string(), f.value(&row))).collect();
+        assert_eq!(fields, want);
+        assert_eq!(fields[2].1, Value::Str("force".into()));
+        assert!(decode("float64 x\n", &[0, 0, 0, 0, 1]).unwrap_err().contains("little-endian"));
+        assert!(decode("float32 x\n", &out).unwrap_err().contains("unknown type `float32`"));
+        assert!(decode(&"float64 x\n".repeat(400), &out).unwrap_err().contains("CDR"));
+    }
+}

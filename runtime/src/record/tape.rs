@@ -1,0 +1,213 @@
+//! The side's MCAP recording (`trace.mcap`), on its own writer thread like the CSV
+//! files of [`super`]: the loop hands it typed rows over a bounded queue it never waits
+//! on; the thread writes them on their topics and closes a chunk and flushes it every
+//! [`FLUSH_EVERY`], so that after a crash the file reads up to its last flushed chunk
+//! (`crate::mcap::read`). A full queue or a failed write loses rows, counted, never a step.
+
+use super::{Counts, RecordStats};
+use crate::mcap::McapFile;
+use common::output::{InboxRow, SideRow};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How often the writer closes its chunk and flushes it: what a SIGKILL can cost.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(200);
+/// Rows that may wait for the writer (trace and inbox together).
+const QUEUE_ROWS: usize = 2 * super::QUEUE_ROWS;
+
+/// A row for the side's MCAP file.
+#[derive(Debug, Clone)]
+pub enum Item {
+    Trace(SideRow),
+    Inbox(InboxRow),
+}
+
+/// The side's MCAP file being written by its own thread.
+#[derive(Debug)]
+pub struct Tape {
+    feed: Feed,
+    handle: Option<JoinHandle<()>>,
+}
+
+/// Where the loop puts rows for the [`Tape`]: cheap to clone, never waits.
+#[derive(Debug, Clone)]
+pub struct Feed {
+    tx: Option<mpsc::SyncSender<Item>>,
+    path: Arc<str>,
+    counts: Arc<Counts>,
+}
+
+impl Feed {
+    /// Queues one row; when the writer is [`QUEUE_ROWS`] behind the row is dropped and counted.
+    pub fn put(&self, item: Item) {
+        if let Some(tx) = &self.tx {
+            if tx.try_send(item).is_err() && self.counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
+                tracing::error!(
+                    "{}: the MCAP writer is {QUEUE_ROWS} rows behind: dropping rows (the loop goes on)",
+                    self.path
+                );
+            }
+        }
+    }
+}
+
+/// The file a side writes its MCAP to in `out`: `trace.mcap`, or for a side that
+/// rejoins its run, the first of `trace.2.mcap`, `trace.3.mcap`, ... not there yet
+/// (an MCAP file cannot be appended to once its writer died; `teleop run` joins them).
+pub fn path_in(out: &Path, rejoining: bool) -> PathBuf {
+    let first = out.join("trace.mcap");
+    if !rejoining || !first.exists() {
+        return first;
+    }
+    (2..).map(|n| out.join(format!("trace.{n}.mcap"))).find(|p| !p.exists()).unwrap_or(first)
+}
+
+impl Tape {
+    /// Creates `path` with the header, the `side` metadata (`pairs`) and the scenario
+    /// attached, its topics under `/<role>`, and starts the writer.
+    pub fn create(path: &Path, role: &str, pairs: Vec<(String, String)>, scenario: &[u8]) -> anyhow::Result<Self> {
+        let mut f = McapFile::create(path)?;
+        let prefix = format!("/{role}");
+        f.declare::<SideRow>(&prefix)?;
+        f.declare::<InboxRow>(&prefix)?;
+        f.metadata("side", pairs.into_iter().collect())?;
+        f.attach("scenario.toml", "application/toml", scenario, 0)?;
+        f.flush()?;
+        let (tx, rx) = mpsc::sync_channel(QUEUE_ROWS);
+        let counts = Arc::new(Counts::default());
+        let shown: Arc<str> = path.display().to_string().into();
+        let handle = {
+            let (counts, shown) = (counts.clone(), shown.clone());
+            std::thread::Builder::new()
+                .name("mcap-recorder".into())
+                .spawn(move || write_items(f, &prefix, rx, &shown, &counts))?
+        };
+        Ok(Self { feed: Feed { tx: Some(tx), path: shown, counts }, handle: Some(handle) })
+    }
+
+    pub fn feed(&self) -> Feed {
+        self.feed.clone()
+    }
+
+    /// Writes everything queued (once every [`Feed`] is gone), the summary and footer,
+    /// syncs the file and says what was written and lost.
+    pub fn finish(mut self) -> RecordStats {
+        self.feed.tx.take();
+        let panicked = self.handle.take().is_some_and(|h| h.join().is_err());
+        let mut stats = self.feed.counts.stats();
+        if panicked {
+            stats.error = Some("the MCAP writer thread panicked".into());
+        }
+        stats
+    }
+}
+
+/// A row the side's MCAP file takes.
+pub trait Logged: common::output::Record {
+    fn item(&self) -> Item;
+}
+
+impl Logged for SideRow {
+    fn item(&self) -> Item {
+        Item::Trace(*self)
+    }
+}
+
+impl Logged for InboxRow {
+    fn item(&self) -> Item {
+        Item::Inbox(self.clone())
+    }
+}
+
+/// The writer thread: messages as they come, a chunk closed and flushed every
+/// [`FLUSH_EVERY`] while rows are pending; the first error stops the file (logged once)
+/// and from then on rows are only counted.
+fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receiver<Item>, path: &str, c: &Counts) {
+    let mut unflushed = 0u64;
+    let mut failed = false;
+    let mut last_flush = Instant::now();
+    let fail = |e: anyhow::Error, unflushed: &mut u64, failed: &mut bool| {
+        tracing::error!("cannot write {path}: {e:#}: MCAP recording stops, control goes on");
+        *c.error.lock().unwrap_or_else(|e| e.into_inner()) = Some(format!("{e:#}"));
+        c.lost.fetch_add(*unflushed, Ordering::Relaxed);
+        *unflushed = 0;
+        *failed = true;
+    };
+    loop {
+        let item = match rx.recv_timeout(FLUSH_EVERY) {
+            Ok(item) => Some(item),
+            Err(mpsc::RecvTimeoutError::Timeout) => None,
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        if let Some(item) = item {
+            if failed {
+                c.lost.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let written = match &item {
+                Item::Trace(row) => f.write(prefix, row),
+                Item::Inbox(row) => f.write(prefix, row),
+            };
+            match written {
+                Ok(()) => unflushed += 1,
+                Err(e) => fail(e, &mut unflushed, &mut failed),
+            }
+        }
+        if !failed && unflushed > 0 && last_flush.elapsed() >= FLUSH_EVERY {
+            match f.flush() {
+                Ok(()) => c.written.fetch_add(std::mem::take(&mut unflushed), Ordering::Relaxed),
+                Err(e) => {
+                    fail(e, &mut unflushed, &mut failed);
+                    0
+                }
+            };
+            last_flush = Instant::now();
+        }
+    }
+    if failed {
+        return;
+    }
+    let done = f.finish().and_then(|w| Ok(w.into_inner().map_err(|e| e.into_error())?.sync_all()?));
+    match done {
+        Ok(()) => {
+            c.written.fetch_add(unflushed, Ordering::Relaxed);
+        }
+        Err(e) => fail(e, &mut unflushed, &mut failed),
+    }
+    let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
+    c.bytes.store(bytes, Ordering::Relaxed);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_go_on_their_topics_and_a_rejoin_starts_the_next_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path(), false);
+        let tape = Tape::create(&path, "slave", vec![("run".into(), "r".into())], b"x = 1").unwrap();
+        let feed = tape.feed();
+        for k in 0..5 {
+            feed.put(Item::Trace(SideRow { t_s: k as f64 * 1e-3, ..SideRow::default() }));
+        }
+        let inbox = InboxRow::of_force(1, 5, 0, 1.0, common::gate::Verdict::Accepted);
+        feed.put(Item::Inbox(inbox));
+        drop(feed);
+        let stats = tape.finish();
+        assert_eq!((stats.rows_written, stats.rows_lost, stats.error), (6, 0, None));
+        let r = crate::mcap::read(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!(r.torn, None);
+        assert_eq!(r.topics["/slave/plant"].messages.len(), 5);
+        assert_eq!(r.topics["/slave/inbox"].messages.len(), 1);
+        assert_eq!(r.attachments[0].2, b"x = 1");
+        assert_eq!(stats.bytes_written, std::fs::metadata(&path).unwrap().len());
+        assert_eq!(path_in(dir.path(), true), dir.path().join("trace.2.mcap"));
+        assert_eq!(path_in(dir.path(), false), path);
+    }
+}

@@ -1,0 +1,222 @@
+//! The MCAP recordings and the live view (issue 13), against the real binaries: every
+//! trace.mcap that `teleop sim`, `teleop run` and the sides write reads back with the
+//! `mcap` crate's reader with every topic, one message per CSV row and the CSV's
+//! values bit for bit; a side killed with SIGKILL leaves a file that reads up to its
+//! last flushed chunk, and a rejoin starts the next file; recording changes no
+//! trajectory; `teleop run --live` serves the Foxglove WebSocket protocol.
+
+use common::scenario::fnv1a;
+use runtime::mcap::{read, McapRead};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tests::mcap_check::{cells, check_side, check_trace};
+use tests::{bin, endpoint, exclusive, free_port, run_to_end, scenario, spawn, wait_until};
+
+fn s(v: &str) -> String {
+    v.to_string()
+}
+
+fn read_file(path: &Path) -> McapRead {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    read(&bytes).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()))
+}
+
+fn text(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Every topic's messages as (log time, field texts): equal texts are equal bits, and
+/// NaN equals NaN.
+fn texts(r: &McapRead) -> Vec<(String, String, Vec<(u64, Vec<String>)>)> {
+    let topics = r.topics.iter();
+    let msgs = |m: &[(u64, common::output::topics::Fields)]| -> Vec<(u64, Vec<String>)> {
+        m.iter().map(|(t, f)| (*t, f.iter().map(|(n, v)| format!("{n}={}", v.csv_text())).collect())).collect()
+    };
+    topics.map(|(name, t)| (name.clone(), t.schema_text.clone(), msgs(&t.messages))).collect()
+}
+
+/// `teleop sim paper-nominal --duration 2` into `out` with `extra` flags.
+fn sim(out: &Path, extra: &[&str]) {
+    let mut args = vec![s("sim"), scenario("paper-nominal.toml").display().to_string(), s("--duration"), s("2")];
+    args.extend([s("--out"), out.display().to_string()]);
+    args.extend(extra.iter().map(|e| s(e)));
+    let logs = out.parent().unwrap();
+    let (status, log) = run_to_end(&bin("teleop"), &args, logs, "teleop-sim", Duration::from_secs(60));
+    assert!(status.success(), "{log}");
+}
+
+#[test]
+fn sim_mcap_has_every_topic_and_the_csv_values_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    sim(&out, &[]);
+    let r = read_file(&out.join("trace.mcap"));
+    assert_eq!(r.torn, None);
+    let compared = check_trace(&r, &text(&out.join("trace.csv")));
+    // 2 schemes x 2001 steps x the 30 columns besides scheme and t_s.
+    assert_eq!(compared, 2 * 2001 * 30);
+    let names: Vec<&str> = r.attachments.iter().map(|a| a.0.as_str()).collect();
+    assert_eq!(names, ["paper-nominal.toml", "summary.json"]);
+    assert_eq!(r.attachments[1].2, std::fs::read(out.join("summary.json")).unwrap());
+    let run = &r.metadata.iter().find(|m| m.0 == "run").expect("a run metadata record").1;
+    assert_eq!((run["command"].as_str(), run["schemes"].as_str()), ("sim", "proposed,no-prediction"));
+    // No prediction: its predictor copies are NaN, on the topic as in the CSV.
+    let copies = &r.topics["/no-prediction/master/predictor"].messages;
+    assert!(copies.iter().all(|(_, f)| f.iter().all(|(_, v)| v.csv_text() == "NaN")));
+}
+
+#[test]
+fn recording_as_mcap_changes_no_trajectory_and_export_writes_the_same_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let digest = |p: &Path| fnv1a([std::fs::read(p).unwrap().as_slice()]);
+    let (csv, both, mcap) = (dir.path().join("csv"), dir.path().join("both"), dir.path().join("mcap"));
+    sim(&csv, &["--trace", "csv"]);
+    sim(&both, &["--trace", "both"]);
+    sim(&mcap, &["--trace", "mcap"]);
+    assert!(!csv.join("trace.mcap").exists() && !mcap.join("trace.csv").exists());
+    for f in ["trace.csv", "summary.json"] {
+        assert_eq!(digest(&csv.join(f)), digest(&both.join(f)), "{f} with and without MCAP");
+    }
+    assert_eq!(digest(&both.join("summary.json")), digest(&mcap.join("summary.json")));
+    let (with_csv, alone) = (read_file(&both.join("trace.mcap")), read_file(&mcap.join("trace.mcap")));
+    assert_eq!(texts(&with_csv), texts(&alone), "the same messages whether or not the CSV is written");
+    // `teleop export` of the CSV folder: the very messages teleop sim wrote.
+    let exported = dir.path().join("exported.mcap");
+    let args =
+        [s("export"), csv.display().to_string(), s("--to"), s("mcap"), s("--out"), exported.display().to_string()];
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-export", Duration::from_secs(60));
+    assert!(status.success(), "{log}");
+    assert_eq!(texts(&read_file(&exported)), texts(&alone));
+    // A folder without a trace: one line naming the file.
+    let args = [s("export"), dir.path().join("none").display().to_string(), s("--to"), s("mcap")];
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-export-bad", Duration::from_secs(60));
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(log.contains("none/trace.csv"), "{log}");
+}
+
+#[test]
+fn run_mcap_and_each_sides_mcap_hold_the_csv_rows_bit_for_bit() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net");
+    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string(), s("--scheme"), s("proposed")];
+    args.extend([s("--duration"), s("3"), s("--out"), out.display().to_string()]);
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-run", Duration::from_secs(120));
+    // A degraded run (exit 3, a machine stall) still writes every file.
+    assert!(status.success() || status.code() == Some(3), "{log}");
+    let joined = read_file(&out.join("trace.mcap"));
+    assert_eq!(joined.torn, None);
+    let compared = check_trace(&joined, &text(&out.join("trace.csv")));
+    assert!(compared > 2900 * 30, "{compared} values");
+    for role in ["master", "slave"] {
+        let d = out.join("proposed").join(role);
+        let (trace, inbox) = (text(&d.join("trace.csv")), text(&d.join("inbox.csv")));
+        check_side(&joined, &format!("/proposed/sides/{role}"), &trace, &inbox);
+        let own = read_file(&d.join("trace.mcap"));
+        assert_eq!(own.torn, None, "{role}: its file was finished");
+        let n = check_side(&own, &format!("/{role}"), &trace, &inbox);
+        eprintln!("{role}: {n} values of trace.mcap equal to its CSV files");
+        assert_eq!(own.attachments[0].0, "scenario.toml");
+        let meta = tests::read_meta(&d.join("meta.json"));
+        let m = meta.recording.mcap.as_ref().expect("MCAP stats in meta.json");
+        assert_eq!((m.rows_lost, m.error.as_deref()), (0, None), "{role}: {m:?}");
+        assert_eq!(m.rows_written, (cells(&trace).1.len() + cells(&inbox).1.len()) as u64);
+    }
+}
+
+/// Three processes of one run in a temporary folder, started by hand so that a side can
+/// be killed and started again.
+struct Run {
+    dir: tempfile::TempDir,
+    ports: [u16; 3],
+}
+
+impl Run {
+    fn out(&self, role: &str) -> PathBuf {
+        self.dir.path().join(role)
+    }
+
+    fn spawn(&self, role: &str, log: &str) -> tests::Proc {
+        let [pm, ps, pe] = self.ports;
+        let file = scenario("paper-nominal.toml").display().to_string();
+        let mut a = vec![file, s("--run"), s("mcap-crash"), s("--out"), self.out(role).display().to_string()];
+        if role != "emulator" {
+            a.extend([s("--duration"), s("6")]);
+        }
+        let net = match role {
+            "emulator" => vec![s("--listen"), endpoint(pe)],
+            "slave" => vec![s("--listen"), endpoint(ps), s("--connect"), endpoint(pe)],
+            _ => vec![s("--listen"), endpoint(pm), s("--connect"), endpoint(ps), s("--connect"), endpoint(pe)],
+        };
+        a.extend(net);
+        let exe = bin(if role == "emulator" { "channel-emulator" } else { role });
+        spawn(log, &exe, &a, self.dir.path())
+    }
+
+    fn csv_rows(&self, role: &str) -> usize {
+        cells(&std::fs::read_to_string(self.out(role).join("trace.csv")).unwrap_or_default()).1.len()
+    }
+}
+
+/// SIGKILL of the slave mid-run: its trace.mcap has no footer but reads, with the
+/// `mcap` crate's reader, up to its last flushed chunk: every message there equal to
+/// the CSV row of the same step, and at most a flush interval and a chunk behind the
+/// CSV. Started again, it rejoins into trace.2.mcap, a complete file.
+#[test]
+fn a_killed_side_leaves_an_mcap_readable_to_its_last_chunk_and_rejoins_into_the_next() {
+    let _one = exclusive();
+    let run = Run { dir: tempfile::tempdir().unwrap(), ports: [free_port(), free_port(), free_port()] };
+    let mut emulator = run.spawn("emulator", "emulator");
+    let mut slave = run.spawn("slave", "slave");
+    let mut master = run.spawn("master", "master");
+    wait_until(|| run.csv_rows("slave") >= 2000, Duration::from_secs(40), "the slave to record 2 s");
+    slave.child.kill().unwrap(); // SIGKILL
+    slave.child.wait().unwrap();
+    let csv_rows = run.csv_rows("slave");
+    let torn = read_file(&run.out("slave").join("trace.mcap"));
+    assert!(torn.torn.is_some(), "a killed writer leaves no footer: {:?}", torn.torn);
+    let trace = text(&run.out("slave").join("trace.csv"));
+    let (header, rows) = cells(&trace);
+    let plant = &torn.topics["/slave/plant"].messages;
+    eprintln!("killed: {} rows in trace.csv, {} on /slave/plant in the torn trace.mcap", csv_rows, plant.len());
+    // 200 ms of flush interval plus a 256 KiB chunk (about 250 rows of all topics).
+    // (The two writer threads race by a row or so: the CSV one flushes every burst.)
+    assert!(plant.len() + 700 >= csv_rows && plant.len() <= csv_rows + 5, "{} of {csv_rows}", plant.len());
+    let head: Vec<&Vec<String>> = rows.iter().take(plant.len()).collect();
+    let t = header.iter().position(|h| h == "t_s").unwrap();
+    for name in tests::mcap_check::SIDE_TOPICS {
+        let topic = &torn.topics[&format!("/slave/{name}")];
+        let k = topic.messages.len().min(head.len());
+        tests::mcap_check::check_topics(
+            &McapRead { topics: [(format!("/slave/{name}"), topic_prefix(topic, k))].into(), ..McapRead::default() },
+            "/slave",
+            &[name],
+            &header,
+            &head[..k],
+            |row| tests::mcap_check::t_ns(&row[t]),
+        );
+    }
+    let mut restarted = run.spawn("slave", "slave-restarted");
+    for p in [&mut master, &mut emulator, &mut restarted] {
+        let status = p.wait_for(Duration::from_secs(40)).unwrap_or_else(|| panic!("{} did not finish", p.name));
+        assert!(status.success(), "{} exited with {status}:\n{}", p.name, p.log_text());
+    }
+    let second = read_file(&run.out("slave").join("trace.2.mcap"));
+    assert_eq!(second.torn, None);
+    let rejoined = &second.topics["/slave/plant"].messages;
+    let first_s = rejoined.first().map_or(0.0, |m| m.0 as f64 * 1e-9);
+    assert!(first_s > 2.0 && rejoined.last().is_some_and(|m| m.0 == 6_000_000_000), "{first_s} s ..");
+    // `teleop export` of the side's folder joins both parts from the CSV files.
+    let joined = run.out("slave").join("joined.mcap");
+    let dir = run.out("slave").display().to_string();
+    let args = [s("export"), dir, s("--to"), s("mcap"), s("--out"), joined.display().to_string()];
+    let (status, log) = run_to_end(&bin("teleop"), &args, run.dir.path(), "teleop-export", Duration::from_secs(60));
+    assert!(status.success(), "{log}");
+    let inbox = text(&run.out("slave").join("inbox.csv"));
+    check_side(&read_file(&joined), "/slave", &text(&run.out("slave").join("trace.csv")), &inbox);
+}
+
+/// The first `k` messages of a topic.
+fn topic_prefix(t: &runtime::mcap::TopicRead, k: usize) -> runtime::mcap::TopicRead {
+    runtime::mcap::TopicRead { messages: t.messages[..k].to_vec(), ..t.clone() }
+}
