@@ -47,6 +47,8 @@ pub struct Options {
     pub trace_every: u64,
     /// The sides' `--trace` (their CSV files are always wanted by `teleop run`).
     pub side_trace: runtime::mcap::TraceFormat,
+    /// The live view to feed (`teleop run --live`), if any.
+    pub live: Option<crate::live::LiveView>,
 }
 
 impl Options {
@@ -62,6 +64,8 @@ pub(crate) struct Launched {
     pub(crate) procs: Vec<Proc>,
     /// The run's name on the network.
     pub(crate) run: String,
+    /// Every process's listening endpoint, for one more peer (the live view).
+    pub(crate) endpoints: Vec<String>,
 }
 
 /// Starts the three processes of one scheme's run into `dir`.
@@ -128,7 +132,8 @@ pub(crate) fn launch(
     procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join("slave.log"))?);
     let master = side_args("master", pm, peers(vec![ps, pe]));
     procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
-    Ok(Launched { procs, run })
+    let endpoints = if direct { vec![ep(ps), ep(pm)] } else { vec![ep(pe), ep(ps), ep(pm)] };
+    Ok(Launched { procs, run, endpoints })
 }
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,

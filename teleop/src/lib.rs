@@ -18,6 +18,7 @@ pub mod grid;
 pub mod health;
 pub mod heatmap;
 pub mod launch;
+pub mod live;
 pub mod pki;
 pub mod replay;
 pub mod run;

@@ -49,6 +49,8 @@ pub struct RunArgs {
     /// Each side writes every Nth step to its trace.csv (long sessions; inboxes stay complete).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub trace_every: u64,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 impl RunArgs {
@@ -62,6 +64,7 @@ impl RunArgs {
             trace_every: self.trace_every,
             // The summary and replay read the sides' CSV files: they always write them.
             side_trace: if self.scenario.trace.mcap() { TraceFormat::Both } else { TraceFormat::Csv },
+            live: None,
         }
     }
 }
@@ -238,6 +241,10 @@ pub fn run_scheme(
     opts: &Options,
 ) -> anyhow::Result<NetRun> {
     let mut launched = crate::launch::launch(scenario_path, scenario, scheme, dir, opts)?;
+    let live = match &opts.live {
+        Some(view) => Some(view.feed(&launched.endpoints, &launched.run).map_err(|e| anyhow!("{e}"))?),
+        None => None,
+    };
     let bar = indicatif::ProgressBar::new((scenario.duration_s * 10.0) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{prefix:>14} [{bar:40}] {msg}")
@@ -253,6 +260,7 @@ pub fn run_scheme(
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
     });
     bar.finish_and_clear();
+    drop(live);
     drop(launched.procs);
     gather(scenario, scheme, dir, opts, &launched.run, &endings)
 }
@@ -326,6 +334,8 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     let mut summary = serde_json::Map::new();
     let mut degraded = Vec::new();
     let reference = simulate(&scenario, &scenario.schemes);
+    let mut options = args.options();
+    options.live = crate::live::LiveView::start(&args.live, &scenario)?;
     for (&scheme, sim_run) in scenario.schemes.iter().zip(&reference.runs) {
         tracing::info!(
             "networked run: {} scheme, {} s{}",
@@ -334,7 +344,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             if args.direct { ", direct" } else { "" }
         );
         let dir = out.join(scheme.name());
-        let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &args.options())?;
+        let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &options)?;
         let mut entry = common::output::errors_json(&net.run.errors);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();

@@ -220,3 +220,112 @@ fn a_killed_side_leaves_an_mcap_readable_to_its_last_chunk_and_rejoins_into_the_
 fn topic_prefix(t: &runtime::mcap::TopicRead, k: usize) -> runtime::mcap::TopicRead {
     runtime::mcap::TopicRead { messages: t.messages[..k].to_vec(), ..t.clone() }
 }
+
+/// `teleop run --live`: a WebSocket client offers `foxglove.websocket.v1`, gets
+/// serverInfo and the advertised channels, subscribes to two of them and receives
+/// Message Data frames whose CDR payloads are, bit for bit, the side's trace row and the
+/// run's trace row at the frame's time, 100 per second of run time. The sides' replays
+/// of that run are exact: the live view changed nothing they computed.
+#[test]
+fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
+    use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest, Message};
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live");
+    let port = free_port();
+    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string(), s("--scheme"), s("proposed")];
+    args.extend([s("--duration"), s("4"), s("--out"), out.display().to_string()]);
+    args.extend([s("--live"), format!("127.0.0.1:{port}")]);
+    let mut run = spawn("teleop-run", &bin("teleop"), &args, dir.path());
+    let mut stream = None;
+    wait_until(
+        || {
+            stream = std::net::TcpStream::connect(("127.0.0.1", port)).ok();
+            stream.is_some()
+        },
+        Duration::from_secs(30),
+        "the live view to listen",
+    );
+    let stream = stream.unwrap();
+    stream.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
+    req.headers_mut().insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
+    let (mut ws, resp) = tungstenite::client(req, stream).unwrap();
+    assert_eq!(resp.headers()["sec-websocket-protocol"], "foxglove.websocket.v1");
+    let mut json = || -> serde_json::Value {
+        match ws.read().unwrap() {
+            Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
+            other => panic!("expected a text message, got {other:?}"),
+        }
+    };
+    assert_eq!(json()["op"], "serverInfo");
+    let adv = json();
+    assert_eq!(adv["op"], "advertise");
+    let chans = adv["channels"].as_array().unwrap().clone();
+    let chan =
+        |topic: &str| chans.iter().find(|c| c["topic"] == topic).unwrap_or_else(|| panic!("no {topic}: {chans:?}"));
+    let (state, error) = (chan("/master/state"), chan("/slave/error"));
+    for c in [state, error] {
+        assert_eq!((c["encoding"].as_str(), c["schemaEncoding"].as_str()), (Some("cdr"), Some("ros2msg")));
+    }
+    assert_eq!(state["schema"], "float64 x\nfloat64 v\nfloat64 force_sent\n");
+    let sub = serde_json::json!({ "op": "subscribe", "subscriptions": [
+        { "id": 10, "channelId": state["id"] }, { "id": 11, "channelId": error["id"] } ] });
+    ws.send(Message::text(sub.to_string())).unwrap();
+    let schema = |c: &serde_json::Value| c["schema"].as_str().unwrap().to_string();
+    let (state_schema, error_schema) = (schema(state), schema(error));
+    let mut got: Vec<(u32, u64, Vec<String>)> = Vec::new();
+    let t0 = std::time::Instant::now();
+    while got.iter().filter(|g| g.0 == 10).count() < 150 || got.iter().filter(|g| g.0 == 11).count() < 150 {
+        assert!(t0.elapsed() < Duration::from_secs(40), "{} frames after 40 s", got.len());
+        let frame = match ws.read() {
+            Ok(Message::Binary(b)) => b,
+            Ok(_) => continue,
+            Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => continue,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(frame[0], 1, "opcode of Message Data");
+        let sub_id = u32::from_le_bytes(frame[1..5].try_into().unwrap());
+        let time = u64::from_le_bytes(frame[5..13].try_into().unwrap());
+        let text = if sub_id == 10 { &state_schema } else { &error_schema };
+        let fields = common::output::topics::decode(text, &frame[13..]).unwrap();
+        // The state's x and v (force_sent is the sample's force, not a trace column).
+        let fields = fields.iter().filter(|(n, _)| n != "force_sent");
+        got.push((sub_id, time, fields.map(|(n, v)| format!("{n}={}", v.csv_text())).collect()));
+    }
+    let _ = ws.close(None);
+    let status = run.wait_for(Duration::from_secs(60)).expect("teleop run to finish");
+    assert!(status.success() || status.code() == Some(3), "{}", run.log_text());
+    // Against the master's trace.csv and the run's trace.csv, by time.
+    let by_time = |csv: &str, cols: &[(&str, &str)]| -> std::collections::HashMap<u64, Vec<String>> {
+        let (header, rows) = cells(csv);
+        let at = |n: &str| header.iter().position(|h| h == n).unwrap();
+        let t = at("t_s");
+        rows.iter()
+            .map(|r| {
+                (
+                    tests::mcap_check::t_ns(&r[t]),
+                    cols.iter().map(|(live, col)| format!("{live}={}", r[at(col)])).collect(),
+                )
+            })
+            .collect()
+    };
+    let master = by_time(&text(&out.join("proposed/master/trace.csv")), &[("x", "x"), ("v", "v")]);
+    let joined = by_time(&text(&out.join("trace.csv")), &[("x_r", "xs_r"), ("e", "exs")]);
+    for (sub_id, time, fields) in &got {
+        let want = if *sub_id == 10 { master.get(time) } else { joined.get(time) };
+        assert_eq!(Some(fields), want, "subscription {sub_id} at {time} ns");
+    }
+    let times: Vec<u64> = got.iter().filter(|g| g.0 == 10).map(|g| g.1).collect();
+    // One per 10 ms period of run time at most (a late one starts its period late).
+    let period = |t: &u64| *t / 10_000_000;
+    assert!(times.windows(2).all(|w| period(&w[1]) > period(&w[0])), "100 Hz at most: {times:?}");
+    let on_grid = times.iter().filter(|t| *t % 10_000_000 == 0).count();
+    assert!(on_grid * 10 >= times.len() * 9, "{on_grid} of {} on the 10 ms grid", times.len());
+    for role in ["master", "slave"] {
+        let side = out.join("proposed").join(role).display().to_string();
+        let (status, log) =
+            run_to_end(&bin("teleop"), &[s("replay"), side], dir.path(), "replay", Duration::from_secs(60));
+        assert!(status.success(), "replay of the {role} under --live: {log}");
+    }
+}
