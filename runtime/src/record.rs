@@ -108,14 +108,7 @@ impl Recorder {
     /// Queues one row (without its newline). Never waits: when the writer is behind by
     /// [`QUEUE_ROWS`] rows (a stalled disk) the row is dropped and counted.
     pub fn row(&self, line: String) {
-        if let Some(tx) = &self.tx {
-            if tx.try_send(line).is_err() && self.counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
-                tracing::error!(
-                    "{}: the writer is {QUEUE_ROWS} rows behind: dropping rows (the loop goes on; counted in meta.json)",
-                    self.path
-                );
-            }
-        }
+        offer(self.tx.as_ref(), line, &self.counts, &self.path, QUEUE_ROWS);
     }
 
     /// Writes everything queued, syncs the file, stops the thread and says what was
@@ -134,6 +127,17 @@ impl Recorder {
         }
         let stats = self.counts.stats();
         RecordStats { error: error.or(stats.error.clone()), ..stats }
+    }
+}
+
+/// Queues `item` for a writer thread without waiting: when `queue` rows are waiting
+/// already, drops it, counts it, and says so once.
+fn offer<T>(tx: Option<&mpsc::SyncSender<T>>, item: T, counts: &Counts, path: &str, queue: usize) {
+    let Some(tx) = tx else { return };
+    if tx.try_send(item).is_err() && counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
+        tracing::error!(
+            "{path}: the writer is {queue} rows behind: dropping rows (the loop goes on; counted in meta.json)"
+        );
     }
 }
 

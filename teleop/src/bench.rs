@@ -9,12 +9,15 @@
 //! 3. [`transport`]: measured minus injected delay through the emulator at zero injected
 //!    delay, against a raw Zenoh publisher/subscriber pair between two processes;
 //! 4. [`emulator`]: release error against offered sample rate, and ten master/slave
-//!    pairs at 1 kHz through one emulator.
+//!    pairs at 1 kHz through one emulator;
+//! 5. [`live`]: loop lateness without and with `teleop run --live` and a client
+//!    (`--only-live` runs this section alone).
 //!
 //! The scenarios are built in (the paper's nominal file is embedded, the zero-delay one
 //! written out), so the bench runs from any folder.
 
 mod emulator;
+mod live;
 mod real_time;
 mod simulation;
 mod transport;
@@ -39,6 +42,9 @@ pub struct BenchArgs {
     /// Output folder for the runs and bench.json.
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
+    /// Only the live view's section (5): lateness without and with `--live`.
+    #[arg(long)]
+    pub only_live: bool,
 }
 
 /// `[p50, p99, max]` of the finite values; NaN for none.
@@ -116,6 +122,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
     report.say(String::new());
+    if args.only_live {
+        live::measure(&mut report, args, &zero)?;
+        return write(out, &report);
+    }
     tracing::info!("1/4 simulation");
     simulation::measure(&mut report, &nominal)?;
     report.say(String::new());
@@ -126,6 +136,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     tracing::info!("4/4 emulator capacity");
     report.say(String::new());
     emulator::measure(&mut report, args, &zero, &nominal)?;
+    report.say(String::new());
+    live::measure(&mut report, args, &zero)?;
+    write(out, &report)
+}
+
+/// bench.json and bench.txt.
+fn write(out: &Path, report: &Report) -> Result<(), Failure> {
     let json = serde_json::to_string_pretty(&report.json).map_err(anyhow::Error::from)?;
     std::fs::write(out.join("bench.json"), json + "\n").map_err(anyhow::Error::from)?;
     std::fs::write(out.join("bench.txt"), report.lines.join("\n") + "\n").map_err(anyhow::Error::from)?;

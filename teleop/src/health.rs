@@ -92,10 +92,12 @@ pub fn assess(
             }
         }
         recording.insert(role.into(), serde_json::json!(m.recording));
-        for (file, r) in [("trace", &m.recording.trace), ("inbox", &m.recording.inbox)] {
+        let files = [("trace.csv", Some(&m.recording.trace)), ("inbox.csv", Some(&m.recording.inbox))];
+        let mcap = [("trace.mcap", m.recording.mcap.as_ref())];
+        for (file, r) in files.into_iter().chain(mcap).filter_map(|(f, r)| Some((f, r?))) {
             if r.rows_lost > 0 {
                 h.reasons.push(format!(
-                    "the {role} lost {} rows of its {file}.csv ({})",
+                    "the {role} lost {} rows of its {file} ({})",
                     r.rows_lost,
                     r.error.as_deref().unwrap_or("the writer fell behind")
                 ));

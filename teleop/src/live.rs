@@ -11,7 +11,7 @@ pub mod ws;
 
 use crate::Failure;
 use anyhow::anyhow;
-use common::output::topics::{Field, Get, Topic, Topics};
+use common::output::topics::{Topic, Topics};
 use common::target::TargetPoint;
 use common::wire::{decode, Message, WireSample};
 use runtime::keys::{Direction, Keys};
@@ -56,18 +56,12 @@ pub struct LiveRow {
     pub epoch: u32,
 }
 
-macro_rules! live_fields {
-    ($($kind:ident $name:ident),*) => {
-        &[$(Field::<LiveRow> { name: stringify!($name), get: Get::$kind(|r: &LiveRow| r.$name) }),*]
-    };
-}
-
 impl Topics for LiveRow {
     const TOPICS: &'static [Topic<Self>] = &[
-        Topic { name: "state", schema: "teleop/msg/LiveState", fields: live_fields!(F64 x, F64 v, F64 force_sent) },
-        Topic { name: "error", schema: "teleop/msg/LiveError", fields: live_fields!(F64 x_r, F64 e) },
-        Topic { name: "delay", schema: "teleop/msg/LiveDelay", fields: live_fields!(F64 age_in_s) },
-        Topic { name: "safe", schema: "teleop/msg/LiveSafe", fields: live_fields!(Bool safe, U32 epoch) },
+        common::topic!(LiveRow, "state", "teleop/msg/LiveState"; F64 x, F64 v, F64 force_sent),
+        common::topic!(LiveRow, "error", "teleop/msg/LiveError"; F64 x_r, F64 e),
+        common::topic!(LiveRow, "delay", "teleop/msg/LiveDelay"; F64 age_in_s),
+        common::topic!(LiveRow, "safe", "teleop/msg/LiveSafe"; Bool safe, U32 epoch),
     ];
     fn log_time_ns(&self) -> i64 {
         (self.t_s * 1e9).round() as i64
@@ -133,6 +127,8 @@ pub fn row(s: &WireSample, master: bool, target: Option<&TargetPoint>) -> LiveRo
 /// A running live view, for each scheme's run to feed ([`Feed`]).
 #[derive(Debug, Clone)]
 pub struct LiveView {
+    /// Where the server listens.
+    pub addr: SocketAddr,
     pub publisher: ws::Publisher,
     /// The simulated delay-free target at every step.
     pub target: Arc<Vec<TargetPoint>>,
@@ -147,7 +143,13 @@ impl LiveView {
         let server = ws::Server::start(addr, channels()).map_err(Failure::Input)?;
         tracing::info!("live view: open ws://{} in Foxglove (Foxglove WebSocket)", server.addr);
         let target = Arc::new(common::sim::simulate_target(scenario));
-        Ok(Some(LiveView { publisher: server.publisher(), target, step_ns: scenario.step_ns, rate_hz: args.live_rate }))
+        Ok(Some(LiveView {
+            addr: server.addr,
+            publisher: server.publisher(),
+            target,
+            step_ns: scenario.step_ns,
+            rate_hz: args.live_rate,
+        }))
     }
 
     /// Feeds it from the run whose processes listen at `endpoints`.
@@ -255,5 +257,31 @@ mod tests {
             (6, "/slave/error", "float64 x_r\nfloat64 e\n")
         );
         assert!(parse_rate("0").is_err() && parse_rate("x").is_err() && parse_rate("250").is_ok());
+    }
+
+    /// The `topic.field` paths of a Foxglove layout's plots.
+    fn layout_paths(layout: &str) -> Vec<(String, String)> {
+        let v: serde_json::Value = serde_json::from_str(layout).unwrap();
+        let plots = v["configById"].as_object().unwrap().values();
+        let paths = plots.flat_map(|p| p["paths"].as_array().unwrap().iter().map(|p| p["value"].as_str().unwrap()));
+        paths.map(|p| p.rsplit_once('.').map(|(t, f)| (t.to_string(), f.to_string())).unwrap()).collect()
+    }
+
+    /// The shipped layouts plot fields that exist: the live channels', and the
+    /// recording topics' (for the schemes of paper-nominal).
+    #[test]
+    fn the_shipped_layouts_name_existing_topics_and_fields() {
+        let live = channels();
+        for (topic, field) in layout_paths(include_str!("../../docs/foxglove-live.json")) {
+            let c = live.iter().find(|c| c.topic == topic).unwrap_or_else(|| panic!("no live channel {topic}"));
+            assert!(c.schema.lines().any(|l| l.split_whitespace().nth(1) == Some(&field)), "{topic}.{field}");
+        }
+        use common::output::TraceRow;
+        for (topic, field) in layout_paths(include_str!("../../docs/foxglove-recording.json")) {
+            let (scheme, name) = topic[1..].split_once('/').unwrap();
+            assert!(["proposed", "no-prediction"].contains(&scheme), "{topic}");
+            let t = TraceRow::TOPICS.iter().find(|t| t.name == name).unwrap_or_else(|| panic!("no topic {topic}"));
+            assert!(t.fields.iter().any(|f| f.name == field), "{topic}.{field}");
+        }
     }
 }

@@ -88,7 +88,8 @@ fn a_full_disk_loses_recording_not_control() {
     let lost = rec.trace.rows_lost + rec.inbox.rows_lost;
     assert!(lost > 1000, "rows lost: {rec:?}");
     let errors: Vec<&str> = log.lines().filter(|l| l.contains("cannot write")).collect();
-    assert!(!errors.is_empty() && errors.len() <= 2, "one error line per file: {errors:?}");
+    // trace.csv, inbox.csv and trace.mcap: at most one line each.
+    assert!(!errors.is_empty() && errors.len() <= 3, "one error line per file: {errors:?}");
     assert!(errors[0].contains("No space left on device"), "{errors:?}");
     let err = rec.trace.error.as_deref().or(rec.inbox.error.as_deref()).unwrap_or_default();
     assert!(err.contains("No space left"), "{rec:?}");

@@ -27,7 +27,10 @@ fn text(path: &Path) -> String {
 
 /// Every topic's messages as (log time, field texts): equal texts are equal bits, and
 /// NaN equals NaN.
-fn texts(r: &McapRead) -> Vec<(String, String, Vec<(u64, Vec<String>)>)> {
+/// A topic's name, schema text and messages as (log time, field texts).
+type TopicTexts = (String, String, Vec<(u64, Vec<String>)>);
+
+fn texts(r: &McapRead) -> Vec<TopicTexts> {
     let topics = r.topics.iter();
     let msgs = |m: &[(u64, common::output::topics::Fields)]| -> Vec<(u64, Vec<String>)> {
         m.iter().map(|(t, f)| (*t, f.iter().map(|(n, v)| format!("{n}={}", v.csv_text())).collect())).collect()

@@ -144,58 +144,36 @@ fn ns_of(t_s: f64) -> i64 {
     (t_s * 1e9).round() as i64
 }
 
-/// `fields!(Row; F64 x, Str verdict => |r| r.verdict.name())`: the fields of a topic,
-/// each a CSV column, read as `r.column` unless an accessor is given.
-macro_rules! fields {
-    ($row:ty; $($kind:ident $name:ident $(=> $get:expr)?),* $(,)?) => {
-        &[$(Field::<$row> { name: stringify!($name), get: Get::$kind(fields!(@get $row, $name $(, $get)?)) }),*]
+/// `topic!(Row, "name", "teleop/msg/Schema"; F64 x, Str verdict => |r: &Row| r.verdict.name())`:
+/// a topic of `Row`, each field a CSV column read as `r.column` unless an accessor is given.
+#[macro_export]
+macro_rules! topic {
+    ($row:ty, $name:literal, $schema:literal; $($kind:ident $field:ident $(=> $get:expr)?),* $(,)?) => {
+        $crate::output::topics::Topic::<$row> {
+            name: $name,
+            schema: $schema,
+            fields: &[$($crate::output::topics::Field::<$row> {
+                name: stringify!($field),
+                get: $crate::output::topics::Get::$kind($crate::topic!(@get $row, $field $(, $get)?)),
+            }),*],
+        }
     };
-    (@get $row:ty, $name:ident) => { |r: &$row| r.$name };
-    (@get $row:ty, $name:ident, $get:expr) => { $get };
+    (@get $row:ty, $field:ident) => { |r: &$row| r.$field };
+    (@get $row:ty, $field:ident, $get:expr) => { $get };
 }
 
 impl Topics for TraceRow {
     const TOPICS: &'static [Topic<Self>] = &[
-        Topic {
-            name: "master/plant",
-            schema: "teleop/msg/MasterPlant",
-            fields: fields!(TraceRow; F64 xm, F64 vm, F64 fh, F64 um),
-        },
-        Topic {
-            name: "slave/plant",
-            schema: "teleop/msg/SlavePlant",
-            fields: fields!(TraceRow; F64 xs, F64 vs, F64 fe, F64 us),
-        },
-        Topic {
-            name: "target",
-            schema: "teleop/msg/Target",
-            fields: fields!(TraceRow; F64 xm_r, F64 vm_r, F64 xs_r, F64 vs_r, F64 exm, F64 exs),
-        },
-        Topic {
-            name: "master/predictor",
-            schema: "teleop/msg/MasterCopy",
-            fields: fields!(TraceRow; F64 xmhat_m, F64 vmhat_m, F64 xshat_m, F64 vshat_m),
-        },
-        Topic {
-            name: "slave/predictor",
-            schema: "teleop/msg/SlaveCopy",
-            fields: fields!(TraceRow; F64 xmhat_s, F64 vmhat_s, F64 xshat_s, F64 vshat_s),
-        },
-        Topic {
-            name: "master/delay",
-            schema: "teleop/msg/MasterDelay",
-            fields: fields!(TraceRow; F64 that_m_m2s_s, F64 that_m_s2m_s, F64 age_s2m_s),
-        },
-        Topic {
-            name: "slave/delay",
-            schema: "teleop/msg/SlaveDelay",
-            fields: fields!(TraceRow; F64 that_s_m2s_s, F64 that_s_s2m_s, F64 age_m2s_s),
-        },
-        Topic {
-            name: "channel",
-            schema: "teleop/msg/Channel",
-            fields: fields!(TraceRow; F64 delay_m2s_s, F64 delay_s2m_s),
-        },
+        topic!(TraceRow, "master/plant", "teleop/msg/MasterPlant"; F64 xm, F64 vm, F64 fh, F64 um),
+        topic!(TraceRow, "slave/plant", "teleop/msg/SlavePlant"; F64 xs, F64 vs, F64 fe, F64 us),
+        topic!(TraceRow, "target", "teleop/msg/Target"; F64 xm_r, F64 vm_r, F64 xs_r, F64 vs_r, F64 exm, F64 exs),
+        topic!(TraceRow, "master/predictor", "teleop/msg/MasterCopy";
+            F64 xmhat_m, F64 vmhat_m, F64 xshat_m, F64 vshat_m),
+        topic!(TraceRow, "slave/predictor", "teleop/msg/SlaveCopy";
+            F64 xmhat_s, F64 vmhat_s, F64 xshat_s, F64 vshat_s),
+        topic!(TraceRow, "master/delay", "teleop/msg/MasterDelay"; F64 that_m_m2s_s, F64 that_m_s2m_s, F64 age_s2m_s),
+        topic!(TraceRow, "slave/delay", "teleop/msg/SlaveDelay"; F64 that_s_m2s_s, F64 that_s_s2m_s, F64 age_m2s_s),
+        topic!(TraceRow, "channel", "teleop/msg/Channel"; F64 delay_m2s_s, F64 delay_s2m_s),
     ];
     fn log_time_ns(&self) -> i64 {
         ns_of(self.t_s)
@@ -207,27 +185,13 @@ impl Topics for TraceRow {
 
 impl Topics for SideRow {
     const TOPICS: &'static [Topic<Self>] = &[
-        Topic {
-            name: "plant",
-            schema: "teleop/msg/SidePlant",
-            fields: fields!(SideRow; F64 x, F64 v, F64 force, F64 u),
-        },
-        Topic {
-            name: "predictor",
-            schema: "teleop/msg/SideCopy",
-            fields: fields!(SideRow; F64 xmhat, F64 vmhat, F64 xshat, F64 vshat),
-        },
-        Topic {
-            name: "delay",
-            schema: "teleop/msg/SideDelay",
-            fields: fields!(SideRow; F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s),
-        },
-        Topic { name: "safe", schema: "teleop/msg/SideSafe", fields: fields!(SideRow; Bool safe, U32 epoch) },
-        Topic {
-            name: "loop",
-            schema: "teleop/msg/SideLoop",
-            fields: fields!(SideRow; F64 lateness_s, F64 compute_s, F64 clock_offset_s, F64 clock_offset_err_s),
-        },
+        topic!(SideRow, "plant", "teleop/msg/SidePlant"; F64 x, F64 v, F64 force, F64 u),
+        topic!(SideRow, "predictor", "teleop/msg/SideCopy"; F64 xmhat, F64 vmhat, F64 xshat, F64 vshat),
+        topic!(SideRow, "delay", "teleop/msg/SideDelay";
+            F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s),
+        topic!(SideRow, "safe", "teleop/msg/SideSafe"; Bool safe, U32 epoch),
+        topic!(SideRow, "loop", "teleop/msg/SideLoop";
+            F64 lateness_s, F64 compute_s, F64 clock_offset_s, F64 clock_offset_err_s),
     ];
     fn log_time_ns(&self) -> i64 {
         ns_of(self.t_s)
@@ -235,15 +199,11 @@ impl Topics for SideRow {
 }
 
 impl Topics for InboxRow {
-    const TOPICS: &'static [Topic<Self>] = &[Topic {
-        name: "inbox",
-        schema: "teleop/msg/Inbox",
-        fields: fields!(InboxRow;
-            I64 step, I64 recv_ns, Str kind => |r: &InboxRow| r.kind.as_str(), U64 seq, I64 stamp_ns, F64 x, F64 v, F64 force,
-            I64 delay_in_ns, U32 sync_epoch, Bool sync_safe, Bool sync_confirmed, U32 sync_proposal, I64 sync_resume_ns,
-            F64 sync_z1, F64 sync_z2, F64 sync_z3, F64 sync_z4, F64 sync_z5, F64 sync_z6,
-            Str verdict => |r: &InboxRow| r.verdict.name(), I64 clock_err_ns),
-    }];
+    const TOPICS: &'static [Topic<Self>] = &[topic!(InboxRow, "inbox", "teleop/msg/Inbox";
+        I64 step, I64 recv_ns, Str kind => |r: &InboxRow| r.kind.as_str(), U64 seq, I64 stamp_ns,
+        F64 x, F64 v, F64 force, I64 delay_in_ns, U32 sync_epoch, Bool sync_safe, Bool sync_confirmed,
+        U32 sync_proposal, I64 sync_resume_ns, F64 sync_z1, F64 sync_z2, F64 sync_z3, F64 sync_z4, F64 sync_z5,
+        F64 sync_z6, Str verdict => |r: &InboxRow| r.verdict.name(), I64 clock_err_ns)];
     fn log_time_ns(&self) -> i64 {
         self.recv_ns
     }

@@ -45,14 +45,7 @@ pub struct Feed {
 impl Feed {
     /// Queues one row; when the writer is [`QUEUE_ROWS`] behind the row is dropped and counted.
     pub fn put(&self, item: Item) {
-        if let Some(tx) = &self.tx {
-            if tx.try_send(item).is_err() && self.counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
-                tracing::error!(
-                    "{}: the MCAP writer is {QUEUE_ROWS} rows behind: dropping rows (the loop goes on)",
-                    self.path
-                );
-            }
-        }
+        super::offer(self.tx.as_ref(), item, &self.counts, &self.path, QUEUE_ROWS);
     }
 }
 

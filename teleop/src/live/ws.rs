@@ -202,10 +202,15 @@ impl Subscriptions {
                 for s in subscriptions {
                     if !channels.iter().any(|c| c.id == s.channel_id) {
                         refused.push(format!("no channel {}", s.channel_id));
-                    } else if self.by_id.contains_key(&s.id) {
-                        refused.push(format!("subscription id {} is in use", s.id));
-                    } else {
-                        self.by_id.insert(s.id, s.channel_id);
+                        continue;
+                    }
+                    match self.by_id.entry(s.id) {
+                        std::collections::btree_map::Entry::Occupied(_) => {
+                            refused.push(format!("subscription id {} is in use", s.id));
+                        }
+                        std::collections::btree_map::Entry::Vacant(v) => {
+                            v.insert(s.channel_id);
+                        }
                     }
                 }
             }
