@@ -3,7 +3,7 @@
 //! few milliseconds and the real-time loop never waits for the disk: a full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
 //! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
-//! a [`Sink`] feeds one kind of row to either or both.
+//! a [`tape::Sink`] feeds one kind of row to either or both.
 
 use anyhow::Context;
 use std::io::Write;
@@ -13,32 +13,6 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
 
 pub mod tape;
-
-/// Where a side's loop puts one kind of row (trace or inbox): its CSV file, the side's
-/// MCAP file, or both (`--trace`).
-#[derive(Debug)]
-pub struct Sink {
-    pub csv: Option<Recorder>,
-    pub mcap: Option<tape::Feed>,
-}
-
-impl Sink {
-    /// Queues `row` for each file; never waits.
-    pub fn put<T: tape::Logged>(&self, row: &T) {
-        if let Some(csv) = &self.csv {
-            csv.row(row.line());
-        }
-        if let Some(feed) = &self.mcap {
-            feed.put(row.item());
-        }
-    }
-
-    /// Finishes the CSV file (what it wrote and lost; nothing without one) and lets go
-    /// of the MCAP feed.
-    pub fn finish(self) -> RecordStats {
-        self.csv.map(Recorder::finish).unwrap_or_default()
-    }
-}
 
 /// A CSV file being written by its own thread.
 #[derive(Debug)]

@@ -17,8 +17,8 @@ pub use crate::meta::Meta;
 use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
-use crate::record::tape;
-use crate::record::{Recorder, Sink};
+use crate::record::tape::{self, Sink, Tape};
+use crate::record::Recorder;
 use crate::scenario_args::ScenarioArgs;
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
@@ -270,7 +270,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         let mut pairs: Vec<(String, String)> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
         pairs.extend([("start_unix_ns".into(), start.to_string()), ("step_ns".into(), whole.step_ns.to_string())]);
         let scenario_text = std::fs::read(out.join("scenario.toml")).unwrap_or_default();
-        Some(crate::record::tape::Tape::create(&tape::path_in(&out, rejoining), role.name(), pairs, &scenario_text)?)
+        Some(Tape::create(&tape::path_in(&out, rejoining), role.name(), pairs, &scenario_text)?)
     } else {
         None
     };
@@ -332,7 +332,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let est_end = clock_view.estimate();
     drop(sync);
     let (trace, inbox) = (trace.finish(), inbox.finish());
-    let recording = Recording { trace, inbox, mcap: tape.map(crate::record::tape::Tape::finish) };
+    let recording = Recording { trace, inbox, mcap: tape.map(Tape::finish) };
     let files = [
         ("trace.csv", Some(&recording.trace)),
         ("inbox.csv", Some(&recording.inbox)),

@@ -150,7 +150,7 @@ pub fn run(args: &ExportArgs) -> Result<(), Failure> {
     let started = std::time::Instant::now();
     let messages = if header == SideRow::columns().join(",") {
         // One side's folder: its own topics under /<role>, the role from meta.json.
-        let meta: Option<runtime::meta::Meta> = crate::run::read_if_there(&dir.join("meta.json"));
+        let meta = runtime::report::read_json::<runtime::meta::Meta>(&dir.join("meta.json")).ok();
         let role = meta.as_ref().map_or_else(|| folder_name(dir), |m| m.role.clone());
         let rec = read_side(dir, "", &role)?.unwrap_or_default();
         write_side(&out, &rec, dir)?

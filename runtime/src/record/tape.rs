@@ -4,7 +4,7 @@
 //! [`FLUSH_EVERY`], so that after a crash the file reads up to its last flushed chunk
 //! (`crate::mcap::read`). A full queue or a failed write loses rows, counted, never a step.
 
-use super::{Counts, RecordStats};
+use super::{Counts, RecordStats, Recorder};
 use crate::mcap::McapFile;
 use common::output::{InboxRow, SideRow};
 use std::fs::File;
@@ -19,6 +19,32 @@ use std::time::{Duration, Instant};
 pub const FLUSH_EVERY: Duration = Duration::from_millis(200);
 /// Rows that may wait for the writer (trace and inbox together).
 const QUEUE_ROWS: usize = 2 * super::QUEUE_ROWS;
+
+/// Where a side's loop puts one kind of row (trace or inbox): its CSV file, the side's
+/// MCAP file, or both (`--trace`).
+#[derive(Debug)]
+pub struct Sink {
+    pub csv: Option<Recorder>,
+    pub mcap: Option<Feed>,
+}
+
+impl Sink {
+    /// Queues `row` for each file; never waits.
+    pub fn put<T: Logged>(&self, row: &T) {
+        if let Some(csv) = &self.csv {
+            csv.row(row.line());
+        }
+        if let Some(feed) = &self.mcap {
+            feed.put(row.item());
+        }
+    }
+
+    /// Finishes the CSV file (what it wrote and lost; nothing without one) and lets go
+    /// of the MCAP feed.
+    pub fn finish(self) -> RecordStats {
+        self.csv.map(Recorder::finish).unwrap_or_default()
+    }
+}
 
 /// A row for the side's MCAP file.
 #[derive(Debug, Clone)]
