@@ -12,11 +12,13 @@
 mod compare;
 mod inbox;
 mod side;
+pub mod topics;
 mod trace;
 
 pub use compare::CompareRow;
 pub use inbox::InboxRow;
 pub use side::SideRow;
+pub use topics::Topics;
 pub use trace::TraceRow;
 
 use crate::sim::{EnergySummary, ErrorSummary, SchemeRun};

@@ -2,7 +2,8 @@
 //! writes and flushes whenever it has caught up, so that a crash loses at most the last
 //! few milliseconds and the real-time loop never waits for the disk: a full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
-//! once, never a step.
+//! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
+//! a [`tape::Sink`] feeds one kind of row to either or both.
 
 use anyhow::Context;
 use std::io::Write;
@@ -10,6 +11,8 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
+
+pub mod tape;
 
 /// A CSV file being written by its own thread.
 #[derive(Debug)]
@@ -79,14 +82,7 @@ impl Recorder {
     /// Queues one row (without its newline). Never waits: when the writer is behind by
     /// [`QUEUE_ROWS`] rows (a stalled disk) the row is dropped and counted.
     pub fn row(&self, line: String) {
-        if let Some(tx) = &self.tx {
-            if tx.try_send(line).is_err() && self.counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
-                tracing::error!(
-                    "{}: the writer is {QUEUE_ROWS} rows behind: dropping rows (the loop goes on; counted in meta.json)",
-                    self.path
-                );
-            }
-        }
+        offer(self.tx.as_ref(), line, &self.counts, &self.path, QUEUE_ROWS);
     }
 
     /// Writes everything queued, syncs the file, stops the thread and says what was
@@ -103,14 +99,19 @@ impl Recorder {
                 error = Some("the writer thread panicked".to_string());
             }
         }
-        let c = &self.counts;
-        RecordStats {
-            rows_written: c.written.load(Ordering::Relaxed),
-            bytes_written: c.bytes.load(Ordering::Relaxed),
-            rows_lost: c.lost.load(Ordering::Relaxed) + c.queue_full.load(Ordering::Relaxed),
-            rows_lost_queue_full: c.queue_full.load(Ordering::Relaxed),
-            error: error.or_else(|| c.error.lock().unwrap_or_else(|e| e.into_inner()).clone()),
-        }
+        let stats = self.counts.stats();
+        RecordStats { error: error.or(stats.error.clone()), ..stats }
+    }
+}
+
+/// Queues `item` for a writer thread without waiting: when `queue` rows are waiting
+/// already, drops it, counts it, and says so once.
+fn offer<T>(tx: Option<&mpsc::SyncSender<T>>, item: T, counts: &Counts, path: &str, queue: usize) {
+    let Some(tx) = tx else { return };
+    if tx.try_send(item).is_err() && counts.queue_full.fetch_add(1, Ordering::Relaxed) == 0 {
+        tracing::error!(
+            "{path}: the writer is {queue} rows behind: dropping rows (the loop goes on; counted in meta.json)"
+        );
     }
 }
 
@@ -120,12 +121,24 @@ impl Recorder {
 pub const QUEUE_ROWS: usize = 1 << 13;
 
 #[derive(Debug, Default)]
-struct Counts {
+pub(crate) struct Counts {
     written: AtomicU64,
     bytes: AtomicU64,
     lost: AtomicU64,
     queue_full: AtomicU64,
     error: Mutex<Option<String>>,
+}
+
+impl Counts {
+    fn stats(&self) -> RecordStats {
+        RecordStats {
+            rows_written: self.written.load(Ordering::Relaxed),
+            bytes_written: self.bytes.load(Ordering::Relaxed),
+            rows_lost: self.lost.load(Ordering::Relaxed) + self.queue_full.load(Ordering::Relaxed),
+            rows_lost_queue_full: self.queue_full.load(Ordering::Relaxed),
+            error: self.error.lock().unwrap_or_else(|e| e.into_inner()).clone(),
+        }
+    }
 }
 
 /// What a [`Recorder`] wrote and lost, for meta.json. After the first write error

@@ -50,6 +50,10 @@ pub struct Options {
     /// The sides (`master`, `slave`) whose reference device (`teleop device`) is started
     /// too, connected to its side.
     pub external: Vec<String>,
+    /// The sides' `--trace` (their CSV files are always wanted by `teleop run`).
+    pub side_trace: runtime::mcap::TraceFormat,
+    /// The live view to feed (`teleop run --live`), if any.
+    pub live: Option<crate::live::LiveView>,
 }
 
 impl Options {
@@ -65,6 +69,8 @@ pub(crate) struct Launched {
     pub(crate) procs: Vec<Proc>,
     /// The run's name on the network.
     pub(crate) run: String,
+    /// Every process's listening endpoint, for one more peer (the live view).
+    pub(crate) endpoints: Vec<String>,
 }
 
 /// Starts the three processes of one scheme's run into `dir`.
@@ -108,6 +114,7 @@ pub(crate) fn launch(
         if opts.trace_every > 1 {
             a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
         }
+        a.extend(["--trace".into(), opts.side_trace.name().into()]);
         a.extend(fault_flags(role));
         a.extend(rt.clone());
         a
@@ -143,7 +150,8 @@ pub(crate) fn launch(
         let name = format!("{side}-device");
         procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);
     }
-    Ok(Launched { procs, run })
+    let endpoints = if direct { vec![ep(ps), ep(pm)] } else { vec![ep(pe), ep(ps), ep(pm)] };
+    Ok(Launched { procs, run, endpoints })
 }
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,

@@ -3,7 +3,8 @@
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
 //! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
 //! watches a long networked run minute by minute; `teleop compare` runs every scheme
-//! under every channel condition. Commands live in their own modules;
+//! under every channel condition; `teleop export` writes an earlier run's MCAP trace
+//! from its CSV files ([`export`], which writes every trace.mcap). Commands live in their own modules;
 //! [`launch`] starts and watches a run's processes ([`child`] is the one child-process
 //! helper, the tests' too), [`health`] says whether a run was
 //! degraded, [`figure`] draws the paper-style figure.
@@ -13,12 +14,14 @@ pub mod bench;
 pub mod child;
 pub mod compare;
 pub mod device;
+pub mod export;
 pub mod figure;
 pub mod force;
 pub mod grid;
 pub mod health;
 pub mod heatmap;
 pub mod launch;
+pub mod live;
 pub mod pki;
 pub mod replay;
 pub mod ros2_device;
@@ -70,6 +73,9 @@ pub enum Command {
     /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
+    /// Convert an earlier run's CSV files: `teleop export DIR --to mcap` writes
+    /// DIR/trace.mcap (README, "Looking at a run").
+    Export(export::ExportArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),
 }
@@ -104,6 +110,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Device(args) => device::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Pki(args) => pki::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }
 }

@@ -11,11 +11,11 @@ use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
+use runtime::mcap::TraceFormat;
 use runtime::meta::Meta;
 use runtime::report::{read_json, EmulatorSummary};
 use runtime::stats::{percentile, sorted_finite};
 use std::path::{Path, PathBuf};
-
 use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
@@ -58,6 +58,8 @@ pub struct RunArgs {
     /// external.
     #[arg(long, value_delimiter = ',', value_parser = parse_side)]
     pub external: Vec<String>,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 fn parse_side(role: &str) -> Result<String, String> {
@@ -78,6 +80,9 @@ impl RunArgs {
             trace_every: self.trace_every,
             rt: self.rt,
             external: self.external.clone(),
+            // The summary and replay read the sides' CSV files: they always write them.
+            side_trace: if self.scenario.trace.mcap() { TraceFormat::Both } else { TraceFormat::Csv },
+            live: None,
         }
     }
 }
@@ -254,6 +259,10 @@ pub fn run_scheme(
     opts: &Options,
 ) -> anyhow::Result<NetRun> {
     let mut launched = crate::launch::launch(scenario_path, scenario, scheme, dir, opts)?;
+    let live = match &opts.live {
+        Some(view) => Some(view.feed(&launched.endpoints, &launched.run).map_err(|e| anyhow!("{e}"))?),
+        None => None,
+    };
     let bar = indicatif::ProgressBar::new((scenario.duration_s * 10.0) as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{prefix:>14} [{bar:40}] {msg}")
@@ -269,6 +278,7 @@ pub fn run_scheme(
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
     });
     bar.finish_and_clear();
+    drop(live);
     drop(launched.procs);
     gather(scenario, scheme, dir, opts, &launched.run, &endings)
 }
@@ -358,6 +368,8 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     let mut summary = serde_json::Map::new();
     let mut degraded = Vec::new();
     let reference = simulate(&scenario, &scenario.schemes);
+    let mut options = args.options();
+    options.live = crate::live::LiveView::start(&args.live, &scenario)?;
     for (&scheme, sim_run) in scenario.schemes.iter().zip(&reference.runs) {
         tracing::info!(
             "networked run: {} scheme, {} s{}",
@@ -366,7 +378,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
             if args.direct { ", direct" } else { "" }
         );
         let dir = out.join(scheme.name());
-        let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &args.options())?;
+        let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &options)?;
         let mut entry = common::output::summary_json(&net.run);
         entry["delay"] = net.delay.clone();
         entry["loop"] = net.loop_timing.clone();
@@ -394,10 +406,15 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         simulate_target(&scenario)
     };
     let sim = Simulation { target, runs };
-    crate::sim::write_outputs(&out, &sim, &format!("{} (networked)", scenario.name), scenario.delay_m2s.convention)?;
+    let rows = crate::sim::trace_rows(&sim);
+    let (title, convention) = (format!("{} (networked)", scenario.name), scenario.delay_m2s.convention);
+    crate::sim::write_outputs(&out, &sim, &rows, &title, convention, args.scenario.trace)?;
     let summary_path = out.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
+    if args.scenario.trace.mcap() {
+        write_joined_mcap(&out, &scenario, &args.scenario.scenario, &rows)?;
+    }
     print_tables(&scenario, &summary);
     tracing::info!("wrote {}", out.display());
     if degraded.is_empty() {
@@ -407,6 +424,26 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         tracing::error!("degraded run: {line}");
     }
     Err(Failure::Degraded(anyhow!("the run was degraded: {} (summary.json, `health`)", degraded.join("; "))))
+}
+
+/// DIR/trace.mcap: the joined trace, and each side's own record from its CSV files
+/// (whole across a rejoin, which splits the side's trace.mcap files).
+fn write_joined_mcap(
+    out: &Path,
+    scenario: &Scenario,
+    scenario_path: &Path,
+    rows: &[common::output::TraceRow],
+) -> anyhow::Result<()> {
+    let schemes: Vec<String> = scenario.schemes.iter().map(|s| s.name().to_string()).collect();
+    let sides = crate::export::side_records(out, &schemes)?;
+    let mut extras = crate::export::Extras::default();
+    extras.attachments.extend(crate::export::attachment(scenario_path, "application/toml"));
+    extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
+    extras.run = crate::sim::run_metadata(scenario, "run");
+    let t0 = Instant::now();
+    crate::export::write_trace(&out.join("trace.mcap"), rows, &sides, &extras)?;
+    crate::sim::log_written(&out.join("trace.mcap"), t0.elapsed());
+    Ok(())
 }
 
 #[allow(clippy::print_stdout)]
