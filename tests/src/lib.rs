@@ -1,5 +1,5 @@
 //! Helpers for the integration tests in `tests/tests/`: they spawn the real binaries
-//! (`teleop`, `master`, `slave`, `channel-emulator`) built by `cargo test --workspace`,
+//! (`teleop`, `master`, `slave`, `channel-emulator`) built by `cargo test --workspace --release`,
 //! put each child's log in a temporary folder and print it when a test fails, kill every
 //! child from a `Drop` guard, and wait with [`wait_until`], never a bare sleep.
 
@@ -26,7 +26,11 @@ pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
     let dir = exe.parent().and_then(Path::parent).expect("target/<profile>");
     let path = dir.join(name);
-    assert!(path.exists(), "{} is not built: run `cargo test --workspace` (it builds every binary)", path.display());
+    assert!(
+        path.exists(),
+        "{} is not built: run `cargo test --workspace --release` (it builds every binary)",
+        path.display()
+    );
     path
 }
 

@@ -1,6 +1,6 @@
 //! The command-line checks of a real-time side, run by `master/tests/cli.rs` and
 //! `slave/tests/cli.rs` on their own binary (each package keeps a test of its own so that
-//! `cargo test --workspace` builds the binary the networked tests spawn).
+//! `cargo test --workspace --release` builds the binary the networked tests spawn).
 
 use std::path::Path;
 use std::process::{Command, Output};

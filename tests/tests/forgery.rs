@@ -11,7 +11,7 @@ use common::output::{InboxRow, Record, RecordWriter, SideRow};
 use common::wire::{decode, encode, Message, WireSample};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tests::{bin, endpoint, exclusive, free_port, read_meta, run_to_end, spawn, wait_until, Proc};
 use zenoh::Wait;
 
@@ -71,8 +71,10 @@ struct Forger {
     sent: [Vec<(u64, Kind)>; 2],
     heard: [u64; 2],
     now: [i64; 2],
-    /// Genuine samples still to answer with [`FLOOD`] forged ones each.
-    flood: [u32; 2],
+    /// Until when (wall time) every genuine sample is answered with [`FLOOD`] forged
+    /// ones: a time, not a count, so that a forger slowed by a loaded machine (each
+    /// answer is 12 puts from inside the callback) floods as long as a fast one.
+    flood_until: [Option<Instant>; 2],
     flooded: [u64; 2],
 }
 
@@ -176,8 +178,7 @@ fn start_forger(ports: [u16; 3]) -> (zenoh::Session, Arc<Mutex<Forger>>, Subscri
                     }
                     let mut f = f.lock().unwrap();
                     f.heard[d] += 1;
-                    if f.flood[d] > 0 {
-                        f.flood[d] -= 1;
+                    if f.flood_until[d].is_some_and(|until| Instant::now() < until) {
                         for _ in 0..FLOOD {
                             let seq = MARKER_SEQ + (1 << 40) + f.flooded[d];
                             let forged = Kind::Position.forge(&g, f.now[d], seq);
@@ -333,12 +334,13 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
     let ports = [free_port(), free_port(), free_port()];
     let mut procs = spawn_run(dir.path(), FAULT_SCENARIO, ports);
     let (session, forger, subs) = start_forger(ports);
-    // From about 2 s of run time, for about 1 s: every genuine master sample the slave
+    // From about 2 s of run time, for 1 s of wall time: every genuine master sample the slave
     // gets is followed by 12 forged ones (x = 10^4 rad).
     let heard = |f: &Arc<Mutex<Forger>>| f.lock().unwrap().heard;
     wait_until(|| heard(&forger)[0] > 1500, Duration::from_secs(40), "1500 samples on m2s/rx");
-    forger.lock().unwrap().flood[0] = 1000;
-    wait_until(|| forger.lock().unwrap().flood[0] == 0, Duration::from_secs(20), "the flood to end");
+    let until = Instant::now() + Duration::from_secs(1);
+    forger.lock().unwrap().flood_until[0] = Some(until);
+    wait_until(|| Instant::now() > until, Duration::from_secs(5), "the flood to end");
     for p in &mut procs {
         let status = p.wait_for(Duration::from_secs(40)).unwrap_or_else(|| panic!("{} kept running", p.name));
         assert!(status.success(), "{}: {}", p.name, p.log_text());

@@ -10,7 +10,7 @@
 //!
 //! ```sh
 //! TELEOP_SOAK_S=600 TELEOP_SOAK_TRANSPORTS=tcp,tls,quic nice -n 10 \
-//!   cargo test --release -p tests --test soak -- --nocapture
+//!   cargo test --workspace --release --test soak -- --nocapture
 //! ```
 //!
 //! `TELEOP_SOAK_STEP` sets the loop period (default 0.001 s), `TELEOP_SOAK_OUT` a folder
