@@ -36,10 +36,10 @@ pub trait Record: Serialize + DeserializeOwned {
     /// The format version: what this type writes and reads, identified in a file by its
     /// header ([`Record::columns`]). A change of columns is a new version.
     const VERSION: u32 = 1;
-    /// Values of the last columns that an older file of this type does not have (its
-    /// header is the current one without them): read as if they were there. Empty
-    /// when every file has every column.
-    const ADDED_COLUMNS_DEFAULT: &'static [&'static str] = &[];
+    /// The columns each version after the first appended, as the values an older file
+    /// that lacks them is read with (version `v`'s header is the current one without
+    /// the groups after its `v - 1` first). Empty when every file has every column.
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static [&'static str]] = &[];
 
     /// The header's column names: the struct's fields, in order.
     fn columns() -> &'static [&'static str] {
@@ -65,12 +65,14 @@ pub trait Record: Serialize + DeserializeOwned {
         };
         let got = head.trim_end_matches(['\n', '\r']);
         let want = Self::columns().join(",");
-        let added = Self::ADDED_COLUMNS_DEFAULT;
-        let older = Self::columns()[..Self::columns().len() - added.len()].join(",");
-        if !added.is_empty() && got == older {
-            let tail = format!(",{}", added.join(","));
-            let rows: String = complete[head.len()..].lines().map(|l| format!("{l}{tail}\n")).collect();
-            return Self::read_rows(&rows, 2);
+        let (groups, all) = (Self::ADDED_COLUMNS_DEFAULT, Self::columns());
+        for older in 0..groups.len() {
+            let missing: Vec<&str> = groups[older..].concat();
+            if got == all[..all.len() - missing.len()].join(",") {
+                let tail = format!(",{}", missing.join(","));
+                let rows: String = complete[head.len()..].lines().map(|l| format!("{l}{tail}\n")).collect();
+                return Self::read_rows(&rows, 2);
+            }
         }
         if got != want {
             let v = Self::VERSION;

@@ -46,11 +46,14 @@ pub struct PlantSetup {
     pub state_timeout_ns: i64,
     /// Commands are saturated to `[-limit, limit]` (N·m).
     pub command_limit_n: f64,
+    /// The measured force is predicted this far beyond the state's age (ns): to the
+    /// middle of the step over which the command acts on the device.
+    pub lead_ns: i64,
 }
 
 impl Default for PlantSetup {
     fn default() -> Self {
-        Self { kind: PlantKind::Simulated, state_timeout_ns: 50_000_000, command_limit_n: 100.0 }
+        Self { kind: PlantKind::Simulated, state_timeout_ns: 50_000_000, command_limit_n: 100.0, lead_ns: 1_000_000 }
     }
 }
 
@@ -76,18 +79,47 @@ pub struct PlantState {
     pub force: f64,
 }
 
-/// What a node knows of its external device: the freshest state, and whether it is in
-/// time.
+/// The force's rate is measured over at least this much of the device's time (and at
+/// most three times it): long enough that a sensor's noise is not amplified much (a
+/// 1.5 ms prediction over a 5 ms baseline scales it by 0.4), short enough to follow an
+/// operator.
+pub const RATE_WINDOW_NS: i64 = 5_000_000;
+
+/// What a node knows of its external device: the freshest state, whether it is in
+/// time, and the measured force's rate.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Device {
     pub freshest: Option<PlantState>,
+    /// The base of the force's rate (between one and two windows before the freshest
+    /// state once there are enough states) and the state that becomes the next base.
+    base: Option<PlantState>,
+    next_base: Option<PlantState>,
 }
 
 impl Device {
     /// Only a fresher stamp replaces the held state.
     pub fn receive(&mut self, s: PlantState) {
-        if self.freshest.is_none_or(|f| s.stamp_ns > f.stamp_ns) {
-            self.freshest = Some(s);
+        if self.freshest.is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
+            return;
+        }
+        match self.next_base {
+            // After a gap of more than the window (a fault, a restart) the rate starts over.
+            Some(n) if s.stamp_ns - n.stamp_ns > 2 * RATE_WINDOW_NS => (self.base, self.next_base) = (Some(s), Some(s)),
+            Some(n) if s.stamp_ns - n.stamp_ns >= RATE_WINDOW_NS => (self.base, self.next_base) = (Some(n), Some(s)),
+            Some(_) => {}
+            None => (self.base, self.next_base) = (Some(s), Some(s)),
+        }
+        self.freshest = Some(s);
+    }
+
+    /// The measured force's rate (per s) over the last one to three windows, zero until
+    /// a window's worth of states has come.
+    pub fn force_rate(&self) -> f64 {
+        match (self.base, self.freshest) {
+            (Some(b), Some(f)) if f.stamp_ns - b.stamp_ns >= RATE_WINDOW_NS => {
+                (f.force - b.force) / ((f.stamp_ns - b.stamp_ns) as f64 * 1e-9)
+            }
+            _ => 0.0,
         }
     }
 
@@ -179,6 +211,26 @@ mod tests {
         assert_eq!(d.judge(111, &setup), (Some(11), true));
         // A state stamped after the step (the device's clock a little ahead) is age 0.
         assert_eq!(d.judge(95, &setup), (Some(0), false));
+    }
+
+    #[test]
+    fn the_force_rate_is_measured_over_a_window_and_starts_over_after_a_gap() {
+        let mut d = Device::default();
+        let at = |t_ms: i64, force: f64| PlantState { stamp_ns: t_ms * 1_000_000, x: 0.0, v: 0.0, force };
+        // F = 2 t (N m, t in s): a rate of 2 once 5 ms of states have come, not before.
+        for k in 0..5 {
+            d.receive(at(k, 2e-3 * k as f64));
+            assert_eq!(d.force_rate(), 0.0, "at {k} ms");
+        }
+        for k in 5..40 {
+            d.receive(at(k, 2e-3 * k as f64));
+            assert!((d.force_rate() - 2.0).abs() < 1e-9, "at {k} ms: {}", d.force_rate());
+        }
+        // An older state changes nothing; after a 50 ms gap the rate starts over.
+        d.receive(at(10, 99.0));
+        assert!((d.force_rate() - 2.0).abs() < 1e-9);
+        d.receive(at(90, 0.0));
+        assert_eq!(d.force_rate(), 0.0);
     }
 
     #[test]

@@ -137,7 +137,9 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
             if k != steps[i] {
                 continue;
             }
-            let got = SideRow::new(node.telemetry(), None, 0, 0, None, None).line();
+            let got = SideRow::new(node.telemetry(), None, 0, 0, None, None);
+            // A recording from before the energy columns is compared without them.
+            let got = if trace[i].has_energy() { got } else { got.without_energy() }.line();
             let want = trace[i].node_part().line();
             if got != want {
                 let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));

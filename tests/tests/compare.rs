@@ -103,6 +103,8 @@ fn a_networked_cell_matches_its_simulated_cell() {
             ("rms_exs", n.rms_exs / s.rms_exs),
             ("max_exs", n.max_exs / s.max_exs),
             ("rms_xm_xs", n.rms_xm_xs / s.rms_xm_xs),
+            ("rms_force_error", n.rms_force_error / s.rms_force_error),
+            ("channel_energy_min", n.channel_energy_min / s.channel_energy_min),
         ];
         let problems: Vec<String> =
             ratios.iter().filter(|(_, r)| !(0.9..=1.1).contains(r)).map(|(k, r)| format!("{k}: {r}")).collect();

@@ -1,9 +1,8 @@
 //! External plants (issue 12) against the real processes: each side's plant is a
 //! `teleop device` process over Zenoh (`teleop/<run>/<side>/plant/{state,command}`).
-//! A networked run with the slave's plant external tracks the in-process simulation of
-//! the same scenario within 10 % (with both plants external it runs to the end and
-//! replays exactly, but the master's does not track as closely: see its test); a device killed mid-run puts its side in safe mode within the state
-//! timeout plus one step, and the side resumes when the device is started again;
+//! A networked run with the slave's plant external, and one with both, track the
+//! in-process simulation of the same scenario within 10 %; a device killed mid-run puts
+//! its side in safe mode within the state timeout plus one step, and the side resumes when the device is started again;
 //! garbage, non-finite and foreign states on the state key are dropped and counted and
 //! never reach the node. Each test runs a few seconds of real time plus the handshake;
 //! every wait and every sending loop is bounded.
@@ -135,19 +134,15 @@ fn an_external_slave_plant_driven_by_a_device_process_tracks_the_in_process_run(
     check_external_side(&out.join("proposed"), "slave", e);
 }
 
-/// Both plants external. The master's does not track the in-process run within 10 %:
-/// its impedance controller cancels the operator's force (`-alpha Fh`, docs/model.md
-/// section 2), which an external master measures once a step and holds, a step and the
-/// transport late, where the in-process run evaluates it at every RK4 stage; the ratio
-/// measured on a quiet machine was about 1.36 for rms exm, and a loaded one makes the
-/// loop diverge. So this run is held to completing, on both devices, without a fault,
-/// within a factor of 2 of the simulation, and replaying exactly; the figures are
-/// printed.
+/// Both plants external, each driven by its own device process: the rms errors are
+/// within 10 % of the in-process simulation (the master's measured force predicted over
+/// its age and `lead_s`, docs/model.md section 16), no fault, both replay exactly; the
+/// figures are printed.
 #[test]
-fn both_plants_external_run_to_the_end_and_replay_exactly() {
+fn both_plants_external_driven_by_device_processes_track_the_in_process_run() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
-    let (problems, summary, out) = external_run(dir.path(), &["master", "slave"], 2.0);
+    let (problems, summary, out) = external_run(dir.path(), &["master", "slave"], 1.1);
     let e = &summary["proposed"];
     assert!(problems.is_empty(), "{problems:?}\n{e:#}");
     for side in ["master", "slave"] {

@@ -172,7 +172,7 @@ fn a_run_whose_emulator_is_killed_is_reported_degraded_with_exit_code_3() {
     let mut teleop = spawn("teleop-run", &bin("teleop"), &args, dir.path());
     let master_trace = out.join("proposed").join("master").join("trace.csv");
     wait_until(
-        || std::fs::metadata(&master_trace).is_ok_and(|m| m.len() > 3000 * 250),
+        || std::fs::read_to_string(&master_trace).is_ok_and(|t| t.lines().count() > 3000),
         Duration::from_secs(60),
         "the run to reach about 3 s",
     );

@@ -325,10 +325,11 @@ fn sigterm_stops_cleanly_with_complete_outputs() {
         ],
         dir.path(),
     );
-    // Let the 20 s run get going, then stop everything mid-run.
+    // Let the 20 s run get going (1.5 s of steps, past the delay), then stop everything
+    // mid-run.
     let trace = out("master").join("trace.csv");
     wait_until(
-        || std::fs::metadata(&trace).map(|m| m.len() > 200_000).unwrap_or(false),
+        || std::fs::read_to_string(&trace).is_ok_and(|t| t.lines().count() > 1500),
         Duration::from_secs(30),
         "the master to record",
     );
@@ -451,7 +452,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
     let own_id = common::scenario::fnv1a([b"iso-a".as_slice()]);
     let trace = dir.path().join("iso-a").join("slave").join("trace.csv");
     wait_until(
-        || std::fs::metadata(&trace).map(|m| m.len() > 50_000).unwrap_or(false),
+        || std::fs::read_to_string(&trace).is_ok_and(|t| t.lines().count() > 150),
         Duration::from_secs(30),
         "run a to start",
     );

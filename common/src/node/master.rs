@@ -111,11 +111,12 @@ impl<L: Law> Node for MasterNode<L> {
         // and the operator filter (the operator's model) runs on the measured position.
         let device = self.core.measured(t_ns);
         let mut measured_fh = device.map(|_| 0.0);
-        if let Some(s) = device.and_then(|d| d.state) {
-            // Measured `age` before the step: the position carried forward to the step.
-            self.x[XM] = s.x + s.v * device.map_or(0.0, |d| d.forward_s);
+        if let Some((s, d)) = device.and_then(|d| Some((d.state?, d))) {
+            // Measured `age` before the step: the position carried forward to the step,
+            // the force to while the command acts.
+            self.x[XM] = s.x + s.v * d.forward_s;
             self.x[VM] = s.v;
-            measured_fh = Some(s.force);
+            measured_fh = Some(d.force);
         }
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);

@@ -265,7 +265,9 @@ impl<L: Law> Core<L> {
             let (age_ns, fault) = self.device.judge(t_ns, &self.plant);
             // Carried forward no further than the timeout: a stale state is not guessed on.
             let forward_s = age_ns.unwrap_or(0).min(self.plant.state_timeout_ns) as f64 * 1e-9;
-            Measured { state: self.device.freshest, age_ns, fault, forward_s }
+            let ahead_s = forward_s + self.plant.lead_ns as f64 * 1e-9;
+            let force = self.device.freshest.map_or(0.0, |s| s.force + self.device.force_rate() * ahead_s);
+            Measured { state: self.device.freshest, age_ns, fault, forward_s, force }
         })
     }
 
@@ -366,6 +368,9 @@ struct Measured {
     /// How far (s) the position is carried forward by the velocity: the age, at most
     /// the state timeout.
     forward_s: f64,
+    /// The measured force predicted by its rate over `forward_s` plus the plant's lead:
+    /// what the device will measure while the step's command acts on it.
+    force: f64,
 }
 
 /// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`

@@ -88,10 +88,11 @@ impl<L: Law> Node for SlaveNode<L> {
         // An external plant is measured: its freshest state replaces the integrated one.
         let device = self.core.measured(t_ns);
         let mut measured_fe = device.map(|_| 0.0);
-        if let Some(s) = device.and_then(|d| d.state) {
-            // Measured `age` before the step: the position carried forward to the step.
-            self.x = Plant::new(s.x + s.v * device.map_or(0.0, |d| d.forward_s), s.v);
-            measured_fe = Some(s.force);
+        if let Some((s, d)) = device.and_then(|d| Some((d.state?, d))) {
+            // Measured `age` before the step: the position carried forward to the step,
+            // the force to while the command acts.
+            self.x = Plant::new(s.x + s.v * d.forward_s, s.v);
+            measured_fe = Some(d.force);
         }
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);

@@ -16,7 +16,10 @@ use serde::{Deserialize, Serialize};
 /// `device_age_s` is the age of the device's freshest measured state the step used
 /// (NaN before one has come, and for a simulated plant), `device_fault` 1 when it was
 /// missing or older than the plant's `state_timeout_s`, and `u` the command sent to the
-/// device. Every time is on the master's clock.
+/// device. `port_v`, `port_f` are the side's port to the channel, `power` the power into
+/// the channel there, `e_in`, `e_out` its energy counters over `[0, t)` (as the
+/// simulation trace's `_m`/`_s` columns, docs/model.md "Energy"). Every time is on the
+/// master's clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SideRow {
     #[serde(serialize_with = "plain")]
@@ -60,14 +63,25 @@ pub struct SideRow {
     pub device_age_s: f64,
     #[serde(with = "flag")]
     pub device_fault: bool,
+    #[serde(serialize_with = "plain")]
+    pub port_v: f64,
+    #[serde(serialize_with = "plain")]
+    pub port_f: f64,
+    #[serde(serialize_with = "plain")]
+    pub power: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_in: f64,
+    #[serde(serialize_with = "plain")]
+    pub e_out: f64,
 }
 
 impl Record for SideRow {
     const WHAT: &'static str = "side trace";
-    /// 2: `device_age_s` and `device_fault` added.
-    const VERSION: u32 = 2;
-    /// A trace of version 1 (from before external plants): a simulated plant's.
-    const ADDED_COLUMNS_DEFAULT: &'static [&'static str] = &["NaN", "0"];
+    /// 2: `device_age_s` and `device_fault` added; 3: the port and energy columns.
+    const VERSION: u32 = 3;
+    /// A trace of version 1 (from before external plants) is a simulated plant's; the
+    /// energy of versions 1 and 2 was not recorded.
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static [&'static str]] = &[&["NaN", "0"], &["NaN"; 5]];
 }
 
 impl SideRow {
@@ -102,6 +116,11 @@ impl SideRow {
             clock_offset_err_s: secs(clock_offset_err_ns),
             device_age_s: secs(t.device_age_ns),
             device_fault: t.device_fault,
+            port_v: t.port.v,
+            port_f: t.port.f,
+            power: t.power,
+            e_in: t.energy.e_in,
+            e_out: t.energy.e_out,
         }
     }
 
@@ -121,10 +140,9 @@ impl SideRow {
             used: UsedDelays { m2s_ns: nanos(self.that_m2s_s), s2m_ns: nanos(self.that_s2m_s) },
             safe: self.safe,
             epoch: self.epoch,
-            // Not recorded in a side's trace (its columns predate the energy).
-            port: Port { v: f64::NAN, f: f64::NAN },
-            power: f64::NAN,
-            energy: Energy { e_in: f64::NAN, e_out: f64::NAN },
+            port: Port { v: self.port_v, f: self.port_f },
+            power: self.power,
+            energy: Energy { e_in: self.e_in, e_out: self.e_out },
             device_age_ns: nanos(self.device_age_s),
             device_fault: self.device_fault,
         }
@@ -134,5 +152,17 @@ impl SideRow {
     /// that a replay, which has no loop, can be compared with the recording.
     pub fn node_part(&self) -> Self {
         Self::new(&self.telemetry(), None, 0, 0, None, None)
+    }
+
+    /// Whether the row has its port and energy (a trace of version 3 or later): a
+    /// recording of an earlier version has all five `NaN`.
+    pub fn has_energy(&self) -> bool {
+        ![self.port_v, self.port_f, self.power, self.e_in, self.e_out].iter().all(|v| v.is_nan())
+    }
+
+    /// This row without its port and energy, as a trace of version 2 reads.
+    pub fn without_energy(self) -> Self {
+        let nan = f64::NAN;
+        Self { port_v: nan, port_f: nan, power: nan, e_in: nan, e_out: nan, ..self }
     }
 }

@@ -1,5 +1,6 @@
 use super::*;
 use crate::gate::Verdict;
+use crate::law::{Energy, Port};
 use crate::node::{Telemetry, UsedDelays};
 use proptest::prelude::*;
 
@@ -33,11 +34,12 @@ fn flag() -> impl Strategy<Value = String> {
 }
 
 fn side_cells() -> impl Strategy<Value = Vec<String>> {
-    (floats(15), flag(), any::<u32>(), floats(3), flag()).prop_map(|(mut a, safe, epoch, b, fault)| {
+    (floats(15), flag(), any::<u32>(), floats(3), flag(), floats(5)).prop_map(|(mut a, safe, epoch, b, fault, c)| {
         a.push(safe);
         a.push(epoch.to_string());
         a.extend(b);
         a.push(fault);
+        a.extend(c);
         a
     })
 }
@@ -94,13 +96,15 @@ proptest! {
         ns in prop::collection::vec(prop::option::of(-1_000_000_000_000i64..1_000_000_000_000_000), 5),
         lateness_ns in any::<i32>(), safe in any::<bool>(), epoch in any::<u32>(),
         device_age_ns in prop::option::of(0i64..1_000_000_000_000), device_fault in any::<bool>(),
+        energy in prop::collection::vec(float(), 5),
     ) {
         let t = Telemetry {
             t_ns, x: values[0], v: values[1], force: values[2], u: values[3],
             xmhat: values[4], vmhat: values[5], xshat: values[6], vshat: values[7],
             age_ns: ns[0], used: UsedDelays { m2s_ns: ns[1], s2m_ns: ns[2] }, safe, epoch,
             device_age_ns, device_fault,
-            ..Telemetry::default()
+            port: Port { v: energy[0], f: energy[1] }, power: energy[2],
+            energy: Energy { e_in: energy[3], e_out: energy[4] },
         };
         let row = SideRow::new(&t, ns[3], i64::from(lateness_ns), 0, ns[4], None);
         let back = SideRow::read_rows(&format!("{}\n", row.line()), 2).unwrap()[0];
@@ -120,8 +124,9 @@ fn the_headers_are_the_field_names_in_order() {
     assert_eq!(TraceRow::columns()[31], "that_s_s2m_s");
     assert_eq!(&TraceRow::columns()[32..34], ["port_v_m", "port_f_m"]);
     assert_eq!(TraceRow::columns()[42], "e_channel");
-    assert_eq!(SideRow::columns().len(), 21);
-    assert_eq!(&SideRow::columns()[19..], ["device_age_s", "device_fault"]);
+    assert_eq!(SideRow::columns().len(), 26);
+    assert_eq!(&SideRow::columns()[19..21], ["device_age_s", "device_fault"]);
+    assert_eq!(&SideRow::columns()[21..], ["port_v", "port_f", "power", "e_in", "e_out"]);
     assert_eq!(SideRow::columns()[15], "safe");
     assert_eq!(InboxRow::columns().len(), 22);
     assert_eq!(InboxRow::columns()[21], "clock_err_ns");
@@ -152,11 +157,26 @@ fn a_side_trace_from_before_external_plants_reads_as_a_simulated_plants() {
     let old_head = SideRow::columns()[..19].join(",");
     let row = SideRow { t_s: 0.5, x: 1.0, safe: true, ..SideRow::default() };
     let line = row.line();
-    let old_line = line.rsplitn(3, ',').nth(2).unwrap();
+    let old_line = line.rsplitn(8, ',').nth(7).unwrap();
     let back = SideRow::read(&format!("{old_head}\n{old_line}\n")).unwrap();
     assert_eq!(back.len(), 1);
-    assert!(back[0].device_age_s.is_nan() && !back[0].device_fault);
-    assert_eq!(back[0].line(), SideRow { device_age_s: f64::NAN, ..row }.line());
+    assert!(back[0].device_age_s.is_nan() && !back[0].device_fault && back[0].e_in.is_nan());
+    let unrecorded = SideRow { device_age_s: f64::NAN, port_v: f64::NAN, port_f: f64::NAN, power: f64::NAN, ..row };
+    assert_eq!(back[0].line(), SideRow { e_in: f64::NAN, e_out: f64::NAN, ..unrecorded }.line());
+}
+
+#[test]
+fn a_side_trace_from_before_the_energy_columns_reads_with_them_unrecorded() {
+    let old_head = SideRow::columns()[..21].join(",");
+    let row = SideRow { t_s: 0.5, x: 1.0, device_age_s: 0.001, device_fault: true, ..SideRow::default() };
+    let line = row.line();
+    let old_line = line.rsplitn(6, ',').nth(5).unwrap();
+    let back = SideRow::read(&format!("{old_head}\n{old_line}\n")).unwrap();
+    assert_eq!((back[0].device_age_s, back[0].device_fault), (0.001, true));
+    assert!([back[0].port_v, back[0].port_f, back[0].power, back[0].e_in, back[0].e_out].iter().all(|v| v.is_nan()));
+    // Any other header is still refused.
+    let head = SideRow::columns()[..20].join(",");
+    assert!(SideRow::read(&format!("{head}\n")).is_err());
 }
 
 #[test]
@@ -165,14 +185,14 @@ fn bad_input_is_named_by_line_and_column() {
     let good = SideRow::default().line();
     let err = |text: &str| SideRow::read(text).unwrap_err().to_string();
     assert_eq!(err(""), "side trace line 1: no header line");
-    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 2 is `t_s,x,v,"));
+    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 3 is `t_s,x,v,"));
     let with = |i: usize, v: &str| {
         let mut cells: Vec<&str> = good.split(',').collect();
         cells[i] = v;
         format!("{head}\n{good}\n{}\n", cells.join(","))
     };
     assert_eq!(err(&with(1, "zero")), "side trace line 3: column `x` is `zero`: invalid float literal");
-    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 22 fields, the header has 21");
+    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 27 fields, the header has 26");
     assert!(err(&with(15, "2")).ends_with("a flag is 0 or 1, not 2"), "{}", err(&with(15, "2")));
     let inbox = InboxRow::of_force(0, 0, 0, 1.0, Verdict::Accepted).line().replace("accepted", "maybe");
     let e = InboxRow::read(&format!("{}\n{inbox}\n", InboxRow::columns().join(","))).unwrap_err().to_string();

@@ -198,6 +198,7 @@ impl Topics for SideRow {
         topic!(SideRow, "loop", "teleop/msg/SideLoop";
             F64 lateness_s, F64 compute_s, F64 clock_offset_s, F64 clock_offset_err_s),
         topic!(SideRow, "device", "teleop/msg/SideDevice"; F64 device_age_s, Bool device_fault),
+        topic!(SideRow, "energy", "teleop/msg/SideEnergy"; F64 port_v, F64 port_f, F64 power, F64 e_in, F64 e_out),
     ];
     fn log_time_ns(&self) -> i64 {
         ns_of(self.t_s)

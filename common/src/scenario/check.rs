@@ -71,6 +71,10 @@ impl Checker<'_> {
         let field = |f: &str| format!("{side}.plant.{f}");
         let timeout = self.positive(&field("state_timeout_s"), p.state_timeout_s)?;
         let limit = self.positive(&field("command_limit"), p.command_limit)?;
+        let lead = self.finite(&field("lead_s"), p.lead_s)?;
+        if !(0.0..=timeout).contains(&lead) {
+            return Err(self.fail(&field("lead_s"), format!("must be in [0, state_timeout_s = {timeout}], got {lead}")));
+        }
         if p.kind == PlantKind::Ros2 && side == "master" {
             return Err(self.fail(
                 &field("kind"),
@@ -84,7 +88,12 @@ impl Checker<'_> {
             (Some(r), _) => self.ros2(&field("ros2"), r)?,
             _ => {}
         }
-        Ok(PlantSetup { kind: p.kind, state_timeout_ns: (timeout * 1e9).round() as i64, command_limit_n: limit })
+        Ok(PlantSetup {
+            kind: p.kind,
+            state_timeout_ns: (timeout * 1e9).round() as i64,
+            command_limit_n: limit,
+            lead_ns: (lead * 1e9).round() as i64,
+        })
     }
 
     fn ros2(&self, field: &str, r: &Ros2Spec) -> Result<(), ScenarioError> {

@@ -116,13 +116,23 @@ pub struct PlantSpec {
     pub state_timeout_s: f64,
     /// Commands are saturated to +-this (N·m).
     pub command_limit: f64,
+    /// How far beyond the measured state's age the node predicts the measured force
+    /// (s): from the step to the middle of the step over which its command acts on the
+    /// device, half a step plus the command's way there ([`crate::plant`]).
+    pub lead_s: f64,
     /// `[slave.plant.ros2]`: topics, joint, domain and distribution (kind = "ros2").
     pub ros2: Option<Ros2Spec>,
 }
 
 impl Default for PlantSpec {
     fn default() -> Self {
-        Self { kind: crate::plant::PlantKind::Simulated, state_timeout_s: 0.05, command_limit: 100.0, ros2: None }
+        Self {
+            kind: crate::plant::PlantKind::Simulated,
+            state_timeout_s: 0.05,
+            command_limit: 100.0,
+            lead_s: 0.001,
+            ros2: None,
+        }
     }
 }
 
