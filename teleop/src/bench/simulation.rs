@@ -35,7 +35,7 @@ pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure
     let swept = execute(nominal, grid, Scheme::all(), None, None, true)?;
     report.say("1. simulation (median of 15; the paper's 20 s nominal scenario at 1 ms)".into());
     report.say(format!(
-        "  both schemes + target:          {:>9.2} ms  = {:>7.0} simulated s per wall s",
+        "  every scheme + target:          {:>9.2} ms  = {:>7.0} simulated s per wall s",
         t_all * 1e3,
         20.0 / t_all
     ));
@@ -53,8 +53,8 @@ pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure
         ));
     }
     report.say(format!(
-        "  sweep 50 x 50 of delay mean x amplitude: {} points ({} invalid), {:.1} s on {} threads = {:.0} simulations per s",
-        swept.results.len(), swept.invalid(), swept.elapsed_s, swept.threads, swept.simulations_per_s()
+        "  sweep 50 x 50 of delay mean x amplitude, {} schemes a point: {} points ({} invalid), {:.1} s on {} threads = {:.0} simulations per s",
+        Scheme::all().len(), swept.results.len(), swept.invalid(), swept.elapsed_s, swept.threads, swept.simulations_per_s()
     ));
     report.insert("simulation", serde_json::json!({
         "all_schemes_20s_s": t_all, "target_20s_s": t_target, "simulated_s_per_wall_s": 20.0 / t_all,
