@@ -7,11 +7,13 @@ use crate::lane::Lane;
 use crate::summary::DirectionStats;
 use anyhow::{anyhow, Context};
 use common::channel::{DelayLine, LossProcess};
+use common::output::{Record, ReleaseRow};
 use common::wire::{decode, Hello, Message, Role};
 use runtime::clock::LocalClock;
 use runtime::clocksync::{ClockSync, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
+use runtime::record::Recorder;
 use runtime::report::{ClockEstimate, EmulatorSummary};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -29,6 +31,11 @@ struct Outlet {
     /// Messages that came before the run's start was known, taken in when it is.
     early: Vec<Vec<u8>>,
     started: bool,
+    /// Where each release is recorded (the run's `releases.csv`, shared by its lanes),
+    /// with the run's name and this lane's direction.
+    releases: Releases,
+    run: String,
+    direction: &'static str,
 }
 
 impl Outlet {
@@ -36,11 +43,30 @@ impl Outlet {
     fn release(&mut self, local: LocalClock) -> usize {
         self.clock.update();
         let now = self.clock.to_reference(local.now_ns()) - self.lane.start;
-        let Outlet { lane, clock, publisher, .. } = self;
+        let Outlet { lane, clock, publisher, releases, run, direction, .. } = self;
         let start = lane.start;
         lane.release_due(now, |release, bytes| {
+            // The lane queued only its direction's samples: they decode.
+            let (seq, stamp_ns) = match decode(&bytes) {
+                Ok(Message::Master(s) | Message::Slave(s)) => (s.seq, s.stamp_ns),
+                _ => (0, 0),
+            };
             let _ = publisher.put(bytes).wait();
-            clock.now_ns() - (start + release)
+            let error_ns = clock.now_ns() - (start + release);
+            let t_s = (release + error_ns) as f64 * 1e-9;
+            let row = ReleaseRow {
+                t_s,
+                run: run.clone(),
+                direction: direction.to_string(),
+                seq,
+                stamp_ns,
+                release_ns: release,
+                error_ns,
+            };
+            if let Some(r) = releases.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+                r.row(row.line());
+            }
+            error_ns
         })
     }
 
@@ -67,6 +93,10 @@ impl Outlet {
     }
 }
 
+/// The run's `releases.csv`, taken out and finished at the end (a subscriber's callback
+/// that outlives the run finds it gone).
+type Releases = Arc<Mutex<Option<Recorder>>>;
+
 /// An outlet, locked (a panic elsewhere leaves its counts readable).
 fn lock(o: &Mutex<Outlet>) -> std::sync::MutexGuard<'_, Outlet> {
     o.lock().unwrap_or_else(|e| e.into_inner())
@@ -92,6 +122,9 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     let mut lanes: Vec<Arc<Mutex<Outlet>>> = Vec::new();
     let mut served = Vec::new();
     let mut syncs = Vec::new();
+    // One releases.csv for every run (each row names its run).
+    let releases: Releases =
+        Arc::new(Mutex::new(Some(Recorder::create(&out.join("releases.csv"), ReleaseRow::columns())?)));
     for (r, keys) in runs.into_iter().enumerate() {
         let id = runtime::side::run_id(keys.run());
         let sync = ClockSync::start(&session, &keys, id, Role::Emulator, clock).await?;
@@ -109,6 +142,9 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 publisher: runtime::net::real_time_publisher(&session, keys.rx(dir)).await?,
                 early: Vec::new(),
                 started: false,
+                releases: releases.clone(),
+                run: keys.run().to_string(),
+                direction: dir.name(),
             }));
             let (o, wake) = (outlet.clone(), wake.clone());
             subs.push(
@@ -265,6 +301,13 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             exchanges: view.exchanges(),
         };
         report.clock.insert(name.clone(), estimate);
+    }
+    let taken = releases.lock().unwrap_or_else(|e| e.into_inner()).take();
+    if let Some(stats) = taken.map(Recorder::finish) {
+        if stats.rows_lost > 0 || stats.error.is_some() {
+            let (written, lost) = (stats.rows_written, stats.rows_lost);
+            tracing::error!("releases.csv: {written} rows written, {lost} lost ({})", stats.error.unwrap_or_default());
+        }
     }
     report.cpu_s = runtime::cpu_seconds();
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")

@@ -1,5 +1,5 @@
-//! The files every runner writes: the per-step traces and the inbox as CSV, one typed
-//! row per line ([`Record`]), and the error summary as JSON. Formatting only; the
+//! The files every runner writes: the per-step traces, the inbox and the emulator's
+//! releases as CSV, one typed row per line ([`Record`]), and the error summary as JSON. Formatting only; the
 //! caller owns the writer.
 //!
 //! Every record is a flat serde struct: its field names are the header, in order, and
@@ -11,12 +11,14 @@
 
 mod compare;
 mod inbox;
+mod release;
 mod side;
 pub mod topics;
 mod trace;
 
 pub use compare::CompareRow;
 pub use inbox::InboxRow;
+pub use release::ReleaseRow;
 pub use side::SideRow;
 pub use topics::Topics;
 pub use trace::TraceRow;

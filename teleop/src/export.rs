@@ -1,12 +1,13 @@
 //! The MCAP trace of `teleop sim` and `teleop run` (`trace.mcap` beside `trace.csv`),
 //! and `teleop export DIR --to mcap`, which writes it from an earlier run's CSV files:
 //! the simulation trace's topics under `/<scheme>/`, each side's own record of a
-//! networked run under `/<scheme>/sides/<role>/`, the scenario and summary attached,
+//! networked run under `/<scheme>/sides/<role>/`, the channel emulator's releases under
+//! `/<scheme>/emulator/`, the scenario and summary attached,
 //! and what the run was in the `run` metadata record (README, "Looking at a run").
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use common::output::{InboxRow, Record, SideRow, TraceRow};
+use common::output::{InboxRow, Record, ReleaseRow, SideRow, TraceRow};
 use runtime::mcap::McapFile;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -29,6 +30,8 @@ pub struct Extras {
     pub attachments: Vec<(String, String, Vec<u8>)>,
     /// The `run` metadata record.
     pub run: BTreeMap<String, String>,
+    /// Each scheme's channel-emulator releases (a networked run's).
+    pub releases: Vec<(String, Vec<ReleaseRow>)>,
 }
 
 /// Writes `path`: the trace rows on their topics, then each side's record, then the
@@ -43,6 +46,14 @@ pub fn write_trace(path: &Path, rows: &[TraceRow], sides: &[SideRecord], extras:
     }
     for s in sides {
         messages += put_side(&mut f, &format!("/{}/sides/{}", s.scheme, s.role), s).with_context(cannot)?;
+    }
+    for (scheme, rows) in &extras.releases {
+        let prefix = format!("/{scheme}/emulator");
+        f.declare::<ReleaseRow>(&prefix).with_context(cannot)?;
+        for row in rows {
+            f.write(&prefix, row).with_context(cannot)?;
+        }
+        messages += rows.len() as u64;
     }
     for (name, media, data) in &extras.attachments {
         f.attach(name, media, data, 0).with_context(cannot)?;
@@ -89,6 +100,18 @@ pub fn side_records(dir: &Path, schemes: &[String]) -> anyhow::Result<Vec<SideRe
                 out.push(rec);
             }
         }
+    }
+    Ok(out)
+}
+
+/// The emulator's releases under `dir/<scheme>/emulator/releases.csv`, for each scheme
+/// that has them.
+pub fn emulator_releases(dir: &Path, schemes: &[String]) -> anyhow::Result<Vec<(String, Vec<ReleaseRow>)>> {
+    let mut out = Vec::new();
+    for scheme in schemes {
+        let path = dir.join(scheme).join("emulator").join("releases.csv");
+        let Ok(text) = std::fs::read_to_string(&path) else { continue };
+        out.push((scheme.clone(), ReleaseRow::read(&text).map_err(|e| anyhow!("{}: {e}", path.display()))?));
     }
     Ok(out)
 }
@@ -164,6 +187,7 @@ pub fn run(args: &ExportArgs) -> Result<(), Failure> {
         extras.attachments.extend(scenario.and_then(|p| attachment(&p, "application/toml")));
         extras.run.insert("schemes".into(), schemes.join(","));
         extras.run.insert("exported_from".into(), dir.display().to_string());
+        extras.releases = emulator_releases(dir, &schemes)?;
         write_trace(&out, &rows, &sides, &extras)?
     };
     tracing::info!("wrote {} ({messages} messages, {:.1} ms)", out.display(), started.elapsed().as_secs_f64() * 1e3);

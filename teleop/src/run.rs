@@ -440,6 +440,7 @@ fn write_joined_mcap(
     extras.attachments.extend(crate::export::attachment(scenario_path, "application/toml"));
     extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
     extras.run = crate::sim::run_metadata(scenario, "run");
+    extras.releases = crate::export::emulator_releases(out, &schemes)?;
     let t0 = Instant::now();
     crate::export::write_trace(&out.join("trace.mcap"), rows, &sides, &extras)?;
     crate::sim::log_written(&out.join("trace.mcap"), t0.elapsed());

@@ -22,7 +22,7 @@ pub const TRACE_TOPICS: [&str; 11] = [
     "channel/energy",
 ];
 /// The topics of a side's trace under `/<role>/`.
-pub const SIDE_TOPICS: [&str; 6] = ["plant", "predictor", "delay", "safe", "loop", "device"];
+pub const SIDE_TOPICS: [&str; 7] = ["plant", "predictor", "delay", "safe", "loop", "device", "energy"];
 
 /// A CSV file as its header and rows of cells (the files here are never quoted).
 pub fn cells(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
@@ -98,6 +98,16 @@ pub fn check_side(r: &McapRead, prefix: &str, trace_csv: &str, inbox_csv: &str) 
     compared += check_topics(r, prefix, &["inbox"], &ih, &irows, |row| row[recv].parse::<u64>().unwrap_or(0));
     assert_all_columns_recorded(r, &format!("{prefix}/"), &header);
     assert_all_columns_recorded(r, &format!("{prefix}/"), &ih);
+    compared
+}
+
+/// Checks the emulator's releases topic under `prefix` against its releases.csv.
+pub fn check_releases(r: &McapRead, prefix: &str, releases_csv: &str) -> usize {
+    let (header, rows) = cells(releases_csv);
+    let t = header.iter().position(|h| h == "t_s").unwrap();
+    let rows: Vec<&Vec<String>> = rows.iter().collect();
+    let compared = check_topics(r, prefix, &["releases"], &header, &rows, |row| t_ns(&row[t]));
+    assert_all_columns_recorded(r, &format!("{prefix}/"), &header);
     compared
 }
 

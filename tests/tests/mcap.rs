@@ -9,7 +9,7 @@ use common::scenario::fnv1a;
 use runtime::mcap::{read, McapRead};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
-use tests::mcap_check::{cells, check_side, check_trace};
+use tests::mcap_check::{cells, check_releases, check_side, check_trace};
 use tests::{bin, endpoint, exclusive, free_port, run_to_end, scenario, spawn, wait_until};
 
 fn s(v: &str) -> String {
@@ -111,6 +111,11 @@ fn run_mcap_and_each_sides_mcap_hold_the_csv_rows_bit_for_bit() {
     assert_eq!(joined.torn, None);
     let compared = check_trace(&joined, &text(&out.join("trace.csv")));
     assert!(compared > 2900 * 30, "{compared} values");
+    // The emulator's releases: every sample it published, both directions.
+    let releases = text(&out.join("proposed").join("emulator").join("releases.csv"));
+    let n = check_releases(&joined, "/proposed/emulator", &releases);
+    let emu = tests::read_emulator(&out.join("proposed").join("emulator").join("emulator.json"));
+    assert_eq!(n as u64, 6 * (emu.m2s.forwarded + emu.s2m.forwarded), "six fields a release, every one recorded");
     for role in ["master", "slave"] {
         let d = out.join("proposed").join(role);
         let (trace, inbox) = (text(&d.join("trace.csv")), text(&d.join("inbox.csv")));

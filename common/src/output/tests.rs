@@ -229,7 +229,9 @@ fn json_null_reads_as_nan() {
 #[test]
 fn the_readme_lists_every_header() {
     let readme = include_str!("../../../README.md");
-    for header in [TraceRow::columns(), SideRow::columns(), InboxRow::columns(), CompareRow::columns()] {
+    for header in
+        [TraceRow::columns(), SideRow::columns(), InboxRow::columns(), CompareRow::columns(), ReleaseRow::columns()]
+    {
         let header = format!("`{}`", header.join(","));
         assert!(readme.contains(&header), "README.md lacks {header}");
     }

@@ -8,7 +8,7 @@
 //! MCAP exactly what the CSV has. Messages are CDR (XCDR1, little-endian, the 4-byte
 //! encapsulation header `00 01 00 00`), encoded and decoded by the `cdr` crate.
 
-use super::{InboxRow, SideRow, TraceRow};
+use super::{InboxRow, ReleaseRow, SideRow, TraceRow};
 use serde::de::{DeserializeSeed, SeqAccess, Visitor};
 use serde::ser::{SerializeTuple, Serializer};
 use std::fmt;
@@ -216,6 +216,15 @@ impl Topics for InboxRow {
     }
 }
 
+impl Topics for ReleaseRow {
+    const TOPICS: &'static [Topic<Self>] = &[topic!(ReleaseRow, "releases", "teleop/msg/Release";
+        Str run => |r: &ReleaseRow| r.run.as_str(), Str direction => |r: &ReleaseRow| r.direction.as_str(),
+        U64 seq, I64 stamp_ns, I64 release_ns, I64 error_ns)];
+    fn log_time_ns(&self) -> i64 {
+        ns_of(self.t_s)
+    }
+}
+
 /// A decoded message: each field's name and value, in the schema's order.
 pub type Fields = Vec<(String, Value)>;
 
@@ -291,6 +300,7 @@ mod tests {
         assert_eq!(unrecorded_columns::<TraceRow>(), Vec::<&str>::new());
         assert_eq!(unrecorded_columns::<SideRow>(), Vec::<&str>::new());
         assert_eq!(unrecorded_columns::<InboxRow>(), Vec::<&str>::new());
+        assert_eq!(unrecorded_columns::<ReleaseRow>(), Vec::<&str>::new());
     }
 
     /// The bytes of a `SideSafe` message, derived by hand from XCDR1: the header, a bool
