@@ -314,6 +314,9 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         .context("cannot write emulator.json")?;
     drop(served);
     drop(syncs);
-    session.close().await.map_err(|e| anyhow!("{e}"))?;
+    // emulator.json is written: a close that times out costs nothing of the run.
+    if let Err(e) = session.close().await {
+        tracing::warn!("closing the session: {e} (emulator.json is complete)");
+    }
     Ok(())
 }

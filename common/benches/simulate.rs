@@ -1,7 +1,7 @@
 //! Criterion benchmarks of the core: one 20 s nominal simulation (both schemes and the
 //! target), with the target loop alone as the in-run baseline; one step of both nodes
 //! and the channel; a history lookup; the emulator's delay line; the codec; a
-//! delay-profile evaluation.
+//! delay-profile evaluation and arrival releases, cold and in a channel's order.
 
 use common::channel::DelayLine;
 use common::history::History;
@@ -127,6 +127,15 @@ fn bench(c: &mut Criterion) {
     let channel = s.delay_m2s.clone();
     c.bench_function("delay/sine_profile", |b| b.iter(|| black_box(channel.profile.delay_ns(black_box(123_456_789)))));
     c.bench_function("delay/arrival_release", |b| b.iter(|| black_box(channel.release_ns(black_box(123_456_789)))));
+    // A channel's releases: stamps 1 ms apart, each solve started from the last roots.
+    let mut warm = common::delay::Warm::default();
+    let mut stamp = 0i64;
+    c.bench_function("delay/arrival_release_warm", |b| {
+        b.iter(|| {
+            stamp = (stamp + 1_000_000) % 20_000_000_000;
+            black_box(channel.release_ns_warm(black_box(stamp), &mut warm))
+        })
+    });
 }
 
 criterion_group!(benches, bench);

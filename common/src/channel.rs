@@ -3,7 +3,7 @@
 //! the same function), and seeded loss models. The `channel-emulator` binary drives it
 //! with a clock and a Zenoh session.
 
-use crate::delay::ChannelDelay;
+use crate::delay::{ChannelDelay, Warm};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -118,6 +118,7 @@ impl Dropper {
 #[derive(Debug)]
 pub struct DelayLine<T> {
     delay: ChannelDelay,
+    warm: Warm,
     preserve_order: bool,
     last_release_ns: i64,
     queue: BinaryHeap<Reverse<(i64, u64)>>,
@@ -129,6 +130,7 @@ impl<T> DelayLine<T> {
     pub fn new(delay: ChannelDelay, preserve_order: bool) -> Self {
         Self {
             delay,
+            warm: Warm::default(),
             preserve_order,
             last_release_ns: i64::MIN,
             queue: BinaryHeap::new(),
@@ -141,7 +143,7 @@ impl<T> DelayLine<T> {
     /// [`ChannelDelay::release_ns`] of the stamp, or, when order is preserved, no earlier
     /// than the previous release.
     pub fn push(&mut self, stamp_ns: i64, item: T) -> i64 {
-        let mut release = self.delay.release_ns(stamp_ns);
+        let mut release = self.delay.release_ns_warm(stamp_ns, &mut self.warm);
         if self.preserve_order {
             release = release.max(self.last_release_ns);
         }

@@ -101,6 +101,16 @@ impl DelayProfile {
         }
     }
 
+    /// A bound on `|T''(t)|` over all time (1/s), where there is one: a trace's kinks
+    /// have none.
+    fn curvature_bound(&self) -> Option<f64> {
+        match &self.shape {
+            DelayShape::Constant { .. } => Some(0.0),
+            DelayShape::Sine { amplitude_s, omega_rad_s, .. } => Some((amplitude_s * omega_rad_s * omega_rad_s).abs()),
+            DelayShape::Trace(_) => None,
+        }
+    }
+
     /// Lower and upper bounds of the slope `T'(t)` over all time.
     pub fn slope_bounds(&self) -> (f64, f64) {
         match &self.shape {
@@ -169,12 +179,20 @@ impl ChannelDelay {
     ///
     /// Jitter is keyed on the stamp and applied on top of either convention.
     pub fn release_ns(&self, stamp_ns: i64) -> i64 {
+        self.release_ns_warm(stamp_ns, &mut Warm::default())
+    }
+
+    /// [`ChannelDelay::release_ns`], its arrival solve started from the last root `warm`
+    /// holds and that root replaced: a channel's stamps come in order and the delay
+    /// moves little between them, so one Newton step, not four, is usually enough. The
+    /// result is the start-independent root ([`ChannelDelay::solve`]).
+    pub fn release_ns_warm(&self, stamp_ns: i64, warm: &mut Warm) -> i64 {
         match (self.convention, &self.profile.shape) {
             (DelayConvention::Departure, _) | (DelayConvention::Arrival, DelayShape::Constant { .. }) => {
                 stamp_ns + self.profile.delay_ns(stamp_ns)
             }
             (DelayConvention::Arrival, _) => {
-                let u = self.solve(stamp_ns, 1.0);
+                let u = self.solve(stamp_ns, 1.0, warm);
                 stamp_ns + (u + self.profile.jitter_s(stamp_ns) * 1e9).round() as i64
             }
         }
@@ -188,25 +206,46 @@ impl ChannelDelay {
             (DelayConvention::Arrival, _) | (_, DelayShape::Constant { .. }) => {
                 (self.profile.shape_at_s(t_ns as f64 * 1e-9) * 1e9).round() as i64
             }
-            (DelayConvention::Departure, _) => self.solve(t_ns, -1.0).round() as i64,
+            (DelayConvention::Departure, _) => self.solve(t_ns, -1.0, &mut Warm::default()).round() as i64,
         }
     }
 
     /// Solves `u = T((x + c u) 1e-9) 1e9` for the delay `u` (ns) with `c = ±1`, inside
     /// the shape's bounds, where `F(u) = u - T(..)` is increasing (`c T' < 1`): Newton's
-    /// method from `T(x)`, falling back to bisection whenever a step leaves the bracket.
-    fn solve(&self, x_ns: i64, c: f64) -> f64 {
+    /// method from the root `warm` predicts (else from `T(x)`), falling back to bisection
+    /// whenever a step leaves the bracket. It ends where the start does not show in the
+    /// result: once the residual is below a picosecond, with one more Newton step (from
+    /// values already computed), which takes the root to the rounding of `F`; or, for a
+    /// shape whose `|T''|` is bounded (`M`), with the Newton step whose error bound
+    /// `M 1e-9 F(u)^2 / (2 (1 - max|T'|)^3)` is below 1e-6 ns, without evaluating `F`
+    /// again (what a warm start usually allows).
+    fn solve(&self, x_ns: i64, c: f64, warm: &mut Warm) -> f64 {
         let x = x_ns as f64;
         let f = |u: f64| {
             let (v, dv) = self.profile.shape_and_slope((x + c * u) * 1e-9);
-            (u - v * 1e9, 1.0 - c * dv)
+            (u - v * 1e9, 1.0 - c * dv, dv)
         };
         let (lo, hi) = self.profile.shape_bounds_s();
         let (mut a, mut b) = (lo * 1e9, hi * 1e9);
-        let mut u = (self.profile.shape_at_s(x * 1e-9) * 1e9).clamp(a, b);
+        let (slope_lo, slope_hi) = self.profile.slope_bounds();
+        let least_slope = 1.0 - slope_lo.abs().max(slope_hi.abs());
+        let newton_error = match self.profile.curvature_bound() {
+            Some(m) if least_slope > 0.0 => m * 1e-9 / (2.0 * least_slope.powi(3)),
+            _ => f64::INFINITY,
+        };
+        let mut u = warm.predict(c, x).unwrap_or_else(|| self.profile.shape_at_s(x * 1e-9) * 1e9).clamp(a, b);
         for _ in 0..200 {
-            let (fu, dfu) = f(u);
+            let (fu, dfu, dv) = f(u);
+            let next = u - fu / dfu;
+            if dfu > 0.0 && (fu.abs() <= SOLVE_TOLERANCE_NS || (newton_error * fu * fu <= 1e-6 && next > a && next < b))
+            {
+                let root = next.clamp(a, b);
+                // u = T(x + c u): du/dx = T' / F'(u).
+                warm.found(Root { c, x, u: root, du_dx: dv / dfu });
+                return root;
+            }
             if fu.abs() <= SOLVE_TOLERANCE_NS {
+                warm.forget();
                 return u;
             }
             if fu < 0.0 {
@@ -217,10 +256,50 @@ impl ChannelDelay {
             if b - a <= SOLVE_TOLERANCE_NS {
                 break;
             }
-            let next = u - fu / dfu;
             u = if dfu > 0.0 && next > a && next < b { next } else { 0.5 * (a + b) };
         }
+        warm.forget();
         0.5 * (a + b)
+    }
+}
+
+/// What [`ChannelDelay::release_ns_warm`] keeps of the last two roots it found, to
+/// start the next solve from.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Warm {
+    last: Option<Root>,
+    before: Option<Root>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Root {
+    /// The sign of the solve (`+1` arrival release, `-1` departure age).
+    c: f64,
+    x: f64,
+    u: f64,
+    du_dx: f64,
+}
+
+impl Warm {
+    /// The root at `x` extrapolated from the last one by its slope, and by the change of
+    /// slope since the one before when there is one.
+    fn predict(&self, c: f64, x: f64) -> Option<f64> {
+        let last = self.last.filter(|r| r.c == c)?;
+        let dx = x - last.x;
+        let curvature = match self.before {
+            Some(b) if b.c == c && b.x != last.x => (last.du_dx - b.du_dx) / (last.x - b.x),
+            _ => 0.0,
+        };
+        Some(last.u + dx * last.du_dx + 0.5 * curvature * dx * dx)
+    }
+
+    fn found(&mut self, root: Root) {
+        self.before = self.last;
+        self.last = Some(root);
+    }
+
+    fn forget(&mut self) {
+        *self = Warm::default();
     }
 }
 
@@ -347,6 +426,34 @@ mod tests {
             prop_assume!(p.slope_range().1 < 1.0);
             let c = arrival(DelayShape::Trace(p));
             inverts(&c, s, gap)?;
+        }
+
+        /// A solve started from the last root ends where one from `T(x)` does: the
+        /// roots agree to the rounding of `F` (1e-5 ns, plus the resolution of the time,
+        /// an ulp of the stamp over `1 - |T'|`) and the releases to the nanosecond, for
+        /// stamps in order 1 ms apart, with gaps, and going back.
+        #[test]
+        fn a_warm_start_finds_the_cold_root(
+            mean in 0.5f64..2.0, rise in -0.99f64..0.99, omega in 0.01f64..50.0, phase in 0.0f64..6.3,
+            s in 0i64..10_000_000_000_000, moves in proptest::collection::vec(-50_000_000i64..200_000_000, 1..50),
+            jitter in proptest::option::of(0.0f64..0.01),
+        ) {
+            let amp = (rise / omega).clamp(-0.5, 0.5);
+            let mut c = arrival(DelayShape::Sine { mean_s: mean, amplitude_s: amp, omega_rad_s: omega, phase_rad: phase });
+            c.profile.jitter = jitter.map(|bound_s| Jitter { bound_s, seed: 3 });
+            let (mut warm, mut warm_age) = (Warm::default(), Warm::default());
+            let departure = ChannelDelay { convention: DelayConvention::Departure, ..c.clone() };
+            let mut stamp = s;
+            for m in moves.iter().flat_map(|&m| [1_000_000, 1_000_000, m]) {
+                stamp = (stamp + m).max(0);
+                let close = 1e-5 + 4.0 * f64::EPSILON * stamp as f64 / (1.0 - rise.abs());
+                let (hot, cold) = (c.solve(stamp, 1.0, &mut warm), c.solve(stamp, 1.0, &mut Warm::default()));
+                prop_assert!((hot - cold).abs() <= close, "{} {} at {}", hot, cold, stamp);
+                let (hot, cold) = (departure.solve(stamp, -1.0, &mut warm_age), departure.solve(stamp, -1.0, &mut Warm::default()));
+                prop_assert!((hot - cold).abs() <= close, "{} {} at {}", hot, cold, stamp);
+                let (hot, cold) = (c.release_ns_warm(stamp, &mut warm), c.release_ns(stamp));
+                prop_assert!((hot - cold).abs() <= 1, "{} {} at {}", hot, cold, stamp);
+            }
         }
 
         /// Under departure the profile is read at the stamp; a constant delay is the same

@@ -120,6 +120,24 @@ impl<S: Observed> Injector<S> {
         }
         let end = self.next + self.forgeries[self.next..].iter().take_while(|(_, f)| f.t_ns == t_ns).count();
         let here = &self.forgeries[self.next..end];
+        if here.is_empty() {
+            // No forgery at this step: the genuine samples are judged as they are.
+            let later = end < self.forgeries.len();
+            for &(arrival, s) in genuine {
+                if later && self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
+                    self.freshest = Some(s);
+                }
+                let verdict = gate.judge(s.reading(), arrival, 0);
+                if !matches!(verdict, Verdict::Accepted | Verdict::Stale) {
+                    self.genuine_dropped += 1;
+                }
+                if verdict == Verdict::Accepted {
+                    out.push(s);
+                }
+            }
+            self.next = end;
+            return;
+        }
         self.batch.clear();
         let replace = here.iter().find(|(_, f)| f.mode == Mode::Replace);
         for &(arrival, s) in genuine {

@@ -11,6 +11,8 @@
 
 mod compare;
 mod inbox;
+mod line;
+pub mod number;
 mod release;
 mod side;
 pub mod topics;
@@ -50,11 +52,9 @@ pub trait Record: Serialize + DeserializeOwned {
 
     /// The row as one CSV line, without its newline.
     fn line(&self) -> String {
-        let mut w = csv::WriterBuilder::new().has_headers(false).buffer_capacity(512).from_writer(Vec::new());
-        // A flat struct of numbers and strings always serializes; writing to memory cannot fail.
-        w.serialize(self).expect("a record serializes");
-        let mut bytes = w.into_inner().expect("writing to memory");
-        bytes.pop();
+        let mut bytes = Vec::with_capacity(512);
+        // A flat struct of numbers and strings always serializes.
+        line::append(self, &mut bytes).expect("a record serializes");
         String::from_utf8(bytes).expect("CSV of UTF-8 fields is UTF-8")
     }
 
@@ -134,27 +134,45 @@ impl RecordError {
     }
 }
 
-/// Writes a record file: the header at creation, then one row per [`RecordWriter::write`].
+/// Writes a record file: the header at creation, then one row per [`RecordWriter::write`],
+/// buffered: lines reach `W` 64 KiB at a time, and at [`RecordWriter::finish`].
 #[derive(Debug)]
 pub struct RecordWriter<W: io::Write, R> {
-    w: csv::Writer<W>,
+    w: W,
+    buf: Vec<u8>,
     row: PhantomData<fn(&R)>,
 }
 
+/// What [`RecordWriter`] gathers before writing.
+const RECORD_BUFFER: usize = 1 << 16;
+
 impl<W: io::Write, R: Record> RecordWriter<W, R> {
     pub fn new(w: W) -> io::Result<Self> {
-        let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(w);
-        w.write_record(R::columns())?;
-        Ok(Self { w, row: PhantomData })
+        let mut buf = Vec::with_capacity(RECORD_BUFFER + 4096);
+        buf.extend_from_slice(R::columns().join(",").as_bytes());
+        buf.push(b'\n');
+        Ok(Self { w, buf, row: PhantomData })
     }
 
     pub fn write(&mut self, row: &R) -> io::Result<()> {
-        Ok(self.w.serialize(row)?)
+        let start = self.buf.len();
+        if let Err(e) = line::append(row, &mut self.buf) {
+            self.buf.truncate(start);
+            return Err(io::Error::new(io::ErrorKind::InvalidData, e));
+        }
+        self.buf.push(b'\n');
+        if self.buf.len() >= RECORD_BUFFER {
+            self.w.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
     }
 
-    /// Flushes what is buffered and gives the writer back.
-    pub fn finish(self) -> io::Result<W> {
-        self.w.into_inner().map_err(|e| e.into_error())
+    /// Writes what is buffered, flushes `W` and gives it back.
+    pub fn finish(mut self) -> io::Result<W> {
+        self.w.write_all(&self.buf)?;
+        self.w.flush()?;
+        Ok(self.w)
     }
 }
 
@@ -186,10 +204,10 @@ fn field_names<R: DeserializeOwned>() -> &'static [&'static str] {
     names.0
 }
 
-/// Serializes an `f64` in `Display` form (the csv crate's own form would write `1e-9`
-/// and `1.0` where the files have always had `0.000000001` and `1`).
+/// Serializes an `f64` in `Display` form ([`number::with_plain`]; the csv crate's own
+/// form would write `1e-9` and `1.0` where the files have always had `0.000000001` and `1`).
 pub(crate) fn plain<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-    s.collect_str(v)
+    number::with_plain(*v, |text| s.serialize_str(text))
 }
 
 /// A flag as `0` or `1`.

@@ -23,6 +23,9 @@ pub struct PredictorInputs {
     /// `atan(vs(t-T)/delta) - atan(vshat(t-That)/delta)`: the held part of `Fnm`,
     /// computed once per step rather than in every RK4 stage.
     pub fnm_held: f64,
+    /// `atan(vshat(t-That)/delta)`, the second term of `fnm_held`: also the master's
+    /// `Fehat(t - That)`.
+    pub atan_vshat_h: f64,
 }
 
 /// The delayed signals of both sides as one side sees them: received ones from the
@@ -47,13 +50,15 @@ impl PredictorInputs {
     /// Collects the held inputs of one step.
     pub fn new(models: &Models, d: DelayedSignals, p: DelayedPredictions) -> Self {
         let delta = models.params.delta;
+        let atan_vshat_h = (p.vshat / delta).atan();
         Self {
             xs_d: d.xs,
             xm_d: d.xm,
             fhext_d: d.fhext,
             xshat_h: p.xshat,
             xmhat_h: p.xmhat,
-            fnm_held: (d.vs / delta).atan() - (p.vshat / delta).atan(),
+            fnm_held: (d.vs / delta).atan() - atan_vshat_h,
+            atan_vshat_h,
         }
     }
 }
@@ -67,6 +72,8 @@ pub struct PredictorRates {
     pub vmhat: f64,
     /// `vshat = d/dt zshat2`, the 2nd row of `dzs`.
     pub vshat: f64,
+    /// `Fehat = friction(vshat)` (eq. 3 at the predicted velocity), from the same `atan`.
+    pub fehat: f64,
 }
 
 /// `zmhat' = Am zmhat + bm usm + bf Fhext(t-T) + bnm Fnm` and
@@ -85,5 +92,6 @@ pub fn predictor_rates(m: &Models, zm: &Vector4<f64>, zs: &Vector2<f64>, u: &Pre
     let usm = xshat + u.xs_d - u.xshat_h;
     let fnm = atan_vshat + u.fnm_held;
     let dzm = m.am * zm + m.bm * usm + m.bf * u.fhext_d + m.bnm * fnm;
-    PredictorRates { dzm, dzs, vmhat: dzm[3], vshat }
+    let fehat = m.params.sigma1 * vshat + m.params.f_n * atan_vshat;
+    PredictorRates { dzm, dzs, vmhat: dzm[3], vshat, fehat }
 }

@@ -4,7 +4,7 @@
 //! on the same grid.
 
 use crate::channel::Dropper;
-use crate::delay::ChannelDelay;
+use crate::delay::{ChannelDelay, Warm};
 use crate::forge::{Direction, Forgery, Injector};
 use crate::gate::Gate;
 use crate::node::{Node, Telemetry};
@@ -20,13 +20,14 @@ use std::collections::VecDeque;
 #[derive(Debug)]
 pub struct VirtualChannel<S> {
     delay: ChannelDelay,
+    warm: Warm,
     queue: VecDeque<(i64, S)>,
     dropper: Option<Dropper>,
 }
 
 impl<S> VirtualChannel<S> {
     pub fn new(delay: ChannelDelay) -> Self {
-        Self { delay, queue: VecDeque::new(), dropper: None }
+        Self { delay, warm: Warm::default(), queue: VecDeque::new(), dropper: None }
     }
 
     /// A channel that also drops what `dropper` says ([`crate::channel::Impairment`]).
@@ -39,7 +40,7 @@ impl<S> VirtualChannel<S> {
         if self.dropper.as_mut().is_some_and(|d| d.drops(stamp_ns)) {
             return;
         }
-        let arrival_ns = self.delay.release_ns(stamp_ns);
+        let arrival_ns = self.delay.release_ns_warm(stamp_ns, &mut self.warm);
         // After every queued sample with an arrival <= this one: ties keep send order.
         let mut i = self.queue.len();
         while i > 0 && self.queue[i - 1].0 > arrival_ns {
@@ -280,8 +281,31 @@ impl Simulator {
 
 /// Runs one scheme against a precomputed target (one point per grid time).
 pub fn simulate_scheme(s: &Scenario, scheme: Scheme, target: &[TargetPoint]) -> SchemeRun {
+    simulate_scheme_in_chunks(s, scheme, target, usize::MAX, |_| {})
+}
+
+/// [`simulate_scheme`], handing `each` every `chunk` rows (and the last, shorter
+/// chunk) as soon as they are simulated: what writes a trace while the run goes on.
+pub fn simulate_scheme_in_chunks(
+    s: &Scenario,
+    scheme: Scheme,
+    target: &[TargetPoint],
+    chunk: usize,
+    mut each: impl FnMut(&[Row]),
+) -> SchemeRun {
     let mut sim = Simulator::new(s, scheme);
-    let rows: Vec<Row> = target.iter().map(|&tp| Row { target: tp, ..sim.step() }).collect();
+    let mut rows: Vec<Row> = Vec::with_capacity(target.len());
+    let mut handed = 0;
+    for &tp in target {
+        rows.push(Row { target: tp, ..sim.step() });
+        if rows.len() - handed >= chunk {
+            each(&rows[handed..]);
+            handed = rows.len();
+        }
+    }
+    if handed < rows.len() {
+        each(&rows[handed..]);
+    }
     let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
     SchemeRun { scheme, rows, errors }
 }

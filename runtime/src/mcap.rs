@@ -68,9 +68,19 @@ impl<W: Write + Seek> McapFile<W> {
     /// Writes `row` on each of its topics under `prefix` (and the row's group, if it
     /// has one), at its log time.
     pub fn write<R: Topics>(&mut self, prefix: &str, row: &R) -> anyhow::Result<()> {
-        let i = match row.group() {
-            Some(g) => self.declare::<R>(&format!("{prefix}/{g}"))?,
-            None => self.declare::<R>(prefix)?,
+        let ty = std::any::type_name::<R>();
+        let group = row.group();
+        let known = self.channels.iter().position(|(t, p, _)| {
+            *t == ty
+                && match group {
+                    Some(g) => p.strip_prefix(prefix).and_then(|p| p.strip_prefix('/')) == Some(g),
+                    None => p == prefix,
+                }
+        });
+        let i = match (known, group) {
+            (Some(i), _) => i,
+            (None, Some(g)) => self.declare::<R>(&format!("{prefix}/{g}"))?,
+            (None, None) => self.declare::<R>(prefix)?,
         };
         let log_time = u64::try_from(row.log_time_ns()).unwrap_or(0);
         for (k, topic) in R::TOPICS.iter().enumerate() {

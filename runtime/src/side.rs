@@ -430,7 +430,11 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     drop(force_sub);
     drop(plant);
     drop(control_sub);
-    session.close().await.map_err(|e| anyhow!("closing the session: {e}"))?;
+    // Everything is written: a close that times out (a peer already gone, a QUIC link
+    // slow to shut) costs nothing of the run.
+    if let Err(e) = session.close().await {
+        tracing::warn!("closing the session: {e} (the run's files are complete)");
+    }
     tracing::info!(
         "{} done: {} of {} steps, {} overruns, wrote {}",
         role.name(),

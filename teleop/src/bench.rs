@@ -11,7 +11,7 @@
 //! 4. [`emulator`]: release error against offered sample rate, and ten master/slave
 //!    pairs at 1 kHz through one emulator;
 //! 5. [`live`]: loop lateness without and with `teleop run --live` and a client
-//!    (`--only-live` runs this section alone).
+//!    (`--only live` runs this section alone, `--only simulation` the first).
 //!
 //! The scenarios are built in (the paper's nominal file is embedded, the zero-delay one
 //! written out), so the bench runs from any folder.
@@ -42,9 +42,16 @@ pub struct BenchArgs {
     /// Output folder for the runs and bench.json.
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
-    /// Only the live view's section (5): lateness without and with `--live`.
-    #[arg(long)]
-    pub only_live: bool,
+    /// Only one section: `simulation` (1) or `live` (5).
+    #[arg(long, value_enum)]
+    pub only: Option<Section>,
+}
+
+/// A section [`BenchArgs::only`] can run alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Section {
+    Simulation,
+    Live,
 }
 
 /// `[p50, p99, max]` of the finite values; NaN for none.
@@ -122,12 +129,19 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     ));
     report.say(String::new());
-    if args.only_live {
-        live::measure(&mut report, args, &zero)?;
-        return write(out, &report);
+    match args.only {
+        Some(Section::Live) => {
+            live::measure(&mut report, args, &zero)?;
+            return write(out, &report);
+        }
+        Some(Section::Simulation) => {
+            simulation::measure(&mut report, &nominal, out)?;
+            return write(out, &report);
+        }
+        None => {}
     }
     tracing::info!("1/4 simulation");
-    simulation::measure(&mut report, &nominal)?;
+    simulation::measure(&mut report, &nominal, out)?;
     report.say(String::new());
     let transport = real_time::measure(&mut report, args, &zero)?;
     tracing::info!("3/4 transport");

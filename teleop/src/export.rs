@@ -37,30 +37,61 @@ pub struct Extras {
 /// Writes `path`: the trace rows on their topics, then each side's record, then the
 /// attachments and the metadata. Returns the number of messages written.
 pub fn write_trace(path: &Path, rows: &[TraceRow], sides: &[SideRecord], extras: &Extras) -> anyhow::Result<u64> {
-    let cannot = || format!("cannot write {}", path.display());
-    let mut f = McapFile::create(path)?;
-    let mut messages = 0u64;
+    let mut f = TraceMcap::create(path)?;
     for row in rows {
-        f.write("", row).with_context(cannot)?;
-        messages += TraceRow::TOPICS_LEN;
+        f.row(row)?;
     }
-    for s in sides {
-        messages += put_side(&mut f, &format!("/{}/sides/{}", s.scheme, s.role), s).with_context(cannot)?;
+    f.finish(sides, extras)
+}
+
+/// A trace.mcap being written ([`write_trace`]): the trace rows as they come, then the
+/// rest at [`TraceMcap::finish`].
+#[derive(Debug)]
+pub struct TraceMcap {
+    path: PathBuf,
+    f: McapFile<BufWriter<File>>,
+    messages: u64,
+}
+
+impl TraceMcap {
+    pub fn create(path: &Path) -> anyhow::Result<Self> {
+        Ok(Self { path: path.to_path_buf(), f: McapFile::create(path)?, messages: 0 })
     }
-    for (scheme, rows) in &extras.releases {
-        let prefix = format!("/{scheme}/emulator");
-        f.declare::<ReleaseRow>(&prefix).with_context(cannot)?;
-        for row in rows {
-            f.write(&prefix, row).with_context(cannot)?;
+
+    fn cannot(&self) -> String {
+        format!("cannot write {}", self.path.display())
+    }
+
+    /// One trace row on its topics.
+    pub fn row(&mut self, row: &TraceRow) -> anyhow::Result<()> {
+        self.f.write("", row).with_context(|| self.cannot())?;
+        self.messages += TraceRow::TOPICS_LEN;
+        Ok(())
+    }
+
+    /// Each side's record, the emulator's releases, the attachments and the metadata;
+    /// the number of messages written.
+    pub fn finish(mut self, sides: &[SideRecord], extras: &Extras) -> anyhow::Result<u64> {
+        let cannot = self.cannot();
+        let f = &mut self.f;
+        for s in sides {
+            self.messages += put_side(f, &format!("/{}/sides/{}", s.scheme, s.role), s).context(cannot.clone())?;
         }
-        messages += rows.len() as u64;
+        for (scheme, rows) in &extras.releases {
+            let prefix = format!("/{scheme}/emulator");
+            f.declare::<ReleaseRow>(&prefix).context(cannot.clone())?;
+            for row in rows {
+                f.write(&prefix, row).context(cannot.clone())?;
+            }
+            self.messages += rows.len() as u64;
+        }
+        for (name, media, data) in &extras.attachments {
+            f.attach(name, media, data, 0).context(cannot.clone())?;
+        }
+        f.metadata("run", extras.run.clone()).context(cannot.clone())?;
+        close(self.f).context(cannot)?;
+        Ok(self.messages)
     }
-    for (name, media, data) in &extras.attachments {
-        f.attach(name, media, data, 0).with_context(cannot)?;
-    }
-    f.metadata("run", extras.run.clone()).with_context(cannot)?;
-    close(f).with_context(cannot)?;
-    Ok(messages)
 }
 
 /// A side's rows on its topics under `prefix`; the number of messages.
@@ -76,9 +107,10 @@ fn put_side(f: &mut McapFile<BufWriter<File>>, prefix: &str, rec: &SideRecord) -
     Ok(rec.trace.len() as u64 * SideRow::TOPICS_LEN + rec.inbox.len() as u64)
 }
 
-/// Writes the summary and footer and syncs the file.
+/// Writes the summary and footer and flushes the file.
 fn close(f: McapFile<BufWriter<File>>) -> anyhow::Result<()> {
-    Ok(f.finish()?.into_inner().map_err(|e| e.into_error())?.sync_all()?)
+    f.finish()?.into_inner().map_err(|e| e.into_error())?;
+    Ok(())
 }
 
 /// How many topics a row type writes one message on.

@@ -20,7 +20,7 @@ pub(crate) mod legend;
 mod paper;
 mod svg;
 
-pub use paper::write_simulation;
+pub use paper::{write_runs, write_simulation};
 
 use std::path::{Path, PathBuf};
 

@@ -1,10 +1,12 @@
 //! `teleop sim`: the deterministic simulation of a scenario.
 
 use crate::{default_out, Failure, SchemeArg};
-use anyhow::Context;
+use anyhow::{anyhow, Context};
 use common::output::{summary_json, RecordWriter, TraceRow};
-use common::sim::{simulate, Simulation};
+use common::sim::{simulate_scheme_in_chunks, simulate_target, Row, SchemeRun, Simulation};
 use std::path::{Path, PathBuf};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -18,41 +20,155 @@ pub struct SimArgs {
     pub out: Option<PathBuf>,
 }
 
+/// Rows of one scheme (by its index) handed to the trace writers.
+type Chunk = (usize, Arc<[Row]>);
+
+/// How many rows the simulation hands the writers at a time: 2 s of a 1 ms run.
+const CHUNK_ROWS: usize = 2000;
+
+/// `teleop sim`: [`simulate_and_write`], then the error table.
 pub fn run(args: &SimArgs) -> Result<(), Failure> {
     let mut scenario = args.scenario.load()?;
     if let Some(s) = &args.scheme {
         scenario.schemes = s.0.clone();
     }
-    let started = std::time::Instant::now();
-    let sim = simulate(&scenario, &scenario.schemes);
-    let compute = started.elapsed();
     let out = args.out.clone().unwrap_or_else(|| default_out(&scenario.name));
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let format = args.scenario.trace;
-    let rows = trace_rows(&sim);
-    let timings = write_outputs(&out, &sim, &rows, &scenario.name, scenario.delay_m2s.convention, format)?;
-    if format.mcap() {
-        let mut extras = crate::export::Extras::default();
-        extras.attachments.extend(crate::export::attachment(&args.scenario.scenario, "application/toml"));
-        extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
-        extras.run = run_metadata(&scenario, "sim");
-        let t0 = std::time::Instant::now();
-        crate::export::write_trace(&out.join("trace.mcap"), &rows, &[], &extras)?;
-        log_written(&out.join("trace.mcap"), t0.elapsed());
-    }
-    if let Some(csv) = timings {
-        log_written(&out.join("trace.csv"), csv);
+    let started = Instant::now();
+    let (sim, compute) = simulate_and_write(&scenario, &args.scenario.scenario, format, &out)?;
+    for name in [format.csv().then_some("trace.csv"), format.mcap().then_some("trace.mcap")].into_iter().flatten() {
+        let bytes = std::fs::metadata(out.join(name)).map_or(0, |m| m.len());
+        tracing::info!("{}: {bytes} bytes", out.join(name).display());
     }
     print_table(&scenario, &sim);
     tracing::info!(
-        "simulated {} s in {:.1} ms of compute ({} schemes + target, step {} ms); wrote {}",
+        "simulated {} s in {:.1} ms of compute ({} schemes + target, step {} ms); wrote {} in {:.1} ms in all",
         scenario.duration_s,
         compute.as_secs_f64() * 1e3,
         sim.runs.len(),
         scenario.step_ns as f64 * 1e-6,
-        out.display()
+        out.display(),
+        started.elapsed().as_secs_f64() * 1e3,
     );
     Ok(())
+}
+
+/// `teleop sim`'s work without its printing: simulates `scenario` (loaded from
+/// `source`) scheme after scheme while other threads write each scheme's trace.csv
+/// and trace.mcap rows (as `format` says) as soon as it is done, then writes
+/// summary.json and figure.svg into `out`. Returns the simulation and the time the
+/// simulation alone took.
+pub fn simulate_and_write(
+    scenario: &common::scenario::Scenario,
+    source: &Path,
+    format: runtime::mcap::TraceFormat,
+    out: &Path,
+) -> anyhow::Result<(Simulation, Duration)> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let started = Instant::now();
+    let target = simulate_target(scenario);
+    let names: Vec<&str> = scenario.schemes.iter().map(|s| s.name()).collect();
+    let mut runs = Vec::new();
+    let compute = std::thread::scope(|scope| -> anyhow::Result<Duration> {
+        let mut senders = Vec::new();
+        let mut writers = Vec::new();
+        let names = &names;
+        if format.csv() {
+            let (tx, rx) = mpsc::channel::<Chunk>();
+            senders.push(tx);
+            let path = out.join("trace.csv");
+            writers.push(scope.spawn(move || -> anyhow::Result<()> {
+                let mut w = CsvTrace::create(&path)?;
+                for (i, rows) in rx {
+                    w.rows(names[i], &rows)?;
+                }
+                w.finish()
+            }));
+        }
+        if format.mcap() {
+            let (tx, rx) = mpsc::channel::<Chunk>();
+            senders.push(tx);
+            let (path, summary) = (out.join("trace.mcap"), out.join("summary.json"));
+            writers.push(scope.spawn(move || -> anyhow::Result<()> {
+                let mut f = crate::export::TraceMcap::create(&path)?;
+                let mut row = TraceRow::default();
+                for (i, rows) in rx {
+                    for r in rows.iter() {
+                        row.set(names[i], r);
+                        f.row(&row)?;
+                    }
+                }
+                // The channel closes once summary.json is written.
+                let mut extras = crate::export::Extras::default();
+                extras.attachments.extend(crate::export::attachment(source, "application/toml"));
+                extras.attachments.extend(crate::export::attachment(&summary, "application/json"));
+                extras.run = run_metadata(scenario, "sim");
+                f.finish(&[], &extras).map(drop)
+            }));
+        }
+        for (i, &scheme) in scenario.schemes.iter().enumerate() {
+            runs.push(simulate_scheme_in_chunks(scenario, scheme, &target, CHUNK_ROWS, |rows| {
+                let rows: Arc<[Row]> = rows.into();
+                for tx in &senders {
+                    // A writer that stopped has its error to tell at the join.
+                    let _ = tx.send((i, rows.clone()));
+                }
+            }));
+        }
+        let compute = started.elapsed();
+        write_summary(out, &runs.iter().collect::<Vec<_>>())?;
+        drop(senders);
+        let figure = out.join("figure.svg");
+        let shown: Vec<&SchemeRun> = runs.iter().collect();
+        crate::figure::write_runs(&figure, &target, &shown, &scenario.name, scenario.delay_m2s.convention)?;
+        for w in writers {
+            w.join().map_err(|_| anyhow!("a trace writer panicked"))??;
+        }
+        Ok(compute)
+    })?;
+    let sim = Simulation { target, runs };
+    Ok((sim, compute))
+}
+
+/// trace.csv being written, row by row.
+struct CsvTrace {
+    path: PathBuf,
+    w: RecordWriter<std::io::BufWriter<std::fs::File>, TraceRow>,
+    row: TraceRow,
+}
+
+impl CsvTrace {
+    fn create(path: &Path) -> anyhow::Result<Self> {
+        let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let w = RecordWriter::new(std::io::BufWriter::with_capacity(1 << 20, file))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(Self { path: path.to_path_buf(), w, row: TraceRow::default() })
+    }
+
+    fn rows(&mut self, scheme: &str, rows: &[Row]) -> anyhow::Result<()> {
+        for r in rows {
+            self.row.set(scheme, r);
+            self.w.write(&self.row).with_context(|| format!("cannot write {}", self.path.display()))?;
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> anyhow::Result<()> {
+        let cannot = || format!("cannot write {}", self.path.display());
+        self.w.finish().with_context(cannot)?.into_inner().map_err(|e| e.into_error()).with_context(cannot)?;
+        Ok(())
+    }
+}
+
+/// summary.json: each run's errors and energy.
+fn write_summary(out: &Path, runs: &[&SchemeRun]) -> anyhow::Result<()> {
+    let mut summary = serde_json::Map::new();
+    for run in runs {
+        summary.insert(run.scheme.name().to_string(), summary_json(run));
+    }
+    let summary_path = out.join("summary.json");
+    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")
+        .with_context(|| format!("cannot write {}", summary_path.display()))
 }
 
 /// The trace rows of a simulation, scheme after scheme.
@@ -79,7 +195,7 @@ pub fn run_metadata(
 }
 
 /// Logs a trace file's size and the time it took to write.
-pub fn log_written(path: &Path, took: std::time::Duration) {
+pub fn log_written(path: &Path, took: Duration) {
     let bytes = std::fs::metadata(path).map_or(0, |m| m.len());
     tracing::info!("{}: {bytes} bytes, written in {:.1} ms", path.display(), took.as_secs_f64() * 1e3);
 }
@@ -93,30 +209,18 @@ pub fn write_outputs(
     title: &str,
     convention: common::delay::DelayConvention,
     format: runtime::mcap::TraceFormat,
-) -> anyhow::Result<Option<std::time::Duration>> {
+) -> anyhow::Result<Option<Duration>> {
     let mut took = None;
     if format.csv() {
-        let t0 = std::time::Instant::now();
-        let trace_path = out.join("trace.csv");
-        let file =
-            std::fs::File::create(&trace_path).with_context(|| format!("cannot create {}", trace_path.display()))?;
-        let cannot = || format!("cannot write {}", trace_path.display());
-        let mut w = RecordWriter::new(std::io::BufWriter::new(file)).with_context(cannot)?;
+        let t0 = Instant::now();
+        let mut w = CsvTrace::create(&out.join("trace.csv"))?;
         for row in rows {
-            w.write(row).with_context(cannot)?;
+            w.w.write(row).with_context(|| format!("cannot write {}", w.path.display()))?;
         }
-        w.finish().with_context(cannot)?.into_inner().map_err(|e| e.into_error()).with_context(cannot)?.sync_all()?;
+        w.finish()?;
         took = Some(t0.elapsed());
     }
-
-    let mut summary = serde_json::Map::new();
-    for run in &sim.runs {
-        summary.insert(run.scheme.name().to_string(), summary_json(run));
-    }
-    let summary_path = out.join("summary.json");
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("cannot write {}", summary_path.display()))?;
-
+    write_summary(out, &sim.runs.iter().collect::<Vec<_>>())?;
     crate::figure::write_simulation(&out.join("figure.svg"), sim, title, convention)?;
     Ok(took)
 }

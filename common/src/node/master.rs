@@ -1,6 +1,6 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
-use super::{node_from_core, rk4, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{node_from_core, rk4, stage_times, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use crate::signal::Signal;
@@ -21,6 +21,9 @@ struct Held<H> {
     /// With an external plant, the measured operator force `Fh` (held over the step:
     /// the plant is measured, not integrated).
     measured_fh: Option<f64>,
+    /// `Fhext` and the disturbance at each of the step's [`stage_times`].
+    fhext: [f64; 3],
+    disturbance: [f64; 3],
 }
 
 /// The master side: plant (1), operator (2), the master's law `L`.
@@ -74,13 +77,11 @@ impl<L: Law> MasterNode<L> {
     /// The derivative of the master state at time `t` (s) with the held inputs, the
     /// control, the predictions and the operator force `Fh`.
     #[inline]
-    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
+    fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);
-        let fh = held
-            .measured_fh
-            .unwrap_or_else(|| m.operator.output(w, xm) + self.fhext(t) + self.core.setup.operator_disturbance.at(t));
+        let fh = held.measured_fh.unwrap_or_else(|| m.operator.output(w, xm) + held.fhext[i] + held.disturbance[i]);
         let dw = m.operator.derivative(w, xm);
         // Safe mode: the master stops reflecting force and keeps its own impedance only;
         // the law's state stands still (its inputs are stale), on both sides alike.
@@ -121,11 +122,14 @@ impl<L: Law> Node for MasterNode<L> {
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);
         let inputs = self.core.inputs(t_ns, &o, o.used.m2s_ns);
-        let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs), measured_fh };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
+        let times = stage_times(t, h);
+        let fhext = times.map(|t| self.fhext(t));
+        let disturbance = times.map(|t| self.core.setup.operator_disturbance.at(t));
+        let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs), measured_fh, fhext, disturbance };
         let (next, next_z, (u, predicted, fh, port)) =
-            rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+            rk4(&self.x, &self.core.z, t, h, |i, t, x, z| self.rates(i, t, x, z, &held));
         // With a proposal open, the words carried are the proposed state.
         let words = match self.core.align.proposal() {
             Some(p) => p.state,
@@ -136,7 +140,7 @@ impl<L: Law> Node for MasterNode<L> {
         // Measured, Fhext is what the operator adds to the impedance the model has of them.
         let fhext = match measured_fh {
             Some(fh) => fh - self.core.setup.models.operator.output([self.x[W1], self.x[W2]], self.x[XM]),
-            None => self.fhext(t),
+            None => fhext[0],
         };
         // A device at fault is commanded no force at all.
         let u = match device {

@@ -373,21 +373,30 @@ struct Measured {
     force: f64,
 }
 
-/// One RK4 step of `(x, z)' = f(t, x, z)`, returning the new states and what `f`
-/// reported at the first stage (the values at the step's start time).
+/// The three times an RK4 step from `t` evaluates its rates at: `t`, `t + h/2`, `t + h`.
+/// Signals of time are computed once per time ([`rk4`]'s stages 2 and 3 share one).
+#[inline]
+fn stage_times(t: f64, h: f64) -> [f64; 3] {
+    [t, t + 0.5 * h, t + h]
+}
+
+/// One RK4 step of `(x, z)' = f(i, t, x, z)`, returning the new states and what `f`
+/// reported at the first stage (the values at the step's start time). `i` is the index
+/// of the stage's time in [`stage_times`], `t` that time.
 #[inline]
 fn rk4<X: StateVector, Z: StateVector, A>(
     x: &X,
     z: &Z,
     t: f64,
     h: f64,
-    mut f: impl FnMut(f64, &X, &Z) -> (X, Z, A),
+    mut f: impl FnMut(usize, f64, &X, &Z) -> (X, Z, A),
 ) -> (X, Z, A) {
     let half = 0.5 * h;
-    let (k1, l1, aux) = f(t, x, z);
-    let (k2, l2, _) = f(t + half, &x.stage(&k1, half), &z.stage(&l1, half));
-    let (k3, l3, _) = f(t + half, &x.stage(&k2, half), &z.stage(&l2, half));
-    let (k4, l4, _) = f(t + h, &x.stage(&k3, h), &z.stage(&l3, h));
+    let [t0, t1, t2] = stage_times(t, h);
+    let (k1, l1, aux) = f(0, t0, x, z);
+    let (k2, l2, _) = f(1, t1, &x.stage(&k1, half), &z.stage(&l1, half));
+    let (k3, l3, _) = f(1, t1, &x.stage(&k2, half), &z.stage(&l2, half));
+    let (k4, l4, _) = f(2, t2, &x.stage(&k3, h), &z.stage(&l3, h));
     let h6 = h / 6.0;
     (x.update([&k1, &k2, &k3, &k4], h6), z.update([&l1, &l2, &l3, &l4], h6), aux)
 }

@@ -1,6 +1,6 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
-use super::{node_from_core, rk4, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{node_from_core, rk4, stage_times, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use nalgebra::SVector;
@@ -20,6 +20,8 @@ struct Held<H> {
     measured_fe: Option<f64>,
     /// The device is at fault: hold with damping alone (its force is not known).
     fault: bool,
+    /// The environment's disturbance at each of the step's [`stage_times`].
+    disturbance: [f64; 3],
 }
 
 /// The slave side: plant (1), environment (3), the slave's law `L`.
@@ -59,11 +61,11 @@ impl<L: Law> SlaveNode<L> {
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
     /// control, the predictions and the environment force `Fe`.
     #[inline]
-    fn rates(&self, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
+    fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xs, vs) = (x[XS], x[VS]);
-        let fe = held.measured_fe.unwrap_or_else(|| p.friction(vs) + self.core.setup.environment_disturbance.at(t));
+        let fe = held.measured_fe.unwrap_or_else(|| p.friction(vs) + held.disturbance[i]);
         // Safe mode: the slave stops tracking and holds where it was, with damping,
         // compensating the environment's force; the law's state stands still.
         let (us, dz, predicted, port) = match held.hold {
@@ -102,11 +104,13 @@ impl<L: Law> Node for SlaveNode<L> {
             (true, None) => Some(self.x[XS]),
         };
         let inputs = self.core.inputs(t_ns, &o, o.used.s2m_ns);
-        let held = Held { hold: self.hold, law: self.core.law.hold(&self.core.z, &inputs), measured_fe, fault };
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
+        let disturbance = stage_times(t, h).map(|t| self.core.setup.environment_disturbance.at(t));
+        let law = self.core.law.hold(&self.core.z, &inputs);
+        let held = Held { hold: self.hold, law, measured_fe, fault, disturbance };
         let (next, next_z, (u, predicted, fe, port)) =
-            rk4(&self.x, &self.core.z, t, h, |t, x, z| self.rates(t, x, z, &held));
+            rk4(&self.x, &self.core.z, t, h, |i, t, x, z| self.rates(i, t, x, z, &held));
         let words = self.core.law.sent_words(&self.core.z, &held.law, port);
         self.core.law.after(&held.law);
         let sync = self.core.align.info(safe, words);

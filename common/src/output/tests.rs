@@ -21,12 +21,22 @@ fn round_trip<R: Record + PartialEq + std::fmt::Debug>(cells: &[String]) -> Resu
     let rows = R::read_rows(&format!("{line}\n"), 2).map_err(|e| TestCaseError::fail(e.to_string()))?;
     prop_assert_eq!(rows.len(), 1);
     prop_assert_eq!(&rows[0].line(), &line);
+    prop_assert_eq!(&rows[0].line(), &csv_crate_line(&rows[0]));
     let file = format!("{}\n{}\n", R::columns().join(","), rows[0].line());
     let again = R::read(&file).map_err(|e| TestCaseError::fail(e.to_string()))?;
     if !line.contains("NaN") {
         prop_assert_eq!(&again[0], &rows[0]);
     }
     Ok(())
+}
+
+/// The line the csv crate writes for `row`: the reference for [`line::append`].
+fn csv_crate_line<R: Record>(row: &R) -> String {
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(Vec::new());
+    w.serialize(row).unwrap();
+    let mut bytes = w.into_inner().unwrap();
+    bytes.pop();
+    String::from_utf8(bytes).unwrap()
 }
 
 fn flag() -> impl Strategy<Value = String> {

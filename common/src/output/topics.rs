@@ -10,7 +10,6 @@
 
 use super::{InboxRow, ReleaseRow, SideRow, TraceRow};
 use serde::de::{DeserializeSeed, SeqAccess, Visitor};
-use serde::ser::{SerializeTuple, Serializer};
 use std::fmt;
 
 /// The value of one field.
@@ -103,27 +102,42 @@ impl<R> Topic<R> {
         self.fields.iter().map(|f| format!("{} {}\n", f.ros_type(), f.name)).collect()
     }
 
-    /// The CDR message of `row` on this topic, appended to `out`.
+    /// The CDR message of `row` on this topic, appended to `out`: the encapsulation
+    /// header, then each field at its size's alignment from the end of the header
+    /// (XCDR1), a string as its length with the NUL, its bytes and the NUL.
     pub fn encode(&self, row: &R, out: &mut Vec<u8>) {
-        struct Msg<'a, R: 'static>(&'a Topic<R>, &'a R);
-        impl<R> serde::Serialize for Msg<'_, R> {
-            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-                let mut t = s.serialize_tuple(self.0.fields.len())?;
-                for f in self.0.fields {
-                    match &f.get {
-                        Get::F64(g) => t.serialize_element(&g(self.1))?,
-                        Get::I64(g) => t.serialize_element(&g(self.1))?,
-                        Get::U64(g) => t.serialize_element(&g(self.1))?,
-                        Get::U32(g) => t.serialize_element(&g(self.1))?,
-                        Get::Bool(g) => t.serialize_element(&g(self.1))?,
-                        Get::Str(g) => t.serialize_element(g(self.1))?,
-                    }
+        out.extend_from_slice(&[0, 1, 0, 0]);
+        let body = out.len();
+        let align = |out: &mut Vec<u8>, n: usize| out.resize(out.len() + (n - (out.len() - body) % n) % n, 0);
+        for f in self.fields {
+            match &f.get {
+                Get::F64(g) => {
+                    align(out, 8);
+                    out.extend_from_slice(&g(row).to_le_bytes());
                 }
-                t.end()
+                Get::I64(g) => {
+                    align(out, 8);
+                    out.extend_from_slice(&g(row).to_le_bytes());
+                }
+                Get::U64(g) => {
+                    align(out, 8);
+                    out.extend_from_slice(&g(row).to_le_bytes());
+                }
+                Get::U32(g) => {
+                    align(out, 4);
+                    out.extend_from_slice(&g(row).to_le_bytes());
+                }
+                Get::Bool(g) => out.push(u8::from(g(row))),
+                Get::Str(g) => {
+                    let text = g(row).as_bytes();
+                    align(out, 4);
+                    // A row's strings are names and words, far below 4 GiB.
+                    out.extend_from_slice(&(text.len() as u32 + 1).to_le_bytes());
+                    out.extend_from_slice(text);
+                    out.push(0);
+                }
             }
         }
-        // Numbers, flags and strings into memory: CDR cannot refuse them.
-        cdr::serialize_into::<_, _, _, cdr::CdrLe>(out, &Msg(self, row), cdr::Infinite).expect("CDR of plain fields");
     }
 }
 
@@ -322,6 +336,61 @@ mod tests {
             want.extend(v.to_le_bytes());
         }
         assert_eq!(out, want);
+    }
+
+    /// The `cdr` crate's encoding of a topic's fields: the reference for [`Topic::encode`].
+    fn cdr_crate_encode<R>(topic: &Topic<R>, row: &R) -> Vec<u8> {
+        use serde::ser::{SerializeTuple, Serializer};
+        struct Msg<'a, R: 'static>(&'a Topic<R>, &'a R);
+        impl<R> serde::Serialize for Msg<'_, R> {
+            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                let mut t = s.serialize_tuple(self.0.fields.len())?;
+                for f in self.0.fields {
+                    match &f.get {
+                        Get::F64(g) => t.serialize_element(&g(self.1))?,
+                        Get::I64(g) => t.serialize_element(&g(self.1))?,
+                        Get::U64(g) => t.serialize_element(&g(self.1))?,
+                        Get::U32(g) => t.serialize_element(&g(self.1))?,
+                        Get::Bool(g) => t.serialize_element(&g(self.1))?,
+                        Get::Str(g) => t.serialize_element(g(self.1))?,
+                    }
+                }
+                t.end()
+            }
+        }
+        cdr::serialize::<_, _, cdr::CdrLe>(&Msg(topic, row), cdr::Infinite).unwrap()
+    }
+
+    fn encodes_as_the_cdr_crate<R: Topics>(row: &R) -> Result<(), proptest::test_runner::TestCaseError> {
+        for topic in R::TOPICS {
+            let mut out = vec![9];
+            topic.encode(row, &mut out);
+            proptest::prop_assert_eq!(&out[1..], &cdr_crate_encode(topic, row)[..], "{}", topic.name);
+        }
+        Ok(())
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn every_topic_encodes_as_the_cdr_crate_does(
+            f in proptest::collection::vec(proptest::num::f64::ANY, 8),
+            i in proptest::prelude::any::<(i64, u64, u32, bool, bool)>(),
+            kind in "[a-z]{0,9}", run in "[a-z0-9-]{0,13}",
+        ) {
+            let side = SideRow { x: f[0], u: f[1], safe: i.3, epoch: i.2, device_age_s: f[2], device_fault: i.4,
+                e_out: f[3], ..SideRow::default() };
+            encodes_as_the_cdr_crate(&side)?;
+            let mut inbox = InboxRow::of_force(i.0, i.0.wrapping_mul(3), i.1, f[4], crate::gate::Verdict::Accepted);
+            inbox.kind = kind;
+            inbox.sync_safe = i.3;
+            inbox.sync_epoch = i.2;
+            inbox.sync_z6 = f[5];
+            encodes_as_the_cdr_crate(&inbox)?;
+            let trace = TraceRow { xm: f[6], e_channel: f[7], ..TraceRow::default() };
+            encodes_as_the_cdr_crate(&trace)?;
+            let release = ReleaseRow { run, seq: i.1, stamp_ns: i.0, ..ReleaseRow::default() };
+            encodes_as_the_cdr_crate(&release)?;
+        }
     }
 
     #[test]

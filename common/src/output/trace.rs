@@ -110,9 +110,19 @@ impl Record for TraceRow {
 
 impl TraceRow {
     pub fn new(scheme: &str, r: &Row) -> Self {
+        let mut row = Self::default();
+        row.set(scheme, r);
+        row
+    }
+
+    /// This row made the row of `scheme` at `r`, keeping its `scheme` string's memory.
+    pub fn set(&mut self, scheme: &str, r: &Row) {
         let (m, s) = (&r.master, &r.slave);
-        Self {
-            scheme: scheme.to_string(),
+        let mut name = std::mem::take(&mut self.scheme);
+        name.clear();
+        name.push_str(scheme);
+        *self = Self {
+            scheme: name,
             t_s: r.t_ns as f64 * 1e-9,
             xm: m.x,
             vm: m.v,
@@ -155,6 +165,6 @@ impl TraceRow {
             e_in_s: s.energy.e_in,
             e_out_s: s.energy.e_out,
             e_channel: r.channel_energy(),
-        }
+        };
     }
 }

@@ -63,9 +63,9 @@ pub trait Controller: Clone + std::fmt::Debug + Send + 'static {
     /// Whether this is the master's: its own delayed signals are the master's.
     const MASTER: bool;
     type Held: Copy;
-    /// From the step's inputs and the predictions looked up at `t - That_m2s` (`hm`)
-    /// and `t - That_s2m` (`hs`).
-    fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4]) -> Self::Held;
+    /// From the step's inputs, the predictions looked up at `t - That_m2s` (`hm`) and
+    /// `t - That_s2m` (`hs`) and the predictor pair's held inputs made of them.
+    fn hold(i: &StepInputs, hm: [f64; 4], hs: [f64; 4], p: &PredictorInputs) -> Self::Held;
     /// The control force at a stage, with the predictors' rates `r` there.
     fn control(m: &Models, s: &Stage, z: &Copies, r: &PredictorRates, held: &Self::Held) -> f64;
     /// The side's port at a stage: the force the master displays (`beta` times the
@@ -98,25 +98,23 @@ impl Controller for MasterController {
     const MASTER: bool = true;
     type Held = MasterHeld;
 
-    fn hold(i: &StepInputs, _: [f64; 4], hs: [f64; 4]) -> MasterHeld {
-        MasterHeld {
-            fe_r: i.received.force,
-            fehat_h: i.models.params.friction(hs[H_VSHAT]),
-        }
+    fn hold(i: &StepInputs, _: [f64; 4], hs: [f64; 4], pi: &PredictorInputs) -> MasterHeld {
+        // `friction(hs[H_VSHAT])`, with the predictor's `atan` of the same velocity.
+        let p = &i.models.params;
+        MasterHeld { fe_r: i.received.force, fehat_h: p.sigma1 * hs[H_VSHAT] + p.f_n * pi.atan_vshat_h }
     }
 
     #[inline]
     fn control(m: &Models, s: &Stage, _: &Copies, r: &PredictorRates, held: &MasterHeld) -> f64 {
         let p = &m.params;
-        let fehat = p.friction(r.vshat);
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
-        -p.alpha * fh - p.bm * vm - p.km * xm + p.beta * fehat + p.beta * (held.fe_r - held.fehat_h)
+        -p.alpha * fh - p.bm * vm - p.km * xm + p.beta * r.fehat + p.beta * (held.fe_r - held.fehat_h)
     }
 
     #[inline]
     fn port(m: &Models, s: &Stage, r: &PredictorRates, held: &MasterHeld) -> Port {
         let p = &m.params;
-        Port { v: s.own.v, f: p.beta * p.friction(r.vshat) + p.beta * (held.fe_r - held.fehat_h) }
+        Port { v: s.own.v, f: p.beta * r.fehat + p.beta * (held.fe_r - held.fehat_h) }
     }
 }
 
@@ -136,7 +134,7 @@ impl Controller for SlaveController {
     const MASTER: bool = false;
     type Held = SlaveHeld;
 
-    fn hold(i: &StepInputs, hm: [f64; 4], _: [f64; 4]) -> SlaveHeld {
+    fn hold(i: &StepInputs, hm: [f64; 4], _: [f64; 4], _: &PredictorInputs) -> SlaveHeld {
         SlaveHeld {
             xm_r: i.received.x,
             vm_r: i.received.v,
@@ -177,7 +175,9 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         let hm = self.history.at(lookup_time(i.t_ns, i.used.m2s_ns));
         let hs = if i.used.m2s_ns == i.used.s2m_ns { hm } else { self.history.at(lookup_time(i.t_ns, i.used.s2m_ns)) };
         let (master, slave) = if C::MASTER { (i.sent_delayed, i.received) } else { (i.received, i.sent_delayed) };
-        (predictor_inputs(i, hm, hs, master, slave), C::hold(i, hm, hs))
+        let inputs = predictor_inputs(i, hm, hs, master, slave);
+        let held = C::hold(i, hm, hs, &inputs);
+        (inputs, held)
     }
 
     #[inline]

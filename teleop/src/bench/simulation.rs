@@ -1,7 +1,7 @@
-//! 1. Simulation: simulated seconds per wall second of the nominal scenario (both
-//!    schemes and the target), the cost of one 1 ms step of each scheme against a step of
-//!    the delay-free target loop measured in the same run, and a 50 x 50 sweep in
-//!    simulations per second.
+//! 1. Simulation: simulated seconds per wall second of the nominal scenario (every
+//!    scheme and the target), `teleop sim` end to end with its files against that, the
+//!    cost of one 1 ms step of each scheme against a step of the delay-free target loop
+//!    measured in the same run, and a 50 x 50 sweep in simulations per second.
 
 use super::{median_time, Report};
 use crate::grid::Axis;
@@ -10,11 +10,12 @@ use crate::Failure;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target};
+use runtime::mcap::TraceFormat;
 use std::hint::black_box;
 use std::path::Path;
 
 /// Measures and reports section 1; `nominal` is the paper's nominal scenario file.
-pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure> {
+pub(super) fn measure(report: &mut Report, nominal: &Path, out: &Path) -> Result<(), Failure> {
     let us = |x: f64| x * 1e6;
     let paper = Scenario::paper();
     let steps = (paper.steps() + 1) as f64;
@@ -24,10 +25,23 @@ pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure
     let t_prop = median_time(15, || {
         black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target));
     });
+    let t_prop_errors = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target);
     let t_none = median_time(15, || {
         black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, &target));
     });
     let step_target = t_target / steps;
+    // `teleop sim` end to end: the same simulation with every output file written.
+    let mut all = crate::load_scenario(nominal)?;
+    all.schemes = Scheme::all();
+    let proposed = common::scenario::Scenario { schemes: vec![Scheme::PROPOSED], ..all.clone() };
+    let dir = out.join("sim");
+    let mut end_to_end = Vec::new();
+    for format in [TraceFormat::Both, TraceFormat::Csv, TraceFormat::Mcap] {
+        end_to_end.push((format, sim_end_to_end(&all, nominal, format, &dir)?));
+    }
+    let proposed_csv = sim_end_to_end(&proposed, nominal, TraceFormat::Csv, &dir)?;
+    let proposed_both = sim_end_to_end(&proposed, nominal, TraceFormat::Both, &dir)?;
+    let numpy = numpy_baseline(out, 3);
     let grid = vec![
         Axis::numeric("delay.*.mean_s", (0..50).map(|i| 0.3 + 0.4 * i as f64 / 49.0).collect()),
         Axis::numeric("delay.*.amplitude_s", (0..50).map(|i| 0.25 * i as f64 / 49.0).collect()),
@@ -44,6 +58,36 @@ pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure
         t_target * 1e3,
         t_all / t_target
     ));
+    for (format, t) in &end_to_end {
+        report.say(format!(
+            "  teleop sim --scheme all --trace {:<4}  {:>8.2} ms  = {:.2} x the simulation alone (outputs written)",
+            format.name(),
+            t * 1e3,
+            t / t_all
+        ));
+    }
+    let numpy_json = match &numpy {
+        Ok(n) => {
+            let agree =
+                (n.rms_exm / t_prop_errors.rms_exm - 1.0).abs().max((n.rms_exs / t_prop_errors.rms_exs - 1.0).abs());
+            report.say(format!(
+                "  baseline, NumPy (bench/numpy_sim.py: proposed + target, no files): {:.0} ms, its rms errors within {agree:.0e} of ours",
+                n.seconds * 1e3
+            ));
+            for (what, t) in [
+                ("teleop sim --scheme proposed --trace csv ", proposed_csv),
+                ("teleop sim --scheme proposed --trace both", proposed_both),
+                ("the proposed scheme's simulation alone    ", t_prop + t_target),
+            ] {
+                report.say(format!("  {what} {:>8.2} ms  = {:>5.0} x faster than NumPy", t * 1e3, n.seconds / t));
+            }
+            serde_json::json!({ "seconds": n.seconds, "rms_exm": n.rms_exm, "rms_exs": n.rms_exs, "relative_disagreement": agree })
+        }
+        Err(why) => {
+            report.say(format!("  baseline, NumPy: not measured ({why})"));
+            serde_json::Value::Null
+        }
+    };
     for (name, t) in [("proposed:     ", t_prop), ("no prediction:", t_none)] {
         report.say(format!(
             "  one step, {name}         {:>8.3} us  = {:.2} x a step of the target loop ({:.3} us)",
@@ -59,7 +103,78 @@ pub(super) fn measure(report: &mut Report, nominal: &Path) -> Result<(), Failure
     report.insert("simulation", serde_json::json!({
         "all_schemes_20s_s": t_all, "target_20s_s": t_target, "simulated_s_per_wall_s": 20.0 / t_all,
         "step_proposed_s": t_prop / steps, "step_no_prediction_s": t_none / steps, "step_target_s": step_target,
+        "numpy_baseline": numpy_json, "proposed_end_to_end_csv_s": proposed_csv, "proposed_end_to_end_both_s": proposed_both,
+        "sim_end_to_end_s": end_to_end.iter().map(|(f, t)| (f.name().to_string(), serde_json::json!(t))).collect::<serde_json::Map<_, _>>(),
         "sweep_points": swept.results.len(), "sweep_s": swept.elapsed_s, "sweep_simulations_per_s": swept.simulations_per_s(),
     }));
     Ok(())
+}
+
+/// The median of 7 of [`crate::sim::simulate_and_write`] (`teleop sim` without printing).
+fn sim_end_to_end(s: &Scenario, source: &Path, format: TraceFormat, dir: &Path) -> Result<f64, Failure> {
+    let mut failed = None;
+    let t = median_time(7, || {
+        if let Err(e) = crate::sim::simulate_and_write(s, source, format, dir) {
+            failed = Some(e);
+        }
+    });
+    failed.map_or(Ok(t), |e| Err(Failure::Run(e)))
+}
+
+/// `bench/numpy_sim.py`, built in.
+const NUMPY_SIM: &str = include_str!("../../../bench/numpy_sim.py");
+
+/// What `bench/numpy_sim.py` printed.
+#[derive(Debug, serde::Deserialize)]
+struct NumpyRun {
+    seconds: f64,
+    rms_exm: f64,
+    rms_exs: f64,
+}
+
+/// The fastest of `runs` runs of the NumPy baseline (written into `out`), or why it
+/// could not run (no `python3`, or no NumPy).
+fn numpy_baseline(out: &Path, runs: usize) -> Result<NumpyRun, String> {
+    let script = out.join("numpy_sim.py");
+    std::fs::write(&script, NUMPY_SIM).map_err(|e| format!("cannot write {}: {e}", script.display()))?;
+    let mut done = Vec::new();
+    for _ in 0..runs {
+        let o = std::process::Command::new("python3").arg(&script).output().map_err(|e| format!("python3: {e}"))?;
+        if !o.status.success() {
+            let err = String::from_utf8_lossy(&o.stderr);
+            return Err(format!("python3 {}: {}", script.display(), err.lines().last().unwrap_or("failed")));
+        }
+        let run: NumpyRun = serde_json::from_slice(&o.stdout).map_err(|e| format!("its output: {e}"))?;
+        done.push(run);
+    }
+    done.into_iter().min_by(|a, b| a.seconds.total_cmp(&b.seconds)).ok_or_else(|| "no run".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The baseline does the same work: its RMS errors are ours to rounding. Needs
+    /// `python3` with NumPy (`.ci/run` installs it); skips with the reason otherwise,
+    /// and fails instead under `CI=true`.
+    #[test]
+    fn the_numpy_baseline_simulates_what_we_simulate() {
+        let dir = tempfile::tempdir().unwrap();
+        let numpy = match numpy_baseline(dir.path(), 1) {
+            Ok(n) => n,
+            Err(why) => {
+                assert!(
+                    std::env::var("CI").as_deref() != Ok("true"),
+                    "CI=true but the NumPy baseline cannot run: {why}"
+                );
+                eprintln!("skipped: the NumPy baseline cannot run: {why}");
+                return;
+            }
+        };
+        let paper = Scenario::paper();
+        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper));
+        for (theirs, ours) in [(numpy.rms_exm, ours.rms_exm), (numpy.rms_exs, ours.rms_exs)] {
+            assert!((theirs / ours - 1.0).abs() < 1e-9, "NumPy {theirs} against ours {ours}");
+        }
+    }
 }

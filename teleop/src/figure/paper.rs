@@ -3,6 +3,11 @@
 use super::{Figure, FigureError, Panel, Series};
 use std::path::Path;
 
+struct Sim<'a> {
+    target: &'a [common::target::TargetPoint],
+    runs: &'a [&'a common::sim::SchemeRun],
+}
+
 fn with_desired<'a>(labels: &[&'a str], desired: Option<&'a [f64]>, data: &'a [Vec<f64>]) -> Vec<Series<'a>> {
     let mut series: Vec<Series> = desired.map(|d| Series { label: "desired", values: d }).into_iter().collect();
     series.extend(labels.iter().zip(data).map(|(label, values)| Series { label, values }));
@@ -18,6 +23,18 @@ pub fn write_simulation(
     title: &str,
     convention: common::delay::DelayConvention,
 ) -> Result<(), FigureError> {
+    write_runs(path, &sim.target, &sim.runs.iter().collect::<Vec<_>>(), title, convention)
+}
+
+/// [`write_simulation`] of the target and the runs of a simulation.
+pub fn write_runs(
+    path: &Path,
+    target: &[common::target::TargetPoint],
+    runs: &[&common::sim::SchemeRun],
+    title: &str,
+    convention: common::delay::DelayConvention,
+) -> Result<(), FigureError> {
+    let sim = Sim { target, runs };
     let Some(first) = sim.runs.first() else { return Err(FigureError::NoPanels) };
     let time_s: Vec<f64> = first.rows.iter().map(|r| r.t_ns as f64 * 1e-9).collect();
     let desired_xm: Vec<f64> = sim.target.iter().map(|p| p.xm).collect();
