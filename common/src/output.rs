@@ -50,6 +50,13 @@ pub trait Record: Serialize + DeserializeOwned {
         field_names::<Self>()
     }
 
+    /// Appends the row's CSV line and its newline to `out`.
+    fn append_line(&self, out: &mut Vec<u8>) {
+        // A flat struct of numbers and strings always serializes.
+        line::append(self, out).expect("a record serializes");
+        out.push(b'\n');
+    }
+
     /// The row as one CSV line, without its newline.
     fn line(&self) -> String {
         let mut bytes = Vec::with_capacity(512);

@@ -256,6 +256,20 @@ impl Simulator {
     /// Delivers what has arrived, steps both nodes from the current grid time, and puts
     /// their samples on the wire. Returns the row of that time (target left at rest).
     pub fn step(&mut self) -> Row {
+        let t_ns = self.advance();
+        Row {
+            t_ns,
+            master: *self.master.telemetry(),
+            slave: *self.slave.telemetry(),
+            target: TargetPoint::default(),
+            delay_m2s_s: self.delay_m2s.profile.at_ns(t_ns),
+            delay_s2m_s: self.delay_s2m.profile.at_ns(t_ns),
+        }
+    }
+
+    /// [`Simulator::step`] without making its row: the nodes' telemetry
+    /// ([`Node::telemetry`]) is the step's; returns the step's time.
+    pub fn advance(&mut self) -> i64 {
         let t_ns = self.k * self.step_ns;
         self.s2m.deliver_timed(t_ns, &mut self.arrived_m);
         self.m2s.deliver_timed(t_ns, &mut self.arrived_s);
@@ -268,14 +282,7 @@ impl Simulator {
         self.m2s.send(ms.stamp_ns, ms);
         self.s2m.send(ss.stamp_ns, ss);
         self.k += 1;
-        Row {
-            t_ns,
-            master: *self.master.telemetry(),
-            slave: *self.slave.telemetry(),
-            target: TargetPoint::default(),
-            delay_m2s_s: self.delay_m2s.profile.at_ns(t_ns),
-            delay_s2m_s: self.delay_s2m.profile.at_ns(t_ns),
-        }
+        t_ns
     }
 }
 

@@ -2,7 +2,7 @@
 
 use crate::{default_out, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
-use common::output::{summary_json, RecordWriter, TraceRow};
+use common::output::{summary_json, Record, TraceRow};
 use common::sim::{simulate_scheme_in_chunks, simulate_target, Row, SchemeRun, Simulation};
 use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Arc};
@@ -82,7 +82,7 @@ pub fn simulate_and_write(
                 for (i, rows) in rx {
                     w.rows(names[i], &rows)?;
                 }
-                w.finish()
+                Ok(())
             }));
         }
         if format.mcap() {
@@ -133,30 +133,49 @@ pub fn simulate_and_write(
 /// trace.csv being written, row by row.
 struct CsvTrace {
     path: PathBuf,
-    w: RecordWriter<std::io::BufWriter<std::fs::File>, TraceRow>,
-    row: TraceRow,
+    file: std::fs::File,
 }
 
 impl CsvTrace {
+    /// Creates the file with its header.
     fn create(path: &Path) -> anyhow::Result<Self> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let w = RecordWriter::new(std::io::BufWriter::with_capacity(1 << 20, file))
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        Ok(Self { path: path.to_path_buf(), w, row: TraceRow::default() })
+        let mut w = Self { path: path.to_path_buf(), file };
+        w.write(format!("{}\n", TraceRow::columns().join(",")).as_bytes())?;
+        Ok(w)
     }
 
+    fn write(&mut self, bytes: &[u8]) -> anyhow::Result<()> {
+        use std::io::Write;
+        self.file.write_all(bytes).with_context(|| format!("cannot write {}", self.path.display()))
+    }
+
+    /// The rows of `scheme`, formatted half on this thread and half on another.
     fn rows(&mut self, scheme: &str, rows: &[Row]) -> anyhow::Result<()> {
-        for r in rows {
-            self.row.set(scheme, r);
-            self.w.write(&self.row).with_context(|| format!("cannot write {}", self.path.display()))?;
-        }
-        Ok(())
+        let lines = |rows: &[Row]| {
+            let mut out = Vec::with_capacity(rows.len() * 700);
+            let mut row = TraceRow::default();
+            for r in rows {
+                row.set(scheme, r);
+                row.append_line(&mut out);
+            }
+            out
+        };
+        let (first, second) = rows.split_at(rows.len() / 2);
+        let (first, second) = std::thread::scope(|s| {
+            let other = s.spawn(|| lines(first));
+            let second = lines(second);
+            (other.join(), second)
+        });
+        self.write(&first.map_err(|_| anyhow!("a trace formatter panicked"))?)?;
+        self.write(&second)
     }
 
-    fn finish(self) -> anyhow::Result<()> {
-        let cannot = || format!("cannot write {}", self.path.display());
-        self.w.finish().with_context(cannot)?.into_inner().map_err(|e| e.into_error()).with_context(cannot)?;
-        Ok(())
+    /// Rows already made.
+    fn trace_rows(&mut self, rows: &[TraceRow]) -> anyhow::Result<()> {
+        let mut out = Vec::with_capacity(rows.len() * 700);
+        rows.iter().for_each(|r| r.append_line(&mut out));
+        self.write(&out)
     }
 }
 
@@ -213,11 +232,7 @@ pub fn write_outputs(
     let mut took = None;
     if format.csv() {
         let t0 = Instant::now();
-        let mut w = CsvTrace::create(&out.join("trace.csv"))?;
-        for row in rows {
-            w.w.write(row).with_context(|| format!("cannot write {}", w.path.display()))?;
-        }
-        w.finish()?;
+        CsvTrace::create(&out.join("trace.csv"))?.trace_rows(rows)?;
         took = Some(t0.elapsed());
     }
     write_summary(out, &sim.runs.iter().collect::<Vec<_>>())?;

@@ -67,8 +67,8 @@ fn point_scenario(
 pub fn scheme_errors(s: &Scenario, scheme: Scheme, target: &[TargetPoint]) -> ErrorSummary {
     let mut sim = Simulator::new(s, scheme);
     ErrorSummary::of(target.iter().map(|tp| {
-        let row = sim.step();
-        (row.master.x - tp.xm, row.slave.x - tp.xs)
+        sim.advance();
+        (sim.master.telemetry().x - tp.xm, sim.slave.telemetry().x - tp.xs)
     }))
 }
 
@@ -238,4 +238,36 @@ fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointRes
     }
     w.flush()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every point's errors, with the target shared (delay keys only) or not, are those of
+    /// the single simulation of that point's scenario, bit for bit.
+    #[test]
+    fn a_sweep_point_is_its_single_simulation() {
+        let nominal = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-nominal.toml");
+        let schemes = vec![Scheme::PROPOSED, Scheme::TDPA];
+        let grids = [
+            vec![
+                Axis::numeric("delay.*.mean_s", vec![0.3, 0.5]),
+                Axis::numeric("delay.m2s.amplitude_s", vec![0.0, 0.2]),
+            ],
+            vec![Axis::numeric("delay.*.mean_s", vec![0.3]), Axis::numeric("slave.Ks", vec![4.0, 6.0])],
+        ];
+        for axes in grids {
+            let swept = execute(&nominal, axes.clone(), schemes.clone(), Some(2.0), Some(2), false).unwrap();
+            assert_eq!(swept.results.len(), axes.iter().map(|a| a.values.len()).product::<usize>());
+            let base: toml::Table = toml::from_str(&std::fs::read_to_string(&nominal).unwrap()).unwrap();
+            let dir = nominal.parent().unwrap();
+            for point in &swept.results {
+                let s = point_scenario(&base, &axes, &point.idx, "nominal", dir, Some(2.0)).unwrap();
+                let single: Vec<ErrorSummary> =
+                    common::sim::simulate(&s, &schemes).runs.iter().map(|r| r.errors).collect();
+                assert_eq!(point.errors.as_ref().unwrap(), &single, "{:?}", point.idx);
+            }
+        }
+    }
 }
