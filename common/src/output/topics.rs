@@ -108,31 +108,23 @@ impl<R> Topic<R> {
     pub fn encode(&self, row: &R, out: &mut Vec<u8>) {
         out.extend_from_slice(&[0, 1, 0, 0]);
         let body = out.len();
-        let align = |out: &mut Vec<u8>, n: usize| out.resize(out.len() + (n - (out.len() - body) % n) % n, 0);
+        // A primitive at its size's alignment from the end of the header.
+        let put = |out: &mut Vec<u8>, bytes: &[u8]| {
+            let n = bytes.len();
+            out.resize(out.len() + (n - (out.len() - body) % n) % n, 0);
+            out.extend_from_slice(bytes);
+        };
         for f in self.fields {
             match &f.get {
-                Get::F64(g) => {
-                    align(out, 8);
-                    out.extend_from_slice(&g(row).to_le_bytes());
-                }
-                Get::I64(g) => {
-                    align(out, 8);
-                    out.extend_from_slice(&g(row).to_le_bytes());
-                }
-                Get::U64(g) => {
-                    align(out, 8);
-                    out.extend_from_slice(&g(row).to_le_bytes());
-                }
-                Get::U32(g) => {
-                    align(out, 4);
-                    out.extend_from_slice(&g(row).to_le_bytes());
-                }
-                Get::Bool(g) => out.push(u8::from(g(row))),
+                Get::F64(g) => put(out, &g(row).to_le_bytes()),
+                Get::I64(g) => put(out, &g(row).to_le_bytes()),
+                Get::U64(g) => put(out, &g(row).to_le_bytes()),
+                Get::U32(g) => put(out, &g(row).to_le_bytes()),
+                Get::Bool(g) => put(out, &[u8::from(g(row))]),
                 Get::Str(g) => {
                     let text = g(row).as_bytes();
-                    align(out, 4);
                     // A row's strings are names and words, far below 4 GiB.
-                    out.extend_from_slice(&(text.len() as u32 + 1).to_le_bytes());
+                    put(out, &(text.len() as u32 + 1).to_le_bytes());
                     out.extend_from_slice(text);
                     out.push(0);
                 }
