@@ -7,7 +7,8 @@
 //! Rust's `Display` form, the shortest digits that read back to the same `f64`, never
 //! with an exponent; flags as `0`/`1`. Times and delays in seconds unless the column
 //! says `_ns`; NaN where a value does not exist (predictions under no prediction, a
-//! delay before the first sample).
+//! delay before the first sample). A line is made by the serializer of `line`, straight
+//! into bytes, its numbers by [`number`]; the csv crate reads them back.
 
 mod compare;
 mod inbox;
