@@ -83,7 +83,6 @@ pub struct Injector<S> {
     next: usize,
     freshest: Option<S>,
     initial: S,
-    batch: Vec<(i64, S, Option<usize>)>,
     /// The verdict on every forged sample, with its forgery's index, in delivery order.
     pub forged: Vec<(usize, Verdict)>,
     /// Genuine samples the gate dropped for anything but staleness: none, for a gate
@@ -98,16 +97,7 @@ impl<S: Observed> Injector<S> {
         let mut forgeries: Vec<(usize, Forgery)> =
             all.iter().copied().enumerate().filter(|(_, f)| f.direction == direction).collect();
         forgeries.sort_by_key(|(_, f)| f.t_ns);
-        Self {
-            direction,
-            forgeries,
-            next: 0,
-            freshest: None,
-            initial,
-            batch: Vec::new(),
-            forged: Vec::new(),
-            genuine_dropped: 0,
-        }
+        Self { direction, forgeries, next: 0, freshest: None, initial, forged: Vec::new(), genuine_dropped: 0 }
     }
 
     /// The samples of the step at `t_ns`: the `genuine` ones delivered (with their
@@ -120,53 +110,49 @@ impl<S: Observed> Injector<S> {
         }
         let end = self.next + self.forgeries[self.next..].iter().take_while(|(_, f)| f.t_ns == t_ns).count();
         let here = &self.forgeries[self.next..end];
-        if here.is_empty() {
-            // No forgery at this step: the genuine samples are judged as they are.
-            let later = end < self.forgeries.len();
-            for &(arrival, s) in genuine {
-                if later && self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
-                    self.freshest = Some(s);
-                }
-                let verdict = gate.judge(s.reading(), arrival, 0);
-                if !matches!(verdict, Verdict::Accepted | Verdict::Stale) {
-                    self.genuine_dropped += 1;
-                }
-                if verdict == Verdict::Accepted {
-                    out.push(s);
-                }
-            }
-            self.next = end;
-            return;
-        }
-        self.batch.clear();
+        // The freshest genuine sample is the base of a forgery still to come.
+        let needs_freshest = self.next < self.forgeries.len();
         let replace = here.iter().find(|(_, f)| f.mode == Mode::Replace);
+        let (forged, dropped) = (&mut self.forged, &mut self.genuine_dropped);
         for &(arrival, s) in genuine {
-            match replace {
-                Some(&(i, f)) => self.batch.push((arrival, f.make(&s, arrival), Some(i))),
-                None => self.batch.push((arrival, s, None)),
-            }
-            if self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
+            if needs_freshest && self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
                 self.freshest = Some(s);
+            }
+            match replace {
+                Some(&(i, f)) => judge(gate, arrival, f.make(&s, arrival), Some(i), forged, dropped, out),
+                None => judge(gate, arrival, s, None, forged, dropped, out),
             }
         }
         for &(i, f) in here.iter().filter(|(_, f)| f.mode != Mode::Replace) {
-            self.batch.push((t_ns, f.make(&self.freshest.unwrap_or(self.initial), t_ns), Some(i)));
+            let s = f.make(&self.freshest.unwrap_or(self.initial), t_ns);
+            judge(gate, t_ns, s, Some(i), forged, dropped, out);
         }
         self.next = end;
-        for &(arrival, s, forgery) in &self.batch {
-            let verdict = gate.judge(s.reading(), arrival, 0);
-            match forgery {
-                Some(i) => self.forged.push((i, verdict)),
-                None if !matches!(verdict, Verdict::Accepted | Verdict::Stale) => self.genuine_dropped += 1,
-                None => {}
-            }
-            if verdict == Verdict::Accepted {
-                out.push(s);
-            }
-        }
     }
 
     pub fn direction(&self) -> Direction {
         self.direction
+    }
+}
+
+/// Judges one sample arrived at `arrival` (`forgery`: which forgery made it, if one
+/// did), counts the verdict, and passes it to `out` if accepted.
+fn judge<S: Observed>(
+    gate: &mut Gate,
+    arrival: i64,
+    s: S,
+    forgery: Option<usize>,
+    forged: &mut Vec<(usize, Verdict)>,
+    genuine_dropped: &mut u64,
+    out: &mut Vec<S>,
+) {
+    let verdict = gate.judge(s.reading(), arrival, 0);
+    match forgery {
+        Some(i) => forged.push((i, verdict)),
+        None if !matches!(verdict, Verdict::Accepted | Verdict::Stale) => *genuine_dropped += 1,
+        None => {}
+    }
+    if verdict == Verdict::Accepted {
+        out.push(s);
     }
 }

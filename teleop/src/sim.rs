@@ -116,11 +116,11 @@ pub fn simulate_and_write(
             }));
         }
         let compute = started.elapsed();
-        write_summary(out, &runs.iter().collect::<Vec<_>>())?;
+        let done: Vec<&SchemeRun> = runs.iter().collect();
+        write_summary(out, &done)?;
         drop(senders);
         let figure = out.join("figure.svg");
-        let shown: Vec<&SchemeRun> = runs.iter().collect();
-        crate::figure::write_runs(&figure, &target, &shown, &scenario.name, scenario.delay_m2s.convention)?;
+        crate::figure::write_runs(&figure, &target, &done, &scenario.name, scenario.delay_m2s.convention)?;
         for w in writers {
             w.join().map_err(|_| anyhow!("a trace writer panicked"))??;
         }

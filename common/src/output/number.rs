@@ -66,11 +66,6 @@ pub fn with_plain<R>(v: f64, f: impl FnOnce(&str) -> R) -> R {
     }
 }
 
-/// `v` in `Display` form ([`with_plain`]).
-pub fn plain(v: f64) -> String {
-    with_plain(v, str::to_string)
-}
-
 /// A short text on the stack.
 struct Small {
     bytes: [u8; 64],
@@ -111,6 +106,10 @@ fn may_tie(v: f64) -> bool {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    fn plain(v: f64) -> String {
+        with_plain(v, str::to_string)
+    }
 
     fn same(v: f64) -> Result<(), TestCaseError> {
         prop_assert_eq!(plain(v), v.to_string(), "{:e}", v);
