@@ -239,7 +239,9 @@ fn the_simulated_robot_speaks_rmw_zenoh() {
         let (js, a) = got.last().unwrap();
         let r = js.reading("joint1").unwrap();
         assert_eq!((r.position, r.velocity), (0.1, 0.0), "at rest at x0 before any command");
-        assert!(got.windows(2).all(|w| w[1].1.sequence == w[0].1.sequence + 1), "sequence numbers count up");
+        // Publishers drop under congestion (on purpose): a loaded machine may lose one,
+        // so the numbers must rise, not necessarily by one.
+        assert!(got.windows(2).all(|w| w[1].1.sequence > w[0].1.sequence), "sequence numbers count up");
         assert_eq!(a.gid, node.gid(10));
         assert!((a.source_timestamp_ns - r.stamp_ns).abs() < 1_000_000, "the header and the attachment agree");
     }
