@@ -1,7 +1,8 @@
 //! One record as one CSV line, written straight into a byte buffer by a serde
 //! serializer: the csv crate's output for these flat records (fields joined by `,`, a
 //! field quoted with `"` doubled only when it holds `,`, `"`, `\r` or `\n`, integers in
-//! decimal, `None` empty), without its per-field machinery. [`RecordWriter`] and
+//! decimal, `None` empty), without its per-field machinery; a float in `Display` form
+//! (the rows' own form, [`super::number`]) where the csv crate would write Ryu's. [`RecordWriter`] and
 //! [`Record::line`] use it.
 //!
 //! [`RecordWriter`]: super::RecordWriter
@@ -37,7 +38,8 @@ impl Line<'_> {
             self.out.push(b',');
         }
         self.fields += 1;
-        if text.iter().any(|&c| matches!(c, b',' | b'"' | b'\r' | b'\n')) {
+        // Without an early exit: the scan of a number's 20 bytes vectorises.
+        if text.iter().fold(false, |any, &c| any | matches!(c, b',' | b'"' | b'\r' | b'\n')) {
             self.out.push(b'"');
             for &c in text {
                 if c == b'"' {
@@ -93,10 +95,10 @@ impl<'a> ser::Serializer for &mut Line<'a> {
         self.field(if v { b"true" } else { b"false" })
     }
     fn serialize_f32(self, v: f32) -> Result<(), Error> {
-        self.field(ryu::Buffer::new().format(v).as_bytes())
+        self.field(v.to_string().as_bytes())
     }
     fn serialize_f64(self, v: f64) -> Result<(), Error> {
-        self.field(ryu::Buffer::new().format(v).as_bytes())
+        super::number::with_plain(v, |text| self.field(text.as_bytes()))
     }
     fn serialize_char(self, v: char) -> Result<(), Error> {
         self.field(v.encode_utf8(&mut [0; 4]).as_bytes())

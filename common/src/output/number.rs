@@ -1,8 +1,8 @@
 //! Numbers in the files' form: an `f64` as Rust's `Display` writes it (the shortest
 //! digits that read back to the same value, never an exponent, `NaN`, `inf`, `-0`), at
-//! two to three times `Display`'s speed. Ryu finds the shortest digits; a value whose exact
-//! decimal expansion is short enough for two shortest candidates to tie (an integer, a
-//! few-bit fraction) goes to `Display` itself, which breaks ties otherwise than Ryu.
+//! three to four times `Display`'s speed. The `zmij` crate finds the shortest digits; a
+//! value whose exact decimal expansion is short enough for two shortest candidates to tie
+//! (an integer, a few-bit fraction) goes to `Display` itself, which breaks ties otherwise.
 
 use std::fmt::Write as _;
 
@@ -16,16 +16,16 @@ pub fn with_plain<R>(v: f64, f: impl FnOnce(&str) -> R) -> R {
             Err(_) => f(&v.to_string()),
         };
     }
-    let mut buf = ryu::Buffer::new();
+    let mut buf = zmij::Buffer::new();
     let s = buf.format_finite(v);
     // An exponent is at most `e-324`: look for it only there.
     let tail = s.len().saturating_sub(5);
     let Some(e) = s.as_bytes()[tail..].iter().position(|&c| c == b'e').map(|i| tail + i) else {
-        // Ryu writes `[-]ddd.ddd` for exponents -5..16: `Display`'s form already (an
+        // zmij writes `[-]ddd.ddd` for exponents -5..16: `Display`'s form already (an
         // integer, which would end in `.0`, went to `Display`).
         return f(s);
     };
-    // `[-]d[.ddd]e[-]x`: the digits, with the point moved `x` places.
+    // `[-]d[.ddd]e[+-]x`: the digits, with the point moved `x` places.
     let (mant, exp) = (&s[..e], s[e + 1..].parse::<i32>().unwrap_or(0));
     let neg = mant.starts_with('-');
     let mut digits = [0u8; 20];
@@ -142,7 +142,7 @@ mod tests {
             f64::NAN,
             f64::INFINITY,
             f64::NEG_INFINITY,
-            // Ties, where Ryu and `Display` pick different digits.
+            // Ties, where a shortest-digits search and `Display` pick different digits.
             730_048_651_755_878.0 + 0.25,
             0.125,
         ] {
