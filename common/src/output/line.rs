@@ -2,8 +2,8 @@
 //! serializer: the csv crate's output for these flat records (fields joined by `,`, a
 //! field quoted with `"` doubled only when it holds `,`, `"`, `\r` or `\n`, integers in
 //! decimal, `None` empty), without its per-field machinery; a float in `Display` form
-//! (the rows' own form, [`super::number`]) where the csv crate would write Ryu's. [`RecordWriter`] and
-//! [`Record::line`] use it.
+//! (the rows' own form, [`super::number`]) where the csv crate would write Ryu's.
+//! [`RecordWriter`] and [`Record::line`] use it.
 //!
 //! [`RecordWriter`]: super::RecordWriter
 //! [`Record::line`]: super::Record::line
@@ -38,8 +38,7 @@ impl Line<'_> {
             self.out.push(b',');
         }
         self.fields += 1;
-        // Without an early exit: the scan of a number's 20 bytes vectorises.
-        if text.iter().fold(false, |any, &c| any | matches!(c, b',' | b'"' | b'\r' | b'\n')) {
+        if text.iter().any(|&c| matches!(c, b',' | b'"' | b'\r' | b'\n')) {
             self.out.push(b'"');
             for &c in text {
                 if c == b'"' {

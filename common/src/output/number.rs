@@ -1,6 +1,6 @@
 //! Numbers in the files' form: an `f64` as Rust's `Display` writes it (the shortest
 //! digits that read back to the same value, never an exponent, `NaN`, `inf`, `-0`), at
-//! three to four times `Display`'s speed. The `zmij` crate finds the shortest digits; a
+//! about three times `Display`'s speed. The `zmij` crate finds the shortest digits; a
 //! value whose exact decimal expansion is short enough for two shortest candidates to tie
 //! (an integer, a few-bit fraction) goes to `Display` itself, which breaks ties otherwise.
 

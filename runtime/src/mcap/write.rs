@@ -1,13 +1,8 @@
-//! MCAP files of the typed rows (README, "Looking at a run"): [`McapFile`] writes rows
-//! of any [`Topics`] type on their topics (`ros2msg` schemas, CDR messages, log time =
-//! run time), the scenario and summaries as attachments and metadata, in uncompressed
-//! chunks with message indexes and a full summary section (its own writer of the MCAP
-//! records, spec version 0: the `mcap` crate's per-message path was the slowest part of
-//! `teleop sim`); [`read`] reads a file back with the `mcap` crate, a torn one up to its
-//! last complete chunk.
+//! The writer: MCAP records built by hand into the open chunk and the file.
 
+use super::MAGIC;
 use anyhow::Context;
-use common::output::topics::{decode, Fields, Topics};
+use common::output::topics::Topics;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -98,6 +93,10 @@ struct Schema {
 struct Channel {
     schema_id: u16,
     topic: String,
+    /// Messages written on it.
+    messages: u64,
+    /// The open chunk's (log time, offset in the chunk) of its messages.
+    index: Vec<(u64, u64)>,
 }
 
 /// A chunk's entry in the summary (ChunkIndex record).
@@ -129,12 +128,10 @@ pub struct McapFile<W: Write> {
     chunk: Vec<u8>,
     /// The open chunk's (earliest, latest) log time, if it holds a message.
     chunk_times: Option<(u64, u64)>,
-    /// Per channel id: the open chunk's (log time, offset in the chunk) of its messages.
-    index: Vec<Vec<(u64, u64)>>,
     /// Schema ids are 1-based: schema `i` is `schemas[i - 1]`.
     schemas: Vec<Schema>,
+    /// Channel ids are 1-based too.
     channels: Vec<Channel>,
-    channel_messages: Vec<u64>,
     chunks: Vec<ChunkIndex>,
     /// (record offset, record length, log time, data size, name, media type).
     attachments: Vec<(u64, u64, u64, u64, String, String)>,
@@ -170,10 +167,8 @@ impl<W: Write> McapFile<W> {
             crc: crc32fast::Hasher::new(),
             chunk: Vec::with_capacity(CHUNK_BYTES + 4096),
             chunk_times: None,
-            index: Vec::new(),
             schemas: Vec::new(),
             channels: Vec::new(),
-            channel_messages: Vec::new(),
             chunks: Vec::new(),
             attachments: Vec::new(),
             metadata: Vec::new(),
@@ -199,6 +194,19 @@ impl<W: Write> McapFile<W> {
         Ok(())
     }
 
+    /// Writes the open chunk's records as they are and empties it; `crc` is their CRC if
+    /// the caller has it (it joins the data section's without a second pass).
+    fn emit_chunk(&mut self, crc: Option<crc32fast::Hasher>) -> std::io::Result<()> {
+        let done = self.w.write_all(&self.chunk);
+        match crc {
+            Some(crc) => self.crc.combine(&crc),
+            None => self.crc.update(&self.chunk),
+        }
+        self.pos += self.chunk.len() as u64;
+        self.chunk.clear();
+        done
+    }
+
     /// The schema's id, added (into the open chunk) if it is new.
     fn schema(&mut self, name: &str, text: String) -> u16 {
         if let Some(i) = self.schemas.iter().position(|s| s.name == name && s.text == text) {
@@ -214,9 +222,7 @@ impl<W: Write> McapFile<W> {
     fn channel(&mut self, schema_id: u16, topic: String) -> u16 {
         let id = self.channels.len() as u16 + 1;
         put_channel(&mut self.chunk, id, schema_id, &topic);
-        self.channels.push(Channel { schema_id, topic });
-        self.channel_messages.push(0);
-        self.index.push(Vec::new());
+        self.channels.push(Channel { schema_id, topic, messages: 0, index: Vec::new() });
         id
     }
 
@@ -268,8 +274,9 @@ impl<W: Write> McapFile<W> {
         for (k, topic) in R::TOPICS.iter().enumerate() {
             let channel = self.groups[i].2[k];
             let at = self.chunk.len();
-            self.index[channel as usize - 1].push((log_time, at as u64));
-            self.channel_messages[channel as usize - 1] += 1;
+            let ch = &mut self.channels[channel as usize - 1];
+            ch.index.push((log_time, at as u64));
+            ch.messages += 1;
             let c = &mut self.chunk;
             c.open(op::MESSAGE);
             c.u16(channel);
@@ -294,11 +301,7 @@ impl<W: Write> McapFile<W> {
         // Schemas and channels without a message after them go into the data section
         // as they are: a chunk without messages would have no message index.
         let Some((start_time, end_time)) = self.chunk_times.take() else {
-            let chunk = std::mem::take(&mut self.chunk);
-            let done = self.emit(&chunk);
-            self.chunk = chunk;
-            self.chunk.clear();
-            return done;
+            return self.emit_chunk(None);
         };
         self.times = Some(self.times.map_or((start_time, end_time), |(s, e)| (s.min(start_time), e.max(end_time))));
         let size = self.chunk.len() as u64;
@@ -308,21 +311,19 @@ impl<W: Write> McapFile<W> {
         head.u64(start_time);
         head.u64(end_time);
         head.u64(size);
-        head.u32(crc32fast::hash(&self.chunk));
+        let mut records = crc32fast::Hasher::new();
+        records.update(&self.chunk);
+        head.u32(records.clone().finalize());
         head.str("");
         head.u64(size);
         let offset = self.pos;
         self.emit(&head)?;
-        let chunk = std::mem::take(&mut self.chunk);
-        let done = self.emit(&chunk);
-        self.chunk = chunk;
-        self.chunk.clear();
-        done?;
+        self.emit_chunk(Some(records))?;
         let length = self.pos - offset;
         // One MessageIndex record per channel with messages here, in channel order.
         let mut indexes = Vec::new();
         let mut message_indexes = Vec::new();
-        for (i, entries) in self.index.iter_mut().enumerate().filter(|(_, e)| !e.is_empty()) {
+        for (i, entries) in self.channels.iter_mut().map(|c| &mut c.index).enumerate().filter(|(_, e)| !e.is_empty()) {
             message_indexes.push((i as u16 + 1, self.pos + indexes.len() as u64));
             let at = indexes.open(op::MESSAGE_INDEX);
             indexes.u16(i as u16 + 1);
@@ -416,7 +417,7 @@ impl<W: Write> McapFile<W> {
         group(&mut s, op::CHANNEL, from);
         let from = s.len();
         let at = s.open(op::STATISTICS);
-        s.u64(self.channel_messages.iter().sum());
+        s.u64(self.channels.iter().map(|c| c.messages).sum());
         s.u16(self.schemas.len() as u16);
         s.u32(self.channels.len() as u32);
         s.u32(self.attachments.len() as u32);
@@ -425,8 +426,13 @@ impl<W: Write> McapFile<W> {
         let (start, end) = self.times.unwrap_or((0, 0));
         s.u64(start);
         s.u64(end);
-        let counts: Vec<(u16, u64)> =
-            self.channel_messages.iter().enumerate().filter(|(_, &n)| n > 0).map(|(i, &n)| (i as u16 + 1, n)).collect();
+        let counts: Vec<(u16, u64)> = self
+            .channels
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.messages > 0)
+            .map(|(i, c)| (i as u16 + 1, c.messages))
+            .collect();
         s.u32((counts.len() * 10) as u32);
         for (id, n) in counts {
             s.u16(id);
@@ -514,244 +520,4 @@ fn put_channel(out: &mut Vec<u8>, id: u16, schema_id: u16, topic: &str) {
     out.str("cdr");
     out.str_map(&BTreeMap::new());
     out.close(at);
-}
-
-/// What an MCAP file begins and ends with.
-const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-
-/// One topic of a file read back.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct TopicRead {
-    pub schema_name: String,
-    pub schema_encoding: String,
-    pub schema_text: String,
-    pub message_encoding: String,
-    /// (log time ns, fields), in file order.
-    pub messages: Vec<(u64, Fields)>,
-}
-
-/// A file read back: its topics, attachments (name, media type, bytes) and metadata.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct McapRead {
-    pub topics: BTreeMap<String, TopicRead>,
-    pub attachments: Vec<(String, String, Vec<u8>)>,
-    pub metadata: Vec<(String, BTreeMap<String, String>)>,
-    /// Why reading stopped before the end (a torn file), if it did.
-    pub torn: Option<String>,
-}
-
-/// Reads a whole file with the `mcap` crate's readers, decoding every message by its
-/// channel's schema; a torn file (no footer, a cut chunk) is read up to the last
-/// complete record, and `torn` says where it stopped.
-pub fn read(bytes: &[u8]) -> anyhow::Result<McapRead> {
-    use mcap::read::Options;
-    anyhow::ensure!(bytes.starts_with(MAGIC), "not an MCAP file");
-    let mut out = McapRead::default();
-    let messages =
-        mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into()).context("not an MCAP file")?;
-    for m in messages {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                out.torn = Some(e.to_string());
-                break;
-            }
-        };
-        let ch = &m.channel;
-        let schema = ch.schema.as_ref().ok_or_else(|| anyhow::anyhow!("topic {} has no schema", ch.topic))?;
-        let entry = out.topics.entry(ch.topic.clone()).or_insert_with(|| TopicRead {
-            schema_name: schema.name.clone(),
-            schema_encoding: schema.encoding.clone(),
-            schema_text: String::from_utf8_lossy(&schema.data).into_owned(),
-            message_encoding: ch.message_encoding.clone(),
-            messages: Vec::new(),
-        });
-        let fields = decode(&entry.schema_text, &m.data)
-            .map_err(|e| anyhow::anyhow!("{} message {}: {e}", ch.topic, entry.messages.len()))?;
-        entry.messages.push((m.log_time, fields));
-    }
-    // Channels without messages, attachments and metadata: the top-level records.
-    let mut schemas = BTreeMap::new();
-    for record in mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())? {
-        let Ok(record) = record else { break };
-        match record {
-            mcap::records::Record::Schema { header, data } => {
-                schemas.insert(header.id, (header.name, header.encoding, String::from_utf8_lossy(&data).into_owned()));
-            }
-            mcap::records::Record::Channel(c) => {
-                let (name, enc, text) = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                out.topics.entry(c.topic).or_insert_with(|| TopicRead {
-                    schema_name: name,
-                    schema_encoding: enc,
-                    schema_text: text,
-                    message_encoding: c.message_encoding,
-                    messages: Vec::new(),
-                });
-            }
-            mcap::records::Record::Attachment { header, data, .. } => {
-                out.attachments.push((header.name, header.media_type, data.into_owned()));
-            }
-            mcap::records::Record::Metadata(m) => out.metadata.push((m.name, m.metadata)),
-            _ => {}
-        }
-    }
-    if out.torn.is_none() && !bytes.ends_with(MAGIC) {
-        out.torn = Some("no footer: the writer did not finish".into());
-    }
-    Ok(out)
-}
-
-/// Which files a run writes: `--trace csv|mcap|both`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum TraceFormat {
-    Csv,
-    Mcap,
-    #[default]
-    Both,
-}
-
-impl TraceFormat {
-    pub fn csv(self) -> bool {
-        self != TraceFormat::Mcap
-    }
-    pub fn mcap(self) -> bool {
-        self != TraceFormat::Csv
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            TraceFormat::Csv => "csv",
-            TraceFormat::Mcap => "mcap",
-            TraceFormat::Both => "both",
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use common::output::{SideRow, TraceRow};
-
-    fn side_row(k: i64) -> SideRow {
-        SideRow { t_s: k as f64 * 1e-3, x: k as f64 * 0.1, epoch: k as u32, safe: k % 2 == 0, ..SideRow::default() }
-    }
-
-    #[test]
-    fn rows_read_back_on_their_topics_with_attachments_and_metadata() {
-        let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
-        f.attach("scenario.toml", "application/toml", b"name = \"x\"", 0).unwrap();
-        f.metadata("run", [("scheme".to_string(), "proposed".to_string())].into()).unwrap();
-        for k in 0..3 {
-            f.write("/master", &side_row(k)).unwrap();
-        }
-        let row = TraceRow { scheme: "proposed".into(), t_s: 0.002, xm: 0.5, ..TraceRow::default() };
-        f.write("", &row).unwrap();
-        let bytes = f.finish().unwrap().into_inner();
-        let r = read(&bytes).unwrap();
-        assert_eq!(r.torn, None);
-        let safe = &r.topics["/master/safe"];
-        assert_eq!((safe.schema_name.as_str(), safe.schema_encoding.as_str()), ("teleop/msg/SideSafe", "ros2msg"));
-        assert_eq!(safe.message_encoding, "cdr");
-        let times: Vec<u64> = safe.messages.iter().map(|m| m.0).collect();
-        assert_eq!(times, [0, 1_000_000, 2_000_000]);
-        assert_eq!(safe.messages[1].1[1], ("epoch".to_string(), common::output::topics::Value::U32(1)));
-        assert_eq!(r.topics["/proposed/master/plant"].messages.len(), 1);
-        assert_eq!(r.attachments, vec![("scenario.toml".into(), "application/toml".into(), b"name = \"x\"".to_vec())]);
-        assert_eq!(r.metadata[0].1["scheme"], "proposed");
-    }
-
-    /// Every CRC, the summary, the chunk and message indexes of a file of several chunks,
-    /// attachments and metadata, as the `mcap` crate's validating and indexed readers see them.
-    #[test]
-    fn the_crates_readers_validate_and_index_our_files() {
-        use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-        let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
-        f.declare::<SideRow>("/never").unwrap();
-        f.attach("scenario.toml", "application/toml", b"name = \"x\"", 5).unwrap();
-        let n = 3000;
-        for k in 0..n {
-            f.write("/master", &side_row(k)).unwrap();
-            f.write("/slave", &side_row(k)).unwrap();
-        }
-        f.metadata("run", [("scheme".to_string(), "proposed".to_string())].into()).unwrap();
-        let bytes = f.finish().unwrap().into_inner();
-
-        let options = LinearReaderOptions::default()
-            .with_validate_chunk_crcs(true)
-            .with_validate_data_section_crc(true)
-            .with_validate_summary_section_crc(true)
-            .with_check_finishes_after_end_magic(true);
-        let mut reader = LinearReader::new_with_options(options);
-        let (mut rest, mut records) = (&bytes[..], 0);
-        while let Some(event) = reader.next_event() {
-            match event.expect("a valid file") {
-                LinearReadEvent::ReadRequest(need) => {
-                    let k = need.min(rest.len());
-                    reader.insert(k).copy_from_slice(&rest[..k]);
-                    reader.notify_read(k);
-                    rest = &rest[k..];
-                }
-                LinearReadEvent::Record { opcode, data } => {
-                    mcap::parse_record(opcode, data).unwrap();
-                    records += 1;
-                }
-            }
-        }
-        assert!(records > 2 * n * SideRow::TOPICS.len() as i64);
-
-        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
-        let stats = summary.stats.as_ref().unwrap();
-        let per_side = n as u64 * SideRow::TOPICS.len() as u64;
-        assert_eq!(stats.message_count, 2 * per_side);
-        assert_eq!(stats.channel_count as usize, 3 * SideRow::TOPICS.len());
-        assert_eq!(stats.schema_count as usize, SideRow::TOPICS.len());
-        assert_eq!((stats.attachment_count, stats.metadata_count), (1, 1));
-        assert_eq!((stats.message_start_time, stats.message_end_time), (0, (n as u64 - 1) * 1_000_000));
-        assert!(summary.chunk_indexes.len() > 1, "{} chunks", summary.chunk_indexes.len());
-        assert_eq!(stats.chunk_count as usize, summary.chunk_indexes.len());
-        assert_eq!(summary.attachment_indexes[0].name, "scenario.toml");
-        assert_eq!(summary.metadata_indexes[0].name, "run");
-        assert_eq!(stats.channel_message_counts.values().sum::<u64>(), 2 * per_side);
-        // Each message found by the indexes is the one at that time on that channel.
-        let mut indexed = 0;
-        for chunk in &summary.chunk_indexes {
-            for (channel, entries) in summary.read_message_indexes(&bytes, chunk).unwrap() {
-                for e in &entries {
-                    let m = summary.seek_message(&bytes, chunk, e).unwrap();
-                    assert_eq!((m.channel.topic.as_str(), m.log_time), (channel.topic.as_str(), e.log_time));
-                    indexed += 1;
-                }
-            }
-        }
-        assert_eq!(indexed, 2 * per_side);
-        let whole = read(&bytes).unwrap();
-        assert_eq!(whole.topics["/slave/plant"].messages.len(), n as usize);
-        assert!(whole.topics["/never/plant"].messages.is_empty());
-    }
-
-    #[test]
-    fn a_torn_file_reads_up_to_the_cut() {
-        let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
-        for k in 0..10 {
-            f.write("/slave", &side_row(k)).unwrap();
-        }
-        f.flush().unwrap();
-        for k in 10..20 {
-            f.write("/slave", &side_row(k)).unwrap();
-        }
-        let whole = f.finish().unwrap().into_inner();
-        assert_eq!(read(&whole).unwrap().topics["/slave/plant"].messages.len(), 20);
-        // Cut anywhere: the file reads without an error and says it is torn, with every
-        // message before the cut (a chunk is uncompressed: its complete records read
-        // before the chunk is closed); the first chunk's ten rows whole while its
-        // message indexes and the second chunk's header are cut.
-        let mut counts = Vec::new();
-        for len in (16..whole.len()).step_by(7) {
-            let r = read(&whole[..len]).unwrap();
-            assert!(r.torn.is_some(), "cut at {len}");
-            counts.push(r.topics.get("/slave/plant").map_or(0, |t| t.messages.len()));
-        }
-        assert!(counts.windows(2).all(|w| w[0] <= w[1]) && counts.iter().all(|&n| n <= 20), "{counts:?}");
-        assert!(counts.iter().filter(|&&n| n == 10).count() >= 10, "{counts:?}");
-        assert_eq!(read(b"not mcap").unwrap_err().to_string(), "not an MCAP file");
-    }
 }

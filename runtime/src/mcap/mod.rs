@@ -1,0 +1,43 @@
+//! MCAP files of the typed rows (README, "Looking at a run"): [`McapFile`] (`write`)
+//! writes rows of any [`Topics`](common::output::Topics) type on their topics (`ros2msg`
+//! schemas, CDR messages, log time = run time), the scenario and summaries as attachments
+//! and metadata, in uncompressed chunks with message indexes and a full summary section
+//! (its own writer of the MCAP records, spec version 0: the `mcap` crate's per-message
+//! path was the slowest part of `teleop sim`); [`read`] (`read`) reads a file back with
+//! the `mcap` crate, a torn one up to its last complete chunk.
+
+mod read;
+#[cfg(test)]
+mod tests;
+mod write;
+
+pub use read::{read, McapRead, TopicRead};
+pub use write::{McapFile, CHUNK_BYTES};
+
+/// What an MCAP file begins and ends with.
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+/// Which files a run writes: `--trace csv|mcap|both`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum TraceFormat {
+    Csv,
+    Mcap,
+    #[default]
+    Both,
+}
+
+impl TraceFormat {
+    pub fn csv(self) -> bool {
+        self != TraceFormat::Mcap
+    }
+    pub fn mcap(self) -> bool {
+        self != TraceFormat::Csv
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            TraceFormat::Csv => "csv",
+            TraceFormat::Mcap => "mcap",
+            TraceFormat::Both => "both",
+        }
+    }
+}
