@@ -33,8 +33,8 @@ use std::io;
 use std::marker::PhantomData;
 
 /// One row of a CSV file that this crate defines. A new file is a flat struct deriving
-/// `Serialize` and `Deserialize`, with `#[serde(serialize_with = "plain")]` on each
-/// `f64` and `#[serde(with = "flag")]` on each `bool`, and an `impl Record` naming it.
+/// `Serialize` and `Deserialize`, with `#[serde(with = "flag")]` on each `bool`, and an
+/// `impl Record` naming it; its lines are [`line`]'s (an `f64` in `Display` form).
 pub trait Record: Serialize + DeserializeOwned {
     /// What the file is, for messages: "side trace".
     const WHAT: &'static str;
@@ -210,12 +210,6 @@ fn field_names<R: DeserializeOwned>() -> &'static [&'static str] {
     let mut names = Names(&[]);
     let _ = R::deserialize(&mut names);
     names.0
-}
-
-/// Serializes an `f64` in `Display` form ([`number::with_plain`]; the csv crate's own
-/// form would write `1e-9` and `1.0` where the files have always had `0.000000001` and `1`).
-pub(crate) fn plain<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-    number::with_plain(*v, |text| s.serialize_str(text))
 }
 
 /// A flag as `0` or `1`.

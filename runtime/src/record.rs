@@ -1,6 +1,8 @@
 //! Incremental CSV recording. Rows go over a bounded channel to a writer thread, which
-//! writes and flushes whenever it has caught up, so that a crash loses at most the last
-//! few milliseconds and the real-time loop never waits for the disk: a full queue or a
+//! wakes every [`POLL`], writes what is queued and flushes it, so that a crash loses at
+//! most the last few milliseconds and the real-time loop never waits for the disk, nor
+//! makes a system call to hand a row over (a writer parked on the channel would have to
+//! be woken, on another CPU: tens of microseconds of the loop's step). A full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
 //! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
 //! a [`tape::Sink`] feeds one kind of row to either or both.
@@ -115,6 +117,31 @@ fn offer<T>(tx: Option<&mpsc::SyncSender<T>>, item: T, counts: &Counts, path: &s
     }
 }
 
+/// How often a writer thread takes what is queued. The producers never wake it: a send
+/// to a receiver that is not parked on the channel is a few atomic operations.
+pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
+
+/// The writer thread's loop: every [`POLL`], `batch` is called with everything queued
+/// (nothing if nothing is), until every sender is gone and the queue is empty.
+fn poll<T>(rx: &mpsc::Receiver<T>, mut batch: impl FnMut(&mut dyn Iterator<Item = T>)) {
+    loop {
+        std::thread::sleep(POLL);
+        let mut gone = false;
+        let mut queued = std::iter::from_fn(|| match rx.try_recv() {
+            Ok(item) => Some(item),
+            Err(mpsc::TryRecvError::Empty) => None,
+            Err(mpsc::TryRecvError::Disconnected) => {
+                gone = true;
+                None
+            }
+        });
+        batch(&mut queued);
+        if gone {
+            return;
+        }
+    }
+}
+
 /// How many rows may wait for the writer: 8 s at 1 kHz. The queue is a ring whose
 /// slots are touched as it first goes round, so its memory settles within seconds (at
 /// 65 536 rows it took over a minute and 4 MB).
@@ -155,8 +182,8 @@ pub struct RecordStats {
     pub error: Option<String>,
 }
 
-/// The writer thread: writes and flushes whatever is queued; on the first error logs it
-/// once and from then on only counts.
+/// The writer thread: every [`POLL`] writes and flushes whatever is queued; on the first
+/// error logs it once and from then on only counts.
 fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, path: &str, c: &Counts) {
     struct Writer<'a> {
         w: std::io::BufWriter<std::fs::File>,
@@ -202,14 +229,17 @@ fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, 
         }
     }
     let mut wr = Writer { w, failed: false, unflushed: (0, 0), path, c };
-    while let Ok(line) = rx.recv() {
-        wr.put(line);
-        // Drain what is queued, then flush: one write per burst, none per row.
-        while let Ok(line) = rx.try_recv() {
+    poll(&rx, |queued| {
+        let mut any = false;
+        for line in queued {
             wr.put(line);
+            any = true;
         }
-        wr.flush();
-    }
+        // One write per poll, none per row.
+        if any {
+            wr.flush();
+        }
+    });
     if !wr.failed {
         if let Err(e) = wr.w.get_ref().sync_all() {
             wr.fail(e);

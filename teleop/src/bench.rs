@@ -42,7 +42,8 @@ pub struct BenchArgs {
     /// Output folder for the runs and bench.json.
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
-    /// Only one section: `simulation` (1) or `live` (5).
+    /// Only some sections: `simulation` (1), `network` (2 to 4: real time, transport,
+    /// emulator capacity) or `live` (5).
     #[arg(long, value_enum)]
     pub only: Option<Section>,
 }
@@ -51,6 +52,7 @@ pub struct BenchArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Section {
     Simulation,
+    Network,
     Live,
 }
 
@@ -138,21 +140,30 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             simulation::measure(&mut report, &nominal, out)?;
             return write(out, &report);
         }
+        Some(Section::Network) => {
+            network(&mut report, args, &zero, &nominal)?;
+            return write(out, &report);
+        }
         None => {}
     }
     tracing::info!("1/4 simulation");
     simulation::measure(&mut report, &nominal, out)?;
     report.say(String::new());
-    let transport = real_time::measure(&mut report, args, &zero)?;
-    tracing::info!("3/4 transport");
-    report.say(String::new());
-    transport::measure(&mut report, args, transport)?;
-    tracing::info!("4/4 emulator capacity");
-    report.say(String::new());
-    emulator::measure(&mut report, args, &zero, &nominal)?;
+    network(&mut report, args, &zero, &nominal)?;
     report.say(String::new());
     live::measure(&mut report, args, &zero)?;
     write(out, &report)
+}
+
+/// Sections 2 to 4.
+fn network(report: &mut Report, args: &BenchArgs, zero: &Path, nominal: &Path) -> Result<(), Failure> {
+    let transport = real_time::measure(report, args, zero)?;
+    tracing::info!("3/4 transport");
+    report.say(String::new());
+    transport::measure(report, args, transport)?;
+    tracing::info!("4/4 emulator capacity");
+    report.say(String::new());
+    emulator::measure(report, args, zero, nominal)
 }
 
 /// bench.json and bench.txt.

@@ -134,13 +134,16 @@ pub fn simulate_and_write(
 struct CsvTrace {
     path: PathBuf,
     file: std::fs::File,
+    /// The two halves' lines, kept from chunk to chunk (fresh megabytes each time were
+    /// page faults).
+    halves: [Vec<u8>; 2],
 }
 
 impl CsvTrace {
     /// Creates the file with its header.
     fn create(path: &Path) -> anyhow::Result<Self> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        let mut w = Self { path: path.to_path_buf(), file };
+        let mut w = Self { path: path.to_path_buf(), file, halves: Default::default() };
         w.write(format!("{}\n", TraceRow::columns().join(",")).as_bytes())?;
         Ok(w)
     }
@@ -152,23 +155,26 @@ impl CsvTrace {
 
     /// The rows of `scheme`, formatted half on this thread and half on another.
     fn rows(&mut self, scheme: &str, rows: &[Row]) -> anyhow::Result<()> {
-        let lines = |rows: &[Row]| {
-            let mut out = Vec::with_capacity(rows.len() * 700);
+        let lines = |rows: &[Row], out: &mut Vec<u8>| {
+            out.clear();
             let mut row = TraceRow::default();
             for r in rows {
                 row.set(scheme, r);
-                row.append_line(&mut out);
+                row.append_line(out);
             }
-            out
         };
         let (first, second) = rows.split_at(rows.len() / 2);
-        let (first, second) = std::thread::scope(|s| {
-            let other = s.spawn(|| lines(first));
-            let second = lines(second);
-            (other.join(), second)
+        let [a, b] = &mut self.halves;
+        let done = std::thread::scope(|s| {
+            let other = s.spawn(|| lines(first, a));
+            lines(second, b);
+            other.join()
         });
-        self.write(&first.map_err(|_| anyhow!("a trace formatter panicked"))?)?;
-        self.write(&second)
+        done.map_err(|_| anyhow!("a trace formatter panicked"))?;
+        let halves = std::mem::take(&mut self.halves);
+        let written = halves.iter().try_for_each(|h| self.write(h));
+        self.halves = halves;
+        written
     }
 
     /// Rows already made.

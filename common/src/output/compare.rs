@@ -1,6 +1,6 @@
 //! The rows of `teleop compare`'s compare.csv: one scheme under one channel condition.
 
-use super::{flag, plain, Record};
+use super::{flag, Record};
 use crate::sim::{EnergySummary, SchemeRun};
 use serde::{Deserialize, Serialize};
 
@@ -14,19 +14,12 @@ use serde::{Deserialize, Serialize};
 pub struct CompareRow {
     pub condition: String,
     pub scheme: String,
-    #[serde(serialize_with = "plain")]
     pub rms_exm: f64,
-    #[serde(serialize_with = "plain")]
     pub max_exm: f64,
-    #[serde(serialize_with = "plain")]
     pub rms_exs: f64,
-    #[serde(serialize_with = "plain")]
     pub max_exs: f64,
-    #[serde(serialize_with = "plain")]
     pub rms_xm_xs: f64,
-    #[serde(serialize_with = "plain")]
     pub rms_force_error: f64,
-    #[serde(serialize_with = "plain")]
     pub channel_energy_min: f64,
     #[serde(with = "flag")]
     pub bounded: bool,

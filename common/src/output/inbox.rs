@@ -1,6 +1,6 @@
 //! The inbox a side writes: every message of its run it took in.
 
-use super::{flag, plain, Record};
+use super::{flag, Record};
 use crate::align::SyncInfo;
 use crate::gate::Verdict;
 use crate::wire::WireSample;
@@ -23,11 +23,8 @@ pub struct InboxRow {
     pub kind: String,
     pub seq: u64,
     pub stamp_ns: i64,
-    #[serde(serialize_with = "plain")]
     pub x: f64,
-    #[serde(serialize_with = "plain")]
     pub v: f64,
-    #[serde(serialize_with = "plain")]
     pub force: f64,
     pub delay_in_ns: i64,
     pub sync_epoch: u32,
@@ -37,17 +34,11 @@ pub struct InboxRow {
     pub sync_confirmed: bool,
     pub sync_proposal: u32,
     pub sync_resume_ns: i64,
-    #[serde(serialize_with = "plain")]
     pub sync_z1: f64,
-    #[serde(serialize_with = "plain")]
     pub sync_z2: f64,
-    #[serde(serialize_with = "plain")]
     pub sync_z3: f64,
-    #[serde(serialize_with = "plain")]
     pub sync_z4: f64,
-    #[serde(serialize_with = "plain")]
     pub sync_z5: f64,
-    #[serde(serialize_with = "plain")]
     pub sync_z6: f64,
     #[serde(with = "verdict")]
     pub verdict: Verdict,

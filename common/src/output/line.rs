@@ -97,7 +97,13 @@ impl<'a> ser::Serializer for &mut Line<'a> {
         self.field(v.to_string().as_bytes())
     }
     fn serialize_f64(self, v: f64) -> Result<(), Error> {
-        super::number::with_plain(v, |text| self.field(text.as_bytes()))
+        // A number holds nothing to quote.
+        if self.fields > 0 {
+            self.out.push(b',');
+        }
+        self.fields += 1;
+        super::number::append_plain(v, self.out);
+        Ok(())
     }
     fn serialize_char(self, v: char) -> Result<(), Error> {
         self.field(v.encode_utf8(&mut [0; 4]).as_bytes())

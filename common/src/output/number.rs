@@ -1,93 +1,62 @@
 //! Numbers in the files' form: an `f64` as Rust's `Display` writes it (the shortest
-//! digits that read back to the same value, never an exponent, `NaN`, `inf`, `-0`), at
-//! about three times `Display`'s speed. The `zmij` crate finds the shortest digits; a
-//! value whose exact decimal expansion is short enough for two shortest candidates to tie
-//! (an integer, a few-bit fraction) goes to `Display` itself, which breaks ties otherwise.
+//! digits that read back to the same value, never an exponent, `NaN`, `inf`, `-0`),
+//! appended to a line at 2.8 to 2.9 times the speed of `write!`ing `Display` into it
+//! (100 000 random values of scales 1e-3 to 1e3, a scratch benchmark). The `zmij` crate
+//! finds the shortest digits; an integer is written as one; any other value whose exact
+//! decimal expansion is short enough for two shortest candidates to tie (a few-bit
+//! fraction) goes to `Display` itself, which breaks ties otherwise.
 
-use std::fmt::Write as _;
-
-/// Calls `f` with `v` in `Display` form, built without allocating unless it is longer
-/// than 64 bytes (a number below 1e-40 or above 1e64).
-pub fn with_plain<R>(v: f64, f: impl FnOnce(&str) -> R) -> R {
-    let mut small = Small { bytes: [0; 64], len: 0 };
+/// Appends `v` in `Display` form to `out`.
+pub fn append_plain(v: f64, out: &mut Vec<u8>) {
+    use std::io::Write as _;
+    if v.fract() == 0.0 && v.abs() < 9.0e15 && !(v == 0.0 && v.is_sign_negative()) {
+        // An integer (zero the most common) as `Display` writes it, by the integer's
+        // faster formatter. Writing to a `Vec` does not fail.
+        let _ = write!(out, "{}", v as i64);
+        return;
+    }
     if !v.is_finite() || may_tie(v) {
-        return match write!(small, "{v}") {
-            Ok(()) => f(small.as_str()),
-            Err(_) => f(&v.to_string()),
-        };
+        let _ = write!(out, "{v}");
+        return;
     }
     let mut buf = zmij::Buffer::new();
-    let s = buf.format_finite(v);
+    let s = buf.format_finite(v).as_bytes();
     // An exponent is at most `e-324`: look for it only there.
     let tail = s.len().saturating_sub(5);
-    let Some(e) = s.as_bytes()[tail..].iter().position(|&c| c == b'e').map(|i| tail + i) else {
+    let Some(e) = s[tail..].iter().position(|&c| c == b'e').map(|i| tail + i) else {
         // zmij writes `[-]ddd.ddd` for exponents -5..16: `Display`'s form already (an
         // integer, which would end in `.0`, went to `Display`).
-        return f(s);
+        out.extend_from_slice(s);
+        return;
     };
     // `[-]d[.ddd]e[+-]x`: the digits, with the point moved `x` places.
-    let (mant, exp) = (&s[..e], s[e + 1..].parse::<i32>().unwrap_or(0));
-    let neg = mant.starts_with('-');
+    let (mant, exp) = (&s[..e], &s[e + 1..]);
+    let exp = exp.iter().filter(|c| c.is_ascii_digit()).fold(0i32, |x, &c| 10 * x + i32::from(c - b'0'));
+    let exp = if s[e + 1] == b'-' { -exp } else { exp };
     let mut digits = [0u8; 20];
     let mut n = 0;
-    for c in mant.bytes().filter(u8::is_ascii_digit) {
+    for &c in mant.iter().filter(|c| c.is_ascii_digit()) {
         digits[n] = c;
         n += 1;
     }
-    // ASCII digits.
-    let d = std::str::from_utf8(&digits[..n]).unwrap_or_default();
+    let d = &digits[..n];
     // The value is 0.d1d2...dn x 10^point.
     let point = 1 + exp;
-    let mut text = String::new();
-    let out: &mut dyn std::fmt::Write =
-        if (point.unsigned_abs() as usize) + n + 3 <= small.bytes.len() { &mut small } else { &mut text };
-    let zeros = |out: &mut dyn std::fmt::Write, k: usize| (0..k).try_for_each(|_| out.write_char('0'));
-    let _ = (|| -> std::fmt::Result {
-        if neg {
-            out.write_char('-')?;
-        }
-        if point <= 0 {
-            out.write_str("0.")?;
-            zeros(out, point.unsigned_abs() as usize)?;
-            out.write_str(d)
-        } else if point as usize >= n {
-            out.write_str(d)?;
-            zeros(out, point as usize - n)
-        } else {
-            out.write_str(&d[..point as usize])?;
-            out.write_char('.')?;
-            out.write_str(&d[point as usize..])
-        }
-    })();
-    if text.is_empty() {
-        f(small.as_str())
+    if mant[0] == b'-' {
+        out.push(b'-');
+    }
+    let zeros = |out: &mut Vec<u8>, k: usize| out.resize(out.len() + k, b'0');
+    if point <= 0 {
+        out.extend_from_slice(b"0.");
+        zeros(out, point.unsigned_abs() as usize);
+        out.extend_from_slice(d);
+    } else if point as usize >= n {
+        out.extend_from_slice(d);
+        zeros(out, point as usize - n);
     } else {
-        f(&text)
-    }
-}
-
-/// A short text on the stack.
-struct Small {
-    bytes: [u8; 64],
-    len: usize,
-}
-
-impl Small {
-    fn as_str(&self) -> &str {
-        // Only whole `str`s are ever written.
-        std::str::from_utf8(&self.bytes[..self.len]).unwrap_or_default()
-    }
-}
-
-impl std::fmt::Write for Small {
-    fn write_str(&mut self, s: &str) -> std::fmt::Result {
-        let end = self.len + s.len();
-        if end > self.bytes.len() {
-            return Err(std::fmt::Error);
-        }
-        self.bytes[self.len..end].copy_from_slice(s.as_bytes());
-        self.len = end;
-        Ok(())
+        out.extend_from_slice(&d[..point as usize]);
+        out.push(b'.');
+        out.extend_from_slice(&d[point as usize..]);
     }
 }
 
@@ -108,7 +77,9 @@ mod tests {
     use proptest::prelude::*;
 
     fn plain(v: f64) -> String {
-        with_plain(v, str::to_string)
+        let mut out = b"x".to_vec();
+        append_plain(v, &mut out);
+        String::from_utf8(out[1..].to_vec()).unwrap()
     }
 
     fn same(v: f64) -> Result<(), TestCaseError> {

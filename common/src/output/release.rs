@@ -2,7 +2,7 @@
 //! one row per sample published, with the release the delay profile scheduled and how
 //! late the emulator was.
 
-use super::{plain, Record};
+use super::Record;
 use serde::{Deserialize, Serialize};
 
 /// One sample released: `t_s` the actual release in run time (s, the master's clock;
@@ -12,7 +12,6 @@ use serde::{Deserialize, Serialize};
 /// minus scheduled.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ReleaseRow {
-    #[serde(serialize_with = "plain")]
     pub t_s: f64,
     pub run: String,
     pub direction: String,

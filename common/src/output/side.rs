@@ -1,6 +1,6 @@
 //! The trace one side of a networked run writes, one row per recorded step.
 
-use super::{flag, nanos, plain, secs, Record};
+use super::{flag, nanos, secs, Record};
 use crate::law::{Energy, Port};
 use crate::node::{Telemetry, UsedDelays};
 use serde::{Deserialize, Serialize};
@@ -22,56 +22,33 @@ use serde::{Deserialize, Serialize};
 /// master's clock.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SideRow {
-    #[serde(serialize_with = "plain")]
     pub t_s: f64,
-    #[serde(serialize_with = "plain")]
     pub x: f64,
-    #[serde(serialize_with = "plain")]
     pub v: f64,
-    #[serde(serialize_with = "plain")]
     pub force: f64,
-    #[serde(serialize_with = "plain")]
     pub u: f64,
-    #[serde(serialize_with = "plain")]
     pub xmhat: f64,
-    #[serde(serialize_with = "plain")]
     pub vmhat: f64,
-    #[serde(serialize_with = "plain")]
     pub xshat: f64,
-    #[serde(serialize_with = "plain")]
     pub vshat: f64,
-    #[serde(serialize_with = "plain")]
     pub age_in_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_m2s_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_s2m_s: f64,
-    #[serde(serialize_with = "plain")]
     pub measured_delay_s: f64,
-    #[serde(serialize_with = "plain")]
     pub lateness_s: f64,
-    #[serde(serialize_with = "plain")]
     pub compute_s: f64,
     #[serde(with = "flag")]
     pub safe: bool,
     pub epoch: u32,
-    #[serde(serialize_with = "plain")]
     pub clock_offset_s: f64,
-    #[serde(serialize_with = "plain")]
     pub clock_offset_err_s: f64,
-    #[serde(serialize_with = "plain")]
     pub device_age_s: f64,
     #[serde(with = "flag")]
     pub device_fault: bool,
-    #[serde(serialize_with = "plain")]
     pub port_v: f64,
-    #[serde(serialize_with = "plain")]
     pub port_f: f64,
-    #[serde(serialize_with = "plain")]
     pub power: f64,
-    #[serde(serialize_with = "plain")]
     pub e_in: f64,
-    #[serde(serialize_with = "plain")]
     pub e_out: f64,
 }
 

@@ -21,12 +21,32 @@ fn round_trip<R: Record + PartialEq + std::fmt::Debug>(cells: &[String]) -> Resu
     let rows = R::read_rows(&format!("{line}\n"), 2).map_err(|e| TestCaseError::fail(e.to_string()))?;
     prop_assert_eq!(rows.len(), 1);
     prop_assert_eq!(&rows[0].line(), &line);
-    prop_assert_eq!(&rows[0].line(), &csv_crate_line(&rows[0]));
+    same_fields(&rows[0].line(), &csv_crate_line(&rows[0]))?;
     let file = format!("{}\n{}\n", R::columns().join(","), rows[0].line());
     let again = R::read(&file).map_err(|e| TestCaseError::fail(e.to_string()))?;
     if !line.contains("NaN") {
         prop_assert_eq!(&again[0], &rows[0]);
     }
+    Ok(())
+}
+
+/// `ours` and the csv crate's line `theirs` hold the same fields: the same text, or for
+/// a number the same value (the csv crate writes Ryu's form, `1e-9` and `1.0`, where the
+/// files have `Display`'s, `0.000000001` and `1`: the cells above check that form).
+fn same_fields(ours: &str, theirs: &str) -> Result<(), TestCaseError> {
+    let fields = |line: &str| {
+        let mut r = csv::ReaderBuilder::new().has_headers(false).from_reader(line.as_bytes());
+        r.records().next().map(|r| r.unwrap().iter().map(str::to_string).collect::<Vec<_>>()).unwrap_or_default()
+    };
+    let (a, b) = (fields(ours), fields(theirs));
+    prop_assert_eq!(a.len(), b.len(), "{} against {}", ours, theirs);
+    for (x, y) in a.iter().zip(&b) {
+        let same = x == y
+            || matches!((x.parse::<f64>(), y.parse::<f64>()), (Ok(p), Ok(q)) if p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan()));
+        prop_assert!(same, "field {} against {} in {} / {}", x, y, ours, theirs);
+    }
+    // Quoting: a field the csv crate quotes is quoted alike.
+    prop_assert_eq!(ours.matches('"').count(), theirs.matches('"').count());
     Ok(())
 }
 

@@ -1,7 +1,7 @@
 //! The trace `teleop sim` and `teleop run` write: both sides and the target at every
 //! step, one row per scheme and step.
 
-use super::{plain, secs, Record};
+use super::{secs, Record};
 use crate::sim::Row;
 use serde::{Deserialize, Serialize};
 
@@ -16,89 +16,47 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TraceRow {
     pub scheme: String,
-    #[serde(serialize_with = "plain")]
     pub t_s: f64,
-    #[serde(serialize_with = "plain")]
     pub xm: f64,
-    #[serde(serialize_with = "plain")]
     pub vm: f64,
-    #[serde(serialize_with = "plain")]
     pub xs: f64,
-    #[serde(serialize_with = "plain")]
     pub vs: f64,
-    #[serde(serialize_with = "plain")]
     pub fh: f64,
-    #[serde(serialize_with = "plain")]
     pub fe: f64,
-    #[serde(serialize_with = "plain")]
     pub um: f64,
-    #[serde(serialize_with = "plain")]
     pub us: f64,
-    #[serde(serialize_with = "plain")]
     pub xm_r: f64,
-    #[serde(serialize_with = "plain")]
     pub vm_r: f64,
-    #[serde(serialize_with = "plain")]
     pub xs_r: f64,
-    #[serde(serialize_with = "plain")]
     pub vs_r: f64,
-    #[serde(serialize_with = "plain")]
     pub exm: f64,
-    #[serde(serialize_with = "plain")]
     pub exs: f64,
-    #[serde(serialize_with = "plain")]
     pub xmhat_m: f64,
-    #[serde(serialize_with = "plain")]
     pub vmhat_m: f64,
-    #[serde(serialize_with = "plain")]
     pub xshat_m: f64,
-    #[serde(serialize_with = "plain")]
     pub vshat_m: f64,
-    #[serde(serialize_with = "plain")]
     pub xmhat_s: f64,
-    #[serde(serialize_with = "plain")]
     pub vmhat_s: f64,
-    #[serde(serialize_with = "plain")]
     pub xshat_s: f64,
-    #[serde(serialize_with = "plain")]
     pub vshat_s: f64,
-    #[serde(serialize_with = "plain")]
     pub delay_m2s_s: f64,
-    #[serde(serialize_with = "plain")]
     pub delay_s2m_s: f64,
-    #[serde(serialize_with = "plain")]
     pub age_m2s_s: f64,
-    #[serde(serialize_with = "plain")]
     pub age_s2m_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_m_m2s_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_m_s2m_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_s_m2s_s: f64,
-    #[serde(serialize_with = "plain")]
     pub that_s_s2m_s: f64,
-    #[serde(serialize_with = "plain")]
     pub port_v_m: f64,
-    #[serde(serialize_with = "plain")]
     pub port_f_m: f64,
-    #[serde(serialize_with = "plain")]
     pub power_m: f64,
-    #[serde(serialize_with = "plain")]
     pub e_in_m: f64,
-    #[serde(serialize_with = "plain")]
     pub e_out_m: f64,
-    #[serde(serialize_with = "plain")]
     pub port_v_s: f64,
-    #[serde(serialize_with = "plain")]
     pub port_f_s: f64,
-    #[serde(serialize_with = "plain")]
     pub power_s: f64,
-    #[serde(serialize_with = "plain")]
     pub e_in_s: f64,
-    #[serde(serialize_with = "plain")]
     pub e_out_s: f64,
-    #[serde(serialize_with = "plain")]
     pub e_channel: f64,
 }
 

@@ -1,6 +1,6 @@
 //! The side's MCAP recording (`trace.mcap`), on its own writer thread like the CSV
 //! files of [`super`]: the loop hands it typed rows over a bounded queue it never waits
-//! on; the thread writes them on their topics and closes a chunk and flushes it every
+//! on nor wakes; the thread takes them every [`super::POLL`], writes them on their topics and closes a chunk and flushes it every
 //! [`FLUSH_EVERY`], so that after a crash the file reads up to its last flushed chunk
 //! (`crate::mcap::read`). A full queue or a failed write loses rows, counted, never a step.
 
@@ -143,8 +143,8 @@ impl Logged for InboxRow {
     }
 }
 
-/// The writer thread: messages as they come, a chunk closed and flushed every
-/// [`FLUSH_EVERY`] while rows are pending; the first error stops the file (logged once)
+/// The writer thread: every [`super::POLL`] the messages queued, a chunk closed and
+/// flushed every [`FLUSH_EVERY`] while rows are pending; the first error stops the file (logged once)
 /// and from then on rows are only counted.
 fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receiver<Item>, path: &str, c: &Counts) {
     let mut unflushed = 0u64;
@@ -157,13 +157,8 @@ fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receive
         *unflushed = 0;
         *failed = true;
     };
-    loop {
-        let item = match rx.recv_timeout(FLUSH_EVERY) {
-            Ok(item) => Some(item),
-            Err(mpsc::RecvTimeoutError::Timeout) => None,
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
-        };
-        if let Some(item) = item {
+    super::poll(&rx, |queued| {
+        for item in queued {
             if failed {
                 c.lost.fetch_add(1, Ordering::Relaxed);
                 continue;
@@ -187,7 +182,7 @@ fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receive
             };
             last_flush = Instant::now();
         }
-    }
+    });
     if failed {
         return;
     }

@@ -150,6 +150,9 @@ pub struct Stepper<R> {
     /// that backlog (no sort, no shifting).
     pending: VecDeque<Inbound>,
     arrived: Vec<WireSample>,
+    /// The step's inbox rows, written once its sample is out ([`Self::sent`]): nothing
+    /// but the gate and the node stands between a step's deadline and its publication.
+    inbox_rows: Vec<InboxRow>,
     /// (stamp, recv) of the freshest accepted sample, in run time.
     freshest: Option<(i64, i64)>,
     was_safe: bool,
@@ -185,6 +188,7 @@ impl<R: RowSink> Stepper<R> {
             node,
             pending: VecDeque::new(),
             arrived: Vec::new(),
+            inbox_rows: Vec::new(),
             freshest: None,
             was_safe: false,
             was_device_fault: false,
@@ -240,7 +244,7 @@ impl<R: RowSink> Stepper<R> {
                     // The bound of the offset applied now (none known: no future check).
                     let err_ns = now.applied.map_or(i64::MAX / 4, |e| e.err_ns);
                     let verdict = self.gate.judge(s.reading(), recv_run, err_ns);
-                    self.inbox.row(&InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns));
+                    self.inbox_rows.push(InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns));
                     match verdict {
                         Verdict::Accepted => {
                             self.freshest = Some((s.stamp_ns, recv_run));
@@ -255,7 +259,7 @@ impl<R: RowSink> Stepper<R> {
                 Inbound::Force(recv, f) => {
                     let verdict = judge_force(&self.plan.limits, f.force_n);
                     let recv_run = to_reference(now.applied, recv) - start;
-                    self.inbox.row(&InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict));
+                    self.inbox_rows.push(InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict));
                     if verdict == Verdict::Accepted {
                         self.node.set_external_force(f.force_n);
                     } else {
@@ -277,7 +281,7 @@ impl<R: RowSink> Stepper<R> {
             let recv_run = to_reference(now.applied, recv) - start;
             let stamp_ns = to_reference(now.applied, p.stamp_ns) - start;
             let state = common::plant::PlantState { stamp_ns, x: p.x, v: p.v, force: p.force_n };
-            self.inbox.row(&InboxRow::of_plant_state(k, recv_run, p.seq, &state));
+            self.inbox_rows.push(InboxRow::of_plant_state(k, recv_run, p.seq, &state));
             self.counts.plant_states += 1;
             self.node.set_plant_state(state);
         }
@@ -307,6 +311,9 @@ impl<R: RowSink> Stepper<R> {
     /// Without a [`Self::step`] before it: a bug in the driver.
     pub fn sent(&mut self, done_ns: i64) {
         let Open { woke, deadline_ns } = self.open.take().expect("sent without step");
+        for row in self.inbox_rows.drain(..) {
+            self.inbox.row(&row);
+        }
         let (step_ns, k) = (self.plan.step_ns, self.k);
         let t_ns = k * step_ns;
         if done_ns > deadline_ns + step_ns {
@@ -396,7 +403,11 @@ impl<R: RowSink> Stepper<R> {
     }
 
     /// Ends the loop: what it counted and recorded.
-    pub fn finish(self) -> Stepped<R> {
+    pub fn finish(mut self) -> Stepped<R> {
+        // A step that never went out still leaves its inbox rows.
+        for row in self.inbox_rows.drain(..) {
+            self.inbox.row(&row);
+        }
         Stepped {
             first: self.plan.first_step,
             end: self.k,
