@@ -121,8 +121,9 @@ fn offer<T>(tx: Option<&mpsc::SyncSender<T>>, item: T, counts: &Counts, path: &s
 /// to a receiver that is not parked on the channel is a few atomic operations.
 pub const POLL: std::time::Duration = std::time::Duration::from_millis(5);
 
-/// The writer thread's loop: every [`POLL`], `batch` is called with everything queued
-/// (nothing if nothing is), until every sender is gone and the queue is empty.
+/// The writer thread's loop: every [`POLL`], `batch` is called with what is queued (at
+/// most a queue's worth, so that a batch ends however fast rows come), until every sender
+/// is gone and the queue is empty.
 fn poll<T>(rx: &mpsc::Receiver<T>, mut batch: impl FnMut(&mut dyn Iterator<Item = T>)) {
     loop {
         std::thread::sleep(POLL);
@@ -134,7 +135,8 @@ fn poll<T>(rx: &mpsc::Receiver<T>, mut batch: impl FnMut(&mut dyn Iterator<Item 
                 gone = true;
                 None
             }
-        });
+        })
+        .take(2 * QUEUE_ROWS);
         batch(&mut queued);
         if gone {
             return;
