@@ -171,10 +171,9 @@ impl CsvTrace {
             other.join()
         });
         done.map_err(|_| anyhow!("a trace formatter panicked"))?;
-        let halves = std::mem::take(&mut self.halves);
-        let written = halves.iter().try_for_each(|h| self.write(h));
-        self.halves = halves;
-        written
+        use std::io::Write;
+        let Self { path, file, halves } = self;
+        halves.iter().try_for_each(|h| file.write_all(h)).with_context(|| format!("cannot write {}", path.display()))
     }
 
     /// Rows already made.

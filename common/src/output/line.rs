@@ -33,11 +33,16 @@ struct Line<'a> {
 }
 
 impl Line<'_> {
-    fn field(&mut self, text: &[u8]) -> Result<(), Error> {
+    /// The comma before every field but the first.
+    fn next_field(&mut self) {
         if self.fields > 0 {
             self.out.push(b',');
         }
         self.fields += 1;
+    }
+
+    fn field(&mut self, text: &[u8]) -> Result<(), Error> {
+        self.next_field();
         if text.iter().any(|&c| matches!(c, b',' | b'"' | b'\r' | b'\n')) {
             self.out.push(b'"');
             for &c in text {
@@ -98,10 +103,7 @@ impl<'a> ser::Serializer for &mut Line<'a> {
     }
     fn serialize_f64(self, v: f64) -> Result<(), Error> {
         // A number holds nothing to quote.
-        if self.fields > 0 {
-            self.out.push(b',');
-        }
-        self.fields += 1;
+        self.next_field();
         super::number::append_plain(v, self.out);
         Ok(())
     }

@@ -311,9 +311,7 @@ impl<R: RowSink> Stepper<R> {
     /// Without a [`Self::step`] before it: a bug in the driver.
     pub fn sent(&mut self, done_ns: i64) {
         let Open { woke, deadline_ns } = self.open.take().expect("sent without step");
-        for row in self.inbox_rows.drain(..) {
-            self.inbox.row(&row);
-        }
+        self.write_inbox_rows();
         let (step_ns, k) = (self.plan.step_ns, self.k);
         let t_ns = k * step_ns;
         if done_ns > deadline_ns + step_ns {
@@ -397,6 +395,13 @@ impl<R: RowSink> Stepper<R> {
         })
     }
 
+    /// Hands the step's inbox rows to the inbox sink.
+    fn write_inbox_rows(&mut self) {
+        for row in self.inbox_rows.drain(..) {
+            self.inbox.row(&row);
+        }
+    }
+
     /// The counts so far.
     pub fn counts(&self) -> LoopCounts {
         self.counts
@@ -405,9 +410,7 @@ impl<R: RowSink> Stepper<R> {
     /// Ends the loop: what it counted and recorded.
     pub fn finish(mut self) -> Stepped<R> {
         // A step that never went out still leaves its inbox rows.
-        for row in self.inbox_rows.drain(..) {
-            self.inbox.row(&row);
-        }
+        self.write_inbox_rows();
         Stepped {
             first: self.plan.first_step,
             end: self.k,
