@@ -216,7 +216,7 @@ impl ClockArgs {
 
 /// How long before a deadline the thread stops sleeping and spins: even with the timer
 /// slack at 1 ns (see [`precise_timers`]) a sleeper wakes some 20 µs late here.
-const SPIN_NS: i64 = 60_000;
+pub const SPIN_NS: i64 = 60_000;
 
 /// Asks the kernel to wake this thread's sleeps on time: Linux groups timer expiries by
 /// up to 50 µs by default ("timer slack"), which is most of a real-time loop's lateness.

@@ -1,5 +1,6 @@
-//! 4. The emulator's capacity: release error against offered sample rate, and ten
-//!    master/slave pairs at 1 kHz through one emulator.
+//! 4. The emulator's capacity: release error against offered sample rate (from a
+//!    publisher that batches, standing for many senders, and at 50 000 samples/s also
+//!    from an express one), and ten master/slave pairs at 1 kHz through one emulator.
 
 use super::{stats, zenoh_config, BenchArgs, Report};
 use crate::run::{free_port, sibling, Proc};
@@ -11,13 +12,37 @@ use std::path::Path;
 use std::time::Duration;
 use zenoh::Wait;
 
+/// Waits for the load's next stamp `due_ns`. A period longer than the sleep's spin
+/// window is kept exactly ([`runtime::clock::sleep_until`]); a shorter one would spin a
+/// whole core of this 2-core machine, taking it from the emulator under test, so the
+/// generator then sleeps on the system's timer and sends whatever is due when it wakes
+/// (a few samples at once, each a little late: its lateness counts in the release error).
+fn pace(due_ns: i64, period_ns: i64) {
+    let left = due_ns - runtime::clock::now_unix_ns();
+    if period_ns >= runtime::clock::SPIN_NS {
+        runtime::clock::sleep_until(due_ns);
+    } else if left > 0 {
+        std::thread::sleep(Duration::from_nanos(left as u64));
+    }
+}
+
 /// Offers `rate` samples per second for `seconds` to an emulator (zero delay) and
-/// returns its report.
-fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> anyhow::Result<EmulatorSummary> {
-    let run = format!("cap{}x{}", std::process::id(), rate as u64);
+/// returns its report. The load comes from one publisher standing for many senders:
+/// unless `express`, Zenoh packs into one message what queues while its transmit task is
+/// busy (what the links of many senders would deliver together); `express` sends each
+/// sample on its own, a system call each, as one real-time side does.
+fn emulator_at_rate(
+    scenario: &Path,
+    rate: f64,
+    seconds: f64,
+    express: bool,
+    dir: &Path,
+) -> anyhow::Result<EmulatorSummary> {
+    let run = format!("cap{}x{}{}", std::process::id(), rate as u64, if express { "x" } else { "" });
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let out = dir.join(format!("emulator-{}", rate as u64));
+    let name = format!("emulator-{}{}", rate as u64, if express { "-express" } else { "" });
+    let out = dir.join(&name);
     let args = vec![
         scenario.display().to_string(),
         "--run".into(),
@@ -27,12 +52,8 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
         "--listen".into(),
         endpoint.clone(),
     ];
-    let mut emulator = Proc::spawn(
-        "channel-emulator",
-        &sibling("channel-emulator")?,
-        &args,
-        dir.join(format!("emulator-{}.log", rate as u64)),
-    )?;
+    let mut emulator =
+        Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join(format!("{name}.log")))?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
     rt.block_on(async {
         let session = zenoh::open(zenoh_config(None, &[endpoint])?).await.map_err(|e| anyhow!("{e}"))?;
@@ -69,13 +90,13 @@ fn emulator_at_rate(scenario: &Path, rate: f64, seconds: f64, dir: &Path) -> any
             .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
             .priority(zenoh::qos::Priority::RealTime)
             .congestion_control(zenoh::qos::CongestionControl::Drop)
-            .express(true)
+            .express(express)
             .await
             .map_err(|e| anyhow!("{e}"))?;
         runtime::clock::sleep_until(start);
         for seq in 0..count {
             let t = seq as i64 * period;
-            runtime::clock::sleep_until(start + t);
+            pace(start + t, period);
             let s = common::wire::WireSample {
                 run_id: id,
                 seq,
@@ -174,10 +195,16 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path, nomina
         "4. emulator capacity (zero delay, 3 s per rate; release error = actual - scheduled publish, microseconds)"
             .into(),
     );
+    report.say("  offered by one publisher standing for many senders (Zenoh packs what queues while it sends):".into());
     let mut best = 0.0;
     let mut cap = Vec::new();
-    for rate in [1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0] {
-        let r = emulator_at_rate(zero, rate, 3.0, out)?;
+    let rates = [1000.0, 2000.0, 5000.0, 10000.0, 20000.0, 50000.0];
+    for (rate, express) in rates.iter().map(|&r| (r, false)).chain([(50000.0, true)]) {
+        if express {
+            report
+                .say("  offered as one real-time side sends (express: a message and a system call per sample):".into());
+        }
+        let r = emulator_at_rate(zero, rate, 3.0, express, out)?;
         let (p50, p99, fwd) = (r.m2s.release_err_p50_s, r.m2s.release_err_p99_s, r.m2s.forwarded);
         report.say(format!(
             "  {:>6} samples/s: forwarded {fwd:>6} of {:>6}, release error p50 {:>8.1}, p99 {:>9.1}",
@@ -186,12 +213,12 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path, nomina
             us(p50),
             us(p99)
         ));
-        if p99 < 1e-3 && fwd as f64 >= 0.99 * rate * 3.0 {
+        if !express && p99 < 1e-3 && fwd as f64 >= 0.99 * rate * 3.0 {
             best = rate;
         }
-        cap.push(
-            serde_json::json!({ "rate": rate, "forwarded": fwd, "release_err_p50_s": p50, "release_err_p99_s": p99 }),
-        );
+        cap.push(serde_json::json!({
+            "rate": rate, "express": express, "forwarded": fwd, "release_err_p50_s": p50, "release_err_p99_s": p99,
+        }));
     }
     report.say(format!("  highest rate with p99 release error under 1 ms (and 99 % forwarded): {best} samples/s"));
     let pairs = many_pairs(nominal, 10, args.seconds, &out.join("pairs"))?;
