@@ -51,6 +51,11 @@ pub trait Record: Serialize + DeserializeOwned {
         field_names::<Self>()
     }
 
+    /// The header line, its newline included: what a file of this type starts with.
+    fn header_line() -> String {
+        Self::columns().join(",") + "\n"
+    }
+
     /// Appends the row's CSV line and its newline to `out`.
     fn append_line(&self, out: &mut Vec<u8>) {
         // A flat struct of numbers and strings always serializes.
@@ -157,8 +162,7 @@ const RECORD_BUFFER: usize = 1 << 16;
 impl<W: io::Write, R: Record> RecordWriter<W, R> {
     pub fn new(w: W) -> io::Result<Self> {
         let mut buf = Vec::with_capacity(RECORD_BUFFER + 4096);
-        buf.extend_from_slice(R::columns().join(",").as_bytes());
-        buf.push(b'\n');
+        buf.extend_from_slice(R::header_line().as_bytes());
         Ok(Self { w, buf, row: PhantomData })
     }
 

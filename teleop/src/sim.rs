@@ -144,7 +144,7 @@ impl CsvTrace {
     fn create(path: &Path) -> anyhow::Result<Self> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
         let mut w = Self { path: path.to_path_buf(), file, halves: Default::default() };
-        w.write(format!("{}\n", TraceRow::columns().join(",")).as_bytes())?;
+        w.write(TraceRow::header_line().as_bytes())?;
         Ok(w)
     }
 

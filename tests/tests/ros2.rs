@@ -173,6 +173,28 @@ fn listening_session(port: u16) -> zenoh::Session {
     zenoh::open(c).wait().unwrap()
 }
 
+/// Asserts that `found` holds the domain-7 node token of `name` (its session id read
+/// from it) and the node's two entity tokens: the joint states as `joints` (a publisher
+/// on the robot, a subscription on the slave) and the commands the other way. Returns
+/// the node.
+fn assert_node_tokens(found: &[String], name: &str, joints: EntityKind) -> RosNode {
+    let zid = found
+        .iter()
+        .find(|t| t.ends_with(&format!("/NN/%/%/{name}")))
+        .and_then(|t| t.split('/').nth(2))
+        .unwrap_or_else(|| panic!("no node token of {name} among {found:?}"));
+    let node = RosNode { domain_id: 7, session_id: zid.into(), node_id: 0, name: name.into() };
+    let commands = if joints == EntityKind::Publisher { EntityKind::Subscription } else { EntityKind::Publisher };
+    for want in [
+        node.token(),
+        node.entity_token(10, joints, "/joint_states", &JOINT_STATE, QOS_KEEP_LAST_10),
+        node.entity_token(11, commands, "/effort_controller/commands", &FLOAT64_MULTI_ARRAY, QOS_KEEP_LAST_10),
+    ] {
+        assert!(found.contains(&want), "{want} not among {found:?}");
+    }
+    node
+}
+
 /// The liveliness tokens under `@ros2_lv/<domain>/**` that `session` sees.
 fn tokens(session: &zenoh::Session, domain: u32) -> Vec<String> {
     let replies = session.liveliness().get(format!("@ros2_lv/{domain}/**")).wait().unwrap();
@@ -216,24 +238,7 @@ fn the_simulated_robot_speaks_rmw_zenoh() {
         .collect();
     let mut robot = spawn("robot", &bin("teleop"), &args, dir.path());
     wait_until(|| received.lock().unwrap().len() > 200, Duration::from_secs(30), "the robot's joint states");
-    let found = tokens(&session, 7);
-    let zid_of = |t: &str| t.split('/').nth(2).map(str::to_string);
-    let robot_zid =
-        found.iter().find(|t| t.ends_with("/NN/%/%/teleop_robot")).and_then(|t| zid_of(t)).expect("node token");
-    let node = RosNode { domain_id: 7, session_id: robot_zid, node_id: 0, name: "teleop_robot".into() };
-    for want in [
-        node.token(),
-        node.entity_token(10, EntityKind::Publisher, "/joint_states", &JOINT_STATE, QOS_KEEP_LAST_10),
-        node.entity_token(
-            11,
-            EntityKind::Subscription,
-            "/effort_controller/commands",
-            &FLOAT64_MULTI_ARRAY,
-            QOS_KEEP_LAST_10,
-        ),
-    ] {
-        assert!(found.contains(&want), "{want} not among {found:?}");
-    }
+    let node = assert_node_tokens(&tokens(&session, 7), "teleop_robot", EntityKind::Publisher);
     {
         let got = received.lock().unwrap();
         let (js, a) = got.last().unwrap();
@@ -297,22 +302,7 @@ fn the_slave_declares_its_ros2_node_subscription_and_publisher() {
         Duration::from_secs(30),
         "the slave's three tokens",
     );
-    let zid =
-        found.iter().find(|t| t.ends_with("/NN/%/%/teleop_slave")).unwrap().split('/').nth(2).unwrap().to_string();
-    let node = RosNode { domain_id: 7, session_id: zid, node_id: 0, name: "teleop_slave".into() };
-    for want in [
-        node.token(),
-        node.entity_token(10, EntityKind::Subscription, "/joint_states", &JOINT_STATE, QOS_KEEP_LAST_10),
-        node.entity_token(
-            11,
-            EntityKind::Publisher,
-            "/effort_controller/commands",
-            &FLOAT64_MULTI_ARRAY,
-            QOS_KEEP_LAST_10,
-        ),
-    ] {
-        assert!(found.contains(&want), "{want} not among {found:?}");
-    }
+    assert_node_tokens(&found, "teleop_slave", EntityKind::Subscription);
 }
 
 /// The whole chain: master (simulated plant), emulator, and a slave whose plant is the
