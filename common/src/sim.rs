@@ -13,6 +13,7 @@ use crate::scenario::Scenario;
 use crate::scheme::Scheme;
 use crate::target::{TargetLoop, TargetPoint};
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 /// One direction of the virtual channel: each sample is delivered at
 /// [`ChannelDelay::release_ns`] of its stamp. The queue is kept sorted by arrival time;
@@ -37,10 +38,23 @@ impl<S> VirtualChannel<S> {
 
     /// Puts a sample stamped `stamp_ns` on the wire (unless the channel drops it).
     pub fn send(&mut self, stamp_ns: i64, sample: S) {
-        if self.dropper.as_mut().is_some_and(|d| d.drops(stamp_ns)) {
-            return;
+        if let Some(arrival_ns) = self.arrival(stamp_ns) {
+            self.put(arrival_ns, sample);
         }
-        let arrival_ns = self.delay.release_ns_warm(stamp_ns, &mut self.warm);
+    }
+
+    /// When the next sample, stamped `stamp_ns`, arrives, or `None` if it is dropped:
+    /// what [`VirtualChannel::send`] decides (the dropper and the solve's warm start move
+    /// on with every call).
+    fn arrival(&mut self, stamp_ns: i64) -> Option<i64> {
+        if self.dropper.as_mut().is_some_and(|d| d.drops(stamp_ns)) {
+            return None;
+        }
+        Some(self.delay.release_ns_warm(stamp_ns, &mut self.warm))
+    }
+
+    /// Queues a sample that arrives at `arrival_ns`.
+    fn put(&mut self, arrival_ns: i64, sample: S) {
         // After every queued sample with an arrival <= this one: ties keep send order.
         let mut i = self.queue.len();
         while i > 0 && self.queue[i - 1].0 > arrival_ns {
@@ -65,6 +79,34 @@ impl<S> VirtualChannel<S> {
             out.extend(self.queue.pop_front().map(|f| f.1));
         }
     }
+}
+
+/// When each direction's samples arrive: for the sample stamped with the `k`-th grid
+/// time, its arrival time (`None`: dropped), as that direction of a [`Simulator`]'s
+/// channel computes it. It depends on the scenario's channel alone, not on the scheme,
+/// so the simulations of several schemes on one scenario (a sweep point) can share one
+/// ([`Simulator::sharing`]) instead of each solving the same release times.
+#[derive(Debug, Clone)]
+pub struct Arrivals {
+    m2s: Arc<[Option<i64>]>,
+    s2m: Arc<[Option<i64>]>,
+}
+
+impl Arrivals {
+    /// The arrivals of every grid time of `s`, its last step's included.
+    pub fn of(s: &Scenario) -> Self {
+        let [mut m2s, mut s2m] = channels::<()>(s);
+        let grid = |c: &mut VirtualChannel<()>| (0..=s.steps()).map(|k| c.arrival(k * s.step_ns)).collect();
+        Self { m2s: grid(&mut m2s), s2m: grid(&mut s2m) }
+    }
+}
+
+/// The two directions of the virtual channel of `s`, each with its own seeded dropper.
+fn channels<S>(s: &Scenario) -> [VirtualChannel<S>; 2] {
+    [
+        VirtualChannel::dropping(s.delay_m2s.clone(), Dropper::new(&s.impairments[0], s.loss_seed)),
+        VirtualChannel::dropping(s.delay_s2m.clone(), Dropper::new(&s.impairments[1], s.loss_seed.wrapping_add(1))),
+    ]
 }
 
 /// One grid time of one scheme's run.
@@ -217,6 +259,7 @@ pub struct Simulator {
     delay_s2m: ChannelDelay,
     step_ns: i64,
     k: i64,
+    arrivals: Option<Arrivals>,
 }
 
 impl Simulator {
@@ -230,6 +273,7 @@ impl Simulator {
         // What each side sends at t = 0: the base of a forgery before anything arrived.
         let m0 = scheme.node(true, setup.clone(), None).step(0, &[]);
         let s0 = scheme.node(false, setup.clone(), None).step(0, &[]);
+        let [m2s, s2m] = channels(s);
         Self {
             arrived_m: Vec::new(),
             arrived_s: Vec::new(),
@@ -239,18 +283,23 @@ impl Simulator {
             inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
             master: scheme.node(true, setup.clone(), None),
             slave: scheme.node(false, setup, None),
-            m2s: VirtualChannel::dropping(s.delay_m2s.clone(), Dropper::new(&s.impairments[0], s.loss_seed)),
-            s2m: VirtualChannel::dropping(
-                s.delay_s2m.clone(),
-                Dropper::new(&s.impairments[1], s.loss_seed.wrapping_add(1)),
-            ),
+            m2s,
+            s2m,
             to_master: Vec::new(),
             to_slave: Vec::new(),
             delay_m2s: s.delay_m2s.clone(),
             delay_s2m: s.delay_s2m.clone(),
             step_ns: s.step_ns,
             k: 0,
+            arrivals: None,
         }
+    }
+
+    /// A simulator of `scheme` on `s` whose channel takes its arrival times from
+    /// `arrivals`, made by [`Arrivals::of`] from the same `s`: the same rows as
+    /// [`Simulator::new`], bit for bit, without solving the release times again.
+    pub fn sharing(s: &Scenario, scheme: Scheme, arrivals: &Arrivals) -> Self {
+        Self { arrivals: Some(arrivals.clone()), ..Self::new(s, scheme) }
     }
 
     /// Delivers what has arrived, steps both nodes from the current grid time, and puts
@@ -279,8 +328,19 @@ impl Simulator {
         self.slave.set_peer_fault(self.slave_gate.peer_fault());
         let ms = self.master.step(t_ns, &self.to_master);
         let ss = self.slave.step(t_ns, &self.to_slave);
-        self.m2s.send(ms.stamp_ns, ms);
-        self.s2m.send(ss.stamp_ns, ss);
+        // A node's sample is stamped with the step's grid time, the `k`-th of `arrivals`.
+        let shared = |at: fn(&Arrivals) -> &[Option<i64>], stamp_ns: i64| {
+            let k = usize::try_from(self.k).ok()?;
+            self.arrivals.as_ref().filter(|_| stamp_ns == t_ns).and_then(|a| at(a).get(k).copied())
+        };
+        match shared(|a| &a.m2s, ms.stamp_ns) {
+            Some(arrival) => arrival.into_iter().for_each(|at| self.m2s.put(at, ms)),
+            None => self.m2s.send(ms.stamp_ns, ms),
+        }
+        match shared(|a| &a.s2m, ss.stamp_ns) {
+            Some(arrival) => arrival.into_iter().for_each(|at| self.s2m.put(at, ss)),
+            None => self.s2m.send(ss.stamp_ns, ss),
+        }
         self.k += 1;
         t_ns
     }

@@ -242,3 +242,30 @@ fn a_delay_sweep_shows_each_schemes_trend() {
         assert!(errors.windows(2).all(|w| w[0] < w[1]), "{scheme}: {errors:?}");
     }
 }
+
+/// Simulators that share one scenario's arrival times (a sweep point's schemes) give
+/// every scheme the rows it has alone, bit for bit: through jitter, loss and a blackout,
+/// under either reading of the delay.
+#[test]
+fn shared_arrivals_give_each_scheme_its_own_rows() {
+    use common::sim::Arrivals;
+    for convention in ["arrival", "departure"] {
+        let s = from_toml(&format!(
+            "duration_s = 4.0\n[delay]\nconvention = \"{convention}\"\n\
+             m2s = {{ kind = \"sine\", mean_s = 0.3, amplitude_s = 0.1, omega_rad_s = 2.0, jitter = {{ bound_s = 0.003, seed = 4 }} }}\n\
+             s2m = {{ kind = \"sine\", mean_s = 0.2, amplitude_s = 0.15, jitter = {{ bound_s = 0.002, seed = 5 }} }}\n\
+             [channel]\nloss_m2s = {{ kind = \"bernoulli\", p = 0.1 }}\nblackout_s2m = [[1.0, 2.5]]\n"
+        ));
+        let arrivals = Arrivals::of(&s);
+        for scheme in Scheme::all() {
+            let (alone, _) = run(&s, scheme);
+            let mut shared = Simulator::sharing(&s, scheme, &arrivals);
+            let rows: Vec<Row> = alone.iter().map(|r| Row { target: r.target, ..shared.step() }).collect();
+            // Debug's shortest digits tell any two values apart, and a NaN equals a NaN.
+            for (k, (r, a)) in rows.iter().zip(&alone).enumerate() {
+                assert_eq!(format!("{r:?}"), format!("{a:?}"), "{scheme} under {convention}, row {k}");
+            }
+            assert!(rows.iter().any(|r| r.master.safe), "{scheme}: the blackout shows");
+        }
+    }
+}

@@ -13,7 +13,7 @@ use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::scenario::{Scenario, ScenarioSpec};
 use common::scheme::Scheme;
-use common::sim::{simulate_target, ErrorSummary, Simulator};
+use common::sim::{simulate_target, Arrivals, ErrorSummary, Simulator};
 use common::target::TargetPoint;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -63,9 +63,18 @@ fn point_scenario(
     Ok(s)
 }
 
-/// The errors of one scheme without keeping the rows.
-pub fn scheme_errors(s: &Scenario, scheme: Scheme, target: &[TargetPoint]) -> ErrorSummary {
-    let mut sim = Simulator::new(s, scheme);
+/// The errors of one scheme without keeping the rows; with `arrivals` (of `s`), its
+/// channel's arrival times are taken from them ([`Simulator::sharing`]).
+pub fn scheme_errors(
+    s: &Scenario,
+    scheme: Scheme,
+    target: &[TargetPoint],
+    arrivals: Option<&Arrivals>,
+) -> ErrorSummary {
+    let mut sim = match arrivals {
+        Some(a) => Simulator::sharing(s, scheme, a),
+        None => Simulator::new(s, scheme),
+    };
     ErrorSummary::of(target.iter().map(|tp| {
         sim.advance();
         (sim.master.telemetry().x - tp.xm, sim.slave.telemetry().x - tp.xs)
@@ -165,7 +174,9 @@ pub fn execute(
                             &own
                         }
                     };
-                    schemes.iter().map(|&scheme| scheme_errors(&s, scheme, target)).collect()
+                    // The schemes of a point share its channel's arrival times.
+                    let arrivals = Arrivals::of(&s);
+                    schemes.iter().map(|&scheme| scheme_errors(&s, scheme, target, Some(&arrivals))).collect()
                 });
                 results.lock().unwrap_or_else(|e| e.into_inner()).push(PointResult { idx, errors });
                 bar.inc(1);

@@ -23,11 +23,11 @@ pub(super) fn measure(report: &mut Report, nominal: &Path, out: &Path) -> Result
     let t_target = median_time(15, || drop(black_box(simulate_target(&paper))));
     let target = simulate_target(&paper);
     let t_prop = median_time(15, || {
-        black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target));
+        black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target, None));
     });
-    let t_prop_errors = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target);
+    let t_prop_errors = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target, None);
     let t_none = median_time(15, || {
-        black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, &target));
+        black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, &target, None));
     });
     let step_target = t_target / steps;
     // `teleop sim` end to end: the same simulation with every output file written.
@@ -172,7 +172,7 @@ mod tests {
             }
         };
         let paper = Scenario::paper();
-        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper));
+        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper), None);
         for (theirs, ours) in [(numpy.rms_exm, ours.rms_exm), (numpy.rms_exs, ours.rms_exs)] {
             assert!((theirs / ours - 1.0).abs() < 1e-9, "NumPy {theirs} against ours {ours}");
         }
