@@ -296,8 +296,9 @@ impl Simulator {
     }
 
     /// A simulator of `scheme` on `s` whose channel takes its arrival times from
-    /// `arrivals`, made by [`Arrivals::of`] from the same `s`: the same rows as
-    /// [`Simulator::new`], bit for bit, without solving the release times again.
+    /// `arrivals`, made by [`Arrivals::of`] from the same `s`: over the scenario's steps,
+    /// the same rows as [`Simulator::new`], bit for bit, without solving the release
+    /// times again (stepped past them, its channel solves its own from scratch).
     pub fn sharing(s: &Scenario, scheme: Scheme, arrivals: &Arrivals) -> Self {
         Self { arrivals: Some(arrivals.clone()), ..Self::new(s, scheme) }
     }
@@ -328,18 +329,17 @@ impl Simulator {
         self.slave.set_peer_fault(self.slave_gate.peer_fault());
         let ms = self.master.step(t_ns, &self.to_master);
         let ss = self.slave.step(t_ns, &self.to_slave);
-        // A node's sample is stamped with the step's grid time, the `k`-th of `arrivals`.
-        let shared = |at: fn(&Arrivals) -> &[Option<i64>], stamp_ns: i64| {
-            let k = usize::try_from(self.k).ok()?;
-            self.arrivals.as_ref().filter(|_| stamp_ns == t_ns).and_then(|a| at(a).get(k).copied())
-        };
-        match shared(|a| &a.m2s, ms.stamp_ns) {
-            Some(arrival) => arrival.into_iter().for_each(|at| self.m2s.put(at, ms)),
-            None => self.m2s.send(ms.stamp_ns, ms),
-        }
-        match shared(|a| &a.s2m, ss.stamp_ns) {
-            Some(arrival) => arrival.into_iter().for_each(|at| self.s2m.put(at, ss)),
-            None => self.s2m.send(ss.stamp_ns, ss),
+        // A node's sample is stamped with the step's time, the `k`-th grid time.
+        let k = self.k as usize;
+        match self.arrivals.as_ref().and_then(|a| Some((*a.m2s.get(k)?, *a.s2m.get(k)?))) {
+            Some((m2s, s2m)) => {
+                m2s.into_iter().for_each(|at| self.m2s.put(at, ms));
+                s2m.into_iter().for_each(|at| self.s2m.put(at, ss));
+            }
+            None => {
+                self.m2s.send(ms.stamp_ns, ms);
+                self.s2m.send(ss.stamp_ns, ss);
+            }
         }
         self.k += 1;
         t_ns

@@ -18,10 +18,12 @@ use zenoh::Wait;
 /// generator then sleeps on the system's timer and sends whatever is due when it wakes
 /// (a few samples at once, each a little late: its lateness counts in the release error).
 fn pace(due_ns: i64, period_ns: i64) {
-    let left = due_ns - runtime::clock::now_unix_ns();
     if period_ns >= runtime::clock::SPIN_NS {
         runtime::clock::sleep_until(due_ns);
-    } else if left > 0 {
+        return;
+    }
+    let left = due_ns - runtime::clock::now_unix_ns();
+    if left > 0 {
         std::thread::sleep(Duration::from_nanos(left as u64));
     }
 }
