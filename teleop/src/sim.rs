@@ -149,8 +149,7 @@ impl CsvTrace {
     }
 
     fn write(&mut self, bytes: &[u8]) -> anyhow::Result<()> {
-        use std::io::Write;
-        self.file.write_all(bytes).with_context(|| format!("cannot write {}", self.path.display()))
+        write_to(&mut self.file, &self.path, bytes)
     }
 
     /// The rows of `scheme`, formatted half on this thread and half on another.
@@ -171,9 +170,8 @@ impl CsvTrace {
             other.join()
         });
         done.map_err(|_| anyhow!("a trace formatter panicked"))?;
-        use std::io::Write;
         let Self { path, file, halves } = self;
-        halves.iter().try_for_each(|h| file.write_all(h)).with_context(|| format!("cannot write {}", path.display()))
+        halves.iter().try_for_each(|h| write_to(file, path, h))
     }
 
     /// Rows already made.
@@ -182,6 +180,12 @@ impl CsvTrace {
         rows.iter().for_each(|r| r.append_line(&mut out));
         self.write(&out)
     }
+}
+
+/// Writes `bytes` to `file`, the error naming `path`.
+fn write_to(file: &mut std::fs::File, path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    file.write_all(bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// summary.json: each run's errors and energy.
