@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
         sim.step();
     }
     let t_ns = 10_000 * s.step_ns;
-    let (master, slave) = (sim.master.clone(), sim.slave.clone());
+    let (master, slave) = (sim.master().boxed_clone(), sim.slave().boxed_clone());
     let to_master = [common::sample::Sample {
         seq: 9600,
         stamp_ns: t_ns - 400_000_000,

@@ -78,7 +78,7 @@ pub struct PredictorRates {
 
 /// `zmhat' = Am zmhat + bm usm + bf Fhext(t-T) + bnm Fnm` and
 /// `zshat' = As zshat + bs uss + bns atan(vshat/delta)`.
-#[inline]
+#[inline(always)]
 pub fn predictor_rates(m: &Models, zm: &Vector4<f64>, zs: &Vector2<f64>, u: &PredictorInputs) -> PredictorRates {
     let delta = m.params.delta;
     let xmhat = zm[3];

@@ -3,11 +3,11 @@
 //! its stamp (the emulator's function), with the delay-free target loop run beside them
 //! on the same grid.
 
-use crate::channel::Dropper;
+use crate::channel::{Dropper, Impairment};
 use crate::delay::{ChannelDelay, Warm};
 use crate::forge::{Direction, Forgery, Injector};
 use crate::gate::Gate;
-use crate::node::{Node, Telemetry};
+use crate::node::{Node, Pair, Telemetry};
 use crate::sample::Sample;
 use crate::scenario::Scenario;
 use crate::scheme::Scheme;
@@ -97,8 +97,17 @@ impl Arrivals {
     pub fn of(s: &Scenario) -> Self {
         let [mut m2s, mut s2m] = channels::<()>(s);
         let grid = |c: &mut VirtualChannel<()>| (0..=s.steps()).map(|k| c.arrival(k * s.step_ns)).collect();
-        Self { m2s: grid(&mut m2s), s2m: grid(&mut s2m) }
+        let m2s: Arc<[Option<i64>]> = grid(&mut m2s);
+        let s2m = if mirrored(s) { m2s.clone() } else { grid(&mut s2m) };
+        Self { m2s, s2m }
     }
+}
+
+/// Whether both directions of `s` release a sample of a given stamp at the same time:
+/// the same delay, read the same way, and nothing dropped. Their channels then solve the
+/// same release times from the same warm starts, so one solve serves both.
+fn mirrored(s: &Scenario) -> bool {
+    s.delay_m2s == s.delay_s2m && s.impairments.iter().all(|i| *i == Impairment::default())
 }
 
 /// The two directions of the virtual channel of `s`, each with its own seeded dropper.
@@ -242,8 +251,7 @@ pub fn simulate_target(s: &Scenario) -> Vec<TargetPoint> {
 /// and the forgeries given to [`Simulator::with_forgeries`] are injected before it.
 #[derive(Debug)]
 pub struct Simulator {
-    pub master: Box<dyn Node>,
-    pub slave: Box<dyn Node>,
+    nodes: Box<dyn Pair>,
     m2s: VirtualChannel<Sample>,
     s2m: VirtualChannel<Sample>,
     to_master: Vec<Sample>,
@@ -260,6 +268,8 @@ pub struct Simulator {
     step_ns: i64,
     k: i64,
     arrivals: Option<Arrivals>,
+    /// [`mirrored`]: the s2m channel takes the m2s channel's release times.
+    mirrored: bool,
 }
 
 impl Simulator {
@@ -281,8 +291,7 @@ impl Simulator {
             slave_gate: Gate::new(&s.limits, true, setup.horizon_ns),
             inject_m2s: Injector::new(Direction::M2s, forgeries, m0),
             inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
-            master: scheme.node(true, setup.clone(), None),
-            slave: scheme.node(false, setup, None),
+            nodes: scheme.pair(setup),
             m2s,
             s2m,
             to_master: Vec::new(),
@@ -292,6 +301,7 @@ impl Simulator {
             step_ns: s.step_ns,
             k: 0,
             arrivals: None,
+            mirrored: mirrored(s),
         }
     }
 
@@ -303,17 +313,28 @@ impl Simulator {
         Self { arrivals: Some(arrivals.clone()), ..Self::new(s, scheme) }
     }
 
+    /// The master's node.
+    pub fn master(&self) -> &dyn Node {
+        self.nodes.master()
+    }
+
+    /// The slave's node.
+    pub fn slave(&self) -> &dyn Node {
+        self.nodes.slave()
+    }
+
     /// Delivers what has arrived, steps both nodes from the current grid time, and puts
     /// their samples on the wire. Returns the row of that time (target left at rest).
     pub fn step(&mut self) -> Row {
         let t_ns = self.advance();
+        let delay_m2s_s = self.delay_m2s.profile.at_ns(t_ns);
         Row {
             t_ns,
-            master: *self.master.telemetry(),
-            slave: *self.slave.telemetry(),
+            master: *self.master().telemetry(),
+            slave: *self.slave().telemetry(),
             target: TargetPoint::default(),
-            delay_m2s_s: self.delay_m2s.profile.at_ns(t_ns),
-            delay_s2m_s: self.delay_s2m.profile.at_ns(t_ns),
+            delay_m2s_s,
+            delay_s2m_s: if self.mirrored { delay_m2s_s } else { self.delay_s2m.profile.at_ns(t_ns) },
         }
     }
 
@@ -325,16 +346,20 @@ impl Simulator {
         self.m2s.deliver_timed(t_ns, &mut self.arrived_s);
         self.inject_s2m.admit(t_ns, &self.arrived_m, &mut self.master_gate, &mut self.to_master);
         self.inject_m2s.admit(t_ns, &self.arrived_s, &mut self.slave_gate, &mut self.to_slave);
-        self.master.set_peer_fault(self.master_gate.peer_fault());
-        self.slave.set_peer_fault(self.slave_gate.peer_fault());
-        let ms = self.master.step(t_ns, &self.to_master);
-        let ss = self.slave.step(t_ns, &self.to_slave);
+        self.nodes.set_peer_faults(self.master_gate.peer_fault(), self.slave_gate.peer_fault());
+        let (ms, ss) = self.nodes.step(t_ns, &self.to_master, &self.to_slave);
         // A node's sample is stamped with the step's time, the `k`-th grid time.
         let k = self.k as usize;
         match self.arrivals.as_ref().and_then(|a| Some((*a.m2s.get(k)?, *a.s2m.get(k)?))) {
             Some((m2s, s2m)) => {
                 m2s.into_iter().for_each(|at| self.m2s.put(at, ms));
                 s2m.into_iter().for_each(|at| self.s2m.put(at, ss));
+            }
+            None if self.mirrored => {
+                // Both stamped `t_ns`, neither dropped: one release time for both.
+                let at = self.m2s.delay.release_ns_warm(t_ns, &mut self.m2s.warm);
+                self.m2s.put(at, ms);
+                self.s2m.put(at, ss);
             }
             None => {
                 self.m2s.send(ms.stamp_ns, ms);
@@ -382,4 +407,32 @@ pub fn simulate(s: &Scenario, schemes: &[Scheme]) -> Simulation {
     let target = simulate_target(s);
     let runs = schemes.iter().map(|&scheme| simulate_scheme(s, scheme, &target)).collect();
     Simulation { target, runs }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario(delay: &str, channel: &str) -> Scenario {
+        let text = format!("[delay]\n{delay}\n[channel]\n{channel}\n");
+        Scenario::from_toml(&text, "test.toml", std::path::Path::new("."), "test").unwrap()
+    }
+
+    #[test]
+    fn one_solve_serves_both_directions_only_when_they_cannot_differ() {
+        let sine = |seed: u64| {
+            format!(
+                "{{ kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2, jitter = {{ bound_s = 0.001, seed = {seed} }} }}"
+            )
+        };
+        let both = |m: &str, s: &str| format!("m2s = {m}\ns2m = {s}");
+        assert!(mirrored(&scenario(&both(&sine(1), &sine(1)), "")));
+        assert!(!mirrored(&scenario(&both(&sine(1), &sine(2)), "")), "jitter drawn apart");
+        assert!(!mirrored(&scenario(&both(&sine(1), &sine(1)), "loss_m2s = { kind = \"bernoulli\", p = 0.1 }")));
+        assert!(!mirrored(&scenario(&both(&sine(1), &sine(1)), "blackout_s2m = [[1.0, 2.0]]")));
+        let departure = format!("convention = \"departure\"\n{}", both(&sine(1), &sine(1)));
+        assert!(mirrored(&scenario(&departure, "")));
+        let constant = "{ kind = \"constant\", delay_s = 0.4 }";
+        assert!(!mirrored(&scenario(&both(&sine(1), constant), "")));
+    }
 }

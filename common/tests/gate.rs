@@ -262,7 +262,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
                 hold.0 = hold.0.max((r.slave.x - h).abs());
             }
             if leave.iter().all(Option::is_some) {
-                for (a, b) in sim.master.law_state().iter().zip(sim.slave.law_state()) {
+                for (a, b) in sim.master().law_state().iter().zip(sim.slave().law_state()) {
                     gap_after = gap_after.max((a - b).abs());
                 }
             }
@@ -297,7 +297,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
         // (A spring-damper around the position at entry: it stops within millimetres.)
         assert!(hold.0 < 0.02, "the slave held within {} rad", hold.0);
         // And the run comes back to the clean one.
-        let (end, last) = (clean.last().unwrap(), (sim.master.telemetry(), sim.slave.telemetry()));
+        let (end, last) = (clean.last().unwrap(), (sim.master().telemetry(), sim.slave().telemetry()));
         for (what, got, want) in [("master", last.0.x, end.0.x), ("slave", last.1.x, end.1.x)] {
             assert!((got - want).abs() < 0.05, "{what} at the end {got} vs {want} in the clean run");
         }

@@ -36,7 +36,7 @@ fn copy_divergence(s: &Scenario) -> f64 {
     let mut worst = 0.0f64;
     for _ in 0..=s.steps() {
         sim.step();
-        for (a, b) in sim.master.law_state().iter().zip(sim.slave.law_state()) {
+        for (a, b) in sim.master().law_state().iter().zip(sim.slave().law_state()) {
             worst = worst.max((a - b).abs());
         }
     }

@@ -197,7 +197,7 @@ fn reference_drift(p: f64, options: &str) -> f64 {
         xm.push(sim.step().master.x);
         // The reference at the next step's start against xm one delay before it.
         if k + 1 >= lag && k + 1 - lag < xm.len() {
-            drift.push(sim.slave.law_state()[0] - xm[k + 1 - lag]);
+            drift.push(sim.slave().law_state()[0] - xm[k + 1 - lag]);
         }
     }
     rms(drift[drift.len() - 5000..].iter().copied())
@@ -267,5 +267,75 @@ fn shared_arrivals_give_each_scheme_its_own_rows() {
             }
             assert!(rows.iter().any(|r| r.master.safe), "{scheme}: the blackout shows");
         }
+    }
+}
+
+/// Both directions with one delay and no loss share one release solve: the rows are bit
+/// for bit those of the same channel solved per direction (a loss process that never
+/// drops keeps the directions apart).
+#[test]
+fn one_solve_for_both_directions_gives_the_rows_of_two() {
+    for convention in ["arrival", "departure"] {
+        let delay = "{ kind = \"sine\", mean_s = 0.3, amplitude_s = 0.2, omega_rad_s = 2.0 }";
+        let text = |channel: &str| {
+            format!("duration_s = 3.0\n[delay]\nconvention = \"{convention}\"\nm2s = {delay}\ns2m = {delay}\n{channel}")
+        };
+        let shared = from_toml(&text(""));
+        let apart = from_toml(&text("[channel]\nloss_s2m = { kind = \"bernoulli\", p = 0.0 }\n"));
+        for scheme in Scheme::all() {
+            let (a, b) = (run(&shared, scheme).0, run(&apart, scheme).0);
+            assert_eq!(a.len(), b.len());
+            for (k, (r, q)) in a.iter().zip(&b).enumerate() {
+                assert_eq!(format!("{r:?}"), format!("{q:?}"), "{scheme} under {convention}, row {k}");
+            }
+        }
+    }
+}
+
+/// The simulator steps both sides together ([`common::node::Pair`]), the networked
+/// sides each alone ([`common::node::Node::step`]): fed the same samples, they send the
+/// same samples and report the same telemetry at every step, bit for bit, through a
+/// varying delay and an outage long enough for safe mode and re-alignment (the
+/// proposed scheme's takes about 3 s).
+#[test]
+fn a_pair_steps_as_its_two_nodes_alone() {
+    use common::sample::Sample;
+    /// Samples by the step they are due at.
+    type Line = std::collections::VecDeque<(i64, Sample)>;
+    let s = from_toml("duration_s = 8.0\n");
+    let steps = s.steps();
+    for scheme in Scheme::all() {
+        let setup = s.node_setup(scheme);
+        let mut pair = scheme.pair(setup.clone());
+        let (mut master, mut slave) = (scheme.node(true, setup.clone(), None), scheme.node(false, setup, None));
+        // Each direction delivers a sample 40 to 46 steps after it was sent, none sent
+        // in [2 s, 3.5 s) (past the 1 s bound).
+        let (mut to_m, mut to_s) = (Line::new(), Line::new());
+        let due = |q: &mut Line, k: i64| {
+            let mut out = Vec::new();
+            while q.front().is_some_and(|f| f.0 <= k) {
+                out.extend(q.pop_front().map(|f| f.1));
+            }
+            out
+        };
+        let mut safe = false;
+        for k in 0..steps {
+            let t_ns = k * s.step_ns;
+            let (am, as_) = (due(&mut to_m, k), due(&mut to_s, k));
+            let (pm, ps) = pair.step(t_ns, &am, &as_);
+            let (lm, ls) = (master.step(t_ns, &am), slave.step(t_ns, &as_));
+            assert_eq!(format!("{pm:?}"), format!("{lm:?}"), "{scheme}: master's sample at step {k}");
+            assert_eq!(format!("{ps:?}"), format!("{ls:?}"), "{scheme}: slave's sample at step {k}");
+            let (pt, lt) =
+                ((pair.master().telemetry(), pair.slave().telemetry()), (master.telemetry(), slave.telemetry()));
+            assert_eq!(format!("{pt:?}"), format!("{lt:?}"), "{scheme}: telemetry at step {k}");
+            safe |= pt.0.safe;
+            if !(2000..3500).contains(&k) {
+                to_s.push_back((k + 40 + k % 7, pm));
+                to_m.push_back((k + 40 + k % 5, ps));
+            }
+        }
+        assert!(safe, "{scheme}: the outage puts the master in safe mode");
+        assert!(!pair.master().telemetry().safe, "{scheme}: and it comes back");
     }
 }

@@ -77,7 +77,7 @@ pub fn scheme_errors(
     };
     ErrorSummary::of(target.iter().map(|tp| {
         sim.advance();
-        (sim.master.telemetry().x - tp.xm, sim.slave.telemetry().x - tp.xs)
+        (sim.master().telemetry().x - tp.xm, sim.slave().telemetry().x - tp.xs)
     }))
 }
 

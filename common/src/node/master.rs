@@ -1,6 +1,8 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
-use super::{node_from_core, rk4, stage_times, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{
+    node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped, Telemetry,
+};
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use crate::signal::Signal;
@@ -24,6 +26,16 @@ struct Held<H> {
     /// `Fhext` and the disturbance at each of the step's [`stage_times`].
     fhext: [f64; 3],
     disturbance: [f64; 3],
+}
+
+/// What [`MasterNode::begin`] holds for the rest of a step.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Begun<H> {
+    o: Observed,
+    device: Option<Measured>,
+    held: Held<H>,
+    pub(super) t: f64,
+    pub(super) h: f64,
 }
 
 /// The master side: plant (1), operator (2), the master's law `L`.
@@ -53,7 +65,7 @@ impl<L: Law> MasterNode<L> {
         node
     }
 
-    #[inline]
+    #[inline(always)]
     fn fhext(&self, t: f64) -> f64 {
         match self.core.setup.operator_force {
             Signal::External => self.external_force,
@@ -76,7 +88,7 @@ impl<L: Law> MasterNode<L> {
 
     /// The derivative of the master state at time `t` (s) with the held inputs, the
     /// control, the predictions and the operator force `Fh`.
-    #[inline]
+    #[inline(always)]
     fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
@@ -100,12 +112,15 @@ impl<L: Law> MasterNode<L> {
         dx[W2] = dw[1];
         (dx, dz, (um, predicted, fh, port))
     }
-}
 
-impl<L: Law> Node for MasterNode<L> {
-    node_from_core!();
+    /// The plant's and the law's states at the step's start, as RK4 starts from them.
+    pub(super) fn state(&self) -> (&Plant, &L::State) {
+        (&self.x, &self.core.z)
+    }
 
-    fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
+    /// A step's start: takes in `arrived`, reads the device, settles safe mode and holds
+    /// the law's inputs; RK4 ([`MasterNode::rates`]) and [`MasterNode::end`] follow.
+    pub(super) fn begin(&mut self, t_ns: i64, arrived: &[Sample]) -> Begun<L::Held> {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, true, setup.xs0);
         // An external plant is measured: its freshest state replaces the integrated one,
@@ -128,19 +143,24 @@ impl<L: Law> Node for MasterNode<L> {
         let fhext = times.map(|t| self.fhext(t));
         let disturbance = times.map(|t| self.core.setup.operator_disturbance.at(t));
         let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs), measured_fh, fhext, disturbance };
-        let (next, next_z, (u, predicted, fh, port)) =
-            rk4(&self.x, &self.core.z, t, h, |i, t, x, z| self.rates(i, t, x, z, &held));
+        Begun { o, device, held, t, h }
+    }
+
+    /// A step's end, after RK4 gave `next`: the words, the sample and the telemetry.
+    pub(super) fn end(&mut self, t_ns: i64, b: &Begun<L::Held>, next: Integrated<Plant, L::State>) -> Sample {
+        let (next, next_z, (u, predicted, fh, port)) = next;
+        let Begun { o, device, held, .. } = *b;
         // With a proposal open, the words carried are the proposed state.
         let words = match self.core.align.proposal() {
             Some(p) => p.state,
             None => self.core.law.sent_words(&self.core.z, &held.law, port),
         };
         self.core.law.after(&held.law);
-        let sync = self.core.align.info(safe, words);
+        let sync = self.core.align.info(held.safe, words);
         // Measured, Fhext is what the operator adds to the impedance the model has of them.
-        let fhext = match measured_fh {
+        let fhext = match held.measured_fh {
             Some(fh) => fh - self.core.setup.models.operator.output([self.x[W1], self.x[W2]], self.x[XM]),
-            None => fhext[0],
+            None => held.fhext[0],
         };
         // A device at fault is commanded no force at all.
         let u = match device {
@@ -149,6 +169,7 @@ impl<L: Law> Node for MasterNode<L> {
             None => u,
         };
         let sent = Signals { x: self.x[XM], v: self.x[VM], force: fhext };
+        let safe = held.safe;
         let stepped =
             Stepped { sent, plant_force: fh, u, predicted, safe, sync, port: port.unwrap_or_default(), device };
         let sample = self.core.finish(t_ns, &o, stepped, true);
@@ -156,6 +177,18 @@ impl<L: Law> Node for MasterNode<L> {
         self.core.z = next_z;
         sample
     }
+}
+
+/// A begun step's right-hand side: [`MasterNode::rates`] with what it holds.
+impl<L: Law> Rhs<Plant, L::State> for (&MasterNode<L>, &Begun<L::Held>) {
+    #[inline(always)]
+    fn at(&self, i: usize, t: f64, x: &Plant, z: &L::State) -> Integrated<Plant, L::State> {
+        self.0.rates(i, t, x, z, &self.1.held)
+    }
+}
+
+impl<L: Law> Node for MasterNode<L> {
+    node_from_core!();
 
     fn set_external_force(&mut self, force_n: f64) {
         self.external_force = force_n;

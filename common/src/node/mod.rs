@@ -3,7 +3,10 @@
 //! [`SlaveNode`] the slave plant, the environment and the slave's law. Each is stepped
 //! with an explicit time and the samples that have arrived, and returns the sample to
 //! send: no clock, no socket. The simulator and the real-time binaries run this same
-//! code, through the object-safe [`Node`] that [`crate::scheme::Scheme::node`] builds.
+//! code: a binary through the object-safe [`Node`] that [`crate::scheme::Scheme::node`]
+//! builds, the simulator through a [`Pair`] ([`crate::scheme::Scheme::pair`]), which steps
+//! both nodes at once, each stage of one side's RK4 beside the other's (bit for bit the
+//! two [`Node::step`]s, a test).
 //!
 //! Within a step each node integrates its plant, filter and law state together with RK4,
 //! evaluating the control law at every stage from the local state; what comes from the
@@ -89,9 +92,16 @@ impl Clone for Box<dyn Node> {
     }
 }
 
-/// The [`Node`] methods both node kinds answer from their [`Core`].
+/// The [`Node`] methods both node kinds answer alike: [`Node::step`] from their `begin`,
+/// [`rk4`] and `end`, the rest from their [`Core`].
 macro_rules! node_from_core {
     () => {
+        fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
+            let b = self.begin(t_ns, arrived);
+            let next = super::rk4(&self.x, &self.core.z, b.t, b.h, &(&*self, &b));
+            self.end(t_ns, &b, next)
+        }
+
         fn telemetry(&self) -> &Telemetry {
             &self.core.last
         }
@@ -343,6 +353,10 @@ impl<L: Law> Core<L> {
 /// mode).
 type Aux = (f64, Predicted, f64, Option<Port>);
 
+/// What one RK4 step of a side gives: the plant's and the law's next states and what the
+/// rates reported at the first stage.
+type Integrated<X, Z> = (X, Z, Aux);
+
 /// What a node's step produced, for [`Core::finish`].
 #[derive(Debug, Clone, Copy)]
 struct Stepped {
@@ -375,28 +389,100 @@ struct Measured {
 
 /// The three times an RK4 step from `t` evaluates its rates at: `t`, `t + h/2`, `t + h`.
 /// Signals of time are computed once per time ([`rk4`]'s stages 2 and 3 share one).
-#[inline]
+#[inline(always)]
 fn stage_times(t: f64, h: f64) -> [f64; 3] {
     [t, t + 0.5 * h, t + h]
 }
 
-/// One RK4 step of `(x, z)' = f(i, t, x, z)`, returning the new states and what `f`
-/// reported at the first stage (the values at the step's start time). `i` is the index
-/// of the stage's time in [`stage_times`], `t` that time.
-#[inline]
-fn rk4<X: StateVector, Z: StateVector, A>(
-    x: &X,
-    z: &Z,
-    t: f64,
-    h: f64,
-    mut f: impl FnMut(usize, f64, &X, &Z) -> (X, Z, A),
-) -> (X, Z, A) {
+/// The right-hand side `(x, z)' = f(i, t, x, z)` of a side's step, with what it
+/// reports besides the derivatives; `i` is the index of the stage's time in
+/// [`stage_times`], `t` that time. A trait rather than a closure, so that its stages
+/// are inlined into [`rk4`] and [`rk4_pair`].
+trait Rhs<X, Z> {
+    fn at(&self, i: usize, t: f64, x: &X, z: &Z) -> Integrated<X, Z>;
+}
+
+/// One RK4 step of `f` from `(x, z)` at `t`, returning the new states and what `f`
+/// reported at the first stage (the values at the step's start time).
+#[inline(always)]
+fn rk4<X: StateVector, Z: StateVector>(x: &X, z: &Z, t: f64, h: f64, f: &impl Rhs<X, Z>) -> Integrated<X, Z> {
     let half = 0.5 * h;
     let [t0, t1, t2] = stage_times(t, h);
-    let (k1, l1, aux) = f(0, t0, x, z);
-    let (k2, l2, _) = f(1, t1, &x.stage(&k1, half), &z.stage(&l1, half));
-    let (k3, l3, _) = f(1, t1, &x.stage(&k2, half), &z.stage(&l2, half));
-    let (k4, l4, _) = f(2, t2, &x.stage(&k3, h), &z.stage(&l3, h));
+    let (k1, l1, aux) = f.at(0, t0, x, z);
+    let (k2, l2, _) = f.at(1, t1, &x.stage(&k1, half), &z.stage(&l1, half));
+    let (k3, l3, _) = f.at(1, t1, &x.stage(&k2, half), &z.stage(&l2, half));
+    let (k4, l4, _) = f.at(2, t2, &x.stage(&k3, h), &z.stage(&l3, h));
     let h6 = h / 6.0;
     (x.update([&k1, &k2, &k3, &k4], h6), z.update([&l1, &l2, &l3, &l4], h6), aux)
+}
+
+/// [`rk4`] of two independent systems `(x, z)` and `(y, w)` from the same `t` (each with
+/// its own step), stage by stage: the same arithmetic as two calls, each stage of one
+/// beside the other's, so that the processor overlaps their dependency chains.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn rk4_pair<X: StateVector, Z: StateVector, Y: StateVector, W: StateVector>(
+    (x, z, hx, f): (&X, &Z, f64, &impl Rhs<X, Z>),
+    (y, w, hy, g): (&Y, &W, f64, &impl Rhs<Y, W>),
+    t: f64,
+) -> (Integrated<X, Z>, Integrated<Y, W>) {
+    let (fx, gx) = (0.5 * hx, 0.5 * hy);
+    let ([t0, t1, t2], [u0, u1, u2]) = (stage_times(t, hx), stage_times(t, hy));
+    let (k1, l1, aux) = f.at(0, t0, x, z);
+    let (m1, n1, bux) = g.at(0, u0, y, w);
+    let (k2, l2, _) = f.at(1, t1, &x.stage(&k1, fx), &z.stage(&l1, fx));
+    let (m2, n2, _) = g.at(1, u1, &y.stage(&m1, gx), &w.stage(&n1, gx));
+    let (k3, l3, _) = f.at(1, t1, &x.stage(&k2, fx), &z.stage(&l2, fx));
+    let (m3, n3, _) = g.at(1, u1, &y.stage(&m2, gx), &w.stage(&n2, gx));
+    let (k4, l4, _) = f.at(2, t2, &x.stage(&k3, hx), &z.stage(&l3, hx));
+    let (m4, n4, _) = g.at(2, u2, &y.stage(&m3, hy), &w.stage(&n3, hy));
+    let (hx6, hy6) = (hx / 6.0, hy / 6.0);
+    (
+        (x.update([&k1, &k2, &k3, &k4], hx6), z.update([&l1, &l2, &l3, &l4], hx6), aux),
+        (y.update([&m1, &m2, &m3, &m4], hy6), w.update([&n1, &n2, &n3, &n4], hy6), bux),
+    )
+}
+
+/// Both sides of one scheme in one process, as the simulator steps them: the same steps
+/// as each side's [`Node::step`] (bit for bit), with the two RK4 integrations
+/// interleaved ([`rk4_pair`]). The sides share nothing within a step; what one sends
+/// reaches the other through the caller's channel.
+pub trait Pair: std::fmt::Debug + Send {
+    fn master(&self) -> &dyn Node;
+    fn slave(&self) -> &dyn Node;
+    /// [`Node::set_peer_fault`] of each side.
+    fn set_peer_faults(&mut self, master: bool, slave: bool);
+    /// Steps both sides from `t_ns`, each after taking in what arrived for it; returns
+    /// their samples, the master's first.
+    fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample);
+}
+
+/// A [`Pair`] of a master law `M` and a slave law `S`.
+#[derive(Debug, Clone)]
+pub struct NodePair<M: Law, S: Law> {
+    pub master: MasterNode<M>,
+    pub slave: SlaveNode<S>,
+}
+
+impl<M: Law, S: Law> Pair for NodePair<M, S> {
+    fn master(&self) -> &dyn Node {
+        &self.master
+    }
+
+    fn slave(&self) -> &dyn Node {
+        &self.slave
+    }
+
+    fn set_peer_faults(&mut self, master: bool, slave: bool) {
+        self.master.set_peer_fault(master);
+        self.slave.set_peer_fault(slave);
+    }
+
+    fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
+        let (m, s) = (&mut self.master, &mut self.slave);
+        let (bm, bs) = (m.begin(t_ns, to_master), s.begin(t_ns, to_slave));
+        let ((xm, zm), (xs, zs)) = (m.state(), s.state());
+        let (next_m, next_s) = rk4_pair((xm, zm, bm.h, &(&*m, &bm)), (xs, zs, bs.h, &(&*s, &bs)), bm.t);
+        (m.end(t_ns, &bm, next_m), s.end(t_ns, &bs, next_s))
+    }
 }

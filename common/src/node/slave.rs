@@ -1,6 +1,8 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
-use super::{node_from_core, rk4, stage_times, Aux, Core, Node, NodeSetup, Observed, Stepped, Telemetry};
+use super::{
+    node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped, Telemetry,
+};
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
 use nalgebra::SVector;
@@ -22,6 +24,17 @@ struct Held<H> {
     fault: bool,
     /// The environment's disturbance at each of the step's [`stage_times`].
     disturbance: [f64; 3],
+}
+
+/// What [`SlaveNode::begin`] holds for the rest of a step.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Begun<H> {
+    o: Observed,
+    device: Option<Measured>,
+    held: Held<H>,
+    safe: bool,
+    pub(super) t: f64,
+    pub(super) h: f64,
 }
 
 /// The slave side: plant (1), environment (3), the slave's law `L`.
@@ -60,7 +73,7 @@ impl<L: Law> SlaveNode<L> {
 
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
     /// control, the predictions and the environment force `Fe`.
-    #[inline]
+    #[inline(always)]
     fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
@@ -79,12 +92,15 @@ impl<L: Law> SlaveNode<L> {
         let dx = if held.measured_fe.is_some() { Plant::zeros() } else { Plant::new(vs, (us - fe) / p.ms) };
         (dx, dz, (us, predicted, fe, port))
     }
-}
 
-impl<L: Law> Node for SlaveNode<L> {
-    node_from_core!();
+    /// The plant's and the law's states at the step's start, as RK4 starts from them.
+    pub(super) fn state(&self) -> (&Plant, &L::State) {
+        (&self.x, &self.core.z)
+    }
 
-    fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
+    /// A step's start: takes in `arrived`, reads the device, settles safe mode and holds
+    /// the law's inputs; RK4 ([`SlaveNode::rates`]) and [`SlaveNode::end`] follow.
+    pub(super) fn begin(&mut self, t_ns: i64, arrived: &[Sample]) -> Begun<L::Held> {
         let setup = &self.core.setup;
         let o: Observed = self.core.link.observe(setup, t_ns, arrived, false, setup.xm0);
         // An external plant is measured: its freshest state replaces the integrated one.
@@ -109,8 +125,13 @@ impl<L: Law> Node for SlaveNode<L> {
         let disturbance = stage_times(t, h).map(|t| self.core.setup.environment_disturbance.at(t));
         let law = self.core.law.hold(&self.core.z, &inputs);
         let held = Held { hold: self.hold, law, measured_fe, fault, disturbance };
-        let (next, next_z, (u, predicted, fe, port)) =
-            rk4(&self.x, &self.core.z, t, h, |i, t, x, z| self.rates(i, t, x, z, &held));
+        Begun { o, device, held, safe, t, h }
+    }
+
+    /// A step's end, after RK4 gave `next`: the words, the sample and the telemetry.
+    pub(super) fn end(&mut self, t_ns: i64, b: &Begun<L::Held>, next: Integrated<Plant, L::State>) -> Sample {
+        let (next, next_z, (u, predicted, fe, port)) = next;
+        let Begun { o, device, held, safe, .. } = *b;
         let words = self.core.law.sent_words(&self.core.z, &held.law, port);
         self.core.law.after(&held.law);
         let sync = self.core.align.info(safe, words);
@@ -123,4 +144,16 @@ impl<L: Law> Node for SlaveNode<L> {
         self.core.z = next_z;
         sample
     }
+}
+
+/// A begun step's right-hand side: [`SlaveNode::rates`] with what it holds.
+impl<L: Law> Rhs<Plant, L::State> for (&SlaveNode<L>, &Begun<L::Held>) {
+    #[inline(always)]
+    fn at(&self, i: usize, t: f64, x: &Plant, z: &L::State) -> Integrated<Plant, L::State> {
+        self.0.rates(i, t, x, z, &self.1.held)
+    }
+}
+
+impl<L: Law> Node for SlaveNode<L> {
+    node_from_core!();
 }

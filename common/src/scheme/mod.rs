@@ -39,7 +39,7 @@ macro_rules! without_predictions {
 }
 
 pub use crate::law::{Law, NoParams};
-use crate::node::{self, Node};
+use crate::node::{self, Node, Pair};
 use crate::setup::NodeSetup;
 use std::fmt::Debug;
 
@@ -70,12 +70,13 @@ impl std::str::FromStr for Scheme {
 struct Entry {
     name: &'static str,
     build: fn(bool, NodeSetup, Option<f64>) -> Box<dyn Node>,
+    pair: fn(NodeSetup) -> Box<dyn Pair>,
     check: fn(&toml::Table) -> Result<(), String>,
 }
 
 impl Entry {
     const fn of<M: Law, S: Law>(name: &'static str) -> Self {
-        Entry { name, build: build::<M, S>, check: check::<M, S> }
+        Entry { name, build: build::<M, S>, pair: pair::<M, S>, check: check::<M, S> }
     }
 }
 
@@ -104,6 +105,14 @@ fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) 
             None => node::SlaveNode::<S>::new(setup, p),
         })
     }
+}
+
+fn pair<M: Law, S: Law>(setup: NodeSetup) -> Box<dyn Pair> {
+    // The scenario checked the table when it was loaded.
+    let table = setup.scheme_params.clone();
+    let master = node::MasterNode::<M>::new(setup.clone(), params::<M>(&table).unwrap_or_default());
+    let slave = node::SlaveNode::<S>::new(setup, params::<S>(&table).unwrap_or_default());
+    Box::new(node::NodePair { master, slave })
 }
 
 /// The registry: one line per scheme, `CONST = "name": module`, in the order `all`
@@ -161,6 +170,12 @@ impl Scheme {
     /// it mid-run with its plant at rest there ([`crate::node::MasterNode::rejoin`]).
     pub fn node(self, master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
         (REGISTRY[self.0].build)(master, setup, rejoin_x)
+    }
+
+    /// Both sides of this scheme for one process ([`crate::node::Pair`]): the nodes
+    /// [`Scheme::node`] builds, stepped together.
+    pub fn pair(self, setup: NodeSetup) -> Box<dyn Pair> {
+        (REGISTRY[self.0].pair)(setup)
     }
 }
 

@@ -23,7 +23,7 @@ fn initial(setup: &NodeSetup) -> Copies {
     z
 }
 
-#[inline]
+#[inline(always)]
 fn rates(m: &Models, z: &Copies, inputs: &PredictorInputs) -> PredictorRates {
     let zm = Vector4::new(z[0], z[1], z[2], z[3]);
     let zs = Vector2::new(z[4], z[5]);
@@ -104,14 +104,14 @@ impl Controller for MasterController {
         MasterHeld { fe_r: i.received.force, fehat_h: p.sigma1 * hs[H_VSHAT] + p.f_n * pi.atan_vshat_h }
     }
 
-    #[inline]
+    #[inline(always)]
     fn control(m: &Models, s: &Stage, _: &Copies, r: &PredictorRates, held: &MasterHeld) -> f64 {
         let p = &m.params;
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
         -p.alpha * fh - p.bm * vm - p.km * xm + p.beta * r.fehat + p.beta * (held.fe_r - held.fehat_h)
     }
 
-    #[inline]
+    #[inline(always)]
     fn port(m: &Models, s: &Stage, r: &PredictorRates, held: &MasterHeld) -> Port {
         let p = &m.params;
         Port { v: s.own.v, f: p.beta * r.fehat + p.beta * (held.fe_r - held.fehat_h) }
@@ -143,7 +143,7 @@ impl Controller for SlaveController {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn control(m: &Models, s: &Stage, z: &Copies, r: &PredictorRates, held: &SlaveHeld) -> f64 {
         let p = &m.params;
         let (xs, vs, fe) = (s.own.x, s.own.v, s.own.force);
@@ -154,7 +154,7 @@ impl Controller for SlaveController {
             + p.kw * (held.xm_r - held.xmhat_h)
     }
 
-    #[inline]
+    #[inline(always)]
     fn port(_: &Models, s: &Stage, r: &PredictorRates, held: &SlaveHeld) -> Port {
         Port { v: r.vmhat + (held.vm_r - held.vmhat_h), f: s.own.force }
     }
@@ -180,7 +180,7 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         (inputs, held)
     }
 
-    #[inline]
+    #[inline(always)]
     fn rates(&self, m: &Models, s: &Stage, z: &Copies, (inputs, held): &Self::Held) -> Output<Copies> {
         let r = rates(m, z, inputs);
         let u = C::control(m, s, z, &r, held);
