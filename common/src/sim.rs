@@ -357,9 +357,10 @@ impl Simulator {
             }
             None if self.mirrored => {
                 // Both stamped `t_ns`, neither dropped: one release time for both.
-                let at = self.m2s.delay.release_ns_warm(t_ns, &mut self.m2s.warm);
-                self.m2s.put(at, ms);
-                self.s2m.put(at, ss);
+                if let Some(at) = self.m2s.arrival(t_ns) {
+                    self.m2s.put(at, ms);
+                    self.s2m.put(at, ss);
+                }
             }
             None => {
                 self.m2s.send(ms.stamp_ns, ms);
