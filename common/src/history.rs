@@ -2,6 +2,7 @@
 //! (docs/model.md, sections 5 and 7). Before t = 0 the system is at rest: a lookup there returns the
 //! rest values (positions at their t = 0 value, velocities and forces zero).
 
+use std::cell::Cell;
 use std::collections::VecDeque;
 
 /// `N` signals sampled at increasing times (ns), kept for a bounded horizon.
@@ -10,12 +11,15 @@ pub struct History<const N: usize> {
     samples: VecDeque<(i64, [f64; N])>,
     rest: [f64; N],
     horizon_ns: i64,
+    /// The index the last lookup found: a side looks up `t - That` once a step, so the
+    /// next answer is usually this one or the one after (a cache; answers do not depend on it).
+    hint: Cell<usize>,
 }
 
 impl<const N: usize> History<N> {
     /// An empty history that answers `rest` before t = 0 and keeps `horizon_ns` of past.
     pub fn new(rest: [f64; N], horizon_ns: i64) -> Self {
-        Self { samples: VecDeque::new(), rest, horizon_ns }
+        Self { samples: VecDeque::new(), rest, horizon_ns, hint: Cell::new(1) }
     }
 
     /// Appends the values at `t_ns`. Times must increase; an older or equal time is
@@ -31,6 +35,7 @@ impl<const N: usize> History<N> {
         let oldest_needed = t_ns - self.horizon_ns;
         while self.samples.len() > 2 && self.samples[1].0 <= oldest_needed {
             self.samples.pop_front();
+            self.hint.set(self.hint.get().saturating_sub(1));
         }
         true
     }
@@ -71,11 +76,27 @@ impl<const N: usize> History<N> {
         out
     }
 
-    /// The index of the first sample later than `t_ns`, for `first < t_ns < last`.
-    /// Samples are usually on a uniform grid, so the proportional guess is exact and a
-    /// short walk corrects it otherwise; a binary search bounds the worst case.
+    /// The index of the first sample later than `t_ns`, for `first < t_ns < last`,
+    /// remembered as the next lookup's first try.
     fn index_after(&self, t_ns: i64) -> usize {
+        let i = self.search(t_ns);
+        self.hint.set(i);
+        i
+    }
+
+    /// [`Self::index_after`] without remembering: the last answer and the one after it
+    /// first, then the proportional guess (samples are usually on a uniform grid) and a
+    /// short walk, a binary search bounding the worst case.
+    fn search(&self, t_ns: i64) -> usize {
         let n = self.samples.len();
+        let after = |i: usize| self.samples[i - 1].0 <= t_ns && t_ns < self.samples[i].0;
+        let hint = self.hint.get().clamp(1, n - 1);
+        if after(hint) {
+            return hint;
+        }
+        if hint + 1 < n && after(hint + 1) {
+            return hint + 1;
+        }
         let (first, last) = (self.samples[0].0, self.samples[n - 1].0);
         let guess = (((t_ns - first) as f64 / (last - first) as f64) * (n - 1) as f64) as usize;
         let mut i = guess.clamp(1, n - 1);
@@ -164,6 +185,27 @@ mod tests {
                 };
             prop_assert!((h.at(probe)[0] - naive).abs() <= 1e-9 * (1.0 + naive.abs()));
             for &(ti, vi) in &pts { prop_assert_eq!(h.at(ti)[0], vi); }
+        }
+
+        /// Lookups between pushes, at lags that jump about and past the horizon (which
+        /// pops samples under the remembered index): the index is always the first later
+        /// sample, whatever the last lookup found.
+        #[test]
+        fn remembered_index_never_changes_an_answer(
+            steps in proptest::collection::vec((1i64..3_000, 0i64..40_000), 1..300),
+        ) {
+            let mut h = History::<1>::new([0.0], 20_000);
+            let mut t = 0;
+            for (k, &(gap, lag)) in steps.iter().enumerate() {
+                h.push(t, [k as f64]);
+                let probe = t - lag;
+                let n = h.samples.len();
+                if n >= 2 && h.samples[0].0 < probe && probe < h.samples[n - 1].0 {
+                    let expected = h.samples.partition_point(|&(s, _)| s <= probe);
+                    prop_assert_eq!(h.index_after(probe), expected);
+                }
+                t += gap;
+            }
         }
     }
 }

@@ -157,6 +157,30 @@ pub trait Law: Clone + Debug + Send + 'static {
     fn hold(&self, z: &Self::State, inputs: &StepInputs) -> Self::Held;
     /// The control, the state's derivative and the predictions at one stage.
     fn rates(&self, models: &Models, stage: &Stage, z: &Self::State, held: &Self::Held) -> Output<Self::State>;
+    /// The part of a stage's rates that the other side's law of the scheme computes bit
+    /// for bit alike from the same state and held inputs (the proposed scheme's predictor
+    /// pair, duplicated on both sides by design); `()` for a law without one.
+    type Twin: Copy;
+    /// What [`Law::Twin`] is a function of, as bits: two sides whose keys are equal (and
+    /// whose models are) compute the same twin part at every stage of a step. `None`
+    /// when the law has no twin part.
+    type TwinKey: Copy + Eq;
+    fn twin_key(&self, _z: &Self::State, _held: &Self::Held) -> Option<Self::TwinKey> {
+        None
+    }
+    /// [`Law::rates`] with the twin part taken from `twin` when given (the other side
+    /// computed it), and the twin part used, for the other side to take.
+    #[inline(always)]
+    fn rates_twin(
+        &self,
+        models: &Models,
+        stage: &Stage,
+        z: &Self::State,
+        held: &Self::Held,
+        _twin: Option<&Self::Twin>,
+    ) -> (Output<Self::State>, Option<Self::Twin>) {
+        (self.rates(models, stage, z, held), None)
+    }
     /// After RK4: records what later steps look up, `z` being the state at `t_ns` and
     /// `predicted` what [`Law::rates`] reported at the first stage.
     fn record(&mut self, t_ns: i64, z: &Self::State, predicted: Predicted);

@@ -323,6 +323,12 @@ impl Simulator {
         self.nodes.slave()
     }
 
+    /// Steps so far whose law's twin part was computed once for both sides
+    /// ([`crate::node::Pair::twinned_steps`]).
+    pub fn twinned_steps(&self) -> u64 {
+        self.nodes.twinned_steps()
+    }
+
     /// Delivers what has arrived, steps both nodes from the current grid time, and puts
     /// their samples on the wire. Returns the row of that time (target left at rest).
     pub fn step(&mut self) -> Row {

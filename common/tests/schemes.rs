@@ -292,11 +292,35 @@ fn one_solve_for_both_directions_gives_the_rows_of_two() {
     }
 }
 
+/// The simulator computes the proposed scheme's predictor pair once for both sides
+/// exactly while the two copies are alike: at every step of the paper's nominal run (the
+/// same delay both ways), and at almost none of a run whose directions differ.
+#[test]
+fn the_two_copies_are_computed_once_while_they_are_alike() {
+    let run = |s: &Scenario| {
+        let mut sim = Simulator::new(s, Scheme::PROPOSED);
+        for _ in 0..s.steps() {
+            sim.step();
+        }
+        sim.twinned_steps()
+    };
+    let nominal = Scenario::paper();
+    assert_eq!(run(&nominal), nominal.steps() as u64, "nominal");
+    let asymmetric = from_toml(
+        "[delay]\nm2s = { kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2 }\n\
+         s2m = { kind = \"sine\", mean_s = 0.5, amplitude_s = 0.3 }\n",
+    );
+    let twinned = run(&asymmetric);
+    assert!(twinned < asymmetric.steps() as u64 / 20, "asymmetric: {twinned} of {}", asymmetric.steps());
+}
+
 /// The simulator steps both sides together ([`common::node::Pair`]), the networked
 /// sides each alone ([`common::node::Node::step`]): fed the same samples, they send the
 /// same samples and report the same telemetry at every step, bit for bit, through a
 /// varying delay and an outage long enough for safe mode and re-alignment (the
-/// proposed scheme's takes about 3 s).
+/// proposed scheme's takes about 3 s). With the same delay both ways the proposed
+/// scheme's two copies of the predictor pair stay alike and the pair computes them once
+/// (`twinned_steps`); with different delays they part, and each side computes its own.
 #[test]
 fn a_pair_steps_as_its_two_nodes_alone() {
     use common::sample::Sample;
@@ -304,12 +328,12 @@ fn a_pair_steps_as_its_two_nodes_alone() {
     type Line = std::collections::VecDeque<(i64, Sample)>;
     let s = from_toml("duration_s = 8.0\n");
     let steps = s.steps();
-    for scheme in Scheme::all() {
+    for (scheme, (jm, js)) in Scheme::all().into_iter().flat_map(|scheme| [(scheme, (5, 7)), (scheme, (6, 6))]) {
         let setup = s.node_setup(scheme);
         let mut pair = scheme.pair(setup.clone());
         let (mut master, mut slave) = (scheme.node(true, setup.clone(), None), scheme.node(false, setup, None));
-        // Each direction delivers a sample 40 to 46 steps after it was sent, none sent
-        // in [2 s, 3.5 s) (past the 1 s bound).
+        // Each direction delivers a sample 40 to 40 + j steps after it was sent, none
+        // sent in [2 s, 3.5 s) (past the 1 s bound).
         let (mut to_m, mut to_s) = (Line::new(), Line::new());
         let due = |q: &mut Line, k: i64| {
             let mut out = Vec::new();
@@ -331,11 +355,18 @@ fn a_pair_steps_as_its_two_nodes_alone() {
             assert_eq!(format!("{pt:?}"), format!("{lt:?}"), "{scheme}: telemetry at step {k}");
             safe |= pt.0.safe;
             if !(2000..3500).contains(&k) {
-                to_s.push_back((k + 40 + k % 7, pm));
-                to_m.push_back((k + 40 + k % 5, ps));
+                to_s.push_back((k + 40 + k % js, pm));
+                to_m.push_back((k + 40 + k % jm, ps));
             }
         }
         assert!(safe, "{scheme}: the outage puts the master in safe mode");
         assert!(!pair.master().telemetry().safe, "{scheme}: and it comes back");
+        let twinned = pair.twinned_steps();
+        match (scheme == Scheme::PROPOSED, jm == js) {
+            (true, true) => assert!(twinned > steps as u64 / 2, "{scheme}: {twinned} of {steps} steps twinned"),
+            (true, false) => assert!(twinned < steps as u64 / 10, "{scheme}, {jm} and {js}: {twinned} twinned"),
+            (false, _) => assert_eq!(twinned, 0, "{scheme}: nothing to twin"),
+        }
+        eprintln!("{scheme}, delays 40 + k % {js} and 40 + k % {jm}: {twinned} of {steps} steps twinned");
     }
 }

@@ -1,7 +1,8 @@
 //! The master side: plant (1), operator (2) and the master's law.
 
 use super::{
-    node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped, Telemetry,
+    law_rates, node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped,
+    Telemetry, Twinning,
 };
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
@@ -41,7 +42,7 @@ pub(super) struct Begun<H> {
 /// The master side: plant (1), operator (2), the master's law `L`.
 #[derive(Debug, Clone)]
 pub struct MasterNode<L: Law> {
-    core: Core<L>,
+    pub(super) core: Core<L>,
     x: Plant,
     external_force: f64,
 }
@@ -89,7 +90,15 @@ impl<L: Law> MasterNode<L> {
     /// The derivative of the master state at time `t` (s) with the held inputs, the
     /// control, the predictions and the operator force `Fh`.
     #[inline(always)]
-    fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
+    fn rates(
+        &self,
+        i: usize,
+        t: f64,
+        x: &Plant,
+        z: &L::State,
+        held: &Held<L::Held>,
+        twin: Twinning<L::Twin>,
+    ) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xm, vm, w) = (x[XM], x[VM], [x[W1], x[W2]]);
@@ -100,7 +109,14 @@ impl<L: Law> MasterNode<L> {
         let (um, dz, predicted, port) = if held.safe {
             (-p.alpha * fh - p.bm * vm - p.km * xm, L::State::zeros(), self.core.law.standing(), None)
         } else {
-            let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xm, v: vm, force: fh } }, z, &held.law);
+            let out = law_rates(
+                &self.core.law,
+                m,
+                &Stage { t, own: Signals { x: xm, v: vm, force: fh } },
+                z,
+                &held.law,
+                twin,
+            );
             (out.u, out.dz, out.predicted, Some(out.port))
         };
         let mut dx = Plant::zeros();
@@ -111,6 +127,15 @@ impl<L: Law> MasterNode<L> {
         dx[W1] = dw[0];
         dx[W2] = dw[1];
         (dx, dz, (um, predicted, fh, port))
+    }
+
+    /// The law's [`Law::twin_key`] for the step `b` began, `None` in safe mode (where the
+    /// law's rates are not used).
+    pub(super) fn twin_key(&self, b: &Begun<L::Held>) -> Option<L::TwinKey> {
+        if b.held.safe {
+            return None;
+        }
+        self.core.law.twin_key(&self.core.z, &b.held.law)
     }
 
     /// The plant's and the law's states at the step's start, as RK4 starts from them.
@@ -180,10 +205,10 @@ impl<L: Law> MasterNode<L> {
 }
 
 /// A begun step's right-hand side: [`MasterNode::rates`] with what it holds.
-impl<L: Law> Rhs<Plant, L::State> for (&MasterNode<L>, &Begun<L::Held>) {
+impl<L: Law> Rhs<Plant, L::State> for (&MasterNode<L>, &Begun<L::Held>, Twinning<'_, L::Twin>) {
     #[inline(always)]
     fn at(&self, i: usize, t: f64, x: &Plant, z: &L::State) -> Integrated<Plant, L::State> {
-        self.0.rates(i, t, x, z, &self.1.held)
+        self.0.rates(i, t, x, z, &self.1.held, self.2)
     }
 }
 

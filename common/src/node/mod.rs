@@ -5,8 +5,10 @@
 //! send: no clock, no socket. The simulator and the real-time binaries run this same
 //! code: a binary through the object-safe [`Node`] that [`crate::scheme::Scheme::node`]
 //! builds, the simulator through a [`Pair`] ([`crate::scheme::Scheme::pair`]), which steps
-//! both nodes at once, each stage of one side's RK4 beside the other's (bit for bit the
-//! two [`Node::step`]s, a test).
+//! both nodes at once, each stage of one side's RK4 beside the other's, and computes the
+//! part of the law's rates both sides compute alike ([`Law::Twin`]: the proposed
+//! scheme's predictor pair) once while the two copies start a step alike (bit for bit
+//! the two [`Node::step`]s, a test).
 //!
 //! Within a step each node integrates its plant, filter and law state together with RK4,
 //! evaluating the control law at every stage from the local state; what comes from the
@@ -22,11 +24,13 @@ pub use slave::SlaveNode;
 
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
-use crate::law::{Energy, Law, Port, Predicted, Predictions, Signals, StateVector, StepInputs};
+use crate::law::{Energy, Law, Output, Port, Predicted, Predictions, Signals, Stage, StateVector, StepInputs};
+use crate::model::Models;
 use crate::plant::{Device, PlantSetup, PlantState};
 use crate::sample::Sample;
 pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
+use std::cell::Cell;
 
 /// Per-step values of a side, for its trace. Predictions are NaN under a scheme
 /// without them.
@@ -98,7 +102,7 @@ macro_rules! node_from_core {
     () => {
         fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
             let b = self.begin(t_ns, arrived);
-            let next = super::rk4(&self.x, &self.core.z, b.t, b.h, &(&*self, &b));
+            let next = super::rk4(&self.x, &self.core.z, b.t, b.h, &(&*self, &b, Twinning::Alone));
             self.end(t_ns, &b, next)
         }
 
@@ -394,6 +398,39 @@ fn stage_times(t: f64, h: f64) -> [f64; 3] {
     [t, t + 0.5 * h, t + h]
 }
 
+/// How the twin part of a stage's law rates ([`Law::Twin`]) passes between the two
+/// sides of a [`Pair`] step: each side computes its own, or the master computes it at
+/// each stage and the slave takes it at the same stage ([`rk4_pair`] evaluates the
+/// master's stage first), when both sides' laws start the step with equal
+/// [`Law::twin_key`]s.
+#[derive(Clone, Copy)]
+enum Twinning<'a, T> {
+    Alone,
+    Give(&'a Cell<Option<T>>),
+    Take(&'a Cell<Option<T>>),
+}
+
+/// A law's rates at a stage, with its twin part passed as `twin` says.
+#[inline(always)]
+fn law_rates<L: Law>(
+    law: &L,
+    m: &Models,
+    stage: &Stage,
+    z: &L::State,
+    held: &L::Held,
+    twin: Twinning<L::Twin>,
+) -> Output<L::State> {
+    match twin {
+        Twinning::Alone => law.rates(m, stage, z, held),
+        Twinning::Give(cell) => {
+            let (out, part) = law.rates_twin(m, stage, z, held, None);
+            cell.set(part);
+            out
+        }
+        Twinning::Take(cell) => law.rates_twin(m, stage, z, held, cell.get().as_ref()).0,
+    }
+}
+
 /// The right-hand side `(x, z)' = f(i, t, x, z)` of a side's step, with what it
 /// reports besides the derivatives; `i` is the index of the stage's time in
 /// [`stage_times`], `t` that time. A trait rather than a closure, so that its stages
@@ -452,19 +489,32 @@ pub trait Pair: std::fmt::Debug + Send {
     fn slave(&self) -> &dyn Node;
     /// [`Node::set_peer_fault`] of each side.
     fn set_peer_faults(&mut self, master: bool, slave: bool);
+    /// How many steps computed the law's twin part ([`Law::Twin`]) once for both sides.
+    fn twinned_steps(&self) -> u64;
     /// Steps both sides from `t_ns`, each after taking in what arrived for it; returns
     /// their samples, the master's first.
     fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample);
 }
 
-/// A [`Pair`] of a master law `M` and a slave law `S`.
+/// A [`Pair`] of a master law `M` and a slave law `S` of one scheme.
 #[derive(Debug, Clone)]
 pub struct NodePair<M: Law, S: Law> {
-    pub master: MasterNode<M>,
-    pub slave: SlaveNode<S>,
+    master: MasterNode<M>,
+    slave: SlaveNode<S>,
+    /// Whether both sides hold the same models, so that equal twin keys mean equal
+    /// twin parts.
+    same_models: bool,
+    twinned: u64,
 }
 
-impl<M: Law, S: Law> Pair for NodePair<M, S> {
+impl<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>> NodePair<M, S> {
+    pub fn new(master: MasterNode<M>, slave: SlaveNode<S>) -> Self {
+        let same_models = master.core.setup.models == slave.core.setup.models;
+        Self { master, slave, same_models, twinned: 0 }
+    }
+}
+
+impl<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>> Pair for NodePair<M, S> {
     fn master(&self) -> &dyn Node {
         &self.master
     }
@@ -478,11 +528,23 @@ impl<M: Law, S: Law> Pair for NodePair<M, S> {
         self.slave.set_peer_fault(slave);
     }
 
+    fn twinned_steps(&self) -> u64 {
+        self.twinned
+    }
+
     fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
         let (m, s) = (&mut self.master, &mut self.slave);
         let (bm, bs) = (m.begin(t_ns, to_master), s.begin(t_ns, to_slave));
+        // The two copies of the law start alike: the slave takes the master's twin part
+        // at each stage (the same state plus the same increments, stage after stage).
+        let twin = Cell::new(None);
+        let key = m.twin_key(&bm);
+        let shared = self.same_models && bm.h == bs.h && key.is_some() && key == s.twin_key(&bs);
+        let (tm, ts) =
+            if shared { (Twinning::Give(&twin), Twinning::Take(&twin)) } else { (Twinning::Alone, Twinning::Alone) };
+        self.twinned += u64::from(shared);
         let ((xm, zm), (xs, zs)) = (m.state(), s.state());
-        let (next_m, next_s) = rk4_pair((xm, zm, bm.h, &(&*m, &bm)), (xs, zs, bs.h, &(&*s, &bs)), bm.t);
+        let (next_m, next_s) = rk4_pair((xm, zm, bm.h, &(&*m, &bm, tm)), (xs, zs, bs.h, &(&*s, &bs, ts)), bm.t);
         (m.end(t_ns, &bm, next_m), s.end(t_ns, &bs, next_s))
     }
 }

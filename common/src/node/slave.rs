@@ -1,7 +1,8 @@
 //! The slave side: plant (1), environment (3) and the slave's law.
 
 use super::{
-    node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped, Telemetry,
+    law_rates, node_from_core, stage_times, Aux, Core, Integrated, Measured, Node, NodeSetup, Observed, Rhs, Stepped,
+    Telemetry, Twinning,
 };
 use crate::law::{Law, Signals, Stage, StateVector};
 use crate::sample::Sample;
@@ -40,7 +41,7 @@ pub(super) struct Begun<H> {
 /// The slave side: plant (1), environment (3), the slave's law `L`.
 #[derive(Debug, Clone)]
 pub struct SlaveNode<L: Law> {
-    core: Core<L>,
+    pub(super) core: Core<L>,
     x: Plant,
     hold: Option<f64>,
 }
@@ -74,7 +75,15 @@ impl<L: Law> SlaveNode<L> {
     /// The derivative of the slave state at time `t` (s) with the held inputs, the
     /// control, the predictions and the environment force `Fe`.
     #[inline(always)]
-    fn rates(&self, i: usize, t: f64, x: &Plant, z: &L::State, held: &Held<L::Held>) -> (Plant, L::State, Aux) {
+    fn rates(
+        &self,
+        i: usize,
+        t: f64,
+        x: &Plant,
+        z: &L::State,
+        held: &Held<L::Held>,
+        twin: Twinning<L::Twin>,
+    ) -> (Plant, L::State, Aux) {
         let m = &self.core.setup.models;
         let p = &m.params;
         let (xs, vs) = (x[XS], x[VS]);
@@ -85,12 +94,28 @@ impl<L: Law> SlaveNode<L> {
             Some(h) if held.fault => (-p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing(), None),
             Some(h) => (fe - p.bs * vs - p.ks * (xs - h), L::State::zeros(), self.core.law.standing(), None),
             None => {
-                let out = self.core.law.rates(m, &Stage { t, own: Signals { x: xs, v: vs, force: fe } }, z, &held.law);
+                let out = law_rates(
+                    &self.core.law,
+                    m,
+                    &Stage { t, own: Signals { x: xs, v: vs, force: fe } },
+                    z,
+                    &held.law,
+                    twin,
+                );
                 (out.u, out.dz, out.predicted, Some(out.port))
             }
         };
         let dx = if held.measured_fe.is_some() { Plant::zeros() } else { Plant::new(vs, (us - fe) / p.ms) };
         (dx, dz, (us, predicted, fe, port))
+    }
+
+    /// The law's [`Law::twin_key`] for the step `b` began, `None` in safe mode (where the
+    /// law's rates are not used).
+    pub(super) fn twin_key(&self, b: &Begun<L::Held>) -> Option<L::TwinKey> {
+        if b.held.hold.is_some() {
+            return None;
+        }
+        self.core.law.twin_key(&self.core.z, &b.held.law)
     }
 
     /// The plant's and the law's states at the step's start, as RK4 starts from them.
@@ -147,10 +172,10 @@ impl<L: Law> SlaveNode<L> {
 }
 
 /// A begun step's right-hand side: [`SlaveNode::rates`] with what it holds.
-impl<L: Law> Rhs<Plant, L::State> for (&SlaveNode<L>, &Begun<L::Held>) {
+impl<L: Law> Rhs<Plant, L::State> for (&SlaveNode<L>, &Begun<L::Held>, Twinning<'_, L::Twin>) {
     #[inline(always)]
     fn at(&self, i: usize, t: f64, x: &Plant, z: &L::State) -> Integrated<Plant, L::State> {
-        self.0.rates(i, t, x, z, &self.1.held)
+        self.0.rates(i, t, x, z, &self.1.held, self.2)
     }
 }
 

@@ -9,10 +9,13 @@
 /// Appends `v` in `Display` form to `out`.
 pub fn append_plain(v: f64, out: &mut Vec<u8>) {
     use std::io::Write as _;
-    if v.fract() == 0.0 && v.abs() < 9.0e15 && !(v == 0.0 && v.is_sign_negative()) {
+    // Under 9e15 the cast is exact for an integer and truncates anything else (`fract`
+    // would be a call to libm's `trunc`); NaN fails the comparison.
+    let int = v as i64;
+    if v.abs() < 9.0e15 && int as f64 == v && !(v == 0.0 && v.is_sign_negative()) {
         // An integer (zero the most common) as `Display` writes it, by the integer's
         // faster formatter. Writing to a `Vec` does not fail.
-        let _ = write!(out, "{}", v as i64);
+        let _ = write!(out, "{int}");
         return;
     }
     if !v.is_finite() || may_tie(v) {

@@ -25,6 +25,9 @@
 /// unless [`Law::sent_words`] says otherwise, are zero.
 macro_rules! without_predictions {
     () => {
+        // Nothing predicted, nothing the two sides compute alike.
+        type Twin = ();
+        type TwinKey = ();
         fn record(&mut self, _: i64, _: &Self::State, _: $crate::law::Predicted) {}
         fn standing(&self) -> $crate::law::Predicted {
             $crate::law::Predicted::NONE
@@ -75,7 +78,7 @@ struct Entry {
 }
 
 impl Entry {
-    const fn of<M: Law, S: Law>(name: &'static str) -> Self {
+    const fn of<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>>(name: &'static str) -> Self {
         Entry { name, build: build::<M, S>, pair: pair::<M, S>, check: check::<M, S> }
     }
 }
@@ -107,12 +110,12 @@ fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) 
     }
 }
 
-fn pair<M: Law, S: Law>(setup: NodeSetup) -> Box<dyn Pair> {
+fn pair<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>>(setup: NodeSetup) -> Box<dyn Pair> {
     // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
     let master = node::MasterNode::<M>::new(setup.clone(), params::<M>(&table).unwrap_or_default());
     let slave = node::SlaveNode::<S>::new(setup, params::<S>(&table).unwrap_or_default());
-    Box::new(node::NodePair { master, slave })
+    Box::new(node::NodePair::new(master, slave))
 }
 
 /// The registry: one line per scheme, `CONST = "name": module`, in the order `all`

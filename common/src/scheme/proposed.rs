@@ -181,11 +181,36 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     }
 
     #[inline(always)]
-    fn rates(&self, m: &Models, s: &Stage, z: &Copies, (inputs, held): &Self::Held) -> Output<Copies> {
-        let r = rates(m, z, inputs);
+    fn rates(&self, m: &Models, s: &Stage, z: &Copies, held: &Self::Held) -> Output<Copies> {
+        self.rates_twin(m, s, z, held, None).0
+    }
+
+    /// The predictor pair's rates: a function of the copy and its held inputs alone.
+    type Twin = PredictorRates;
+    type TwinKey = [u64; 13];
+
+    fn twin_key(&self, z: &Copies, (inputs, _): &Self::Held) -> Option<[u64; 13]> {
+        // Every input of `rates`, so that a field added to the inputs must be added here.
+        let PredictorInputs { xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h } = *inputs;
+        let held = [xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h];
+        let mut key = [0; 13];
+        key.iter_mut().zip(z.iter().chain(&held)).for_each(|(k, v)| *k = v.to_bits());
+        Some(key)
+    }
+
+    #[inline(always)]
+    fn rates_twin(
+        &self,
+        m: &Models,
+        s: &Stage,
+        z: &Copies,
+        (inputs, held): &Self::Held,
+        twin: Option<&PredictorRates>,
+    ) -> (Output<Copies>, Option<PredictorRates>) {
+        let r = twin.copied().unwrap_or_else(|| rates(m, z, inputs));
         let u = C::control(m, s, z, &r, held);
         let port = C::port(m, s, &r, held);
-        Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat }, port }
+        (Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat }, port }, Some(r))
     }
 
     fn record(&mut self, t_ns: i64, z: &Copies, predicted: Predicted) {
@@ -212,5 +237,55 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         self.history.fill(H_VMHAT, 0.0);
         self.history.fill(H_XSHAT, words[XSHAT]);
         self.history.fill(H_VSHAT, 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use crate::scheme::Scheme;
+
+    /// A change in any input of the predictor pair's rates, state or held, changes the
+    /// twin key (so the two sides share the rates only when every input is the same),
+    /// and a sign of zero counts (`atan(-0) = -0`).
+    #[test]
+    fn every_input_of_the_predictor_rates_is_in_the_twin_key() {
+        let setup = Scenario::paper().node_setup(Scheme::PROPOSED);
+        let (law, z) = MasterLaw::new(&setup, NoParams::default());
+        let inputs = PredictorInputs {
+            xs_d: 0.1,
+            xm_d: 0.2,
+            fhext_d: 0.3,
+            xshat_h: 0.4,
+            xmhat_h: 0.5,
+            fnm_held: 0.0,
+            atan_vshat_h: 0.7,
+        };
+        let held = (inputs, MasterHeld { fe_r: 0.0, fehat_h: 0.0 });
+        let key = law.twin_key(&z, &held);
+        for k in 0..6 {
+            let mut other = z;
+            other[k] = f64::from_bits(other[k].to_bits() + 1); // the next value up
+            assert_ne!(law.twin_key(&other, &held), key, "state {k}");
+        }
+        let changed: [fn(&mut PredictorInputs); 8] = [
+            |i| i.xs_d += 1e-9,
+            |i| i.xm_d += 1e-9,
+            |i| i.fhext_d += 1e-9,
+            |i| i.xshat_h += 1e-9,
+            |i| i.xmhat_h += 1e-9,
+            |i| i.fnm_held += 1e-9,
+            |i| i.fnm_held = -0.0,
+            |i| i.atan_vshat_h += 1e-9,
+        ];
+        for (n, change) in changed.iter().enumerate() {
+            let mut other = held;
+            change(&mut other.0);
+            assert_ne!(law.twin_key(&z, &other), key, "input change {n}");
+        }
+        // What only the controller reads is not in it.
+        let controller_only = (inputs, MasterHeld { fe_r: 1.0, fehat_h: 2.0 });
+        assert_eq!(law.twin_key(&z, &controller_only), key);
     }
 }
