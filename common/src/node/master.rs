@@ -45,6 +45,9 @@ pub struct MasterNode<L: Law> {
     pub(super) core: Core<L>,
     x: Plant,
     external_force: f64,
+    /// `Fhext` at the last stage time of the step before, by the time's bits: usually
+    /// this step's first (a known signal of time only; an external force is not kept).
+    last_fhext: (u64, f64),
 }
 
 impl<L: Law> MasterNode<L> {
@@ -53,7 +56,12 @@ impl<L: Law> MasterNode<L> {
         x[XM] = setup.xm0;
         x[VM] = setup.vm0;
         let rest = [setup.xm0, 0.0, 0.0];
-        Self { core: Core::new(setup, params, rest, true), x, external_force: 0.0 }
+        Self {
+            core: Core::new(setup, params, rest, true),
+            x,
+            external_force: 0.0,
+            last_fhext: (f64::NAN.to_bits(), 0.0),
+        }
     }
 
     /// A master restarted mid-run: its plant resumes at rest at `xm` (the last recorded
@@ -165,7 +173,12 @@ impl<L: Law> MasterNode<L> {
         let t = t_ns as f64 * 1e-9;
         let h = self.core.setup.step_ns as f64 * 1e-9;
         let times = stage_times(t, h);
-        let fhext = times.map(|t| self.fhext(t));
+        let known = !matches!(self.core.setup.operator_force, Signal::External);
+        let fhext = times.map(|t| match self.last_fhext {
+            (bits, f) if known && bits == t.to_bits() => f,
+            _ => self.fhext(t),
+        });
+        self.last_fhext = (times[2].to_bits(), fhext[2]);
         let disturbance = times.map(|t| self.core.setup.operator_disturbance.at(t));
         let held = Held { safe, law: self.core.law.hold(&self.core.z, &inputs), measured_fh, fhext, disturbance };
         Begun { o, device, held, t, h }
