@@ -535,8 +535,9 @@ impl<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>> Pair for NodePair<M, 
     fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
         let (m, s) = (&mut self.master, &mut self.slave);
         let (bm, bs) = (m.begin(t_ns, to_master), s.begin(t_ns, to_slave));
-        // The two copies of the law start alike: the slave takes the master's twin part
-        // at each stage (the same state plus the same increments, stage after stage).
+        // When the two copies of the law start the step alike, the slave takes the
+        // master's twin part at each stage: the same state plus the same increments,
+        // stage after stage, so the same part.
         let twin = Cell::new(None);
         let key = m.twin_key(&bm);
         let shared = self.same_models && bm.h == bs.h && key.is_some() && key == s.twin_key(&bs);

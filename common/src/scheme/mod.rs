@@ -14,15 +14,17 @@
 //!    read from the scenario's `[schemes.<name>]` table; [`NoParams`] if there are none).
 //!    [`no_prediction`] is the smallest example, [`proposed`] the paper's, [`wave`] and
 //!    [`tdpa`] the two that exchange other words than the plant's; a law that predicts
-//!    nothing takes its prediction methods from `without_predictions!`.
+//!    nothing takes its prediction methods from `without_predictions!` (with no twin
+//!    part: `Law::Twin` is what both sides' laws compute alike, which the simulator then
+//!    computes once, as [`proposed`] does for its predictor pair; `()` if nothing).
 //! 2. Add one line to the `schemes!` registry below: `CONST = "name": module`. It
 //!    declares the module and gives the scheme its constant and its name.
 //!
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
 
-/// The [`Law`] methods of a law that predicts and records nothing and whose words,
-/// unless [`Law::sent_words`] says otherwise, are zero.
+/// The [`Law`] methods of a law that predicts and records nothing, shares no twin part
+/// ([`Law::Twin`]) and whose words, unless [`Law::sent_words`] says otherwise, are zero.
 macro_rules! without_predictions {
     () => {
         // Nothing predicted, nothing the two sides compute alike.
