@@ -112,7 +112,8 @@ impl Lane {
 mod tests {
     use super::*;
     use common::channel::Loss;
-    use common::wire::{encode, Hello, Role, WireSample};
+    use common::wire::{encode, Hello, Role};
+    use common::Sample;
 
     const RUN: u64 = 7;
 
@@ -121,8 +122,8 @@ mod tests {
         Lane::new(RUN, direction, DelayLine::new(delay, false), LossProcess::new(loss, 1), dark)
     }
 
-    fn sample(run_id: u64, stamp_ns: i64) -> WireSample {
-        WireSample { run_id, seq: 0, stamp_ns, x: 0.0, v: 0.0, force: 0.0, delay_in_ns: -1, sync: Default::default() }
+    fn sample(run_id: u64, stamp_ns: i64) -> Sample {
+        Sample { run_id, seq: 0, stamp_ns, x: 0.0, v: 0.0, force: 0.0, delay_in_ns: -1, sync: Default::default() }
     }
 
     #[test]
@@ -235,7 +236,7 @@ mod tests {
             let mut out = Vec::new();
             for &(now, arrival) in &events {
                 if let Some((seq, stamp_ns)) = arrival {
-                    let bytes = encode(&Message::Master(WireSample { seq, ..sample(RUN, stamp_ns) }));
+                    let bytes = encode(&Message::Master(Sample { seq, ..sample(RUN, stamp_ns) }));
                     prop_assert_eq!(l.receive(bytes), Admission::Queued);
                 }
                 l.release_due(now, released(&mut out, now));

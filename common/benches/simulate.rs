@@ -8,7 +8,8 @@ use common::history::History;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, Simulator};
-use common::wire::{decode, encode, Message, WireSample};
+use common::wire::{decode, encode, Message};
+use common::Sample;
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
 fn bench(c: &mut Criterion) {
@@ -42,22 +43,24 @@ fn bench(c: &mut Criterion) {
     }
     let t_ns = 10_000 * s.step_ns;
     let (master, slave) = (sim.master().boxed_clone(), sim.slave().boxed_clone());
-    let to_master = [common::sample::Sample {
+    let to_master = [Sample {
+        run_id: 0,
         seq: 9600,
         stamp_ns: t_ns - 400_000_000,
         x: 0.1,
         v: 0.2,
         force: 0.05,
-        delay_in_ns: Some(400_000_000),
+        delay_in_ns: 400_000_000,
         sync: Default::default(),
     }];
-    let to_slave = [common::sample::Sample {
+    let to_slave = [Sample {
+        run_id: 0,
         seq: 9600,
         stamp_ns: t_ns - 400_000_000,
         x: 0.5,
         v: 0.3,
         force: 1.0,
-        delay_in_ns: Some(400_000_000),
+        delay_in_ns: 400_000_000,
         sync: Default::default(),
     }];
     c.bench_function("node/master_step", |b| {
@@ -110,7 +113,7 @@ fn bench(c: &mut Criterion) {
     });
 
     // The codec: one sample each way.
-    let sample = Message::Master(WireSample {
+    let sample = Message::Master(Sample {
         run_id: 1,
         seq: 2,
         stamp_ns: 3,

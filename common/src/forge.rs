@@ -4,7 +4,8 @@
 //! genuine ones (a stranger publishing on a receive key), or the replacement of every
 //! genuine sample delivered at that step (a faulty peer, or a man in the middle).
 
-use crate::gate::{Gate, Observed, Reading, Verdict};
+use crate::gate::{Gate, Reading, Verdict};
+use crate::sample::Sample;
 
 /// Which receiver a forgery is aimed at: the slave (`M2s`, forged master samples) or
 /// the master (`S2m`).
@@ -64,7 +65,7 @@ pub struct Forgery {
 
 impl Forgery {
     /// The forged copy of `base`, arriving at `recv_ns`.
-    pub fn make<S: Observed>(&self, base: &S, recv_ns: i64) -> S {
+    pub fn make(&self, base: &Sample, recv_ns: i64) -> Sample {
         let mut r = base.reading();
         if let Mode::Extra { after_ns } = self.mode {
             r.stamp_ns = r.stamp_ns.saturating_add(after_ns);
@@ -76,13 +77,13 @@ impl Forgery {
 /// One direction's forgeries, injected step by step, and the verdicts of the gate on
 /// what it delivers (see [`crate::sim::Simulator::with_forgeries`]).
 #[derive(Debug, Clone)]
-pub struct Injector<S> {
+pub struct Injector {
     direction: Direction,
     /// `(index in the list given, forgery)`, sorted by step.
     forgeries: Vec<(usize, Forgery)>,
     next: usize,
-    freshest: Option<S>,
-    initial: S,
+    freshest: Option<Sample>,
+    initial: Sample,
     /// The verdict on every forged sample, with its forgery's index, in delivery order.
     pub forged: Vec<(usize, Verdict)>,
     /// Genuine samples the gate dropped for anything but staleness: none, for a gate
@@ -90,10 +91,10 @@ pub struct Injector<S> {
     pub genuine_dropped: u64,
 }
 
-impl<S: Observed> Injector<S> {
+impl Injector {
     /// The forgeries of `all` towards `direction`; `initial` is the sender's state at
     /// stamp 0 (the base of an extra forgery before anything has arrived).
-    pub fn new(direction: Direction, all: &[Forgery], initial: S) -> Self {
+    pub fn new(direction: Direction, all: &[Forgery], initial: Sample) -> Self {
         let mut forgeries: Vec<(usize, Forgery)> =
             all.iter().copied().enumerate().filter(|(_, f)| f.direction == direction).collect();
         forgeries.sort_by_key(|(_, f)| f.t_ns);
@@ -103,7 +104,7 @@ impl<S: Observed> Injector<S> {
     /// The samples of the step at `t_ns`: the `genuine` ones delivered (with their
     /// arrival times, in arrival order), forged or joined by this step's forgeries, each
     /// judged by `gate` (on the simulator's exact clock); the accepted ones go to `out`.
-    pub fn admit(&mut self, t_ns: i64, genuine: &[(i64, S)], gate: &mut Gate, out: &mut Vec<S>) {
+    pub fn admit(&mut self, t_ns: i64, genuine: &[(i64, Sample)], gate: &mut Gate, out: &mut Vec<Sample>) {
         out.clear();
         while self.forgeries.get(self.next).is_some_and(|(_, f)| f.t_ns < t_ns) {
             self.next += 1;
@@ -115,7 +116,7 @@ impl<S: Observed> Injector<S> {
         let replace = here.iter().find(|(_, f)| f.mode == Mode::Replace);
         let (forged, dropped) = (&mut self.forged, &mut self.genuine_dropped);
         for &(arrival, s) in genuine {
-            if needs_freshest && self.freshest.is_none_or(|f| s.reading().stamp_ns > f.reading().stamp_ns) {
+            if needs_freshest && self.freshest.is_none_or(|f| s.stamp_ns > f.stamp_ns) {
                 self.freshest = Some(s);
             }
             match replace {
@@ -137,14 +138,14 @@ impl<S: Observed> Injector<S> {
 
 /// Judges one sample arrived at `arrival` (`forgery`: which forgery made it, if one
 /// did), counts the verdict, and passes it to `out` if accepted.
-fn judge<S: Observed>(
+fn judge(
     gate: &mut Gate,
     arrival: i64,
-    s: S,
+    s: Sample,
     forgery: Option<usize>,
     forged: &mut Vec<(usize, Verdict)>,
     genuine_dropped: &mut u64,
-    out: &mut Vec<S>,
+    out: &mut Vec<Sample>,
 ) {
     let verdict = gate.judge(s.reading(), arrival, 0);
     match forgery {

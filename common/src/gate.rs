@@ -42,8 +42,8 @@
 //! run this one function in arrival order, so a run with forgeries replays exactly. The
 //! scenario's `[limits]` section ([`LimitsSection`]) is read and checked here too.
 
+use crate::role::Role;
 use crate::sample::Sample;
-use crate::wire::WireSample;
 use serde::Deserialize;
 
 /// The physical limits of one side's plant and of the force it reports (`Fhext` from
@@ -217,28 +217,14 @@ pub struct Reading {
     pub force: f64,
 }
 
-/// A sample the gate can read, and a forged copy of it can be made from
-/// ([`crate::forge`]).
-pub trait Observed: Copy {
-    fn reading(&self) -> Reading;
-    /// This sample with the values of `r`.
-    fn with_reading(&self, r: Reading) -> Self;
-}
-
-impl Observed for WireSample {
-    fn reading(&self) -> Reading {
+impl Sample {
+    /// What the gate reads of the sample.
+    pub fn reading(&self) -> Reading {
         Reading { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
     }
-    fn with_reading(&self, r: Reading) -> Self {
-        Self { stamp_ns: r.stamp_ns, x: r.x, v: r.v, force: r.force, ..*self }
-    }
-}
 
-impl Observed for Sample {
-    fn reading(&self) -> Reading {
-        Reading { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
-    }
-    fn with_reading(&self, r: Reading) -> Self {
+    /// This sample with the values of `r` (a forged copy, [`crate::forge`]).
+    pub fn with_reading(&self, r: Reading) -> Self {
         Self { stamp_ns: r.stamp_ns, x: r.x, v: r.v, force: r.force, ..*self }
     }
 }
@@ -315,11 +301,12 @@ pub struct Gate {
 }
 
 impl Gate {
-    /// The gate of the side that receives the samples of the master (`from_master`) or
-    /// of the slave; `horizon_ns` is how old a sample may be (`NodeSetup::horizon_ns`).
-    pub fn new(limits: &Limits, from_master: bool, horizon_ns: i64) -> Self {
+    /// The gate of the side that receives the samples of side `from` (the master's, or
+    /// else the slave's); `horizon_ns` is how old a sample may be
+    /// (`NodeSetup::horizon_ns`).
+    pub fn new(limits: &Limits, from: Role, horizon_ns: i64) -> Self {
         Self {
-            limits: if from_master { limits.master } else { limits.slave },
+            limits: if from == Role::Master { limits.master } else { limits.slave },
             tolerance_rad: limits.jump_tolerance_rad,
             tolerance_rad_s: limits.jump_tolerance_rad_s,
             margin_ns: limits.stamp_margin_ns,
@@ -413,7 +400,7 @@ mod tests {
     const HORIZON: i64 = 1_250 * MS;
 
     fn gate() -> Gate {
-        Gate::new(&Limits::default(), true, HORIZON)
+        Gate::new(&Limits::default(), Role::Master, HORIZON)
     }
 
     fn at(stamp_ns: i64, x: f64, v: f64) -> Reading {
@@ -434,8 +421,8 @@ mod tests {
         }
         // Per side: the slave's gate reads the master's limits, the master's the slave's.
         let l = Limits { slave: SideLimits { position_rad: 1.0, ..SideLimits::PAPER }, ..Limits::default() };
-        assert_eq!(Gate::new(&l, true, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
-        assert_eq!(Gate::new(&l, false, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
+        assert_eq!(Gate::new(&l, Role::Master, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
+        assert_eq!(Gate::new(&l, Role::Slave, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
         assert_eq!(judge_force(&l, -50.0), Verdict::Accepted);
         assert_eq!(judge_force(&l, 50.5), Verdict::Implausible);
     }

@@ -135,10 +135,13 @@ impl Predictions {
     pub const NONE: Predictions = Predictions { xmhat: f64::NAN, vmhat: f64::NAN, xshat: f64::NAN, vshat: f64::NAN };
 }
 
-/// One side's control law within a scheme. The node calls, every step:
-/// [`Law::hold`] once, [`Law::rates`] at each of the four RK4 stages (unless in safe
-/// mode, where the node applies its own safe law and the law's state stands still),
-/// then [`Law::record`] with the state at the step's start.
+/// One side's control law within a scheme: what every scheme has. The node calls, every
+/// step: [`Law::hold`] once, [`Law::rates`] at each of the four RK4 stages (unless in safe
+/// mode, where the node applies its own safe law and the law's state stands still), then
+/// [`Predicting::record`] with the state at the step's start and [`Law::after`].
+/// What only some schemes have is in the traits beside it: [`Predicting`] (predictions
+/// for the trace and the law's own history), [`Aligning`] (re-alignment after an outage)
+/// and [`Twinned`] (the part of the rates both sides compute alike).
 pub trait Law: Clone + Debug + Send + 'static {
     /// What it reads from the scenario's `[schemes.<name>]` table.
     type Params: DeserializeOwned + Default + Debug;
@@ -146,10 +149,6 @@ pub trait Law: Clone + Debug + Send + 'static {
     type State: StateVector;
     /// What it computes once per step and holds over the stages.
     type Held: Copy;
-    /// Whether safe mode latches and the node re-aligns this state with the peer's
-    /// after an outage or a restart ([`crate::align`]); without it a side leaves safe
-    /// mode at the first fresh sample.
-    const ALIGNS: bool;
 
     /// The law and its initial state for `setup` (with its rejoin values, if any).
     fn new(setup: &NodeSetup, params: Self::Params) -> (Self, Self::State);
@@ -157,40 +156,11 @@ pub trait Law: Clone + Debug + Send + 'static {
     fn hold(&self, z: &Self::State, inputs: &StepInputs) -> Self::Held;
     /// The control, the state's derivative and the predictions at one stage.
     fn rates(&self, models: &Models, stage: &Stage, z: &Self::State, held: &Self::Held) -> Output<Self::State>;
-    /// The part of a stage's rates that the other side's law of the scheme computes bit
-    /// for bit alike from the same state and held inputs (the proposed scheme's predictor
-    /// pair, duplicated on both sides by design); `()` for a law without one.
-    type Twin: Copy;
-    /// What [`Law::Twin`] is a function of, as bits: two sides whose keys are equal (and
-    /// whose models are) compute the same twin part at every stage of a step. `None`
-    /// when the law has no twin part.
-    type TwinKey: Copy + Eq;
-    fn twin_key(&self, _z: &Self::State, _held: &Self::Held) -> Option<Self::TwinKey> {
-        None
-    }
-    /// [`Law::rates`] with the twin part taken from `twin` when given (the other side
-    /// computed it), and the twin part used, for the other side to take.
-    #[inline(always)]
-    fn rates_twin(
-        &self,
-        models: &Models,
-        stage: &Stage,
-        z: &Self::State,
-        held: &Self::Held,
-        _twin: Option<&Self::Twin>,
-    ) -> (Output<Self::State>, Option<Self::Twin>) {
-        (self.rates(models, stage, z, held), None)
-    }
-    /// After RK4: records what later steps look up, `z` being the state at `t_ns` and
-    /// `predicted` what [`Law::rates`] reported at the first stage.
-    fn record(&mut self, t_ns: i64, z: &Self::State, predicted: Predicted);
-    /// What the predictions are in safe mode, standing still.
-    fn standing(&self) -> Predicted;
-    /// The trace's prediction columns for state `z`.
-    fn predictions(&self, z: &Self::State, predicted: Predicted) -> Predictions;
     /// The six words every sample carries (`SyncInfo::state`), and what re-alignment
-    /// proposes.
-    fn words(&self, z: &Self::State) -> [f64; 6];
+    /// proposes: zero for a law with nothing to carry.
+    fn words(&self, _z: &Self::State) -> [f64; 6] {
+        [0.0; 6]
+    }
     /// The six words the sample of a step carries, given what [`Law::hold`] returned and
     /// the port of the first stage (`None` in safe mode); [`Law::words`] unless the law
     /// sends what it computed in the step (a wave, energy counters).
@@ -200,9 +170,64 @@ pub trait Law: Clone + Debug + Send + 'static {
     /// Once per step, after RK4, with what [`Law::hold`] returned: for a law that
     /// carries something from step to step outside its integrated state.
     fn after(&mut self, _held: &Self::Held) {}
-    /// Re-alignment (only when [`Law::ALIGNS`]): the state becomes `words` and every
+}
+
+/// What a law that predicts the other side's signals adds: the trace's prediction
+/// columns, and the history of its predictions that later steps look up. A law that
+/// predicts nothing implements it empty (every column NaN, nothing recorded).
+pub trait Predicting: Law {
+    /// After RK4: records what later steps look up, `z` being the state at `t_ns` and
+    /// `predicted` what [`Law::rates`] reported at the first stage.
+    fn record(&mut self, _t_ns: i64, _z: &Self::State, _predicted: Predicted) {}
+    /// What the predictions are in safe mode, standing still.
+    fn standing(&self) -> Predicted {
+        Predicted::NONE
+    }
+    /// The trace's prediction columns for state `z`.
+    fn predictions(&self, _z: &Self::State, _predicted: Predicted) -> Predictions {
+        Predictions::NONE
+    }
+}
+
+/// Whether a law's state is re-aligned with the peer's after an outage or a restart
+/// ([`crate::align`]). A law that does not align implements it empty: safe mode then
+/// ends at the first fresh sample.
+pub trait Aligning: Law {
+    /// Whether safe mode latches until the re-alignment protocol has run.
+    const ALIGNS: bool = false;
+    /// Re-alignment (only when [`Aligning::ALIGNS`]): the state becomes `words` and every
     /// stored value of it its standing value.
     fn realign(&mut self, _z: &mut Self::State, _words: &[f64; 6]) {}
+}
+
+/// A side's law as a node runs it: the law, its predictions and its alignment.
+pub trait SideLaw: Law + Predicting + Aligning {}
+
+impl<L: Law + Predicting + Aligning> SideLaw for L {}
+
+/// A law whose rates contain a part that the other side's law of the scheme computes bit
+/// for bit alike from the same state and held inputs (the proposed scheme's predictor
+/// pair, duplicated on both sides by design). The simulator's pair of nodes
+/// ([`crate::node::TwinPair`]) computes that part once for both sides while their keys
+/// are equal; a networked side never uses it.
+pub trait Twinned: Law {
+    /// The shared part of a stage's rates.
+    type Part: Copy;
+    /// What [`Twinned::Part`] is a function of, as bits: two sides whose keys are equal
+    /// (and whose models are) compute the same part at every stage of a step.
+    type Key: Copy + Eq;
+    /// The key of the step that `held` holds, from the state `z` at its start.
+    fn twin_key(&self, z: &Self::State, held: &Self::Held) -> Self::Key;
+    /// [`Law::rates`] with the shared part taken from `part` when given (the other side
+    /// computed it), and the part used, for the other side to take.
+    fn rates_twin(
+        &self,
+        models: &Models,
+        stage: &Stage,
+        z: &Self::State,
+        held: &Self::Held,
+        part: Option<&Self::Part>,
+    ) -> (Output<Self::State>, Self::Part);
 }
 
 /// The parameters of a law that has none: an empty `[schemes.<name>]` table, or none.

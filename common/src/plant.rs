@@ -10,9 +10,14 @@
 //! last step. [`SimulatedDevice`] is the plant and operator (or environment) a
 //! reference device process integrates between its own steps.
 
-use crate::model::{Models, OperatorFilter};
+pub mod dynamics;
+
+pub use dynamics::{MasterPlant, Motion, OperatorDrive, Plant, SlavePlant};
+
+use crate::law::StateVector;
+use crate::model::Models;
+use crate::role::Role;
 use crate::signal::Signal;
-use nalgebra::Vector4;
 
 /// Where the plant of a side is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
@@ -68,15 +73,27 @@ impl PlantSetup {
     }
 }
 
-/// A device's measured state, stamped in run time (ns): position, velocity, and the
-/// measured force from outside (the operator's `Fh` on the master, the environment's
-/// `Fe` on the slave).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A measured state of a side's external plant, from its device driver on
+/// `teleop/<run>/<side>/plant/state`: `x`, `v` the position (rad) and velocity (rad/s),
+/// `force_n` the measured force from outside (the operator's `Fh` on the master, the
+/// environment's `Fe` on the slave, N·m). On the wire `stamp_ns` is when it was
+/// measured, Unix time (ns) on the clock of the host the side runs on; the side turns it
+/// into run time before its node takes the state in.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlantState {
+    pub run_id: u64,
+    pub seq: u64,
     pub stamp_ns: i64,
     pub x: f64,
     pub v: f64,
-    pub force: f64,
+    pub force_n: f64,
+}
+
+impl PlantState {
+    /// A state of no run and no sequence number, as a node takes it in.
+    pub fn at(stamp_ns: i64, x: f64, v: f64, force_n: f64) -> Self {
+        Self { run_id: 0, seq: 0, stamp_ns, x, v, force_n }
+    }
 }
 
 /// The force's rate is measured over at least this much of the device's time (and at
@@ -117,7 +134,7 @@ impl Device {
     pub fn force_rate(&self) -> f64 {
         match (self.base, self.freshest) {
             (Some(b), Some(f)) if f.stamp_ns - b.stamp_ns >= RATE_WINDOW_NS => {
-                (f.force - b.force) / ((f.stamp_ns - b.stamp_ns) as f64 * 1e-9)
+                (f.force_n - b.force_n) / ((f.stamp_ns - b.stamp_ns) as f64 * 1e-9)
             }
             _ => 0.0,
         }
@@ -131,66 +148,147 @@ impl Device {
     }
 }
 
+/// An external plant as its node knows it: the plant's setup and what has come of its
+/// device. It stands beside the integrated [`Plant`]s: the node integrates the plant's
+/// equations only where the device does not measure them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExternalPlant {
+    setup: PlantSetup,
+    device: Device,
+}
+
+/// An external plant's device as a node reads it at a step's start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// The freshest measured state, if any.
+    pub state: Option<PlantState>,
+    /// Its age at the step (`None`: no state yet).
+    pub age_ns: Option<i64>,
+    /// No state, or one older than the timeout: the side is in safe mode.
+    pub fault: bool,
+    /// How far (s) the position is carried forward by the velocity: the age, at most
+    /// the state timeout.
+    pub forward_s: f64,
+    /// The measured force predicted by its rate over `forward_s` plus the plant's lead:
+    /// what the device will measure while the step's command acts on it (zero without a
+    /// state).
+    pub force: f64,
+}
+
+impl Reading {
+    /// The measured position carried forward to the step, and the measured velocity.
+    pub fn motion(&self) -> Option<Motion> {
+        self.state.map(|s| Motion { x: s.x + s.v * self.forward_s, v: s.v })
+    }
+}
+
+impl ExternalPlant {
+    /// The external plant of `setup`, or `None` for a simulated one.
+    pub fn new(setup: PlantSetup) -> Option<Self> {
+        setup.external().then_some(Self { setup, device: Device::default() })
+    }
+
+    /// Takes in a measured state (only a fresher stamp replaces the held one).
+    pub fn receive(&mut self, state: PlantState) {
+        self.device.receive(state);
+    }
+
+    /// The device's freshest state, its age and whether it is at fault at `t_ns`.
+    pub fn read(&self, t_ns: i64) -> Reading {
+        let (age_ns, fault) = self.device.judge(t_ns, &self.setup);
+        // Carried forward no further than the timeout: a stale state is not guessed on.
+        let forward_s = age_ns.unwrap_or(0).min(self.setup.state_timeout_ns) as f64 * 1e-9;
+        let ahead_s = forward_s + self.setup.lead_ns as f64 * 1e-9;
+        let force = self.device.freshest.map_or(0.0, |s| s.force_n + self.device.force_rate() * ahead_s);
+        Reading { state: self.device.freshest, age_ns, fault, forward_s, force }
+    }
+
+    /// `u` saturated to the command limit.
+    pub fn saturate(&self, u: f64) -> f64 {
+        self.setup.saturate(u)
+    }
+}
+
 /// The plant of one side with its operator (master) or environment (slave), as a
-/// reference device integrates it: RK4 with the command held, from the scenario's
-/// initial state. State `[x, v, w1, w2]` (`w` the operator filter, zero on the slave).
+/// reference device integrates it: the node's own [`Plant`] under RK4 with the command
+/// held, from the scenario's initial state.
 #[derive(Debug, Clone)]
 pub struct SimulatedDevice {
-    master: bool,
-    models: Models,
-    filter: OperatorFilter,
+    arm: DeviceArm,
     force: Signal,
     disturbance: Signal,
-    state: Vector4<f64>,
+}
+
+/// A simulated device's plant and its state.
+#[derive(Debug, Clone)]
+enum DeviceArm {
+    Master(MasterPlant, <MasterPlant as Plant>::State),
+    Slave(SlavePlant, <SlavePlant as Plant>::State),
+}
+
+/// One RK4 step of `plant` from `state` at `t_s` over `h_s` with `command_n` held, the
+/// force from outside driven by `drive(t)`.
+fn device_step<P: Plant>(
+    plant: &P,
+    state: &P::State,
+    t_s: f64,
+    h_s: f64,
+    command_n: f64,
+    drive: impl Fn(f64) -> P::Drive,
+) -> P::State {
+    let rates = |t: f64, s: &P::State| plant.rates(s, command_n, plant.outside(s, drive(t)), false);
+    let half = 0.5 * h_s;
+    let k1 = rates(t_s, state);
+    let k2 = rates(t_s + half, &state.stage(&k1, half));
+    let k3 = rates(t_s + half, &state.stage(&k2, half));
+    let k4 = rates(t_s + h_s, &state.stage(&k3, h_s));
+    state.update([&k1, &k2, &k3, &k4], h_s / 6.0)
 }
 
 impl SimulatedDevice {
-    /// The plant of the master (`master`) or the slave, at rest at `(x0, v0)`; `force` is
-    /// the operator's `Fhext(t)` (ignored on the slave), `disturbance` the additive one.
-    pub fn new(master: bool, models: &Models, x0: f64, v0: f64, force: Signal, disturbance: Signal) -> Self {
-        Self {
-            master,
-            filter: OperatorFilter::new(&models.params),
-            models: models.clone(),
-            force,
-            disturbance,
-            state: Vector4::new(x0, v0, 0.0, 0.0),
-        }
+    /// The plant of side `role` (the master's, or else the slave's), at rest at
+    /// `(x0, v0)`; `force` is the operator's `Fhext(t)` (ignored on the slave),
+    /// `disturbance` the additive one.
+    pub fn new(role: Role, models: &Models, x0: f64, v0: f64, force: Signal, disturbance: Signal) -> Self {
+        let at = Motion { x: x0, v: v0 };
+        let arm = match role {
+            Role::Master => {
+                let plant = MasterPlant::new(models);
+                DeviceArm::Master(plant, plant.start(at))
+            }
+            _ => {
+                let plant = SlavePlant::new(models);
+                DeviceArm::Slave(plant, plant.start(at))
+            }
+        };
+        Self { arm, force, disturbance }
     }
 
-    /// The force from outside at `(t, state)`: `Fh` on the master, `Fe` on the slave.
-    fn outside(&self, t: f64, s: &Vector4<f64>) -> f64 {
-        if self.master {
-            self.filter.output([s[2], s[3]], s[0]) + self.force.at(t) + self.disturbance.at(t)
-        } else {
-            self.models.params.friction(s[1]) + self.disturbance.at(t)
-        }
-    }
-
-    fn rates(&self, t: f64, s: &Vector4<f64>, command_n: f64) -> Vector4<f64> {
-        let p = &self.models.params;
-        let f = self.outside(t, s);
-        if self.master {
-            let dw = self.filter.derivative([s[2], s[3]], s[0]);
-            Vector4::new(s[1], (command_n + f) / p.mm, dw[0], dw[1])
-        } else {
-            Vector4::new(s[1], (command_n - f) / p.ms, 0.0, 0.0)
-        }
+    fn operator(&self, t: f64) -> OperatorDrive {
+        OperatorDrive { fhext: self.force.at(t), disturbance: self.disturbance.at(t) }
     }
 
     /// Integrates from `t_s` over `h_s` with `command_n` held (one RK4 step).
     pub fn advance(&mut self, t_s: f64, h_s: f64, command_n: f64) {
-        let s = self.state;
-        let k1 = self.rates(t_s, &s, command_n);
-        let k2 = self.rates(t_s + h_s / 2.0, &(s + k1 * (h_s / 2.0)), command_n);
-        let k3 = self.rates(t_s + h_s / 2.0, &(s + k2 * (h_s / 2.0)), command_n);
-        let k4 = self.rates(t_s + h_s, &(s + k3 * h_s), command_n);
-        self.state = s + (k1 + (k2 + k3) * 2.0 + k4) * (h_s / 6.0);
+        let (force, disturbance) = (&self.force, &self.disturbance);
+        match &mut self.arm {
+            DeviceArm::Master(plant, state) => {
+                let drive = |t| OperatorDrive { fhext: force.at(t), disturbance: disturbance.at(t) };
+                *state = device_step(plant, state, t_s, h_s, command_n, drive);
+            }
+            DeviceArm::Slave(plant, state) => {
+                *state = device_step(plant, state, t_s, h_s, command_n, |t| disturbance.at(t));
+            }
+        }
     }
 
     /// What the device measures at `t_s`: position, velocity, force from outside.
     pub fn measure(&self, t_s: f64) -> (f64, f64, f64) {
-        (self.state[0], self.state[1], self.outside(t_s, &self.state))
+        let (Motion { x, v }, f) = match &self.arm {
+            DeviceArm::Master(plant, s) => (plant.motion(s), plant.outside(s, self.operator(t_s))),
+            DeviceArm::Slave(plant, s) => (plant.motion(s), plant.outside(s, self.disturbance.at(t_s))),
+        };
+        (x, v, f)
     }
 }
 
@@ -204,8 +302,8 @@ mod tests {
         let setup = PlantSetup { state_timeout_ns: 10, ..PlantSetup::default() };
         let mut d = Device::default();
         assert_eq!(d.judge(0, &setup), (None, true));
-        d.receive(PlantState { stamp_ns: 100, x: 1.0, v: 0.0, force: 0.0 });
-        d.receive(PlantState { stamp_ns: 90, x: 2.0, v: 0.0, force: 0.0 });
+        d.receive(PlantState::at(100, 1.0, 0.0, 0.0));
+        d.receive(PlantState::at(90, 2.0, 0.0, 0.0));
         assert_eq!(d.freshest.unwrap().x, 1.0);
         assert_eq!(d.judge(110, &setup), (Some(10), false));
         assert_eq!(d.judge(111, &setup), (Some(11), true));
@@ -216,7 +314,7 @@ mod tests {
     #[test]
     fn the_force_rate_is_measured_over_a_window_and_starts_over_after_a_gap() {
         let mut d = Device::default();
-        let at = |t_ms: i64, force: f64| PlantState { stamp_ns: t_ms * 1_000_000, x: 0.0, v: 0.0, force };
+        let at = |t_ms: i64, force: f64| PlantState::at(t_ms * 1_000_000, 0.0, 0.0, force);
         // F = 2 t (N m, t in s): a rate of 2 once 5 ms of states have come, not before.
         for k in 0..5 {
             d.receive(at(k, 2e-3 * k as f64));
@@ -246,7 +344,7 @@ mod tests {
         // Ms vs' = -Fe, Fe = sigma1 vs + fn atan(vs/delta): from vs = 1 with no command the
         // velocity decays, and the measured force is the friction at that velocity.
         let models = Models::new(&Params::default());
-        let mut d = SimulatedDevice::new(false, &models, 0.0, 1.0, Signal::Zero, Signal::Zero);
+        let mut d = SimulatedDevice::new(Role::Slave, &models, 0.0, 1.0, Signal::Zero, Signal::Zero);
         let (_, v0, f0) = d.measure(0.0);
         assert_eq!(f0, models.params.friction(1.0));
         for k in 0..10 {
@@ -262,7 +360,7 @@ mod tests {
         // At rest at 0 with Fhext = 1: Mm vm' = Fh = Gh xm + 1 = 1 at the start.
         let models = Models::new(&Params::default());
         let one = Signal::Sine { amplitude: 0.0, omega_rad_s: 1.0, phase_rad: 0.0, offset: 1.0 };
-        let mut d = SimulatedDevice::new(true, &models, 0.0, 0.0, one, Signal::Zero);
+        let mut d = SimulatedDevice::new(Role::Master, &models, 0.0, 0.0, one, Signal::Zero);
         assert_eq!(d.measure(0.0), (0.0, 0.0, 1.0));
         let h = 1e-4;
         d.advance(0.0, h, 0.0);

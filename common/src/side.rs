@@ -1,35 +1,33 @@
-//! One side node of any registered scheme, driven with wire samples: what the real-time
-//! shell and the replayer hold.
+//! One side node of any registered scheme as the real-time shell and the replayer hold
+//! it: it stamps the run's id on what it sends.
 
 use crate::node::{Node, NodeSetup, Telemetry};
+use crate::role::Role;
 use crate::sample::Sample;
 use crate::scheme::Scheme;
-use crate::wire::WireSample;
 
-/// A master or slave node of any registered scheme, taking and giving [`WireSample`]s.
+/// A master or slave node of any registered scheme, stepped with the samples of the run.
 #[derive(Debug)]
 pub struct Side {
     node: Box<dyn Node>,
-    arrived: Vec<Sample>,
 }
 
 impl Side {
-    /// The node of `scheme` of the master (`master`) or the slave built from `setup`.
-    pub fn new(scheme: Scheme, master: bool, setup: NodeSetup) -> Self {
-        Self { node: scheme.node(master, setup, None), arrived: Vec::new() }
+    /// The node of `scheme` of side `role` built from `setup`.
+    pub fn new(scheme: Scheme, role: Role, setup: NodeSetup) -> Self {
+        Self { node: scheme.node(role, setup, None) }
     }
 
     /// The node restarted mid-run, its plant at rest at `x` (see
     /// [`crate::node::MasterNode::rejoin`]).
-    pub fn rejoin(scheme: Scheme, master: bool, setup: NodeSetup, x: f64) -> Self {
-        Self { node: scheme.node(master, setup, Some(x)), arrived: Vec::new() }
+    pub fn rejoin(scheme: Scheme, role: Role, setup: NodeSetup, x: f64) -> Self {
+        Self { node: scheme.node(role, setup, Some(x)) }
     }
 
-    /// Steps with the other side's samples that have arrived; returns this side's sample.
-    pub fn step(&mut self, run_id: u64, t_ns: i64, arrived: &[WireSample]) -> WireSample {
-        self.arrived.clear();
-        self.arrived.extend(arrived.iter().map(WireSample::sample));
-        WireSample::new(run_id, &self.node.step(t_ns, &self.arrived))
+    /// Steps with the other side's samples that have arrived; returns this side's sample
+    /// of run `run_id`.
+    pub fn step(&mut self, run_id: u64, t_ns: i64, arrived: &[Sample]) -> Sample {
+        Sample { run_id, ..self.node.step(t_ns, arrived) }
     }
 
     /// Sets the operator's external force (master only; ignored on the slave).

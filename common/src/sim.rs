@@ -8,6 +8,7 @@ use crate::delay::{ChannelDelay, Warm};
 use crate::forge::{Direction, Forgery, Injector};
 use crate::gate::Gate;
 use crate::node::{Node, Pair, Telemetry};
+use crate::role::Role;
 use crate::sample::Sample;
 use crate::scenario::Scenario;
 use crate::scheme::Scheme;
@@ -261,8 +262,8 @@ pub struct Simulator {
     /// The master's gate (on the slave's samples) and the slave's.
     pub master_gate: Gate,
     pub slave_gate: Gate,
-    pub inject_m2s: Injector<Sample>,
-    pub inject_s2m: Injector<Sample>,
+    pub inject_m2s: Injector,
+    pub inject_s2m: Injector,
     delay_m2s: ChannelDelay,
     delay_s2m: ChannelDelay,
     step_ns: i64,
@@ -281,14 +282,14 @@ impl Simulator {
     pub fn with_forgeries(s: &Scenario, scheme: Scheme, forgeries: &[Forgery]) -> Self {
         let setup = s.node_setup(scheme);
         // What each side sends at t = 0: the base of a forgery before anything arrived.
-        let m0 = scheme.node(true, setup.clone(), None).step(0, &[]);
-        let s0 = scheme.node(false, setup.clone(), None).step(0, &[]);
+        let m0 = scheme.node(Role::Master, setup.clone(), None).step(0, &[]);
+        let s0 = scheme.node(Role::Slave, setup.clone(), None).step(0, &[]);
         let [m2s, s2m] = channels(s);
         Self {
             arrived_m: Vec::new(),
             arrived_s: Vec::new(),
-            master_gate: Gate::new(&s.limits, false, setup.horizon_ns),
-            slave_gate: Gate::new(&s.limits, true, setup.horizon_ns),
+            master_gate: Gate::new(&s.limits, Role::Slave, setup.horizon_ns),
+            slave_gate: Gate::new(&s.limits, Role::Master, setup.horizon_ns),
             inject_m2s: Injector::new(Direction::M2s, forgeries, m0),
             inject_s2m: Injector::new(Direction::S2m, forgeries, s0),
             nodes: scheme.pair(setup),

@@ -1,9 +1,10 @@
 //! The wire format: every message is one version byte followed by the bincode encoding
 //! (fixed-width integers, little endian) of a [`Message`]. One [`encode`] and one
 //! [`decode`]; `decode` rejects another version, trailing bytes, truncation and any
-//! non-finite number, so that a bad datagram is counted and dropped, never used.
+//! non-finite number, so that a bad datagram is counted and dropped, never used. A
+//! side's sample on the wire is the [`Sample`] the nodes exchange.
 
-use crate::align::SyncInfo;
+use crate::plant::PlantState;
 use crate::sample::Sample;
 use serde::{Deserialize, Serialize};
 
@@ -17,39 +18,7 @@ pub const SAMPLE_BYTES: usize = 127;
 /// Larger datagrams are refused before decoding.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
 
-/// Which process speaks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Role {
-    Master,
-    Slave,
-    Emulator,
-}
-
-impl Role {
-    pub fn name(self) -> &'static str {
-        match self {
-            Role::Master => "master",
-            Role::Slave => "slave",
-            Role::Emulator => "emulator",
-        }
-    }
-}
-
-/// A sample of one side on the wire: `(x, v, force)` are `(xm, vm, Fhext)` from the
-/// master and `(xs, vs, Fe)` from the slave. `delay_in_ns` is the sender's measured
-/// incoming delay, `-1` before it has received anything; `sync` the state of its
-/// predictor copies ([`crate::align`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct WireSample {
-    pub run_id: u64,
-    pub seq: u64,
-    pub stamp_ns: i64,
-    pub x: f64,
-    pub v: f64,
-    pub force: f64,
-    pub delay_in_ns: i64,
-    pub sync: SyncInfo,
-}
+pub use crate::role::Role;
 
 /// Announces a process and the parameters its predictors depend on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -103,21 +72,6 @@ pub struct Force {
     pub force_n: f64,
 }
 
-/// A measured state of a side's external plant, from its device driver on
-/// `teleop/<run>/<side>/plant/state` ([`crate::plant`]): `stamp_ns` is when it was
-/// measured, Unix time (ns) on the clock of the host the side runs on; `x`, `v` the
-/// position (rad) and velocity (rad/s); `force_n` the measured force from outside (the
-/// operator's on the master, the environment's on the slave, N·m).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PlantState {
-    pub run_id: u64,
-    pub seq: u64,
-    pub stamp_ns: i64,
-    pub x: f64,
-    pub v: f64,
-    pub force_n: f64,
-}
-
 /// A side's command to its external plant on `teleop/<run>/<side>/plant/command`:
 /// `step` is the step number (from 0 at the run's start), `stamp_ns` the step's
 /// instant as Unix time (ns) on the side's host clock, `t_ns` its run time
@@ -156,8 +110,8 @@ pub struct ClockReply {
 /// Every message of the protocol.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Message {
-    Master(WireSample),
-    Slave(WireSample),
+    Master(Sample),
+    Slave(Sample),
     Hello(Hello),
     Start(Start),
     Ack(Ack),
@@ -241,44 +195,16 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
     }
 }
 
-impl WireSample {
-    /// `s` of run `run_id` on the wire.
-    pub fn new(run_id: u64, s: &Sample) -> Self {
-        Self {
-            run_id,
-            seq: s.seq,
-            stamp_ns: s.stamp_ns,
-            x: s.x,
-            v: s.v,
-            force: s.force,
-            delay_in_ns: s.delay_in_ns.unwrap_or(-1),
-            sync: s.sync,
-        }
-    }
-
-    /// The sample as the nodes take it.
-    pub fn sample(&self) -> Sample {
-        Sample {
-            seq: self.seq,
-            stamp_ns: self.stamp_ns,
-            x: self.x,
-            v: self.v,
-            force: self.force,
-            delay_in_ns: (self.delay_in_ns >= 0).then_some(self.delay_in_ns),
-            sync: self.sync,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::align::SyncInfo;
     use proptest::prelude::*;
 
-    fn sample() -> WireSample {
+    fn sample() -> Sample {
         let sync =
             SyncInfo { epoch: 2, safe: true, confirmed: false, proposal: 3, resume_ns: 9_000_000, state: [0.25; 6] };
-        WireSample { run_id: 7, seq: 3, stamp_ns: 1_000_000, x: 0.5, v: -1.0, force: 2.0, delay_in_ns: -1, sync }
+        Sample { run_id: 7, seq: 3, stamp_ns: 1_000_000, x: 0.5, v: -1.0, force: 2.0, delay_in_ns: -1, sync }
     }
 
     #[test]
@@ -302,7 +228,7 @@ mod tests {
         }
         assert_eq!(bytes, want);
         assert_eq!(bytes.len(), SAMPLE_BYTES, "samples are fixed-size");
-        assert_eq!(encode(&Message::Slave(WireSample { x: 9.0, ..sample() })).len(), SAMPLE_BYTES);
+        assert_eq!(encode(&Message::Slave(Sample { x: 9.0, ..sample() })).len(), SAMPLE_BYTES);
     }
 
     #[test]
@@ -386,7 +312,7 @@ mod tests {
         assert_eq!(decode(&trailing), Err(WireError::Trailing(1)));
         assert!(matches!(decode(&good[..good.len() - 1]), Err(WireError::Malformed(_))));
         assert!(matches!(decode(&[WIRE_VERSION, 200, 0, 0, 0]), Err(WireError::Malformed(_))), "unknown variant");
-        let nan = encode(&Message::Slave(WireSample { v: f64::NAN, ..sample() }));
+        let nan = encode(&Message::Slave(Sample { v: f64::NAN, ..sample() }));
         assert_eq!(decode(&nan), Err(WireError::NonFinite("v")));
         let mut bad_state = sample();
         bad_state.sync.state[4] = f64::NEG_INFINITY;
@@ -509,7 +435,7 @@ mod tests {
     proptest! {
         #[test]
         fn samples_round_trip(run_id: u64, seq: u64, stamp_ns: i64, x in -1e9f64..1e9, v in -1e9f64..1e9, f in -1e9f64..1e9, d in -1i64..i64::MAX) {
-            let s = WireSample { run_id, seq, stamp_ns, x, v, force: f, delay_in_ns: d, sync: SyncInfo { epoch: seq as u32, ..SyncInfo::default() } };
+            let s = Sample { run_id, seq, stamp_ns, x, v, force: f, delay_in_ns: d, sync: SyncInfo { epoch: seq as u32, ..SyncInfo::default() } };
             prop_assert_eq!(decode(&encode(&Message::Slave(s))).unwrap(), Message::Slave(s));
         }
 

@@ -6,6 +6,7 @@
 
 use common::node::Node;
 use common::plant::{PlantKind, PlantSetup, PlantState, SimulatedDevice};
+use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::signal::Signal;
@@ -14,28 +15,28 @@ use std::path::Path;
 
 const MS: i64 = 1_000_000;
 
-fn external(master: bool, limit: f64) -> Box<dyn Node> {
+fn external(role: Role, limit: f64) -> Box<dyn Node> {
     let s = Scenario::paper();
     let mut setup = s.side_setup(Scheme::PROPOSED);
     let plant =
         PlantSetup { kind: PlantKind::External, state_timeout_ns: 10 * MS, command_limit_n: limit, lead_ns: MS };
-    if master {
+    if role == Role::Master {
         setup.master_plant = plant;
     } else {
         setup.slave_plant = plant;
     }
-    Scheme::PROPOSED.node(master, setup, None)
+    Scheme::PROPOSED.node(role, setup, None)
 }
 
 #[test]
 fn the_master_uses_the_measured_state_and_commands_no_force_on_a_device_fault() {
-    let mut node = external(true, 0.5);
+    let mut node = external(Role::Master, 0.5);
     node.step(0, &[]);
     let t = *node.telemetry();
     assert!(t.device_fault && t.safe && t.u == 0.0 && t.device_age_ns.is_none(), "no state yet: {t:?}");
 
-    node.set_plant_state(PlantState { stamp_ns: 0, x: 0.2, v: 1.0, force: 0.3 });
-    node.set_plant_state(PlantState { stamp_ns: -MS, x: 9.0, v: 9.0, force: 9.0 }); // older: ignored
+    node.set_plant_state(PlantState::at(0, 0.2, 1.0, 0.3));
+    node.set_plant_state(PlantState::at(-MS, 9.0, 9.0, 9.0)); // older: ignored
     let sample = node.step(MS, &[]);
     let t = *node.telemetry();
     assert_eq!(t.device_age_ns, Some(MS));
@@ -44,9 +45,9 @@ fn the_master_uses_the_measured_state_and_commands_no_force_on_a_device_fault() 
     assert_eq!((sample.x, sample.v), (t.x, t.v));
     assert!(t.u.abs() <= 0.5, "saturated: {}", t.u);
     // Unsaturated, the same step commands more than the limit: the saturation acted.
-    let mut free = external(true, 100.0);
+    let mut free = external(Role::Master, 100.0);
     free.step(0, &[]);
-    free.set_plant_state(PlantState { stamp_ns: 0, x: 0.2, v: 1.0, force: 0.3 });
+    free.set_plant_state(PlantState::at(0, 0.2, 1.0, 0.3));
     free.step(MS, &[]);
     assert!(free.telemetry().u.abs() > 0.5, "{}", free.telemetry().u);
     assert_eq!(t.u, free.telemetry().u.clamp(-0.5, 0.5));
@@ -60,8 +61,8 @@ fn the_master_uses_the_measured_state_and_commands_no_force_on_a_device_fault() 
 
 #[test]
 fn the_slave_holds_with_damping_on_a_device_fault() {
-    let mut node = external(false, 100.0);
-    node.set_plant_state(PlantState { stamp_ns: 0, x: 0.3, v: 0.5, force: 0.2 });
+    let mut node = external(Role::Slave, 100.0);
+    node.set_plant_state(PlantState::at(0, 0.3, 0.5, 0.2));
     node.step(0, &[]);
     assert!(!node.telemetry().safe, "fresh state, link within its bound");
     node.step(20 * MS, &[]);
@@ -79,9 +80,9 @@ fn the_slave_holds_with_damping_on_a_device_fault() {
 #[test]
 fn a_simulated_plant_ignores_measured_states() {
     let s = Scenario::paper();
-    let mut a = Scheme::PROPOSED.node(true, s.side_setup(Scheme::PROPOSED), None);
+    let mut a = Scheme::PROPOSED.node(Role::Master, s.side_setup(Scheme::PROPOSED), None);
     let mut b = a.clone();
-    b.set_plant_state(PlantState { stamp_ns: 0, x: 5.0, v: 5.0, force: 5.0 });
+    b.set_plant_state(PlantState::at(0, 5.0, 5.0, 5.0));
     for k in 0..5 {
         assert_eq!(a.step(k * MS, &[]), b.step(k * MS, &[]));
     }
@@ -102,11 +103,20 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
         lead_ns: (lead_s * 1e9) as i64,
     };
     (setup.master_plant, setup.slave_plant) = (plant, plant);
-    let mut nodes =
-        [Scheme::PROPOSED.node(true, setup.clone(), None), Scheme::PROPOSED.node(false, setup.clone(), None)];
+    let mut nodes = [
+        Scheme::PROPOSED.node(Role::Master, setup.clone(), None),
+        Scheme::PROPOSED.node(Role::Slave, setup.clone(), None),
+    ];
     let mut devices = [
-        SimulatedDevice::new(true, &setup.models, setup.xm0, setup.vm0, setup.operator_force.clone(), Signal::Zero),
-        SimulatedDevice::new(false, &setup.models, setup.xs0, setup.vs0, Signal::Zero, Signal::Zero),
+        SimulatedDevice::new(
+            Role::Master,
+            &setup.models,
+            setup.xm0,
+            setup.vm0,
+            setup.operator_force.clone(),
+            Signal::Zero,
+        ),
+        SimulatedDevice::new(Role::Slave, &setup.models, setup.xs0, setup.vs0, Signal::Zero, Signal::Zero),
     ];
     let mut channels = [VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone())];
     // In flight: (arrival, state) to each node, (arrival, command) to each device.
@@ -122,7 +132,7 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
         while t_dev <= t {
             for d in 0..2 {
                 let (x, v, force) = devices[d].measure(t_dev.max(0) as f64 * 1e-9);
-                states[d].push((t_dev + transport_ns, PlantState { stamp_ns: t_dev, x, v, force }));
+                states[d].push((t_dev + transport_ns, PlantState::at(t_dev, x, v, force)));
                 if let Some(&(_, c)) = commands[d].iter().rev().find(|(at, _)| *at <= t_dev) {
                     held[d] = c;
                 }

@@ -7,6 +7,7 @@
 use common::forge::{Direction, Forged, Forgery, Mode};
 use common::gate::{Limits, Verdict};
 use common::node::Telemetry;
+use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{Simulator, VirtualChannel};
@@ -37,7 +38,8 @@ fn from_toml(text: &str) -> Scenario {
 /// The simulator as it was before the gate: nodes joined by the bare virtual channel.
 fn ungated(s: &Scenario, scheme: Scheme) -> Vec<(Telemetry, Telemetry)> {
     let setup = s.node_setup(scheme);
-    let (mut master, mut slave) = (scheme.node(true, setup.clone(), None), scheme.node(false, setup, None));
+    let (mut master, mut slave) =
+        (scheme.node(Role::Master, setup.clone(), None), scheme.node(Role::Slave, setup, None));
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
     (0..=s.steps())

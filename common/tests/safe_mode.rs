@@ -5,6 +5,7 @@
 //! are bit-identical again.
 
 use common::node::Telemetry;
+use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate_target, VirtualChannel};
@@ -54,8 +55,10 @@ fn scenario() -> Scenario {
 fn run(f: &Faults) -> Outcome {
     let s = scenario();
     let setup = s.node_setup(Scheme::PROPOSED);
-    let (mut master, mut slave) =
-        (Scheme::PROPOSED.node(true, setup.clone(), None), Scheme::PROPOSED.node(false, setup.clone(), None));
+    let (mut master, mut slave) = (
+        Scheme::PROPOSED.node(Role::Master, setup.clone(), None),
+        Scheme::PROPOSED.node(Role::Slave, setup.clone(), None),
+    );
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
     let target = simulate_target(&s);
@@ -82,10 +85,10 @@ fn run(f: &Faults) -> Outcome {
         m2s.deliver(t, &mut to_s);
         // A restart: a new node, at rest where the old one was last recorded.
         if t == f.master_down.end && !f.master_down.is_empty() {
-            master = Scheme::PROPOSED.node(true, setup.clone(), Some(mt.x));
+            master = Scheme::PROPOSED.node(Role::Master, setup.clone(), Some(mt.x));
         }
         if t == f.slave_down.end && !f.slave_down.is_empty() {
-            slave = Scheme::PROPOSED.node(false, setup.clone(), Some(st.x));
+            slave = Scheme::PROPOSED.node(Role::Slave, setup.clone(), Some(st.x));
         }
         let master_up = !f.master_down.contains(&t);
         let slave_up = !f.slave_down.contains(&t);

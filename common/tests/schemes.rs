@@ -3,6 +3,7 @@
 //! delay against its own delay-free loop, and the trends of a delay and loss sweep.
 
 use common::model::Models;
+use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, EnergySummary, Row, Simulator};
@@ -331,7 +332,8 @@ fn a_pair_steps_as_its_two_nodes_alone() {
     for (scheme, (jm, js)) in Scheme::all().into_iter().flat_map(|scheme| [(scheme, (5, 7)), (scheme, (6, 6))]) {
         let setup = s.node_setup(scheme);
         let mut pair = scheme.pair(setup.clone());
-        let (mut master, mut slave) = (scheme.node(true, setup.clone(), None), scheme.node(false, setup, None));
+        let (mut master, mut slave) =
+            (scheme.node(Role::Master, setup.clone(), None), scheme.node(Role::Slave, setup, None));
         // Each direction delivers a sample 40 to 40 + j steps after it was sent, none
         // sent in [2 s, 3.5 s) (past the 1 s bound).
         let (mut to_m, mut to_s) = (Line::new(), Line::new());

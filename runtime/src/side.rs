@@ -162,7 +162,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         None
     };
 
-    let plant_kind = scenario.plant(master).kind;
+    let plant_kind = scenario.plant(role).kind;
     let mut plant = match (plant_kind, scenario.ros2()) {
         (common::plant::PlantKind::Simulated, _) => None,
         (common::plant::PlantKind::Ros2, Some(spec)) => Some(ros2::open(&session, &spec, id, clock, tx.clone()).await?),
@@ -301,7 +301,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let steps = whole.last_step;
     let mut wall = crate::clock::WallSteps::new(&args.clock.wall_steps);
     let mut plan = LoopPlan {
-        master,
+        role,
         run_id: id,
         start_ns: start,
         step_ns,
@@ -331,7 +331,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
                     plan.first_step as f64 * step_ns as f64 * 1e-9
                 );
             }
-            let node = stepper::node(scheme, master, setup, resume_x);
+            let node = stepper::node(scheme, role, setup, resume_x);
             let mut looped = Stepper::new(plan, node, trace, inbox);
             stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample, command, telemetry| {
                 // The device first: its command is what the step is late for.

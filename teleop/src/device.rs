@@ -26,19 +26,31 @@
 
 use crate::Failure;
 use anyhow::anyhow;
+use common::plant::PlantState;
 use common::plant::SimulatedDevice;
+use common::role::Role;
 use common::scenario::Scenario;
-use common::wire::{decode, encode, Message, PlantState};
+use common::wire::{decode, encode, Message};
 use runtime::keys::Keys;
 use runtime::net::ZenohArgs;
 use runtime::scenario_args::ScenarioArgs;
 use std::sync::{Arc, Mutex};
 use zenoh::Wait;
 
+/// The side whose plant a device is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum DeviceRole {
     Master,
     Slave,
+}
+
+impl DeviceRole {
+    pub fn role(self) -> Role {
+        match self {
+            DeviceRole::Master => Role::Master,
+            DeviceRole::Slave => Role::Slave,
+        }
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -143,16 +155,16 @@ impl Stepping {
         Self { device, t_s: None, max_h_s: period_s }
     }
 
-    /// The plant of the master (`master`) or the slave of `scenario`, with its operator
-    /// or environment, stepped at `rate_hz`.
-    pub fn of(scenario: &Scenario, master: bool, rate_hz: f64) -> Self {
+    /// The plant of side `role` of `scenario`, with its operator or environment,
+    /// stepped at `rate_hz`.
+    pub fn of(scenario: &Scenario, role: Role, rate_hz: f64) -> Self {
         let setup = scenario.node_setup(common::scheme::Scheme::PROPOSED);
-        let (x0, v0, force, disturbance) = if master {
+        let (x0, v0, force, disturbance) = if role == Role::Master {
             (setup.xm0, setup.vm0, setup.operator_force.clone(), setup.operator_disturbance.clone())
         } else {
             (setup.xs0, setup.vs0, common::signal::Signal::Zero, setup.environment_disturbance.clone())
         };
-        let device = SimulatedDevice::new(master, &setup.models, x0, v0, force, disturbance);
+        let device = SimulatedDevice::new(role, &setup.models, x0, v0, force, disturbance);
         Self::new(device, 1.0 / rate_hz)
     }
 
@@ -185,7 +197,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     let _ = nix::unistd::setsid();
     let scenario = args.scenario.load()?;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
-    let master = args.role == DeviceRole::Master;
+    let role = args.role.role();
     if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {
         return Err(Failure::Input(anyhow!("--rate: must be in [1, 20000] steps per second, got {}", args.rate)));
     }
@@ -197,12 +209,12 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
         }
     }
     if args.ros2 {
-        if master {
+        if role == Role::Master {
             return Err(Failure::Input(anyhow!("--ros2: a ROS 2 robot is the slave's plant (--role slave)")));
         }
         return crate::ros2_device::run(args, &scenario);
     }
-    let side = if master { "master" } else { "slave" };
+    let side = role.name();
     let run_id = runtime::side::run_id(&args.run);
     // The run's start on this clock is the command's stamp minus its run time.
     let (session, inbox, sub) =
@@ -217,7 +229,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
     tracing::info!("{side} device on {} at {} Hz, waiting for commands", keys.plant_state(side), args.rate);
-    let stepping = Stepping::of(&scenario, master, args.rate);
+    let stepping = Stepping::of(&scenario, role, args.rate);
     let outcome = drive(args, stepping, &inbox, &keys.plant_command(side), |seq, now, (x, v, f)| {
         let state = PlantState { run_id, seq, stamp_ns: now, x, v, force_n: f };
         let _ = publisher.put(encode(&Message::PlantState(state))).wait();

@@ -13,7 +13,8 @@ use crate::Failure;
 use anyhow::anyhow;
 use common::output::topics::{Topic, Topics};
 use common::target::TargetPoint;
-use common::wire::{decode, Message, WireSample};
+use common::wire::{decode, Message};
+use common::Sample;
 use runtime::keys::{Direction, Keys};
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -109,7 +110,7 @@ impl Downsample {
 }
 
 /// The live row of a side's sample, with the target at its step.
-pub fn row(s: &WireSample, master: bool, target: Option<&TargetPoint>) -> LiveRow {
+pub fn row(s: &Sample, master: bool, target: Option<&TargetPoint>) -> LiveRow {
     let x_r = target.map_or(f64::NAN, |t| if master { t.xm } else { t.xs });
     LiveRow {
         t_s: s.stamp_ns as f64 * 1e-9,

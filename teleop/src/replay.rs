@@ -21,11 +21,12 @@
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use common::gate::{judge_force, Gate, Observed, Verdict};
+use common::gate::{judge_force, Gate, Verdict};
 use common::output::{InboxRow, Record, SideRow};
+use common::role::Role;
 use common::scenario::Scenario;
 use common::side::Side;
-use common::wire::WireSample;
+use common::Sample;
 use runtime::meta::Meta;
 use std::path::{Path, PathBuf};
 
@@ -62,7 +63,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     scenario.step_ns = meta.step_ns;
     let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
     let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
-    let master = meta.role == "master";
+    let role = if meta.role == "master" { Role::Master } else { Role::Slave };
     let setup = scenario.side_setup(scheme);
     let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
     // Stretches [a, b) of rows: a new one after every gap longer than the trace's
@@ -72,19 +73,19 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
     bounds.push(steps.len());
     let (mut next, mut checked, mut unchecked) = (0usize, 0usize, 0usize);
-    let mut arrived: Vec<WireSample> = Vec::new();
+    let mut arrived: Vec<Sample> = Vec::new();
     for w in bounds.windows(2) {
         let (a, b) = (w[0], w[1]);
         if a == b {
             continue;
         }
         let mut node = if steps[a] == 0 {
-            Side::new(scheme, master, setup.clone())
+            Side::new(scheme, role, setup.clone())
         } else {
-            Side::rejoin(scheme, master, setup.clone(), trace[a].x)
+            Side::rejoin(scheme, role, setup.clone(), trace[a].x)
         };
         // The same gate as the process's, fresh with it.
-        let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);
+        let mut gate = Gate::new(&scenario.limits, role.peer(), setup.horizon_ns);
         // Before a crash, only the steps whose inputs are surely all in the inbox.
         let limit = if b < steps.len() {
             inbox.iter().filter(|r| (steps[a]..=steps[b - 1]).contains(&r.step)).map(|r| r.step).max().unwrap_or(0)

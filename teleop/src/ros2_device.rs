@@ -70,7 +70,7 @@ pub fn run(args: &DeviceArgs, scenario: &Scenario) -> Result<(), Failure> {
     }
     let gid = node.gid(PUBLISHER_ID);
     tracing::info!("ROS 2 robot on {state_key} at {} Hz (joint {}), waiting for commands", args.rate, spec.joint);
-    let stepping = Stepping::of(scenario, false, args.rate);
+    let stepping = Stepping::of(scenario, common::role::Role::Slave, args.rate);
     let outcome = drive(args, stepping, &inbox, &command_key, |seq, now, (x, v, f)| {
         let msg = JointState {
             header: Header { stamp: Time::from_unix_ns(now), frame_id: String::new() },

@@ -8,6 +8,7 @@ use crate::launch::Endings;
 use crate::{default_out, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
+use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, ErrorSummary, Row, SchemeRun, Simulation};
@@ -355,7 +356,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         sibling(bin).map_err(Failure::Input)?;
     }
     for side in &args.external {
-        let plant = scenario.plant(side == "master");
+        let plant = scenario.plant(if side == "master" { Role::Master } else { Role::Slave });
         if !plant.external() {
             return Err(Failure::Input(anyhow!(
                 "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\" or \"ros2\"",

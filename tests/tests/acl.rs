@@ -20,7 +20,8 @@
 //! configurations this test fails (checked by hand, see the README).
 
 use common::output::{InboxRow, Record};
-use common::wire::{encode, ClockReply, Message, Role, WireSample};
+use common::wire::{encode, ClockReply, Message, Role};
+use common::Sample;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -167,7 +168,7 @@ fn due(steps: u64) -> u64 {
 /// (m2s) or the slave's: a fresh marker, one 10 s ahead, another run's, the wrong
 /// kind, and garbage.
 fn forgeries(key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
-    let marker = WireSample {
+    let marker = Sample {
         run_id: run_id(RUN),
         seq: MARKER_SEQ + round,
         stamp_ns,
@@ -178,19 +179,19 @@ fn forgeries(key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
         sync: Default::default(),
     };
     let m2s = key.contains("/m2s/");
-    let wrap = |w: WireSample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
+    let wrap = |w: Sample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
     vec![
         wrap(marker, true),
-        wrap(WireSample { stamp_ns: stamp_ns + 10_000_000_000, ..marker }, true),
-        wrap(WireSample { run_id: run_id("acl-other"), ..marker }, true),
+        wrap(Sample { stamp_ns: stamp_ns + 10_000_000_000, ..marker }, true),
+        wrap(Sample { run_id: run_id("acl-other"), ..marker }, true),
         wrap(marker, false),
         vec![7u8; 61],
     ]
 }
 
 /// A well-formed sample of another run.
-fn foreign_sample(stamp_ns: i64) -> WireSample {
-    WireSample {
+fn foreign_sample(stamp_ns: i64) -> Sample {
+    Sample {
         run_id: run_id("acl-other"),
         seq: MARKER_SEQ,
         stamp_ns,

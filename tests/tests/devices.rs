@@ -341,13 +341,13 @@ fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
     const MARK: f64 = 7.77;
     let state = |run_id, v, force_n| {
         let stamp_ns = runtime::clock::now_unix_ns() + 1_000_000;
-        common::wire::PlantState { run_id, seq: 0, stamp_ns, x: MARK, v, force_n }
+        common::plant::PlantState { run_id, seq: 0, stamp_ns, x: MARK, v, force_n }
     };
     let t0 = Instant::now();
     let (mut rounds, mut undecodable, mut foreign) = (0u64, 0u64, 0u64);
     while t0.elapsed() < Duration::from_secs(3) && rounds < 1000 {
         use common::wire::{encode, Message};
-        let sample = common::wire::WireSample {
+        let sample = common::Sample {
             run_id: id,
             seq: rounds,
             stamp_ns: 0,

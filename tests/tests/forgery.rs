@@ -8,7 +8,8 @@
 
 use common::gate::{Limits, Verdict};
 use common::output::{InboxRow, Record, RecordWriter, SideRow};
-use common::wire::{decode, encode, Message, WireSample};
+use common::wire::{decode, encode, Message};
+use common::Sample;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -45,9 +46,9 @@ impl Kind {
 
     /// The forged copy of `g`, the genuine sample just heard on the receive key, with
     /// `now` the freshest stamp heard on the sender's key (its clock, now).
-    fn forge(self, g: &WireSample, now: i64, seq: u64) -> WireSample {
+    fn forge(self, g: &Sample, now: i64, seq: u64) -> Sample {
         let l = Limits::default().master;
-        let (mut f, ms) = (WireSample { seq, ..*g }, 1_000_000);
+        let (mut f, ms) = (Sample { seq, ..*g }, 1_000_000);
         match self {
             Kind::Position => f.x = 1000.0 * l.position_rad,
             Kind::Velocity => f.v = 1.5 * l.velocity_rad_s,

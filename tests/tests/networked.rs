@@ -458,7 +458,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
     );
     let (mut sent_foreign, mut sent_garbage, mut sent_bad_stamp) = (0u64, 0u64, 0u64);
     for k in 0..400u64 {
-        let bogus = common::wire::WireSample {
+        let bogus = common::Sample {
             run_id: foreign_id,
             seq: k,
             stamp_ns: 1_000_000_000 + k as i64,
@@ -474,15 +474,14 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         garbage[0] = 7; // another wire version
         publisher.put(garbage).wait().unwrap();
         publisher.put(vec![1u8, 0, 0]).wait().unwrap(); // truncated
-        let mut nan =
-            common::wire::encode(&common::wire::Message::Master(common::wire::WireSample { run_id: own_id, ..bogus }));
+        let mut nan = common::wire::encode(&common::wire::Message::Master(common::Sample { run_id: own_id, ..bogus }));
         nan[29..37].copy_from_slice(&f64::NAN.to_le_bytes()); // x of a sample of the right run
         publisher.put(nan).wait().unwrap();
         publisher.put(vec![1u8; 70_000]).wait().unwrap(); // oversized
         sent_garbage += 4;
         // Right run, but stamped 1000 s in the future or before the start.
         for stamp_ns in [1_000_000_000_000 + k as i64, -5_000_000_000 - k as i64] {
-            let wrong_time = common::wire::WireSample { run_id: own_id, stamp_ns, ..bogus };
+            let wrong_time = common::Sample { run_id: own_id, stamp_ns, ..bogus };
             publisher.put(common::wire::encode(&common::wire::Message::Master(wrong_time))).wait().unwrap();
             sent_bad_stamp += 1;
         }

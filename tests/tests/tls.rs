@@ -20,7 +20,8 @@
 //! send on the slave-to-master keys as well, where no counter may move at all.
 
 use common::output::{InboxRow, Record, SideRow};
-use common::wire::{encode, Message, WireSample};
+use common::wire::{encode, Message};
+use common::Sample;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -260,7 +261,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         let k = rounds;
         // Stamped 0.4 s back from now, a delay the run itself has: fresh enough to be taken.
         let stamp_ns = now_ns() - start_ns - 400_000_000;
-        let marker = WireSample {
+        let marker = Sample {
             run_id: own_id,
             seq: MARKER_SEQ + k,
             stamp_ns,
@@ -282,7 +283,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
             stranger_puts += 8;
         }
         // Well-formed samples of another run: counted, never used, by emulator and slave.
-        let foreign = WireSample { run_id: other_id, ..marker };
+        let foreign = Sample { run_id: other_id, ..marker };
         for key in &m2s {
             trusted.put(key, encode(&Message::Master(foreign)));
         }

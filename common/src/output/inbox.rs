@@ -3,7 +3,8 @@
 use super::{flag, Record};
 use crate::align::SyncInfo;
 use crate::gate::Verdict;
-use crate::wire::WireSample;
+use crate::plant::PlantState;
+use crate::sample::Sample;
 use serde::{Deserialize, Serialize};
 
 /// One message taken in: the step it was judged at, its receive time (ns since the
@@ -56,7 +57,7 @@ pub const DEVICE_KIND: &str = "device";
 
 impl InboxRow {
     /// A received sample from side `kind`, with the gate's verdict on it.
-    pub fn of_sample(step: i64, recv_ns: i64, kind: &str, s: &WireSample, verdict: Verdict, clock_err_ns: i64) -> Self {
+    pub fn of_sample(step: i64, recv_ns: i64, kind: &str, s: &Sample, verdict: Verdict, clock_err_ns: i64) -> Self {
         let y = &s.sync;
         let [sync_z1, sync_z2, sync_z3, sync_z4, sync_z5, sync_z6] = y.state;
         Self {
@@ -87,7 +88,7 @@ impl InboxRow {
 
     /// An external operator force (no stamp, no clock bound).
     pub fn of_force(step: i64, recv_ns: i64, seq: u64, force_n: f64, verdict: Verdict) -> Self {
-        let none = WireSample {
+        let none = Sample {
             run_id: 0,
             seq,
             stamp_ns: 0,
@@ -101,14 +102,14 @@ impl InboxRow {
     }
 
     /// A measured state of the side's external plant (stamped in run time).
-    pub fn of_plant_state(step: i64, recv_ns: i64, seq: u64, s: &crate::plant::PlantState) -> Self {
-        let row = WireSample {
+    pub fn of_plant_state(step: i64, recv_ns: i64, s: &PlantState) -> Self {
+        let row = Sample {
             run_id: 0,
-            seq,
+            seq: s.seq,
             stamp_ns: s.stamp_ns,
             x: s.x,
             v: s.v,
-            force: s.force,
+            force: s.force_n,
             delay_in_ns: -1,
             sync: SyncInfo::default(),
         };
@@ -120,8 +121,8 @@ impl InboxRow {
     }
 
     /// The measured state of a [`DEVICE_KIND`] row.
-    pub fn plant_state(&self) -> crate::plant::PlantState {
-        crate::plant::PlantState { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
+    pub fn plant_state(&self) -> PlantState {
+        PlantState { run_id: 0, seq: self.seq, stamp_ns: self.stamp_ns, x: self.x, v: self.v, force_n: self.force }
     }
 
     pub fn is_force(&self) -> bool {
@@ -129,8 +130,8 @@ impl InboxRow {
     }
 
     /// The sample as it came (the run's id is not recorded: `run_id`).
-    pub fn sample(&self, run_id: u64) -> WireSample {
-        WireSample {
+    pub fn sample(&self, run_id: u64) -> Sample {
+        Sample {
             run_id,
             seq: self.seq,
             stamp_ns: self.stamp_ns,

@@ -246,12 +246,11 @@ impl Scenario {
         }
     }
 
-    /// The plant of the master (`master`) or the slave.
-    pub fn plant(&self, master: bool) -> &PlantSetup {
-        if master {
-            &self.master_plant
-        } else {
-            &self.slave_plant
+    /// The plant of side `role` (the master's, or else the slave's).
+    pub fn plant(&self, role: crate::role::Role) -> &PlantSetup {
+        match role {
+            crate::role::Role::Master => &self.master_plant,
+            _ => &self.slave_plant,
         }
     }
 

@@ -13,38 +13,23 @@
 //!    law `SlaveLaw` (each a [`Law`](crate::law::Law)) and their parameters (`Params`,
 //!    read from the scenario's `[schemes.<name>]` table; [`NoParams`] if there are none).
 //!    [`no_prediction`] is the smallest example, [`proposed`] the paper's, [`wave`] and
-//!    [`tdpa`] the two that exchange other words than the plant's; a law that predicts
-//!    nothing takes its prediction methods from `without_predictions!` (with no twin
-//!    part: `Law::Twin` is what both sides' laws compute alike, which the simulator then
-//!    computes once, as [`proposed`] does for its predictor pair; `()` if nothing).
+//!    [`tdpa`] the two that exchange other words than the plant's. Each law also
+//!    implements [`Predicting`](crate::law::Predicting) and
+//!    [`Aligning`](crate::law::Aligning), empty when it predicts nothing and never
+//!    re-aligns.
 //! 2. Add one line to the `schemes!` registry below: `CONST = "name": module`. It
-//!    declares the module and gives the scheme its constant and its name.
+//!    declares the module and gives the scheme its constant and its name. A scheme
+//!    whose two laws compute a part of their rates alike (a
+//!    [`Twinned`](crate::law::Twinned) law, as [`proposed`]'s predictor pair) is
+//!    registered with `twinned` after the module, so that the simulator computes that
+//!    part once for both sides.
 //!
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
 
-/// The [`Law`] methods of a law that predicts and records nothing, shares no twin part
-/// ([`Law::Twin`]) and whose words, unless [`Law::sent_words`] says otherwise, are zero.
-macro_rules! without_predictions {
-    () => {
-        // Nothing predicted, nothing the two sides compute alike.
-        type Twin = ();
-        type TwinKey = ();
-        fn record(&mut self, _: i64, _: &Self::State, _: $crate::law::Predicted) {}
-        fn standing(&self) -> $crate::law::Predicted {
-            $crate::law::Predicted::NONE
-        }
-        fn predictions(&self, _: &Self::State, _: $crate::law::Predicted) -> $crate::law::Predictions {
-            $crate::law::Predictions::NONE
-        }
-        fn words(&self, _: &Self::State) -> [f64; 6] {
-            [0.0; 6]
-        }
-    };
-}
-
-pub use crate::law::{Law, NoParams};
+pub use crate::law::{Law, NoParams, SideLaw, Twinned};
 use crate::node::{self, Node, Pair};
+use crate::role::Role;
 use crate::setup::NodeSetup;
 use std::fmt::Debug;
 
@@ -74,14 +59,20 @@ impl std::str::FromStr for Scheme {
 /// What the registry keeps of a scheme.
 struct Entry {
     name: &'static str,
-    build: fn(bool, NodeSetup, Option<f64>) -> Box<dyn Node>,
+    build: fn(Role, NodeSetup, Option<f64>) -> Box<dyn Node>,
     pair: fn(NodeSetup) -> Box<dyn Pair>,
     check: fn(&toml::Table) -> Result<(), String>,
 }
 
 impl Entry {
-    const fn of<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>>(name: &'static str) -> Self {
+    const fn of<M: SideLaw, S: SideLaw>(name: &'static str) -> Self {
         Entry { name, build: build::<M, S>, pair: pair::<M, S>, check: check::<M, S> }
+    }
+
+    const fn twinned<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>>(
+        name: &'static str,
+    ) -> Self {
+        Entry { name, build: build::<M, S>, pair: twin_pair::<M, S>, check: check::<M, S> }
     }
 }
 
@@ -94,52 +85,72 @@ fn check<M: Law, S: Law>(table: &toml::Table) -> Result<(), String> {
     params::<S>(table).map(drop)
 }
 
-fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
+fn build<M: SideLaw, S: SideLaw>(role: Role, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
     // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
-    if master {
-        let p = params::<M>(&table).unwrap_or_default();
-        Box::new(match rejoin_x {
-            Some(x) => node::MasterNode::<M>::rejoin(setup, p, x),
-            None => node::MasterNode::<M>::new(setup, p),
-        })
-    } else {
-        let p = params::<S>(&table).unwrap_or_default();
-        Box::new(match rejoin_x {
-            Some(x) => node::SlaveNode::<S>::rejoin(setup, p, x),
-            None => node::SlaveNode::<S>::new(setup, p),
-        })
+    match role {
+        Role::Master => {
+            let p = params::<M>(&table).unwrap_or_default();
+            Box::new(match rejoin_x {
+                Some(x) => node::MasterNode::<M>::rejoin(setup, p, x),
+                None => node::MasterNode::<M>::new(setup, p),
+            })
+        }
+        Role::Slave => {
+            let p = params::<S>(&table).unwrap_or_default();
+            Box::new(match rejoin_x {
+                Some(x) => node::SlaveNode::<S>::rejoin(setup, p, x),
+                None => node::SlaveNode::<S>::new(setup, p),
+            })
+        }
+        Role::Emulator => unreachable!("the emulator has no side node"),
     }
 }
 
-fn pair<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>>(setup: NodeSetup) -> Box<dyn Pair> {
+/// Both nodes of a scheme, from the checked table.
+fn nodes<M: SideLaw, S: SideLaw>(setup: NodeSetup) -> (node::MasterNode<M>, node::SlaveNode<S>) {
     // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
     let master = node::MasterNode::<M>::new(setup.clone(), params::<M>(&table).unwrap_or_default());
     let slave = node::SlaveNode::<S>::new(setup, params::<S>(&table).unwrap_or_default());
+    (master, slave)
+}
+
+fn pair<M: SideLaw, S: SideLaw>(setup: NodeSetup) -> Box<dyn Pair> {
+    let (master, slave) = nodes::<M, S>(setup);
     Box::new(node::NodePair::new(master, slave))
 }
 
-/// The registry: one line per scheme, `CONST = "name": module`, in the order `all`
-/// runs them; `module` holds the scheme's `MasterLaw` and `SlaveLaw`.
+fn twin_pair<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>>(
+    setup: NodeSetup,
+) -> Box<dyn Pair> {
+    let (master, slave) = nodes::<M, S>(setup);
+    Box::new(node::TwinPair::new(master, slave))
+}
+
+/// The registry: one line per scheme, `CONST = "name": module` (with `twinned` for
+/// [`Twinned`] laws), in the order `all` runs them; `module` holds the scheme's
+/// `MasterLaw` and `SlaveLaw`.
 macro_rules! schemes {
     (@consts $i:expr;) => {};
-    (@consts $i:expr; $k:ident = $name:literal : $m:ident, $($rest:tt)*) => {
+    (@consts $i:expr; $k:ident = $name:literal : $m:ident $($how:ident)?, $($rest:tt)*) => {
         impl Scheme {
             #[doc = concat!("The `", $name, "` scheme ([`", stringify!($m), "`]).")]
             pub const $k: Scheme = Scheme($i);
         }
         schemes!(@consts $i + 1; $($rest)*);
     };
-    ($($k:ident = $name:literal : $m:ident),+ $(,)?) => {
+    (@entry $name:literal $m:ident) => { Entry::of::<$m::MasterLaw, $m::SlaveLaw>($name) };
+    (@entry $name:literal $m:ident twinned) => { Entry::twinned::<$m::MasterLaw, $m::SlaveLaw>($name) };
+    ($($k:ident = $name:literal : $m:ident $($how:ident)?),+ $(,)?) => {
         $(pub mod $m;)+
-        const REGISTRY: &[Entry] = &[$(Entry::of::<$m::MasterLaw, $m::SlaveLaw>($name)),+];
-        schemes!(@consts 0; $($k = $name : $m,)+);
+        const REGISTRY: &[Entry] = &[$(schemes!(@entry $name $m $($how)?)),+];
+        schemes!(@consts 0; $($k = $name : $m $($how)?,)+);
     };
 }
 
 schemes! {
-    PROPOSED = "proposed": proposed,
+    PROPOSED = "proposed": proposed twinned,
     NO_PREDICTION = "no-prediction": no_prediction,
     WAVE = "wave": wave,
     TDPA = "tdpa": tdpa,
@@ -171,10 +182,11 @@ impl Scheme {
         (REGISTRY[self.0].check)(table)
     }
 
-    /// The node of one side (`master` or not) running this scheme; `rejoin_x` restarts
-    /// it mid-run with its plant at rest there ([`crate::node::MasterNode::rejoin`]).
-    pub fn node(self, master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
-        (REGISTRY[self.0].build)(master, setup, rejoin_x)
+    /// The node of one side ([`Role::Master`] or [`Role::Slave`]; the emulator has
+    /// none) running this scheme; `rejoin_x` restarts it mid-run with its plant at rest
+    /// there ([`crate::node::MasterNode::rejoin`]).
+    pub fn node(self, role: Role, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
+        (REGISTRY[self.0].build)(role, setup, rejoin_x)
     }
 
     /// Both sides of this scheme for one process ([`crate::node::Pair`]): the nodes

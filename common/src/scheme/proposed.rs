@@ -4,8 +4,9 @@
 //! `(zmhat1..4, zshat1..2)`; the copies are re-aligned after outages ([`crate::align`]).
 
 use crate::history::History;
-use crate::law::{Law, NoParams, Output, Port, Predicted, Predictions, Signals, Stage, StepInputs};
+use crate::law::{Aligning, Law, NoParams, Output, Port, Predicted, Predicting, Predictions, Signals, Stage, StepInputs, Twinned};
 use crate::model::Models;
+use crate::role::Role;
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs, PredictorRates};
 use crate::setup::{lookup_time, NodeSetup};
 use nalgebra::{SVector, Vector2, Vector4};
@@ -60,8 +61,8 @@ pub type SlaveLaw = PredictiveLaw<SlaveController>;
 /// What differs between the two sides of the proposed scheme: what is held over a step
 /// and the control law.
 pub trait Controller: Clone + std::fmt::Debug + Send + 'static {
-    /// Whether this is the master's: its own delayed signals are the master's.
-    const MASTER: bool;
+    /// The side it controls: the master's own delayed signals are the master's.
+    const ROLE: Role;
     type Held: Copy;
     /// From the step's inputs, the predictions looked up at `t - That_m2s` (`hm`) and
     /// `t - That_s2m` (`hs`) and the predictor pair's held inputs made of them.
@@ -95,7 +96,7 @@ pub struct MasterHeld {
 }
 
 impl Controller for MasterController {
-    const MASTER: bool = true;
+    const ROLE: Role = Role::Master;
     type Held = MasterHeld;
 
     fn hold(i: &StepInputs, _: [f64; 4], hs: [f64; 4], pi: &PredictorInputs) -> MasterHeld {
@@ -131,7 +132,7 @@ pub struct SlaveHeld {
 }
 
 impl Controller for SlaveController {
-    const MASTER: bool = false;
+    const ROLE: Role = Role::Slave;
     type Held = SlaveHeld;
 
     fn hold(i: &StepInputs, hm: [f64; 4], _: [f64; 4], _: &PredictorInputs) -> SlaveHeld {
@@ -164,7 +165,6 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     type Params = NoParams;
     type State = Copies;
     type Held = (PredictorInputs, C::Held);
-    const ALIGNS: bool = true;
 
     fn new(setup: &NodeSetup, _: NoParams) -> (Self, Copies) {
         let history = History::new([setup.xm0, 0.0, setup.xs0, 0.0], setup.horizon_ns);
@@ -174,7 +174,8 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     fn hold(&self, _: &Copies, i: &StepInputs) -> Self::Held {
         let hm = self.history.at(lookup_time(i.t_ns, i.used.m2s_ns));
         let hs = if i.used.m2s_ns == i.used.s2m_ns { hm } else { self.history.at(lookup_time(i.t_ns, i.used.s2m_ns)) };
-        let (master, slave) = if C::MASTER { (i.sent_delayed, i.received) } else { (i.received, i.sent_delayed) };
+        let (master, slave) =
+            if C::ROLE == Role::Master { (i.sent_delayed, i.received) } else { (i.received, i.sent_delayed) };
         let inputs = predictor_inputs(i, hm, hs, master, slave);
         let held = C::hold(i, hm, hs, &inputs);
         (inputs, held)
@@ -185,34 +186,12 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         self.rates_twin(m, s, z, held, None).0
     }
 
-    /// The predictor pair's rates: a function of the copy and its held inputs alone.
-    type Twin = PredictorRates;
-    type TwinKey = [u64; 13];
-
-    fn twin_key(&self, z: &Copies, (inputs, _): &Self::Held) -> Option<[u64; 13]> {
-        // Every input of `rates`, so that a field added to the inputs must be added here.
-        let PredictorInputs { xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h } = *inputs;
-        let held = [xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h];
-        let mut key = [0; 13];
-        key.iter_mut().zip(z.iter().chain(&held)).for_each(|(k, v)| *k = v.to_bits());
-        Some(key)
+    fn words(&self, z: &Copies) -> [f64; 6] {
+        (*z).into()
     }
+}
 
-    #[inline(always)]
-    fn rates_twin(
-        &self,
-        m: &Models,
-        s: &Stage,
-        z: &Copies,
-        (inputs, held): &Self::Held,
-        twin: Option<&PredictorRates>,
-    ) -> (Output<Copies>, Option<PredictorRates>) {
-        let r = twin.copied().unwrap_or_else(|| rates(m, z, inputs));
-        let u = C::control(m, s, z, &r, held);
-        let port = C::port(m, s, &r, held);
-        (Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat }, port }, Some(r))
-    }
-
+impl<C: Controller> Predicting for PredictiveLaw<C> {
     fn record(&mut self, t_ns: i64, z: &Copies, predicted: Predicted) {
         self.history.push(t_ns, [z[XMHAT], predicted.vmhat, z[XSHAT], predicted.vshat]);
     }
@@ -226,10 +205,10 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     fn predictions(&self, z: &Copies, p: Predicted) -> Predictions {
         Predictions { xmhat: z[XMHAT], vmhat: p.vmhat, xshat: z[XSHAT], vshat: p.vshat }
     }
+}
 
-    fn words(&self, z: &Copies) -> [f64; 6] {
-        (*z).into()
-    }
+impl<C: Controller> Aligning for PredictiveLaw<C> {
+    const ALIGNS: bool = true;
 
     fn realign(&mut self, z: &mut Copies, words: &[f64; 6]) {
         *z = Copies::from(*words);
@@ -237,6 +216,36 @@ impl<C: Controller> Law for PredictiveLaw<C> {
         self.history.fill(H_VMHAT, 0.0);
         self.history.fill(H_XSHAT, words[XSHAT]);
         self.history.fill(H_VSHAT, 0.0);
+    }
+}
+
+impl<C: Controller> Twinned for PredictiveLaw<C> {
+    /// The predictor pair's rates: a function of the copy and its held inputs alone.
+    type Part = PredictorRates;
+    type Key = [u64; 13];
+
+    fn twin_key(&self, z: &Copies, (inputs, _): &Self::Held) -> [u64; 13] {
+        // Every input of `rates`, so that a field added to the inputs must be added here.
+        let PredictorInputs { xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h } = *inputs;
+        let held = [xs_d, xm_d, fhext_d, xshat_h, xmhat_h, fnm_held, atan_vshat_h];
+        let mut key = [0; 13];
+        key.iter_mut().zip(z.iter().chain(&held)).for_each(|(k, v)| *k = v.to_bits());
+        key
+    }
+
+    #[inline(always)]
+    fn rates_twin(
+        &self,
+        m: &Models,
+        s: &Stage,
+        z: &Copies,
+        (inputs, held): &Self::Held,
+        part: Option<&PredictorRates>,
+    ) -> (Output<Copies>, PredictorRates) {
+        let r = part.copied().unwrap_or_else(|| rates(m, z, inputs));
+        let u = C::control(m, s, z, &r, held);
+        let port = C::port(m, s, &r, held);
+        (Output { u, dz: derivative(&r), predicted: Predicted { vmhat: r.vmhat, vshat: r.vshat }, port }, r)
     }
 }
 

@@ -10,7 +10,7 @@
 //! at the slave (a velocity correction, integrated into its reference position).
 //! docs/model.md, "Time-domain passivity", gives the discrete-time equations.
 
-use crate::law::{Energy, Law, Output, Port, Predicted, Stage, StepInputs};
+use crate::law::{Aligning, Energy, Law, Output, Port, Predicted, Predicting, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -76,14 +76,14 @@ pub struct Held {
     energy: Energy,
 }
 
-/// The part both sides share.
+/// A port's passivity observer and controller, alike on both sides.
 #[derive(Debug, Clone)]
-pub struct Side {
+pub struct Observer {
     p: TdpaParams,
     h: f64,
 }
 
-impl Side {
+impl Observer {
     fn new(setup: &NodeSetup, p: TdpaParams) -> Self {
         Self { p, h: setup.step_ns as f64 * 1e-9 }
     }
@@ -99,32 +99,21 @@ impl Side {
 /// controller's damping `a vm` with `a = -W / (h vm^2)` when the observed `W < 0`;
 /// `um = -alpha Fh - Bm vm - Km xm - F`.
 #[derive(Debug, Clone)]
-pub struct MasterLaw(Side);
+pub struct MasterLaw(Observer);
 
 /// The slave: `Fs = kp (xm(t-T) - delta - xs) - kd vs`, `us = Fs`; its port velocity
 /// is `vm(t-T) - c Fs` with the admittance controller's `c = -W / (h Fs^2)` when the
 /// observed `W < 0`, and `delta' = c Fs`.
 #[derive(Debug, Clone)]
-pub struct SlaveLaw(Side);
-
-/// What both laws answer alike.
-macro_rules! tdpa_common {
-    () => {
-        type Params = TdpaParams;
-        type Held = Held;
-        const ALIGNS: bool = false;
-
-        // Zero words: what a side cut off from the channel (safe mode) sends.
-        without_predictions!();
-    };
-}
+pub struct SlaveLaw(Observer);
 
 impl Law for MasterLaw {
+    type Params = TdpaParams;
     type State = Nothing;
-    tdpa_common!();
+    type Held = Held;
 
     fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Nothing) {
-        (Self(Side::new(setup, p)), Nothing::zeros())
+        (Self(Observer::new(setup, p)), Nothing::zeros())
     }
 
     fn hold(&self, _: &Nothing, i: &StepInputs) -> Held {
@@ -152,11 +141,12 @@ impl Law for MasterLaw {
 }
 
 impl Law for SlaveLaw {
+    type Params = TdpaParams;
     type State = Offset;
-    tdpa_common!();
+    type Held = Held;
 
     fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Offset) {
-        (Self(Side::new(setup, p)), Offset::zeros())
+        (Self(Observer::new(setup, p)), Offset::zeros())
     }
 
     fn hold(&self, _: &Offset, i: &StepInputs) -> Held {
@@ -182,3 +172,10 @@ impl Law for SlaveLaw {
         [port.map_or(0.0, |p| p.f), held.energy.e_in, held.energy.e_out, 0.0, 0.0, 0.0]
     }
 }
+
+// Nothing predicted, recorded or re-aligned: a side cut off from the channel (safe
+// mode) sends zero words.
+impl Predicting for MasterLaw {}
+impl Aligning for MasterLaw {}
+impl Predicting for SlaveLaw {}
+impl Aligning for SlaveLaw {}

@@ -7,7 +7,7 @@
 //! correction and what a step without a new sample uses. docs/model.md, "Wave
 //! variables", gives the discrete-time equations.
 
-use crate::law::{Law, Output, Port, Predicted, Stage, StepInputs};
+use crate::law::{Aligning, Law, Output, Port, Predicted, Predicting, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -149,15 +149,16 @@ pub struct Held {
     budget: Budget,
 }
 
-/// Both sides' laws share the parameters, the budget and the step.
+/// A side's wave port: the parameters, the received wave's budget and the step, alike on
+/// both sides.
 #[derive(Debug, Clone)]
-pub struct Side {
+pub struct WavePort {
     p: WaveParams,
     budget: Budget,
     step_ns: i64,
 }
 
-impl Side {
+impl WavePort {
     fn new(setup: &NodeSetup, p: WaveParams) -> Self {
         Self { p, budget: Budget::default(), step_ns: setup.step_ns }
     }
@@ -171,37 +172,28 @@ impl Side {
 /// The master: `Fm = b vm - sqrt(2b) w`, `um = -alpha Fh - Bm vm - Km xm - Fm`, sends
 /// `u = sqrt(2b) vm - w`.
 #[derive(Debug, Clone)]
-pub struct MasterLaw(Side);
+pub struct MasterLaw(WavePort);
 
 /// The slave: `Fs = (kd (sqrt(2/b) u - vs) + kp (xsd - xs)) / (1 + kd/b)`, `us = Fs`,
 /// `vsd = (sqrt(2b) u - Fs)/b`, sends `w = u - sqrt(2/b) Fs`.
 #[derive(Debug, Clone)]
-pub struct SlaveLaw(Side);
-
-/// What both laws answer alike.
-macro_rules! wave_common {
-    () => {
-        type Params = WaveParams;
-        type Held = Held;
-        const ALIGNS: bool = false;
-
-        fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
-            self.0.hold(i)
-        }
-        fn after(&mut self, held: &Held) {
-            self.0.budget = held.budget;
-        }
-        // Zero words: what a side cut off from the channel (safe mode) sends.
-        without_predictions!();
-    };
-}
+pub struct SlaveLaw(WavePort);
 
 impl Law for MasterLaw {
     type State = Nothing;
-    wave_common!();
+    type Params = WaveParams;
+    type Held = Held;
+
+    fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
+        self.0.hold(i)
+    }
+
+    fn after(&mut self, held: &Held) {
+        self.0.budget = held.budget;
+    }
 
     fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Nothing) {
-        (Self(Side::new(setup, p)), Nothing::zeros())
+        (Self(WavePort::new(setup, p)), Nothing::zeros())
     }
 
     #[inline]
@@ -221,10 +213,19 @@ impl Law for MasterLaw {
 
 impl Law for SlaveLaw {
     type State = Reference;
-    wave_common!();
+    type Params = WaveParams;
+    type Held = Held;
+
+    fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
+        self.0.hold(i)
+    }
+
+    fn after(&mut self, held: &Held) {
+        self.0.budget = held.budget;
+    }
 
     fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Reference) {
-        (Self(Side::new(setup, p)), Reference::new(setup.xs0))
+        (Self(WavePort::new(setup, p)), Reference::new(setup.xs0))
     }
 
     #[inline]
@@ -243,6 +244,13 @@ impl Law for SlaveLaw {
         [port.map_or(0.0, |p| (b * p.v - p.f) / (2.0 * b).sqrt()), 0.0, 0.0, 0.0, 0.0, 0.0]
     }
 }
+
+// Nothing predicted, recorded or re-aligned: a side cut off from the channel (safe
+// mode) sends zero words.
+impl Predicting for MasterLaw {}
+impl Aligning for MasterLaw {}
+impl Predicting for SlaveLaw {}
+impl Aligning for SlaveLaw {}
 
 #[cfg(test)]
 mod tests {

@@ -13,12 +13,15 @@ use crate::clocksync::view::to_reference;
 use crate::clocksync::{DisciplinedClock, Estimate};
 use crate::health::{Lateness, SafeLog, SafeReason};
 use crate::record::tape::{Logged, Sink};
-use common::gate::{judge_force, Gate, Limits, Observed, Verdict};
+use common::gate::{judge_force, Gate, Limits, Verdict};
 use common::node::NodeSetup;
 use common::output::{InboxRow, SideRow};
+use common::plant::PlantState;
+use common::role::Role;
 use common::scheme::Scheme;
 use common::side::Side;
-use common::wire::{Force, PlantCommand, PlantState, WireSample};
+use common::wire::{Force, PlantCommand};
+use common::Sample;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
@@ -27,7 +30,7 @@ use std::sync::mpsc::Receiver;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Inbound {
     /// A sample of the peer.
-    Sample(i64, WireSample),
+    Sample(i64, Sample),
     /// An external operator force (master only).
     Force(i64, Force),
     /// A measured state of this side's external plant (its stamp on this process's
@@ -63,10 +66,10 @@ impl RowSink for Vec<String> {
 
 /// The node of one side, new or (with `resume_x`) restarted mid-run with its plant at
 /// rest there: the one place the loop builds a node.
-pub fn node(scheme: Scheme, master: bool, setup: NodeSetup, resume_x: Option<f64>) -> Side {
+pub fn node(scheme: Scheme, role: Role, setup: NodeSetup, resume_x: Option<f64>) -> Side {
     match resume_x {
-        Some(x) => Side::rejoin(scheme, master, setup, x),
-        None => Side::new(scheme, master, setup),
+        Some(x) => Side::rejoin(scheme, role, setup, x),
+        None => Side::new(scheme, role, setup),
     }
 }
 
@@ -78,7 +81,7 @@ pub fn rejoin_step(now_ns: i64, start_ns: i64, step_ns: i64) -> i64 {
 /// What a loop is built from, fixed for the run.
 #[derive(Debug, Clone)]
 pub struct LoopPlan {
-    pub master: bool,
+    pub role: Role,
     pub run_id: u64,
     /// The run's start, on the master's clock.
     pub start_ns: i64,
@@ -149,7 +152,7 @@ pub struct Stepper<R> {
     /// received after its step's time; each step costs O(1) per sample however long
     /// that backlog (no sort, no shifting).
     pending: VecDeque<Inbound>,
-    arrived: Vec<WireSample>,
+    arrived: Vec<Sample>,
     /// The step's inbox rows, written once its sample is out ([`Self::sent`]): nothing
     /// but the gate and the node stands between a step's deadline and its publication.
     inbox_rows: Vec<InboxRow>,
@@ -182,7 +185,7 @@ pub struct Stepped<R> {
 impl<R: RowSink> Stepper<R> {
     pub fn new(plan: LoopPlan, node: Side, trace: R, inbox: R) -> Self {
         Self {
-            gate: Gate::new(&plan.limits, !plan.master, plan.horizon_ns),
+            gate: Gate::new(&plan.limits, plan.role.peer(), plan.horizon_ns),
             k: plan.first_step,
             plan,
             node,
@@ -219,12 +222,12 @@ impl<R: RowSink> Stepper<R> {
     ///
     /// # Panics
     /// After the last step, or twice without [`Self::sent`]: a bug in the driver.
-    pub fn step(&mut self, now: Woke, inbound: impl IntoIterator<Item = Inbound>) -> WireSample {
+    pub fn step(&mut self, now: Woke, inbound: impl IntoIterator<Item = Inbound>) -> Sample {
         assert!(self.open.is_none(), "step called twice without sent");
         let deadline_ns = self.deadline_ns().expect("step after the last step");
         let t_ns = deadline_ns - self.plan.start_ns;
-        let (k, start, master) = (self.k, self.plan.start_ns, self.plan.master);
-        let kind = if master { "slave" } else { "master" };
+        let (k, start) = (self.k, self.plan.start_ns);
+        let kind = self.plan.role.peer().name();
         for item in inbound {
             // Receive stamps come from several callback threads: nearly ordered, so an
             // insertion lands at or near the back.
@@ -280,8 +283,8 @@ impl<R: RowSink> Stepper<R> {
         if let Some((recv, p)) = plant {
             let recv_run = to_reference(now.applied, recv) - start;
             let stamp_ns = to_reference(now.applied, p.stamp_ns) - start;
-            let state = common::plant::PlantState { stamp_ns, x: p.x, v: p.v, force: p.force_n };
-            self.inbox_rows.push(InboxRow::of_plant_state(k, recv_run, p.seq, &state));
+            let state = PlantState { stamp_ns, ..p };
+            self.inbox_rows.push(InboxRow::of_plant_state(k, recv_run, &state));
             self.counts.plant_states += 1;
             self.node.set_plant_state(state);
         }
@@ -432,7 +435,7 @@ pub fn run<C: Clock + Clone, R: RowSink>(
     inbound: &Receiver<Inbound>,
     wall: &mut WallSteps,
     stop: &AtomicBool,
-    mut publish: impl FnMut(&WireSample, Option<&PlantCommand>, &common::node::Telemetry),
+    mut publish: impl FnMut(&Sample, Option<&PlantCommand>, &common::node::Telemetry),
 ) {
     while let (Some(t_ns), Some(deadline_ns)) = (stepper.t_ns(), stepper.deadline_ns()) {
         if stop.load(Ordering::Relaxed) {

@@ -99,7 +99,7 @@ fn emulator_at_rate(
         for seq in 0..count {
             let t = seq as i64 * period;
             pace(start + t, period);
-            let s = common::wire::WireSample {
+            let s = common::Sample {
                 run_id: id,
                 seq,
                 stamp_ns: t,

@@ -23,7 +23,7 @@ fn setup() -> NodeSetup {
 fn plan(first_step: i64, last_step: i64, trace_every: i64) -> LoopPlan {
     let setup = setup();
     LoopPlan {
-        master: true,
+        role: Role::Master,
         run_id: RUN,
         start_ns: START,
         step_ns: MS,
@@ -40,15 +40,15 @@ fn plan(first_step: i64, last_step: i64, trace_every: i64) -> LoopPlan {
 fn stepper(first_step: i64, last_step: i64, trace_every: i64) -> Stepper<Vec<String>> {
     Stepper::new(
         plan(first_step, last_step, trace_every),
-        node(Scheme::NO_PREDICTION, true, setup(), None),
+        node(Scheme::NO_PREDICTION, Role::Master, setup(), None),
         Vec::new(),
         Vec::new(),
     )
 }
 
 /// A slave sample stamped at `stamp_us` of run time, at rest at `x`.
-fn sample(seq: u64, stamp_us: i64, x: f64) -> WireSample {
-    WireSample {
+fn sample(seq: u64, stamp_us: i64, x: f64) -> Sample {
+    Sample {
         run_id: RUN,
         seq,
         stamp_ns: stamp_us * 1_000,
@@ -61,12 +61,12 @@ fn sample(seq: u64, stamp_us: i64, x: f64) -> WireSample {
 }
 
 /// Received at `recv_us` of run time (this master's clock is the reference).
-fn received(recv_us: i64, s: WireSample) -> Inbound {
+fn received(recv_us: i64, s: Sample) -> Inbound {
     Inbound::Sample(START + recv_us * 1_000, s)
 }
 
 /// Steps on time (woke at the deadline, done 10 µs later) with `inbound`.
-fn on_time(s: &mut Stepper<Vec<String>>, inbound: Vec<Inbound>) -> WireSample {
+fn on_time(s: &mut Stepper<Vec<String>>, inbound: Vec<Inbound>) -> Sample {
     let deadline = s.deadline_ns().unwrap();
     let sample = s.step(Woke { woke_ns: deadline, applied: Some(Estimate::REFERENCE) }, inbound);
     s.sent(deadline + 10_000);
