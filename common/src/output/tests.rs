@@ -255,14 +255,14 @@ fn json_null_reads_as_nan() {
     assert!(serde_json::from_str::<T>(r#"{"a": "x"}"#).is_err());
 }
 
-/// README, "File formats", lists each header as it is.
+/// The book's file formats page lists each header as it is.
 #[test]
-fn the_readme_lists_every_header() {
-    let readme = include_str!("../../../README.md");
+fn the_book_lists_every_header() {
+    let page = include_str!("../../../docs/src/reference/files.md");
     for header in
         [TraceRow::columns(), SideRow::columns(), InboxRow::columns(), CompareRow::columns(), ReleaseRow::columns()]
     {
         let header = format!("`{}`", header.join(","));
-        assert!(readme.contains(&header), "README.md lacks {header}");
+        assert!(page.contains(&header), "docs/src/reference/files.md lacks {header}");
     }
 }
