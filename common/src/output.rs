@@ -3,7 +3,7 @@
 //! caller owns the writer.
 //!
 //! Every record is a flat serde struct: its field names are the header, in order, and
-//! the header is the format's version (README, "File formats"). Numbers are written in
+//! the header is the format's version (docs/src/reference/files.md). Numbers are written in
 //! Rust's `Display` form, the shortest digits that read back to the same `f64`, never
 //! with an exponent; flags as `0`/`1`. Times and delays in seconds unless the column
 //! says `_ns`; NaN where a value does not exist (predictions under no prediction, a

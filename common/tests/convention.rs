@@ -61,7 +61,8 @@ fn case_ii(mode: &str) -> (ErrorSummary, f64, f64) {
 
 /// The peer's report is the other direction's delay one incoming delay ago; the trend
 /// forecasts it to now. Measured against the oracle (each side knows both channels):
-/// the printed figures are the README's; the assertions pin what they show.
+/// the printed figures are those of docs/src/results/paper.md; the assertions pin what
+/// they show.
 #[test]
 fn the_trend_forecast_brings_case_ii_towards_the_exact_per_direction_case() {
     let reported = case_ii("per-direction");

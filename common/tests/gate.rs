@@ -1,4 +1,4 @@
-//! The plausibility gate (issue 15) on the simulator: it lets every genuine sample of
+//! The plausibility gate on the simulator: it lets every genuine sample of
 //! the paper's scenarios through (the outputs are bit-identical to a simulation without
 //! it), it drops every forged sample that is outside it whatever the forgery, dropped
 //! forgeries leave no trace in the trajectory, and a sustained forgery is a peer fault:

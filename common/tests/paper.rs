@@ -124,11 +124,10 @@ fn five_millisecond_delay_stays_on_the_target() {
 /// The received sample and the history lookups are held over each step (docs/model.md,
 /// "One step of a side"), as the real-time loop does. That zero-order hold adds an
 /// average lag of h/2 to every delayed signal, so results converge in the step at first
-/// order. Halving the step from 1 ms changes every RMS by less than 0.5 % except the
-/// proposed scheme's master error (rms exm, the smallest of all), which moves by up to
-/// 1.2 % (case i); this test pins both facts and checks the convergence is really first
-/// order (the next halving moves it half as much), so the 1 ms figures are within about
-/// 1.5 % of the step-free limit.
+/// order. Halving the step from 1 ms must change every RMS by less than 0.5 %, except the
+/// proposed scheme's master error (rms exm, the smallest of all): less than 1.5 %; and the
+/// next halving must move it about half as much (first order), so the 1 ms results are
+/// close to the step-free limit.
 #[test]
 fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
     let mut problems = Vec::new();
@@ -136,8 +135,8 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
         let at = |step_s: f64| {
             let mut s = load(name);
             s.set_timing(s.duration_s, step_s).unwrap();
-            // The paper's schemes: the TDPA controllers act per step by design (at 1 ms
-            // -> 0.5 ms its nominal rms exs moves by 4.5 %, not at first order).
+            // The paper's schemes only: the TDPA controllers act per step by design, so
+            // they do not converge at first order in the step.
             simulate(&s, &[Scheme::PROPOSED, Scheme::NO_PREDICTION])
         };
         let (a, b, c) = (at(0.001), at(0.0005), at(0.00025));
@@ -176,7 +175,7 @@ fn errors(name: &str) -> (ErrorSummary, ErrorSummary, f64) {
 }
 
 /// Section V's claims, per scenario. What holds and what does not is pinned here and
-/// reported in the README; a change in either direction fails this test.
+/// reported in docs/src/results/paper.md; a change in either direction fails this test.
 #[test]
 fn the_papers_qualitative_claims() {
     for name in PAPER {

@@ -1,4 +1,4 @@
-//! Safe mode and re-alignment (issue 4) on the simulator: blackouts of one or both
+//! Safe mode and re-alignment on the simulator: blackouts of one or both
 //! directions and a side that crashes and restarts. Each side enters safe mode once its
 //! freshest sample is older than the delay bound T*, stays in it until the master has
 //! re-aligned the two predictor copies (`common::align`), and from then on the copies

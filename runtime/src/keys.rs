@@ -76,8 +76,8 @@ impl Keys {
         format!("teleop/{}/clock/reply", self.run)
     }
 
-    /// An external plant's measured state, published by its device driver (README,
-    /// "Connecting a device or a robot"); `side` is `master` or `slave`.
+    /// An external plant's measured state, published by its device driver
+    /// (docs/src/guide/devices.md); `side` is `master` or `slave`.
     pub fn plant_state(&self, side: &str) -> String {
         format!("teleop/{}/{side}/plant/state", self.run)
     }
@@ -87,7 +87,8 @@ impl Keys {
         format!("teleop/{}/{side}/plant/command", self.run)
     }
 
-    /// The operator's external force, published by a device driver (see README).
+    /// The operator's external force, published by a device driver
+    /// (docs/src/guide/devices.md).
     pub fn operator_force(&self) -> String {
         format!("teleop/{}/operator/force", self.run)
     }

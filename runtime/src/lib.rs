@@ -44,10 +44,9 @@ pub mod side;
 pub mod stats;
 
 /// Zenoh's own thread pools, unless the user sets `ZENOH_RUNTIME`: every pool hands its
-/// work to one application thread. On a small machine running master, slave and
-/// emulator side by side this cut the measured minus injected delay of a nominal run from
-/// 125-139 to 61-82 µs at the median, and the emulator's CPU from 15 to 9 % of a core. Call first thing in `main`,
-/// before any thread exists.
+/// work to one application thread, which lowers the delay and CPU a process adds on a
+/// small machine (docs/src/results/speed.md). Call first thing in `main`, before any
+/// thread exists.
 pub fn default_zenoh_threads() {
     if std::env::var_os("ZENOH_RUNTIME").is_none() {
         std::env::set_var(

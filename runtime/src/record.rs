@@ -145,8 +145,8 @@ fn poll<T>(rx: &mpsc::Receiver<T>, mut batch: impl FnMut(&mut dyn Iterator<Item 
 }
 
 /// How many rows may wait for the writer: 8 s at 1 kHz. The queue is a ring whose
-/// slots are touched as it first goes round, so its memory settles within seconds (at
-/// 65 536 rows it took over a minute and 4 MB).
+/// slots are touched as it first goes round, so its memory settles once it has gone
+/// round once.
 pub const QUEUE_ROWS: usize = 1 << 13;
 
 #[derive(Debug, Default)]

@@ -6,8 +6,8 @@
 //! would.
 //!
 //! **This is the template for driver authors.** A driver for a real haptic device or
-//! robot does the same four things, in any language (the bytes are in the README,
-//! "Connecting a device or a robot"):
+//! robot does the same four things, in any language (the bytes are in
+//! docs/src/reference/wire.md):
 //! 1. subscribe to `teleop/<run>/<side>/plant/command` and keep the latest command
 //!    (a `PlantCommand`: run id, step, stamp, run time, force);
 //! 2. at its own rate, apply the latest command's force to the actuator (hold it

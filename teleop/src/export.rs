@@ -3,7 +3,7 @@
 //! the simulation trace's topics under `/<scheme>/`, each side's own record of a
 //! networked run under `/<scheme>/sides/<role>/`, the channel emulator's releases under
 //! `/<scheme>/emulator/`, the scenario and summary attached,
-//! and what the run was in the `run` metadata record (README, "Looking at a run").
+//! and what the run was in the `run` metadata record (docs/src/guide/looking.md).
 
 use crate::Failure;
 use anyhow::{anyhow, Context};

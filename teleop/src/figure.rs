@@ -11,8 +11,8 @@
 //! any other label takes the next colour of a palette.
 //!
 //! Long series are decimated (min/max per bucket, so spikes survive; [`data`]) to at most
-//! [`MAX_POINTS_PER_SERIES`] points each, which keeps e.g. 10 series of 20 001
-//! samples well under 1 MB. Text is written as SVG `<text>` elements with
+//! [`MAX_POINTS_PER_SERIES`] points each, which bounds a figure's size whatever the
+//! length of the run. Text is written as SVG `<text>` elements with
 //! `font-family="sans-serif"`; no font file is read when the figure is made.
 
 mod data;

@@ -1,6 +1,6 @@
 //! `teleop force`: publishes the operator's external force on a run's force key, as a
 //! haptic-device or joystick driver would: `offset + amplitude sin(omega t)` at a fixed
-//! rate. It is also the reference for writing such a driver (see the README).
+//! rate. It is also the reference for writing such a driver (docs/src/guide/devices.md).
 
 use crate::Failure;
 use anyhow::anyhow;

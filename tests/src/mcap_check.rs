@@ -7,7 +7,8 @@
 
 use runtime::mcap::McapRead;
 
-/// The topics of `teleop sim`'s trace under `/<scheme>/`, as the README lists them.
+/// The topics of `teleop sim`'s trace under `/<scheme>/`, as docs/src/guide/looking.md
+/// lists them.
 pub const TRACE_TOPICS: [&str; 11] = [
     "master/plant",
     "slave/plant",

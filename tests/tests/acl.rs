@@ -1,7 +1,7 @@
 //! Takes about 15 s: two secure runs, over QUIC and over TLS, each 3 s of 500 Hz control
 //! plus the 1 s start lead and the handshake, with four Zenoh sessions of the test's own.
 //!
-//! Who may publish where (README, "TLS and mutual TLS", access control). `teleop pki`
+//! Who may publish where (docs/src/guide/tls.md, access control). `teleop pki`
 //! makes the CA, the three roles' certificates and their Zenoh configurations, and
 //! emulator, slave and master run with exactly those (`--zenoh-config` only). The test
 //! then signs two more certificates with the same CA, both perfectly valid for mutual
@@ -17,7 +17,7 @@
 //! up (each has peers); the witness does hear the master's clock replies; and the
 //! second slave's samples of another run on its own key, `s2m/tx`, do reach the
 //! emulator, which counts them. Without the access-control section in the generated
-//! configurations this test fails (checked by hand, see the README).
+//! configurations this test fails.
 
 use common::output::{InboxRow, Record};
 use common::wire::{encode, ClockReply, Message, Role, WireSample};
@@ -31,7 +31,7 @@ use zenoh::Wait;
 const RUN: &str = "acl";
 const DURATION_S: f64 = 3.0;
 /// 500 Hz, as the TLS test: this test is about who may publish; half the traffic keeps
-/// the run healthy on a 2-core machine shared with other work.
+/// the run healthy on a small machine shared with other work.
 const STEP_S: f64 = 0.002;
 /// The position of every forged sample: far from anything the run reaches.
 const MARKER_X: f64 = 123.0;
@@ -384,7 +384,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         let (sent, got) = (other.steps_run as u64, side.received);
         assert!(got <= lane.forwarded, "{role} received {got}, more than the emulator forwarded: {lane:?}");
         eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
-        // A loose bound: on this shared 2-core machine a starved process's publishers drop
+        // A loose bound: on a loaded machine a starved process's publishers drop
         // samples (congestion control "drop", on purpose); the soak test measures the
         // links' delivery, this one who may use them.
         assert!(got as f64 >= 0.25 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));

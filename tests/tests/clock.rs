@@ -22,12 +22,11 @@ const EMULATOR_OFFSET_S: f64 = -0.05;
 /// against a 0.25 s offset and a 0.2-0.6 s delay.
 const TOLERANCE_S: f64 = 0.002;
 /// The 90th percentile of the measured delay's error may reach 5 ms, as in the nominal
-/// test (`networked.rs`): when other work starves this 2-core machine, the emulator
-/// releases late for everyone, offset or not (one run in eight of the code from before
-/// the clock synchronisation had 2.5 ms there; typical runs have 0.7 ms).
+/// test (`networked.rs`): when other work starves the machine, the emulator releases
+/// late for everyone, offset or not.
 const DELAY_P90_S: f64 = 0.005;
-/// Steps before this are left out of the delay checks (the issue's "after the first
-/// exchanges"; the estimate exists before the start, so this is conservative).
+/// Steps before this are left out of the delay checks ("after the first exchanges";
+/// the estimate exists before the start, so this is conservative).
 const SETTLED_S: f64 = 1.0;
 
 fn s(v: &str) -> String {
@@ -185,11 +184,10 @@ fn attempt(dir: &Path) -> Vec<String> {
     problems
 }
 
-/// The figures fail, offsets or not and with the code from before the clock
-/// synchronisation too, when other work stalls this 2-core machine for tens of ms during a
-/// run (the emulator releases late, the loops overrun, round trips lengthen), e.g. the
-/// networked tests of another checkout at the same time. One more attempt is allowed for
-/// them, and only for them: the bound and replay checks hold in every attempt.
+/// The figures can fail, offsets or not, when other work stalls the machine for tens of
+/// ms during a run (the emulator releases late, the loops overrun, round trips
+/// lengthen). One more attempt is allowed for them, and only for them: the bound and
+/// replay checks hold in every attempt.
 const ATTEMPTS: usize = 2;
 
 #[test]

@@ -1,4 +1,4 @@
-//! External plants (issue 12) against the real processes: each side's plant is a
+//! External plants against the real processes: each side's plant is a
 //! `teleop device` process over Zenoh (`teleop/<run>/<side>/plant/{state,command}`).
 //! A networked run with the slave's plant external, and one with both, track the
 //! in-process simulation of the same scenario within 10 %; a device killed mid-run puts

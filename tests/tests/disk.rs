@@ -1,4 +1,4 @@
-//! A side whose disk fills up mid-run (issue 16): the slave gets a 1.5 MB filesystem of
+//! A side whose disk fills up mid-run: the slave gets a 1.5 MB filesystem of
 //! its own (a tmpfs in a mount namespace: `unshare -m` and `mount -t tmpfs`, as root),
 //! full after about 3 s of its trace and inbox. It must keep controlling to the end, on
 //! time, count what it could not write, say so once per file in its log, and write a

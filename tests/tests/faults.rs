@@ -1,4 +1,4 @@
-//! Faults against the real processes (issue 4): the emulator blacks out one or both
+//! Faults against the real processes: the emulator blacks out one or both
 //! directions mid-run, or a side is killed with SIGKILL and started again with the same
 //! command line. Each side must go safe within the delay bound, keep recording, come
 //! back re-aligned (both sides resume at the same step from bit-identical predictor

@@ -1,4 +1,4 @@
-//! Forged samples against the real processes (issue 15): during a plain-TCP run through
+//! Forged samples against the real processes: during a plain-TCP run through
 //! the emulator, a test client that holds a Zenoh session of its own publishes, on each
 //! receive key, fresh well-formed samples of the run built from the genuine ones it
 //! hears: a position 1000 times the limit, a velocity beyond the limit, a jump within
@@ -295,10 +295,8 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
             .map(|(r, sim)| (r.x - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
             .fold(0.0, f64::max);
         // Against the simulation only a sanity bound: the networked run's own distance
-        // from it is the machine's (4.98e-3 and 1.46e-2 rad with a few builds running
-        // beside it, 4.1e-2 and 0.126 rad at a load average of 12); the run without the
-        // forgeries above is the exact reference. Issue 15's one forgery put the master
-        // 15.6 rad off.
+        // from it depends on the machine's load; the run without the forgeries above is
+        // the exact reference. A forgery that got through would put a side far off.
         assert!(worst < 0.5, "{role} strays {worst} rad from the simulation");
     }
 }
@@ -367,7 +365,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
     // enough to be old or stale).
     assert!(rows.iter().filter(|r| r.seq < MARKER_SEQ).all(|r| !r.verdict.is_forgery()));
     // A peer fault, each logged once (more than one when a clump of ten genuine samples
-    // came through between two bursts: 6 at a load average of 12); the slave safe from
+    // came through between two bursts on a loaded machine); the slave safe from
     // the flood's start to its end, and both sides out of safe mode together after it,
     // re-aligned.
     let faults = meta.peer_faults;

@@ -1,6 +1,6 @@
 //! Takes about two minutes and a half: one run is 60 s of real-time control on purpose
-//! (issue 16: a run longer than its scenario file's `duration_s` must keep its channel to
-//! the end), the others 3 to 9 s each.
+//! (a run longer than its scenario file's `duration_s` must keep its channel to the
+//! end), the others 3 to 9 s each.
 //!
 //! Long sessions: the run's length is the master's (announced in its Start), a degraded
 //! run says so and exits 3, and the loops schedule on the monotonic clock, so that a
@@ -130,8 +130,8 @@ fn a_run_longer_than_the_scenario_file_keeps_its_channel_to_the_end() {
     // The longer test of this file: 60 s of a 20 s scenario.
     let _one = exclusive();
     let (_dir, out) = clean_run("60 s of a 20 s scenario", 60.0, &[], |out| {
-        // The emulator forwarded to the end (before, it stopped at 26 s): both sides
-        // received samples stamped in the run's last second.
+        // The emulator forwarded to the end: both sides received samples stamped in the
+        // run's last second.
         for side in ["master", "slave"] {
             let text = std::fs::read_to_string(out.join("proposed").join(side).join("inbox.csv")).unwrap();
             let last = InboxRow::read(&text).unwrap().iter().map(|r| r.stamp_ns).max().unwrap_or(0);

@@ -1,4 +1,4 @@
-//! The MCAP recordings and the live view (issue 13), against the real binaries: every
+//! The MCAP recordings and the live view, against the real binaries: every
 //! trace.mcap that `teleop sim`, `teleop run` and the sides write reads back with the
 //! `mcap` crate's reader with every topic, one message per CSV row and the CSV's
 //! values bit for bit; a side killed with SIGKILL leaves a file that reads up to its

@@ -126,7 +126,7 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     let inbox = out.join("proposed").join("slave").join("inbox.csv");
     let mut rows = InboxRow::read(&std::fs::read_to_string(&inbox).unwrap()).unwrap();
     // A sample the node keeps: the last one given at its step (an earlier one of the
-    // same step is superseded before it is used, in 10-30 % of the lines).
+    // same step is superseded before it is used).
     let k = (rows.len() / 2..rows.len() - 1).find(|&i| rows[i].step != rows[i + 1].step).unwrap();
     rows[k].x += 1e-6;
     let mut w = common::output::RecordWriter::new(std::fs::File::create(&inbox).unwrap()).unwrap();
@@ -204,9 +204,9 @@ fn convention_run(dir: &Path, convention: &str, attempt: u32) -> Vec<String> {
 /// The delay convention on the real channel: under arrival (the paper's reading) the age
 /// of a sample on receipt follows the profile at the receive time, under departure at
 /// the stamp, each within the delay bounds above, and not the other way round; both
-/// runs track their simulation. A machine stall of a few hundred ms (seen once in CI:
-/// 475 overruns in a 4 s run) spoils the fidelity and delay figures of such a short
-/// run, so those get one more attempt, as in `clock.rs`.
+/// runs track their simulation. A machine stall of a few hundred ms spoils the fidelity
+/// and delay figures of such a short run, so those get one more attempt, as in
+/// `clock.rs`.
 #[test]
 fn the_emulator_reads_the_profile_as_the_convention_says() {
     let _one = exclusive();

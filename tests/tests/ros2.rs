@@ -1,4 +1,4 @@
-//! ROS 2 through rmw_zenoh's keys (issue 12). The CDR payloads of `common::ros2` against
+//! ROS 2 through rmw_zenoh's keys. The CDR payloads of `common::ros2` against
 //! an independent encoder (the bytes of `tests/fixtures/ros2/cdr.json`, made with the
 //! pure-Python `rosbags` by the script beside it), its type hashes against the same
 //! file, and its key expressions, liveliness tokens and attachment against the
@@ -308,7 +308,7 @@ fn the_slave_declares_its_ros2_node_subscription_and_publisher() {
 /// The whole chain: master (simulated plant), emulator, and a slave whose plant is the
 /// simulated ROS 2 robot (`teleop run --external slave` starts `teleop device --ros2`):
 /// the rms errors are within 10 % of the in-process simulation; the slave replays
-/// exactly. A spoilt first attempt (a stall of this shared machine) gets one more.
+/// exactly. A spoilt first attempt (a stall of the machine) gets one more.
 #[test]
 fn a_run_with_the_slave_as_a_ros2_robot_tracks_the_in_process_run() {
     let _one = exclusive();

@@ -1,6 +1,6 @@
 //! Takes about 50 s in CI: the short version of the soak, 20 s of paper-nominal at 1 kHz
 //! both ways through the emulator over each secure link (QUIC, then TLS), because a
-//! link that breaks under sustained two-way traffic (eclipse-zenoh/zenoh#2557) does not
+//! link that breaks under sustained two-way traffic (docs/src/guide/tls.md) does not
 //! break in 3 s. Each run uses `teleop pki`'s files for its transport. A run passes when
 //! all three processes exit 0, both sides complete, and each side received at least a
 //! quarter of the samples due (a broken link delivers next to nothing); it prints the measured minus injected delay (p50, p99), the loop
@@ -245,9 +245,8 @@ fn secure_links_carry_a_sustained_two_way_run() {
         for (i, role) in ["master", "slave"].into_iter().enumerate() {
             let (got, due) = (r.sides[i].0, r.sides[i].1);
             // A quarter, not 90 %: a link that breaks delivers next to nothing, while a
-            // 2-core machine busy with other work starves the processes, whose publishers
-            // then drop samples (congestion control "drop"); a debug build of QUIC under a
-            // load average of 12 delivered 47 % (release: 85 %). The figures say how many.
+            // machine busy with other work starves the processes, whose publishers then
+            // drop samples (congestion control "drop"). The figures say how many.
             assert!(got as f64 >= 0.25 * due as f64, "{} {role}: received {got} of {due} due", r.transport);
         }
     }

@@ -1,7 +1,7 @@
 //! Takes about 5 s: one networked run, 3 s of 500 Hz control plus the 1 s start lead and
 //! the handshake, with four Zenoh sessions of the test's own around it.
 //!
-//! The Zenoh links over mutual TLS (README, "TLS and mutual TLS"). The test makes its
+//! The Zenoh links over mutual TLS (docs/src/guide/tls.md). The test makes its
 //! own certificates in a temporary folder: a CA that signs one leaf per process
 //! (emulator, slave, master) and one for a trusted test peer, all valid for `localhost`
 //! and `127.0.0.1`, and an unrelated CA that signs a leaf for a stranger. Emulator,
@@ -31,7 +31,7 @@ use zenoh::Wait;
 const RUN: &str = "tls";
 const DURATION_S: f64 = 3.0;
 /// A 500 Hz loop, not the scenario's 1 kHz: this test is about who may connect, and half
-/// the traffic and CPU keeps the run itself healthy on a 2-core machine that other
+/// the traffic and CPU keeps the run itself healthy on a small machine that other
 /// real-time runs share (the fidelity tests check 1 kHz over TCP).
 const STEP_S: f64 = 0.002;
 /// Position carried by every sample a stranger sends: far from anything the run reaches.
@@ -338,10 +338,9 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     // beyond the master's and the slave's own samples, no marker in an inbox; and, on the
     // master-to-slave keys only, the trusted peer's samples of another run are counted (so
     // the counters would have shown the strangers'), no more than it sent. Not always all
-    // of them: zenoh-link-tls 1.10 reads and writes one TLS stream from two tasks at once
-    // (eclipse-zenoh/zenoh#2557), and on a link with traffic both ways, as the trusted
-    // peer's with the emulator, up to a few per cent of its samples went missing, even
-    // with congestion control "block"; never over TCP.
+    // of them: zenoh-link-tls may lose samples on a link with traffic both ways, as the
+    // trusted peer's with the emulator, even with congestion control "block"
+    // (docs/src/guide/tls.md); TCP does not.
     let meta = |role: &str| read_meta(&out(role).join("meta.json"));
     let (mm, sm) = (meta("master"), meta("slave"));
     let emu = read_emulator(&out("emulator").join("emulator.json"));
@@ -386,7 +385,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     // The run itself, over TLS: complete, each side received most of what was due, the
     // delays are the emulator's and the trajectories the simulation's. These bounds are
     // looser than the fidelity tests' (90 % received, 2 ms): this test is about who may
-    // connect, and a 2-core machine busy with other real-time runs starves the processes,
+    // connect, and a machine busy with other real-time runs starves the processes,
     // whose publishers then drop samples (congestion control "drop", on purpose).
     let sim = {
         let mut sc = common::scenario::Scenario::load(Path::new(&scen)).unwrap();

@@ -15,12 +15,10 @@ const HINF_RTOL: f64 = 1e-9;
 /// Loose tolerance (relative to `||H||_F`) for an eigenvalue of the
 /// Hamiltonian to count as a *candidate* imaginary-axis eigenvalue.
 ///
-/// Why loose: a pair of imaginary eigenvalues about to coalesce (gamma close
-/// to the norm) is ill conditioned and its computed real parts are of order
-/// `sqrt(eps) ||H||`, so a tight test such as `1e-8 |lambda|` misses them and
-/// makes bisection overestimate (measured: for `zeta = 1e-3, wn = 100` at
-/// `gamma = (1 - 1e-10) ||G||` the computed `|Re|/|lambda|` is ~2e-8 while
-/// `|Re|/||H||_F` stays ~1e-10 for `zeta` down to 1e-3).  False candidates are harmless because every
+/// Loose because a pair of imaginary eigenvalues about to coalesce (gamma close
+/// to the norm) is ill conditioned, its computed real parts of order
+/// `sqrt(eps) ||H||`: a test relative to `|lambda|` would miss them and make
+/// bisection overestimate. False candidates are harmless because every
 /// candidate is verified by evaluating `sigma_max(G(jw))` (see
 /// `certify_below`), so only a missed eigenvalue could cause an error.
 const IMAG_AXIS_RTOL: f64 = 1e-6;

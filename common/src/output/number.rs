@@ -1,7 +1,6 @@
 //! Numbers in the files' form: an `f64` as Rust's `Display` writes it (the shortest
 //! digits that read back to the same value, never an exponent, `NaN`, `inf`, `-0`),
-//! appended to a line at 2.6 to 2.9 times the speed of `write!`ing `Display` into it
-//! (100 000 random values of scales 1e-3 to 1e3, a scratch benchmark). The `zmij` crate
+//! appended to a line without `write!`'s formatting machinery. The `zmij` crate
 //! finds the shortest digits; an integer is written as one; any other value whose exact
 //! decimal expansion is short enough for two shortest candidates to tie (a few-bit
 //! fraction) goes to `Display` itself, which breaks ties otherwise.

@@ -1,9 +1,9 @@
-//! MCAP files of the typed rows (README, "Looking at a run"): [`McapFile`] (`write`)
+//! MCAP files of the typed rows (docs/src/guide/looking.md): [`McapFile`] (`write`)
 //! writes rows of any [`Topics`](common::output::Topics) type on their topics (`ros2msg`
 //! schemas, CDR messages, log time = run time), the scenario and summaries as attachments
 //! and metadata, in uncompressed chunks with message indexes and a full summary section
-//! (its own writer of the MCAP records, spec version 0: the `mcap` crate's per-message
-//! path was the slowest part of `teleop sim`); [`read`] (`read`) reads a file back with
+//! (its own writer of the MCAP records, spec version 0, faster than the `mcap` crate's
+//! per-message path); [`read`] (`read`) reads a file back with
 //! the `mcap` crate, a torn one up to its last complete chunk.
 
 mod read;

@@ -14,7 +14,7 @@ use zenoh::Wait;
 
 /// Waits for the load's next stamp `due_ns`. A period longer than the sleep's spin
 /// window is kept exactly ([`runtime::clock::sleep_until`]); a shorter one would spin a
-/// whole core of this 2-core machine, taking it from the emulator under test, so the
+/// whole core of a small machine, taking it from the emulator under test, so the
 /// generator then sleeps on the system's timer and sends whatever is due when it wakes
 /// (a few samples at once, each a little late: its lateness counts in the release error).
 fn pace(due_ns: i64, period_ns: i64) {

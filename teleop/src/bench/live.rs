@@ -1,6 +1,6 @@
 //! 5. Live view: loop lateness of master and slave at 1 kHz without `--live` and with it
 //!    (a WebSocket client subscribed to every channel), in alternating runs of the same
-//!    bench, medians and ratios (README, "Looking at a run").
+//!    bench, medians and ratios (docs/src/guide/looking.md).
 
 use super::{stats, BenchArgs, Report};
 use crate::live::{channels, ws, LiveArgs, LiveView};

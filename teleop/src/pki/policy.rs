@@ -58,7 +58,7 @@ impl Role {
     }
 
     /// The roles this one connects to: the slave to the emulator, the master to both,
-    /// the operator's device to the master ("Two hosts" in the README, plus the device).
+    /// the operator's device to the master (docs/src/guide/two-hosts.md, plus the device).
     pub fn connects_to(self) -> &'static [Role] {
         match self {
             Role::Emulator => &[],
@@ -336,7 +336,7 @@ mod tests {
         let owner = |key: &str| -> Vec<&str> {
             Role::ALL.into_iter().filter(|r| r.puts(&keys).iter().any(|k| k == key)).map(Role::name).collect()
         };
-        // By hand from the issue: master m2s/tx, emulator both rx, slave s2m/tx, master the replies.
+        // By hand: master m2s/tx, emulator both rx, slave s2m/tx, master the replies.
         assert_eq!(owner("teleop/r/m2s/tx"), ["master"]);
         assert_eq!(owner("teleop/r/m2s/rx"), ["emulator"]);
         assert_eq!(owner("teleop/r/s2m/rx"), ["emulator"]);
