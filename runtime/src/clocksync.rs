@@ -11,9 +11,9 @@
 //! - round trip δ = (t4 - t1) - (t3 - t2), and the true offset is within δ/2 of the
 //!   estimate whatever the asymmetry of the two paths.
 //!
-//! The [`ClockFilter`] keeps the last [`WINDOW`] exchanges (none older than
-//! [`MAX_AGE_NS`] but the newest) and uses the one with the smallest error bound
-//! δ/2 + [`DRIFT_PPM`] × its age (NTP's clock filter picks the smallest δ; with the age
+//! The [`ClockFilter`] keeps the last [`WINDOW`](ntp::WINDOW) exchanges (none older than
+//! [`MAX_AGE_NS`](ntp::MAX_AGE_NS) but the newest) and uses the one with the smallest error bound
+//! δ/2 + [`DRIFT_PPM`](ntp::DRIFT_PPM) × its age (NTP's clock filter picks the smallest δ; with the age
 //! term a fresh exchange wins over an old one that was only slightly faster).
 //! Requests go out every [`HANDSHAKE_PERIOD_MS`] until the run starts, every
 //! [`RUN_PERIOD_MS`] during it.
@@ -21,7 +21,7 @@
 //! A process applies the estimate through a [`DisciplinedClock`]: reference time =
 //! local time - offset. The first estimate is taken as it is (before the start: the
 //! followers acknowledge the start instant only once they have one); later changes are
-//! slewed at most [`SLEW_DIVISOR`]⁻¹ of the elapsed time (1 %: 10 µs per 1 ms step), so
+//! slewed at most [`SLEW_DIVISOR`](ntp::SLEW_DIVISOR)⁻¹ of the elapsed time (1 %: 10 µs per 1 ms step), so
 //! the deadlines stay in order and reference time never goes backwards by more than one
 //! step's slew.
 //!
