@@ -233,7 +233,7 @@ mod tests {
 
     #[test]
     fn golden_bytes_of_an_operator_force() {
-        // The payload a device driver publishes on teleop/<run>/operator/force (README).
+        // The payload a device driver publishes on teleop/<run>/operator/force (docs/src/reference/wire.md).
         let bytes = encode(&Message::Force(Force { seq: 2, force_n: 1.5 }));
         let mut want = vec![3u8, 5, 0, 0, 0];
         want.extend(2u64.to_le_bytes());
@@ -243,7 +243,7 @@ mod tests {
 
     #[test]
     fn golden_bytes_of_a_start() {
-        // The master's start instant and planned end (README, "Networked runs").
+        // The master's start instant and planned end (docs/src/reference/wire.md).
         let start = Start { run_id: 7, start_unix_ns: 1_000, step_ns: 1_000_000, last_step: 60_000 };
         let bytes = encode(&Message::Start(start));
         let mut want = vec![3u8, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
@@ -274,7 +274,7 @@ mod tests {
 
     #[test]
     fn golden_bytes_of_a_plant_state_and_command() {
-        // What a device driver publishes and receives (README, "Connecting a device").
+        // What a device driver publishes and receives (docs/src/guide/devices.md).
         let state = PlantState { run_id: 7, seq: 2, stamp_ns: -3, x: 0.5, v: -1.0, force_n: 2.0 };
         let mut want = vec![3u8, 9, 0, 0, 0]; // version 3, variant 9 as u32
         want.extend(7u64.to_le_bytes());
@@ -365,9 +365,8 @@ mod tests {
 
     /// A fuzzer for the decoder: random byte strings and mutations (flipped bytes,
     /// truncations, extensions) of every kind of valid message. Nothing may panic, and
-    /// whatever decodes must be finite and re-encode to the very same bytes. CI runs
-    /// 20 000 inputs; `TELEOP_FUZZ_CASES=1000000 cargo test -p common --release fuzz`
-    /// runs a million.
+    /// whatever decodes must be finite and re-encode to the very same bytes. The number
+    /// of inputs is `TELEOP_FUZZ_CASES` (20 000 unless set; docs/src/reliability.md).
     #[test]
     fn fuzz_the_decoder() {
         let cases: u64 = std::env::var("TELEOP_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(20_000);

@@ -20,7 +20,7 @@ pub struct ScenarioArgs {
     /// both sides of a networked run must use the same.
     #[arg(long, allow_negative_numbers = true)]
     pub step: Option<f64>,
-    /// Which trace files to write: CSV, MCAP (README, "Looking at a run") or both.
+    /// Which trace files to write: CSV, MCAP (see the book, "Looking at a run") or both.
     #[arg(long, value_enum, default_value_t = crate::mcap::TraceFormat::Both)]
     pub trace: crate::mcap::TraceFormat,
 }

@@ -23,7 +23,7 @@ use zenoh::Wait;
 /// The flags of the live view (`teleop run`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct LiveArgs {
-    /// Serve the run live over the Foxglove WebSocket protocol at ADDR (README,
+    /// Serve the run live over the Foxglove WebSocket protocol at ADDR (see the book,
     /// "Looking at a run"); open ws://ADDR in Foxglove.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
     pub live: Option<SocketAddr>,

@@ -34,7 +34,7 @@ pub struct PkiArgs {
     /// `*` for every run.
     #[arg(long, default_value = "default")]
     pub run: String,
-    /// The secure link: QUIC (UDP) or TLS over TCP (README, "TLS and mutual TLS").
+    /// The secure link: QUIC (UDP) or TLS over TCP (see the book, "TLS, mutual TLS and access control").
     #[arg(long, value_enum, default_value = "quic")]
     pub transport: Transport,
     /// Days the certificates are valid for.

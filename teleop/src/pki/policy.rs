@@ -195,7 +195,7 @@ pub fn zenoh_config(role: Role, hosts: &[Host], transport: Transport, keys: &Key
     let w = &mut s;
     let _ = writeln!(
         w,
-        "// The {} of run `{}`: written by `teleop pki` (README, \"TLS and mutual TLS\").",
+        "// The {} of run `{}`: written by `teleop pki` (see the book, \"TLS, mutual TLS and access control\").",
         role.name(),
         keys.run()
     );
