@@ -9,8 +9,8 @@
 //! recorded position, and stays in safe mode until the master has re-aligned the
 //! predictor copies (`common::align`).
 
-use crate::clock::ClockArgs;
-use crate::clocksync::ClockSync;
+use crate::clock::{ClockArgs, LocalClock};
+use crate::clocksync::{ClockSync, ClockView};
 use crate::handshake::{self, Control, HandshakeError};
 use crate::keys::{Direction, Keys};
 pub use crate::meta::Meta;
@@ -19,17 +19,22 @@ use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
 use crate::record::tape::{self, Sink, Tape};
 use crate::record::Recorder;
+use crate::rt::RealTime;
 use crate::scenario_args::ScenarioArgs;
 use anyhow::{anyhow, Context};
+use common::node::NodeSetup;
 use common::output::{InboxRow, Record, SideRow};
 use common::scenario::{fnv1a, Scenario};
 use common::scheme::Scheme;
-use common::wire::{decode, encode, Hello, Message, Role};
+use common::wire::{decode, encode, Hello, Message, Role, Start};
+use plant::PlantLink;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
-use stepper::{Inbound, LoopPlan, Stepper};
+use stepper::{Health, Inbound, LoopCounts, LoopPlan, Stepper};
+use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::Wait;
 
 pub mod plant;
@@ -74,10 +79,10 @@ pub fn run_id(run: &str) -> u64 {
     fnv1a([run.as_bytes()])
 }
 
-/// The shortest loop period the real-time sides accept: at 5 kHz this 2-core machine
-/// already overruns about 1 % of the steps (BENCHMARKS.md); 10 kHz is the limit.
+/// The shortest loop period the real-time sides accept, in nanoseconds (a 10 kHz loop).
 pub const MIN_STEP_NS: i64 = 100_000;
 
+/// What the peer's samples brought that the loop never saw, counted in the callback.
 #[derive(Debug, Default)]
 struct Counters {
     received: AtomicU64,
@@ -101,81 +106,133 @@ pub fn load(args: &SideArgs) -> Result<Scenario, Failure> {
     Ok(s)
 }
 
-/// Runs one side to the end of the scenario or until `stop` is set.
+/// Runs one side to the end of the scenario or until `stop` is set: validate, open the
+/// session, declare, handshake, open the recording, loop, write meta.json, undeclare,
+/// close.
 pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, Failure> {
-    let master = role == Role::Master;
-    let scenario = load(args)?;
-    let realtime = args.rt.prepare().map_err(|e| Failure::Input(anyhow!(e)))?;
-    let scheme = args.scheme;
-    let keys = Keys::new(&args.run).map_err(Failure::Input)?;
-    let id = run_id(&args.run);
-    let clock = args.clock.clock().map_err(Failure::Input)?;
-    let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    std::fs::copy(&args.scenario.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
-    reserve(&out.join("meta.json"))?;
-
+    let mut side = SideConfig::validate(role, args)?;
     let session = args.zenoh.open().await.map_err(Failure::Input)?;
-    let (own, peer) = if master { (Direction::M2s, Direction::S2m) } else { (Direction::S2m, Direction::M2s) };
-    let publisher = real_time_publisher(&session, keys.tx(own)).await?;
+    let Declared { io, held, mut control, sync } = declare(&side, &session).await?;
+    let started = handshake(&side, &session, &mut control, &sync, &stop).await?;
+    let files = open_recording(&side, &started)?;
+    let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await?;
+    let _ = ran.control.publisher.put(encode(&Message::Bye { run_id: side.id, role })).wait();
+    let est_end = started.clock.estimate();
+    drop(sync);
+    let recording = close_recording(ran.trace, ran.inbox, files.tape);
+    let meta = account(&side, &started, ran.outcome, &held.counters, recording, est_end, ran.plant.as_ref());
+    write_reserved(
+        &side.out.join("meta.json"),
+        &(serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n"),
+    )?;
+    undeclare(held, ran.plant);
+    close(session).await;
+    tracing::info!(
+        "{} done: {} of {} steps, {} overruns, wrote {}",
+        role.name(),
+        meta.steps_run,
+        meta.steps_planned,
+        meta.overruns,
+        side.out.display()
+    );
+    Ok(meta)
+}
 
-    // Samples from the peer: decoded in the callback, checked, queued with their
-    // receive time for the loop.
+/// What every phase of a side's run reads: the validated configuration, the run's
+/// identity and the folder it writes to.
+struct SideConfig<'a> {
+    role: Role,
+    master: bool,
+    args: &'a SideArgs,
+    scenario: Scenario,
+    scheme: Scheme,
+    /// The node's setup for `scheme`, from the scenario.
+    setup: NodeSetup,
+    /// Checked real-time settings, taken by the loop thread.
+    realtime: Option<RealTime>,
+    keys: Keys,
+    id: u64,
+    clock: LocalClock,
+    out: PathBuf,
+}
+
+impl<'a> SideConfig<'a> {
+    /// Validates the flags and the scenario, then creates the output folder with a copy
+    /// of the scenario and meta.json's reserved blocks. Every error here is an input
+    /// error, except a folder or file that cannot be written.
+    fn validate(role: Role, args: &'a SideArgs) -> Result<Self, Failure> {
+        let scenario = load(args)?;
+        let realtime = args.rt.prepare().map_err(|e| Failure::Input(anyhow!(e)))?;
+        let scheme = args.scheme;
+        let keys = Keys::new(&args.run).map_err(Failure::Input)?;
+        let clock = args.clock.clock().map_err(Failure::Input)?;
+        let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
+        std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+        std::fs::copy(&args.scenario.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
+        reserve(&out.join("meta.json"))?;
+        let setup = scenario.side_setup(scheme);
+        let master = role == Role::Master;
+        Ok(Self { role, master, args, scenario, scheme, setup, realtime, keys, id: run_id(&args.run), clock, out })
+    }
+}
+
+/// What the loop thread takes: the sample publisher, the inbound queue and this side's
+/// external plant and ROS 2 watch, if any.
+struct LoopIo {
+    publisher: Publisher<'static>,
+    inbound: Receiver<Inbound>,
+    plant: Option<PlantLink>,
+    watch: Option<ros2::Watch>,
+}
+
+/// What stays declared until the run's files are written.
+struct Held {
+    samples: Subscriber<()>,
+    force: Option<Subscriber<()>>,
+    control: Subscriber<()>,
+    /// Keeps the inbound queue open for the whole loop, whatever the callbacks do.
+    _inbound: Sender<Inbound>,
+    counters: Arc<Counters>,
+}
+
+/// Everything [`declare`] set up.
+struct Declared {
+    io: LoopIo,
+    held: Held,
+    control: Control,
+    sync: ClockSync,
+}
+
+/// Declares the side's publishers and subscribers in a fixed order: its sample
+/// publisher, the peer's samples, the operator force (a master with an external force),
+/// the plant, the ROS 2 watch, the control key, and last the clock synchronisation, so
+/// that the followers know the offset when the start comes.
+async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Declared, Failure> {
+    let (master, id, keys) = (side.master, side.id, &side.keys);
+    let (own, peer) = if master { (Direction::M2s, Direction::S2m) } else { (Direction::S2m, Direction::M2s) };
+    let publisher = real_time_publisher(session, keys.tx(own)).await?;
     let counters = Arc::new(Counters::default());
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
-    let peer_key = if args.direct { keys.tx(peer) } else { keys.rx(peer) };
-    let sample_sub = {
-        let (tx, counters) = (tx.clone(), counters.clone());
-        session
-            .declare_subscriber(peer_key)
-            .callback(move |sample| {
-                let recv = clock.now_ns();
-                let bytes = sample.payload().to_bytes();
-                counters.received.fetch_add(1, Ordering::Relaxed);
-                match decode(&bytes) {
-                    Ok(Message::Slave(s)) | Ok(Message::Master(s)) if s.run_id != id => {
-                        counters.other_run.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Ok(Message::Slave(s)) if master => drop(tx.send(Inbound::Sample(recv, s))),
-                    Ok(Message::Master(s)) if !master => drop(tx.send(Inbound::Sample(recv, s))),
-                    Ok(_) => drop(counters.wrong_kind.fetch_add(1, Ordering::Relaxed)),
-                    Err(_) => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("cannot subscribe to the peer's samples: {e}"))?
-    };
-    let force_sub = if master && matches!(scenario.operator_force, common::signal::Signal::External) {
-        let tx = tx.clone();
-        let counters = counters.clone();
-        Some(
-            session
-                .declare_subscriber(keys.operator_force())
-                .callback(move |sample| match decode(&sample.payload().to_bytes()) {
-                    Ok(Message::Force(f)) => drop(tx.send(Inbound::Force(clock.now_ns(), f))),
-                    _ => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
-                })
-                .await
-                .map_err(|e| anyhow!("cannot subscribe to the operator force: {e}"))?,
-        )
+    let peer_key = if side.args.direct { keys.tx(peer) } else { keys.rx(peer) };
+    let samples = subscribe_samples(side, session, peer_key, tx.clone(), counters.clone()).await?;
+    let force = if master && matches!(side.scenario.operator_force, common::signal::Signal::External) {
+        Some(subscribe_force(side, session, tx.clone(), counters.clone()).await?)
     } else {
         None
     };
-
-    let plant_kind = scenario.plant(master).kind;
-    let mut plant = match (plant_kind, scenario.ros2()) {
+    let plant = match (side.scenario.plant(master).kind, side.scenario.ros2()) {
         (common::plant::PlantKind::Simulated, _) => None,
-        (common::plant::PlantKind::Ros2, Some(spec)) => Some(ros2::open(&session, &spec, id, clock, tx.clone()).await?),
-        _ => Some(plant::PlantLink::open(&session, &keys, role.name(), id, clock, tx.clone()).await?),
+        (common::plant::PlantKind::Ros2, Some(spec)) => {
+            Some(ros2::open(session, &spec, id, side.clock, tx.clone()).await?)
+        }
+        _ => Some(PlantLink::open(session, keys, side.role.name(), id, side.clock, tx.clone()).await?),
     };
-
-    let watch = if scenario.spec.ros2_watch.enabled {
-        let params = scenario.models.params;
-        Some(ros2::Watch::open(&session, role.name(), &scenario.spec.ros2_watch, params).await?)
+    let watch = if side.scenario.spec.ros2_watch.enabled {
+        let params = side.scenario.models.params;
+        Some(ros2::Watch::open(session, side.role.name(), &side.scenario.spec.ros2_watch, params).await?)
     } else {
         None
     };
-
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
     let control_sub = session
         .declare_subscriber(keys.control())
@@ -190,29 +247,106 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .declare_publisher(keys.control())
         .await
         .map_err(|e| anyhow!("cannot declare the control publisher: {e}"))?;
-    // Before the handshake, so that the followers know the offset when the start comes.
-    let sync = ClockSync::start(&session, &keys, id, role, clock).await?;
-    let mut ctl = Control {
-        clock: sync.view(),
-        publisher: control_pub,
-        inbox: ctl_rx,
-        me: Hello {
-            run_id: id,
-            role,
-            param_hash: scenario.predictor_hash(scheme),
-            params: scenario.predictor_fields(scheme),
-            running: false,
-        },
+    let sync = ClockSync::start(session, keys, id, side.role, side.clock).await?;
+    let me = Hello {
+        run_id: id,
+        role: side.role,
+        param_hash: side.scenario.predictor_hash(side.scheme),
+        params: side.scenario.predictor_fields(side.scheme),
+        running: false,
     };
-    tracing::info!("{} waiting for its peers on teleop/{}/ ({} scheme)", role.name(), keys.run(), scheme.name());
+    let control = Control { clock: sync.view(), publisher: control_pub, inbox: ctl_rx, me };
+    let io = LoopIo { publisher, inbound: rx, plant, watch };
+    let held = Held { samples, force, control: control_sub, _inbound: tx, counters };
+    Ok(Declared { io, held, control, sync })
+}
+
+/// Subscribes to the peer's samples on `key`: each is decoded in the callback, checked
+/// (this run, the peer's kind) and queued with its receive time; the rest is counted.
+async fn subscribe_samples(
+    side: &SideConfig<'_>,
+    session: &zenoh::Session,
+    key: String,
+    tx: Sender<Inbound>,
+    counters: Arc<Counters>,
+) -> anyhow::Result<Subscriber<()>> {
+    let (master, id, clock) = (side.master, side.id, side.clock);
+    session
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            let recv = clock.now_ns();
+            let bytes = sample.payload().to_bytes();
+            counters.received.fetch_add(1, Ordering::Relaxed);
+            match decode(&bytes) {
+                Ok(Message::Slave(s)) | Ok(Message::Master(s)) if s.run_id != id => {
+                    counters.other_run.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(Message::Slave(s)) if master => drop(tx.send(Inbound::Sample(recv, s))),
+                Ok(Message::Master(s)) if !master => drop(tx.send(Inbound::Sample(recv, s))),
+                Ok(_) => drop(counters.wrong_kind.fetch_add(1, Ordering::Relaxed)),
+                Err(_) => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe to the peer's samples: {e}"))
+}
+
+/// Subscribes to the external operator force: each is queued with its receive time;
+/// anything else on the key is counted as undecodable.
+async fn subscribe_force(
+    side: &SideConfig<'_>,
+    session: &zenoh::Session,
+    tx: Sender<Inbound>,
+    counters: Arc<Counters>,
+) -> anyhow::Result<Subscriber<()>> {
+    let clock = side.clock;
+    session
+        .declare_subscriber(side.keys.operator_force())
+        .callback(move |sample| match decode(&sample.payload().to_bytes()) {
+            Ok(Message::Force(f)) => drop(tx.send(Inbound::Force(clock.now_ns(), f))),
+            _ => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe to the operator force: {e}"))
+}
+
+/// The run as the handshake settled it.
+struct Started {
+    /// The master's start and length, which this side follows.
+    start: Start,
+    /// Whose length the run has: `"own"` or `"master"`.
+    length_from: &'static str,
+    /// The run had started before this side joined it.
+    rejoining: bool,
+    /// The master's clock as this side knows it.
+    clock: ClockView,
+}
+
+/// Handshakes with the peers (the master leads, the slave follows) and says how the
+/// side starts. A parameter mismatch is an input error, announced to the peer a few
+/// times before the session closes; any other handshake failure is a run error.
+async fn handshake(
+    side: &SideConfig<'_>,
+    session: &zenoh::Session,
+    ctl: &mut Control,
+    sync: &ClockSync,
+    stop: &AtomicBool,
+) -> Result<Started, Failure> {
+    let (role, args) = (side.role, side.args);
+    tracing::info!(
+        "{} waiting for its peers on teleop/{}/ ({} scheme)",
+        role.name(),
+        side.keys.run(),
+        side.scheme.name()
+    );
     let timeout = Duration::try_from_secs_f64(args.handshake_timeout.max(0.1)).map_err(|_| {
         Failure::Input(anyhow!("--handshake-timeout: must be a number of seconds, got {}", args.handshake_timeout))
     })?;
-    let own_length = (scenario.step_ns, scenario.steps());
-    let handshake = if master {
-        handshake::lead(&mut ctl, own_length, true, !args.direct, timeout, &stop).await
+    let own_length = (side.scenario.step_ns, side.scenario.steps());
+    let handshake = if side.master {
+        handshake::lead(ctl, own_length, true, !args.direct, timeout, stop).await
     } else {
-        handshake::follow(&mut ctl, true, Some(timeout), &stop).await
+        handshake::follow(ctl, true, Some(timeout), stop).await
     };
     let start = match handshake {
         Ok(s) => s,
@@ -231,39 +365,62 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         }
     };
     sync.set_running();
-    // The master's length is the run's: a follower (or a master rejoining a running
-    // slave) ends with it, and says so in one line if its own disagrees.
-    let length_from = if start.step_ns == scenario.step_ns && start.last_step == scenario.steps() {
-        if master {
+    let length_from = length_from(side, own_length, &start);
+    let clock = sync.view();
+    let rejoining = clock.reference_now_ns() > start.start_unix_ns;
+    let est = clock.estimate().unwrap_or(crate::clocksync::Estimate::REFERENCE);
+    tracing::info!(
+        "{} {} at {} (in {:.0} ms); clock offset from the master's {:+.3} ms ± {:.3} ms",
+        role.name(),
+        if rejoining { "rejoins a run that started" } else { "starts" },
+        start.start_unix_ns,
+        (start.start_unix_ns - clock.reference_now_ns()) as f64 * 1e-6,
+        est.offset_ns as f64 * 1e-6,
+        est.err_ns as f64 * 1e-6
+    );
+    Ok(Started { start, length_from, rejoining, clock })
+}
+
+/// Whose length the run has. The master's length is the run's: a follower (or a master
+/// rejoining a running slave) ends with it, and says so in one line if its own disagrees.
+fn length_from(side: &SideConfig<'_>, own_length: (i64, i64), start: &Start) -> &'static str {
+    if start.step_ns == side.scenario.step_ns && start.last_step == side.scenario.steps() {
+        if side.master {
             "own"
         } else {
             "master"
         }
     } else {
-        let given = master || args.scenario.duration.is_some();
-        if let Some(line) = handshake::check_length(given.then_some(own_length), &start) {
+        let given = side.master || side.args.scenario.duration.is_some();
+        if let Some(line) = handshake::check_length(given.then_some(own_length), start) {
             tracing::warn!("{line}");
         } else {
             tracing::info!("the run lasts {} s (the master's)", start.duration_s());
         }
         "master"
-    };
-    let whole = start;
-    let start = whole.start_unix_ns;
-    let clock_view = sync.view();
-    let rejoining = clock_view.reference_now_ns() > start;
-    let est = clock_view.estimate().unwrap_or(crate::clocksync::Estimate::REFERENCE);
-    tracing::info!(
-        "{} {} at {} (in {:.0} ms); clock offset from the master's {:+.3} ms ± {:.3} ms",
-        role.name(),
-        if rejoining { "rejoins a run that started" } else { "starts" },
-        start,
-        (start - clock_view.reference_now_ns()) as f64 * 1e-6,
-        est.offset_ns as f64 * 1e-6,
-        est.err_ns as f64 * 1e-6
-    );
-    let setup = scenario.side_setup(scheme);
-    let format = args.scenario.trace;
+    }
+}
+
+/// The recording a side writes to, opened for the run.
+struct Files {
+    sinks: Sinks,
+    tape: Option<Tape>,
+}
+
+/// The trace and inbox sinks the loop writes to, with the position the plant resumes
+/// at when the side rejoins.
+struct Sinks {
+    trace: Sink,
+    inbox: Sink,
+    resume_x: Option<f64>,
+}
+
+/// Opens trace.csv and inbox.csv (continued after their last complete line when the
+/// side rejoins) and trace.mcap, as `--trace` asks; a rejoining side resumes its plant
+/// at the last recorded position, or at the scenario's initial one if there is none.
+fn open_recording(side: &SideConfig<'_>, started: &Started) -> Result<Files, Failure> {
+    let (out, rejoining) = (&side.out, started.rejoining);
+    let format = side.args.scenario.trace;
     let csv = |name: &str, columns: &[&str]| -> anyhow::Result<(Option<Recorder>, Option<String>)> {
         let path = out.join(name);
         Ok(match (format.csv(), rejoining) {
@@ -277,47 +434,78 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let resume_x = rejoining.then(|| {
         last_position(last.as_deref()).unwrap_or_else(|why| {
             tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
-            if master {
-                setup.xm0
+            if side.master {
+                side.setup.xm0
             } else {
-                setup.xs0
+                side.setup.xs0
             }
         })
     });
     let tape = if format.mcap() {
-        let pairs = [("role", role.name()), ("scheme", scheme.name()), ("run", &args.run)];
+        let (role, start) = (side.role.name(), &started.start);
+        let pairs = [("role", role), ("scheme", side.scheme.name()), ("run", &side.args.run)];
         let mut pairs: Vec<(String, String)> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        pairs.extend([("start_unix_ns".into(), start.to_string()), ("step_ns".into(), whole.step_ns.to_string())]);
+        pairs.extend([
+            ("start_unix_ns".into(), start.start_unix_ns.to_string()),
+            ("step_ns".into(), start.step_ns.to_string()),
+        ]);
         let scenario_text = std::fs::read(out.join("scenario.toml")).unwrap_or_default();
-        Some(Tape::create(&tape::path_in(&out, rejoining), role.name(), pairs, &scenario_text)?)
+        Some(Tape::create(&tape::path_in(out, rejoining), role, pairs, &scenario_text)?)
     } else {
         None
     };
     let feed = || tape.as_ref().map(|t| t.feed());
-    let (trace, inbox) = (Sink { csv: trace, mcap: feed() }, Sink { csv: inbox, mcap: feed() });
+    let sinks = Sinks { trace: Sink { csv: trace, mcap: feed() }, inbox: Sink { csv: inbox, mcap: feed() }, resume_x };
+    Ok(Files { sinks, tape })
+}
+
+/// What the loop did, for meta.json.
+struct Outcome {
+    /// The first step run and the one after the last.
+    first: i64,
+    end: i64,
+    counts: LoopCounts,
+    health: Health,
+    /// The wall-clock steps applied during the run, in seconds.
+    wall_steps_s: Vec<f64>,
+    /// The loop ran with the real-time settings in force.
+    rt: bool,
+    hellos_answered: u64,
+}
+
+/// What [`step_loop`] hands back once the loop has ended.
+struct Ran {
+    outcome: Outcome,
+    trace: Sink,
+    inbox: Sink,
+    plant: Option<PlantLink>,
+    /// The control channel, for the farewell.
+    control: Control,
+}
+
+/// Steps the node on its own OS thread, on absolute deadlines of the master's clock,
+/// to the run's last step or until `stop` is set, while the control key's announcements
+/// are answered; returns once both have ended.
+async fn step_loop(
+    side: &mut SideConfig<'_>,
+    started: &Started,
+    io: LoopIo,
+    sinks: Sinks,
+    control: Control,
+    stop: Arc<AtomicBool>,
+) -> Result<Ran, Failure> {
+    let (master, step_ns, start) = (side.master, started.start.step_ns, started.start.start_unix_ns);
     let done = Arc::new(tokio::sync::Notify::new());
-    let answering = tokio::spawn(handshake::answer_during_run(ctl, whole, done.clone()));
-    let step_ns = whole.step_ns;
-    let steps = whole.last_step;
-    let mut wall = crate::clock::WallSteps::new(&args.clock.wall_steps);
-    let mut plan = LoopPlan {
-        master,
-        run_id: id,
-        start_ns: start,
-        step_ns,
-        first_step: 0,
-        last_step: steps,
-        trace_every: args.trace_every as i64,
-        limits: scenario.limits,
-        horizon_ns: setup.horizon_ns,
-        delay_bound_ns: setup.delay_bound_ns,
-        external_plant: plant.is_some(),
-    };
-    let loop_stop = stop.clone();
-    let mut clock_loop = clock_view.disciplined();
+    let answering = tokio::spawn(handshake::answer_during_run(control, started.start, done.clone()));
+    let mut wall = crate::clock::WallSteps::new(&side.args.clock.wall_steps);
+    let mut plan = loop_plan(side, &started.start, io.plant.is_some());
+    let (realtime, scheme, setup) = (side.realtime.take(), side.scheme, side.setup.clone());
+    let mut clock_loop = started.clock.disciplined();
+    let LoopIo { publisher, inbound, mut plant, watch } = io;
+    let Sinks { trace, inbox, resume_x } = sinks;
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
-        .name(format!("{}-loop", role.name()))
+        .name(format!("{}-loop", side.role.name()))
         .spawn(move || {
             crate::clock::precise_timers();
             // Checked by `prepare` at start-up; kept until the loop ends.
@@ -333,7 +521,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             }
             let node = stepper::node(scheme, master, setup, resume_x);
             let mut looped = Stepper::new(plan, node, trace, inbox);
-            stepper::run(&mut looped, &mut clock_loop, &rx, &mut wall, &loop_stop, |sample, command, telemetry| {
+            stepper::run(&mut looped, &mut clock_loop, &inbound, &mut wall, &stop, |sample, command, telemetry| {
                 // The device first: its command is what the step is late for.
                 if let (Some(p), Some(c)) = (plant.as_mut(), command) {
                     p.command(c);
@@ -354,14 +542,32 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         .map_err(|e| anyhow!("{e}"))?
         .map_err(|_| anyhow!("the loop panicked"))?;
     let stepper::Stepped { first, end, counts, health, trace, inbox } = stepped;
-    let overruns = counts.overruns;
     done.notify_one();
-    let (ctl, hellos_answered) = answering.await.map_err(|e| anyhow!("{e}"))?;
-    let steps_run = end - first;
+    let (control, hellos_answered) = answering.await.map_err(|e| anyhow!("{e}"))?;
+    let outcome = Outcome { first, end, counts, health, wall_steps_s, rt, hellos_answered };
+    Ok(Ran { outcome, trace, inbox, plant, control })
+}
 
-    let _ = ctl.publisher.put(encode(&Message::Bye { run_id: id, role })).wait();
-    let est_end = clock_view.estimate();
-    drop(sync);
+/// The loop's plan: the run's start and length from the handshake, the side's limits
+/// and horizons from the scenario, starting at step 0 (a rejoining side moves it).
+fn loop_plan(side: &SideConfig<'_>, start: &Start, external_plant: bool) -> LoopPlan {
+    LoopPlan {
+        master: side.master,
+        run_id: side.id,
+        start_ns: start.start_unix_ns,
+        step_ns: start.step_ns,
+        first_step: 0,
+        last_step: start.last_step,
+        trace_every: side.args.trace_every as i64,
+        limits: side.scenario.limits,
+        horizon_ns: side.setup.horizon_ns,
+        delay_bound_ns: side.setup.delay_bound_ns,
+        external_plant,
+    }
+}
+
+/// Closes the sinks and the MCAP file and says, for each file, how many rows it lost.
+fn close_recording(trace: Sink, inbox: Sink, tape: Option<Tape>) -> Recording {
     let (trace, inbox) = (trace.finish(), inbox.finish());
     let recording = Recording { trace, inbox, mcap: tape.map(Tape::finish) };
     let files = [
@@ -379,15 +585,33 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
             );
         }
     }
-    let meta = Meta {
-        role: role.name().into(),
-        scheme: scheme.name().into(),
-        run: args.run.clone(),
-        run_id: id,
+    recording
+}
+
+/// The side's meta.json: its identity, what it received and dropped, how the loop kept
+/// time, the recording and the clock synchronisation at the end.
+fn account(
+    side: &SideConfig<'_>,
+    started: &Started,
+    outcome: Outcome,
+    counters: &Counters,
+    recording: Recording,
+    est_end: Option<crate::clocksync::Estimate>,
+    plant: Option<&PlantLink>,
+) -> Meta {
+    let (start, step_ns, steps) = (started.start.start_unix_ns, started.start.step_ns, started.start.last_step);
+    let Outcome { first, end, counts, health, wall_steps_s, rt, hellos_answered } = outcome;
+    let clock = &started.clock;
+    let plant_kind = side.scenario.plant(side.master).kind;
+    Meta {
+        role: side.role.name().into(),
+        scheme: side.scheme.name().into(),
+        run: side.args.run.clone(),
+        run_id: side.id,
         start_unix_ns: start,
         step_ns,
         steps_planned: steps + 1,
-        steps_run,
+        steps_run: end - first,
         completed: end == steps + 1,
         rt,
         received: counters.received.load(Ordering::Relaxed),
@@ -403,47 +627,42 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         safe_steps: counts.safe_steps,
         realignments: counts.realignments,
         epoch: counts.epoch,
-        rejoined_at_s: rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
+        rejoined_at_s: started.rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
         hellos_answered,
-        overruns,
+        overruns: counts.overruns,
         lateness_p50_s: health.lateness.quantile_s(0.5),
         lateness_p99_s: health.lateness.quantile_s(0.99),
         lateness_max_s: health.lateness.max_s(),
         safe_mode: health.safe,
-        length_from: length_from.into(),
-        trace_every: args.trace_every,
+        length_from: started.length_from.into(),
+        trace_every: side.args.trace_every,
         recording,
         wall_clock_steps_s: wall_steps_s,
         wall_minus_monotonic_s: crate::clock::wall_minus_monotonic_ns() as f64 * 1e-9,
         cpu_s: crate::cpu_seconds(),
-        wall_s: (clock_view.reference_now_ns() - start).max(0) as f64 * 1e-9,
+        wall_s: (clock.reference_now_ns() - start).max(0) as f64 * 1e-9,
         clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
         clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
-        clock_exchanges: clock_view.exchanges(),
-        plant: plant.as_ref().map(|p| p.meta(plant_kind.name(), &counts)),
-    };
-    write_reserved(
-        &out.join("meta.json"),
-        &(serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n"),
-    )?;
-    drop(sample_sub);
-    drop(force_sub);
+        clock_exchanges: clock.exchanges(),
+        plant: plant.map(|p| p.meta(plant_kind.name(), &counts)),
+    }
+}
+
+/// Undeclares the peer's samples, the operator force, the plant and the control key,
+/// in that order.
+fn undeclare(held: Held, plant: Option<PlantLink>) {
+    drop(held.samples);
+    drop(held.force);
     drop(plant);
-    drop(control_sub);
-    // Everything is written: a close that times out (a peer already gone, a QUIC link
-    // slow to shut) costs nothing of the run.
+    drop(held.control);
+}
+
+/// Closes the session. Everything is written by then: a close that times out (a peer
+/// already gone, a QUIC link slow to shut) costs nothing of the run.
+async fn close(session: zenoh::Session) {
     if let Err(e) = session.close().await {
         tracing::warn!("closing the session: {e} (the run's files are complete)");
     }
-    tracing::info!(
-        "{} done: {} of {} steps, {} overruns, wrote {}",
-        role.name(),
-        steps_run,
-        steps + 1,
-        overruns,
-        out.display()
-    );
-    Ok(meta)
 }
 
 /// The position in a side's last trace row, where a restarted plant resumes.
