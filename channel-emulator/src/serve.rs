@@ -6,18 +6,21 @@ use crate::args::Plan;
 use crate::lane::Lane;
 use crate::summary::DirectionStats;
 use anyhow::{anyhow, Context};
-use common::channel::{DelayLine, LossProcess};
+use common::channel::{DelayLine, Loss, LossProcess};
+use common::delay::ChannelDelay;
 use common::output::{Record, ReleaseRow};
-use common::wire::{decode, Hello, Message, Role};
+use common::wire::{decode, Hello, Message, Role, Start};
 use runtime::clock::LocalClock;
-use runtime::clocksync::{ClockSync, DisciplinedClock};
+use runtime::clocksync::{ClockSync, ClockView, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
 use runtime::record::Recorder;
 use runtime::report::{ClockEstimate, EmulatorSummary};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::mpsc::{Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use zenoh::pubsub::Subscriber;
 use zenoh::Wait;
 
 /// A lane with its IO: this process's clock converted to the run's master's, and the
@@ -105,41 +108,106 @@ fn lock(o: &Mutex<Outlet>) -> std::sync::MutexGuard<'_, Outlet> {
 /// One run the emulator serves: its keys, its control channel, the byes seen.
 struct Served {
     keys: Keys,
-    byes: Arc<std::sync::atomic::AtomicU32>,
+    byes: Arc<AtomicU32>,
     control: Control,
 }
 
+/// The channel of each direction, from the plan: lane `2 r + d` draws its losses from
+/// `seed + 2 r + d`.
+struct Channels {
+    profiles: [ChannelDelay; 2],
+    losses: [Loss; 2],
+    dark: [Vec<(i64, i64)>; 2],
+    seed: u64,
+    preserve_order: bool,
+}
+
 /// Serves every run of `plan` until each has ended (or `stop`), then writes
-/// `emulator.json`.
+/// `emulator.json`: create the folder, open the session, declare every run's keys,
+/// handshake with every run, release, report, undeclare, close.
 pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     let Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock, realtime } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
-    // Lane 2 r + d carries direction d of run r. A subscriber wakes the release thread
-    // when it leaves a sample waiting.
+    let channels = Channels { profiles, losses, dark, seed, preserve_order: cli.preserve_order };
+    // A subscriber wakes the release thread when it leaves a sample waiting.
     let (wake, woken) = std::sync::mpsc::channel::<()>();
-    let mut subs = Vec::new();
-    let mut lanes: Vec<Arc<Mutex<Outlet>>> = Vec::new();
-    let mut served = Vec::new();
-    let mut syncs = Vec::new();
     // One releases.csv for every run (each row names its run).
     let releases: Releases =
         Arc::new(Mutex::new(Some(Recorder::create(&out.join("releases.csv"), ReleaseRow::columns())?)));
+    let Declared { subs, lanes, served, syncs } = declare(&session, runs, &channels, clock, &releases, &wake).await?;
+    let names: Vec<String> = served.iter().map(|s| s.keys.run().to_string()).collect();
+    tracing::info!("channel emulator waiting on teleop/{{{}}}/", names.join(","));
+    let timeout = cli.handshake_timeout.map(Duration::from_secs_f64);
+    let served = handshake_all(served, &names, &lanes, timeout, clock, &stop).await?;
+    for sync in &syncs {
+        sync.set_running();
+    }
+    let release = Release {
+        end_unix_ns: last_instant(&served, scenario.delay_bound_s, clock),
+        wall: runtime::clock::WallSteps::new(&cli.clock.wall_steps),
+        byes: served.iter().map(|(s, _)| s.byes.clone()).collect(),
+        lanes,
+        woken,
+        clock,
+        realtime,
+        stop,
+    };
+    let lanes = tokio::task::spawn_blocking(move || release.run()).await?;
+    // The subscribers go first: nothing is counted after the figures are read.
+    drop(subs);
+    let mut report = summarise(&lanes, &names);
+    add_clock_estimates(&mut report, &names, &syncs);
+    finish_releases(&releases);
+    report.cpu_s = runtime::cpu_seconds();
+    std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
+        .context("cannot write emulator.json")?;
+    drop(served);
+    drop(syncs);
+    // emulator.json is written: a close that times out costs nothing of the run.
+    if let Err(e) = session.close().await {
+        tracing::warn!("closing the session: {e} (emulator.json is complete)");
+    }
+    Ok(())
+}
+
+/// Everything [`declare`] set up, in run order.
+struct Declared {
+    /// Every direction's subscriber and every run's control subscriber.
+    subs: Vec<Subscriber<()>>,
+    /// Lane `2 r + d` carries direction `d` of run `r`.
+    lanes: Vec<Arc<Mutex<Outlet>>>,
+    served: Vec<Served>,
+    syncs: Vec<ClockSync>,
+}
+
+/// Declares every run's keys, run by run: its clock synchronisation, then per direction
+/// the publisher on the receiving side's key and the subscriber on the sending side's,
+/// then its control key.
+async fn declare(
+    session: &zenoh::Session,
+    runs: Vec<Keys>,
+    channels: &Channels,
+    clock: LocalClock,
+    releases: &Releases,
+    wake: &Sender<()>,
+) -> anyhow::Result<Declared> {
+    let mut declared = Declared { subs: Vec::new(), lanes: Vec::new(), served: Vec::new(), syncs: Vec::new() };
     for (r, keys) in runs.into_iter().enumerate() {
         let id = runtime::side::run_id(keys.run());
-        let sync = ClockSync::start(&session, &keys, id, Role::Emulator, clock).await?;
+        let sync = ClockSync::start(session, &keys, id, Role::Emulator, clock).await?;
         for (d, dir) in [Direction::M2s, Direction::S2m].into_iter().enumerate() {
             let lane = 2 * r + d;
             let outlet = Arc::new(Mutex::new(Outlet {
                 lane: Lane::new(
                     id,
                     dir,
-                    DelayLine::new(profiles[d].clone(), cli.preserve_order),
-                    LossProcess::new(losses[d].clone(), seed.wrapping_add(lane as u64)),
-                    dark[d].clone(),
+                    DelayLine::new(channels.profiles[d].clone(), channels.preserve_order),
+                    LossProcess::new(channels.losses[d].clone(), channels.seed.wrapping_add(lane as u64)),
+                    channels.dark[d].clone(),
                 ),
                 clock: sync.view().disciplined(),
-                publisher: runtime::net::real_time_publisher(&session, keys.rx(dir)).await?,
+                publisher: runtime::net::real_time_publisher(session, keys.rx(dir)).await?,
                 early: Vec::new(),
                 started: false,
                 releases: releases.clone(),
@@ -147,7 +215,7 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                 direction: dir.name(),
             }));
             let (o, wake) = (outlet.clone(), wake.clone());
-            subs.push(
+            declared.subs.push(
                 session
                     .declare_subscriber(keys.tx(dir))
                     .callback(move |s| {
@@ -158,34 +226,55 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
                     .await
                     .map_err(|e| anyhow!("cannot subscribe to {}: {e}", keys.tx(dir)))?,
             );
-            lanes.push(outlet);
+            declared.lanes.push(outlet);
         }
-        let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
-        let byes = Arc::new(std::sync::atomic::AtomicU32::new(0));
-        let byes_cb = byes.clone();
-        subs.push(
-            session
-                .declare_subscriber(keys.control())
-                .callback(move |s| {
-                    if let Ok(m) = decode(&s.payload().to_bytes()) {
-                        if matches!(m, Message::Bye { run_id, .. } if run_id == id) {
-                            byes_cb.fetch_add(1, Ordering::Relaxed);
-                        }
-                        let _ = ctl_tx.send(m);
-                    }
-                })
-                .await
-                .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?,
-        );
-        let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
-        let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![], running: false };
-        served.push(Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock: sync.view() } });
-        syncs.push(sync);
+        let (sub, served) = declare_control(session, keys, id, sync.view()).await?;
+        declared.subs.push(sub);
+        declared.served.push(served);
+        declared.syncs.push(sync);
     }
-    let names: Vec<String> = served.iter().map(|s| s.keys.run().to_string()).collect();
-    tracing::info!("channel emulator waiting on teleop/{{{}}}/", names.join(","));
-    // Every run starts on its own master's instant; learn them all.
-    let timeout = cli.handshake_timeout.map(Duration::from_secs_f64);
+    Ok(declared)
+}
+
+/// Declares run `id`'s control key: a subscriber that counts its byes and queues every
+/// message for the handshake, and the emulator's publisher.
+async fn declare_control(
+    session: &zenoh::Session,
+    keys: Keys,
+    id: u64,
+    clock: ClockView,
+) -> anyhow::Result<(Subscriber<()>, Served)> {
+    let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
+    let byes = Arc::new(AtomicU32::new(0));
+    let byes_cb = byes.clone();
+    let sub = session
+        .declare_subscriber(keys.control())
+        .callback(move |s| {
+            if let Ok(m) = decode(&s.payload().to_bytes()) {
+                if matches!(m, Message::Bye { run_id, .. } if run_id == id) {
+                    byes_cb.fetch_add(1, Ordering::Relaxed);
+                }
+                let _ = ctl_tx.send(m);
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?;
+    let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
+    let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![], running: false };
+    Ok((sub, Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock } }))
+}
+
+/// Follows every run's handshake at once (every run starts on its own master's
+/// instant) and starts its two lanes as its start comes; returns the runs in their
+/// order with their starts, or the first run whose handshake failed.
+async fn handshake_all(
+    served: Vec<Served>,
+    names: &[String],
+    lanes: &[Arc<Mutex<Outlet>>],
+    timeout: Option<Duration>,
+    clock: LocalClock,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<Vec<(Served, Start)>> {
     let mut handshakes = tokio::task::JoinSet::new();
     for (r, mut sv) in served.into_iter().enumerate() {
         let stop = stop.clone();
@@ -194,7 +283,7 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             (r, sv, start)
         });
     }
-    let mut served: Vec<Option<(Served, common::wire::Start)>> = (0..names.len()).map(|_| None).collect();
+    let mut served: Vec<Option<(Served, Start)>> = (0..names.len()).map(|_| None).collect();
     while let Some(joined) = handshakes.join_next().await {
         let (r, sv, start) = joined?;
         let start = start.map_err(|e| anyhow!("run {}: {e}", names[r]))?;
@@ -208,67 +297,91 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         lock(&lanes[2 * r + 1]).begin(start.start_unix_ns, clock);
         served[r] = Some((sv, start));
     }
-    let served: Vec<(Served, common::wire::Start)> = served.into_iter().flatten().collect();
-    for sync in &syncs {
-        sync.set_running();
-    }
-    // After the last run's end (as its master announced it) plus the longest delay,
-    // nothing more can come (local clock).
-    let tail_ns = ((scenario.delay_bound_s + 5.0) * 1e9) as i64;
-    let end_unix = served
+    Ok(served.into_iter().flatten().collect())
+}
+
+/// The instant (local clock) after which nothing more can come: the last run's end, as
+/// its master announced it, plus the longest delay and a margin.
+fn last_instant(served: &[(Served, Start)], delay_bound_s: f64, clock: LocalClock) -> i64 {
+    let tail_ns = ((delay_bound_s + 5.0) * 1e9) as i64;
+    served
         .iter()
         .map(|(sv, s)| s.end_unix_ns() + sv.control.clock.estimate().map_or(0, |e| e.offset_ns))
         .max()
         .unwrap_or_else(|| clock.now_ns())
-        + tail_ns;
-    let mut wall = runtime::clock::WallSteps::new(&cli.clock.wall_steps);
-    let byes: Vec<Arc<std::sync::atomic::AtomicU32>> = served.iter().map(|(s, _)| s.byes.clone()).collect();
+        + tail_ns
+}
 
-    let lanes = tokio::task::spawn_blocking(move || {
+/// The release thread's work: it publishes every lane's samples at their release until
+/// every run has said goodbye twice and its lanes are drained, the last instant has
+/// passed, or `stop` is set.
+struct Release {
+    lanes: Vec<Arc<Mutex<Outlet>>>,
+    /// Woken by a subscriber that left a sample waiting.
+    woken: Receiver<()>,
+    wall: runtime::clock::WallSteps,
+    byes: Vec<Arc<AtomicU32>>,
+    /// The last instant, on the local clock (see [`last_instant`]).
+    end_unix_ns: i64,
+    clock: LocalClock,
+    realtime: Option<runtime::rt::RealTime>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Release {
+    /// Runs to the end (on a thread that may block) and hands the lanes back.
+    fn run(mut self) -> Vec<Arc<Mutex<Outlet>>> {
         runtime::clock::precise_timers();
         // Checked by `plan` at start-up; the guard hands the pool thread back under the
         // normal policy.
-        let _rt = realtime.map(|r| r.enter().map_err(|e| tracing::error!("{e}")));
+        let _rt = self.realtime.take().map(|r| r.enter().map_err(|e| tracing::error!("{e}")));
         let spin_ns = 150_000;
         loop {
-            let now = clock.now_ns();
-            let mut next = None;
-            for (l, outlet) in lanes.iter().enumerate() {
-                let mut o = lock(outlet);
-                o.clock.update();
-                if l == 0 {
-                    wall.poll(o.clock.to_reference(now) - o.lane.start);
-                }
-                let release = o.lane.line.next_release_ns().map(|r| o.clock.to_local(o.lane.start + r));
-                next = match (next, release) {
-                    (Some(a), Some(b)) => Some(std::cmp::min(a, b)),
-                    (a, b) => a.or(b),
-                };
-            }
+            let now = self.clock.now_ns();
+            let next = self.next_release(now);
             let wait = next.map_or(10_000_000, |n: i64| (n - now).clamp(0, 10_000_000));
             if wait > spin_ns {
-                let _ = woken.recv_timeout(Duration::from_nanos((wait - spin_ns) as u64));
+                let _ = self.woken.recv_timeout(Duration::from_nanos((wait - spin_ns) as u64));
             }
-            while woken.try_recv().is_ok() {}
+            while self.woken.try_recv().is_ok() {}
             let mut drained = true;
-            for outlet in &lanes {
+            for outlet in &self.lanes {
                 let mut o = lock(outlet);
-                o.release(clock);
+                o.release(self.clock);
                 drained &= o.lane.line.is_empty();
             }
-            let all_done = byes.iter().all(|b| b.load(Ordering::Relaxed) >= 2);
-            if stop.load(Ordering::Relaxed) || (drained && all_done) || clock.now_ns() > end_unix {
-                break lanes;
+            let all_done = self.byes.iter().all(|b| b.load(Ordering::Relaxed) >= 2);
+            if self.stop.load(Ordering::Relaxed) || (drained && all_done) || self.clock.now_ns() > self.end_unix_ns {
+                return self.lanes;
             }
         }
-    })
-    .await?;
+    }
 
-    // Per direction over all runs at the top, and per run when there are several.
+    /// The earliest release of any lane (local clock), after bringing every lane's clock
+    /// up to date and applying the wall-clock steps due on the first lane's time.
+    fn next_release(&mut self, now: i64) -> Option<i64> {
+        let mut next = None;
+        for (l, outlet) in self.lanes.iter().enumerate() {
+            let mut o = lock(outlet);
+            o.clock.update();
+            if l == 0 {
+                self.wall.poll(o.clock.to_reference(now) - o.lane.start);
+            }
+            let release = o.lane.line.next_release_ns().map(|r| o.clock.to_local(o.lane.start + r));
+            next = match (next, release) {
+                (Some(a), Some(b)) => Some(std::cmp::min(a, b)),
+                (a, b) => a.or(b),
+            };
+        }
+        next
+    }
+}
+
+/// The figures of `emulator.json`: per direction over all runs at the top (each said
+/// in one line), and per run when there are several.
+fn summarise(lanes: &[Arc<Mutex<Outlet>>], names: &[String]) -> EmulatorSummary {
     let mut report = EmulatorSummary::default();
     let mut all: [DirectionStats; 2] = Default::default();
-    // The subscribers go first: nothing is counted after the figures are read.
-    drop(subs);
     for (l, outlet) in lanes.iter().enumerate() {
         let (r, d) = (l / 2, l % 2);
         let stats = &lock(outlet).lane.stats;
@@ -291,8 +404,12 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         );
         *[&mut report.m2s, &mut report.s2m][d] = stats;
     }
-    // Each run's final clock offset estimate: this clock minus that run's master's.
-    for (name, sync) in names.iter().zip(&syncs) {
+    report
+}
+
+/// Adds each run's final clock offset estimate: this clock minus that run's master's.
+fn add_clock_estimates(report: &mut EmulatorSummary, names: &[String], syncs: &[ClockSync]) {
+    for (name, sync) in names.iter().zip(syncs) {
         let (view, est) = (sync.view(), sync.view().estimate());
         let s = |ns: Option<i64>| ns.map_or(f64::NAN, |n| n as f64 * 1e-9);
         let estimate = ClockEstimate {
@@ -302,6 +419,11 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         };
         report.clock.insert(name.clone(), estimate);
     }
+}
+
+/// Takes releases.csv out (a late callback finds it gone), finishes it and says what it
+/// lost, if anything.
+fn finish_releases(releases: &Releases) {
     let taken = releases.lock().unwrap_or_else(|e| e.into_inner()).take();
     if let Some(stats) = taken.map(Recorder::finish) {
         if stats.rows_lost > 0 || stats.error.is_some() {
@@ -309,14 +431,4 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
             tracing::error!("releases.csv: {written} rows written, {lost} lost ({})", stats.error.unwrap_or_default());
         }
     }
-    report.cpu_s = runtime::cpu_seconds();
-    std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
-        .context("cannot write emulator.json")?;
-    drop(served);
-    drop(syncs);
-    // emulator.json is written: a close that times out costs nothing of the run.
-    if let Err(e) = session.close().await {
-        tracing::warn!("closing the session: {e} (emulator.json is complete)");
-    }
-    Ok(())
 }
