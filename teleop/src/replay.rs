@@ -22,8 +22,10 @@
 use crate::Failure;
 use anyhow::{anyhow, Context};
 use common::gate::{judge_force, Gate, Observed, Verdict};
+use common::node::NodeSetup;
 use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
+use common::scheme::Scheme;
 use common::side::Side;
 use common::wire::WireSample;
 use runtime::meta::Meta;
@@ -50,108 +52,176 @@ pub struct Replayed {
 
 /// Replays `dir` and compares.
 pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
-    let read = |name: &str| {
-        std::fs::read_to_string(dir.join(name))
-            .with_context(|| format!("cannot read {}", dir.join(name).display()))
-            .map_err(Failure::Input)
-    };
-    let meta: Meta = runtime::report::read_json(&dir.join("meta.json")).map_err(Failure::Input)?;
-    let mut scenario = Scenario::load(&dir.join("scenario.toml")).map_err(|e| Failure::Input(e.into()))?;
-    let scheme: common::scheme::Scheme =
-        meta.scheme.parse().map_err(|e: String| Failure::Input(anyhow!("meta.json: {e}")))?;
-    scenario.step_ns = meta.step_ns;
-    let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
-    let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
-    let master = meta.role == "master";
-    let setup = scenario.side_setup(scheme);
-    let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
-    // Stretches [a, b) of rows: a new one after every gap longer than the trace's
-    // spacing (a rejoin; with --trace-every N a restart must take over N steps).
-    let every = meta.trace_every.max(1) as i64;
-    let mut bounds = vec![0];
-    bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
-    bounds.push(steps.len());
-    let (mut next, mut checked, mut unchecked) = (0usize, 0usize, 0usize);
-    let mut arrived: Vec<WireSample> = Vec::new();
+    let rec = Recorded::read(dir)?;
+    let bounds = rec.stretches();
+    let stretches = bounds.len() - 1;
+    let mut progress = Progress::default();
     for w in bounds.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        if a == b {
-            continue;
-        }
-        let mut node = if steps[a] == 0 {
-            Side::new(scheme, master, setup.clone())
-        } else {
-            Side::rejoin(scheme, master, setup.clone(), trace[a].x)
-        };
-        // The same gate as the process's, fresh with it.
-        let mut gate = Gate::new(&scenario.limits, !master, setup.horizon_ns);
-        // Before a crash, only the steps whose inputs are surely all in the inbox.
-        let limit = if b < steps.len() {
-            inbox.iter().filter(|r| (steps[a]..=steps[b - 1]).contains(&r.step)).map(|r| r.step).max().unwrap_or(0)
-        } else {
-            i64::MAX
-        };
-        // Every step of the stretch is run; the recorded ones are compared.
-        let mut i = a;
-        for k in steps[a]..=steps[b - 1] {
-            if k >= limit {
-                unchecked += b - i;
-                break;
-            }
-            arrived.clear();
-            // Rows of steps the trace does not have were taken just before a crash.
-            while next < inbox.len() && inbox[next].step < k {
-                next += 1;
-            }
-            while next < inbox.len() && inbox[next].step == k {
-                let item = &inbox[next];
-                if item.is_plant_state() {
-                    node.set_plant_state(item.plant_state());
-                    next += 1;
-                    continue;
-                }
-                let verdict = if item.is_force() {
-                    judge_force(&scenario.limits, item.force)
-                } else {
-                    gate.judge(item.sample(meta.run_id).reading(), item.recv_ns, item.clock_err_ns)
-                };
-                if verdict != item.verdict {
-                    let mismatch = Some(format!(
-                        "step {k}: the inbox says `{}` for the {} sample stamped {} ns, the gate `{}`",
-                        item.verdict.name(),
-                        item.kind,
-                        item.stamp_ns,
-                        verdict.name()
-                    ));
-                    return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
-                }
-                match (verdict, item.is_force()) {
-                    (Verdict::Accepted, true) => node.set_external_force(item.force),
-                    (Verdict::Accepted, false) => arrived.push(item.sample(meta.run_id)),
-                    _ => {}
-                }
-                next += 1;
-            }
-            node.set_peer_fault(gate.peer_fault());
-            node.step(meta.run_id, k * meta.step_ns, &arrived);
-            if k != steps[i] {
-                continue;
-            }
-            let got = SideRow::new(node.telemetry(), None, 0, 0, None, None);
-            // A recording from before the energy columns is compared without them.
-            let got = if trace[i].has_energy() { got } else { got.without_energy() }.line();
-            let want = trace[i].node_part().line();
-            if got != want {
-                let mismatch = Some(format!("step {k}: recorded {want}, replayed {got}"));
-                return Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch, every });
-            }
-            checked += 1;
-            i += 1;
+        if let Err(mismatch) = replay_stretch(&rec, w[0], w[1], &mut progress) {
+            let Progress { checked, unchecked, .. } = progress;
+            return Ok(Replayed { steps: checked, stretches, unchecked, mismatch: Some(mismatch), every: rec.every });
         }
     }
-    Ok(Replayed { steps: checked, stretches: bounds.len() - 1, unchecked, mismatch: None, every })
+    let Progress { checked, unchecked, .. } = progress;
+    Ok(Replayed { steps: checked, stretches, unchecked, mismatch: None, every: rec.every })
 }
 
+/// A side's recording as replay reads it: its meta.json, its scenario at the recorded
+/// step, its trace and inbox, and the step of each trace row.
+struct Recorded {
+    meta: Meta,
+    scenario: Scenario,
+    scheme: Scheme,
+    master: bool,
+    setup: NodeSetup,
+    trace: Vec<SideRow>,
+    inbox: Vec<InboxRow>,
+    /// The step of each trace row.
+    steps: Vec<i64>,
+    /// The trace's spacing (`--trace-every`), at least 1.
+    every: i64,
+}
+
+impl Recorded {
+    /// Reads meta.json, scenario.toml, trace.csv and inbox.csv from `dir`, in that
+    /// order; every error is an input error that names the file.
+    fn read(dir: &Path) -> Result<Self, Failure> {
+        let read = |name: &str| {
+            std::fs::read_to_string(dir.join(name))
+                .with_context(|| format!("cannot read {}", dir.join(name).display()))
+                .map_err(Failure::Input)
+        };
+        let meta: Meta = runtime::report::read_json(&dir.join("meta.json")).map_err(Failure::Input)?;
+        let mut scenario = Scenario::load(&dir.join("scenario.toml")).map_err(|e| Failure::Input(e.into()))?;
+        let scheme: Scheme = meta.scheme.parse().map_err(|e: String| Failure::Input(anyhow!("meta.json: {e}")))?;
+        scenario.step_ns = meta.step_ns;
+        let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
+        let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
+        let master = meta.role == "master";
+        let setup = scenario.side_setup(scheme);
+        let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
+        let every = meta.trace_every.max(1) as i64;
+        Ok(Self { meta, scenario, scheme, master, setup, trace, inbox, steps, every })
+    }
+
+    /// The bounds of the stretches `[a, b)` of trace rows: a new one after every gap
+    /// longer than the trace's spacing (a rejoin; with `--trace-every N` a restart must
+    /// take over N steps). Starts with 0 and ends with the number of rows.
+    fn stretches(&self) -> Vec<usize> {
+        let (steps, every) = (&self.steps, self.every);
+        let mut bounds = vec![0];
+        bounds.extend((1..steps.len()).filter(|&i| steps[i] - steps[i - 1] > every || steps[i] <= steps[i - 1]));
+        bounds.push(steps.len());
+        bounds
+    }
+}
+
+/// How far the replay has gone: the next inbox row to read, the trace rows found
+/// identical, and those a crash left without their inputs.
+#[derive(Debug, Default)]
+struct Progress {
+    next: usize,
+    checked: usize,
+    unchecked: usize,
+}
+
+/// Replays the stretch of trace rows `[a, b)` from a fresh node (at rest at its first
+/// recorded position after a rejoin) and a fresh gate, running every step and comparing
+/// the recorded ones; the first difference is the error.
+fn replay_stretch(rec: &Recorded, a: usize, b: usize, progress: &mut Progress) -> Result<(), String> {
+    if a == b {
+        return Ok(());
+    }
+    let (steps, master) = (&rec.steps, rec.master);
+    let mut node = if steps[a] == 0 {
+        Side::new(rec.scheme, master, rec.setup.clone())
+    } else {
+        Side::rejoin(rec.scheme, master, rec.setup.clone(), rec.trace[a].x)
+    };
+    // The same gate as the process's, fresh with it.
+    let mut gate = Gate::new(&rec.scenario.limits, !master, rec.setup.horizon_ns);
+    // Before a crash, only the steps whose inputs are surely all in the inbox.
+    let limit = if b < steps.len() {
+        let within = |r: &&InboxRow| (steps[a]..=steps[b - 1]).contains(&r.step);
+        rec.inbox.iter().filter(within).map(|r| r.step).max().unwrap_or(0)
+    } else {
+        i64::MAX
+    };
+    let mut arrived: Vec<WireSample> = Vec::new();
+    // Every step of the stretch is run; the recorded ones are compared.
+    let mut i = a;
+    for k in steps[a]..=steps[b - 1] {
+        if k >= limit {
+            progress.unchecked += b - i;
+            break;
+        }
+        arrived.clear();
+        feed(rec, k, &mut progress.next, &mut gate, &mut node, &mut arrived)?;
+        node.set_peer_fault(gate.peer_fault());
+        node.step(rec.meta.run_id, k * rec.meta.step_ns, &arrived);
+        if k != steps[i] {
+            continue;
+        }
+        let got = SideRow::new(node.telemetry(), None, 0, 0, None, None);
+        // A recording from before the energy columns is compared without them.
+        let got = if rec.trace[i].has_energy() { got } else { got.without_energy() }.line();
+        let want = rec.trace[i].node_part().line();
+        if got != want {
+            return Err(format!("step {k}: recorded {want}, replayed {got}"));
+        }
+        progress.checked += 1;
+        i += 1;
+    }
+    Ok(())
+}
+
+/// Gives the node step `k`'s inbox rows from `*next` on (skipping rows of earlier steps,
+/// taken just before a crash): device states as they are, forces and samples through
+/// the gate, whose verdict must be the recorded one; accepted samples go to `arrived`.
+fn feed(
+    rec: &Recorded,
+    k: i64,
+    next: &mut usize,
+    gate: &mut Gate,
+    node: &mut Side,
+    arrived: &mut Vec<WireSample>,
+) -> Result<(), String> {
+    let inbox = &rec.inbox;
+    while *next < inbox.len() && inbox[*next].step < k {
+        *next += 1;
+    }
+    while *next < inbox.len() && inbox[*next].step == k {
+        let item = &inbox[*next];
+        *next += 1;
+        if item.is_plant_state() {
+            node.set_plant_state(item.plant_state());
+            continue;
+        }
+        let verdict = if item.is_force() {
+            judge_force(&rec.scenario.limits, item.force)
+        } else {
+            gate.judge(item.sample(rec.meta.run_id).reading(), item.recv_ns, item.clock_err_ns)
+        };
+        if verdict != item.verdict {
+            return Err(format!(
+                "step {k}: the inbox says `{}` for the {} sample stamped {} ns, the gate `{}`",
+                item.verdict.name(),
+                item.kind,
+                item.stamp_ns,
+                verdict.name()
+            ));
+        }
+        match (verdict, item.is_force()) {
+            (Verdict::Accepted, true) => node.set_external_force(item.force),
+            (Verdict::Accepted, false) => arrived.push(item.sample(rec.meta.run_id)),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// `teleop replay`: replays the side and says in a line or two what matched; a
+/// difference is a run failure that names the first differing step.
 pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let r = replay(&args.side_dir)?;
     match r.mismatch {
