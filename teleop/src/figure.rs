@@ -11,8 +11,8 @@
 //! any other label takes the next colour of a palette.
 //!
 //! Long series are decimated (min/max per bucket, so spikes survive; [`data`]) to at most
-//! [`MAX_POINTS_PER_SERIES`] points each, which keeps e.g. 10 series of 20 001
-//! samples well under 1 MB. Text is written as SVG `<text>` elements with
+//! [`MAX_POINTS_PER_SERIES`] points each, so a file's size does not grow with the run's
+//! length. Text is written as SVG `<text>` elements with
 //! `font-family="sans-serif"`; no font file is read when the figure is made.
 
 mod data;
@@ -30,8 +30,8 @@ use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::types::RangedCoordf64;
 use plotters::element::{DashedPathElement, IntoDynElement, PathElement};
 use plotters::prelude::{
-    ChartBuilder, Color, DashedLineSeries, DrawingArea, IntoDrawingArea, IntoFont, LineSeries, RGBColor, SVGBackend,
-    TextStyle, BLACK, TRANSPARENT, WHITE,
+    Cartesian2d, ChartBuilder, ChartContext, Color, DashedLineSeries, DrawingArea, IntoDrawingArea, IntoFont,
+    LineSeries, RGBColor, SVGBackend, SeriesLabelPosition, TextStyle, BLACK, TRANSPARENT, WHITE,
 };
 
 /// Upper bound on the number of points drawn per series after decimation.
@@ -141,6 +141,7 @@ fn font(size: u32) -> TextStyle<'static> {
     TextStyle::from(("sans-serif", (size * S) as f64).into_font())
 }
 
+/// A plotters error as a [`FigureError::Draw`].
 fn draw_err<E: std::fmt::Debug>(e: E) -> FigureError {
     FigureError::Draw(format!("{e:?}"))
 }
@@ -184,6 +185,11 @@ fn render_svg(fig: &Figure) -> Result<String, FigureError> {
     Ok(svg::polish(&buf, WIDTH / S, height / S))
 }
 
+/// The chart of one panel: its drawing area with linear time and value axes.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws one panel in `area`: caption, mesh, frame, curves and legend; the time axis
+/// is described only on the `bottom` panel.
 fn draw_panel(
     area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
     panel: &Panel,
@@ -191,34 +197,84 @@ fn draw_panel(
     x_range: (f64, f64),
     bottom: bool,
 ) -> Result<(), FigureError> {
-    let curves: Vec<Vec<Vec<(f64, f64)>>> =
-        panel.series.iter().map(|s| decimate(time_s, s.values, MAX_POINTS_PER_SERIES)).collect();
-    let y_range = padded_range(panel.series.iter().flat_map(|s| finite(s.values)), 0.06);
-    let (area_w, area_h) = area.dim_in_pixel();
-    let x_area = if bottom { X_TICKS_H + X_DESC_EXTRA_H } else { X_TICKS_H };
-    let plot_w = area_w.saturating_sub(Y_AREA + MARGIN + MARGIN_RIGHT).max(1);
-    let plot_h = area_h.saturating_sub(CAPTION_H + 2 * MARGIN + x_area).max(1);
-
-    // Styles and legend placement (which may stretch the y-range).
-    let mut next_other = 0;
-    let roles: Vec<Role> = panel.series.iter().map(|s| Role::of(s.label, &mut next_other)).collect();
-    let labels: Vec<&str> = panel.series.iter().map(|s| s.label).collect();
-    let (legend_pos, y_range) = if labels.is_empty() {
-        (None, y_range)
-    } else {
-        let size = legend::size(&labels, &font(16), LEGEND_GLYPH, LEGEND_MARGIN).map_err(FigureError::Draw)?;
-        let (pos, y) = legend::place(&curves, x_range, y_range, (plot_w, plot_h), size, LEGEND_INSET);
-        (Some(pos), y)
-    };
-
+    let layout = PanelLayout::new(area, panel, time_s, x_range, bottom)?;
+    let y_range = layout.y_range;
     let mut chart = ChartBuilder::on(area)
         .caption(panel.title, font(19))
         .margin(MARGIN)
         .margin_right(MARGIN_RIGHT)
-        .x_label_area_size(x_area)
+        .x_label_area_size(layout.x_area)
         .y_label_area_size(Y_AREA)
         .build_cartesian_2d(x_range.0..x_range.1, y_range.0..y_range.1)
         .map_err(draw_err)?;
+    draw_mesh(&mut chart, panel.y_label, x_range, y_range, bottom)?;
+    draw_curves(&mut chart, panel, &layout)?;
+    if let Some(pos) = layout.legend_pos {
+        chart
+            .configure_series_labels()
+            .position(pos)
+            .margin(LEGEND_MARGIN)
+            .legend_area_size(LEGEND_GLYPH)
+            .label_font(font(16))
+            .background_style(WHITE.mix(0.9))
+            .border_style(RGBColor(120, 120, 120))
+            .draw()
+            .map_err(draw_err)?;
+    }
+    Ok(())
+}
+
+/// What a panel draws and where: its decimated curves, each series' role, the y-range
+/// (stretched to make room for the legend) and the legend's corner (none without
+/// series).
+struct PanelLayout {
+    curves: Vec<Vec<Vec<(f64, f64)>>>,
+    roles: Vec<Role>,
+    y_range: (f64, f64),
+    legend_pos: Option<SeriesLabelPosition>,
+    /// Height of the x label area: tick labels, and the description on the bottom panel.
+    x_area: u32,
+}
+
+impl PanelLayout {
+    /// Decimates the series, picks their styles and places the legend in `area`.
+    fn new(
+        area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+        panel: &Panel,
+        time_s: &[f64],
+        x_range: (f64, f64),
+        bottom: bool,
+    ) -> Result<Self, FigureError> {
+        let curves: Vec<Vec<Vec<(f64, f64)>>> =
+            panel.series.iter().map(|s| decimate(time_s, s.values, MAX_POINTS_PER_SERIES)).collect();
+        let y_range = padded_range(panel.series.iter().flat_map(|s| finite(s.values)), 0.06);
+        let (area_w, area_h) = area.dim_in_pixel();
+        let x_area = if bottom { X_TICKS_H + X_DESC_EXTRA_H } else { X_TICKS_H };
+        let plot_w = area_w.saturating_sub(Y_AREA + MARGIN + MARGIN_RIGHT).max(1);
+        let plot_h = area_h.saturating_sub(CAPTION_H + 2 * MARGIN + x_area).max(1);
+        let mut next_other = 0;
+        let roles: Vec<Role> = panel.series.iter().map(|s| Role::of(s.label, &mut next_other)).collect();
+        let labels: Vec<&str> = panel.series.iter().map(|s| s.label).collect();
+        let (legend_pos, y_range) = if labels.is_empty() {
+            (None, y_range)
+        } else {
+            let size = legend::size(&labels, &font(16), LEGEND_GLYPH, LEGEND_MARGIN).map_err(FigureError::Draw)?;
+            let (pos, y) = legend::place(&curves, x_range, y_range, (plot_w, plot_h), size, LEGEND_INSET);
+            (Some(pos), y)
+        };
+        Ok(Self { curves, roles, y_range, legend_pos, x_area })
+    }
+}
+
+/// Draws the mesh (a light grid, the tick labels, the y description and, on the
+/// `bottom` panel, the time axis's) and closes the frame on the top and right.
+fn draw_mesh(
+    chart: &mut Chart<'_, '_>,
+    y_label: &str,
+    x_range: (f64, f64),
+    y_range: (f64, f64),
+    bottom: bool,
+) -> Result<(), FigureError> {
     // Plotters' own tick format, without the rounding residue of a tick at zero ("-0.0").
     let span = y_range.1 - y_range.0;
     let y_fmt = |v: &f64| RangedCoordf64::format(if v.abs() < 1e-9 * span { &0.0 } else { v });
@@ -232,20 +288,22 @@ fn draw_panel(
         .set_all_tick_mark_size(5 * S)
         .label_style(font(16))
         .axis_desc_style(font(17))
-        .y_desc(panel.y_label);
+        .y_desc(y_label);
     if bottom {
         mesh.x_desc("t (s)");
     }
     mesh.draw().map_err(draw_err)?;
-
-    // Close the box: plotters draws the left and bottom axes; add top and right.
+    // Plotters draws the left and bottom axes; the top and right close the box.
     let frame = vec![(x_range.0, y_range.1), (x_range.1, y_range.1), (x_range.1, y_range.0)];
     chart.plotting_area().draw(&PathElement::new(frame, BLACK.stroke_width(THIN_W))).map_err(draw_err)?;
+    Ok(())
+}
 
-    // Curves in caller order, each registering its legend entry with its first run;
-    // dashed ("desired") curves are painted last so they stay visible when another
-    // curve tracks them exactly.
-    for ((s, role), runs) in panel.series.iter().zip(&roles).zip(&curves) {
+/// Draws the curves in the panel's order, each registering its legend entry with its
+/// first run; dashed ("desired") curves are painted last so they stay visible when
+/// another curve tracks them exactly.
+fn draw_curves<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, panel: &Panel, layout: &PanelLayout) -> Result<(), FigureError> {
+    for ((s, role), runs) in panel.series.iter().zip(&layout.roles).zip(&layout.curves) {
         let (style, dashed) = (role.style(LINE_W), role.dashed());
         let mut runs = runs.iter().filter(|_| !dashed);
         let first = runs.next().cloned().unwrap_or_default();
@@ -261,23 +319,11 @@ fn draw_panel(
             chart.draw_series(LineSeries::new(run.iter().copied(), style)).map_err(draw_err)?;
         }
     }
-    for (role, runs) in roles.iter().zip(&curves).filter(|(r, _)| r.dashed()) {
+    for (role, runs) in layout.roles.iter().zip(&layout.curves).filter(|(r, _)| r.dashed()) {
         for run in runs {
             let series = DashedLineSeries::new(run.iter().copied(), (9 * S) as i32, (5 * S) as i32, role.style(LINE_W));
             chart.draw_series(series).map_err(draw_err)?;
         }
-    }
-    if let Some(pos) = legend_pos {
-        chart
-            .configure_series_labels()
-            .position(pos)
-            .margin(LEGEND_MARGIN)
-            .legend_area_size(LEGEND_GLYPH)
-            .label_font(font(16))
-            .background_style(WHITE.mix(0.9))
-            .border_style(RGBColor(120, 120, 120))
-            .draw()
-            .map_err(draw_err)?;
     }
     Ok(())
 }

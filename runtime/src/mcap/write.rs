@@ -397,25 +397,29 @@ impl<W: Write> McapFile<W> {
         r.u32(self.crc.clone().finalize());
         r.close(at);
         self.emit(&r)?;
-        let summary_start = self.pos;
-        let mut s = Vec::new();
-        let mut offsets = Vec::new();
-        let mut group = |s: &mut Vec<u8>, opcode: u8, from: usize| {
-            if s.len() > from {
-                offsets.push((opcode, summary_start + from as u64, (s.len() - from) as u64));
+        let mut summary = Summary::new(self.pos);
+        summary.group(op::SCHEMA, |s| {
+            for (i, schema) in self.schemas.iter().enumerate() {
+                put_schema(s, i as u16 + 1, &schema.name, &schema.text);
             }
-        };
-        let from = s.len();
-        for (i, schema) in self.schemas.iter().enumerate() {
-            put_schema(&mut s, i as u16 + 1, &schema.name, &schema.text);
-        }
-        group(&mut s, op::SCHEMA, from);
-        let from = s.len();
-        for (i, c) in self.channels.iter().enumerate() {
-            put_channel(&mut s, i as u16 + 1, c.schema_id, &c.topic);
-        }
-        group(&mut s, op::CHANNEL, from);
-        let from = s.len();
+        });
+        summary.group(op::CHANNEL, |s| {
+            for (i, c) in self.channels.iter().enumerate() {
+                put_channel(s, i as u16 + 1, c.schema_id, &c.topic);
+            }
+        });
+        summary.group(op::STATISTICS, |s| self.put_statistics(s));
+        summary.group(op::CHUNK_INDEX, |s| put_chunk_indexes(s, &self.chunks));
+        summary.group(op::ATTACHMENT_INDEX, |s| put_attachment_indexes(s, &self.attachments));
+        summary.group(op::METADATA_INDEX, |s| put_metadata_indexes(s, &self.metadata));
+        self.w.write_all(&summary.finish())?;
+        self.w.flush()?;
+        Ok(self.w)
+    }
+
+    /// The Statistics record: message, schema, channel, attachment, metadata and chunk
+    /// counts, the log time span, and the message count of every channel that has one.
+    fn put_statistics(&self, s: &mut Vec<u8>) {
         let at = s.open(op::STATISTICS);
         s.u64(self.channels.iter().map(|c| c.messages).sum());
         s.u16(self.schemas.len() as u16);
@@ -439,48 +443,38 @@ impl<W: Write> McapFile<W> {
             s.u64(n);
         }
         s.close(at);
-        group(&mut s, op::STATISTICS, from);
-        let from = s.len();
-        for c in &self.chunks {
-            let at = s.open(op::CHUNK_INDEX);
-            s.u64(c.start_time);
-            s.u64(c.end_time);
-            s.u64(c.offset);
-            s.u64(c.length);
-            s.u32((c.message_indexes.len() * 10) as u32);
-            for &(id, o) in &c.message_indexes {
-                s.u16(id);
-                s.u64(o);
-            }
-            s.u64(c.message_index_length);
-            s.str("");
-            s.u64(c.size);
-            s.u64(c.size);
-            s.close(at);
+    }
+}
+
+/// The summary section as it is built: its bytes from file offset `start` on, and the
+/// (opcode, file offset, length) of each non-empty group of records, for the summary
+/// offsets.
+struct Summary {
+    start: u64,
+    bytes: Vec<u8>,
+    offsets: Vec<(u8, u64, u64)>,
+}
+
+impl Summary {
+    /// An empty summary section that starts at file offset `start`.
+    fn new(start: u64) -> Self {
+        Self { start, bytes: Vec::new(), offsets: Vec::new() }
+    }
+
+    /// Appends the group of `opcode` records that `put` writes; an empty group gets no
+    /// summary offset.
+    fn group(&mut self, opcode: u8, put: impl FnOnce(&mut Vec<u8>)) {
+        let from = self.bytes.len();
+        put(&mut self.bytes);
+        if self.bytes.len() > from {
+            self.offsets.push((opcode, self.start + from as u64, (self.bytes.len() - from) as u64));
         }
-        group(&mut s, op::CHUNK_INDEX, from);
-        let from = s.len();
-        for (offset, length, time, size, name, media) in &self.attachments {
-            let at = s.open(op::ATTACHMENT_INDEX);
-            s.u64(*offset);
-            s.u64(*length);
-            s.u64(*time);
-            s.u64(*time);
-            s.u64(*size);
-            s.str(name);
-            s.str(media);
-            s.close(at);
-        }
-        group(&mut s, op::ATTACHMENT_INDEX, from);
-        let from = s.len();
-        for (offset, length, name) in &self.metadata {
-            let at = s.open(op::METADATA_INDEX);
-            s.u64(*offset);
-            s.u64(*length);
-            s.str(name);
-            s.close(at);
-        }
-        group(&mut s, op::METADATA_INDEX, from);
+    }
+
+    /// The summary section's bytes followed by the summary offsets, the footer (its CRC
+    /// over the summary section and the footer up to the CRC) and the closing magic.
+    fn finish(self) -> Vec<u8> {
+        let Summary { start: summary_start, bytes: mut s, offsets } = self;
         let summary_offset_start = summary_start + s.len() as u64;
         for (opcode, start, length) in offsets {
             let at = s.open(op::SUMMARY_OFFSET);
@@ -489,7 +483,6 @@ impl<W: Write> McapFile<W> {
             s.u64(length);
             s.close(at);
         }
-        // The footer's CRC covers the summary section and the footer up to the CRC.
         s.push(op::FOOTER);
         s.u64(8 + 8 + 4);
         s.u64(summary_start);
@@ -497,9 +490,54 @@ impl<W: Write> McapFile<W> {
         let crc = crc32fast::hash(&s);
         s.u32(crc);
         s.extend_from_slice(MAGIC);
-        self.w.write_all(&s)?;
-        self.w.flush()?;
-        Ok(self.w)
+        s
+    }
+}
+
+/// One ChunkIndex record per chunk, with its message index offsets.
+fn put_chunk_indexes(s: &mut Vec<u8>, chunks: &[ChunkIndex]) {
+    for c in chunks {
+        let at = s.open(op::CHUNK_INDEX);
+        s.u64(c.start_time);
+        s.u64(c.end_time);
+        s.u64(c.offset);
+        s.u64(c.length);
+        s.u32((c.message_indexes.len() * 10) as u32);
+        for &(id, o) in &c.message_indexes {
+            s.u16(id);
+            s.u64(o);
+        }
+        s.u64(c.message_index_length);
+        s.str("");
+        s.u64(c.size);
+        s.u64(c.size);
+        s.close(at);
+    }
+}
+
+/// One AttachmentIndex record per attachment.
+fn put_attachment_indexes(s: &mut Vec<u8>, attachments: &[(u64, u64, u64, u64, String, String)]) {
+    for (offset, length, time, size, name, media) in attachments {
+        let at = s.open(op::ATTACHMENT_INDEX);
+        s.u64(*offset);
+        s.u64(*length);
+        s.u64(*time);
+        s.u64(*time);
+        s.u64(*size);
+        s.str(name);
+        s.str(media);
+        s.close(at);
+    }
+}
+
+/// One MetadataIndex record per metadata record.
+fn put_metadata_indexes(s: &mut Vec<u8>, metadata: &[(u64, u64, String)]) {
+    for (offset, length, name) in metadata {
+        let at = s.open(op::METADATA_INDEX);
+        s.u64(*offset);
+        s.u64(*length);
+        s.str(name);
+        s.close(at);
     }
 }
 
