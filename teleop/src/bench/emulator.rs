@@ -14,7 +14,7 @@ use zenoh::Wait;
 
 /// Waits for the load's next stamp `due_ns`. A period longer than the sleep's spin
 /// window is kept exactly ([`runtime::clock::sleep_until`]); a shorter one would spin a
-/// whole core of this 2-core machine, taking it from the emulator under test, so the
+/// whole core, taking it from the emulator under test on a small machine, so the
 /// generator then sleeps on the system's timer and sends whatever is due when it wakes
 /// (a few samples at once, each a little late: its lateness counts in the release error).
 fn pace(due_ns: i64, period_ns: i64) {
@@ -57,12 +57,72 @@ fn emulator_at_rate(
     let mut emulator =
         Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join(format!("{name}.log")))?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
-    rt.block_on(async {
-        let session = zenoh::open(zenoh_config(None, &[endpoint])?).await.map_err(|e| anyhow!("{e}"))?;
-        let keys = runtime::keys::Keys::new(&run)?;
-        let id = runtime::side::run_id(&run);
+    rt.block_on(offer_load(&run, endpoint, rate, seconds, express))?;
+    emulator.wait(Duration::from_secs(30))?;
+    read_json(&out.join("emulator.json"))
+}
+
+/// Plays the master of `run` to the emulator on `endpoint`: leads the handshake (no
+/// slave), sends `rate` samples per second for `seconds` on the master's key from its
+/// start, then says goodbye for both sides so that the emulator ends.
+async fn offer_load(run: &str, endpoint: String, rate: f64, seconds: f64, express: bool) -> anyhow::Result<()> {
+    let session = zenoh::open(zenoh_config(None, &[endpoint])?).await.map_err(|e| anyhow!("{e}"))?;
+    let keys = runtime::keys::Keys::new(run)?;
+    let id = runtime::side::run_id(run);
+    let (period, count) = ((1e9 / rate) as i64, (seconds * rate) as u64);
+    // The emulator forwards until this length's end (plus the delay bound).
+    let lead = Lead::start(&session, &keys, id, (period, count as i64)).await?;
+    let publisher = session
+        .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
+        .priority(zenoh::qos::Priority::RealTime)
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .express(express)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
+    runtime::clock::sleep_until(lead.start_ns);
+    for seq in 0..count {
+        let t = seq as i64 * period;
+        pace(lead.start_ns + t, period);
+        let s = common::wire::WireSample {
+            run_id: id,
+            seq,
+            stamp_ns: t,
+            x: 0.0,
+            v: 0.0,
+            force: 0.0,
+            delay_in_ns: -1,
+            sync: Default::default(),
+        };
+        let _ = publisher.put(common::wire::encode(&common::wire::Message::Master(s))).wait();
+    }
+    for role in [common::wire::Role::Master, common::wire::Role::Slave] {
+        let _ = lead.ctl.publisher.put(common::wire::encode(&common::wire::Message::Bye { run_id: id, role })).wait();
+    }
+    let _ = session.close().await;
+    Ok(())
+}
+
+/// The load generator as a master: its control channel, the clock it serves, and the
+/// start the handshake settled; held until the session closes.
+struct Lead {
+    ctl: runtime::handshake::Control,
+    _control_sub: zenoh::pubsub::Subscriber<()>,
+    _clock: runtime::clocksync::ClockSync,
+    /// The run's start, on this process's clock.
+    start_ns: i64,
+}
+
+impl Lead {
+    /// Declares the control key, serves this process's clock as the run's reference
+    /// (as a master's) and leads the handshake for a run of `length` (step, last step).
+    async fn start(
+        session: &zenoh::Session,
+        keys: &runtime::keys::Keys,
+        id: u64,
+        length: (i64, i64),
+    ) -> anyhow::Result<Self> {
         let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
-        let _sub = session
+        let control_sub = session
             .declare_subscriber(keys.control())
             .callback(move |s| {
                 if let Ok(m) = common::wire::decode(&s.payload().to_bytes()) {
@@ -79,46 +139,13 @@ fn emulator_at_rate(
             params: vec![],
             running: false,
         };
-        // The emulator takes this process's clock as the run's reference, as a master's.
-        let clock = runtime::clocksync::ClockSync::start(&session, &keys, id, me.role, Default::default()).await?;
+        let clock = runtime::clocksync::ClockSync::start(session, keys, id, me.role, Default::default()).await?;
         let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
         let stop = std::sync::atomic::AtomicBool::new(false);
-        let (period, count) = ((1e9 / rate) as i64, (seconds * rate) as u64);
-        // The emulator forwards until this length's end (plus the delay bound).
-        let length = (period, count as i64);
         let start = runtime::handshake::lead(&mut ctl, length, false, true, Duration::from_secs(20), &stop).await;
-        let start = start.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
-        let publisher = session
-            .declare_publisher(keys.tx(runtime::keys::Direction::M2s))
-            .priority(zenoh::qos::Priority::RealTime)
-            .congestion_control(zenoh::qos::CongestionControl::Drop)
-            .express(express)
-            .await
-            .map_err(|e| anyhow!("{e}"))?;
-        runtime::clock::sleep_until(start);
-        for seq in 0..count {
-            let t = seq as i64 * period;
-            pace(start + t, period);
-            let s = common::wire::WireSample {
-                run_id: id,
-                seq,
-                stamp_ns: t,
-                x: 0.0,
-                v: 0.0,
-                force: 0.0,
-                delay_in_ns: -1,
-                sync: Default::default(),
-            };
-            let _ = publisher.put(common::wire::encode(&common::wire::Message::Master(s))).wait();
-        }
-        for role in [common::wire::Role::Master, common::wire::Role::Slave] {
-            let _ = ctl.publisher.put(common::wire::encode(&common::wire::Message::Bye { run_id: id, role })).wait();
-        }
-        let _ = session.close().await;
-        anyhow::Ok(())
-    })?;
-    emulator.wait(Duration::from_secs(30))?;
-    read_json(&out.join("emulator.json"))
+        let start_ns = start.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
+        Ok(Self { ctl, _control_sub: control_sub, _clock: clock, start_ns })
+    }
 }
 
 /// Ten master/slave pairs at 1 kHz through one emulator: overruns and lateness.

@@ -46,7 +46,7 @@ fn tokio_sleep_loop(steps: usize, period_ns: u64) -> anyhow::Result<Vec<f64>> {
 /// Measures and reports section 2 on the zero-delay scenario `zero`; returns the 1 kHz
 /// run's measured minus injected delay (section 3 compares it with the raw pair).
 pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Result<serde_json::Value, Failure> {
-    let (out, us) = (&args.out, |x: f64| x * 1e6);
+    let us = |x: f64| x * 1e6;
     let mut scenario = crate::load_scenario(zero)?;
     report.say(format!(
         "2. real time ({} s each; lateness = start of a step after its deadline; microseconds)",
@@ -78,55 +78,13 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         let modes: &[bool] = if rate == 1000 { &[false, true] } else { &[false] };
         let mut pairs = serde_json::Map::new();
         for &realtime in modes {
-            let tag = if realtime { " --rt" } else { "" };
-            if realtime {
-                if let Err(e) = (runtime::rt::RtArgs { rt: true, ..Default::default() }).probe() {
-                    report.say(format!("  {rate} Hz master/slave --rt: not measured: {e}"));
-                    continue;
-                }
-            }
-            let dir = out.join(format!("rt-{rate}{}", if realtime { "-rt" } else { "" }));
-            let opts = crate::run::Options { rt: realtime, ..Default::default() };
-            let net = run_scheme(zero, &scenario, Scheme::PROPOSED, &dir, &opts)?;
-            let side = |s: &str| -> anyhow::Result<[f64; 3]> {
-                let rows = SideRow::read(&std::fs::read_to_string(dir.join(s).join("trace.csv"))?)?;
-                Ok(stats(rows.iter().map(|r| r.lateness_s).collect()))
+            let Some(pair) = measure_pair(report, args, zero, &scenario, rate, realtime, plain[1])? else {
+                continue;
             };
-            let (m, s) = (side("master")?, side("slave")?);
-            let l = &net.loop_timing;
-            let emu_cpu = net.emulator.as_ref().map_or(f64::NAN, |e| e.cpu_s) / args.seconds;
-            let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
-            report.say(format!(
-                "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10} {:>8.0}% {:>5.0}% {:>5.0}%",
-                format!("{rate} Hz master{tag}"),
-                us(m[0]),
-                us(m[1]),
-                us(m[2]),
-                l["master"]["overruns"],
-                frac(&l["master"]) * 100.0,
-                frac(&l["slave"]) * 100.0,
-                emu_cpu * 100.0
-            ));
-            report.say(format!(
-                "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
-                format!("{rate} Hz slave{tag}"),
-                us(s[0]),
-                us(s[1]),
-                us(s[2]),
-                l["slave"]["overruns"]
-            ));
-            if realtime {
-                report.say(format!(
-                    "  {:<34} master {:.2} x, slave {:.2} x the std::thread::sleep p99",
-                    format!("{rate} Hz --rt p99 lateness"),
-                    m[1] / plain[1],
-                    s[1] / plain[1]
-                ));
-            }
             let key = if realtime { "rt" } else { "default" };
-            pairs.insert(key.into(), serde_json::json!({ "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu }));
+            pairs.insert(key.into(), pair.json);
             if rate == 1000 && !realtime {
-                transport = Some(net.delay.clone());
+                transport = Some(pair.delay);
             }
         }
         rt.insert(
@@ -136,4 +94,73 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
     }
     report.insert("real_time", serde_json::Value::Object(rt));
     Ok(transport.unwrap_or_default())
+}
+
+/// One master/slave pair measured at `rate`: its part of the JSON report and its
+/// measured minus injected delay.
+struct Pair {
+    json: serde_json::Value,
+    delay: serde_json::Value,
+}
+
+/// Runs the pair at `rate` (in real-time mode with `realtime`) and reports its lateness,
+/// overruns and CPU, in real-time mode against `plain_p99_s`, the plain sleep loop's p99
+/// lateness; `None` (said in the report) when real-time mode is not available here.
+fn measure_pair(
+    report: &mut Report,
+    args: &BenchArgs,
+    zero: &Path,
+    scenario: &common::scenario::Scenario,
+    rate: u32,
+    realtime: bool,
+    plain_p99_s: f64,
+) -> Result<Option<Pair>, Failure> {
+    let us = |x: f64| x * 1e6;
+    let tag = if realtime { " --rt" } else { "" };
+    if realtime {
+        if let Err(e) = (runtime::rt::RtArgs { rt: true, ..Default::default() }).probe() {
+            report.say(format!("  {rate} Hz master/slave --rt: not measured: {e}"));
+            return Ok(None);
+        }
+    }
+    let dir = args.out.join(format!("rt-{rate}{}", if realtime { "-rt" } else { "" }));
+    let opts = crate::run::Options { rt: realtime, ..Default::default() };
+    let net = run_scheme(zero, scenario, Scheme::PROPOSED, &dir, &opts)?;
+    let side = |s: &str| -> anyhow::Result<[f64; 3]> {
+        let rows = SideRow::read(&std::fs::read_to_string(dir.join(s).join("trace.csv"))?)?;
+        Ok(stats(rows.iter().map(|r| r.lateness_s).collect()))
+    };
+    let (m, s) = (side("master")?, side("slave")?);
+    let l = &net.loop_timing;
+    let emu_cpu = net.emulator.as_ref().map_or(f64::NAN, |e| e.cpu_s) / args.seconds;
+    let frac = |v: &serde_json::Value| v["cpu_fraction"].as_f64().unwrap_or(f64::NAN);
+    report.say(format!(
+        "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10} {:>8.0}% {:>5.0}% {:>5.0}%",
+        format!("{rate} Hz master{tag}"),
+        us(m[0]),
+        us(m[1]),
+        us(m[2]),
+        l["master"]["overruns"],
+        frac(&l["master"]) * 100.0,
+        frac(&l["slave"]) * 100.0,
+        emu_cpu * 100.0
+    ));
+    report.say(format!(
+        "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",
+        format!("{rate} Hz slave{tag}"),
+        us(s[0]),
+        us(s[1]),
+        us(s[2]),
+        l["slave"]["overruns"]
+    ));
+    if realtime {
+        report.say(format!(
+            "  {:<34} master {:.2} x, slave {:.2} x the std::thread::sleep p99",
+            format!("{rate} Hz --rt p99 lateness"),
+            m[1] / plain_p99_s,
+            s[1] / plain_p99_s
+        ));
+    }
+    let json = serde_json::json!({ "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu });
+    Ok(Some(Pair { json, delay: net.delay.clone() }))
 }
