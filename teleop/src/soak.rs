@@ -133,7 +133,28 @@ struct Watch<'a> {
     rows: Vec<serde_json::Value>,
 }
 
-impl Watch<'_> {
+impl<'a> Watch<'a> {
+    /// A watcher of the run in `dir`, a row every `every_s` seconds into `csv`, nothing
+    /// read yet.
+    fn new(scenario: &'a Scenario, dir: &std::path::Path, every_s: f64, csv: std::fs::File) -> Self {
+        let file = |side: &str, f: &str| dir.join(side).join(f);
+        Watch {
+            scenario,
+            dir: dir.to_path_buf(),
+            every_s,
+            traces: [Tail::new(file("master", "trace.csv")), Tail::new(file("slave", "trace.csv"))],
+            inboxes: [Tail::new(file("master", "inbox.csv")), Tail::new(file("slave", "inbox.csv"))],
+            buckets: BTreeMap::new(),
+            cpu_before: BTreeMap::new(),
+            usage: BTreeMap::new(),
+            latest_t: 0.0,
+            reported: -1,
+            csv,
+            rows: Vec::new(),
+        }
+    }
+
+    /// The bucket of the interval holding `t_s`.
     fn bucket(&mut self, t_s: f64) -> &mut Bucket {
         self.buckets.entry((t_s / self.every_s).floor() as i64).or_default()
     }
@@ -261,7 +282,34 @@ impl Watch<'_> {
     }
 }
 
+/// `teleop soak`: runs every scheme of the scenario for `--minutes` in turn, a row of
+/// figures every `--every` seconds, and writes `soak.json`; a degraded run is the exit
+/// status's [`Failure::Degraded`].
 pub fn run(args: &SoakArgs) -> Result<(), Failure> {
+    let scenario = validate(args)?;
+    let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-soak", scenario.name)));
+    let opts = Options { trace_every: args.trace_every, ..Options::default() };
+    let mut summary = serde_json::Map::new();
+    let mut degraded = Vec::new();
+    for &scheme in &scenario.schemes {
+        let (entry, reasons) = soak_scheme(args, &scenario, &opts, scheme, &out.join(scheme.name()))?;
+        degraded.extend(reasons.iter().map(|r| format!("{}: {r}", scheme.name())));
+        summary.insert(scheme.name().into(), entry);
+    }
+    let path = out.join("soak.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    tracing::info!("wrote {}", out.display());
+    if degraded.is_empty() {
+        Ok(())
+    } else {
+        Err(Failure::Degraded(anyhow!("the soak was degraded: {}", degraded.join("; "))))
+    }
+}
+
+/// Loads the scenario with the soak's length and schemes and checks the flags and that
+/// the three binaries are there; every error is an input error.
+fn validate(args: &SoakArgs) -> Result<Scenario, Failure> {
     let mut scenario = load_scenario(&args.scenario)?;
     if !(args.minutes.is_finite() && args.minutes > 0.0) {
         return Err(Failure::Input(anyhow!("--minutes: must be positive, got {}", args.minutes)));
@@ -274,81 +322,58 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
     if let Some(s) = &args.scheme {
         scenario.schemes = s.0.clone();
     }
-    for bin in ["master", "slave", "channel-emulator"] {
+    for bin in PROCS {
         crate::launch::sibling(bin).map_err(Failure::Input)?;
     }
-    let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-soak", scenario.name)));
-    let opts = Options { trace_every: args.trace_every, ..Options::default() };
-    let mut summary = serde_json::Map::new();
-    let mut degraded = Vec::new();
-    for &scheme in &scenario.schemes {
-        let dir = out.join(scheme.name());
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        tracing::info!(
-            "soak: {} scheme, {} min, a row every {} s, into {}",
-            scheme.name(),
-            args.minutes,
-            args.every,
-            dir.display()
-        );
-        let mut launched = launch(&args.scenario, &scenario, scheme, &dir, &opts)?;
-        let pids: Vec<(&'static str, u32)> = PROCS
-            .iter()
-            .filter_map(|n| launched.procs.iter().find(|p| p.name == *n).map(|p| (*n, p.child.id())))
-            .collect();
-        let csv = std::fs::File::create(dir.join("soak.csv")).context("cannot create soak.csv")?;
-        let file = |side: &str, f: &str| dir.join(side).join(f);
-        let mut watch = Watch {
-            scenario: &scenario,
-            dir: dir.clone(),
-            every_s: args.every,
-            traces: [Tail::new(file("master", "trace.csv")), Tail::new(file("slave", "trace.csv"))],
-            inboxes: [Tail::new(file("master", "inbox.csv")), Tail::new(file("slave", "inbox.csv"))],
-            buckets: BTreeMap::new(),
-            cpu_before: BTreeMap::new(),
-            usage: BTreeMap::new(),
-            latest_t: 0.0,
-            reported: -1,
-            csv,
-            rows: Vec::new(),
-        };
-        let mut failed = None;
-        let limit = Duration::from_secs_f64(scenario.duration_s + 60.0);
-        let endings = crate::run::supervise(&mut launched.procs, limit, || {
-            watch.read(&pids);
-            if let Err(e) = watch.report(&pids, false) {
-                failed.get_or_insert(e);
-            }
-        });
-        drop(launched.procs);
-        watch.read(&[]);
-        watch.report(&pids, true)?;
-        if let Some(e) = failed {
-            return Err(e.into());
+    Ok(scenario)
+}
+
+/// Soaks one scheme into `dir`: launches the run, watches it while it is supervised,
+/// reports the last interval and writes the scheme's `soak.json`; returns its entry and
+/// the reasons it was degraded.
+fn soak_scheme(
+    args: &SoakArgs,
+    scenario: &Scenario,
+    opts: &Options,
+    scheme: common::scheme::Scheme,
+    dir: &std::path::Path,
+) -> Result<(serde_json::Value, Vec<String>), Failure> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    tracing::info!(
+        "soak: {} scheme, {} min, a row every {} s, into {}",
+        scheme.name(),
+        args.minutes,
+        args.every,
+        dir.display()
+    );
+    let mut launched = launch(&args.scenario, scenario, scheme, dir, opts)?;
+    let pids: Vec<(&'static str, u32)> =
+        PROCS.iter().filter_map(|n| launched.procs.iter().find(|p| p.name == *n).map(|p| (*n, p.child.id()))).collect();
+    let csv = std::fs::File::create(dir.join("soak.csv")).context("cannot create soak.csv")?;
+    let mut watch = Watch::new(scenario, dir, args.every, csv);
+    let mut failed = None;
+    let limit = Duration::from_secs_f64(scenario.duration_s + 60.0);
+    let endings = crate::run::supervise(&mut launched.procs, limit, || {
+        watch.read(&pids);
+        if let Err(e) = watch.report(&pids, false) {
+            failed.get_or_insert(e);
         }
-        let meta = |side: &str| crate::run::read_if_there::<runtime::meta::Meta>(&dir.join(side).join("meta.json"));
-        let (m, s) = (meta("master"), meta("slave"));
-        let emulator = dir.join("emulator").join("emulator.json").exists();
-        let health = crate::health::assess(&scenario, &opts, &endings, m.as_ref(), s.as_ref(), emulator);
-        degraded.extend(health.reasons.iter().map(|r| format!("{}: {r}", scheme.name())));
-        let entry =
-            serde_json::json!({ "intervals": watch.rows, "health": health.report, "last_interval": watch.reported });
-        std::fs::write(
-            dir.join("soak.json"),
-            serde_json::to_string_pretty(&entry).map_err(anyhow::Error::from)? + "\n",
-        )
+    });
+    drop(launched.procs);
+    watch.read(&[]);
+    watch.report(&pids, true)?;
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    let meta = |side: &str| crate::run::read_if_there::<runtime::meta::Meta>(&dir.join(side).join("meta.json"));
+    let (m, s) = (meta("master"), meta("slave"));
+    let emulator = dir.join("emulator").join("emulator.json").exists();
+    let health = crate::health::assess(scenario, opts, &endings, m.as_ref(), s.as_ref(), emulator);
+    let entry =
+        serde_json::json!({ "intervals": watch.rows, "health": health.report, "last_interval": watch.reported });
+    std::fs::write(dir.join("soak.json"), serde_json::to_string_pretty(&entry).map_err(anyhow::Error::from)? + "\n")
         .context("cannot write soak.json")?;
-        summary.insert(scheme.name().into(), entry);
-    }
-    let path = out.join("soak.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    tracing::info!("wrote {}", out.display());
-    if degraded.is_empty() {
-        Ok(())
-    } else {
-        Err(Failure::Degraded(anyhow!("the soak was degraded: {}", degraded.join("; "))))
-    }
+    Ok((entry, health.reasons))
 }
 
 #[cfg(test)]

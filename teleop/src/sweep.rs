@@ -121,26 +121,8 @@ pub fn execute(
         toml::from_str(&text).map_err(|e| Failure::Input(anyhow!("{}: {e}", scenario_path.display())))?;
     let file = scenario_path.display().to_string();
     let dir = scenario_path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    // Every key must name a real field: try it on the base scenario first.
-    for axis in &axes {
-        let mut table = base.clone();
-        set_key(&mut table, &axis.key, axis, 0).map_err(Failure::Input)?;
-        let parsed: Result<ScenarioSpec, _> = toml::Value::Table(table).try_into();
-        if let Err(e) = parsed {
-            return Err(Failure::Input(anyhow!("--grid {}: {}", axis.key, e.message().replace('\n', " "))));
-        }
-    }
-    let total: usize = axes.iter().map(|a| a.values.len()).product();
-    let points: Vec<Vec<usize>> = (0..total)
-        .map(|mut flat| {
-            let mut idx = vec![0; axes.len()];
-            for (d, axis) in axes.iter().enumerate().rev() {
-                idx[d] = flat % axis.values.len();
-                flat /= axis.values.len();
-            }
-            idx
-        })
-        .collect();
+    check_keys(&base, &axes)?;
+    let points = grid_points(&axes);
     // Only delay keys: the delay-free target is the same at every point.
     let mut timed = base_scenario.clone();
     if let Some(d) = duration {
@@ -149,45 +131,104 @@ pub fn execute(
     }
     let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed));
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let bar = if progress { indicatif::ProgressBar::new(total as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} points, {per_sec}, eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<PointResult>> = Mutex::new(Vec::with_capacity(total));
+    let grid = Grid { base: &base, axes: &axes, schemes: &schemes, file: &file, dir: &dir, duration };
     let started = std::time::Instant::now();
-    std::thread::scope(|scope| {
-        for _ in 0..threads {
-            scope.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= total {
-                    break;
-                }
-                let idx = points[i].clone();
-                let errors = point_scenario(&base, &axes, &idx, &file, &dir, duration).map(|s| {
-                    let own;
-                    let target = match &shared_target {
-                        Some(t) => t,
-                        None => {
-                            own = simulate_target(&s);
-                            &own
-                        }
-                    };
-                    // The schemes of a point share its channel's arrival times.
-                    let arrivals = Arrivals::of(&s);
-                    schemes.iter().map(|&scheme| scheme_errors(&s, scheme, target, Some(&arrivals))).collect()
-                });
-                results.lock().unwrap_or_else(|e| e.into_inner()).push(PointResult { idx, errors });
-                bar.inc(1);
-            });
-        }
-    });
-    bar.finish_and_clear();
+    let results = grid.run(&points, shared_target.as_deref(), threads, progress);
     let elapsed_s = started.elapsed().as_secs_f64();
-    let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
-    results.sort_by(|a, b| a.idx.cmp(&b.idx));
     Ok(Swept { axes, schemes, results, elapsed_s, threads, name: base_scenario.name })
+}
+
+/// Checks that every axis's key names a real field, by setting it on the base scenario;
+/// the first that does not is an input error that names it.
+fn check_keys(base: &toml::Table, axes: &[Axis]) -> Result<(), Failure> {
+    for axis in axes {
+        let mut table = base.clone();
+        set_key(&mut table, &axis.key, axis, 0).map_err(Failure::Input)?;
+        let parsed: Result<ScenarioSpec, _> = toml::Value::Table(table).try_into();
+        if let Err(e) = parsed {
+            return Err(Failure::Input(anyhow!("--grid {}: {}", axis.key, e.message().replace('\n', " "))));
+        }
+    }
+    Ok(())
+}
+
+/// Every point of the grid as its index on each axis, the last axis varying fastest.
+fn grid_points(axes: &[Axis]) -> Vec<Vec<usize>> {
+    let total: usize = axes.iter().map(|a| a.values.len()).product();
+    (0..total)
+        .map(|mut flat| {
+            let mut idx = vec![0; axes.len()];
+            for (d, axis) in axes.iter().enumerate().rev() {
+                idx[d] = flat % axis.values.len();
+                flat /= axis.values.len();
+            }
+            idx
+        })
+        .collect()
+}
+
+/// What every grid point is built from: the base scenario's table, the axes, the
+/// schemes to run at each point, and where the scenario file is.
+struct Grid<'a> {
+    base: &'a toml::Table,
+    axes: &'a [Axis],
+    schemes: &'a [Scheme],
+    file: &'a str,
+    dir: &'a Path,
+    duration: Option<f64>,
+}
+
+impl Grid<'_> {
+    /// Runs `points` on `threads` workers (each takes the next point), with a progress
+    /// bar if `progress`; the results come back sorted by point. With `shared_target`,
+    /// every point compares with it instead of simulating its own.
+    fn run(
+        &self,
+        points: &[Vec<usize>],
+        shared_target: Option<&[TargetPoint]>,
+        threads: usize,
+        progress: bool,
+    ) -> Vec<PointResult> {
+        let Grid { base, axes, schemes, file, dir, duration } = *self;
+        let total = points.len();
+        let bar = if progress { indicatif::ProgressBar::new(total as u64) } else { indicatif::ProgressBar::hidden() };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} points, {per_sec}, eta {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let next = AtomicUsize::new(0);
+        let results: Mutex<Vec<PointResult>> = Mutex::new(Vec::with_capacity(total));
+        std::thread::scope(|scope| {
+            for _ in 0..threads {
+                scope.spawn(|| loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= total {
+                        break;
+                    }
+                    let idx = points[i].clone();
+                    let errors = point_scenario(base, axes, &idx, file, dir, duration).map(|s| {
+                        let own;
+                        let target = match shared_target {
+                            Some(t) => t,
+                            None => {
+                                own = simulate_target(&s);
+                                &own
+                            }
+                        };
+                        // The schemes of a point share its channel's arrival times.
+                        let arrivals = Arrivals::of(&s);
+                        schemes.iter().map(|&scheme| scheme_errors(&s, scheme, target, Some(&arrivals))).collect()
+                    });
+                    results.lock().unwrap_or_else(|e| e.into_inner()).push(PointResult { idx, errors });
+                    bar.inc(1);
+                });
+            }
+        });
+        bar.finish_and_clear();
+        let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+        results.sort_by(|a, b| a.idx.cmp(&b.idx));
+        results
+    }
 }
 
 #[allow(clippy::print_stdout)]
