@@ -223,49 +223,17 @@ impl<R: RowSink> Stepper<R> {
         assert!(self.open.is_none(), "step called twice without sent");
         let deadline_ns = self.deadline_ns().expect("step after the last step");
         let t_ns = deadline_ns - self.plan.start_ns;
-        let (k, start, master) = (self.k, self.plan.start_ns, self.plan.master);
-        let kind = if master { "slave" } else { "master" };
-        for item in inbound {
-            // Receive stamps come from several callback threads: nearly ordered, so an
-            // insertion lands at or near the back.
-            let mut i = self.pending.len();
-            while i > 0 && self.pending[i - 1].received_ns() > item.received_ns() {
-                i -= 1;
-            }
-            self.pending.insert(i, item);
-        }
+        self.queue(inbound);
         let due = self.pending.iter().take_while(|i| to_reference(now.applied, i.received_ns()) <= deadline_ns).count();
         self.arrived.clear();
         let mut plant: Option<(i64, PlantState)> = None;
-        for item in self.pending.drain(..due) {
+        // Taken out for the loop (and put back, its allocation kept) so that the items
+        // can be handed to `self`.
+        let mut pending = std::mem::take(&mut self.pending);
+        for item in pending.drain(..due) {
             match item {
-                Inbound::Sample(recv, s) => {
-                    let recv_run = to_reference(now.applied, recv) - start;
-                    // The bound of the offset applied now (none known: no future check).
-                    let err_ns = now.applied.map_or(i64::MAX / 4, |e| e.err_ns);
-                    let verdict = self.gate.judge(s.reading(), recv_run, err_ns);
-                    self.inbox_rows.push(InboxRow::of_sample(k, recv_run, kind, &s, verdict, err_ns));
-                    match verdict {
-                        Verdict::Accepted => {
-                            self.freshest = Some((s.stamp_ns, recv_run));
-                            self.arrived.push(s);
-                        }
-                        Verdict::Implausible => self.counts.implausible += 1,
-                        Verdict::Jump => self.counts.jump += 1,
-                        Verdict::Future | Verdict::Old => self.counts.bad_stamp += 1,
-                        Verdict::Stale => self.counts.stale += 1,
-                    }
-                }
-                Inbound::Force(recv, f) => {
-                    let verdict = judge_force(&self.plan.limits, f.force_n);
-                    let recv_run = to_reference(now.applied, recv) - start;
-                    self.inbox_rows.push(InboxRow::of_force(k, recv_run, f.seq, f.force_n, verdict));
-                    if verdict == Verdict::Accepted {
-                        self.node.set_external_force(f.force_n);
-                    } else {
-                        self.counts.implausible += 1;
-                    }
-                }
+                Inbound::Sample(recv, s) => self.take_sample(now.applied, recv, s),
+                Inbound::Force(recv, f) => self.take_force(now.applied, recv, f),
                 // Only the freshest of a step's states is used; the others are counted.
                 Inbound::Plant(recv, p) => {
                     if let Some((_, older)) = plant.replace((recv, p)) {
@@ -277,30 +245,101 @@ impl<R: RowSink> Stepper<R> {
                 }
             }
         }
+        self.pending = pending;
         if let Some((recv, p)) = plant {
-            let recv_run = to_reference(now.applied, recv) - start;
-            let stamp_ns = to_reference(now.applied, p.stamp_ns) - start;
-            let state = common::plant::PlantState { stamp_ns, x: p.x, v: p.v, force: p.force_n };
-            self.inbox_rows.push(InboxRow::of_plant_state(k, recv_run, p.seq, &state));
-            self.counts.plant_states += 1;
-            self.node.set_plant_state(state);
+            self.take_plant_state(now.applied, recv, p);
         }
-        if self.gate.peer_fault() != self.peer_fault {
-            self.peer_fault = self.gate.peer_fault();
-            let t_s = t_ns as f64 * 1e-9;
-            let after = self.plan.limits.fault_after;
-            if self.peer_fault {
-                self.counts.peer_faults += 1;
-                tracing::warn!(
-                    "peer fault at t = {t_s:.3} s: {after} implausible {kind} samples in a row (forged, or a faulty peer); safe mode until genuine samples return"
-                );
-            } else {
-                tracing::info!("peer fault over at t = {t_s:.3} s: {after} plausible samples in a row");
-            }
-        }
+        self.follow_peer_fault(t_ns);
         self.node.set_peer_fault(self.peer_fault);
         self.open = Some(Open { woke: now, deadline_ns });
         self.node.step(self.plan.run_id, t_ns, &self.arrived)
+    }
+
+    /// The peer's kind, as the inbox and the log name it.
+    fn peer_kind(&self) -> &'static str {
+        if self.plan.master {
+            "slave"
+        } else {
+            "master"
+        }
+    }
+
+    /// Queues `inbound` in the order of its receive stamps.
+    fn queue(&mut self, inbound: impl IntoIterator<Item = Inbound>) {
+        for item in inbound {
+            // Receive stamps come from several callback threads: nearly ordered, so an
+            // insertion lands at or near the back.
+            let mut i = self.pending.len();
+            while i > 0 && self.pending[i - 1].received_ns() > item.received_ns() {
+                i -= 1;
+            }
+            self.pending.insert(i, item);
+        }
+    }
+
+    /// Judges a peer's sample received at `recv` (this process's clock, converted with
+    /// `applied`), records it in the inbox and, if accepted, gives it to this step;
+    /// a rejected one is counted by its verdict.
+    fn take_sample(&mut self, applied: Option<Estimate>, recv: i64, s: WireSample) {
+        let recv_run = to_reference(applied, recv) - self.plan.start_ns;
+        // The bound of the offset applied now (none known: no future check).
+        let err_ns = applied.map_or(i64::MAX / 4, |e| e.err_ns);
+        let verdict = self.gate.judge(s.reading(), recv_run, err_ns);
+        self.inbox_rows.push(InboxRow::of_sample(self.k, recv_run, self.peer_kind(), &s, verdict, err_ns));
+        match verdict {
+            Verdict::Accepted => {
+                self.freshest = Some((s.stamp_ns, recv_run));
+                self.arrived.push(s);
+            }
+            Verdict::Implausible => self.counts.implausible += 1,
+            Verdict::Jump => self.counts.jump += 1,
+            Verdict::Future | Verdict::Old => self.counts.bad_stamp += 1,
+            Verdict::Stale => self.counts.stale += 1,
+        }
+    }
+
+    /// Judges an external operator force, records it in the inbox and gives it to the
+    /// node if plausible; an implausible one is counted.
+    fn take_force(&mut self, applied: Option<Estimate>, recv: i64, f: Force) {
+        let verdict = judge_force(&self.plan.limits, f.force_n);
+        let recv_run = to_reference(applied, recv) - self.plan.start_ns;
+        self.inbox_rows.push(InboxRow::of_force(self.k, recv_run, f.seq, f.force_n, verdict));
+        if verdict == Verdict::Accepted {
+            self.node.set_external_force(f.force_n);
+        } else {
+            self.counts.implausible += 1;
+        }
+    }
+
+    /// Gives the node the step's freshest device state, its stamp converted to run time,
+    /// and records it in the inbox.
+    fn take_plant_state(&mut self, applied: Option<Estimate>, recv: i64, p: PlantState) {
+        let start = self.plan.start_ns;
+        let recv_run = to_reference(applied, recv) - start;
+        let stamp_ns = to_reference(applied, p.stamp_ns) - start;
+        let state = common::plant::PlantState { stamp_ns, x: p.x, v: p.v, force: p.force_n };
+        self.inbox_rows.push(InboxRow::of_plant_state(self.k, recv_run, p.seq, &state));
+        self.counts.plant_states += 1;
+        self.node.set_plant_state(state);
+    }
+
+    /// Follows the gate's peer fault: counts each one that begins and says in one line
+    /// when it begins or ends (at run time `t_ns`).
+    fn follow_peer_fault(&mut self, t_ns: i64) {
+        if self.gate.peer_fault() == self.peer_fault {
+            return;
+        }
+        self.peer_fault = self.gate.peer_fault();
+        let t_s = t_ns as f64 * 1e-9;
+        let (after, kind) = (self.plan.limits.fault_after, self.peer_kind());
+        if self.peer_fault {
+            self.counts.peer_faults += 1;
+            tracing::warn!(
+                "peer fault at t = {t_s:.3} s: {after} implausible {kind} samples in a row (forged, or a faulty peer); safe mode until genuine samples return"
+            );
+        } else {
+            tracing::info!("peer fault over at t = {t_s:.3} s: {after} plausible samples in a row");
+        }
     }
 
     /// The step's sample went out; `done_ns` is the time then (master's clock): counts
