@@ -22,6 +22,7 @@ pub struct Health {
 }
 
 impl Health {
+    /// Whether the run was degraded: it has a reason.
     pub fn degraded(&self) -> bool {
         !self.reasons.is_empty()
     }
@@ -45,30 +46,7 @@ pub fn assess(
     emulator_report: bool,
 ) -> Health {
     let mut h = Health::default();
-    let start_ns = master.or(slave).map(|m| m.start_unix_ns);
-    let duration_s = scenario.duration_s;
-    let mut processes = serde_json::Map::new();
-    for (name, status, at_ns) in endings {
-        let at_s = start_ns.map(|s| (at_ns - s) as f64 * 1e-9);
-        let (side, meta) = match name.as_str() {
-            "master" => (true, master),
-            "slave" => (true, slave),
-            _ => (false, None),
-        };
-        let incomplete = side && meta.is_none_or(|m| !m.completed);
-        let before_end = at_s.is_some_and(|t| t < duration_s - 0.5);
-        let early = status.as_deref() != Some("exit 0") || incomplete || (!side && before_end);
-        processes.insert(
-            name.to_string(),
-            serde_json::json!({ "ended": status, "at_s": at_s, "early": early, "completed": meta.map(|m| m.completed) }),
-        );
-        if early {
-            let when = at_s.map_or(String::new(), |t| format!(" at about {t:.1} s of {duration_s} s"));
-            let how = status.as_deref().unwrap_or("did not end by itself and was killed");
-            let what = if incomplete { ", its run incomplete" } else { "" };
-            h.reasons.push(format!("{name} ended before the others{when} ({how}{what})"));
-        }
-    }
+    let processes = h.assess_endings(scenario.duration_s, endings, master, slave);
     if !emulator_report && !opts.direct {
         h.reasons.push("the channel emulator wrote no emulator.json".into());
     }
@@ -79,30 +57,9 @@ pub fn assess(
             h.reasons.push(format!("the {role} wrote no meta.json"));
             continue;
         };
-        let log = &m.safe_mode;
-        safe.insert(role.into(), serde_json::json!(log));
-        let total = log.total_s;
-        if total > 0.0 {
-            let by = by_reason(log);
-            let line = format!("the {role} was in safe mode for {total:.3} s ({})", by.join(", "));
-            if opts.scheduled_outage() {
-                h.excused.push(line + ", during a scheduled blackout");
-            } else {
-                h.reasons.push(line);
-            }
-        }
+        safe.insert(role.into(), serde_json::json!(m.safe_mode));
         recording.insert(role.into(), serde_json::json!(m.recording));
-        let files = [("trace.csv", Some(&m.recording.trace)), ("inbox.csv", Some(&m.recording.inbox))];
-        let mcap = [("trace.mcap", m.recording.mcap.as_ref())];
-        for (file, r) in files.into_iter().chain(mcap).filter_map(|(f, r)| Some((f, r?))) {
-            if r.rows_lost > 0 {
-                h.reasons.push(format!(
-                    "the {role} lost {} rows of its {file} ({})",
-                    r.rows_lost,
-                    r.error.as_deref().unwrap_or("the writer fell behind")
-                ));
-            }
-        }
+        h.assess_side(role, m, opts.scheduled_outage());
     }
     h.report = serde_json::json!({
         "degraded": h.degraded(),
@@ -113,6 +70,72 @@ pub fn assess(
         "recording": recording,
     });
     h
+}
+
+impl Health {
+    /// Judges how each process ended: early if its status is not a clean exit, its
+    /// side's run is incomplete, or (the emulator) it ended half a second or more before
+    /// the run's `duration_s`; each early one is a reason. Returns summary.json's
+    /// `processes`.
+    fn assess_endings(
+        &mut self,
+        duration_s: f64,
+        endings: &Endings,
+        master: Option<&Meta>,
+        slave: Option<&Meta>,
+    ) -> serde_json::Map<String, serde_json::Value> {
+        let start_ns = master.or(slave).map(|m| m.start_unix_ns);
+        let mut processes = serde_json::Map::new();
+        for (name, status, at_ns) in endings {
+            let at_s = start_ns.map(|s| (at_ns - s) as f64 * 1e-9);
+            let (side, meta) = match name.as_str() {
+                "master" => (true, master),
+                "slave" => (true, slave),
+                _ => (false, None),
+            };
+            let incomplete = side && meta.is_none_or(|m| !m.completed);
+            let before_end = at_s.is_some_and(|t| t < duration_s - 0.5);
+            let early = status.as_deref() != Some("exit 0") || incomplete || (!side && before_end);
+            processes.insert(
+                name.to_string(),
+                serde_json::json!({ "ended": status, "at_s": at_s, "early": early, "completed": meta.map(|m| m.completed) }),
+            );
+            if early {
+                let when = at_s.map_or(String::new(), |t| format!(" at about {t:.1} s of {duration_s} s"));
+                let how = status.as_deref().unwrap_or("did not end by itself and was killed");
+                let what = if incomplete { ", its run incomplete" } else { "" };
+                self.reasons.push(format!("{name} ended before the others{when} ({how}{what})"));
+            }
+        }
+        processes
+    }
+
+    /// Judges one side from its meta.json: time in safe mode is a reason (excused
+    /// during a `scheduled` blackout), and so is every recording file that lost rows.
+    fn assess_side(&mut self, role: &str, m: &Meta, scheduled: bool) {
+        let log = &m.safe_mode;
+        let total = log.total_s;
+        if total > 0.0 {
+            let by = by_reason(log);
+            let line = format!("the {role} was in safe mode for {total:.3} s ({})", by.join(", "));
+            if scheduled {
+                self.excused.push(line + ", during a scheduled blackout");
+            } else {
+                self.reasons.push(line);
+            }
+        }
+        let files = [("trace.csv", Some(&m.recording.trace)), ("inbox.csv", Some(&m.recording.inbox))];
+        let mcap = [("trace.mcap", m.recording.mcap.as_ref())];
+        for (file, r) in files.into_iter().chain(mcap).filter_map(|(f, r)| Some((f, r?))) {
+            if r.rows_lost > 0 {
+                self.reasons.push(format!(
+                    "the {role} lost {} rows of its {file} ({})",
+                    r.rows_lost,
+                    r.error.as_deref().unwrap_or("the writer fell behind")
+                ));
+            }
+        }
+    }
 }
 
 #[cfg(test)]

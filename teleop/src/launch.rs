@@ -85,11 +85,57 @@ pub(crate) fn launch(
     let direct = opts.direct;
     let run = format!("run{}x{}", std::process::id(), free_port()?);
     let (pm, ps, pe) = (free_port()?, free_port()?, free_port()?);
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
-    let scen = scenario_path.display().to_string();
-    let duration = format!("{}", scenario.duration_s);
-    let step = format!("{}", scenario.step_ns as f64 * 1e-9);
-    let fault_flags = |role: &str| -> Vec<String> {
+    let flags = Flags {
+        scenario: scenario_path.display().to_string(),
+        run: run.clone(),
+        duration: format!("{}", scenario.duration_s),
+        step: format!("{}", scenario.step_ns as f64 * 1e-9),
+        scheme,
+        dir,
+        opts,
+    };
+    let mut procs = Vec::new();
+    if !direct {
+        let args = flags.emulator(pe);
+        procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
+    }
+    let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };
+    let slave = flags.side("slave", ps, peers(vec![pe]));
+    procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join("slave.log"))?);
+    let master = flags.side("master", pm, peers(vec![ps, pe]));
+    procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
+    for side in &opts.external {
+        let port = if side == "master" { pm } else { ps };
+        let a = flags.device(side, port, side == "slave" && scenario.ros2().is_some());
+        let name = format!("{side}-device");
+        procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);
+    }
+    let endpoints =
+        if direct { vec![endpoint(ps), endpoint(pm)] } else { vec![endpoint(pe), endpoint(ps), endpoint(pm)] };
+    Ok(Launched { procs, run, endpoints })
+}
+
+/// The TCP endpoint of `port` on this host.
+fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// What the command lines of one run's processes share: the scenario file, the run's
+/// name, its length and step, the scheme, the output folder and the options.
+struct Flags<'a> {
+    scenario: String,
+    run: String,
+    duration: String,
+    step: String,
+    scheme: Scheme,
+    dir: &'a Path,
+    opts: &'a Options,
+}
+
+impl Flags<'_> {
+    /// The clock faults scheduled for `role`: its clock offsets and wall-clock steps.
+    fn faults(&self, role: &str) -> Vec<String> {
+        let opts = self.opts;
         let mut a: Vec<String> = opts
             .clock_offsets
             .iter()
@@ -98,31 +144,51 @@ pub(crate) fn launch(
             .collect();
         a.extend(opts.wall_steps.iter().filter(|(r, _)| r == role).map(|(_, w)| format!("--wall-step={w}")));
         a
-    };
-    let rt: Vec<String> = if opts.rt { vec!["--rt".into()] } else { vec![] };
-    let side_args = |role: &str, listen: u16, connect: Vec<u16>| -> Vec<String> {
-        let mut a = vec![scen.clone(), "--scheme".into(), scheme.name().into(), "--duration".into(), duration.clone()];
-        a.extend(["--step".into(), step.clone()]);
-        a.extend(["--run".into(), run.clone(), "--out".into(), dir.join(role).display().to_string()]);
-        a.extend(["--listen".into(), ep(listen)]);
-        for c in connect {
-            a.extend(["--connect".into(), ep(c)]);
+    }
+
+    /// `--rt` when the options ask for real-time mode.
+    fn rt(&self) -> Vec<String> {
+        if self.opts.rt {
+            vec!["--rt".into()]
+        } else {
+            vec![]
         }
-        if direct {
+    }
+
+    /// The arguments of side `role`, listening on `listen` and connecting to `connect`.
+    fn side(&self, role: &str, listen: u16, connect: Vec<u16>) -> Vec<String> {
+        let opts = self.opts;
+        let mut a = vec![
+            self.scenario.clone(),
+            "--scheme".into(),
+            self.scheme.name().into(),
+            "--duration".into(),
+            self.duration.clone(),
+        ];
+        a.extend(["--step".into(), self.step.clone()]);
+        a.extend(["--run".into(), self.run.clone(), "--out".into(), self.dir.join(role).display().to_string()]);
+        a.extend(["--listen".into(), endpoint(listen)]);
+        for c in connect {
+            a.extend(["--connect".into(), endpoint(c)]);
+        }
+        if opts.direct {
             a.push("--direct".into());
         }
         if opts.trace_every > 1 {
             a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
         }
         a.extend(["--trace".into(), opts.side_trace.name().into()]);
-        a.extend(fault_flags(role));
-        a.extend(rt.clone());
+        a.extend(self.faults(role));
+        a.extend(self.rt());
         a
-    };
-    let mut procs = Vec::new();
-    if !direct {
-        let mut args = vec![scen.clone(), "--run".into(), run.clone(), "--out".into()];
-        args.extend([dir.join("emulator").display().to_string(), "--listen".into(), ep(pe)]);
+    }
+
+    /// The arguments of the channel emulator, listening on `listen`, with the
+    /// blackouts of the options.
+    fn emulator(&self, listen: u16) -> Vec<String> {
+        let opts = self.opts;
+        let mut args = vec![self.scenario.clone(), "--run".into(), self.run.clone(), "--out".into()];
+        args.extend([self.dir.join("emulator").display().to_string(), "--listen".into(), endpoint(listen)]);
         for w in &opts.blackout_m2s {
             args.extend(["--blackout-m2s".into(), w.clone()]);
         }
@@ -131,27 +197,35 @@ pub(crate) fn launch(
         }
         // It waits for its master however long the sides take to come up.
         args.extend(["--handshake-timeout".into(), "60".into()]);
-        args.extend(fault_flags("emulator"));
-        args.extend(rt.clone());
-        procs.push(Proc::spawn("channel-emulator", &sibling("channel-emulator")?, &args, dir.join("emulator.log"))?);
+        args.extend(self.faults("emulator"));
+        args.extend(self.rt());
+        args
     }
-    let peers = |v: Vec<u16>| if direct { v.into_iter().filter(|&p| p != pe).collect() } else { v };
-    let slave = side_args("slave", ps, peers(vec![pe]));
-    procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join("slave.log"))?);
-    let master = side_args("master", pm, peers(vec![ps, pe]));
-    procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join("master.log"))?);
-    for side in &opts.external {
-        let port = if side == "master" { pm } else { ps };
-        let mut a = vec!["device".into(), scen.clone(), "--role".into(), side.clone(), "--run".into(), run.clone()];
-        if side == "slave" && scenario.ros2().is_some() {
+
+    /// The arguments of `teleop device` for `side`'s plant, connecting to the side on
+    /// `port` (a ROS 2 robot with `ros2`).
+    fn device(&self, side: &str, port: u16, ros2: bool) -> Vec<String> {
+        let mut a = vec![
+            "device".into(),
+            self.scenario.clone(),
+            "--role".into(),
+            side.into(),
+            "--run".into(),
+            self.run.clone(),
+        ];
+        if ros2 {
             a.push("--ros2".into());
         }
-        a.extend(["--duration".into(), duration.clone(), "--step".into(), step.clone(), "--connect".into(), ep(port)]);
-        let name = format!("{side}-device");
-        procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);
+        a.extend([
+            "--duration".into(),
+            self.duration.clone(),
+            "--step".into(),
+            self.step.clone(),
+            "--connect".into(),
+            endpoint(port),
+        ]);
+        a
     }
-    let endpoints = if direct { vec![ep(ps), ep(pm)] } else { vec![ep(pe), ep(ps), ep(pm)] };
-    Ok(Launched { procs, run, endpoints })
 }
 
 /// How each process of a run ended: `(name, status or None if it had to be killed,

@@ -346,23 +346,11 @@ fn gather(
     Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock, health })
 }
 
+/// `teleop run`: runs every scheme of the scenario over the network in turn, compares
+/// each with its simulation, and writes the joined outputs and `summary.json`; a
+/// degraded run is the exit status's [`Failure::Degraded`].
 pub fn run(args: &RunArgs) -> Result<(), Failure> {
-    let mut scenario = args.scenario.load()?;
-    if let Some(s) = &args.scheme {
-        scenario.schemes = s.0.clone();
-    }
-    for bin in ["master", "slave", "channel-emulator"] {
-        sibling(bin).map_err(Failure::Input)?;
-    }
-    for side in &args.external {
-        let plant = scenario.plant(side == "master");
-        if !plant.external() {
-            return Err(Failure::Input(anyhow!(
-                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\" or \"ros2\"",
-                plant.kind.name()
-            )));
-        }
-    }
+    let scenario = validate(args)?;
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-net", scenario.name)));
     let mut runs = Vec::new();
     let mut summary = serde_json::Map::new();
@@ -379,20 +367,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         );
         let dir = out.join(scheme.name());
         let net = run_scheme(&args.scenario.scenario, &scenario, scheme, &dir, &options)?;
-        let mut entry = common::output::summary_json(&net.run);
-        entry["delay"] = net.delay.clone();
-        entry["loop"] = net.loop_timing.clone();
-        entry["clock"] = net.clock.clone();
-        entry["simulation"] = common::output::summary_json(sim_run);
-        let (e, s) = (&net.run.errors, &sim_run.errors);
-        entry["fidelity"] = serde_json::json!({
-            "rms_exm": e.rms_exm / s.rms_exm, "max_exm": e.max_exm / s.max_exm,
-            "rms_exs": e.rms_exs / s.rms_exs, "max_exs": e.max_exs / s.max_exs,
-        });
-        if let Some(em) = &net.emulator {
-            entry["emulator"] = serde_json::to_value(em).map_err(anyhow::Error::from)?;
-        }
-        entry["health"] = net.health.report.clone();
+        let entry = summary_entry(&net, sim_run)?;
         for line in &net.health.reasons {
             degraded.push(format!("{}: {line}", scheme.name()));
         }
@@ -424,6 +399,50 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         tracing::error!("degraded run: {line}");
     }
     Err(Failure::Degraded(anyhow!("the run was degraded: {} (summary.json, `health`)", degraded.join("; "))))
+}
+
+/// Loads the scenario with the command line's schemes and checks that the three
+/// binaries are there and that every `--external` side's plant is external; every
+/// error is an input error.
+fn validate(args: &RunArgs) -> Result<Scenario, Failure> {
+    let mut scenario = args.scenario.load()?;
+    if let Some(s) = &args.scheme {
+        scenario.schemes = s.0.clone();
+    }
+    for bin in ["master", "slave", "channel-emulator"] {
+        sibling(bin).map_err(Failure::Input)?;
+    }
+    for side in &args.external {
+        let plant = scenario.plant(side == "master");
+        if !plant.external() {
+            return Err(Failure::Input(anyhow!(
+                "--external {side}: the scenario's [{side}.plant] kind is \"{}\", not \"external\" or \"ros2\"",
+                plant.kind.name()
+            )));
+        }
+    }
+    Ok(scenario)
+}
+
+/// A scheme's entry of summary.json: the networked run's errors, delay, loop timing,
+/// clock and health, its simulation's errors, the ratio of the two (fidelity) and the
+/// emulator's report.
+fn summary_entry(net: &NetRun, sim_run: &SchemeRun) -> Result<serde_json::Value, Failure> {
+    let mut entry = common::output::summary_json(&net.run);
+    entry["delay"] = net.delay.clone();
+    entry["loop"] = net.loop_timing.clone();
+    entry["clock"] = net.clock.clone();
+    entry["simulation"] = common::output::summary_json(sim_run);
+    let (e, s) = (&net.run.errors, &sim_run.errors);
+    entry["fidelity"] = serde_json::json!({
+        "rms_exm": e.rms_exm / s.rms_exm, "max_exm": e.max_exm / s.max_exm,
+        "rms_exs": e.rms_exs / s.rms_exs, "max_exs": e.max_exs / s.max_exs,
+    });
+    if let Some(em) = &net.emulator {
+        entry["emulator"] = serde_json::to_value(em).map_err(anyhow::Error::from)?;
+    }
+    entry["health"] = net.health.report.clone();
+    Ok(entry)
 }
 
 /// DIR/trace.mcap: the joined trace, and each side's own record from its CSV files
