@@ -62,6 +62,7 @@ pub struct RunArgs {
     pub live: crate::live::LiveArgs,
 }
 
+/// Parses a side's name for `--external`: `master` or `slave`.
 fn parse_side(role: &str) -> Result<String, String> {
     match role {
         "master" | "slave" => Ok(role.to_string()),
@@ -70,6 +71,7 @@ fn parse_side(role: &str) -> Result<String, String> {
 }
 
 impl RunArgs {
+    /// The launch options these flags ask for (no live view yet).
     pub fn options(&self) -> Options {
         Options {
             direct: self.direct,
@@ -87,6 +89,7 @@ impl RunArgs {
     }
 }
 
+/// Parses a process's role for a clock fault: `master`, `slave` or `emulator`.
 fn parse_role(role: &str) -> Result<String, String> {
     if !["master", "slave", "emulator"].contains(&role) {
         return Err(format!("unknown role `{role}`: master, slave or emulator"));
@@ -94,12 +97,14 @@ fn parse_role(role: &str) -> Result<String, String> {
     Ok(role.to_string())
 }
 
+/// Parses `ROLE=SECONDS@RUN_TIME`, a wall-clock step of one process.
 fn parse_wall_step(text: &str) -> Result<(String, String), String> {
     let (role, step) = text.split_once('=').ok_or("expected ROLE=SECONDS@RUN_TIME, e.g. slave=-2@3")?;
     runtime::clock::WallStep::parse(step)?;
     Ok((parse_role(role)?, step.to_string()))
 }
 
+/// Parses `ROLE=SECONDS`, a finite clock offset of one process.
 fn parse_clock_offset(text: &str) -> Result<(String, f64), String> {
     let (role, seconds) = text.split_once('=').ok_or("expected ROLE=SECONDS, e.g. slave=0.25")?;
     let role = parse_role(role)?;

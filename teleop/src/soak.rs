@@ -272,6 +272,7 @@ impl<'a> Watch<'a> {
         Ok(())
     }
 
+    /// Appends `row` to soak.csv (its header first, before the first row) and flushes.
     fn write_csv(&mut self, row: &serde_json::Value) -> anyhow::Result<()> {
         let obj = row.as_object().ok_or_else(|| anyhow!("a soak row is an object"))?;
         if self.rows.is_empty() {

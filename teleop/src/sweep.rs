@@ -93,6 +93,7 @@ pub struct Swept {
 }
 
 impl Swept {
+    /// The points whose scenario was invalid.
     pub fn invalid(&self) -> usize {
         self.results.iter().filter(|r| r.errors.is_err()).count()
     }
@@ -231,6 +232,7 @@ impl Grid<'_> {
     }
 }
 
+/// `teleop sweep`: runs the grid and writes sweep.csv and heatmap.svg.
 #[allow(clippy::print_stdout)]
 pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     let axes: Vec<Axis> =
@@ -254,6 +256,8 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// Writes sweep.csv: a row per point, with its value on each axis, each scheme's errors
+/// (and their ratios with two schemes) and whether the point was valid.
 fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointResult]) -> anyhow::Result<()> {
     let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut header: Vec<String> = axes.iter().map(|a| a.key.clone()).collect();

@@ -541,6 +541,7 @@ fn put_metadata_indexes(s: &mut Vec<u8>, metadata: &[(u64, u64, String)]) {
     }
 }
 
+/// A Schema record (`ros2msg` encoding).
 fn put_schema(out: &mut Vec<u8>, id: u16, name: &str, text: &str) {
     let at = out.open(op::SCHEMA);
     out.u16(id);
@@ -550,6 +551,7 @@ fn put_schema(out: &mut Vec<u8>, id: u16, name: &str, text: &str) {
     out.close(at);
 }
 
+/// A Channel record (`cdr` messages).
 fn put_channel(out: &mut Vec<u8>, id: u16, schema_id: u16, topic: &str) {
     let at = out.open(op::CHANNEL);
     out.u16(id);
