@@ -56,9 +56,9 @@ pub enum LogTargets {
 }
 
 /// The `main` of every binary: sets Zenoh's threads (before any thread exists), parses
-/// the command line (`--help` and `--version` exit 0, a bad flag is one line and exit
-/// code 2), initialises logging, runs `body` and turns its [`Failure`] into the exit code
-/// with `error: ` and the error chain on stderr.
+/// the command line ([`parse_args`]: `--help` and `--version` exit 0, a bad flag is one
+/// line and exit code 2), initialises logging, runs `body` and turns its [`Failure`]
+/// into the exit code with `error: ` and the error chain on stderr.
 pub fn main<C: clap::Parser>(logs: LogTargets, body: impl FnOnce(C) -> Result<(), Failure>) -> ExitCode {
     crate::default_zenoh_threads();
     let cli: C = match parse_args() {
@@ -94,19 +94,60 @@ where
     })
 }
 
-/// Parses the command line: `--help` and `--version` go to stdout (exit 0), any other
-/// error is its first line on stderr (exit 2).
+/// Parses the command line: `--help` and `--version` go to stdout (exit 0); a command
+/// given no arguments at all prints its help on stderr (exit 2); any other error is
+/// clap's message folded onto one line, naming what is wrong and showing the usage
+/// (exit 2).
 pub fn parse_args<T: clap::Parser>() -> Result<T, ExitCode> {
     T::try_parse().map_err(|e| {
-        if e.use_stderr() {
-            let text = e.render().to_string();
-            eprintln!("{} (try --help)", text.lines().next().unwrap_or("error: invalid arguments"));
-            ExitCode::from(INPUT_EXIT_CODE)
-        } else {
+        if !e.use_stderr() {
             let _ = e.print();
             ExitCode::SUCCESS
+        } else if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+            let _ = e.print();
+            ExitCode::from(INPUT_EXIT_CODE)
+        } else {
+            eprintln!("{}", one_line(&e.render().to_string()));
+            ExitCode::from(INPUT_EXIT_CODE)
         }
     })
+}
+
+/// Clap's rendering of an error on one line, in its words: its paragraphs joined with
+/// `; `, the items listed under a heading (`...not provided:`) joined with `, `, its
+/// `Usage:` paragraph as `usage: ...` and its closing hint as `(try --help)`.
+pub fn one_line(rendered: &str) -> String {
+    let mut paragraphs: Vec<Vec<&str>> = Vec::new();
+    let mut paragraph = Vec::new();
+    for line in rendered.lines().map(str::trim) {
+        if !line.is_empty() {
+            paragraph.push(line);
+        } else if !paragraph.is_empty() {
+            paragraphs.push(std::mem::take(&mut paragraph));
+        }
+    }
+    paragraphs.extend((!paragraph.is_empty()).then_some(paragraph));
+    let mut parts = Vec::new();
+    let mut hint = "--help".to_string();
+    for paragraph in &paragraphs {
+        let (head, items) = (paragraph[0], &paragraph[1..]);
+        let text = match items {
+            [] => head.to_string(),
+            _ if head.ends_with(':') => format!("{head} {}", items.join(", ")),
+            _ => format!("{head} {}", items.join(" ")),
+        };
+        if let Some(help) = text.strip_prefix("For more information, try '").and_then(|t| t.strip_suffix("'.")) {
+            hint = help.to_string();
+        } else if let Some(usage) = text.strip_prefix("Usage: ") {
+            parts.push(format!("usage: {usage}"));
+        } else {
+            parts.push(text);
+        }
+    }
+    if parts.is_empty() {
+        parts.push("error: invalid arguments".into());
+    }
+    format!("{} (try {hint})", parts.join("; "))
 }
 
 /// Logs to stderr; `RUST_LOG` wins; Zenoh is quiet unless asked.
@@ -162,5 +203,60 @@ mod tests {
             assert_eq!(failure.to_string(), text);
         }
         assert!(matches!(Failure::from(anyhow::anyhow!("x")), Failure::Run(_)), "an unlabelled error is a run failure");
+    }
+
+    /// A small command shaped like the binaries': a required scenario, a required
+    /// flag, a flag with possible values.
+    fn command() -> clap::Command {
+        use clap::{Arg, Command};
+        Command::new("teleop").subcommand_required(true).subcommand(
+            Command::new("export")
+                .arg(Arg::new("dir").value_name("DIR").required(true))
+                .arg(Arg::new("to").long("to").value_name("FORMAT").required(true).value_parser(["mcap"]))
+                .arg(Arg::new("out").long("out")),
+        )
+    }
+
+    fn error(args: &[&str]) -> String {
+        let e = command().try_get_matches_from(args).unwrap_err();
+        assert!(e.use_stderr(), "{e}");
+        one_line(&e.render().to_string())
+    }
+
+    #[test]
+    fn a_usage_error_is_clap_s_message_on_one_line() {
+        let cases = [
+            (
+                &["teleop", "export"][..],
+                "error: the following required arguments were not provided: --to <FORMAT>, <DIR>; \
+                 usage: teleop export --to <FORMAT> <DIR> (try --help)",
+            ),
+            (
+                &["teleop", "export", "d"],
+                "error: the following required arguments were not provided: --to <FORMAT>; \
+                 usage: teleop export --to <FORMAT> <DIR> (try --help)",
+            ),
+            (
+                &["teleop", "export", "d", "--to", "png"],
+                "error: invalid value 'png' for '--to <FORMAT>' [possible values: mcap] (try --help)",
+            ),
+            (
+                &["teleop", "export", "d", "--to", "mcap", "--frobnicate"],
+                "error: unexpected argument '--frobnicate' found; \
+                 tip: to pass '--frobnicate' as a value, use '-- --frobnicate'; \
+                 usage: teleop export --to <FORMAT> <DIR> (try --help)",
+            ),
+            (&["teleop", "fly"], "error: unrecognized subcommand 'fly'; usage: teleop <COMMAND> (try --help)"),
+        ];
+        for (args, want) in cases {
+            assert_eq!(error(args), want, "{args:?}");
+        }
+    }
+
+    #[test]
+    fn folding_keeps_every_paragraph_and_the_hint() {
+        let rendered = "error: a\n  b\n  c\n\n  tip: d\n\nUsage: x <Y>\n\nFor more information, try 'help'.\n";
+        assert_eq!(one_line(rendered), "error: a b c; tip: d; usage: x <Y> (try help)");
+        assert_eq!(one_line(""), "error: invalid arguments (try --help)");
     }
 }
