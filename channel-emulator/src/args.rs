@@ -12,9 +12,14 @@ use runtime::keys::Keys;
 use runtime::net::ZenohArgs;
 use std::path::{Path, PathBuf};
 
-/// The command line (see the README, "Channel emulator").
+/// The emulator's command line.
 #[derive(Debug, Parser)]
-#[command(version, about = "Injects delay, jitter and loss between master and slave (see the README)")]
+#[command(
+    version,
+    about = "Injects delay, jitter and loss between master and slave \
+             (see the book, docs/src/guide/networked.md, \"The channel emulator\")",
+    long_about = None
+)]
 pub struct Cli {
     /// The scenario file: its [delay] m2s and s2m profiles are injected.
     pub scenario: PathBuf,

@@ -1,4 +1,5 @@
-//! The `channel-emulator` command line: bad flags and profiles are one line, exit code 2.
+//! The `channel-emulator` command line: bad flags, bad profiles and a missing scenario are
+//! one line, exit code 2.
 
 use std::process::Command;
 
@@ -28,6 +29,19 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
         assert!(err.contains(want), "{args:?}: want {want:?} in {err}");
     }
+}
+
+/// Without its scenario: exit code 2 and one line naming it, with the usage line.
+#[test]
+fn a_missing_scenario_is_named_with_the_usage() {
+    let o = emulator(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(
+        err.trim_end(),
+        "error: the following required arguments were not provided: <SCENARIO>; \
+         usage: channel-emulator <SCENARIO> (try --help)"
+    );
 }
 
 /// Without a run the emulator keeps waiting (no time-out of its own); with

@@ -22,11 +22,14 @@
 //!   the loop's body is [`side::stepper`], stepped with explicit times.
 //! - [`program`]: what every binary's `main` shares: the command line, logging, the
 //!   async runtime and signals, and one [`program::Failure`] with its exit codes.
+//! - [`cli_doc`]: the command-line reference in Markdown, rendered from a binary's clap
+//!   definition.
 //! - [`scenario_args`]: the scenario file and timing flags every running command shares.
 //! - [`stats`]: the one percentile rule, for every figure that reports one.
 //! - [`rt`]: the opt-in real-time mode of a loop thread (`--rt`: SCHED_FIFO, locked
 //!   memory, CPU affinity), checked at start-up.
 
+pub mod cli_doc;
 pub mod clock;
 pub mod clocksync;
 pub mod handshake;

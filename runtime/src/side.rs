@@ -453,15 +453,22 @@ fn last_position(row: Option<&str>) -> Result<f64, String> {
     rows.first().map(|r| r.x).ok_or_else(|| "trace.csv's last line is empty".into())
 }
 
+/// The command line of `master` and `slave` (each binary's name comes from its own
+/// path).
+#[derive(Debug, clap::Parser)]
+#[command(
+    version,
+    about = "One side of a networked teleoperation run (see the book, docs/src/guide/networked.md)",
+    long_about = None
+)]
+pub struct Cli {
+    #[command(flatten)]
+    pub args: SideArgs,
+}
+
 /// The `main` of `master` and `slave`: flags, logging, Ctrl-C/SIGTERM, exit codes
 /// ([`crate::program::main`]).
 pub fn main(role: Role) -> std::process::ExitCode {
-    #[derive(Debug, clap::Parser)]
-    #[command(version, about = "One side of a networked teleoperation run (see the README)")]
-    struct Cli {
-        #[command(flatten)]
-        args: SideArgs,
-    }
     crate::program::main(crate::program::LogTargets::Shown, |cli: Cli| {
         crate::program::block_on(|stop| async move { run(role, &cli.args, stop).await.map(drop) })
     })

@@ -1,5 +1,6 @@
-//! The `slave` binary's command line: help, bad flags and bad scenarios are one line and
-//! exit code 2, before any network is touched (checks in `tests::side_cli`).
+//! The `slave` binary's command line: help, bad flags, bad scenarios and a missing
+//! scenario are one line and exit code 2, before any network is touched (most checks in
+//! `tests::side_cli`).
 
 use std::path::Path;
 
@@ -13,4 +14,16 @@ fn help_lists_the_flags() {
 #[test]
 fn bad_input_is_one_line_and_exit_code_2() {
     tests::side_cli::bad_input_is_one_line_and_exit_code_2(Path::new(BIN));
+}
+
+/// Without its scenario: exit code 2 and one line naming it, with the usage line.
+#[test]
+fn a_missing_scenario_is_named_with_the_usage() {
+    let o = std::process::Command::new(BIN).output().expect("runs");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(
+        err.trim_end(),
+        "error: the following required arguments were not provided: <SCENARIO>; usage: slave <SCENARIO> (try --help)"
+    );
 }

@@ -33,9 +33,15 @@ pub mod sweep;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
-/// Delay-compensated bilateral teleoperation (Pan, Canudas-de-Wit, Sename).
+/// The command line of `teleop`: one subcommand per task.
 #[derive(Debug, Parser)]
-#[command(name = "teleop", version, about)]
+#[command(
+    name = "teleop",
+    version,
+    about = "Delay-compensated bilateral teleoperation (Pan, Canudas-de-Wit, Sename): simulate, analyse, \
+             run and report (see the book, docs/src/introduction.md)",
+    long_about = None
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -74,7 +80,7 @@ pub enum Command {
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
     /// Convert an earlier run's CSV files: `teleop export DIR --to mcap` writes
-    /// DIR/trace.mcap (README, "Looking at a run").
+    /// DIR/trace.mcap (see the book, docs/src/guide/looking.md).
     Export(export::ExportArgs),
     #[command(hide = true)]
     RawSink(bench::RawSinkArgs),

@@ -104,6 +104,69 @@ fn bad_input_is_one_line_and_exit_code_2() {
     assert_input_error(&teleop(&["run", &nominal, "--clock-offset", "slave=soon"]), "`soon` is not a number");
 }
 
+/// Every subcommand run without a required argument names each missing one and shows
+/// its usage line, in clap's words, on one line with exit code 2.
+#[test]
+fn a_missing_argument_is_named_with_the_usage() {
+    use clap::CommandFactory;
+    let cli = teleop::Cli::command();
+    let mut checked = Vec::new();
+    for sub in cli.get_subcommands().filter(|s| !s.is_hide_set()) {
+        let required: Vec<String> = sub
+            .get_arguments()
+            .filter(|a| a.is_required_set())
+            .map(|a| {
+                let value = a.get_value_names().map_or(a.get_id().as_str().to_uppercase(), |v| v.join(" "));
+                a.get_long().map_or(format!("<{value}>"), |long| format!("--{long} <{value}>"))
+            })
+            .collect();
+        if required.is_empty() {
+            continue;
+        }
+        let name = sub.get_name();
+        let o = teleop(&[name]);
+        assert_input_error(&o, "error: the following required arguments were not provided: ");
+        let err = stderr(&o);
+        for arg in &required {
+            assert!(err.contains(arg), "`teleop {name}`: want {arg} named in: {err}");
+        }
+        assert!(err.contains(&format!("; usage: teleop {name} ")), "`teleop {name}`: want its usage in: {err}");
+        checked.push(name);
+    }
+    for name in ["sim", "compare", "analyze", "run", "replay", "sweep", "device", "soak", "pki", "export"] {
+        assert!(checked.contains(&name), "`teleop {name}` has a required argument: {checked:?}");
+    }
+    let o = teleop(&["export"]);
+    assert_input_error(&o, "not provided: --to <TO>, <DIR>; usage: teleop export --to <TO> <DIR> (try --help)");
+}
+
+/// The other usage errors read as clap says them, on one line; a bare `teleop` prints its
+/// help on stderr; `--help` and `--version` go to stdout with exit code 0.
+#[test]
+fn other_usage_errors_and_help() {
+    let s = scenario("paper-nominal.toml");
+    assert_input_error(
+        &teleop(&["sim", &s, "--frobnicate"]),
+        "error: unexpected argument '--frobnicate' found; tip: to pass '--frobnicate' as a value, \
+         use '-- --frobnicate'; usage: teleop sim <SCENARIO> (try --help)",
+    );
+    assert_input_error(
+        &teleop(&["sim", &s, "--trace", "foo"]),
+        "error: invalid value 'foo' for '--trace <TRACE>' [possible values: csv, mcap, both] (try --help)",
+    );
+    assert_input_error(&teleop(&["fly"]), "error: unrecognized subcommand 'fly'; usage: teleop <COMMAND> (try --help)");
+    let bare = teleop(&[]);
+    assert_eq!(bare.status.code(), Some(2), "{}", stderr(&bare));
+    assert!(stderr(&bare).contains("Usage: teleop <COMMAND>") && stderr(&bare).contains("  sim "), "{}", stderr(&bare));
+    for flag in ["--help", "--version"] {
+        let o = teleop(&[flag]);
+        assert_eq!(o.status.code(), Some(0), "{flag}: {}", stderr(&o));
+        assert!(o.stderr.is_empty() && !o.stdout.is_empty(), "{flag}");
+    }
+    let help = String::from_utf8(teleop(&["sim", "--help"]).stdout).unwrap();
+    assert!(help.contains("Usage: teleop sim [OPTIONS] <SCENARIO>"), "{help}");
+}
+
 #[test]
 fn analyze_reports_gamma_and_passivity() {
     let o = teleop(&["analyze", &scenario("paper-nominal.toml"), "--json"]);
