@@ -116,7 +116,7 @@ pub fn parse_args<T: clap::Parser>() -> Result<T, ExitCode> {
 /// Clap's rendering of an error on one line, in its words: its paragraphs joined with
 /// `; `, the items listed under a heading (`...not provided:`) joined with `, `, its
 /// `Usage:` paragraph as `usage: ...` and its closing hint as `(try --help)`.
-pub fn one_line(rendered: &str) -> String {
+fn one_line(rendered: &str) -> String {
     let mut paragraphs: Vec<Vec<&str>> = Vec::new();
     let mut paragraph = Vec::new();
     for line in rendered.lines().map(str::trim) {
