@@ -42,6 +42,7 @@
 //! run this one function in arrival order, so a run with forgeries replays exactly. The
 //! scenario's `[limits]` section ([`LimitsSection`]) is read and checked here too.
 
+use crate::error::FieldError;
 use crate::sample::Sample;
 use crate::wire::WireSample;
 use serde::Deserialize;
@@ -61,14 +62,10 @@ pub struct SideLimits {
 }
 
 impl SideLimits {
-    /// Generous for the paper's plants. Every scenario of `scenarios/`, 20 s of both
-    /// schemes, stays within `|x| <= 1.537` rad, `|v| <= 1.616` rad/s, `|Fhext| <= 5`,
-    /// `|Fe| <= 0.322` N m and `|dv/dt| <= 22.2` rad/s² (printed by `cargo test -p
-    /// common --test gate -- --nocapture`). The defaults leave a factor of 6.5 on the
-    /// position, 12.4 on the velocity, 10 on the force and 45 on the acceleration: 10
-    /// rad, 20 rad/s, 50 N m, 1000 rad/s². The acceleration limit is the most generous
-    /// because it costs the gate least: over a 1 ms stamp gap it allows `a dt^2 / 2` =
-    /// 0.5 mm of deviation.
+    /// The default limits, for the paper's plants: 10 rad, 20 rad/s, 50 N m and
+    /// 1000 rad/s², well beyond anything a genuine run of the paper's plants reaches,
+    /// so that they reject only impossible samples (the margins are in the book,
+    /// reliability).
     pub const PAPER: SideLimits =
         SideLimits { position_rad: 10.0, velocity_rad_s: 20.0, force_n: 50.0, acceleration_rad_s2: 1000.0 };
 }
@@ -85,8 +82,8 @@ pub struct Limits {
     /// Added to `a_max dt` in the velocity continuity check (rad/s).
     pub jump_tolerance_rad_s: f64,
     /// How far a stamp may be ahead of the receiver's clock beyond the receiver's clock
-    /// offset bound: the sender's offset bound (0.2-0.3 ms on one host or a LAN), the
-    /// slew of the applied offset, and rounding.
+    /// offset bound: the sender's offset bound, the slew of the applied offset, and
+    /// rounding.
     pub stamp_margin_ns: i64,
     /// Rejections in a row that make a peer fault, and accepted samples in a row that
     /// end it.
@@ -94,9 +91,9 @@ pub struct Limits {
 }
 
 impl Default for Limits {
-    /// See [`SideLimits::PAPER`]; tolerances 10 mrad and 0.1 rad/s (a genuine sample
-    /// needs none: they only absorb rounding), a margin of 5 ms (25 times a LAN's clock
-    /// offset bound, and well below the 30 ms forgery of issue 15), 10 in a row.
+    /// [`SideLimits::PAPER`] for both sides; continuity tolerances of 10 mrad and
+    /// 0.1 rad/s (a genuine sample needs none: they only absorb rounding), a stamp
+    /// margin of 5 ms, a peer fault after 10 in a row.
     fn default() -> Self {
         Self {
             master: SideLimits::PAPER,
@@ -162,23 +159,23 @@ impl Default for LimitsSection {
 }
 
 impl LimitsSection {
-    /// The limits, checked; on error the field (`limits.slave.force_n`) and why.
-    pub fn validate(&self) -> Result<Limits, (String, String)> {
+    /// The limits, checked; an error names the field (`limits.slave.force_n`).
+    pub fn validate(&self) -> Result<Limits, FieldError> {
         let positive = |field: String, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(v)
             } else {
-                Err((field, format!("must be positive, got {v}")))
+                Err(FieldError::new(field, format!("must be positive, got {v}")))
             }
         };
         let non_negative = |field: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(v)
             } else {
-                Err((field.to_string(), format!("must not be negative, got {v}")))
+                Err(FieldError::new(field, format!("must not be negative, got {v}")))
             }
         };
-        let side = |name: &str, o: &SideLimitsSpec| -> Result<SideLimits, (String, String)> {
+        let side = |name: &str, o: &SideLimitsSpec| -> Result<SideLimits, FieldError> {
             let pick = |field: &str, own: Option<f64>, shared: f64| match own {
                 Some(v) => positive(format!("limits.{name}.{field}"), v),
                 None => positive(format!("limits.{field}"), shared),
@@ -191,11 +188,11 @@ impl LimitsSection {
             })
         };
         if self.fault_after == 0 {
-            return Err(("limits.fault_after".into(), "must be at least 1".into()));
+            return Err(FieldError::new("limits.fault_after", "must be at least 1"));
         }
         let margin_s = non_negative("limits.stamp_margin_s", self.stamp_margin_s)?;
         if margin_s > 1.0 {
-            return Err(("limits.stamp_margin_s".into(), format!("must be at most 1 s, got {margin_s}")));
+            return Err(FieldError::new("limits.stamp_margin_s", format!("must be at most 1 s, got {margin_s}")));
         }
         Ok(Limits {
             master: side("master", &self.master)?,
@@ -446,7 +443,7 @@ mod tests {
         let recv = 1_000 * MS;
         assert_eq!(gate().judge(at(recv + 5_200_000, 0.1, 0.0), recv, 200_000), Verdict::Accepted);
         assert_eq!(gate().judge(at(recv + 5_200_001, 0.1, 0.0), recv, 200_000), Verdict::Future);
-        // Issue 15: 30 ms ahead, on the master (bound 0).
+        // A forgery 30 ms ahead, on the master (bound 0).
         assert_eq!(gate().judge(at(recv + 30 * MS, 0.1, 0.0), recv, 0), Verdict::Future);
         // Before the start, or older than the horizon.
         assert_eq!(gate().judge(at(-1, 0.1, 0.0), recv, 0), Verdict::Old);

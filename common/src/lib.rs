@@ -24,7 +24,8 @@
 //! - [`gate`]: the plausibility gate every received sample passes before a node sees it.
 //! - [`sim`]: the deterministic simulator joining both nodes through a virtual channel;
 //!   [`forge`]: forged samples it can inject.
-//! - [`scenario`]: the TOML scenario file and its validation.
+//! - [`scenario`]: the TOML scenario file and its validation; [`error`]: the one error
+//!   of a refused field, every check's.
 //! - [`analysis`]: eigenvalues, gamma_min of LMIs (10) and (12), the passivity test.
 //! - [`output`]: the trace CSV and the summary JSON both runners write.
 //! - [`channel`]: the emulator's delay line and loss models, sans IO.
@@ -34,6 +35,7 @@ pub mod align;
 pub mod analysis;
 pub mod channel;
 pub mod delay;
+pub mod error;
 pub mod forge;
 pub mod gate;
 pub mod history;

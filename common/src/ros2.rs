@@ -7,8 +7,7 @@
 //! attachment every message carries (sequence number, source timestamp, publisher GID)
 //! and the liveliness tokens that make a node, its publishers and its subscriptions
 //! visible to ROS 2 tools. rmw_zenoh's design document (docs/design.md of
-//! ros2/rmw_zenoh) is the reference; README, "Connecting a device or a robot", has the
-//! byte layouts.
+//! ros2/rmw_zenoh) is the reference; the book's wire reference has the byte layouts.
 
 use serde::{Deserialize, Serialize};
 
@@ -128,9 +127,14 @@ pub fn to_cdr<T: Serialize>(msg: &T) -> Vec<u8> {
 }
 
 /// The message in a CDR payload.
-pub fn from_cdr<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
-    cdr::deserialize(bytes).map_err(|e| e.to_string())
+pub fn from_cdr<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, CdrError> {
+    cdr::deserialize(bytes).map_err(CdrError)
 }
+
+/// A CDR payload that does not hold the message expected.
+#[derive(Debug, thiserror::Error)]
+#[error("not the CDR message expected: {0}")]
+pub struct CdrError(cdr::Error);
 
 /// One joint of a JointState, as an external plant's measured state: its position,
 /// velocity and effort (the measured force), stamped with the header's time (Unix ns).
@@ -274,13 +278,26 @@ impl Attachment {
         out
     }
 
-    pub fn from_bytes(b: &[u8]) -> Result<Self, String> {
-        if b.len() != Self::BYTES || b[16] != 16 {
-            return Err(format!("an attachment of {} bytes (want {}, GID length 16)", b.len(), Self::BYTES));
+    /// The attachment in `b`: exactly [`Attachment::BYTES`] bytes, with a GID length of 16.
+    pub fn from_bytes(b: &[u8]) -> Result<Self, AttachmentError> {
+        if b.len() != Self::BYTES {
+            return Err(AttachmentError::Length(b.len()));
+        }
+        if b[16] != 16 {
+            return Err(AttachmentError::GidLength(b[16]));
         }
         let word = |i: usize| i64::from_le_bytes(b[i..i + 8].try_into().expect("8 bytes"));
         Ok(Self { sequence: word(0), source_timestamp_ns: word(8), gid: b[17..].try_into().expect("16 bytes") })
     }
+}
+
+/// Bytes that are not an rmw_zenoh attachment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum AttachmentError {
+    #[error("an attachment of {0} bytes (want {want})", want = Attachment::BYTES)]
+    Length(usize),
+    #[error("an attachment whose GID length is {0} (want 16)")]
+    GidLength(u8),
 }
 
 #[cfg(test)]
@@ -320,9 +337,9 @@ mod tests {
         let b = a.to_bytes();
         assert_eq!(b.len(), 33);
         assert_eq!(Attachment::from_bytes(&b), Ok(a));
-        assert!(Attachment::from_bytes(&b[..32]).is_err());
+        assert_eq!(Attachment::from_bytes(&b[..32]), Err(AttachmentError::Length(32)));
         let mut bad = b.clone();
         bad[16] = 15;
-        assert!(Attachment::from_bytes(&bad).is_err());
+        assert_eq!(Attachment::from_bytes(&bad), Err(AttachmentError::GidLength(15)));
     }
 }

@@ -138,18 +138,25 @@ pub struct WallStep {
 }
 
 impl WallStep {
-    /// Parses `SECONDS@RUN_TIME`, e.g. `2@3` or `-2@4.5`; the error says what is wrong.
-    pub fn parse(text: &str) -> Result<WallStep, String> {
-        let bad = || format!("expected SECONDS@RUN_TIME (e.g. -2@3), got `{text}`");
+    /// Parses `SECONDS@RUN_TIME`, e.g. `2@3` or `-2@4.5`.
+    pub fn parse(text: &str) -> Result<WallStep, WallStepError> {
+        let bad = || WallStepError::Syntax(text.to_string());
         let (step, at) = text.split_once('@').ok_or_else(bad)?;
         let (step, at): (f64, f64) = (step.trim().parse().map_err(|_| bad())?, at.trim().parse().map_err(|_| bad())?);
         if !(step.is_finite() && step.abs() <= MAX_ARTIFICIAL_OFFSET_S && at.is_finite() && at >= 0.0) {
-            return Err(format!(
-                "the step must be within ±{MAX_ARTIFICIAL_OFFSET_S} s and the run time >= 0, got `{text}`"
-            ));
+            return Err(WallStepError::OutOfRange(text.to_string()));
         }
         Ok(WallStep { step_ns: (step * 1e9).round() as i64, at_run_ns: (at * 1e9).round() as i64 })
     }
+}
+
+/// A `--wall-step` value that is not a step to inject; each variant holds the text.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WallStepError {
+    #[error("expected SECONDS@RUN_TIME (e.g. -2@3), got `{0}`")]
+    Syntax(String),
+    #[error("the step must be within ±{MAX_ARTIFICIAL_OFFSET_S} s and the run time >= 0, got `{0}`")]
+    OutOfRange(String),
 }
 
 /// Applies the scheduled wall-clock steps as the run time passes them.
@@ -214,12 +221,13 @@ impl ClockArgs {
     }
 }
 
-/// How long before a deadline the thread stops sleeping and spins: even with the timer
-/// slack at 1 ns (see [`precise_timers`]) a sleeper wakes some 20 µs late here.
+/// How long before a deadline the thread stops sleeping and spins: more than a sleep
+/// wakes late with the timer slack at 1 ns ([`precise_timers`]), so that the wake-up
+/// itself is on time.
 pub const SPIN_NS: i64 = 60_000;
 
 /// Asks the kernel to wake this thread's sleeps on time: Linux groups timer expiries by
-/// up to 50 µs by default ("timer slack"), which is most of a real-time loop's lateness.
+/// up to 50 µs by default ("timer slack"), which a real-time loop would see as lateness.
 /// Best effort; elsewhere it does nothing.
 pub fn precise_timers() {
     #[cfg(target_os = "linux")]
@@ -278,8 +286,11 @@ mod tests {
     #[test]
     fn a_wall_clock_step_moves_the_wall_clock_only() {
         assert_eq!(WallStep::parse("-2@3.5"), Ok(WallStep { step_ns: -2_000_000_000, at_run_ns: 3_500_000_000 }));
-        for bad in ["2", "x@1", "2@-1", "nan@1", "1e9@1"] {
-            assert!(WallStep::parse(bad).is_err(), "{bad}");
+        for bad in ["2", "x@1"] {
+            assert_eq!(WallStep::parse(bad), Err(WallStepError::Syntax(bad.into())));
+        }
+        for bad in ["2@-1", "nan@1", "1e9@1"] {
+            assert_eq!(WallStep::parse(bad), Err(WallStepError::OutOfRange(bad.into())));
         }
         let mut steps = WallSteps::new(&[WallStep { step_ns: 5_000_000_000, at_run_ns: 1_000 }]);
         let (wall0, mono0) = (wall_minus_monotonic_ns(), now_unix_ns());

@@ -1,9 +1,10 @@
 //! The opt-in real-time mode of a loop (`--rt`): the loop thread alone under SCHED_FIFO,
 //! the whole process's memory locked (`mlockall`, so that no page fault stalls a step),
 //! and, with `--rt-cpu`, the loop thread pinned to one CPU. Everything is checked at
-//! start-up, before any peer is contacted, so that a missing privilege is one line and
-//! exit code 2 rather than a run that silently is not real-time.
+//! start-up, before any peer is contacted, so that a missing privilege is one line
+//! ([`RtError`]) and an input error rather than a run that silently is not real-time.
 
+use nix::errno::Errno;
 use nix::sched::{sched_getaffinity, sched_setaffinity, CpuSet};
 use nix::sys::mman::{mlockall, MlockAllFlags};
 use nix::unistd::Pid;
@@ -40,6 +41,44 @@ impl Default for RtArgs {
     }
 }
 
+/// Why real-time mode cannot be had: each names the flag and, for a missing privilege,
+/// what would grant it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RtError {
+    #[error("--rt-priority {0}: must be 1 to 98")]
+    Priority(u8),
+    #[error("--rt-priority: {0}")]
+    PriorityValue(String),
+    #[error(
+        "--rt: cannot lock memory (mlockall: {}); needs root or CAP_IPC_LOCK, or a larger RLIMIT_MEMLOCK (ulimit -l)",
+        .0.desc()
+    )]
+    LockMemory(Errno),
+    #[error("--rt-cpu {cpu}: this process may run only on CPUs {allowed:?}")]
+    CpuNotAllowed { cpu: usize, allowed: Vec<usize> },
+    #[error("cannot read the CPU affinity: {0}")]
+    Affinity(Errno),
+    /// The probe thread could not be started (the system's reason).
+    #[error("--rt: cannot start a thread: {0}")]
+    Thread(String),
+    #[error("--rt: the probe thread panicked")]
+    ProbePanicked,
+    /// SCHED_FIFO refused at `priority`, for the system's reason `why`.
+    #[error(
+        "--rt: SCHED_FIFO at priority {priority} is not permitted ({why}); needs root or CAP_SYS_NICE, or RLIMIT_RTPRIO >= {priority} (ulimit -r)"
+    )]
+    Fifo { priority: u8, why: String },
+    #[error("--rt-cpu {cpu}: {why}")]
+    Cpu { cpu: usize, why: Errno },
+    #[error("--rt-cpu {cpu}: cannot pin the loop thread ({why})")]
+    Pin { cpu: usize, why: Errno },
+    /// `/proc/thread-self/stat` could not be read (the system's reason).
+    #[error("/proc/thread-self/stat: {0}")]
+    ThreadStat(String),
+    #[error("/proc/thread-self/stat: no policy field")]
+    NoPolicyField,
+}
+
 /// Real-time mode, checked: what a loop thread enters with [`RealTime::enter`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RealTime {
@@ -62,39 +101,34 @@ impl RtArgs {
 
     /// Without `--rt`, `None`. With it: locks the process's memory, current and future,
     /// then [`RtArgs::probe`]s; the error says what is missing.
-    pub fn prepare(&self) -> Result<Option<RealTime>, String> {
+    pub fn prepare(&self) -> Result<Option<RealTime>, RtError> {
         if !self.rt {
             return Ok(None);
         }
         if self.rt_priority == 0 || self.rt_priority > 98 {
-            return Err(format!("--rt-priority {}: must be 1 to 98", self.rt_priority));
+            return Err(RtError::Priority(self.rt_priority));
         }
-        mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(|e| {
-            format!(
-                "--rt: cannot lock memory (mlockall: {}); needs root or CAP_IPC_LOCK, or a larger RLIMIT_MEMLOCK (ulimit -l)",
-                e.desc()
-            )
-        })?;
+        mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(RtError::LockMemory)?;
         self.probe().map(Some)
     }
 
     /// Checks, without locking any memory, that this process may run a thread under
     /// SCHED_FIFO at the priority and on the CPU asked for: a probe thread takes the
     /// policy and ends, so the check leaves no thread behind under SCHED_FIFO.
-    pub fn probe(&self) -> Result<RealTime, String> {
+    pub fn probe(&self) -> Result<RealTime, RtError> {
         let rt = RealTime { priority: self.rt_priority, cpu: self.rt_cpu };
         if let Some(cpu) = rt.cpu {
             let allowed = allowed_cpus()?;
             if !allowed.contains(&cpu) {
-                return Err(format!("--rt-cpu {cpu}: this process may run only on CPUs {allowed:?}"));
+                return Err(RtError::CpuNotAllowed { cpu, allowed });
             }
         }
         std::thread::Builder::new()
             .name("rt-probe".into())
             .spawn(move || rt.enter().map(drop))
-            .map_err(|e| format!("--rt: cannot start a thread: {e}"))?
+            .map_err(|e| RtError::Thread(e.to_string()))?
             .join()
-            .map_err(|_| "--rt: the probe thread panicked".to_string())??;
+            .map_err(|_| RtError::ProbePanicked)??;
         Ok(rt)
     }
 }
@@ -102,25 +136,23 @@ impl RtArgs {
 impl RealTime {
     /// Puts the calling thread under SCHED_FIFO (and on its CPU); the guard puts it back
     /// under the normal policy when dropped, for threads that outlive their loop.
-    pub fn enter(self) -> Result<RtGuard, String> {
-        let value = ThreadPriorityValue::try_from(self.priority).map_err(|e| format!("--rt-priority: {e}"))?;
+    pub fn enter(self) -> Result<RtGuard, RtError> {
+        let value = ThreadPriorityValue::try_from(self.priority).map_err(RtError::PriorityValue)?;
         let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
-        set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Crossplatform(value), fifo).map_err(|e| {
-            let why = match e {
-                thread_priority::Error::OS(code) => nix::errno::Errno::from_raw(code).desc().to_string(),
-                other => other.to_string(),
-            };
-            format!(
-                "--rt: SCHED_FIFO at priority {} is not permitted ({why}); needs root or CAP_SYS_NICE, or RLIMIT_RTPRIO >= {} (ulimit -r)",
-                self.priority, self.priority
-            )
-        })?;
+        set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Crossplatform(value), fifo).map_err(
+            |e| {
+                let why = match e {
+                    thread_priority::Error::OS(code) => Errno::from_raw(code).desc().to_string(),
+                    other => other.to_string(),
+                };
+                RtError::Fifo { priority: self.priority, why }
+            },
+        )?;
         let guard = RtGuard { _not_send: std::marker::PhantomData };
         if let Some(cpu) = self.cpu {
             let mut set = CpuSet::new();
-            set.set(cpu).map_err(|e| format!("--rt-cpu {cpu}: {e}"))?;
-            sched_setaffinity(Pid::from_raw(0), &set)
-                .map_err(|e| format!("--rt-cpu {cpu}: cannot pin the loop thread ({e})"))?;
+            set.set(cpu).map_err(|why| RtError::Cpu { cpu, why })?;
+            sched_setaffinity(Pid::from_raw(0), &set).map_err(|why| RtError::Pin { cpu, why })?;
         }
         Ok(guard)
     }
@@ -148,26 +180,26 @@ impl Drop for RtGuard {
 
 /// The CPUs the process may run on (its affinity at start-up, from the main thread's
 /// point of view: the calling thread's).
-fn allowed_cpus() -> Result<Vec<usize>, String> {
+fn allowed_cpus() -> Result<Vec<usize>, RtError> {
     let set = allowed_cpus_set()?;
     Ok((0..CpuSet::count()).filter(|&c| set.is_set(c).unwrap_or(false)).collect())
 }
 
-fn allowed_cpus_set() -> Result<CpuSet, String> {
-    sched_getaffinity(Pid::from_raw(0)).map_err(|e| format!("cannot read the CPU affinity: {e}"))
+fn allowed_cpus_set() -> Result<CpuSet, RtError> {
+    sched_getaffinity(Pid::from_raw(0)).map_err(RtError::Affinity)
 }
 
 /// The scheduling policy and real-time priority of the calling thread as the kernel
 /// reports them (`1`, the priority, under SCHED_FIFO; `0`, `0` under SCHED_OTHER), from
 /// fields 41 and 40 of `/proc/thread-self/stat`.
-pub fn current_policy() -> Result<(i32, i32), String> {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").map_err(|e| format!("/proc/thread-self/stat: {e}"))?;
+pub fn current_policy() -> Result<(i32, i32), RtError> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").map_err(|e| RtError::ThreadStat(e.to_string()))?;
     // Fields after the command name (which may hold spaces) start at field 3.
     let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or_default();
     let field = |n: usize| rest.split_whitespace().nth(n - 3).and_then(|f| f.parse().ok());
     match (field(41), field(40)) {
         (Some(policy), Some(priority)) => Ok((policy, priority)),
-        _ => Err("/proc/thread-self/stat: no policy field".into()),
+        _ => Err(RtError::NoPolicyField),
     }
 }
 
@@ -188,7 +220,7 @@ mod tests {
     #[test]
     fn a_cpu_the_process_may_not_use_is_refused_naming_it() {
         let far = CpuSet::count() + 3;
-        let e = RtArgs { rt: true, rt_priority: 80, rt_cpu: Some(far) }.probe().unwrap_err();
+        let e = RtArgs { rt: true, rt_priority: 80, rt_cpu: Some(far) }.probe().unwrap_err().to_string();
         assert!(e.starts_with(&format!("--rt-cpu {far}: this process may run only on CPUs")), "{e}");
     }
 
@@ -216,6 +248,7 @@ mod tests {
                 assert_eq!(after, Ok((0, 0)), "SCHED_OTHER after the guard");
             }
             Err(e) => {
+                let e = e.to_string();
                 assert!(e.contains("SCHED_FIFO at priority 10 is not permitted") && e.contains("ulimit -r"), "{e}")
             }
         }

@@ -32,8 +32,8 @@ impl ScenarioArgs {
         let mut s = Scenario::load(&self.scenario).map_err(|e| Failure::Input(e.into()))?;
         let duration = self.duration.unwrap_or(s.duration_s);
         let step = self.step.unwrap_or(s.step_ns as f64 * 1e-9);
-        s.set_timing(duration, step).map_err(|(field, why)| {
-            Failure::Input(anyhow!("--{}: {why}", if field == "step_s" { "step" } else { "duration" }))
+        s.set_timing(duration, step).map_err(|e| {
+            Failure::Input(anyhow!("--{}: {}", if e.field == "step_s" { "step" } else { "duration" }, e.problem))
         })?;
         Ok(s)
     }

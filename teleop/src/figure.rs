@@ -206,7 +206,8 @@ fn draw_panel(
     let (legend_pos, y_range) = if labels.is_empty() {
         (None, y_range)
     } else {
-        let size = legend::size(&labels, &font(16), LEGEND_GLYPH, LEGEND_MARGIN).map_err(FigureError::Draw)?;
+        let size = legend::size(&labels, &font(16), LEGEND_GLYPH, LEGEND_MARGIN)
+            .map_err(|e| FigureError::Draw(e.to_string()))?;
         let (pos, y) = legend::place(&curves, x_range, y_range, (plot_w, plot_h), size, LEGEND_INSET);
         (Some(pos), y)
     };

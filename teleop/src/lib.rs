@@ -86,8 +86,8 @@ pub enum Command {
 pub struct SchemeArg(pub Vec<common::scheme::Scheme>);
 
 impl std::str::FromStr for SchemeArg {
-    type Err = String;
-    fn from_str(word: &str) -> Result<Self, String> {
+    type Err = common::scheme::UnknownScheme;
+    fn from_str(word: &str) -> Result<Self, Self::Err> {
         common::scheme::Scheme::select(word).map(SchemeArg)
     }
 }

@@ -58,7 +58,7 @@ pub fn replay(dir: &Path) -> Result<Replayed, Failure> {
     let meta: Meta = runtime::report::read_json(&dir.join("meta.json")).map_err(Failure::Input)?;
     let mut scenario = Scenario::load(&dir.join("scenario.toml")).map_err(|e| Failure::Input(e.into()))?;
     let scheme: common::scheme::Scheme =
-        meta.scheme.parse().map_err(|e: String| Failure::Input(anyhow!("meta.json: {e}")))?;
+        meta.scheme.parse().map_err(|e: common::scheme::UnknownScheme| Failure::Input(anyhow!("meta.json: {e}")))?;
     scenario.step_ns = meta.step_ns;
     let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
     let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;

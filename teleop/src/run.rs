@@ -96,7 +96,7 @@ fn parse_role(role: &str) -> Result<String, String> {
 
 fn parse_wall_step(text: &str) -> Result<(String, String), String> {
     let (role, step) = text.split_once('=').ok_or("expected ROLE=SECONDS@RUN_TIME, e.g. slave=-2@3")?;
-    runtime::clock::WallStep::parse(step)?;
+    runtime::clock::WallStep::parse(step).map_err(|e| e.to_string())?;
     Ok((parse_role(role)?, step.to_string()))
 }
 

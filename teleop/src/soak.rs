@@ -270,7 +270,7 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
         return Err(Failure::Input(anyhow!("--every: must be at least 1 s, got {}", args.every)));
     }
     let step = scenario.step_ns as f64 * 1e-9;
-    scenario.set_timing(args.minutes * 60.0, step).map_err(|(_, why)| Failure::Input(anyhow!("--minutes: {why}")))?;
+    scenario.set_timing(args.minutes * 60.0, step).map_err(|e| Failure::Input(anyhow!("--minutes: {}", e.problem)))?;
     if let Some(s) = &args.scheme {
         scenario.schemes = s.0.clone();
     }

@@ -11,7 +11,8 @@
 use crate::grid::{parse_axis, set_key, Axis, PointResult};
 use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
-use common::scenario::{Scenario, ScenarioSpec};
+use common::error::FieldError;
+use common::scenario::{Scenario, ScenarioError, ScenarioSpec};
 use common::scheme::Scheme;
 use common::sim::{simulate_target, Arrivals, ErrorSummary, Simulator};
 use common::target::TargetPoint;
@@ -40,6 +41,21 @@ pub struct SweepArgs {
     pub out: Option<PathBuf>,
 }
 
+/// Why a grid point is not a valid scenario (its text is the point's status).
+#[derive(Debug, thiserror::Error)]
+enum PointError {
+    /// A value of the point could not be set at its key.
+    #[error("{0}")]
+    Key(anyhow::Error),
+    /// The point's table is not of the scenario's shape (the message on one line).
+    #[error("{0}")]
+    Shape(String),
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("--duration: {}", .0.problem)]
+    Duration(FieldError),
+}
+
 /// The scenario of one grid point, or why it is invalid.
 fn point_scenario(
     base: &toml::Table,
@@ -48,17 +64,18 @@ fn point_scenario(
     file: &str,
     dir: &Path,
     duration: Option<f64>,
-) -> Result<Scenario, String> {
+) -> Result<Scenario, PointError> {
     let mut table = base.clone();
     for (axis, &i) in axes.iter().zip(idx) {
-        set_key(&mut table, &axis.key, axis, i).map_err(|e| e.to_string())?;
+        set_key(&mut table, &axis.key, axis, i).map_err(PointError::Key)?;
     }
-    let spec: ScenarioSpec =
-        toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| e.message().replace('\n', " "))?;
-    let mut s = Scenario::from_spec(spec, file, dir, "sweep").map_err(|e| e.to_string())?;
+    let spec: ScenarioSpec = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| PointError::Shape(e.message().replace('\n', " ")))?;
+    let mut s = Scenario::from_spec(spec, file, dir, "sweep")?;
     if let Some(d) = duration {
         let step = s.step_ns as f64 * 1e-9;
-        s.set_timing(d, step).map_err(|(_, w)| format!("--duration: {w}"))?;
+        s.set_timing(d, step).map_err(PointError::Duration)?;
     }
     Ok(s)
 }
@@ -145,7 +162,7 @@ pub fn execute(
     let mut timed = base_scenario.clone();
     if let Some(d) = duration {
         let step = timed.step_ns as f64 * 1e-9;
-        timed.set_timing(d, step).map_err(|(_, why)| Failure::Input(anyhow!("--duration: {why}")))?;
+        timed.set_timing(d, step).map_err(|e| Failure::Input(anyhow!("--duration: {}", e.problem)))?;
     }
     let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed));
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
@@ -165,7 +182,8 @@ pub fn execute(
                     break;
                 }
                 let idx = points[i].clone();
-                let errors = point_scenario(&base, &axes, &idx, &file, &dir, duration).map(|s| {
+                let point = point_scenario(&base, &axes, &idx, &file, &dir, duration).map_err(|e| e.to_string());
+                let errors = point.map(|s| {
                     let own;
                     let target = match &shared_target {
                         Some(t) => t,

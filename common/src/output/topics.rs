@@ -1,4 +1,4 @@
-//! The MCAP topics of the typed rows (README, "Looking at a run"): each row type lists
+//! The MCAP topics of the typed rows (the book's guide, looking at a run): each row type lists
 //! its topics once, in [`Topics::TOPICS`], each topic a schema name and its fields,
 //! every field a CSV column of the row read by one accessor. From that one table come
 //! the `ros2msg` schema text ([`Topic::schema_text`]), the CDR message ([`Topic::encode`])
@@ -234,23 +234,40 @@ impl Topics for ReleaseRow {
 /// A decoded message: each field's name and value, in the schema's order.
 pub type Fields = Vec<(String, Value)>;
 
+/// Why a message could not be decoded by its schema.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    #[error("schema line `{0}` is not `type name`")]
+    SchemaLine(String),
+    #[error("schema line `{line}`: unknown type `{ty}`")]
+    UnknownType { line: String, ty: String },
+    /// The first (up to) four bytes are not the little-endian encapsulation header.
+    #[error("not a little-endian CDR message (header {0:02x?})")]
+    Header(Vec<u8>),
+    #[error("CDR: {0}")]
+    Cdr(cdr::Error),
+    /// More bytes after the last field than its alignment's padding.
+    #[error("{0} bytes after the last field")]
+    Trailing(usize),
+}
+
 /// Decodes a CDR message by its `ros2msg` schema text (the flat schemas written here:
-/// one `type name` line per field, of the types above). Every error says what is wrong.
-pub fn decode(schema_text: &str, data: &[u8]) -> Result<Fields, String> {
+/// one `type name` line per field, of the types above).
+pub fn decode(schema_text: &str, data: &[u8]) -> Result<Fields, DecodeError> {
     let mut fields = Vec::new();
     for line in schema_text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')) {
         let mut words = line.split_whitespace();
         let (Some(ty), Some(name), None) = (words.next(), words.next(), words.next()) else {
-            return Err(format!("schema line `{line}` is not `type name`"));
+            return Err(DecodeError::SchemaLine(line.to_string()));
         };
         let ty = [F64, I64, U64, U32, BOOL, STR]
             .into_iter()
             .find(|t| *t == ty)
-            .ok_or_else(|| format!("schema line `{line}`: unknown type `{ty}`"))?;
+            .ok_or_else(|| DecodeError::UnknownType { line: line.to_string(), ty: ty.to_string() })?;
         fields.push((ty, name.to_string()));
     }
     let Some(body) = data.strip_prefix(&[0, 1, 0, 0]) else {
-        return Err(format!("not a little-endian CDR message (header {:02x?})", &data[..data.len().min(4)]));
+        return Err(DecodeError::Header(data[..data.len().min(4)].to_vec()));
     };
     struct Seed<'a>(&'a [(&'static str, String)]);
     impl<'de> Visitor<'de> for Seed<'_> {
@@ -283,10 +300,10 @@ pub fn decode(schema_text: &str, data: &[u8]) -> Result<Fields, String> {
     }
     let mut reader = body;
     let mut de = cdr::Deserializer::<_, _, cdr::LittleEndian>::new(&mut reader, cdr::Infinite);
-    let values = Seed(&fields).deserialize(&mut de).map_err(|e| format!("CDR: {e}"))?;
+    let values = Seed(&fields).deserialize(&mut de).map_err(DecodeError::Cdr)?;
     // The last field may be followed by padding only up to its alignment, never a field.
     if reader.len() >= 8 {
-        return Err(format!("{} bytes after the last field", reader.len()));
+        return Err(DecodeError::Trailing(reader.len()));
     }
     Ok(fields.into_iter().map(|(_, n)| n).zip(values).collect())
 }
@@ -395,8 +412,14 @@ mod tests {
         let want: Fields = topic.fields.iter().map(|f| (f.name.to_string(), f.value(&row))).collect();
         assert_eq!(fields, want);
         assert_eq!(fields[2].1, Value::Str("force".into()));
-        assert!(decode("float64 x\n", &[0, 0, 0, 0, 1]).unwrap_err().contains("little-endian"));
-        assert!(decode("float32 x\n", &out).unwrap_err().contains("unknown type `float32`"));
-        assert!(decode(&"float64 x\n".repeat(400), &out).unwrap_err().contains("CDR"));
+        let error = |schema: &str, data: &[u8]| decode(schema, data).unwrap_err().to_string();
+        assert_eq!(error("float64 x\n", &[0, 0, 0, 0, 1]), "not a little-endian CDR message (header [00, 00, 00, 00])");
+        assert_eq!(error("float32 x\n", &out), "schema line `float32 x`: unknown type `float32`");
+        assert_eq!(error("float64\n", &out), "schema line `float64` is not `type name`");
+        assert!(error(&"float64 x\n".repeat(400), &out).starts_with("CDR: "));
+        assert_eq!(
+            error("float64 x\n", &[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8]),
+            "8 bytes after the last field"
+        );
     }
 }

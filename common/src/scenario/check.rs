@@ -2,33 +2,30 @@
 
 use super::*;
 
+/// The checks of a scenario file's values; `base` is the folder its trace paths are
+/// relative to.
 pub(super) struct Checker<'a> {
-    pub(super) file: &'a str,
     pub(super) base: &'a Path,
 }
 
 impl Checker<'_> {
-    pub(super) fn fail(&self, field: &str, message: impl Into<String>) -> ScenarioError {
-        ScenarioError::Field { file: self.file.to_string(), field: field.to_string(), message: message.into() }
-    }
-
-    pub(super) fn finite(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+    pub(super) fn finite(&self, field: &str, v: f64) -> Result<f64, FieldError> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(self.fail(field, format!("must be a finite number, got {v}")))
+            Err(FieldError::new(field, format!("must be a finite number, got {v}")))
         }
     }
 
     /// `[channel]` resolved: each direction's loss model and blackout windows (ns).
-    pub(super) fn channel(&self, c: &super::ChannelSection) -> Result<[crate::channel::Impairment; 2], ScenarioError> {
+    pub(super) fn channel(&self, c: &super::ChannelSection) -> Result<[crate::channel::Impairment; 2], FieldError> {
         let one = |dir: &str, loss: &super::LossSpec, windows: &[[f64; 2]]| {
             let p = |name: &str, v: f64| {
                 let field = format!("channel.loss_{dir}.{name}");
                 if (0.0..=1.0).contains(&v) {
                     Ok(v)
                 } else {
-                    Err(self.fail(&field, format!("a probability must be in [0, 1], got {v}")))
+                    Err(FieldError::new(&field, format!("a probability must be in [0, 1], got {v}")))
                 }
             };
             use crate::channel::Loss;
@@ -49,7 +46,7 @@ impl Checker<'_> {
                         Ok(((a * 1e9).round() as i64, (b * 1e9).round() as i64))
                     } else {
                         let why = format!("a window is [from_s, to_s] with 0 <= from_s < to_s, got [{a}, {b}]");
-                        Err(self.fail(&format!("channel.blackout_{dir}"), why))
+                        Err(FieldError::new(&format!("channel.blackout_{dir}"), why))
                     }
                 })
                 .collect::<Result<_, _>>()?;
@@ -58,32 +55,35 @@ impl Checker<'_> {
         Ok([one("m2s", &c.loss_m2s, &c.blackout_m2s)?, one("s2m", &c.loss_s2m, &c.blackout_s2m)?])
     }
 
-    pub(super) fn positive(&self, field: &str, v: f64) -> Result<f64, ScenarioError> {
+    pub(super) fn positive(&self, field: &str, v: f64) -> Result<f64, FieldError> {
         if self.finite(field, v)? > 0.0 {
             Ok(v)
         } else {
-            Err(self.fail(field, format!("must be positive, got {v}")))
+            Err(FieldError::new(field, format!("must be positive, got {v}")))
         }
     }
 
     /// `[<side>.plant]`.
-    pub(super) fn plant(&self, side: &str, p: &PlantSpec) -> Result<PlantSetup, ScenarioError> {
+    pub(super) fn plant(&self, side: &str, p: &PlantSpec) -> Result<PlantSetup, FieldError> {
         let field = |f: &str| format!("{side}.plant.{f}");
         let timeout = self.positive(&field("state_timeout_s"), p.state_timeout_s)?;
         let limit = self.positive(&field("command_limit"), p.command_limit)?;
         let lead = self.finite(&field("lead_s"), p.lead_s)?;
         if !(0.0..=timeout).contains(&lead) {
-            return Err(self.fail(&field("lead_s"), format!("must be in [0, state_timeout_s = {timeout}], got {lead}")));
+            return Err(FieldError::new(
+                &field("lead_s"),
+                format!("must be in [0, state_timeout_s = {timeout}], got {lead}"),
+            ));
         }
         if p.kind == PlantKind::Ros2 && side == "master" {
-            return Err(self.fail(
+            return Err(FieldError::new(
                 &field("kind"),
                 "\"ros2\" is for the slave only (a robot); the master's device is \"external\"",
             ));
         }
         match (&p.ros2, p.kind) {
             (Some(_), k) if k != PlantKind::Ros2 => {
-                return Err(self.fail(&field("ros2"), "is only used with kind = \"ros2\""));
+                return Err(FieldError::new(&field("ros2"), "is only used with kind = \"ros2\""));
             }
             (Some(r), _) => self.ros2(&field("ros2"), r)?,
             _ => {}
@@ -96,7 +96,7 @@ impl Checker<'_> {
         })
     }
 
-    fn ros2(&self, field: &str, r: &Ros2Spec) -> Result<(), ScenarioError> {
+    fn ros2(&self, field: &str, r: &Ros2Spec) -> Result<(), FieldError> {
         for (name, topic) in [("state_topic", &r.state_topic), ("command_topic", &r.command_topic)] {
             let ok = topic.starts_with('/')
                 && topic.len() > 1
@@ -107,33 +107,36 @@ impl Checker<'_> {
                         && !c.starts_with(|ch: char| ch.is_ascii_digit())
                 });
             if !ok {
-                return Err(self.fail(
+                return Err(FieldError::new(
                     &format!("{field}.{name}"),
                     format!("`{topic}` is not an absolute ROS 2 topic name (/name/of/topic: letters, digits, '_')"),
                 ));
             }
         }
         if r.joint.is_empty() {
-            return Err(self.fail(&format!("{field}.joint"), "must name a joint"));
+            return Err(FieldError::new(&format!("{field}.joint"), "must name a joint"));
         }
         if r.distro != "jazzy" {
-            return Err(self.fail(
+            return Err(FieldError::new(
                 &format!("{field}.distro"),
                 format!("`{}`: only \"jazzy\" (rmw_zenoh's Jazzy key and token layout) is implemented", r.distro),
             ));
         }
         if r.domain_id > 232 {
-            return Err(self.fail(&format!("{field}.domain_id"), format!("must be 0..=232, got {}", r.domain_id)));
+            return Err(FieldError::new(
+                &format!("{field}.domain_id"),
+                format!("must be 0..=232, got {}", r.domain_id),
+            ));
         }
         Ok(())
     }
 
-    pub(super) fn trace(&self, field: &str, file: &Path) -> Result<PiecewiseLinear, ScenarioError> {
+    pub(super) fn trace(&self, field: &str, file: &Path) -> Result<PiecewiseLinear, FieldError> {
         let path = self.base.join(file);
-        PiecewiseLinear::from_csv_path(&path).map_err(|e| self.fail(field, format!("{}: {e}", path.display())))
+        PiecewiseLinear::from_csv_path(&path).map_err(|e| FieldError::new(field, format!("{}: {e}", path.display())))
     }
 
-    pub(super) fn signal(&self, field: &str, s: &SignalSpec) -> Result<Signal, ScenarioError> {
+    pub(super) fn signal(&self, field: &str, s: &SignalSpec) -> Result<Signal, FieldError> {
         Ok(match s {
             SignalSpec::Zero => Signal::Zero,
             SignalSpec::Sine { amplitude, omega_rad_s, phase_rad, offset } => Signal::Sine {
@@ -144,7 +147,7 @@ impl Checker<'_> {
             },
             SignalSpec::Trace { file } => Signal::Trace(self.trace(&format!("{field}.file"), file)?),
             SignalSpec::External if field == "operator.force" => Signal::External,
-            SignalSpec::External => return Err(self.fail(field, "only operator.force can be external")),
+            SignalSpec::External => return Err(FieldError::new(field, "only operator.force can be external")),
         })
     }
 
@@ -156,7 +159,7 @@ impl Checker<'_> {
         d: &DelaySpec,
         profile: &DelayProfile,
         convention: DelayConvention,
-    ) -> Result<(), ScenarioError> {
+    ) -> Result<(), FieldError> {
         let (_, rise) = profile.slope_bounds();
         if convention != DelayConvention::Arrival || rise < 1.0 {
             return Ok(());
@@ -165,9 +168,9 @@ impl Checker<'_> {
                    samples would overtake earlier ones; lower it or use convention = \"departure\"";
         Err(match d {
             DelaySpec::Trace { .. } => {
-                self.fail(&format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
+                FieldError::new(&format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
             }
-            _ => self.fail(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
+            _ => FieldError::new(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
         })
     }
 
@@ -179,14 +182,14 @@ impl Checker<'_> {
         d: &DelaySpec,
         bound_s: f64,
         convention: Option<DelayConvention>,
-    ) -> Result<DelayProfile, ScenarioError> {
-        let jitter_of = |j: &Option<JitterSpec>| -> Result<Option<Jitter>, ScenarioError> {
+    ) -> Result<DelayProfile, FieldError> {
+        let jitter_of = |j: &Option<JitterSpec>| -> Result<Option<Jitter>, FieldError> {
             match j {
                 None => Ok(None),
                 Some(j) => {
                     let f = format!("{field}.jitter.bound_s");
                     if self.finite(&f, j.bound_s)? < 0.0 {
-                        return Err(self.fail(&f, format!("must not be negative, got {}", j.bound_s)));
+                        return Err(FieldError::new(&f, format!("must not be negative, got {}", j.bound_s)));
                     }
                     Ok(Some(Jitter { bound_s: j.bound_s, seed: j.seed }))
                 }
@@ -216,12 +219,16 @@ impl Checker<'_> {
         }
         let (lo, hi) = profile.bounds_s();
         if lo < 0.0 {
-            return Err(self.fail(field, format!("the delay goes negative (down to {lo} s); a delay must be >= 0")));
+            return Err(FieldError::new(
+                field,
+                format!("the delay goes negative (down to {lo} s); a delay must be >= 0"),
+            ));
         }
         if hi > bound_s {
-            return Err(
-                self.fail(field, format!("the delay reaches {hi} s, above the bound delay.bound_s = {bound_s} s"))
-            );
+            return Err(FieldError::new(
+                field,
+                format!("the delay reaches {hi} s, above the bound delay.bound_s = {bound_s} s"),
+            ));
         }
         Ok(profile)
     }
@@ -229,15 +236,17 @@ impl Checker<'_> {
 
 /// Rejects a closed-loop model with an eigenvalue in the closed right half-plane.
 pub(super) fn check_stable<const N: usize>(
-    c: &Checker,
     field: &str,
     what: &str,
     a: &nalgebra::SMatrix<f64, N, N>,
-) -> Result<(), ScenarioError> {
+) -> Result<(), FieldError> {
     let dynamic = nalgebra::DMatrix::from_iterator(N, N, a.iter().copied());
     for ev in dynamic.complex_eigenvalues().iter() {
         if ev.re >= 0.0 || ev.re.is_nan() {
-            return Err(c.fail(field, format!("the {what} is not stable: eigenvalue {:.4}{:+.4}i", ev.re, ev.im)));
+            return Err(FieldError::new(
+                field,
+                format!("the {what} is not stable: eigenvalue {:.4}{:+.4}i", ev.re, ev.im),
+            ));
         }
     }
     Ok(())

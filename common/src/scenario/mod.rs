@@ -1,6 +1,7 @@
 //! Scenario files: one TOML file holds everything a run needs. Defaults are the paper's
-//! Section V values; unknown fields are refused; validation happens once, here, with a
-//! message that names the field. See `scenarios/paper-nominal.toml` for every key.
+//! Section V values; unknown fields are refused; validation happens once, here, and a
+//! refusal names the field ([`FieldError`]). `scenarios/paper-nominal.toml` has every
+//! key; the book's scenario reference describes them.
 
 use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
 use crate::model::{Models, Params};
@@ -15,19 +16,25 @@ use std::path::Path;
 /// A scenario that could not be loaded: the file, the field, and what is wrong.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ScenarioError {
+    /// The file could not be read.
     #[error("{file}: {message}")]
     Read { file: String, message: String },
+    /// The file is not TOML, or not of the scenario's shape (an unknown key, a wrong
+    /// type), at `line`:`column`.
     #[error("{file}:{line}:{column}: {message}")]
     Syntax { file: String, line: usize, column: usize, message: String },
-    #[error("{file}: `{field}`: {message}")]
-    Field { file: String, field: String, message: String },
+    /// A value is refused.
+    #[error("{file}: `{}`: {}", .error.field, .error.problem)]
+    Field { file: String, error: FieldError },
 }
 
 mod check;
+mod resolve;
 mod spec;
 #[cfg(test)]
 mod tests;
 
+use crate::error::FieldError;
 use check::{check_stable, Checker};
 pub use check::{differing_fields, fnv1a};
 pub use spec::*;
@@ -83,122 +90,33 @@ impl Scenario {
         Self::from_spec(spec, file, base, name)
     }
 
-    /// Validates a parsed file.
+    /// Validates a parsed file: the first value refused, in the order of
+    /// [`Scenario::resolve`]'s phases, is the error.
     pub fn from_spec(spec: ScenarioSpec, file: &str, base: &Path, name: &str) -> Result<Self, ScenarioError> {
-        let c = Checker { file, base };
-        for (name, table) in &spec.schemes {
-            let field = format!("schemes.{name}");
-            let scheme: Scheme = name.parse().map_err(|e: String| c.fail(&field, e))?;
-            scheme.check_params(table).map_err(|e| c.fail(&field, e))?;
-        }
-        let (m, s, o, e) = (&spec.master, &spec.slave, &spec.operator, &spec.environment);
-        let params = Params {
-            mm: c.positive("master.Mm", m.Mm)?,
-            bm: c.finite("master.Bm", m.Bm)?,
-            km: c.finite("master.Km", m.Km)?,
-            alpha: c.finite("master.alpha", m.alpha)?,
-            beta: c.finite("master.beta", m.beta)?,
-            ms: c.positive("slave.Ms", s.Ms)?,
-            bs: c.finite("slave.Bs", s.Bs)?,
-            ks: c.finite("slave.Ks", s.Ks)?,
-            kf: c.finite("slave.kf", s.kf)?,
-            bw: c.finite("slave.Bw", s.Bw)?,
-            kw: c.finite("slave.Kw", s.Kw)?,
-            mhd: c.positive("operator.Mhd", o.Mhd)?,
-            bhd: c.finite("operator.Bhd", o.Bhd)?,
-            khd: c.finite("operator.Khd", o.Khd)?,
-            mhn: c.finite("operator.Mhn", o.Mhn)?,
-            bhn: c.finite("operator.Bhn", o.Bhn)?,
-            khn: c.finite("operator.Khn", o.Khn)?,
-            sigma1: c.finite("environment.sigma1", e.sigma1)?,
-            delta: c.positive("environment.delta", e.delta)?,
-            f_n: c.finite("environment.fn", e.f_n)?,
-        };
-        let initial = TargetPoint {
-            xm: c.finite("master.x0", m.x0)?,
-            vm: c.finite("master.v0", m.v0)?,
-            xs: c.finite("slave.x0", s.x0)?,
-            vs: c.finite("slave.v0", s.v0)?,
-        };
-        let models = Models::new(&params);
-        check_stable(&c, "master", "master closed loop (7), Am,", &models.am)?;
-        check_stable(&c, "slave", "slave closed loop (9), As,", &models.a_s)?;
-        let op_char = nalgebra::Matrix2::new(0.0, 1.0, -models.operator.kh, -models.operator.bh);
-        check_stable(&c, "operator", "operator impedance denominator Mhd s^2 + Bhd s + Khd", &op_char)?;
-
-        let d = &spec.delay;
-        let bound_s = c.positive("delay.bound_s", d.bound_s)?;
-        let delay_m2s = ChannelDelay::new(c.delay("delay.m2s", &d.m2s, bound_s, Some(d.convention))?, d.convention);
-        let delay_s2m = ChannelDelay::new(c.delay("delay.s2m", &d.s2m, bound_s, Some(d.convention))?, d.convention);
-        if d.trend_window_s.is_some() && d.estimate != EstimateMode::PerDirectionTrend {
-            return Err(c.fail("delay.trend_window_s", "is only used with estimate = \"per-direction-trend\""));
-        }
-        let estimate = match (d.estimate, &d.estimate_profile) {
-            (EstimateMode::Measured, None) => DelayEstimate::Measured,
-            (EstimateMode::PerDirection, None) => DelayEstimate::PerDirection,
-            (EstimateMode::PerDirectionTrend, None) => {
-                let w = c.positive("delay.trend_window_s", d.trend_window_s.unwrap_or(DEFAULT_TREND_WINDOW_S))?;
-                if w > bound_s {
-                    return Err(
-                        c.fail("delay.trend_window_s", format!("{w} s is longer than delay.bound_s = {bound_s} s"))
-                    );
-                }
-                DelayEstimate::PerDirectionTrend { window_ns: (w * 1e9).round() as i64 }
-            }
-            (EstimateMode::Oracle, None) => DelayEstimate::Oracle { m2s: delay_m2s.clone(), s2m: delay_s2m.clone() },
-            (EstimateMode::Profile, Some(p)) => {
-                DelayEstimate::Profile(c.delay("delay.estimate_profile", p, bound_s, None)?)
-            }
-            (EstimateMode::Profile, None) => {
-                return Err(c.fail("delay.estimate_profile", "is required with estimate = \"profile\""))
-            }
-            (_, Some(_)) => return Err(c.fail("delay.estimate_profile", "is only used with estimate = \"profile\"")),
-        };
-        let mut scenario = Self {
-            name: name.to_string(),
-            models,
-            initial,
-            operator_force: c.signal("operator.force", &o.force)?,
-            operator_disturbance: c.signal("operator.disturbance", &o.disturbance)?,
-            environment_disturbance: c.signal("environment.disturbance", &e.disturbance)?,
-            delay_m2s,
-            delay_s2m,
-            estimate,
-            delay_bound_s: bound_s,
-            schemes: Scheme::select(&spec.scheme).map_err(|e| c.fail("scheme", e))?,
-            duration_s: 0.0,
-            step_ns: 0,
-            limits: spec.limits.validate().map_err(|(field, message)| c.fail(&field, message))?,
-            impairments: c.channel(&spec.channel)?,
-            loss_seed: spec.channel.seed,
-            master_plant: c.plant("master", &m.plant)?,
-            slave_plant: c.plant("slave", &s.plant)?,
-            spec: spec.clone(),
-        };
-        scenario.set_timing(spec.duration_s, spec.step_s).map_err(|(field, message)| c.fail(field, message))?;
-        let w = &spec.ros2_watch;
-        if w.domain_id > 232 {
-            return Err(c.fail("ros2_watch.domain_id", format!("must be 0..=232, got {}", w.domain_id)));
-        }
-        if w.every == 0 {
-            return Err(c.fail("ros2_watch.every", "must be at least 1 (a message every that many steps)"));
-        }
-        Ok(scenario)
+        Self::resolve(spec, &Checker { base }, name)
+            .map_err(|error| ScenarioError::Field { file: file.to_string(), error })
     }
 
-    /// Sets duration and step (s), checking them; on error returns the field and why.
-    pub fn set_timing(&mut self, duration_s: f64, step_s: f64) -> Result<(), (&'static str, String)> {
+    /// Sets duration and step (s), checking them; the error's field is `duration_s` or
+    /// `step_s`, and nothing is set.
+    pub fn set_timing(&mut self, duration_s: f64, step_s: f64) -> Result<(), FieldError> {
         if !(duration_s.is_finite() && duration_s > 0.0) {
-            return Err(("duration_s", format!("must be a positive number of seconds, got {duration_s}")));
+            return Err(FieldError::new(
+                "duration_s",
+                format!("must be a positive number of seconds, got {duration_s}"),
+            ));
         }
         if !(step_s.is_finite() && (1e-6..=0.1).contains(&step_s)) {
-            return Err(("step_s", format!("must be between 1e-6 and 0.1 s, got {step_s}")));
+            return Err(FieldError::new("step_s", format!("must be between 1e-6 and 0.1 s, got {step_s}")));
         }
         if step_s > duration_s {
-            return Err(("step_s", format!("{step_s} s is longer than duration_s = {duration_s} s")));
+            return Err(FieldError::new("step_s", format!("{step_s} s is longer than duration_s = {duration_s} s")));
         }
         if duration_s / step_s > 1e8 {
-            return Err(("duration_s", format!("{duration_s} s at step {step_s} s is more than 1e8 steps")));
+            return Err(FieldError::new(
+                "duration_s",
+                format!("{duration_s} s at step {step_s} s is more than 1e8 steps"),
+            ));
         }
         self.duration_s = duration_s;
         self.step_ns = (step_s * 1e9).round() as i64;

@@ -65,9 +65,9 @@ fn errors_name_the_field() {
         ("[limits]\nfault_after = 0\n", "s.toml: `limits.fault_after`: must be at least 1"),
         ("[limits]\nmaster = { mass = 1.0 }\n", "unknown field `mass`"),
         ("[master\n", "s.toml:1:"),
-        ("[schemes.wave]\nb = 0.0\n", "s.toml: `schemes.wave`: b: the wave impedance must be positive, got 0"),
+        ("[schemes.wave]\nb = 0.0\n", "s.toml: `schemes.wave.b`: the wave impedance must be positive, got 0"),
         ("[schemes.wave]\non_gap = \"skip\"\n", "s.toml: `schemes.wave`: unknown variant `skip`"),
-        ("[schemes.tdpa]\nkd = -1.0\n", "s.toml: `schemes.tdpa`: kd: must be a finite number, not negative, got -1"),
+        ("[schemes.tdpa]\nkd = -1.0\n", "s.toml: `schemes.tdpa.kd`: must be a finite number, not negative, got -1"),
         (
             "[channel]\nloss_s2m = { kind = \"bernoulli\", p = 1.5 }\n",
             "s.toml: `channel.loss_s2m.p`: a probability must be in [0, 1]",

@@ -43,6 +43,7 @@ macro_rules! without_predictions {
     };
 }
 
+use crate::error::FieldError;
 pub use crate::law::{Law, NoParams};
 use crate::node::{self, Node, Pair};
 use crate::setup::NodeSetup;
@@ -65,9 +66,28 @@ impl std::fmt::Display for Scheme {
 }
 
 impl std::str::FromStr for Scheme {
-    type Err = String;
-    fn from_str(name: &str) -> Result<Self, String> {
-        Scheme::named(name).ok_or_else(|| format!("unknown scheme `{name}` (known: {})", Scheme::names().join(", ")))
+    type Err = UnknownScheme;
+    fn from_str(name: &str) -> Result<Self, UnknownScheme> {
+        Scheme::named(name).ok_or_else(|| UnknownScheme { name: name.to_string(), all_allowed: false })
+    }
+}
+
+/// A word that names no registered scheme; its message lists the registered names.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub struct UnknownScheme {
+    /// The word given.
+    pub name: String,
+    /// `all` would have been accepted too ([`Scheme::select`]).
+    pub all_allowed: bool,
+}
+
+impl std::fmt::Display for UnknownScheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown scheme `{}` (known: {})", self.name, Scheme::names().join(", "))?;
+        if self.all_allowed {
+            f.write_str(", or `all`")?;
+        }
+        Ok(())
     }
 }
 
@@ -76,7 +96,7 @@ struct Entry {
     name: &'static str,
     build: fn(bool, NodeSetup, Option<f64>) -> Box<dyn Node>,
     pair: fn(NodeSetup) -> Box<dyn Pair>,
-    check: fn(&toml::Table) -> Result<(), String>,
+    check: fn(&str, &toml::Table) -> Result<(), FieldError>,
 }
 
 impl Entry {
@@ -85,26 +105,34 @@ impl Entry {
     }
 }
 
-fn params<L: Law>(table: &toml::Table) -> Result<L::Params, String> {
-    toml::Value::Table(table.clone()).try_into().map_err(|e: toml::de::Error| e.message().to_string())
+/// The parameters of `L` in the scenario's table `[schemes.<scheme>]`; the error names
+/// the parameter when its check does, else the table.
+fn params<L: Law>(scheme: &str, table: &toml::Table) -> Result<L::Params, FieldError> {
+    toml::Value::Table(table.clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| FieldError::in_table(&format!("schemes.{scheme}"), e.message()))
 }
 
-fn check<M: Law, S: Law>(table: &toml::Table) -> Result<(), String> {
-    params::<M>(table).map(drop)?;
-    params::<S>(table).map(drop)
+/// The parameters of `L` in a table the scenario checked when it was loaded.
+fn checked_params<L: Law>(table: &toml::Table) -> L::Params {
+    toml::Value::Table(table.clone()).try_into().unwrap_or_default()
+}
+
+fn check<M: Law, S: Law>(scheme: &str, table: &toml::Table) -> Result<(), FieldError> {
+    params::<M>(scheme, table).map(drop)?;
+    params::<S>(scheme, table).map(drop)
 }
 
 fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
-    // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
     if master {
-        let p = params::<M>(&table).unwrap_or_default();
+        let p = checked_params::<M>(&table);
         Box::new(match rejoin_x {
             Some(x) => node::MasterNode::<M>::rejoin(setup, p, x),
             None => node::MasterNode::<M>::new(setup, p),
         })
     } else {
-        let p = params::<S>(&table).unwrap_or_default();
+        let p = checked_params::<S>(&table);
         Box::new(match rejoin_x {
             Some(x) => node::SlaveNode::<S>::rejoin(setup, p, x),
             None => node::SlaveNode::<S>::new(setup, p),
@@ -113,10 +141,9 @@ fn build<M: Law, S: Law>(master: bool, setup: NodeSetup, rejoin_x: Option<f64>) 
 }
 
 fn pair<M: Law, S: Law<Twin = M::Twin, TwinKey = M::TwinKey>>(setup: NodeSetup) -> Box<dyn Pair> {
-    // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
-    let master = node::MasterNode::<M>::new(setup.clone(), params::<M>(&table).unwrap_or_default());
-    let slave = node::SlaveNode::<S>::new(setup, params::<S>(&table).unwrap_or_default());
+    let master = node::MasterNode::<M>::new(setup.clone(), checked_params::<M>(&table));
+    let slave = node::SlaveNode::<S>::new(setup, checked_params::<S>(&table));
     Box::new(node::NodePair::new(master, slave))
 }
 
@@ -166,9 +193,11 @@ impl Scheme {
         REGISTRY[self.0].name
     }
 
-    /// Checks a `[schemes.<name>]` table against both of its laws' parameters.
-    pub fn check_params(self, table: &toml::Table) -> Result<(), String> {
-        (REGISTRY[self.0].check)(table)
+    /// Checks a `[schemes.<name>]` table against both of its laws' parameters; the
+    /// error's field is `schemes.<name>.<parameter>`, or `schemes.<name>` for a key
+    /// the table may not have.
+    pub fn check_params(self, table: &toml::Table) -> Result<(), FieldError> {
+        (REGISTRY[self.0].check)(self.name(), table)
     }
 
     /// The node of one side (`master` or not) running this scheme; `rejoin_x` restarts
@@ -186,10 +215,10 @@ impl Scheme {
 
 impl Scheme {
     /// The schemes a word selects: `all`, or one scheme's name.
-    pub fn select(word: &str) -> Result<Vec<Scheme>, String> {
+    pub fn select(word: &str) -> Result<Vec<Scheme>, UnknownScheme> {
         if word == "all" {
             return Ok(Scheme::all());
         }
-        word.parse().map(|s| vec![s]).map_err(|e: String| format!("{e}, or `all`"))
+        word.parse().map(|s| vec![s]).map_err(|e: UnknownScheme| UnknownScheme { all_allowed: true, ..e })
     }
 }

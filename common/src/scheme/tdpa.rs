@@ -44,11 +44,11 @@ impl Default for Unchecked {
 }
 
 impl TryFrom<Unchecked> for TdpaParams {
-    type Error = String;
-    fn try_from(Unchecked { kp, kd, controller }: Unchecked) -> Result<Self, String> {
+    type Error = crate::error::FieldError;
+    fn try_from(Unchecked { kp, kd, controller }: Unchecked) -> Result<Self, Self::Error> {
         for (name, v) in [("kp", kp), ("kd", kd)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name}: must be a finite number, not negative, got {v}"));
+                return Err(Self::Error::new(name, format!("must be a finite number, not negative, got {v}")));
             }
         }
         Ok(Self { kp, kd, controller })

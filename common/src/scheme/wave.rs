@@ -77,14 +77,14 @@ impl Default for Unchecked {
 }
 
 impl TryFrom<Unchecked> for WaveParams {
-    type Error = String;
-    fn try_from(u: Unchecked) -> Result<Self, String> {
+    type Error = crate::error::FieldError;
+    fn try_from(u: Unchecked) -> Result<Self, Self::Error> {
         if !(u.b.is_finite() && u.b > 0.0) {
-            return Err(format!("b: the wave impedance must be positive, got {}", u.b));
+            return Err(Self::Error::new("b", format!("the wave impedance must be positive, got {}", u.b)));
         }
         for (name, v) in [("kd", u.kd), ("kp", u.kp), ("drift_gain", u.drift_gain)] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{name}: must be a finite number, not negative, got {v}"));
+                return Err(Self::Error::new(name, format!("must be a finite number, not negative, got {v}")));
             }
         }
         let Unchecked { b, kd, kp, delay_correction, drift, drift_gain, on_gap } = u;

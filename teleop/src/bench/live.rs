@@ -41,7 +41,7 @@ fn client(addr: std::net::SocketAddr, stop: Arc<AtomicBool>, frames: Arc<AtomicU
 pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Result<(), Failure> {
     let us = |x: f64| x * 1e6;
     let mut scenario = crate::load_scenario(zero)?;
-    scenario.set_timing(args.seconds, 0.001).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
+    scenario.set_timing(args.seconds, 0.001).map_err(|e| Failure::Input(anyhow!(e.problem)))?;
     report.say(format!("5. live view at 1 kHz ({} s each, alternating; lateness in microseconds)", args.seconds));
     report.say(format!(
         "  {:<28} {:>10} {:>10} {:>10} {:>10} {:>10}",

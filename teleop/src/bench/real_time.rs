@@ -63,7 +63,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         let n = (args.seconds * rate as f64) as usize;
         let base = stats(tokio_sleep_loop(n, (step * 1e9) as u64)?);
         let plain = stats(std_sleep_loop(n, (step * 1e9) as i64));
-        scenario.set_timing(args.seconds, step).map_err(|(_, w)| Failure::Input(anyhow!(w)))?;
+        scenario.set_timing(args.seconds, step).map_err(|e| Failure::Input(anyhow!(e.problem)))?;
         for (what, v) in [("plain tokio sleep", base), ("std::thread::sleep", plain)] {
             report.say(format!(
                 "  {:<34} {:>8.1} {:>8.1} {:>9.1} {:>10}",

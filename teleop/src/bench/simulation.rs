@@ -12,7 +12,7 @@ use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target};
 use runtime::mcap::TraceFormat;
 use std::hint::black_box;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Measures and reports section 1; `nominal` is the paper's nominal scenario file.
 pub(super) fn measure(report: &mut Report, nominal: &Path, out: &Path) -> Result<(), Failure> {
@@ -132,22 +132,40 @@ struct NumpyRun {
     rms_exs: f64,
 }
 
+/// Why the NumPy baseline could not run.
+#[derive(Debug, thiserror::Error)]
+enum NumpyError {
+    #[error("cannot write {}: {error}", .path.display())]
+    Write { path: PathBuf, error: std::io::Error },
+    /// No `python3` could be started.
+    #[error("python3: {0}")]
+    Start(std::io::Error),
+    /// The script failed; `last_line` is the last line of what it wrote on stderr.
+    #[error("python3 {}: {last_line}", .script.display())]
+    Failed { script: PathBuf, last_line: String },
+    #[error("its output: {0}")]
+    Output(serde_json::Error),
+    #[error("no run")]
+    NoRun,
+}
+
 /// The fastest of `runs` runs of the NumPy baseline (written into `out`), or why it
 /// could not run (no `python3`, or no NumPy).
-fn numpy_baseline(out: &Path, runs: usize) -> Result<NumpyRun, String> {
+fn numpy_baseline(out: &Path, runs: usize) -> Result<NumpyRun, NumpyError> {
     let script = out.join("numpy_sim.py");
-    std::fs::write(&script, NUMPY_SIM).map_err(|e| format!("cannot write {}: {e}", script.display()))?;
+    std::fs::write(&script, NUMPY_SIM).map_err(|error| NumpyError::Write { path: script.clone(), error })?;
     let mut done = Vec::new();
     for _ in 0..runs {
-        let o = std::process::Command::new("python3").arg(&script).output().map_err(|e| format!("python3: {e}"))?;
+        let o = std::process::Command::new("python3").arg(&script).output().map_err(NumpyError::Start)?;
         if !o.status.success() {
             let err = String::from_utf8_lossy(&o.stderr);
-            return Err(format!("python3 {}: {}", script.display(), err.lines().last().unwrap_or("failed")));
+            let last_line = err.lines().last().unwrap_or("failed").to_string();
+            return Err(NumpyError::Failed { script, last_line });
         }
-        let run: NumpyRun = serde_json::from_slice(&o.stdout).map_err(|e| format!("its output: {e}"))?;
+        let run: NumpyRun = serde_json::from_slice(&o.stdout).map_err(NumpyError::Output)?;
         done.push(run);
     }
-    done.into_iter().min_by(|a, b| a.seconds.total_cmp(&b.seconds)).ok_or_else(|| "no run".into())
+    done.into_iter().min_by(|a, b| a.seconds.total_cmp(&b.seconds)).ok_or(NumpyError::NoRun)
 }
 
 #[cfg(test)]

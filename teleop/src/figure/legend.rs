@@ -58,14 +58,19 @@ impl Role {
     }
 }
 
+/// The legend's text could not be measured (plotters' font error, as it reports it).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub(super) struct MeasureError(String);
+
 /// The legend box's size in pixels for `labels`, computed the way plotters lays it out
 /// (`glyph` pixels for the line sample, `margin` around).
-pub(super) fn size(labels: &[&str], font: &TextStyle, glyph: u32, margin: u32) -> Result<(u32, u32), String> {
+pub(super) fn size(labels: &[&str], font: &TextStyle, glyph: u32, margin: u32) -> Result<(u32, u32), MeasureError> {
     let mut text = MultiLineText::<_, &str>::new((0, 0), font);
     for l in labels {
         text.push_line(*l);
     }
-    let (w, h) = text.estimate_dimension().map_err(|e| format!("{e:?}"))?;
+    let (w, h) = text.estimate_dimension().map_err(|e| MeasureError(format!("{e:?}")))?;
     Ok((w.max(0) as u32 + glyph + 2 * margin, h.max(0) as u32 + 2 * margin))
 }
 

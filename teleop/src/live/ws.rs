@@ -132,7 +132,7 @@ async fn serve(
             msg = incoming.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
                     if let Err(why) = subs.handle(&t, channels) {
-                        let status = serde_json::json!({ "op": "status", "level": 1, "message": why });
+                        let status = serde_json::json!({ "op": "status", "level": 1, "message": why.to_string() });
                         sink.send(Message::text(status.to_string())).await?;
                     }
                 }
@@ -191,22 +191,45 @@ enum Request_ {
     },
 }
 
+/// One part of a client's request that was not applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum Refusal {
+    #[error("no channel {0}")]
+    NoChannel(u32),
+    #[error("subscription id {0} is in use")]
+    IdInUse(u32),
+    #[error("no subscription {0}")]
+    NoSubscription(u32),
+}
+
+/// A client's text message that was not (wholly) applied.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RequestError {
+    /// Not a request this server knows (`reason` is the JSON parser's), with its text.
+    #[error("not understood: {reason}: {text}")]
+    NotUnderstood { reason: String, text: String },
+    /// What was refused, in the message's order; the rest was applied.
+    #[error("{}", .0.iter().map(Refusal::to_string).collect::<Vec<_>>().join("; "))]
+    Refused(Vec<Refusal>),
+}
+
 impl Subscriptions {
     /// Applies one text message of the client; an error says what was refused (the
     /// rest of the message is applied).
-    pub fn handle(&mut self, text: &str, channels: &[Channel]) -> Result<(), String> {
-        let request: Request_ = serde_json::from_str(text).map_err(|e| format!("not understood: {e}: {text}"))?;
+    pub fn handle(&mut self, text: &str, channels: &[Channel]) -> Result<(), RequestError> {
+        let request: Request_ = serde_json::from_str(text)
+            .map_err(|e| RequestError::NotUnderstood { reason: e.to_string(), text: text.to_string() })?;
         let mut refused = Vec::new();
         match request {
             Request_::Subscribe { subscriptions } => {
                 for s in subscriptions {
                     if !channels.iter().any(|c| c.id == s.channel_id) {
-                        refused.push(format!("no channel {}", s.channel_id));
+                        refused.push(Refusal::NoChannel(s.channel_id));
                         continue;
                     }
                     match self.by_id.entry(s.id) {
                         std::collections::btree_map::Entry::Occupied(_) => {
-                            refused.push(format!("subscription id {} is in use", s.id));
+                            refused.push(Refusal::IdInUse(s.id));
                         }
                         std::collections::btree_map::Entry::Vacant(v) => {
                             v.insert(s.channel_id);
@@ -217,7 +240,7 @@ impl Subscriptions {
             Request_::Unsubscribe { subscription_ids } => {
                 for id in subscription_ids {
                     if self.by_id.remove(&id).is_none() {
-                        refused.push(format!("no subscription {id}"));
+                        refused.push(Refusal::NoSubscription(id));
                     }
                 }
             }
@@ -225,7 +248,7 @@ impl Subscriptions {
         if refused.is_empty() {
             Ok(())
         } else {
-            Err(refused.join("; "))
+            Err(RequestError::Refused(refused))
         }
     }
 
@@ -255,17 +278,19 @@ mod tests {
         let chans = [channel(1), channel(2)];
         let mut s = Subscriptions::default();
         let sub = r#"{"op":"subscribe","subscriptions":[{"id":0,"channelId":2},{"id":7,"channelId":2},{"id":1,"channelId":9}]}"#;
-        assert_eq!(s.handle(sub, &chans), Err("no channel 9".into()));
+        assert_eq!(s.handle(sub, &chans), Err(RequestError::Refused(vec![Refusal::NoChannel(9)])));
         assert_eq!(s.of(2).collect::<Vec<_>>(), [0, 7]);
         assert_eq!(s.of(1).count(), 0);
         let again = r#"{"op":"subscribe","subscriptions":[{"id":7,"channelId":1}]}"#;
-        assert_eq!(s.handle(again, &chans), Err("subscription id 7 is in use".into()));
+        assert_eq!(s.handle(again, &chans), Err(RequestError::Refused(vec![Refusal::IdInUse(7)])));
         assert_eq!(
             s.handle(r#"{"op":"unsubscribe","subscriptionIds":[0,5]}"#, &chans),
-            Err("no subscription 5".into())
+            Err(RequestError::Refused(vec![Refusal::NoSubscription(5)]))
         );
+        let two = r#"{"op":"subscribe","subscriptions":[{"id":7,"channelId":2},{"id":8,"channelId":3}]}"#;
+        assert_eq!(s.handle(two, &chans).unwrap_err().to_string(), "subscription id 7 is in use; no channel 3");
         assert_eq!(s.of(2).collect::<Vec<_>>(), [7]);
-        assert!(s.handle(r#"{"op":"getParameters"}"#, &chans).unwrap_err().starts_with("not understood"));
+        assert!(s.handle(r#"{"op":"getParameters"}"#, &chans).unwrap_err().to_string().starts_with("not understood"));
     }
 
     #[test]

@@ -106,31 +106,49 @@ impl Host {
     }
 }
 
+/// A `--hosts` value that is refused: what is wrong, with which item or role.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum HostsError {
+    #[error("expected ROLE=HOST[:PORT], got `{0}`")]
+    Item(String),
+    #[error("`{item}`: the role must be one of master, slave, emulator, operator, got `{role}`")]
+    Role { item: String, role: String },
+    #[error("{} is given twice", .0.name())]
+    Twice(Role),
+    /// The item's address is not `HOST[:PORT]`, for the reason `why`.
+    #[error("`{item}`: {why}")]
+    Address { item: String, why: String },
+    /// Two roles that listen would share one address.
+    #[error("{} and {} are both at {host}:{port}", .first.name(), .second.name())]
+    SameAddress { first: Role, second: Role, host: String, port: u16 },
+    #[error("no host for the {} (master, slave and emulator are required)", .0.name())]
+    Missing(Role),
+}
+
 /// Parses `ROLE=HOST[:PORT],...` (an IPv6 address in brackets when a port follows):
-/// master, slave and emulator once each, the operator at most once. The error says
-/// what is wrong with which item.
-pub fn parse_hosts(spec: &str) -> Result<Vec<Host>, String> {
+/// master, slave and emulator once each, the operator at most once.
+pub fn parse_hosts(spec: &str) -> Result<Vec<Host>, HostsError> {
     let mut hosts: Vec<Host> = Vec::new();
     for item in spec.split(',').map(str::trim) {
-        let (role, addr) = item.split_once('=').ok_or_else(|| format!("expected ROLE=HOST[:PORT], got `{item}`"))?;
-        let role = Role::parse(role.trim()).ok_or_else(|| {
-            format!("`{item}`: the role must be one of master, slave, emulator, operator, got `{}`", role.trim())
-        })?;
+        let (role, addr) = item.split_once('=').ok_or_else(|| HostsError::Item(item.to_string()))?;
+        let role = Role::parse(role.trim())
+            .ok_or_else(|| HostsError::Role { item: item.to_string(), role: role.trim().to_string() })?;
         if hosts.iter().any(|h| h.role == role) {
-            return Err(format!("{} is given twice", role.name()));
+            return Err(HostsError::Twice(role));
         }
-        let (host, port) = split_host_port(addr.trim()).map_err(|why| format!("`{item}`: {why}"))?;
+        let (host, port) =
+            split_host_port(addr.trim()).map_err(|why| HostsError::Address { item: item.to_string(), why })?;
         // Two listeners on one address cannot be (the operator's device only connects).
         if let Some(other) =
             hosts.iter().find(|h| h.host == host && h.port == port && h.role.listens() && role.listens())
         {
-            return Err(format!("{} and {} are both at {host}:{port}", other.role.name(), role.name()));
+            return Err(HostsError::SameAddress { first: other.role, second: role, host, port });
         }
         hosts.push(Host { role, host, port });
     }
     for role in [Role::Master, Role::Slave, Role::Emulator] {
         if !hosts.iter().any(|h| h.role == role) {
-            return Err(format!("no host for the {} (master, slave and emulator are required)", role.name()));
+            return Err(HostsError::Missing(role));
         }
     }
     hosts.sort_by_key(|h| h.role);
@@ -325,7 +343,7 @@ mod tests {
             ("master=[::1,slave=b,emulator=c", "must close with"),
             ("master=a,slave=a,emulator=c", "master and slave are both at a:7447"),
         ] {
-            let e = parse_hosts(bad).unwrap_err();
+            let e = parse_hosts(bad).unwrap_err().to_string();
             assert!(e.contains(why), "{bad}: {e}");
         }
     }
