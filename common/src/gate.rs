@@ -482,7 +482,7 @@ mod tests {
         assert_eq!(next(0.102, 3.09), Verdict::Accepted);
         assert_eq!(next(0.102, 0.91), Verdict::Accepted);
         assert_eq!(next(0.102, 3.11), Verdict::Jump);
-        // Issue 15's jump: 0.5 rad against a real 0.1.
+        // A forged jump: 0.5 rad against a real 0.1.
         assert_eq!(next(0.5, 2.0), Verdict::Jump);
         // After a gap of 1 s anything within the limits is reachable.
         let mut g = gate();

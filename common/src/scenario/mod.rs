@@ -90,8 +90,9 @@ impl Scenario {
         Self::from_spec(spec, file, base, name)
     }
 
-    /// Validates a parsed file: the first value refused, in the order of
-    /// [`Scenario::resolve`]'s phases, is the error.
+    /// Validates a parsed file, section by section in a fixed order (the schemes'
+    /// tables, the models, the delays, the signals and the other sections, the timing);
+    /// the first value refused is the error.
     pub fn from_spec(spec: ScenarioSpec, file: &str, base: &Path, name: &str) -> Result<Self, ScenarioError> {
         Self::resolve(spec, &Checker { base }, name)
             .map_err(|error| ScenarioError::Field { file: file.to_string(), error })
