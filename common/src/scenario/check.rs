@@ -46,7 +46,7 @@ impl Checker<'_> {
                         Ok(((a * 1e9).round() as i64, (b * 1e9).round() as i64))
                     } else {
                         let why = format!("a window is [from_s, to_s] with 0 <= from_s < to_s, got [{a}, {b}]");
-                        Err(FieldError::new(&format!("channel.blackout_{dir}"), why))
+                        Err(FieldError::new(format!("channel.blackout_{dir}"), why))
                     }
                 })
                 .collect::<Result<_, _>>()?;
@@ -71,19 +71,19 @@ impl Checker<'_> {
         let lead = self.finite(&field("lead_s"), p.lead_s)?;
         if !(0.0..=timeout).contains(&lead) {
             return Err(FieldError::new(
-                &field("lead_s"),
+                field("lead_s"),
                 format!("must be in [0, state_timeout_s = {timeout}], got {lead}"),
             ));
         }
         if p.kind == PlantKind::Ros2 && side == "master" {
             return Err(FieldError::new(
-                &field("kind"),
+                field("kind"),
                 "\"ros2\" is for the slave only (a robot); the master's device is \"external\"",
             ));
         }
         match (&p.ros2, p.kind) {
             (Some(_), k) if k != PlantKind::Ros2 => {
-                return Err(FieldError::new(&field("ros2"), "is only used with kind = \"ros2\""));
+                return Err(FieldError::new(field("ros2"), "is only used with kind = \"ros2\""));
             }
             (Some(r), _) => self.ros2(&field("ros2"), r)?,
             _ => {}
@@ -108,25 +108,22 @@ impl Checker<'_> {
                 });
             if !ok {
                 return Err(FieldError::new(
-                    &format!("{field}.{name}"),
+                    format!("{field}.{name}"),
                     format!("`{topic}` is not an absolute ROS 2 topic name (/name/of/topic: letters, digits, '_')"),
                 ));
             }
         }
         if r.joint.is_empty() {
-            return Err(FieldError::new(&format!("{field}.joint"), "must name a joint"));
+            return Err(FieldError::new(format!("{field}.joint"), "must name a joint"));
         }
         if r.distro != "jazzy" {
             return Err(FieldError::new(
-                &format!("{field}.distro"),
+                format!("{field}.distro"),
                 format!("`{}`: only \"jazzy\" (rmw_zenoh's Jazzy key and token layout) is implemented", r.distro),
             ));
         }
         if r.domain_id > 232 {
-            return Err(FieldError::new(
-                &format!("{field}.domain_id"),
-                format!("must be 0..=232, got {}", r.domain_id),
-            ));
+            return Err(FieldError::new(format!("{field}.domain_id"), format!("must be 0..=232, got {}", r.domain_id)));
         }
         Ok(())
     }
@@ -168,7 +165,7 @@ impl Checker<'_> {
                    samples would overtake earlier ones; lower it or use convention = \"departure\"";
         Err(match d {
             DelaySpec::Trace { .. } => {
-                FieldError::new(&format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
+                FieldError::new(format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
             }
             _ => FieldError::new(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
         })
