@@ -27,6 +27,7 @@
 //! `teleop sim/run/sweep/replay`, the master and slave binaries and the trace writer
 //! find it by its name from then on; the scenario's `scheme = "<name>"` selects it.
 
+use crate::error::FieldError;
 pub use crate::law::{Law, NoParams, SideLaw, Twinned};
 use crate::node::{self, Node, Pair};
 use crate::role::Role;
@@ -50,9 +51,28 @@ impl std::fmt::Display for Scheme {
 }
 
 impl std::str::FromStr for Scheme {
-    type Err = String;
-    fn from_str(name: &str) -> Result<Self, String> {
-        Scheme::named(name).ok_or_else(|| format!("unknown scheme `{name}` (known: {})", Scheme::names().join(", ")))
+    type Err = UnknownScheme;
+    fn from_str(name: &str) -> Result<Self, UnknownScheme> {
+        Scheme::named(name).ok_or_else(|| UnknownScheme { name: name.to_string(), all_allowed: false })
+    }
+}
+
+/// A word that names no registered scheme; its message lists the registered names.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub struct UnknownScheme {
+    /// The word given.
+    pub name: String,
+    /// `all` would have been accepted too ([`Scheme::select`]).
+    pub all_allowed: bool,
+}
+
+impl std::fmt::Display for UnknownScheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown scheme `{}` (known: {})", self.name, Scheme::names().join(", "))?;
+        if self.all_allowed {
+            f.write_str(", or `all`")?;
+        }
+        Ok(())
     }
 }
 
@@ -61,7 +81,7 @@ struct Entry {
     name: &'static str,
     build: fn(Role, NodeSetup, Option<f64>) -> Box<dyn Node>,
     pair: fn(NodeSetup) -> Box<dyn Pair>,
-    check: fn(&toml::Table) -> Result<(), String>,
+    check: fn(&str, &toml::Table) -> Result<(), FieldError>,
 }
 
 impl Entry {
@@ -76,28 +96,36 @@ impl Entry {
     }
 }
 
-fn params<L: Law>(table: &toml::Table) -> Result<L::Params, String> {
-    toml::Value::Table(table.clone()).try_into().map_err(|e: toml::de::Error| e.message().to_string())
+/// The parameters of `L` in the scenario's table `[schemes.<scheme>]`; the error names
+/// the parameter when its check does, else the table.
+fn params<L: Law>(scheme: &str, table: &toml::Table) -> Result<L::Params, FieldError> {
+    toml::Value::Table(table.clone())
+        .try_into()
+        .map_err(|e: toml::de::Error| FieldError::in_table(&format!("schemes.{scheme}"), e.message()))
 }
 
-fn check<M: Law, S: Law>(table: &toml::Table) -> Result<(), String> {
-    params::<M>(table).map(drop)?;
-    params::<S>(table).map(drop)
+/// The parameters of `L` in a table the scenario checked when it was loaded.
+fn checked_params<L: Law>(table: &toml::Table) -> L::Params {
+    toml::Value::Table(table.clone()).try_into().unwrap_or_default()
+}
+
+fn check<M: Law, S: Law>(scheme: &str, table: &toml::Table) -> Result<(), FieldError> {
+    params::<M>(scheme, table).map(drop)?;
+    params::<S>(scheme, table).map(drop)
 }
 
 fn build<M: SideLaw, S: SideLaw>(role: Role, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
-    // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
     match role {
         Role::Master => {
-            let p = params::<M>(&table).unwrap_or_default();
+            let p = checked_params::<M>(&table);
             Box::new(match rejoin_x {
                 Some(x) => node::MasterNode::<M>::rejoin(setup, p, x),
                 None => node::MasterNode::<M>::new(setup, p),
             })
         }
         Role::Slave => {
-            let p = params::<S>(&table).unwrap_or_default();
+            let p = checked_params::<S>(&table);
             Box::new(match rejoin_x {
                 Some(x) => node::SlaveNode::<S>::rejoin(setup, p, x),
                 None => node::SlaveNode::<S>::new(setup, p),
@@ -109,10 +137,9 @@ fn build<M: SideLaw, S: SideLaw>(role: Role, setup: NodeSetup, rejoin_x: Option<
 
 /// Both nodes of a scheme, from the checked table.
 fn nodes<M: SideLaw, S: SideLaw>(setup: NodeSetup) -> (node::MasterNode<M>, node::SlaveNode<S>) {
-    // The scenario checked the table when it was loaded.
     let table = setup.scheme_params.clone();
-    let master = node::MasterNode::<M>::new(setup.clone(), params::<M>(&table).unwrap_or_default());
-    let slave = node::SlaveNode::<S>::new(setup, params::<S>(&table).unwrap_or_default());
+    let master = node::MasterNode::<M>::new(setup.clone(), checked_params::<M>(&table));
+    let slave = node::SlaveNode::<S>::new(setup, checked_params::<S>(&table));
     (master, slave)
 }
 
@@ -177,9 +204,11 @@ impl Scheme {
         REGISTRY[self.0].name
     }
 
-    /// Checks a `[schemes.<name>]` table against both of its laws' parameters.
-    pub fn check_params(self, table: &toml::Table) -> Result<(), String> {
-        (REGISTRY[self.0].check)(table)
+    /// Checks a `[schemes.<name>]` table against both of its laws' parameters; the
+    /// error's field is `schemes.<name>.<parameter>`, or `schemes.<name>` for a key
+    /// the table may not have.
+    pub fn check_params(self, table: &toml::Table) -> Result<(), FieldError> {
+        (REGISTRY[self.0].check)(self.name(), table)
     }
 
     /// The node of one side ([`Role::Master`] or [`Role::Slave`]; the emulator has
@@ -198,10 +227,10 @@ impl Scheme {
 
 impl Scheme {
     /// The schemes a word selects: `all`, or one scheme's name.
-    pub fn select(word: &str) -> Result<Vec<Scheme>, String> {
+    pub fn select(word: &str) -> Result<Vec<Scheme>, UnknownScheme> {
         if word == "all" {
             return Ok(Scheme::all());
         }
-        word.parse().map(|s| vec![s]).map_err(|e: String| format!("{e}, or `all`"))
+        word.parse().map(|s| vec![s]).map_err(|e: UnknownScheme| UnknownScheme { all_allowed: true, ..e })
     }
 }
