@@ -12,7 +12,8 @@ use common::wire::{decode, encode, Message};
 use common::Sample;
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 
-fn bench(c: &mut Criterion) {
+/// The whole simulation, and one grid step of both nodes and the channel.
+fn simulation(c: &mut Criterion) {
     let s = Scenario::paper();
     c.bench_function("sim/nominal_20s_all_schemes", |b| b.iter(|| simulate(black_box(&s), &Scheme::all())));
     c.bench_function("sim/target_only_20s", |b| b.iter(|| simulate_target(black_box(&s))));
@@ -33,10 +34,13 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+}
 
-    // Each node's step alone, from a state in the middle of the nominal run, with the
-    // sample that arrived at that step. A fresh clone per iteration (set up untimed, in
-    // cache, dropped untimed) keeps the state on the trajectory.
+/// Each node's step alone, from a state in the middle of the nominal run, with the
+/// sample that arrived at that step. A fresh clone per iteration (set up untimed, in
+/// cache, dropped untimed) keeps the state on the trajectory.
+fn nodes(c: &mut Criterion) {
+    let s = Scenario::paper();
     let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     for _ in 0..10_000 {
         sim.step();
@@ -83,7 +87,12 @@ fn bench(c: &mut Criterion) {
             criterion::BatchSize::PerIteration,
         )
     });
+}
 
+/// The parts of a step: a history lookup, the emulator's delay line, the codec, a delay
+/// profile and arrival releases.
+fn parts(c: &mut Criterion) {
+    let s = Scenario::paper();
     let mut h = History::<5>::new([0.0; 5], 2_000_000_000);
     for i in 0..1000 {
         h.push(i * 1_000_000, [i as f64; 5]);
@@ -141,5 +150,5 @@ fn bench(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench);
+criterion_group!(benches, simulation, nodes, parts);
 criterion_main!(benches);

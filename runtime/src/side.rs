@@ -17,17 +17,16 @@ pub use crate::meta::Meta;
 use crate::meta::{reserve, write_reserved, Recording};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
-use crate::record::tape::{self, Sink, Tape};
-use crate::record::Recorder;
+use crate::record::tape::Sink;
 use crate::rt::RealTime;
 use crate::scenario_args::ScenarioArgs;
 use anyhow::{anyhow, Context};
 use common::node::NodeSetup;
-use common::output::{InboxRow, Record, SideRow};
 use common::scenario::{fnv1a, Scenario};
 use common::scheme::Scheme;
 use common::wire::{decode, encode, Hello, Message, Role, Start};
 use plant::PlantLink;
+use recording::{close_recording, open_recording, Sinks};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
@@ -38,6 +37,7 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::Wait;
 
 pub mod plant;
+mod recording;
 pub mod ros2;
 pub mod stepper;
 
@@ -400,64 +400,6 @@ fn length_from(side: &SideConfig<'_>, own_length: (i64, i64), start: &Start) -> 
     }
 }
 
-/// The recording a side writes to, opened for the run.
-struct Files {
-    sinks: Sinks,
-    tape: Option<Tape>,
-}
-
-/// The trace and inbox sinks the loop writes to, with the position the plant resumes
-/// at when the side rejoins.
-struct Sinks {
-    trace: Sink,
-    inbox: Sink,
-    resume_x: Option<f64>,
-}
-
-/// Opens trace.csv and inbox.csv (continued after their last complete line when the
-/// side rejoins) and trace.mcap, as `--trace` asks; a rejoining side resumes its plant
-/// at the last recorded position, or at the scenario's initial one if there is none.
-fn open_recording(side: &SideConfig<'_>, started: &Started) -> Result<Files, Failure> {
-    let (out, rejoining) = (&side.out, started.rejoining);
-    let format = side.args.scenario.trace;
-    let csv = |name: &str, columns: &[&str]| -> anyhow::Result<(Option<Recorder>, Option<String>)> {
-        let path = out.join(name);
-        Ok(match (format.csv(), rejoining) {
-            (false, _) => (None, None),
-            (true, true) => Recorder::append(&path, columns).map(|(r, last)| (Some(r), last))?,
-            (true, false) => (Some(Recorder::create(&path, columns)?), None),
-        })
-    };
-    let (trace, last) = csv("trace.csv", SideRow::columns())?;
-    let (inbox, _) = csv("inbox.csv", InboxRow::columns())?;
-    let resume_x = rejoining.then(|| {
-        last_position(last.as_deref()).unwrap_or_else(|why| {
-            tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
-            if side.role == Role::Master {
-                side.setup.xm0
-            } else {
-                side.setup.xs0
-            }
-        })
-    });
-    let tape = if format.mcap() {
-        let (role, start) = (side.role.name(), &started.start);
-        let pairs = [("role", role), ("scheme", side.scheme.name()), ("run", &side.args.run)];
-        let mut pairs: Vec<(String, String)> = pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        pairs.extend([
-            ("start_unix_ns".into(), start.start_unix_ns.to_string()),
-            ("step_ns".into(), start.step_ns.to_string()),
-        ]);
-        let scenario_text = std::fs::read(out.join("scenario.toml")).unwrap_or_default();
-        Some(Tape::create(&tape::path_in(out, rejoining), role, pairs, &scenario_text)?)
-    } else {
-        None
-    };
-    let feed = || tape.as_ref().map(|t| t.feed());
-    let sinks = Sinks { trace: Sink { csv: trace, mcap: feed() }, inbox: Sink { csv: inbox, mcap: feed() }, resume_x };
-    Ok(Files { sinks, tape })
-}
-
 /// What the loop did, for meta.json.
 struct Outcome {
     /// The first step run and the one after the last.
@@ -566,28 +508,6 @@ fn loop_plan(side: &SideConfig<'_>, start: &Start, external_plant: bool) -> Loop
     }
 }
 
-/// Closes the sinks and the MCAP file and says, for each file, how many rows it lost.
-fn close_recording(trace: Sink, inbox: Sink, tape: Option<Tape>) -> Recording {
-    let (trace, inbox) = (trace.finish(), inbox.finish());
-    let recording = Recording { trace, inbox, mcap: tape.map(Tape::finish) };
-    let files = [
-        ("trace.csv", Some(&recording.trace)),
-        ("inbox.csv", Some(&recording.inbox)),
-        ("trace.mcap", recording.mcap.as_ref()),
-    ];
-    for (name, r) in files.into_iter().filter_map(|(n, r)| Some((n, r?))) {
-        if r.rows_lost > 0 {
-            tracing::error!(
-                "{name}: {} rows written, {} lost ({})",
-                r.rows_written,
-                r.rows_lost,
-                r.error.as_deref().unwrap_or("the writer fell behind")
-            );
-        }
-    }
-    recording
-}
-
 /// The side's meta.json: its identity, what it received and dropped, how the loop kept
 /// time, the recording and the clock synchronisation at the end.
 fn account(
@@ -663,13 +583,6 @@ async fn close(session: zenoh::Session) {
     if let Err(e) = session.close().await {
         tracing::warn!("closing the session: {e} (the run's files are complete)");
     }
-}
-
-/// The position in a side's last trace row, where a restarted plant resumes.
-fn last_position(row: Option<&str>) -> Result<f64, String> {
-    let row = row.ok_or("trace.csv has no rows")?;
-    let rows = SideRow::read_rows(&format!("{row}\n"), 1).map_err(|e| format!("its last row: {}", e.why))?;
-    rows.first().map(|r| r.x).ok_or_else(|| "trace.csv's last line is empty".into())
 }
 
 /// The command line of `master` and `slave` (each binary's name comes from its own

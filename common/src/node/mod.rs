@@ -8,7 +8,7 @@
 //! that [`crate::scheme::Scheme::node`] builds, the simulator through a [`Pair`]
 //! ([`crate::scheme::Scheme::pair`]), which steps both nodes at once, each stage of one
 //! side's RK4 beside the other's; a [`TwinPair`] also computes the part of the law's
-//! rates both sides compute alike ([`Twinned`]) once while the two copies start a step
+//! rates both sides compute alike ([`crate::law::Twinned`]) once while the two copies start a step
 //! alike. Either is bit for bit the two [`Node::step`]s.
 //!
 //! Within a step each node integrates its plant and its law's state together with RK4,
@@ -18,23 +18,23 @@
 //! freshest sample, the delays used, staleness.
 
 mod master;
+mod pair;
+mod rk4;
 mod slave;
 
 pub use master::MasterNode;
+pub use pair::{NodePair, Pair, TwinPair};
+use rk4::{stage_times, Integrated, Rates, Rhs, StageRates};
 pub use slave::SlaveNode;
 
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
-use crate::law::{
-    Energy, Law, Output, Port, Predicted, Predictions, SideLaw, Signals, Stage, StateVector, StepInputs, Twinned,
-};
-use crate::model::Models;
+use crate::law::{Energy, Port, Predicted, Predictions, SideLaw, Signals, StepInputs};
 use crate::plant::{ExternalPlant, PlantState, Reading};
 use crate::role::Role;
 use crate::sample::Sample;
 pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
 use crate::trend::Trend;
-use std::cell::Cell;
 
 /// Per-step values of a side, for its trace. Predictions are NaN under a scheme
 /// without them.
@@ -101,12 +101,12 @@ impl Clone for Box<dyn Node> {
 }
 
 /// The [`Node`] methods both node kinds answer alike: [`Node::step`] from their `begin`,
-/// [`rk4`] and `end`, the rest from their [`Core`].
+/// [`rk4::rk4`] and `end`, the rest from their [`Core`].
 macro_rules! node_from_core {
     () => {
         fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample {
             let b = self.begin(t_ns, arrived);
-            let next = super::rk4(&self.x, &self.core.z, b.t, b.h, &(&*self, &b, super::Alone));
+            let next = super::rk4::rk4(&self.x, &self.core.z, b.t, b.h, &(&*self, &b, super::rk4::Alone));
             self.end(t_ns, &b, next)
         }
 
@@ -359,23 +359,6 @@ struct StageReport {
     port: Option<Port>,
 }
 
-/// A side's rates at a stage: the plant's and the law's derivatives, and the report.
-#[derive(Debug, Clone, Copy)]
-struct Rates<X, Z> {
-    dx: X,
-    dz: Z,
-    report: StageReport,
-}
-
-/// What one RK4 step of a side gives: the plant's and the law's next states and what the
-/// rates reported at the first stage.
-#[derive(Debug, Clone, Copy)]
-struct Integrated<X, Z> {
-    x: X,
-    z: Z,
-    first: StageReport,
-}
-
 /// What a node's step produced, for [`Core::finish`].
 #[derive(Debug, Clone, Copy)]
 struct Stepped {
@@ -390,247 +373,4 @@ struct Stepped {
     /// The first stage's port (zero in safe mode).
     port: Port,
     device: Option<Reading>,
-}
-
-/// The three times an RK4 step from `t` evaluates its rates at: `t`, `t + h/2`, `t + h`.
-/// Signals of time are computed once per time ([`rk4`]'s stages 2 and 3 share one).
-#[inline(always)]
-fn stage_times(t: f64, h: f64) -> [f64; 3] {
-    [t, t + 0.5 * h, t + h]
-}
-
-/// How a stage's law rates are computed: by the law alone ([`Alone`]), or, in a
-/// [`TwinPair`], with the part both sides compute alike ([`Twinned::Part`]) passed from
-/// the master's stage ([`Give`]) to the slave's same stage ([`Take`]); [`rk4_pair`]
-/// evaluates the master's stage first.
-trait StageRates<L: Law>: Copy {
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State>;
-}
-
-/// The law computes its rates itself.
-#[derive(Debug, Clone, Copy)]
-struct Alone;
-
-impl<L: Law> StageRates<L> for Alone {
-    #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
-        law.rates(m, stage, z, held)
-    }
-}
-
-/// The law computes its rates and leaves the shared part for the other side.
-struct Give<'a, P>(&'a Cell<Option<P>>);
-
-impl<P> Clone for Give<'_, P> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<P> Copy for Give<'_, P> {}
-
-impl<L: Twinned> StageRates<L> for Give<'_, L::Part> {
-    #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
-        let (out, part) = law.rates_twin(m, stage, z, held, None);
-        self.0.set(Some(part));
-        out
-    }
-}
-
-/// The law takes the shared part the other side left.
-struct Take<'a, P>(&'a Cell<Option<P>>);
-
-impl<P> Clone for Take<'_, P> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<P> Copy for Take<'_, P> {}
-
-impl<L: Twinned> StageRates<L> for Take<'_, L::Part> {
-    #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
-        law.rates_twin(m, stage, z, held, self.0.get().as_ref()).0
-    }
-}
-
-/// The right-hand side `(x, z)' = f(i, t, x, z)` of a side's step, with what it
-/// reports besides the derivatives; `i` is the index of the stage's time in
-/// [`stage_times`], `t` that time. A trait rather than a closure, so that its stages
-/// are inlined into [`rk4`] and [`rk4_pair`].
-trait Rhs<X, Z> {
-    fn at(&self, i: usize, t: f64, x: &X, z: &Z) -> Rates<X, Z>;
-}
-
-/// One RK4 step of `f` from `(x, z)` at `t`, returning the new states and what `f`
-/// reported at the first stage (the values at the step's start time).
-#[inline(always)]
-fn rk4<X: StateVector, Z: StateVector>(x: &X, z: &Z, t: f64, h: f64, f: &impl Rhs<X, Z>) -> Integrated<X, Z> {
-    let half = 0.5 * h;
-    let [t0, t1, t2] = stage_times(t, h);
-    let Rates { dx: k1, dz: l1, report } = f.at(0, t0, x, z);
-    let Rates { dx: k2, dz: l2, .. } = f.at(1, t1, &x.stage(&k1, half), &z.stage(&l1, half));
-    let Rates { dx: k3, dz: l3, .. } = f.at(1, t1, &x.stage(&k2, half), &z.stage(&l2, half));
-    let Rates { dx: k4, dz: l4, .. } = f.at(2, t2, &x.stage(&k3, h), &z.stage(&l3, h));
-    let h6 = h / 6.0;
-    Integrated { x: x.update([&k1, &k2, &k3, &k4], h6), z: z.update([&l1, &l2, &l3, &l4], h6), first: report }
-}
-
-/// One side of an [`rk4_pair`] step: its plant's and its law's states at the step's
-/// start, its step (s) and its right-hand side.
-struct Leg<'a, X, Z, F> {
-    x: &'a X,
-    z: &'a Z,
-    h: f64,
-    f: &'a F,
-}
-
-/// [`rk4`] of two independent systems `(x, z)` and `(y, w)` from the same `t` (each with
-/// its own step), stage by stage: the same arithmetic as two calls, each stage of one
-/// beside the other's, so that the processor overlaps their dependency chains.
-#[inline(always)]
-fn rk4_pair<X: StateVector, Z: StateVector, Y: StateVector, W: StateVector>(
-    Leg { x, z, h: hx, f }: Leg<X, Z, impl Rhs<X, Z>>,
-    Leg { x: y, z: w, h: hy, f: g }: Leg<Y, W, impl Rhs<Y, W>>,
-    t: f64,
-) -> (Integrated<X, Z>, Integrated<Y, W>) {
-    let (fx, gx) = (0.5 * hx, 0.5 * hy);
-    let ([t0, t1, t2], [u0, u1, u2]) = (stage_times(t, hx), stage_times(t, hy));
-    let Rates { dx: k1, dz: l1, report: first_x } = f.at(0, t0, x, z);
-    let Rates { dx: m1, dz: n1, report: first_y } = g.at(0, u0, y, w);
-    let Rates { dx: k2, dz: l2, .. } = f.at(1, t1, &x.stage(&k1, fx), &z.stage(&l1, fx));
-    let Rates { dx: m2, dz: n2, .. } = g.at(1, u1, &y.stage(&m1, gx), &w.stage(&n1, gx));
-    let Rates { dx: k3, dz: l3, .. } = f.at(1, t1, &x.stage(&k2, fx), &z.stage(&l2, fx));
-    let Rates { dx: m3, dz: n3, .. } = g.at(1, u1, &y.stage(&m2, gx), &w.stage(&n2, gx));
-    let Rates { dx: k4, dz: l4, .. } = f.at(2, t2, &x.stage(&k3, hx), &z.stage(&l3, hx));
-    let Rates { dx: m4, dz: n4, .. } = g.at(2, u2, &y.stage(&m3, hy), &w.stage(&n3, hy));
-    let (hx6, hy6) = (hx / 6.0, hy / 6.0);
-    (
-        Integrated { x: x.update([&k1, &k2, &k3, &k4], hx6), z: z.update([&l1, &l2, &l3, &l4], hx6), first: first_x },
-        Integrated { x: y.update([&m1, &m2, &m3, &m4], hy6), z: w.update([&n1, &n2, &n3, &n4], hy6), first: first_y },
-    )
-}
-
-/// Both sides of one scheme in one process, as the simulator steps them: the same steps
-/// as each side's [`Node::step`] (bit for bit), with the two RK4 integrations
-/// interleaved ([`rk4_pair`]). The sides share nothing within a step; what one sends
-/// reaches the other through the caller's channel.
-pub trait Pair: std::fmt::Debug + Send {
-    fn master(&self) -> &dyn Node;
-    fn slave(&self) -> &dyn Node;
-    /// [`Node::set_peer_fault`] of each side.
-    fn set_peer_faults(&mut self, master: bool, slave: bool);
-    /// How many steps computed the law's shared part ([`Twinned`]) once for both sides
-    /// (zero but for a [`TwinPair`]).
-    fn twinned_steps(&self) -> u64 {
-        0
-    }
-    /// Steps both sides from `t_ns`, each after taking in what arrived for it; returns
-    /// their samples, the master's first.
-    fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample);
-}
-
-/// A [`Pair`] of a master law `M` and a slave law `S` of one scheme.
-#[derive(Debug, Clone)]
-pub struct NodePair<M: SideLaw, S: SideLaw> {
-    master: MasterNode<M>,
-    slave: SlaveNode<S>,
-}
-
-impl<M: SideLaw, S: SideLaw> NodePair<M, S> {
-    pub fn new(master: MasterNode<M>, slave: SlaveNode<S>) -> Self {
-        Self { master, slave }
-    }
-
-    /// One step of both sides, each stage's law rates computed as `tm` and `ts` say.
-    #[inline(always)]
-    fn step_with(
-        &mut self,
-        t_ns: i64,
-        (bm, bs): (master::Begun<M::Held>, slave::Begun<S::Held>),
-        tm: impl StageRates<M>,
-        ts: impl StageRates<S>,
-    ) -> (Sample, Sample) {
-        let (m, s) = (&mut self.master, &mut self.slave);
-        let ((xm, zm), (xs, zs)) = (m.state(), s.state());
-        let (fm, fs) = ((&*m, &bm, tm), (&*s, &bs, ts));
-        let (next_m, next_s) =
-            rk4_pair(Leg { x: xm, z: zm, h: bm.h, f: &fm }, Leg { x: xs, z: zs, h: bs.h, f: &fs }, bm.t);
-        (m.end(t_ns, &bm, next_m), s.end(t_ns, &bs, next_s))
-    }
-}
-
-impl<M: SideLaw, S: SideLaw> Pair for NodePair<M, S> {
-    fn master(&self) -> &dyn Node {
-        &self.master
-    }
-
-    fn slave(&self) -> &dyn Node {
-        &self.slave
-    }
-
-    fn set_peer_faults(&mut self, master: bool, slave: bool) {
-        self.master.set_peer_fault(master);
-        self.slave.set_peer_fault(slave);
-    }
-
-    fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
-        let begun = (self.master.begin(t_ns, to_master), self.slave.begin(t_ns, to_slave));
-        self.step_with(t_ns, begun, Alone, Alone)
-    }
-}
-
-/// A [`NodePair`] of [`Twinned`] laws: while both laws start a step with equal keys (and
-/// the sides hold the same models and step), the master computes the shared part of
-/// each stage's rates and the slave takes it at the same stage.
-#[derive(Debug, Clone)]
-pub struct TwinPair<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> {
-    pair: NodePair<M, S>,
-    /// Whether both sides hold the same models, so that equal keys mean equal parts.
-    same_models: bool,
-    twinned: u64,
-}
-
-impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> TwinPair<M, S> {
-    pub fn new(master: MasterNode<M>, slave: SlaveNode<S>) -> Self {
-        let same_models = master.core.setup.models == slave.core.setup.models;
-        Self { pair: NodePair::new(master, slave), same_models, twinned: 0 }
-    }
-}
-
-impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> Pair for TwinPair<M, S> {
-    fn master(&self) -> &dyn Node {
-        self.pair.master()
-    }
-
-    fn slave(&self) -> &dyn Node {
-        self.pair.slave()
-    }
-
-    fn set_peer_faults(&mut self, master: bool, slave: bool) {
-        self.pair.set_peer_faults(master, slave);
-    }
-
-    fn twinned_steps(&self) -> u64 {
-        self.twinned
-    }
-
-    fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
-        let p = &mut self.pair;
-        let (bm, bs) = (p.master.begin(t_ns, to_master), p.slave.begin(t_ns, to_slave));
-        // When the two copies of the law start the step alike, the slave takes the
-        // master's shared part at each stage: the same state plus the same increments,
-        // stage after stage, so the same part.
-        let key = p.master.twin_key(&bm);
-        let shared = self.same_models && bm.h == bs.h && key.is_some() && key == p.slave.twin_key(&bs);
-        self.twinned += u64::from(shared);
-        if shared {
-            let part = Cell::new(None);
-            p.step_with(t_ns, (bm, bs), Give(&part), Take(&part))
-        } else {
-            p.step_with(t_ns, (bm, bs), Alone, Alone)
-        }
-    }
 }
