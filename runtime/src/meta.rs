@@ -92,6 +92,35 @@ pub struct Meta {
     /// simulated plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<crate::side::plant::PlantMeta>,
+    /// Why the side ended before its run did (one line: the handshake timed out and who
+    /// did not answer, a peer's parameters differ, the session could not open...);
+    /// absent when the side ran to the end or was stopped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+}
+
+impl Meta {
+    /// The account of a side that ended before or during its run with `failure`: who it
+    /// is, that it did not complete, and why; every figure it could not measure is NaN.
+    pub fn ended_early(role: &str, scheme: &str, run: &str, run_id: u64, failure: &str) -> Self {
+        Self {
+            role: role.to_string(),
+            scheme: scheme.to_string(),
+            run: run.to_string(),
+            run_id,
+            lateness_p50_s: f64::NAN,
+            lateness_p99_s: f64::NAN,
+            lateness_max_s: f64::NAN,
+            wall_minus_monotonic_s: f64::NAN,
+            cpu_s: f64::NAN,
+            wall_s: f64::NAN,
+            clock_offset_s: f64::NAN,
+            clock_offset_err_s: f64::NAN,
+            trace_every: 1,
+            failure: Some(failure.to_string()),
+            ..Self::default()
+        }
+    }
 }
 
 /// `trace_every` of a run from before the flag existed.

@@ -111,11 +111,15 @@ pub fn load(args: &SideArgs) -> Result<Scenario, Failure> {
 /// close.
 pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<Meta, Failure> {
     let mut side = SideConfig::validate(role, args)?;
-    let session = args.zenoh.open().await.map_err(Failure::Input)?;
-    let Declared { io, held, mut control, sync } = declare(&side, &session).await?;
-    let started = handshake(&side, &session, &mut control, &sync, &stop).await?;
-    let files = open_recording(&side, &started)?;
-    let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await?;
+    let session = args.zenoh.open().await.map_err(Failure::Input);
+    let session = side.or_account(session)?;
+    let declared = declare(&side, &session).await;
+    let Declared { io, held, mut control, sync } = side.or_account(declared)?;
+    let started = handshake(&side, &session, &mut control, &sync, &stop).await;
+    let started = side.or_account(started)?;
+    let files = side.or_account(open_recording(&side, &started))?;
+    let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await;
+    let ran = side.or_account(ran)?;
     let _ = ran.control.publisher.put(encode(&Message::Bye { run_id: side.id, role })).wait();
     let est_end = started.clock.estimate();
     drop(sync);
@@ -156,6 +160,19 @@ struct SideConfig<'a> {
 }
 
 impl<'a> SideConfig<'a> {
+    /// `result`, after writing a meta.json that says why the side ends when it is a
+    /// failure: every side that got past validation leaves a valid meta.json.
+    fn or_account<T>(&self, result: Result<T, Failure>) -> Result<T, Failure> {
+        result.inspect_err(|failure| {
+            let (args, why) = (self.args, failure.to_string().replace('\n', "; "));
+            let meta = Meta::ended_early(self.role.name(), self.scheme.name(), &args.run, self.id, &why);
+            let text = serde_json::to_string_pretty(&meta).map(|t| t + "\n").map_err(anyhow::Error::from);
+            if let Err(e) = text.and_then(|t| write_reserved(&self.out.join("meta.json"), &t)) {
+                tracing::error!("{e:#}");
+            }
+        })
+    }
+
     /// Validates the flags and the scenario, then creates the output folder with a copy
     /// of the scenario and meta.json's reserved blocks. Every error here is an input
     /// error, except a folder or file that cannot be written.
@@ -565,6 +582,7 @@ fn account(
         clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
         clock_exchanges: clock.exchanges(),
         plant: plant.map(|p| p.meta(plant_kind.name(), &counts)),
+        failure: None,
     }
 }
 

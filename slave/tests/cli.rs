@@ -27,3 +27,9 @@ fn a_missing_scenario_is_named_with_the_usage() {
         "error: the following required arguments were not provided: <SCENARIO>; usage: slave <SCENARIO> (try --help)"
     );
 }
+
+/// No peer ever comes: exit code 1 and a valid meta.json naming who did not answer.
+#[test]
+fn alone_it_leaves_a_meta_json_saying_why() {
+    tests::side_cli::a_side_alone_says_why_in_its_meta_json(Path::new(BIN), "slave");
+}

@@ -302,13 +302,22 @@ fn gather(
     let side = |role: &str| -> anyhow::Result<(Vec<SideRow>, Option<Meta>)> {
         let d = dir.join(role);
         let path = d.join("trace.csv");
-        let text = std::fs::read_to_string(&path).with_context(|| {
-            format!(
-                "the {role} left no trace (its log: {}): cannot read {}",
-                dir.join(format!("{role}.log")).display(),
-                path.display()
-            )
-        })?;
+        let text = match std::fs::read_to_string(&path) {
+            Ok(text) => text,
+            Err(e) => {
+                let log = dir.join(format!("{role}.log"));
+                // A side that ended before the run says why in its meta.json.
+                let why = read_if_there::<Meta>(&d.join("meta.json")).and_then(|m| m.failure);
+                return Err(match why {
+                    Some(why) => anyhow!("the {role} ended before the run: {why} (its log: {})", log.display()),
+                    None => anyhow!(
+                        "the {role} left no trace (its log: {}): cannot read {}: {e}",
+                        log.display(),
+                        path.display()
+                    ),
+                });
+            }
+        };
         let rows = SideRow::read(&text).map_err(|e| anyhow!("{}: {e}", d.display()))?;
         // A side that did not finish has no meta.json: its health says so.
         Ok((rows, read_if_there(&d.join("meta.json"))))

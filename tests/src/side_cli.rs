@@ -42,3 +42,26 @@ pub fn bad_input_is_one_line_and_exit_code_2(bin: &Path) {
         assert!(err.contains(want), "{args:?}: want {want:?} in {err}");
     }
 }
+
+/// A side whose peer never comes ends after its handshake timeout with exit code 1 and
+/// leaves a valid meta.json that says so: who did not answer, nothing run.
+pub fn a_side_alone_says_why_in_its_meta_json(bin: &Path, role: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = crate::scenario("paper-nominal.toml").display().to_string();
+    let out = dir.path().join("out");
+    let run = format!("lonely-{role}");
+    let args = [&scenario, "--run", &run, "--handshake-timeout", "1", "--out", out.to_str().unwrap()];
+    let o = side(bin, &args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let text = std::fs::read_to_string(out.join("meta.json")).expect("meta.json");
+    let meta: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("meta.json: {e}: {text:?}"));
+    assert_eq!(meta["role"], role);
+    assert_eq!(meta["run"], run.as_str());
+    assert_eq!(meta["completed"], false);
+    assert_eq!(meta["steps_run"], 0);
+    let failure = meta["failure"].as_str().unwrap_or_else(|| panic!("no failure in {text}"));
+    let peer = if role == "master" { "slave" } else { "master" };
+    assert!(failure.contains(peer) && failure.contains("within 1 s"), "{failure}");
+    assert!(err.contains(failure), "the log's last error {err:?} and meta.json's {failure:?} differ");
+}
