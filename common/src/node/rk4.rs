@@ -50,15 +50,8 @@ impl<L: Law> StageRates<L> for Alone {
 }
 
 /// The law computes its rates and leaves the shared part for the other side.
+#[derive(Clone, Copy)]
 pub(super) struct Give<'a, P>(pub(super) &'a Cell<Option<P>>);
-
-impl<P> Clone for Give<'_, P> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<P> Copy for Give<'_, P> {}
 
 impl<L: Twinned> StageRates<L> for Give<'_, L::Part> {
     #[inline(always)]
@@ -70,15 +63,8 @@ impl<L: Twinned> StageRates<L> for Give<'_, L::Part> {
 }
 
 /// The law takes the shared part the other side left.
+#[derive(Clone, Copy)]
 pub(super) struct Take<'a, P>(pub(super) &'a Cell<Option<P>>);
-
-impl<P> Clone for Take<'_, P> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-
-impl<P> Copy for Take<'_, P> {}
 
 impl<L: Twinned> StageRates<L> for Take<'_, L::Part> {
     #[inline(always)]

@@ -7,7 +7,7 @@
 //! correction and what a step without a new sample uses. docs/model.md, "Wave
 //! variables", gives the discrete-time equations.
 
-use crate::law::{Aligning, Law, Output, Port, Predicted, Predicting, Stage, StepInputs};
+use crate::law::{Aligning, Law, Output, Port, Predicted, Predicting, Stage, StateVector, StepInputs};
 use crate::model::Models;
 use crate::setup::NodeSetup;
 use nalgebra::SVector;
@@ -169,68 +169,72 @@ impl WavePort {
     }
 }
 
+/// What differs between the two ends of the wave channel: the state, its start, the
+/// control law and the wave sent.
+pub trait WaveEnd: Clone + std::fmt::Debug + Send + 'static {
+    type State: StateVector;
+    /// The end's state at the start of the run.
+    fn start(setup: &NodeSetup) -> Self::State;
+    /// The control, the state's derivative and the port at a stage.
+    fn rates(port: &WavePort, m: &Models, s: &Stage, z: &Self::State, held: &Held) -> Output<Self::State>;
+    /// The wave this end sends, from the port of the step's first stage (zero in safe
+    /// mode).
+    fn wave_out(b: f64, port: Port) -> f64;
+}
+
+/// One end's law: its wave port and the end's law `E`.
+#[derive(Debug, Clone)]
+pub struct WaveLaw<E> {
+    port: WavePort,
+    end: std::marker::PhantomData<E>,
+}
+
 /// The master: `Fm = b vm - sqrt(2b) w`, `um = -alpha Fh - Bm vm - Km xm - Fm`, sends
 /// `u = sqrt(2b) vm - w`.
-#[derive(Debug, Clone)]
-pub struct MasterLaw(WavePort);
-
+pub type MasterLaw = WaveLaw<MasterEnd>;
 /// The slave: `Fs = (kd (sqrt(2/b) u - vs) + kp (xsd - xs)) / (1 + kd/b)`, `us = Fs`,
 /// `vsd = (sqrt(2b) u - Fs)/b`, sends `w = u - sqrt(2/b) Fs`.
+pub type SlaveLaw = WaveLaw<SlaveEnd>;
+
+/// The master's end.
 #[derive(Debug, Clone)]
-pub struct SlaveLaw(WavePort);
+pub struct MasterEnd;
 
-impl Law for MasterLaw {
+/// The slave's end.
+#[derive(Debug, Clone)]
+pub struct SlaveEnd;
+
+impl WaveEnd for MasterEnd {
     type State = Nothing;
-    type Params = WaveParams;
-    type Held = Held;
 
-    fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
-        self.0.hold(i)
-    }
-
-    fn after(&mut self, held: &Held) {
-        self.0.budget = held.budget;
-    }
-
-    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Nothing) {
-        (Self(WavePort::new(setup, p)), Nothing::zeros())
+    fn start(_: &NodeSetup) -> Nothing {
+        Nothing::zeros()
     }
 
     #[inline]
-    fn rates(&self, m: &Models, s: &Stage, _: &Nothing, held: &Held) -> Output<Nothing> {
-        let (p, b) = (&m.params, self.0.p.b);
+    fn rates(port: &WavePort, m: &Models, s: &Stage, _: &Nothing, held: &Held) -> Output<Nothing> {
+        let (p, b) = (&m.params, port.p.b);
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
         let f_m = b * vm - (2.0 * b).sqrt() * held.wave;
         let u = -p.alpha * fh - p.bm * vm - p.km * xm - f_m;
         Output { u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: Port { v: vm, f: f_m } }
     }
 
-    fn sent_words(&self, _: &Nothing, _: &Held, port: Option<Port>) -> [f64; 6] {
-        let b = self.0.p.b;
-        [port.map_or(0.0, |p| (b * p.v + p.f) / (2.0 * b).sqrt()), 0.0, 0.0, 0.0, 0.0, 0.0]
+    fn wave_out(b: f64, p: Port) -> f64 {
+        (b * p.v + p.f) / (2.0 * b).sqrt()
     }
 }
 
-impl Law for SlaveLaw {
+impl WaveEnd for SlaveEnd {
     type State = Reference;
-    type Params = WaveParams;
-    type Held = Held;
 
-    fn hold(&self, _: &Self::State, i: &StepInputs) -> Held {
-        self.0.hold(i)
-    }
-
-    fn after(&mut self, held: &Held) {
-        self.0.budget = held.budget;
-    }
-
-    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, Reference) {
-        (Self(WavePort::new(setup, p)), Reference::new(setup.xs0))
+    fn start(setup: &NodeSetup) -> Reference {
+        Reference::new(setup.xs0)
     }
 
     #[inline]
-    fn rates(&self, _: &Models, s: &Stage, z: &Reference, held: &Held) -> Output<Reference> {
-        let WaveParams { b, kd, kp, drift, drift_gain, .. } = self.0.p;
+    fn rates(port: &WavePort, _: &Models, s: &Stage, z: &Reference, held: &Held) -> Output<Reference> {
+        let WaveParams { b, kd, kp, drift, drift_gain, .. } = port.p;
         let (xs, vs) = (s.own.x, s.own.v);
         let u = held.wave;
         let f_s = (kd * ((2.0 / b).sqrt() * u - vs) + kp * (z[0] - xs)) / (1.0 + kd / b);
@@ -239,18 +243,42 @@ impl Law for SlaveLaw {
         Output { u: f_s, dz: Reference::new(vsd + pull), predicted: Predicted::NONE, port: Port { v: vsd, f: f_s } }
     }
 
-    fn sent_words(&self, _: &Reference, _: &Held, port: Option<Port>) -> [f64; 6] {
-        let b = self.0.p.b;
-        [port.map_or(0.0, |p| (b * p.v - p.f) / (2.0 * b).sqrt()), 0.0, 0.0, 0.0, 0.0, 0.0]
+    fn wave_out(b: f64, p: Port) -> f64 {
+        (b * p.v - p.f) / (2.0 * b).sqrt()
+    }
+}
+
+impl<E: WaveEnd> Law for WaveLaw<E> {
+    type Params = WaveParams;
+    type State = E::State;
+    type Held = Held;
+
+    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, E::State) {
+        (Self { port: WavePort::new(setup, p), end: std::marker::PhantomData }, E::start(setup))
+    }
+
+    fn hold(&self, _: &E::State, i: &StepInputs) -> Held {
+        self.port.hold(i)
+    }
+
+    #[inline]
+    fn rates(&self, m: &Models, s: &Stage, z: &E::State, held: &Held) -> Output<E::State> {
+        E::rates(&self.port, m, s, z, held)
+    }
+
+    fn sent_words(&self, _: &E::State, _: &Held, port: Option<Port>) -> [f64; 6] {
+        [port.map_or(0.0, |p| E::wave_out(self.port.p.b, p)), 0.0, 0.0, 0.0, 0.0, 0.0]
+    }
+
+    fn after(&mut self, held: &Held) {
+        self.port.budget = held.budget;
     }
 }
 
 // Nothing predicted, recorded or re-aligned: a side cut off from the channel (safe
 // mode) sends zero words.
-impl Predicting for MasterLaw {}
-impl Aligning for MasterLaw {}
-impl Predicting for SlaveLaw {}
-impl Aligning for SlaveLaw {}
+impl<E: WaveEnd> Predicting for WaveLaw<E> {}
+impl<E: WaveEnd> Aligning for WaveLaw<E> {}
 
 #[cfg(test)]
 mod tests {
