@@ -14,7 +14,7 @@ pub trait Pair: std::fmt::Debug + Send {
     fn master(&self) -> &dyn Node;
     fn slave(&self) -> &dyn Node;
     /// [`Node::set_peer_fault`] of each side.
-    fn set_peer_faults(&mut self, master: bool, slave: bool);
+    fn set_peer_faults(&mut self, master_fault: bool, slave_fault: bool);
     /// How many steps computed the law's shared part ([`Twinned`]) once for both sides
     /// (zero but for a [`TwinPair`]).
     fn twinned_steps(&self) -> u64 {
@@ -64,9 +64,9 @@ impl<M: SideLaw, S: SideLaw> Pair for NodePair<M, S> {
         &self.slave
     }
 
-    fn set_peer_faults(&mut self, master: bool, slave: bool) {
-        self.master.set_peer_fault(master);
-        self.slave.set_peer_fault(slave);
+    fn set_peer_faults(&mut self, master_fault: bool, slave_fault: bool) {
+        self.master.set_peer_fault(master_fault);
+        self.slave.set_peer_fault(slave_fault);
     }
 
     fn step(&mut self, t_ns: i64, to_master: &[Sample], to_slave: &[Sample]) -> (Sample, Sample) {
@@ -102,8 +102,8 @@ impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> P
         self.pair.slave()
     }
 
-    fn set_peer_faults(&mut self, master: bool, slave: bool) {
-        self.pair.set_peer_faults(master, slave);
+    fn set_peer_faults(&mut self, master_fault: bool, slave_fault: bool) {
+        self.pair.set_peer_faults(master_fault, slave_fault);
     }
 
     fn twinned_steps(&self) -> u64 {
