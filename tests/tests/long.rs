@@ -278,15 +278,26 @@ fn a_two_minute_soak_has_flat_memory_and_no_drift() {
     let rows: Vec<&serde_json::Value> =
         soak["intervals"].as_array().unwrap().iter().filter(|r| r["partial"] == false).collect();
     assert_eq!(rows.len(), 12, "full intervals of 10 s: {:#}", soak["intervals"]);
+    // Flat memory: a leak moves the second minute's median RSS above the first's (by
+    // half a megabyte for a leak of half a megabyte a minute); the allocator settling
+    // moves single intervals, so one interval may rise by at most 2 MB.
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
     for p in ["master", "slave", "channel-emulator"] {
         let rss: Vec<f64> = rows.iter().map(|r| f(&r[format!("{p}_rss_mb")])).collect();
         let growth = rss.iter().copied().fold(f64::MIN, f64::max) - rss[0];
+        let (first, second) = rss.split_at(rss.len() / 2);
+        let trend = median(second) - median(first);
         eprintln!(
-            "soak: {p} RSS {:.2} MB at 10 s, {:.2} MB at the end, largest growth after 10 s {growth:.3} MB",
+            "soak: {p} RSS {:.2} MB at 10 s, {:.2} MB at the end, largest growth after 10 s {growth:.3} MB, second minute's median minus the first's {trend:.3} MB",
             rss[0],
             rss[rss.len() - 1]
         );
-        assert!(growth < 1.0, "{p}: RSS grew {growth} MB after the first 10 s: {rss:?}");
+        assert!(trend < 0.5, "{p}: RSS grew {trend} MB from the first minute to the second: {rss:?}");
+        assert!(growth < 2.0, "{p}: RSS grew {growth} MB after the first 10 s: {rss:?}");
     }
     // No drift: the median delay error of the second minute is that of the first (a
     // clock drifting off at NTP's 15 ppm would move it 0.9 ms; stalls move single
