@@ -14,12 +14,13 @@ use crate::clocksync::{ClockSync, ClockView};
 use crate::handshake::{self, Control, HandshakeError};
 use crate::keys::{Direction, Keys};
 pub use crate::meta::Meta;
-use crate::meta::{reserve, write_reserved, Recording};
+use crate::meta::{reserve, write_reserved};
 use crate::net::{real_time_publisher, ZenohArgs};
 use crate::program::Failure;
 use crate::record::tape::Sink;
 use crate::rt::RealTime;
 use crate::scenario_args::ScenarioArgs;
+use account::{account, Outcome};
 use anyhow::{anyhow, Context};
 use common::node::NodeSetup;
 use common::scenario::{fnv1a, Scenario};
@@ -32,10 +33,11 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
-use stepper::{Health, Inbound, LoopCounts, LoopPlan, Stepper};
+use stepper::{Inbound, LoopPlan, Stepper};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::Wait;
 
+mod account;
 pub mod plant;
 mod recording;
 pub mod ros2;
@@ -417,20 +419,6 @@ fn length_from(side: &SideConfig<'_>, own_length: (i64, i64), start: &Start) -> 
     }
 }
 
-/// What the loop did, for meta.json.
-struct Outcome {
-    /// The first step run and the one after the last.
-    first: i64,
-    end: i64,
-    counts: LoopCounts,
-    health: Health,
-    /// The wall-clock steps applied during the run, in seconds.
-    wall_steps_s: Vec<f64>,
-    /// The loop ran with the real-time settings in force.
-    rt: bool,
-    hellos_answered: u64,
-}
-
 /// What [`step_loop`] hands back once the loop has ended.
 struct Ran {
     outcome: Outcome,
@@ -522,67 +510,6 @@ fn loop_plan(side: &SideConfig<'_>, start: &Start, external_plant: bool) -> Loop
         horizon_ns: side.setup.horizon_ns,
         delay_bound_ns: side.setup.delay_bound_ns,
         external_plant,
-    }
-}
-
-/// The side's meta.json: its identity, what it received and dropped, how the loop kept
-/// time, the recording and the clock synchronisation at the end.
-fn account(
-    side: &SideConfig<'_>,
-    started: &Started,
-    outcome: Outcome,
-    counters: &Counters,
-    recording: Recording,
-    est_end: Option<crate::clocksync::Estimate>,
-    plant: Option<&PlantLink>,
-) -> Meta {
-    let (start, step_ns, steps) = (started.start.start_unix_ns, started.start.step_ns, started.start.last_step);
-    let Outcome { first, end, counts, health, wall_steps_s, rt, hellos_answered } = outcome;
-    let clock = &started.clock;
-    let plant_kind = side.scenario.plant(side.role).kind;
-    Meta {
-        role: side.role.name().into(),
-        scheme: side.scheme.name().into(),
-        run: side.args.run.clone(),
-        run_id: side.id,
-        start_unix_ns: start,
-        step_ns,
-        steps_planned: steps + 1,
-        steps_run: end - first,
-        completed: end == steps + 1,
-        rt,
-        received: counters.received.load(Ordering::Relaxed),
-        dropped_undecodable: counters.undecodable.load(Ordering::Relaxed),
-        dropped_other_run: counters.other_run.load(Ordering::Relaxed),
-        dropped_wrong_kind: counters.wrong_kind.load(Ordering::Relaxed),
-        dropped_implausible: counts.implausible,
-        dropped_jump: counts.jump,
-        dropped_bad_stamp: counts.bad_stamp,
-        dropped_stale: counts.stale,
-        peer_faults: counts.peer_faults,
-        safe_entries: counts.safe_entries,
-        safe_steps: counts.safe_steps,
-        realignments: counts.realignments,
-        epoch: counts.epoch,
-        rejoined_at_s: started.rejoining.then_some(first as f64 * step_ns as f64 * 1e-9),
-        hellos_answered,
-        overruns: counts.overruns,
-        lateness_p50_s: health.lateness.quantile_s(0.5),
-        lateness_p99_s: health.lateness.quantile_s(0.99),
-        lateness_max_s: health.lateness.max_s(),
-        safe_mode: health.safe,
-        length_from: started.length_from.into(),
-        trace_every: side.args.trace_every,
-        recording,
-        wall_clock_steps_s: wall_steps_s,
-        wall_minus_monotonic_s: crate::clock::wall_minus_monotonic_ns() as f64 * 1e-9,
-        cpu_s: crate::cpu_seconds(),
-        wall_s: (clock.reference_now_ns() - start).max(0) as f64 * 1e-9,
-        clock_offset_s: est_end.map_or(f64::NAN, |e| e.offset_ns as f64 * 1e-9),
-        clock_offset_err_s: est_end.map_or(f64::NAN, |e| e.err_ns as f64 * 1e-9),
-        clock_exchanges: clock.exchanges(),
-        plant: plant.map(|p| p.meta(plant_kind.name(), &counts)),
-        failure: None,
     }
 }
 

@@ -19,13 +19,7 @@ fn bad_input_is_one_line_and_exit_code_2() {
 /// Without its scenario: exit code 2 and one line naming it, with the usage line.
 #[test]
 fn a_missing_scenario_is_named_with_the_usage() {
-    let o = std::process::Command::new(BIN).output().expect("runs");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert_eq!(
-        err.trim_end(),
-        "error: the following required arguments were not provided: <SCENARIO>; usage: slave <SCENARIO> (try --help)"
-    );
+    tests::side_cli::a_missing_scenario_is_named_with_the_usage(Path::new(BIN), "slave");
 }
 
 /// No peer ever comes: exit code 1 and a valid meta.json naming who did not answer.

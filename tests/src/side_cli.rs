@@ -43,6 +43,18 @@ pub fn bad_input_is_one_line_and_exit_code_2(bin: &Path) {
     }
 }
 
+/// Without its scenario: exit code 2 and one line naming it, with the usage line of
+/// the binary `name`.
+pub fn a_missing_scenario_is_named_with_the_usage(bin: &Path, name: &str) {
+    let o = side(bin, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let want = format!(
+        "error: the following required arguments were not provided: <SCENARIO>; usage: {name} <SCENARIO> (try --help)"
+    );
+    assert_eq!(err.trim_end(), want);
+}
+
 /// A side whose peer never comes ends after its handshake timeout with exit code 1 and
 /// leaves a valid meta.json that says so: who did not answer, nothing run.
 pub fn a_side_alone_says_why_in_its_meta_json(bin: &Path, role: &str) {
