@@ -123,7 +123,14 @@ mod tests {
     }
 
     fn sample(run_id: u64, stamp_ns: i64) -> Sample {
-        Sample { run_id, seq: 0, stamp_ns, x: 0.0, v: 0.0, force: 0.0, delay_in_ns: -1, sync: Default::default() }
+        Sample {
+            run_id,
+            seq: 0,
+            stamp_ns,
+            delay_in_ns: -1,
+            sync: Default::default(),
+            joints: common::sample::PerJoint::from_buf([Default::default()]),
+        }
     }
 
     #[test]

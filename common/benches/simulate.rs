@@ -1,10 +1,13 @@
 //! Criterion benchmarks of the core: one 20 s nominal simulation (both schemes and the
 //! target), with the target loop alone as the in-run baseline; one step of both nodes
-//! and the channel; a history lookup; the emulator's delay line; the codec; a
-//! delay-profile evaluation and arrival releases, cold and in a channel's order.
+//! and the channel; each node's step of one joint and of seven (the paper's joint seven
+//! times, the one-joint step the baseline); a history lookup; the emulator's delay line;
+//! the codec; a delay-profile evaluation and arrival releases, cold and in a channel's
+//! order.
 
 use common::channel::DelayLine;
 use common::history::History;
+use common::sample::{JointSample, PerJoint};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate, simulate_target, Simulator};
@@ -16,7 +19,7 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion};
 fn simulation(c: &mut Criterion) {
     let s = Scenario::paper();
     c.bench_function("sim/nominal_20s_all_schemes", |b| b.iter(|| simulate(black_box(&s), &Scheme::all())));
-    c.bench_function("sim/target_only_20s", |b| b.iter(|| simulate_target(black_box(&s))));
+    c.bench_function("sim/target_only_20s", |b| b.iter(|| simulate_target(black_box(&s), 0)));
 
     // One grid step of both nodes and the channel, inside a real run (restarted at the
     // end of the scenario so the states stay on the paper's trajectory).
@@ -36,38 +39,45 @@ fn simulation(c: &mut Criterion) {
     }
 }
 
+/// A sample of `joints` joints, each at `(x, v, force)`, stamped `stamp_ns`.
+fn sample(joints: usize, stamp_ns: i64, (x, v, force): (f64, f64, f64)) -> Sample {
+    let joint = JointSample { x, v, force, words: [0.0; 6] };
+    Sample {
+        run_id: 0,
+        seq: 9600,
+        stamp_ns,
+        delay_in_ns: 400_000_000,
+        sync: Default::default(),
+        joints: PerJoint::from_elem(joint, joints),
+    }
+}
+
 /// Each node's step alone, from a state in the middle of the nominal run, with the
-/// sample that arrived at that step. A fresh clone per iteration (set up untimed, in
-/// cache, dropped untimed) keeps the state on the trajectory.
+/// sample that arrived at that step, for one joint (`node/`) and for the paper's joint
+/// seven times (`node7/`). A fresh clone per iteration (set up untimed, in cache,
+/// dropped untimed) keeps the state on the trajectory.
 fn nodes(c: &mut Criterion) {
-    let s = Scenario::paper();
-    let mut sim = Simulator::new(&s, Scheme::PROPOSED);
+    for joints in [1usize, 7] {
+        let s = match joints {
+            1 => Scenario::paper(),
+            n => Scenario::from_toml(&format!("joints = {n}\n"), "bench", std::path::Path::new("."), "joints")
+                .expect("a valid scenario"),
+        };
+        node_steps(c, &s, if joints == 1 { "node" } else { "node7" });
+    }
+}
+
+fn node_steps(c: &mut Criterion, s: &Scenario, group: &str) {
+    let joints = s.joint_count();
+    let mut sim = Simulator::new(s, Scheme::PROPOSED);
     for _ in 0..10_000 {
         sim.step();
     }
     let t_ns = 10_000 * s.step_ns;
     let (master, slave) = (sim.master().boxed_clone(), sim.slave().boxed_clone());
-    let to_master = [Sample {
-        run_id: 0,
-        seq: 9600,
-        stamp_ns: t_ns - 400_000_000,
-        x: 0.1,
-        v: 0.2,
-        force: 0.05,
-        delay_in_ns: 400_000_000,
-        sync: Default::default(),
-    }];
-    let to_slave = [Sample {
-        run_id: 0,
-        seq: 9600,
-        stamp_ns: t_ns - 400_000_000,
-        x: 0.5,
-        v: 0.3,
-        force: 1.0,
-        delay_in_ns: 400_000_000,
-        sync: Default::default(),
-    }];
-    c.bench_function("node/master_step", |b| {
+    let to_master = [sample(joints, t_ns - 400_000_000, (0.1, 0.2, 0.05))];
+    let to_slave = [sample(joints, t_ns - 400_000_000, (0.5, 0.3, 1.0))];
+    c.bench_function(&format!("{group}/master_step"), |b| {
         b.iter_batched(
             || master.clone(),
             |mut m| {
@@ -77,7 +87,7 @@ fn nodes(c: &mut Criterion) {
             criterion::BatchSize::PerIteration,
         )
     });
-    c.bench_function("node/slave_step", |b| {
+    c.bench_function(&format!("{group}/slave_step"), |b| {
         b.iter_batched(
             || slave.clone(),
             |mut n| {
@@ -110,28 +120,19 @@ fn parts(c: &mut Criterion) {
     let mut line = DelayLine::new(s.delay_m2s.clone(), false);
     let mut stamp = 0i64;
     for _ in 0..400 {
-        line.push(stamp, [0u8; common::wire::SAMPLE_BYTES]);
+        line.push(stamp, [0u8; common::wire::sample_bytes(1)]);
         stamp += 1_000_000;
     }
     c.bench_function("channel/delay_line_push_pop", |b| {
         b.iter(|| {
-            line.push(stamp, [0u8; common::wire::SAMPLE_BYTES]);
+            line.push(stamp, [0u8; common::wire::sample_bytes(1)]);
             stamp += 1_000_000;
             black_box(line.pop_due(i64::MAX))
         })
     });
 
     // The codec: one sample each way.
-    let sample = Message::Master(Sample {
-        run_id: 1,
-        seq: 2,
-        stamp_ns: 3,
-        x: 0.1,
-        v: 0.2,
-        force: 0.3,
-        delay_in_ns: 4,
-        sync: Default::default(),
-    });
+    let sample = Message::Master(sample(1, 3, (0.1, 0.2, 0.3)));
     let bytes = encode(&sample);
     c.bench_function("wire/encode_sample", |b| b.iter(|| black_box(encode(black_box(&sample)))));
     c.bench_function("wire/decode_sample", |b| b.iter(|| black_box(decode(black_box(&bytes)))));

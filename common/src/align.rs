@@ -30,9 +30,13 @@
 //! next samples show safe mode or another epoch, and the master proposes again: every
 //! disagreement is seen and repaired at a later resume time.
 
+use crate::sample::{PerJoint, Sample};
 use serde::{Deserialize, Serialize};
 
 /// What every sample says about its sender's predictor copies.
+/// Each joint's words (the sender's own copies `(zmhat1..4, zshat1..2)` at the stamp,
+/// or from the master with a proposal, the state both copies restart from) are the
+/// sample's ([`crate::sample::JointSample::words`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct SyncInfo {
     /// The epoch of the copies the sender runs: 0 from the start, one more at every
@@ -48,17 +52,15 @@ pub struct SyncInfo {
     pub proposal: u32,
     /// The step time at which the proposal applies (0 without one).
     pub resume_ns: i64,
-    /// From the master with a proposal: the state both copies restart from. Otherwise
-    /// the sender's own copies `(zmhat1..4, zshat1..2)` at the stamp.
-    pub state: [f64; 6],
 }
 
-/// A re-alignment: at `resume_ns` both copies become `state` under epoch `epoch`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A re-alignment: at `resume_ns` both copies of every joint become its `state` under
+/// epoch `epoch`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Proposal {
     pub epoch: u32,
     pub resume_ns: i64,
-    pub state: [f64; 6],
+    pub state: PerJoint<[f64; 6]>,
 }
 
 /// How far ahead of the proposal its resume time lies: three delay bounds (proposal,
@@ -68,7 +70,7 @@ fn resume_lead_ns(delay_bound_ns: i64) -> i64 {
 }
 
 /// One side's part of the scheme (see the module documentation).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Alignment {
     /// The epoch of the copies this side runs.
     pub epoch: u32,
@@ -93,14 +95,15 @@ impl Alignment {
     }
 
     /// The proposal this side sends (master) or has accepted (slave).
-    pub fn proposal(&self) -> Option<Proposal> {
-        self.proposal.map(|(p, _)| p)
+    pub fn proposal(&self) -> Option<&Proposal> {
+        self.proposal.as_ref().map(|(p, _)| p)
     }
 
-    /// What this side's samples carry, with `own` its copies at the stamp.
-    pub fn info(&self, safe: bool, own: [f64; 6]) -> SyncInfo {
-        let (proposal, resume_ns, confirmed) = self.proposal.map_or((0, 0, false), |(p, c)| (p.epoch, p.resume_ns, c));
-        SyncInfo { epoch: self.epoch, safe, confirmed, proposal, resume_ns, state: own }
+    /// What this side's samples carry besides the words.
+    pub fn info(&self, safe: bool) -> SyncInfo {
+        let (proposal, resume_ns, confirmed) =
+            self.proposal.as_ref().map_or((0, 0, false), |(p, c)| (p.epoch, p.resume_ns, *c));
+        SyncInfo { epoch: self.epoch, safe, confirmed, proposal, resume_ns }
     }
 
     fn apply(&mut self, p: Proposal, stale: bool) -> Proposal {
@@ -112,39 +115,37 @@ impl Alignment {
     }
 
     /// The master at step `t_ns`: `stale` if its freshest sample is older than the
-    /// bound, `peer` the freshest slave sample's stamp and sync info, `own` its copies.
-    /// Returns the proposal to apply at this step, if any.
+    /// bound, `peer` the freshest slave sample, `own` its copies of every joint (asked
+    /// for only when it proposes them). Returns the proposal to apply at this step, if
+    /// any.
     pub fn master_step(
         &mut self,
         t_ns: i64,
         step_ns: i64,
         delay_bound_ns: i64,
         stale: bool,
-        peer: Option<(i64, SyncInfo)>,
-        own: [f64; 6],
+        peer: Option<&Sample>,
+        own: impl FnOnce() -> PerJoint<[f64; 6]>,
     ) -> Option<Proposal> {
         if stale {
             self.latched = true;
         }
-        if let Some((p, confirmed)) = self.proposal {
+        if let Some((p, confirmed)) = self.proposal.take() {
             if t_ns >= p.resume_ns {
-                self.proposal = None;
                 if confirmed {
                     return Some(self.apply(p, stale));
                 }
             } else if confirmed {
+                self.proposal = Some((p, confirmed));
                 return None;
             } else if t_ns + delay_bound_ns <= p.resume_ns {
-                if peer.is_some_and(|(_, s)| s.proposal == p.epoch) {
-                    self.proposal = Some((p, true));
-                }
+                let accepted = peer.is_some_and(|s| s.sync.proposal == p.epoch);
+                self.proposal = Some((p, accepted));
                 return None;
-            } else {
-                // Too late for a confirmation to reach the slave: start over.
-                self.proposal = None;
             }
+            // Too late for a confirmation to reach the slave: start over.
         }
-        let current = peer.filter(|&(stamp, _)| stamp >= self.aligned_at_ns).map(|(_, s)| s);
+        let current = peer.filter(|s| s.stamp_ns >= self.aligned_at_ns).map(|s| s.sync);
         let out_of_step = current.is_some_and(|s| s.safe || s.epoch != self.epoch);
         if !(self.latched || out_of_step) {
             return None;
@@ -155,12 +156,12 @@ impl Alignment {
             return None;
         }
         let state = match (self.rejoined, peer) {
-            (false, _) => own,
-            (true, Some((_, s))) => s.state,
+            (false, _) => own(),
+            (true, Some(s)) => s.words(),
             // Restarted, and nothing from the slave yet: wait for its copies.
             (true, None) => return None,
         };
-        let seen = peer.map_or(0, |(_, s)| s.epoch.max(s.proposal));
+        let seen = peer.map_or(0, |s| s.sync.epoch.max(s.sync.proposal));
         let epoch = self.epoch.max(self.last_proposed).max(seen) + 1;
         self.last_proposed = epoch;
         let at = t_ns + resume_lead_ns(delay_bound_ns);
@@ -169,36 +170,36 @@ impl Alignment {
         None
     }
 
-    /// The slave at step `t_ns`, with `master` the freshest master sample's sync info.
-    /// Returns the proposal to apply at this step, if any.
+    /// The slave at step `t_ns`, with `master` the freshest master sample. Returns the
+    /// proposal to apply at this step, if any.
     pub fn slave_step(
         &mut self,
         t_ns: i64,
         delay_bound_ns: i64,
         stale: bool,
-        master: Option<SyncInfo>,
+        master: Option<&Sample>,
     ) -> Option<Proposal> {
         if stale {
             self.latched = true;
         }
-        if let Some(q) = master {
-            let newer = self.proposal.is_none_or(|(p, _)| q.proposal > p.epoch);
+        if let Some(m) = master {
+            let q = m.sync;
+            let newer = self.proposal.as_ref().is_none_or(|(p, _)| q.proposal > p.epoch);
             if q.proposal > self.epoch && q.resume_ns > t_ns + 2 * delay_bound_ns && newer {
-                self.proposal = Some((Proposal { epoch: q.proposal, resume_ns: q.resume_ns, state: q.state }, false));
+                let p = Proposal { epoch: q.proposal, resume_ns: q.resume_ns, state: m.words() };
+                self.proposal = Some((p, false));
                 self.latched = true;
             }
-            if let Some((p, false)) = self.proposal {
-                if q.proposal == p.epoch && q.confirmed {
-                    self.proposal = Some((p, true));
-                }
+            if let Some((p, confirmed @ false)) = &mut self.proposal {
+                *confirmed = q.proposal == p.epoch && q.confirmed;
             }
         }
-        match self.proposal {
-            Some((p, confirmed)) if t_ns >= p.resume_ns => {
-                self.proposal = None;
-                confirmed.then(|| self.apply(p, stale))
+        match self.proposal.take() {
+            Some((p, confirmed)) if t_ns >= p.resume_ns => confirmed.then(|| self.apply(p, stale)),
+            other => {
+                self.proposal = other;
+                None
             }
-            _ => None,
         }
     }
 }
@@ -206,14 +207,35 @@ impl Alignment {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sample::JointSample;
+    use smallvec::smallvec;
 
     const H: i64 = 1_000_000;
     const B: i64 = 1_000_000_000;
 
-    fn info(epoch: u32, safe: bool, proposal: Option<(Proposal, bool)>) -> SyncInfo {
-        let (proposal, resume_ns, state, confirmed) =
-            proposal.map_or((0, 0, [0.0; 6], false), |(p, c)| (p.epoch, p.resume_ns, p.state, c));
-        SyncInfo { epoch, safe, confirmed, proposal, resume_ns, state }
+    /// A one-joint sample stamped `stamp` with these sync values, carrying `words`, or
+    /// the proposal's state when there is one.
+    fn sample(stamp: i64, epoch: u32, safe: bool, proposal: Option<(&Proposal, bool)>, words: [f64; 6]) -> Sample {
+        let (proposal, resume_ns, words, confirmed) =
+            proposal.map_or((0, 0, words, false), |(p, c)| (p.epoch, p.resume_ns, p.state[0], c));
+        Sample {
+            run_id: 0,
+            seq: 0,
+            stamp_ns: stamp,
+            delay_in_ns: -1,
+            sync: SyncInfo { epoch, safe, confirmed, proposal, resume_ns },
+            joints: smallvec![JointSample { words, ..JointSample::default() }],
+        }
+    }
+
+    /// What side `a` sends at `stamp`, carrying `own` (or its proposal's state).
+    fn sent(a: &Alignment, stamp: i64, safe: bool, own: [f64; 6]) -> Sample {
+        let proposal = a.proposal.as_ref().map(|(p, c)| (p, *c));
+        sample(stamp, a.epoch, safe, proposal, own)
+    }
+
+    fn one(w: [f64; 6]) -> impl FnOnce() -> PerJoint<[f64; 6]> {
+        move || smallvec![w]
     }
 
     #[test]
@@ -221,8 +243,9 @@ mod tests {
         let (mut m, mut s) = (Alignment::default(), Alignment::default());
         for k in 0..5000 {
             let t = k * H;
-            assert_eq!(m.master_step(t, H, B, false, Some((t - 400 * H, info(0, false, None))), [1.0; 6]), None);
-            assert_eq!(s.slave_step(t, B, false, Some(info(0, false, None))), None);
+            let peer = sample(t - 400 * H, 0, false, None, [0.0; 6]);
+            assert_eq!(m.master_step(t, H, B, false, Some(&peer), one([1.0; 6])), None);
+            assert_eq!(s.slave_step(t, B, false, Some(&sample(t, 0, false, None, [0.0; 6]))), None);
         }
         assert_eq!((m, s), (Alignment::default(), Alignment::default()));
     }
@@ -231,34 +254,36 @@ mod tests {
     fn proposal_acceptance_confirmation_then_both_apply_at_the_same_step() {
         let (mut m, mut s) = (Alignment::default(), Alignment::default());
         // The slave went stale: latched.
-        assert_eq!(s.slave_step(10 * B, B, true, Some(info(0, false, None))), None);
+        assert_eq!(s.slave_step(10 * B, B, true, Some(&sample(0, 0, false, None, [0.0; 6]))), None);
         assert!(s.latched);
         // Its samples say so; the master proposes its own state.
         let own = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        assert_eq!(m.master_step(11 * B, H, B, false, Some((11 * B - 400 * H, info(0, true, None))), own), None);
-        let p = m.proposal().expect("a proposal");
-        assert_eq!((p.epoch, p.state), (1, own));
+        let safe_slave = sample(11 * B - 400 * H, 0, true, None, [0.0; 6]);
+        assert_eq!(m.master_step(11 * B, H, B, false, Some(&safe_slave), one(own)), None);
+        let p = m.proposal().expect("a proposal").clone();
+        assert_eq!((p.epoch, p.state.as_slice()), (1, [own].as_slice()));
         assert_eq!(p.resume_ns % H, 0);
         assert!(p.resume_ns >= 11 * B + resume_lead_ns(B));
         assert!(m.latched);
         // The slave accepts it ...
-        let proposed = m.info(true, own);
-        assert!(!proposed.confirmed);
-        assert_eq!(s.slave_step(11 * B + 400 * H, B, false, Some(proposed)), None);
-        let accepted = s.info(true, [0.0; 6]);
-        assert_eq!((accepted.proposal, accepted.confirmed), (1, false));
+        let proposed = sent(&m, 11 * B, true, own);
+        assert!(!proposed.sync.confirmed);
+        assert_eq!(s.slave_step(11 * B + 400 * H, B, false, Some(&proposed)), None);
+        let accepted = sent(&s, 11 * B + 400 * H, true, [0.0; 6]);
+        assert_eq!((accepted.sync.proposal, accepted.sync.confirmed), (1, false));
         // ... the master confirms when the acceptance arrives ...
-        assert_eq!(m.master_step(11 * B + 800 * H, H, B, false, Some((11 * B + 400 * H, accepted)), own), None);
-        let confirmed = m.info(true, own);
-        assert!(confirmed.confirmed);
-        assert_eq!(s.slave_step(12 * B + 200 * H, B, false, Some(confirmed)), None);
+        assert_eq!(m.master_step(11 * B + 800 * H, H, B, false, Some(&accepted), one(own)), None);
+        let confirmed = sent(&m, 11 * B + 800 * H, true, own);
+        assert!(confirmed.sync.confirmed);
+        assert_eq!(s.slave_step(12 * B + 200 * H, B, false, Some(&confirmed)), None);
         // ... and both apply at R.
-        assert_eq!(m.master_step(p.resume_ns, H, B, false, Some((p.resume_ns - 400 * H, accepted)), own), Some(p));
-        assert_eq!(s.slave_step(p.resume_ns, B, false, Some(confirmed)), Some(p));
+        let accepted = Sample { stamp_ns: p.resume_ns - 400 * H, ..accepted };
+        assert_eq!(m.master_step(p.resume_ns, H, B, false, Some(&accepted), one(own)), Some(p.clone()));
+        assert_eq!(s.slave_step(p.resume_ns, B, false, Some(&confirmed)), Some(p.clone()));
         assert_eq!((m.epoch, s.epoch, m.latched, s.latched), (1, 1, false, false));
         // Slave samples stamped before R still say epoch 0 and safe: ignored.
-        let old = info(0, true, Some((p, true)));
-        assert_eq!(m.master_step(p.resume_ns + 300 * H, H, B, false, Some((p.resume_ns - H, old)), own), None);
+        let old = sample(p.resume_ns - H, 0, true, Some((&p, true)), [0.0; 6]);
+        assert_eq!(m.master_step(p.resume_ns + 300 * H, H, B, false, Some(&old), one(own)), None);
         assert!(m.proposal().is_none() && !m.latched);
     }
 
@@ -267,30 +292,30 @@ mod tests {
         let (mut m, mut s) = (Alignment::default(), Alignment::default());
         let own = [0.5; 6];
         // Stale: latched, but no proposal until the slave is heard.
-        m.master_step(5 * B, H, B, true, None, own);
+        m.master_step(5 * B, H, B, true, None, one(own));
         assert!(m.latched && m.proposal().is_none());
-        let safe_slave = Some((5 * B + H, info(0, true, None)));
-        m.master_step(5 * B + 100 * H, H, B, false, safe_slave, own);
-        let p1 = m.proposal().unwrap();
+        let safe_slave = sample(5 * B + H, 0, true, None, [0.0; 6]);
+        m.master_step(5 * B + 100 * H, H, B, false, Some(&safe_slave), one(own));
+        let p1 = m.proposal().unwrap().clone();
         // The slave accepted, but its acceptance never reached the master: at R - T* the
         // master starts over; the slave, unconfirmed, does not apply at R.
-        let sent = m.info(true, own);
-        s.slave_step(5 * B + 200 * H, B, false, Some(sent));
-        assert_eq!(s.proposal(), Some(p1));
-        assert_eq!(m.master_step(p1.resume_ns - B + H, H, B, false, safe_slave, own), None);
-        let p2 = m.proposal().unwrap();
+        let proposed = sent(&m, 5 * B + 100 * H, true, own);
+        s.slave_step(5 * B + 200 * H, B, false, Some(&proposed));
+        assert_eq!(s.proposal(), Some(&p1));
+        assert_eq!(m.master_step(p1.resume_ns - B + H, H, B, false, Some(&safe_slave), one(own)), None);
+        let p2 = m.proposal().unwrap().clone();
         assert!(p2.epoch > p1.epoch && p2.resume_ns > p1.resume_ns);
-        assert_eq!(s.slave_step(p1.resume_ns, B, false, Some(sent)), None);
+        assert_eq!(s.slave_step(p1.resume_ns, B, false, Some(&proposed)), None);
         assert!(m.latched && s.latched && m.epoch == 0 && s.epoch == 0);
         // An acceptance that comes later than T* before R is not confirmed either.
-        let late = info(0, true, Some((p2, false)));
-        m.master_step(p2.resume_ns - B + H, H, B, false, Some((p2.resume_ns - B, late)), own);
-        assert!(!m.info(true, own).confirmed);
+        let late = sample(p2.resume_ns - B, 0, true, Some((&p2, false)), [0.0; 6]);
+        m.master_step(p2.resume_ns - B + H, H, B, false, Some(&late), one(own));
+        assert!(!m.info(true).confirmed);
         // A slave that is at another epoch is seen, and proposed past.
-        let p3 = m.proposal().unwrap();
+        let p3 = m.proposal().unwrap().clone();
         assert!(p3.epoch > p2.epoch);
-        let slave = info(7, false, None);
-        m.master_step(p3.resume_ns, H, B, false, Some((p3.resume_ns - H, slave)), own);
+        let slave = sample(p3.resume_ns - H, 7, false, None, [0.0; 6]);
+        m.master_step(p3.resume_ns, H, B, false, Some(&slave), one(own));
         assert!(m.proposal().unwrap().epoch > 7);
     }
 
@@ -298,34 +323,35 @@ mod tests {
     fn a_restarted_master_adopts_the_slaves_copies() {
         let mut m = Alignment::rejoined();
         // Nothing from the slave yet: no proposal.
-        assert_eq!(m.master_step(7 * B, H, B, true, None, [9.0; 6]), None);
+        assert_eq!(m.master_step(7 * B, H, B, true, None, one([9.0; 6])), None);
         assert!(m.proposal().is_none() && m.latched);
         let slave_copies = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
-        let slave = SyncInfo { epoch: 3, safe: true, state: slave_copies, ..SyncInfo::default() };
-        m.master_step(7 * B + H, H, B, false, Some((7 * B - 400 * H, slave)), [9.0; 6]);
+        let slave = sample(7 * B - 400 * H, 3, true, None, slave_copies);
+        m.master_step(7 * B + H, H, B, false, Some(&slave), one([9.0; 6]));
         let p = m.proposal().unwrap();
-        assert_eq!((p.epoch, p.state), (4, slave_copies));
+        assert_eq!((p.epoch, p.state.as_slice()), (4, [slave_copies].as_slice()));
     }
 
     #[test]
     fn the_slave_takes_the_newest_proposal_and_ignores_late_or_old_ones() {
         let mut s = Alignment::default();
-        let p1 = Proposal { epoch: 1, resume_ns: 4 * B, state: [1.0; 6] };
-        let p2 = Proposal { epoch: 2, resume_ns: 6 * B, state: [2.0; 6] };
-        s.slave_step(B, B, false, Some(info(0, true, Some((p1, false)))));
-        s.slave_step(2 * B, B, false, Some(info(0, true, Some((p2, false)))));
-        assert_eq!(s.proposal(), Some(p2));
+        let p1 = Proposal { epoch: 1, resume_ns: 4 * B, state: smallvec![[1.0; 6]] };
+        let p2 = Proposal { epoch: 2, resume_ns: 6 * B, state: smallvec![[2.0; 6]] };
+        let from = |p: &Proposal, c: bool| sample(0, 0, true, Some((p, c)), [0.0; 6]);
+        s.slave_step(B, B, false, Some(&from(&p1, false)));
+        s.slave_step(2 * B, B, false, Some(&from(&p2, false)));
+        assert_eq!(s.proposal(), Some(&p2));
         // An older one again (reordered): kept p2.
-        s.slave_step(2 * B + H, B, false, Some(info(0, true, Some((p1, true)))));
-        assert_eq!(s.proposal(), Some(p2));
+        s.slave_step(2 * B + H, B, false, Some(&from(&p1, true)));
+        assert_eq!(s.proposal(), Some(&p2));
         // A proposal whose time has passed, or that comes too late for the acceptance and
         // the confirmation to make it, is not taken.
         for t in [7 * B, 4 * B] {
             let mut late = Alignment::default();
-            late.slave_step(t, B, false, Some(info(0, true, Some((p2, false)))));
+            late.slave_step(t, B, false, Some(&from(&p2, false)));
             assert_eq!(late.proposal(), None);
         }
-        s.slave_step(3 * B, B, false, Some(info(0, true, Some((p2, true)))));
+        s.slave_step(3 * B, B, false, Some(&from(&p2, true)));
         assert_eq!(s.slave_step(6 * B, B, false, None), Some(p2));
         assert_eq!(s.epoch, 2);
     }

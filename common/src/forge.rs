@@ -4,7 +4,7 @@
 //! genuine ones (a stranger publishing on a receive key), or the replacement of every
 //! genuine sample delivered at that step (a faulty peer, or a man in the middle).
 
-use crate::gate::{Gate, Reading, Verdict};
+use crate::gate::{Gate, Verdict};
 use crate::sample::Sample;
 
 /// Which receiver a forgery is aimed at: the slave (`M2s`, forged master samples) or
@@ -31,14 +31,20 @@ pub enum Forged {
 }
 
 impl Forged {
-    /// `r` forged, for a sample that arrives at `recv_ns`.
-    pub fn apply(self, r: Reading, recv_ns: i64) -> Reading {
+    /// `s` forged in its joint `joint` (the stamp is the whole sample's), for a sample
+    /// that arrives at `recv_ns`; a joint the sample does not have is left alone.
+    pub fn apply(self, s: &mut Sample, joint: usize, recv_ns: i64) {
+        if let Forged::Ahead(ns) = self {
+            s.stamp_ns = recv_ns.saturating_add(ns);
+            return;
+        }
+        let Some(q) = s.joints.get_mut(joint) else { return };
         match self {
-            Forged::Position(x) => Reading { x, ..r },
-            Forged::Jump(dx) => Reading { x: r.x + dx, ..r },
-            Forged::Velocity(v) => Reading { v, ..r },
-            Forged::Force(force) => Reading { force, ..r },
-            Forged::Ahead(ns) => Reading { stamp_ns: recv_ns.saturating_add(ns), ..r },
+            Forged::Position(x) => q.x = x,
+            Forged::Jump(dx) => q.x += dx,
+            Forged::Velocity(v) => q.v = v,
+            Forged::Force(force) => q.force = force,
+            Forged::Ahead(_) => {}
         }
     }
 }
@@ -54,23 +60,26 @@ pub enum Mode {
     Replace,
 }
 
-/// One forgery: at the step of time `t_ns`, towards `direction`'s receiver.
+/// One forgery: at the step of time `t_ns`, towards `direction`'s receiver, in joint
+/// `joint` (from 0) of the sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Forgery {
     pub t_ns: i64,
     pub direction: Direction,
     pub forged: Forged,
     pub mode: Mode,
+    pub joint: usize,
 }
 
 impl Forgery {
     /// The forged copy of `base`, arriving at `recv_ns`.
     pub fn make(&self, base: &Sample, recv_ns: i64) -> Sample {
-        let mut r = base.reading();
+        let mut s = base.clone();
         if let Mode::Extra { after_ns } = self.mode {
-            r.stamp_ns = r.stamp_ns.saturating_add(after_ns);
+            s.stamp_ns = s.stamp_ns.saturating_add(after_ns);
         }
-        base.with_reading(self.forged.apply(r, recv_ns))
+        self.forged.apply(&mut s, self.joint, recv_ns);
+        s
     }
 }
 
@@ -115,17 +124,18 @@ impl Injector {
         let needs_freshest = self.next < self.forgeries.len();
         let replace = here.iter().find(|(_, f)| f.mode == Mode::Replace);
         let (forged, dropped) = (&mut self.forged, &mut self.genuine_dropped);
-        for &(arrival, s) in genuine {
-            if needs_freshest && self.freshest.is_none_or(|f| s.stamp_ns > f.stamp_ns) {
-                self.freshest = Some(s);
+        for (arrival, s) in genuine {
+            let arrival = *arrival;
+            if needs_freshest && self.freshest.as_ref().is_none_or(|f| s.stamp_ns > f.stamp_ns) {
+                self.freshest = Some(s.clone());
             }
             match replace {
-                Some(&(i, f)) => judge(gate, arrival, f.make(&s, arrival), Some(i), forged, dropped, out),
-                None => judge(gate, arrival, s, None, forged, dropped, out),
+                Some(&(i, f)) => judge(gate, arrival, f.make(s, arrival), Some(i), forged, dropped, out),
+                None => judge(gate, arrival, s.clone(), None, forged, dropped, out),
             }
         }
         for &(i, f) in here.iter().filter(|(_, f)| f.mode != Mode::Replace) {
-            let s = f.make(&self.freshest.unwrap_or(self.initial), t_ns);
+            let s = f.make(self.freshest.as_ref().unwrap_or(&self.initial), t_ns);
             judge(gate, t_ns, s, Some(i), forged, dropped, out);
         }
         self.next = end;
@@ -147,7 +157,7 @@ fn judge(
     genuine_dropped: &mut u64,
     out: &mut Vec<Sample>,
 ) {
-    let verdict = gate.judge(s.reading(), arrival, 0);
+    let verdict = gate.judge(&s, arrival, 0);
     match forgery {
         Some(i) => forged.push((i, verdict)),
         None if !matches!(verdict, Verdict::Accepted | Verdict::Stale) => *genuine_dropped += 1,

@@ -44,7 +44,7 @@
 
 use crate::error::FieldError;
 use crate::role::Role;
-use crate::sample::Sample;
+use crate::sample::{PerJoint, Sample};
 use serde::Deserialize;
 
 /// The physical limits of one side's plant and of the force it reports (`Fhext` from
@@ -71,12 +71,12 @@ impl SideLimits {
 }
 
 /// Everything the gate is built from (the scenario's `[limits]`).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Limits {
     /// The limits of the master's signals (checked by the slave) and of the slave's
-    /// (checked by the master).
-    pub master: SideLimits,
-    pub slave: SideLimits,
+    /// (checked by the master), one per joint in joint order.
+    pub master: PerJoint<SideLimits>,
+    pub slave: PerJoint<SideLimits>,
     /// Added to `a_max dt^2 / 2` in the position continuity check (rad).
     pub jump_tolerance_rad: f64,
     /// Added to `a_max dt` in the velocity continuity check (rad/s).
@@ -96,8 +96,8 @@ impl Default for Limits {
     /// margin of 5 ms, a peer fault after 10 in a row.
     fn default() -> Self {
         Self {
-            master: SideLimits::PAPER,
-            slave: SideLimits::PAPER,
+            master: smallvec::smallvec![SideLimits::PAPER],
+            slave: smallvec::smallvec![SideLimits::PAPER],
             jump_tolerance_rad: 0.01,
             jump_tolerance_rad_s: 0.1,
             stamp_margin_ns: 5_000_000,
@@ -144,10 +144,10 @@ impl Default for LimitsSection {
     fn default() -> Self {
         let l = Limits::default();
         Self {
-            position_rad: l.master.position_rad,
-            velocity_rad_s: l.master.velocity_rad_s,
-            force_n: l.master.force_n,
-            acceleration_rad_s2: l.master.acceleration_rad_s2,
+            position_rad: SideLimits::PAPER.position_rad,
+            velocity_rad_s: SideLimits::PAPER.velocity_rad_s,
+            force_n: SideLimits::PAPER.force_n,
+            acceleration_rad_s2: SideLimits::PAPER.acceleration_rad_s2,
             jump_tolerance_rad: l.jump_tolerance_rad,
             jump_tolerance_rad_s: l.jump_tolerance_rad_s,
             stamp_margin_s: l.stamp_margin_ns as f64 * 1e-9,
@@ -195,34 +195,13 @@ impl LimitsSection {
             return Err(FieldError::new("limits.stamp_margin_s", format!("must be at most 1 s, got {margin_s}")));
         }
         Ok(Limits {
-            master: side("master", &self.master)?,
-            slave: side("slave", &self.slave)?,
+            master: smallvec::smallvec![side("master", &self.master)?],
+            slave: smallvec::smallvec![side("slave", &self.slave)?],
             jump_tolerance_rad: non_negative("limits.jump_tolerance_rad", self.jump_tolerance_rad)?,
             jump_tolerance_rad_s: non_negative("limits.jump_tolerance_rad_s", self.jump_tolerance_rad_s)?,
             stamp_margin_ns: (margin_s * 1e9).round() as i64,
             fault_after: self.fault_after,
         })
-    }
-}
-
-/// What a sample says, as the gate reads it: `(x, v, force)` of its sender.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Reading {
-    pub stamp_ns: i64,
-    pub x: f64,
-    pub v: f64,
-    pub force: f64,
-}
-
-impl Sample {
-    /// What the gate reads of the sample.
-    pub fn reading(&self) -> Reading {
-        Reading { stamp_ns: self.stamp_ns, x: self.x, v: self.v, force: self.force }
-    }
-
-    /// This sample with the values of `r` (a forged copy, [`crate::forge`]).
-    pub fn with_reading(&self, r: Reading) -> Self {
-        Self { stamp_ns: r.stamp_ns, x: r.x, v: r.v, force: r.force, ..*self }
     }
 }
 
@@ -272,8 +251,9 @@ impl Verdict {
 /// The verdict on an external operator force (`operator/force`, master only): beyond
 /// the master's force limit it is [`Verdict::Implausible`] and not applied. Forces carry
 /// no stamp and no state to be continuous with, so this is the only check.
-pub fn judge_force(limits: &Limits, force_n: f64) -> Verdict {
-    if force_n.abs() <= limits.master.force_n {
+/// `joint` is the joint the force acts on.
+pub fn judge_force(limits: &Limits, joint: usize, force_n: f64) -> Verdict {
+    if limits.master.get(joint).is_some_and(|l| force_n.abs() <= l.force_n) {
         Verdict::Accepted
     } else {
         Verdict::Implausible
@@ -283,14 +263,19 @@ pub fn judge_force(limits: &Limits, force_n: f64) -> Verdict {
 /// One receiver's gate for the samples of its peer (see the module documentation).
 #[derive(Debug, Clone)]
 pub struct Gate {
-    limits: SideLimits,
+    /// The sender's limits, one per joint: a sample of another joint count is
+    /// implausible.
+    limits: PerJoint<SideLimits>,
     tolerance_rad: f64,
     tolerance_rad_s: f64,
     margin_ns: i64,
     horizon_ns: i64,
     fault_after: u32,
     /// The freshest accepted sample.
-    last: Option<Reading>,
+    last: Option<Sample>,
+    /// The joint that made the last judged sample implausible or a jump (`None`: it was
+    /// accepted, judged for something else, or had the wrong joint count).
+    culprit: Option<usize>,
     rejected_in_row: u32,
     accepted_in_row: u32,
     fault: bool,
@@ -303,13 +288,14 @@ impl Gate {
     /// (`NodeSetup::horizon_ns`).
     pub fn new(limits: &Limits, from: Role, horizon_ns: i64) -> Self {
         Self {
-            limits: if from == Role::Master { limits.master } else { limits.slave },
+            limits: if from == Role::Master { limits.master.clone() } else { limits.slave.clone() },
             tolerance_rad: limits.jump_tolerance_rad,
             tolerance_rad_s: limits.jump_tolerance_rad_s,
             margin_ns: limits.stamp_margin_ns,
             horizon_ns,
             fault_after: limits.fault_after.max(1),
             last: None,
+            culprit: None,
             rejected_in_row: 0,
             accepted_in_row: 0,
             fault: false,
@@ -321,11 +307,12 @@ impl Gate {
     /// receiver whose clock offset bound is `clock_err_ns` (0 on the master). Samples
     /// must be judged in arrival order; an accepted one becomes the reference for the
     /// next.
-    pub fn judge(&mut self, r: Reading, recv_ns: i64, clock_err_ns: i64) -> Verdict {
-        let verdict = self.verdict(&r, recv_ns, clock_err_ns);
+    pub fn judge(&mut self, r: &Sample, recv_ns: i64, clock_err_ns: i64) -> Verdict {
+        let (verdict, culprit) = self.verdict(r, recv_ns, clock_err_ns);
+        self.culprit = culprit;
         match verdict {
             Verdict::Accepted => {
-                self.last = Some(r);
+                self.last = Some(r.clone());
                 self.rejected_in_row = 0;
                 self.accepted_in_row = self.accepted_in_row.saturating_add(1);
                 if self.fault && self.accepted_in_row >= self.fault_after {
@@ -345,32 +332,45 @@ impl Gate {
         verdict
     }
 
-    fn verdict(&self, r: &Reading, recv_ns: i64, clock_err_ns: i64) -> Verdict {
-        let l = &self.limits;
+    /// The verdict on `r`, and the joint that decided it when one did.
+    fn verdict(&self, r: &Sample, recv_ns: i64, clock_err_ns: i64) -> (Verdict, Option<usize>) {
+        if r.joints.len() != self.limits.len() {
+            return (Verdict::Implausible, None);
+        }
         // Written so that NaN fails too.
         let within = |value: f64, limit: f64| value.abs() <= limit;
-        if !(within(r.x, l.position_rad) && within(r.v, l.velocity_rad_s) && within(r.force, l.force_n)) {
-            return Verdict::Implausible;
+        for (j, (q, l)) in r.joints.iter().zip(&self.limits).enumerate() {
+            if !(within(q.x, l.position_rad) && within(q.v, l.velocity_rad_s) && within(q.force, l.force_n)) {
+                return (Verdict::Implausible, Some(j));
+            }
         }
         if r.stamp_ns > recv_ns.saturating_add(clock_err_ns.max(0)).saturating_add(self.margin_ns) {
-            return Verdict::Future;
+            return (Verdict::Future, None);
         }
         if r.stamp_ns < 0 || r.stamp_ns < recv_ns.saturating_sub(self.horizon_ns) {
-            return Verdict::Old;
+            return (Verdict::Old, None);
         }
-        let Some(p) = self.last else { return Verdict::Accepted };
+        let Some(p) = &self.last else { return (Verdict::Accepted, None) };
         if r.stamp_ns <= p.stamp_ns {
-            return Verdict::Stale;
+            return (Verdict::Stale, None);
         }
         let dt = (r.stamp_ns - p.stamp_ns) as f64 * 1e-9;
-        let a = l.acceleration_rad_s2;
-        let position_ok = within(r.x - p.x - p.v * dt, 0.5 * a * dt * dt + self.tolerance_rad);
-        let velocity_ok = within(r.v - p.v, a * dt + self.tolerance_rad_s);
-        if position_ok && velocity_ok {
-            Verdict::Accepted
-        } else {
-            Verdict::Jump
+        for (j, ((q, p), l)) in r.joints.iter().zip(&p.joints).zip(&self.limits).enumerate() {
+            let a = l.acceleration_rad_s2;
+            let position_ok = within(q.x - p.x - p.v * dt, 0.5 * a * dt * dt + self.tolerance_rad);
+            let velocity_ok = within(q.v - p.v, a * dt + self.tolerance_rad_s);
+            if !(position_ok && velocity_ok) {
+                return (Verdict::Jump, Some(j));
+            }
         }
+        (Verdict::Accepted, None)
+    }
+
+    /// The joint (from 0) whose values made the last judged sample implausible or a
+    /// jump; `None` when it was accepted, rejected for its stamp, or carried another
+    /// joint count than the run's.
+    pub fn culprit(&self) -> Option<usize> {
+        self.culprit
     }
 
     /// The peer is at fault: the node must treat its link as stale (safe mode).
@@ -384,8 +384,8 @@ impl Gate {
     }
 
     /// The freshest accepted sample.
-    pub fn freshest(&self) -> Option<Reading> {
-        self.last
+    pub fn freshest(&self) -> Option<&Sample> {
+        self.last.as_ref()
     }
 }
 
@@ -400,56 +400,71 @@ mod tests {
         Gate::new(&Limits::default(), Role::Master, HORIZON)
     }
 
-    fn at(stamp_ns: i64, x: f64, v: f64) -> Reading {
-        Reading { stamp_ns, x, v, force: 0.0 }
+    fn at(stamp_ns: i64, x: f64, v: f64) -> Sample {
+        reading(stamp_ns, x, v, 0.0)
+    }
+
+    fn reading(stamp_ns: i64, x: f64, v: f64, force: f64) -> Sample {
+        let joint = crate::sample::JointSample { x, v, force, words: [0.0; 6] };
+        Sample {
+            run_id: 0,
+            seq: 0,
+            stamp_ns,
+            delay_in_ns: -1,
+            sync: Default::default(),
+            joints: smallvec::smallvec![joint],
+        }
     }
 
     #[test]
     fn values_beyond_the_limits_are_implausible_and_the_limits_themselves_pass() {
         for (r, want) in [
-            (Reading { stamp_ns: 0, x: 10.0, v: -20.0, force: 50.0 }, Verdict::Accepted),
-            (Reading { stamp_ns: 0, x: 10.000001, v: 0.0, force: 0.0 }, Verdict::Implausible),
-            (Reading { stamp_ns: 0, x: 0.0, v: -20.000001, force: 0.0 }, Verdict::Implausible),
-            (Reading { stamp_ns: 0, x: 0.0, v: 0.0, force: 50.000001 }, Verdict::Implausible),
-            (Reading { stamp_ns: 0, x: f64::NAN, v: 0.0, force: 0.0 }, Verdict::Implausible),
-            (Reading { stamp_ns: 0, x: 0.0, v: f64::INFINITY, force: 0.0 }, Verdict::Implausible),
+            (reading(0, 10.0, -20.0, 50.0), Verdict::Accepted),
+            (reading(0, 10.000001, 0.0, 0.0), Verdict::Implausible),
+            (reading(0, 0.0, -20.000001, 0.0), Verdict::Implausible),
+            (reading(0, 0.0, 0.0, 50.000001), Verdict::Implausible),
+            (reading(0, f64::NAN, 0.0, 0.0), Verdict::Implausible),
+            (reading(0, 0.0, f64::INFINITY, 0.0), Verdict::Implausible),
         ] {
-            assert_eq!(gate().judge(r, 400 * MS, 0), want, "{r:?}");
+            assert_eq!(gate().judge(&r, 400 * MS, 0), want, "{r:?}");
         }
         // Per side: the slave's gate reads the master's limits, the master's the slave's.
-        let l = Limits { slave: SideLimits { position_rad: 1.0, ..SideLimits::PAPER }, ..Limits::default() };
-        assert_eq!(Gate::new(&l, Role::Master, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
-        assert_eq!(Gate::new(&l, Role::Slave, HORIZON).judge(at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
-        assert_eq!(judge_force(&l, -50.0), Verdict::Accepted);
-        assert_eq!(judge_force(&l, 50.5), Verdict::Implausible);
+        let l = Limits {
+            slave: smallvec::smallvec![SideLimits { position_rad: 1.0, ..SideLimits::PAPER }],
+            ..Limits::default()
+        };
+        assert_eq!(Gate::new(&l, Role::Master, HORIZON).judge(&at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
+        assert_eq!(Gate::new(&l, Role::Slave, HORIZON).judge(&at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
+        assert_eq!(judge_force(&l, 0, -50.0), Verdict::Accepted);
+        assert_eq!(judge_force(&l, 0, 50.5), Verdict::Implausible);
     }
 
     #[test]
     fn a_stamp_ahead_of_the_clock_beyond_its_bound_and_the_margin_is_impossible() {
         // Received at 1 s by a side whose offset bound is 0.2 ms: up to 1.0052 s is fine.
         let recv = 1_000 * MS;
-        assert_eq!(gate().judge(at(recv + 5_200_000, 0.1, 0.0), recv, 200_000), Verdict::Accepted);
-        assert_eq!(gate().judge(at(recv + 5_200_001, 0.1, 0.0), recv, 200_000), Verdict::Future);
+        assert_eq!(gate().judge(&at(recv + 5_200_000, 0.1, 0.0), recv, 200_000), Verdict::Accepted);
+        assert_eq!(gate().judge(&at(recv + 5_200_001, 0.1, 0.0), recv, 200_000), Verdict::Future);
         // A forgery 30 ms ahead, on the master (bound 0).
-        assert_eq!(gate().judge(at(recv + 30 * MS, 0.1, 0.0), recv, 0), Verdict::Future);
+        assert_eq!(gate().judge(&at(recv + 30 * MS, 0.1, 0.0), recv, 0), Verdict::Future);
         // Before the start, or older than the horizon.
-        assert_eq!(gate().judge(at(-1, 0.1, 0.0), recv, 0), Verdict::Old);
-        assert_eq!(gate().judge(at(5_000 * MS - HORIZON - 1, 0.1, 0.0), 5_000 * MS, 0), Verdict::Old);
-        assert_eq!(gate().judge(at(5_000 * MS - HORIZON, 0.1, 0.0), 5_000 * MS, 0), Verdict::Accepted);
+        assert_eq!(gate().judge(&at(-1, 0.1, 0.0), recv, 0), Verdict::Old);
+        assert_eq!(gate().judge(&at(5_000 * MS - HORIZON - 1, 0.1, 0.0), 5_000 * MS, 0), Verdict::Old);
+        assert_eq!(gate().judge(&at(5_000 * MS - HORIZON, 0.1, 0.0), 5_000 * MS, 0), Verdict::Accepted);
     }
 
     #[test]
     fn a_rejected_future_stamp_never_makes_genuine_samples_stale() {
         let mut g = gate();
-        assert_eq!(g.judge(at(600 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Accepted);
-        assert_eq!(g.judge(at(1_030 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Future);
+        assert_eq!(g.judge(&at(600 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Accepted);
+        assert_eq!(g.judge(&at(1_030 * MS, 0.1, 0.0), 1_000 * MS, 0), Verdict::Future);
         // The genuine samples that follow, stamped before the forgery, still pass.
         for k in 1..=30 {
-            assert_eq!(g.judge(at(600 * MS + k * MS, 0.1, 0.0), 1_000 * MS + k * MS, 0), Verdict::Accepted);
+            assert_eq!(g.judge(&at(600 * MS + k * MS, 0.1, 0.0), 1_000 * MS + k * MS, 0), Verdict::Accepted);
         }
         // Duplicates and reordered samples are stale; they do not count as forgeries.
-        assert_eq!(g.judge(at(630 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
-        assert_eq!(g.judge(at(629 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
+        assert_eq!(g.judge(&at(630 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
+        assert_eq!(g.judge(&at(629 * MS, 0.1, 0.0), 1_031 * MS, 0), Verdict::Stale);
         assert_eq!(g.freshest().map(|r| r.stamp_ns), Some(630 * MS));
     }
 
@@ -460,8 +475,8 @@ mod tests {
         // velocity may move by a dt + tol = 1 + 0.1 = 1.1 rad/s.
         let next = |x: f64, v: f64| {
             let mut g = gate();
-            assert_eq!(g.judge(at(0, 0.1, 2.0), 500 * MS, 0), Verdict::Accepted);
-            g.judge(at(MS, x, v), 501 * MS, 0)
+            assert_eq!(g.judge(&at(0, 0.1, 2.0), 500 * MS, 0), Verdict::Accepted);
+            g.judge(&at(MS, x, v), 501 * MS, 0)
         };
         assert_eq!(next(0.102 + 0.0104, 2.0), Verdict::Accepted);
         assert_eq!(next(0.102 - 0.0104, 2.0), Verdict::Accepted);
@@ -473,8 +488,8 @@ mod tests {
         assert_eq!(next(0.5, 2.0), Verdict::Jump);
         // After a gap of 1 s anything within the limits is reachable.
         let mut g = gate();
-        g.judge(at(0, 0.1, 2.0), 500 * MS, 0);
-        assert_eq!(g.judge(at(1_000 * MS, -9.0, 19.0), 1_500 * MS, 0), Verdict::Accepted);
+        g.judge(&at(0, 0.1, 2.0), 500 * MS, 0);
+        assert_eq!(g.judge(&at(1_000 * MS, -9.0, 19.0), 1_500 * MS, 0), Verdict::Accepted);
     }
 
     #[test]
@@ -483,27 +498,27 @@ mod tests {
         let mut k = 0i64;
         let mut genuine = |g: &mut Gate| {
             k += 1;
-            g.judge(at(k * MS, 0.1, 0.0), 400 * MS + k * MS, 0)
+            g.judge(&at(k * MS, 0.1, 0.0), 400 * MS + k * MS, 0)
         };
         assert_eq!(genuine(&mut g), Verdict::Accepted);
         let forged = at(0, 1e4, 0.0);
         // Nine, a genuine one, nine more: no fault (not in a row); stale ones are neutral.
         for _ in 0..9 {
-            g.judge(forged, 500 * MS, 0);
+            g.judge(&forged, 500 * MS, 0);
         }
         genuine(&mut g);
         for _ in 0..9 {
-            g.judge(forged, 500 * MS, 0);
-            g.judge(at(0, 0.1, 0.0), 500 * MS, 0); // stale
+            g.judge(&forged, 500 * MS, 0);
+            g.judge(&at(0, 0.1, 0.0), 500 * MS, 0); // stale
         }
         assert!(!g.peer_fault());
-        g.judge(forged, 500 * MS, 0);
+        g.judge(&forged, 500 * MS, 0);
         assert!(g.peer_fault() && g.faults() == 1);
         // Nine genuine, a forgery: still at fault; then ten genuine end it.
         for _ in 0..9 {
             assert_eq!(genuine(&mut g), Verdict::Accepted);
         }
-        g.judge(forged, 500 * MS, 0);
+        g.judge(&forged, 500 * MS, 0);
         for i in 0..10 {
             assert!(g.peer_fault(), "after {i} genuine");
             genuine(&mut g);
@@ -519,8 +534,8 @@ mod tests {
             ..LimitsSection::default()
         };
         let l = spec.validate().unwrap();
-        assert_eq!(l.master, SideLimits { position_rad: 3.0, ..SideLimits::PAPER });
-        assert_eq!(l.slave, SideLimits { position_rad: 2.0, force_n: 4.0, ..SideLimits::PAPER });
+        assert_eq!(l.master.as_slice(), [SideLimits { position_rad: 3.0, ..SideLimits::PAPER }]);
+        assert_eq!(l.slave.as_slice(), [SideLimits { position_rad: 2.0, force_n: 4.0, ..SideLimits::PAPER }]);
         assert_eq!(LimitsSection::default().validate(), Ok(Limits::default()));
     }
 

@@ -3,25 +3,27 @@
 //! assembled and registered.
 
 use crate::model::Models;
-use crate::setup::{NodeSetup, UsedDelays};
+use crate::sample::PerJoint;
+use crate::setup::{JointSetup, NodeSetup, UsedDelays};
 use nalgebra::SVector;
 use serde::de::DeserializeOwned;
 use std::fmt::Debug;
 
-/// A state integrated by RK4: the node's plant and a law's own state are each one.
-pub trait StateVector: Copy + Debug + Send + 'static {
-    fn zeros() -> Self;
+/// What RK4 integrates: a side's states of every joint, and each joint's.
+pub trait Integrable: Clone + Debug + Send + 'static {
     /// `self + k * s`, an intermediate RK4 stage.
     fn stage(&self, k: &Self, s: f64) -> Self;
     /// `self + (k1 + (k2 + k3) * 2 + k4) * h6`, the RK4 update.
     fn update(&self, k: [&Self; 4], h6: f64) -> Self;
+}
+
+/// One joint's state integrated by RK4: its plant's and its law's are each one.
+pub trait StateVector: Integrable + Copy {
+    fn zeros() -> Self;
     fn as_slice(&self) -> &[f64];
 }
 
-impl<const N: usize> StateVector for SVector<f64, N> {
-    fn zeros() -> Self {
-        SVector::zeros()
-    }
+impl<const N: usize> Integrable for SVector<f64, N> {
     #[inline]
     fn stage(&self, k: &Self, s: f64) -> Self {
         self + k * s
@@ -30,8 +32,27 @@ impl<const N: usize> StateVector for SVector<f64, N> {
     fn update(&self, [k1, k2, k3, k4]: [&Self; 4], h6: f64) -> Self {
         self + (k1 + (k2 + k3) * 2.0 + k4) * h6
     }
+}
+
+impl<const N: usize> StateVector for SVector<f64, N> {
+    fn zeros() -> Self {
+        SVector::zeros()
+    }
     fn as_slice(&self) -> &[f64] {
         SVector::as_slice(self)
+    }
+}
+
+/// Every joint's state, each integrated by its own arithmetic: element for element what
+/// integrating each joint alone gives.
+impl<S: StateVector> Integrable for PerJoint<S> {
+    #[inline]
+    fn stage(&self, k: &Self, s: f64) -> Self {
+        self.iter().zip(k).map(|(x, k)| x.stage(k, s)).collect()
+    }
+    #[inline]
+    fn update(&self, [k1, k2, k3, k4]: [&Self; 4], h6: f64) -> Self {
+        (0..self.len()).map(|j| self[j].update([&k1[j], &k2[j], &k3[j], &k4[j]], h6)).collect()
     }
 }
 
@@ -144,14 +165,15 @@ impl Predictions {
 /// and [`Twinned`] (the part of the rates both sides compute alike).
 pub trait Law: Clone + Debug + Send + 'static {
     /// What it reads from the scenario's `[schemes.<name>]` table.
-    type Params: DeserializeOwned + Default + Debug;
+    type Params: DeserializeOwned + Default + Debug + Clone;
     /// Its own state, integrated with the plant in the same RK4 step.
     type State: StateVector;
     /// What it computes once per step and holds over the stages.
     type Held: Copy;
 
-    /// The law and its initial state for `setup` (with its rejoin values, if any).
-    fn new(setup: &NodeSetup, params: Self::Params) -> (Self, Self::State);
+    /// The law of one joint and its initial state, for the side's `setup` and the
+    /// joint's `joint` (with its rejoin values, if any).
+    fn new(setup: &NodeSetup, joint: &JointSetup, params: Self::Params) -> (Self, Self::State);
     /// Once per step, before RK4.
     fn hold(&self, z: &Self::State, inputs: &StepInputs) -> Self::Held;
     /// The control, the state's derivative and the predictions at one stage.

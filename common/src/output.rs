@@ -250,10 +250,23 @@ pub fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
 }
 
 /// One scheme's entry of summary.json: its error fields, then its energy
-/// ([`EnergySummary`]).
+/// ([`EnergySummary`]); with several joints, those of the whole side (the RMS over
+/// every joint's rows, the largest maximum, the energy summed over the joints' ports)
+/// and then `joints`, each joint's entry in joint order.
 pub fn summary_json(run: &SchemeRun) -> serde_json::Value {
-    let mut v = errors_json(&run.errors);
-    let e = EnergySummary::of(&run.rows);
+    if let [one] = run.joints.as_slice() {
+        return entry_json(&one.errors, &EnergySummary::of(&one.rows));
+    }
+    let errors: Vec<ErrorSummary> = run.joints.iter().map(|j| j.errors).collect();
+    let energy: Vec<EnergySummary> = run.joints.iter().map(|j| EnergySummary::of(&j.rows)).collect();
+    let mut v = entry_json(&ErrorSummary::whole(&errors), &EnergySummary::whole(&energy));
+    v["joints"] = errors.iter().zip(&energy).map(|(e, w)| entry_json(e, w)).collect();
+    v
+}
+
+/// An entry's error fields, then its energy.
+fn entry_json(errors: &ErrorSummary, e: &EnergySummary) -> serde_json::Value {
+    let mut v = errors_json(errors);
     for (k, x) in [
         ("e_in_m", e.e_in_m),
         ("e_out_m", e.e_out_m),

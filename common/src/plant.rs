@@ -10,11 +10,14 @@
 //! last step. [`SimulatedDevice`] is the plant and operator (or environment) a
 //! reference device process integrates between its own steps.
 
+pub mod arm;
+mod coupled;
 pub mod dynamics;
 
+pub use coupled::{ArmSetup, Coupling};
 pub use dynamics::{MasterPlant, Motion, OperatorDrive, Plant, SlavePlant};
 
-use crate::law::StateVector;
+use crate::law::Integrable;
 use crate::model::Models;
 use crate::role::Role;
 use crate::signal::Signal;

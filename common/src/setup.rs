@@ -2,7 +2,7 @@
 
 use crate::delay::{ChannelDelay, DelayProfile};
 use crate::model::Models;
-use crate::plant::PlantSetup;
+use crate::plant::{ArmSetup, PlantSetup};
 use crate::signal::Signal;
 
 /// How a side obtains the `That` it uses for the artificial delays.
@@ -31,7 +31,6 @@ pub enum DelayEstimate {
 /// Everything both nodes are built from; both sides must agree on it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NodeSetup {
-    pub models: Models,
     /// The scenario's `[schemes.<name>]` table for `scheme` (empty if none), checked
     /// when the scenario was loaded.
     pub scheme_params: toml::Table,
@@ -42,19 +41,38 @@ pub struct NodeSetup {
     /// The delay bound `T*` (Assumption 1): a side whose freshest sample is older than
     /// this (or that has none once `T*` has passed) is in safe mode.
     pub delay_bound_ns: i64,
+    /// Where each side's plant is: integrated by the node, or measured from a device.
+    pub master_plant: PlantSetup,
+    pub slave_plant: PlantSetup,
+    /// A side whose two joints are the links of one arm ([`crate::plant::Coupling`]).
+    pub master_arm: Option<ArmSetup>,
+    pub slave_arm: Option<ArmSetup>,
+    /// Each joint's models, initial state and signals, in joint order (at least one).
+    pub joints: Vec<JointSetup>,
+}
+
+/// One joint's part of a [`NodeSetup`]: what its law, its plant, its operator and its
+/// environment are built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointSetup {
+    pub models: Models,
     pub xm0: f64,
     pub vm0: f64,
     pub xs0: f64,
     pub vs0: f64,
-    /// The operator's external force `Fhext(t)` (master side only).
+    /// The operator's external force `Fhext(t)` on the joint (master side only).
     pub operator_force: Signal,
     /// Additive disturbance on the real operator force, unknown to the predictors.
     pub operator_disturbance: Signal,
     /// Additive disturbance on the real environment force, unknown to the predictors.
     pub environment_disturbance: Signal,
-    /// Where each side's plant is: integrated by the node, or measured from a device.
-    pub master_plant: PlantSetup,
-    pub slave_plant: PlantSetup,
+}
+
+impl NodeSetup {
+    /// The side's first joint: all of a one-joint side.
+    pub fn first(&self) -> &JointSetup {
+        &self.joints[0]
+    }
 }
 
 /// The delays a side uses for the signals of each direction, or `None` when nothing

@@ -18,9 +18,9 @@ impl Side {
         Self { node: scheme.node(role, setup, None) }
     }
 
-    /// The node restarted mid-run, its plant at rest at `x` (see
+    /// The node restarted mid-run, each joint's plant at rest at its `x` (see
     /// [`crate::node::MasterNode::rejoin`]).
-    pub fn rejoin(scheme: Scheme, role: Role, setup: NodeSetup, x: f64) -> Self {
+    pub fn rejoin(scheme: Scheme, role: Role, setup: NodeSetup, x: &[f64]) -> Self {
         Self { node: scheme.node(role, setup, Some(x)) }
     }
 
@@ -30,8 +30,9 @@ impl Side {
         Sample { run_id, ..self.node.step(t_ns, arrived) }
     }
 
-    /// Sets the operator's external force (master only; ignored on the slave).
-    pub fn set_external_force(&mut self, force_n: f64) {
+    /// Sets the operator's external force on each joint (master only; ignored on the
+    /// slave).
+    pub fn set_external_force(&mut self, force_n: &[f64]) {
         self.node.set_external_force(force_n);
     }
 
@@ -46,7 +47,8 @@ impl Side {
         self.node.set_peer_fault(fault);
     }
 
-    pub fn telemetry(&self) -> &Telemetry {
+    /// Every joint's values of the last step ([`Node::telemetry`]).
+    pub fn telemetry(&self) -> &[Telemetry] {
         self.node.telemetry()
     }
 }

@@ -172,6 +172,22 @@ impl ErrorSummary {
         let n = n.max(1) as f64;
         Self { rms_exm: (sm / n).sqrt(), max_exm: mm, rms_exs: (ss / n).sqrt(), max_exs: ms }
     }
+
+    /// The whole side's of joints that each ran over the same grid: the RMS over every
+    /// joint's rows, the largest maximum (NaN if any is).
+    pub fn whole(joints: &[ErrorSummary]) -> Self {
+        let n = joints.len().max(1) as f64;
+        let rms = |f: fn(&ErrorSummary) -> f64| (joints.iter().map(|e| f(e).powi(2)).sum::<f64>() / n).sqrt();
+        let max = |f: fn(&ErrorSummary) -> f64| {
+            joints.iter().map(f).fold(0.0f64, |m, x| if x.is_nan() || m.is_nan() { f64::NAN } else { m.max(x) })
+        };
+        Self {
+            rms_exm: rms(|e| e.rms_exm),
+            max_exm: max(|e| e.max_exm),
+            rms_exs: rms(|e| e.rms_exs),
+            max_exs: max(|e| e.max_exs),
+        }
+    }
 }
 
 /// The port energy of a run (J, docs/model.md "Energy"): each side's counters at the
@@ -205,35 +221,84 @@ impl EnergySummary {
         }
     }
 
+    /// The whole side's: every counter summed over the joints' ports, and the lowest
+    /// sum of the joints' lowest stored energies (a bound below the side's lowest).
+    pub fn whole(joints: &[EnergySummary]) -> Self {
+        let sum = |f: fn(&EnergySummary) -> f64| joints.iter().map(f).sum::<f64>();
+        Self {
+            e_in_m: sum(|e| e.e_in_m),
+            e_out_m: sum(|e| e.e_out_m),
+            e_in_s: sum(|e| e.e_in_s),
+            e_out_s: sum(|e| e.e_out_s),
+            channel_energy_min: sum(|e| e.channel_energy_min),
+        }
+    }
+
     /// What flowed into the channel at both ports.
     pub fn exchanged(&self) -> f64 {
         self.e_in_m + self.e_in_s
     }
 }
 
-/// One scheme's run: its rows and its errors.
+/// One scheme's run of one joint: its rows and its errors.
+#[derive(Debug, Clone)]
+pub struct JointRun {
+    pub rows: Vec<Row>,
+    pub errors: ErrorSummary,
+}
+
+/// One scheme's run: every joint's, in joint order.
 #[derive(Debug, Clone)]
 pub struct SchemeRun {
     pub scheme: Scheme,
-    pub rows: Vec<Row>,
-    pub errors: ErrorSummary,
+    pub joints: Vec<JointRun>,
+}
+
+impl SchemeRun {
+    /// The first joint's rows: all of a one-joint run's.
+    pub fn rows(&self) -> &[Row] {
+        &self.joints[0].rows
+    }
+
+    /// The first joint's errors.
+    pub fn errors(&self) -> &ErrorSummary {
+        &self.joints[0].errors
+    }
+
+    /// The whole side's errors: the first joint's for one joint, else
+    /// [`ErrorSummary::whole`] of every joint's.
+    pub fn side_errors(&self) -> ErrorSummary {
+        match self.joints.as_slice() {
+            [one] => one.errors,
+            all => ErrorSummary::whole(&all.iter().map(|j| j.errors).collect::<Vec<_>>()),
+        }
+    }
 }
 
 /// Everything a simulation produced.
 #[derive(Debug, Clone)]
 pub struct Simulation {
-    pub target: Vec<TargetPoint>,
+    /// Every joint's target, in joint order.
+    pub targets: Vec<Vec<TargetPoint>>,
     pub runs: Vec<SchemeRun>,
 }
 
-/// The target loop on the scenario's grid, `steps + 1` points.
-pub fn simulate_target(s: &Scenario) -> Vec<TargetPoint> {
+/// Every joint's target loop on the scenario's grid, `steps + 1` points each.
+pub fn simulate_targets(s: &Scenario) -> Vec<Vec<TargetPoint>> {
+    (0..s.joint_count()).map(|j| simulate_target(s, j)).collect()
+}
+
+/// Joint `j`'s target loop on the scenario's grid, `steps + 1` points: the joint's
+/// one-joint system without delay (docs/model.md; a coupled arm's inner loop aims at
+/// it too).
+pub fn simulate_target(s: &Scenario, j: usize) -> Vec<TargetPoint> {
+    let joint = &s.joints[j];
     let mut target = TargetLoop::new(
-        s.models.clone(),
-        s.initial,
-        s.operator_force.clone(),
-        s.operator_disturbance.clone(),
-        s.environment_disturbance.clone(),
+        joint.models.clone(),
+        joint.initial(),
+        joint.operator_force.clone(),
+        joint.operator_disturbance.clone(),
+        joint.environment_disturbance.clone(),
     );
     let h = s.step_ns as f64 * 1e-9;
     let n = s.steps();
@@ -331,14 +396,20 @@ impl Simulator {
     }
 
     /// Delivers what has arrived, steps both nodes from the current grid time, and puts
-    /// their samples on the wire. Returns the row of that time (target left at rest).
+    /// their samples on the wire. Returns the first joint's row of that time (target left
+    /// at rest); [`Simulator::row`] gives every joint's.
     pub fn step(&mut self) -> Row {
         let t_ns = self.advance();
+        self.row(t_ns, 0)
+    }
+
+    /// Joint `j`'s row of the last step, at `t_ns` (target left at rest).
+    pub fn row(&self, t_ns: i64, j: usize) -> Row {
         let delay_m2s_s = self.delay_m2s.profile.at_ns(t_ns);
         Row {
             t_ns,
-            master: *self.master().telemetry(),
-            slave: *self.slave().telemetry(),
+            master: self.master().telemetry()[j],
+            slave: self.slave().telemetry()[j],
             target: TargetPoint::default(),
             delay_m2s_s,
             delay_s2m_s: if self.mirrored { delay_m2s_s } else { self.delay_s2m.profile.at_ns(t_ns) },
@@ -359,8 +430,8 @@ impl Simulator {
         let k = self.k as usize;
         match self.arrivals.as_ref().and_then(|a| Some((*a.m2s.get(k)?, *a.s2m.get(k)?))) {
             Some((m2s, s2m)) => {
-                m2s.into_iter().for_each(|at| self.m2s.put(at, ms));
-                s2m.into_iter().for_each(|at| self.s2m.put(at, ss));
+                m2s.into_iter().for_each(|at| self.m2s.put(at, ms.clone()));
+                s2m.into_iter().for_each(|at| self.s2m.put(at, ss.clone()));
             }
             None if self.mirrored => {
                 // Both stamped `t_ns`, neither dropped: one release time for both.
@@ -370,8 +441,9 @@ impl Simulator {
                 }
             }
             None => {
-                self.m2s.send(ms.stamp_ns, ms);
-                self.s2m.send(ss.stamp_ns, ss);
+                let (m_stamp, s_stamp) = (ms.stamp_ns, ss.stamp_ns);
+                self.m2s.send(m_stamp, ms);
+                self.s2m.send(s_stamp, ss);
             }
         }
         self.k += 1;
@@ -379,42 +451,53 @@ impl Simulator {
     }
 }
 
-/// Runs one scheme against a precomputed target (one point per grid time).
-pub fn simulate_scheme(s: &Scenario, scheme: Scheme, target: &[TargetPoint]) -> SchemeRun {
-    simulate_scheme_in_chunks(s, scheme, target, usize::MAX, |_| {})
+/// Runs one scheme against precomputed targets (every joint's, one point per grid time).
+pub fn simulate_scheme(s: &Scenario, scheme: Scheme, targets: &[Vec<TargetPoint>]) -> SchemeRun {
+    simulate_scheme_in_chunks(s, scheme, targets, usize::MAX, |_, _| {})
 }
 
-/// [`simulate_scheme`], handing `each` every `chunk` rows (and the last, shorter
-/// chunk) as soon as they are simulated: what writes a trace while the run goes on.
+/// [`simulate_scheme`], handing `each` every joint's (by its index) `chunk` rows (and
+/// the last, shorter chunk) as soon as they are simulated: what writes a trace while
+/// the run goes on.
 pub fn simulate_scheme_in_chunks(
     s: &Scenario,
     scheme: Scheme,
-    target: &[TargetPoint],
+    targets: &[Vec<TargetPoint>],
     chunk: usize,
-    mut each: impl FnMut(&[Row]),
+    mut each: impl FnMut(usize, &[Row]),
 ) -> SchemeRun {
     let mut sim = Simulator::new(s, scheme);
-    let mut rows: Vec<Row> = Vec::with_capacity(target.len());
+    let steps = targets.first().map_or(0, Vec::len);
+    let mut rows: Vec<Vec<Row>> = targets.iter().map(|_| Vec::with_capacity(steps)).collect();
     let mut handed = 0;
-    for &tp in target {
-        rows.push(Row { target: tp, ..sim.step() });
-        if rows.len() - handed >= chunk {
-            each(&rows[handed..]);
-            handed = rows.len();
+    for k in 0..steps {
+        let t_ns = sim.advance();
+        for (j, (rows, target)) in rows.iter_mut().zip(targets).enumerate() {
+            rows.push(Row { target: target[k], ..sim.row(t_ns, j) });
+        }
+        if k + 1 - handed >= chunk {
+            rows.iter().enumerate().for_each(|(j, rows)| each(j, &rows[handed..]));
+            handed = k + 1;
         }
     }
-    if handed < rows.len() {
-        each(&rows[handed..]);
+    if handed < steps {
+        rows.iter().enumerate().for_each(|(j, rows)| each(j, &rows[handed..]));
     }
-    let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
-    SchemeRun { scheme, rows, errors }
+    let joints = rows
+        .into_iter()
+        .map(|rows| {
+            let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
+            JointRun { rows, errors }
+        })
+        .collect();
+    SchemeRun { scheme, joints }
 }
 
-/// The target loop and every scheme of `schemes`.
+/// Every joint's target loop and every scheme of `schemes`.
 pub fn simulate(s: &Scenario, schemes: &[Scheme]) -> Simulation {
-    let target = simulate_target(s);
-    let runs = schemes.iter().map(|&scheme| simulate_scheme(s, scheme, &target)).collect();
-    Simulation { target, runs }
+    let targets = simulate_targets(s);
+    let runs = schemes.iter().map(|&scheme| simulate_scheme(s, scheme, &targets)).collect();
+    Simulation { targets, runs }
 }
 
 #[cfg(test)]

@@ -5,15 +5,18 @@
 //! side's sample on the wire is the [`Sample`] the nodes exchange.
 
 use crate::plant::PlantState;
-use crate::sample::Sample;
+use crate::sample::{Sample, MAX_JOINTS};
 use serde::{Deserialize, Serialize};
 
 /// The version byte every message starts with.
-/// 3: [`Start`] carries the run's step and last step (the planned end).
-pub const WIRE_VERSION: u8 = 3;
+/// 3: [`Start`] carries the run's step and last step (the planned end); 4: a sample
+/// carries every joint, each with its words.
+pub const WIRE_VERSION: u8 = 4;
 
-/// The size of an encoded sample.
-pub const SAMPLE_BYTES: usize = 127;
+/// The size of an encoded sample of `joints` joints: 63 bytes and 72 a joint.
+pub const fn sample_bytes(joints: usize) -> usize {
+    63 + 72 * joints
+}
 
 /// Larger datagrams are refused before decoding.
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024;
@@ -144,6 +147,8 @@ pub enum WireError {
     Trailing(usize),
     #[error("non-finite number in field `{0}`")]
     NonFinite(&'static str),
+    #[error("a sample of {0} joints (1 to {MAX_JOINTS} are possible)")]
+    Joints(usize),
 }
 
 fn config() -> impl bincode::config::Config {
@@ -179,10 +184,15 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
     let finite = |name, v: f64| if v.is_finite() { Ok(()) } else { Err(WireError::NonFinite(name)) };
     match m {
         Message::Master(s) | Message::Slave(s) => {
-            finite("x", s.x)?;
-            finite("v", s.v)?;
-            finite("force", s.force)?;
-            s.sync.state.iter().try_for_each(|&z| finite("sync.state", z))
+            if !(1..=MAX_JOINTS).contains(&s.joints.len()) {
+                return Err(WireError::Joints(s.joints.len()));
+            }
+            s.joints.iter().try_for_each(|j| {
+                finite("x", j.x)?;
+                finite("v", j.v)?;
+                finite("force", j.force)?;
+                j.words.iter().try_for_each(|&z| finite("words", z))
+            })
         }
         Message::Force(f) => finite("force_n", f.force_n),
         Message::PlantState(p) => {
@@ -199,43 +209,66 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
 mod tests {
     use super::*;
     use crate::align::SyncInfo;
+    use crate::sample::{JointSample, PerJoint};
     use proptest::prelude::*;
 
+    /// A sample of `n` joints: joint `j` at `(0.5 + j, -1 - j, 2 + j)` with words `0.25 + j`.
+    fn joints(n: usize) -> Sample {
+        let sync = SyncInfo { epoch: 2, safe: true, confirmed: false, proposal: 3, resume_ns: 9_000_000 };
+        let j = |j: usize| {
+            let j = j as f64;
+            JointSample { x: 0.5 + j, v: -1.0 - j, force: 2.0 + j, words: [0.25 + j; 6] }
+        };
+        Sample { run_id: 7, seq: 3, stamp_ns: 1_000_000, delay_in_ns: -1, sync, joints: (0..n).map(j).collect() }
+    }
+
     fn sample() -> Sample {
-        let sync =
-            SyncInfo { epoch: 2, safe: true, confirmed: false, proposal: 3, resume_ns: 9_000_000, state: [0.25; 6] };
-        Sample { run_id: 7, seq: 3, stamp_ns: 1_000_000, x: 0.5, v: -1.0, force: 2.0, delay_in_ns: -1, sync }
+        joints(1)
     }
 
     #[test]
-    fn golden_bytes_of_a_master_sample() {
-        let bytes = encode(&Message::Master(sample()));
-        let mut want = vec![3u8, 0, 0, 0, 0]; // version, variant 0 as u32
-        want.extend(7u64.to_le_bytes());
-        want.extend(3u64.to_le_bytes());
-        want.extend(1_000_000i64.to_le_bytes());
-        want.extend(0.5f64.to_le_bytes());
-        want.extend((-1.0f64).to_le_bytes());
-        want.extend(2.0f64.to_le_bytes());
-        want.extend((-1i64).to_le_bytes());
-        want.extend(2u32.to_le_bytes()); // sync: epoch, safe, confirmed, proposal, resume, state
-        want.push(1);
-        want.push(0);
-        want.extend(3u32.to_le_bytes());
-        want.extend(9_000_000i64.to_le_bytes());
-        for _ in 0..6 {
-            want.extend(0.25f64.to_le_bytes());
+    fn golden_bytes_of_master_samples_of_one_three_and_seven_joints() {
+        for n in [1usize, 3, 7] {
+            let bytes = encode(&Message::Master(joints(n)));
+            let mut want = vec![4u8, 0, 0, 0, 0]; // version, variant 0 as u32
+            want.extend(7u64.to_le_bytes());
+            want.extend(3u64.to_le_bytes());
+            want.extend(1_000_000i64.to_le_bytes());
+            want.extend((-1i64).to_le_bytes());
+            want.extend(2u32.to_le_bytes()); // sync: epoch, safe, confirmed, proposal, resume
+            want.push(1);
+            want.push(0);
+            want.extend(3u32.to_le_bytes());
+            want.extend(9_000_000i64.to_le_bytes());
+            want.extend((n as u64).to_le_bytes()); // the joint count
+            for j in 0..n {
+                let j = j as f64;
+                want.extend((0.5 + j).to_le_bytes());
+                want.extend((-1.0 - j).to_le_bytes());
+                want.extend((2.0 + j).to_le_bytes());
+                for _ in 0..6 {
+                    want.extend((0.25 + j).to_le_bytes());
+                }
+            }
+            assert_eq!(bytes, want, "{n} joints");
+            assert_eq!(bytes.len(), sample_bytes(n), "samples of {n} joints are fixed-size");
+            assert_eq!(decode(&bytes), Ok(Message::Master(joints(n))));
         }
-        assert_eq!(bytes, want);
-        assert_eq!(bytes.len(), SAMPLE_BYTES, "samples are fixed-size");
-        assert_eq!(encode(&Message::Slave(Sample { x: 9.0, ..sample() })).len(), SAMPLE_BYTES);
+    }
+
+    #[test]
+    fn a_sample_of_no_joint_or_of_more_than_sixteen_is_refused() {
+        for n in [0usize, 17] {
+            assert_eq!(decode(&encode(&Message::Slave(joints(n)))), Err(WireError::Joints(n)));
+        }
+        assert!(decode(&encode(&Message::Slave(joints(16)))).is_ok());
     }
 
     #[test]
     fn golden_bytes_of_an_operator_force() {
         // The payload a device driver publishes on teleop/<run>/operator/force (docs/src/reference/wire.md).
         let bytes = encode(&Message::Force(Force { seq: 2, force_n: 1.5 }));
-        let mut want = vec![3u8, 5, 0, 0, 0];
+        let mut want = vec![4u8, 5, 0, 0, 0];
         want.extend(2u64.to_le_bytes());
         want.extend(1.5f64.to_le_bytes());
         assert_eq!(bytes, want);
@@ -246,7 +279,7 @@ mod tests {
         // The master's start instant and planned end (docs/src/reference/wire.md).
         let start = Start { run_id: 7, start_unix_ns: 1_000, step_ns: 1_000_000, last_step: 60_000 };
         let bytes = encode(&Message::Start(start));
-        let mut want = vec![3u8, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
+        let mut want = vec![4u8, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
         want.extend(7u64.to_le_bytes());
         want.extend(1_000i64.to_le_bytes());
         want.extend(1_000_000i64.to_le_bytes());
@@ -260,7 +293,7 @@ mod tests {
     #[test]
     fn golden_bytes_of_a_clock_exchange() {
         let bytes = encode(&Message::ClockRequest(ClockRequest { run_id: 7, role: Role::Slave, seq: 2, t1_ns: -5 }));
-        let mut want = vec![3u8, 7, 0, 0, 0];
+        let mut want = vec![4u8, 7, 0, 0, 0];
         want.extend(7u64.to_le_bytes());
         want.extend(1u32.to_le_bytes()); // Role::Slave
         want.extend(2u64.to_le_bytes());
@@ -268,7 +301,7 @@ mod tests {
         assert_eq!(bytes, want);
         let reply = ClockReply { run_id: 7, role: Role::Emulator, seq: 2, t1_ns: 1, t2_ns: 2, t3_ns: 3 };
         let bytes = encode(&Message::ClockReply(reply));
-        assert_eq!(&bytes[..5], &[3u8, 8, 0, 0, 0]);
+        assert_eq!(&bytes[..5], &[4u8, 8, 0, 0, 0]);
         assert_eq!(bytes.len(), 5 + 8 + 4 + 8 * 4);
     }
 
@@ -276,7 +309,7 @@ mod tests {
     fn golden_bytes_of_a_plant_state_and_command() {
         // What a device driver publishes and receives (docs/src/guide/devices.md).
         let state = PlantState { run_id: 7, seq: 2, stamp_ns: -3, x: 0.5, v: -1.0, force_n: 2.0 };
-        let mut want = vec![3u8, 9, 0, 0, 0]; // version 3, variant 9 as u32
+        let mut want = vec![4u8, 9, 0, 0, 0]; // version 3, variant 9 as u32
         want.extend(7u64.to_le_bytes());
         want.extend(2u64.to_le_bytes());
         want.extend((-3i64).to_le_bytes());
@@ -286,7 +319,7 @@ mod tests {
         assert_eq!(encode(&Message::PlantState(state)), want);
         assert_eq!(want.len(), 53);
         let command = PlantCommand { run_id: 7, step: 4, stamp_ns: 5, t_ns: 6, force_n: -1.5 };
-        let mut want = vec![3u8, 10, 0, 0, 0];
+        let mut want = vec![4u8, 10, 0, 0, 0];
         want.extend(7u64.to_le_bytes());
         want.extend(4u64.to_le_bytes());
         want.extend(5i64.to_le_bytes());
@@ -312,13 +345,15 @@ mod tests {
         assert_eq!(decode(&trailing), Err(WireError::Trailing(1)));
         assert!(matches!(decode(&good[..good.len() - 1]), Err(WireError::Malformed(_))));
         assert!(matches!(decode(&[WIRE_VERSION, 200, 0, 0, 0]), Err(WireError::Malformed(_))), "unknown variant");
-        let nan = encode(&Message::Slave(Sample { v: f64::NAN, ..sample() }));
+        let mut nan = joints(3);
+        nan.joints[2].v = f64::NAN;
+        let nan = encode(&Message::Slave(nan));
         assert_eq!(decode(&nan), Err(WireError::NonFinite("v")));
         let mut bad_state = sample();
-        bad_state.sync.state[4] = f64::NEG_INFINITY;
-        assert_eq!(decode(&encode(&Message::Master(bad_state))), Err(WireError::NonFinite("sync.state")));
+        bad_state.joints[0].words[4] = f64::NEG_INFINITY;
+        assert_eq!(decode(&encode(&Message::Master(bad_state))), Err(WireError::NonFinite("words")));
         let mut bad_bool = good.clone();
-        bad_bool[65] = 2;
+        bad_bool[41] = 2; // sync.safe
         assert!(matches!(decode(&bad_bool), Err(WireError::Malformed(_))), "a bool is 0 or 1");
         let inf = encode(&Message::Force(Force { seq: 1, force_n: f64::INFINITY }));
         assert_eq!(decode(&inf), Err(WireError::NonFinite("force_n")));
@@ -434,8 +469,10 @@ mod tests {
     proptest! {
         #[test]
         fn samples_round_trip(run_id: u64, seq: u64, stamp_ns: i64, x in -1e9f64..1e9, v in -1e9f64..1e9, f in -1e9f64..1e9, d in -1i64..i64::MAX) {
-            let s = Sample { run_id, seq, stamp_ns, x, v, force: f, delay_in_ns: d, sync: SyncInfo { epoch: seq as u32, ..SyncInfo::default() } };
-            prop_assert_eq!(decode(&encode(&Message::Slave(s))).unwrap(), Message::Slave(s));
+            let joint = JointSample { x, v, force: f, words: [x; 6] };
+            let sync = SyncInfo { epoch: seq as u32, ..SyncInfo::default() };
+            let s = Sample { run_id, seq, stamp_ns, delay_in_ns: d, sync, joints: PerJoint::from_buf([joint]) };
+            prop_assert_eq!(decode(&encode(&Message::Slave(s.clone()))).unwrap(), Message::Slave(s));
         }
 
         /// Arbitrary bytes never panic the decoder, and whatever decodes re-encodes to
@@ -450,7 +487,7 @@ mod tests {
         /// Mutating one byte of a valid sample either fails to decode or decodes to
         /// something that re-encodes to the mutated bytes.
         #[test]
-        fn mutated_samples_are_rejected_or_exact(pos in 0usize..SAMPLE_BYTES, byte: u8) {
+        fn mutated_samples_are_rejected_or_exact(pos in 0usize..sample_bytes(1), byte: u8) {
             let mut bytes = encode(&Message::Master(sample()));
             bytes[pos] = byte;
             if let Ok(m) = decode(&bytes) {

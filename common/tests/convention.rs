@@ -16,7 +16,7 @@ fn rows_bits(s: &Scenario) -> Vec<u64> {
     let sim = simulate(s, &Scheme::all());
     sim.runs
         .iter()
-        .flat_map(|r| &r.rows)
+        .flat_map(|r| r.rows())
         .flat_map(|r| [r.master.x, r.master.u, r.master.xmhat, r.slave.x, r.slave.u, r.slave.xshat])
         .map(f64::to_bits)
         .collect()
@@ -47,7 +47,7 @@ fn case_ii(mode: &str) -> (ErrorSummary, f64, f64) {
         "scheme = \"proposed\"\n[delay]\nm2s = {{ kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2 }}\n\
          s2m = {{ kind = \"sine\", mean_s = 0.5, amplitude_s = 0.3 }}\nestimate = \"{mode}\"\n"
     ));
-    let errors = simulate(&s, &[Scheme::PROPOSED]).runs[0].errors;
+    let errors = *simulate(&s, &[Scheme::PROPOSED]).runs[0].errors();
     let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     let (mut worst, mut sum) = (0.0f64, 0.0);
     for _ in 0..=s.steps() {

@@ -32,29 +32,29 @@ fn external(role: Role, limit: f64) -> Box<dyn Node> {
 fn the_master_uses_the_measured_state_and_commands_no_force_on_a_device_fault() {
     let mut node = external(Role::Master, 0.5);
     node.step(0, &[]);
-    let t = *node.telemetry();
+    let t = node.telemetry()[0];
     assert!(t.device_fault && t.safe && t.u == 0.0 && t.device_age_ns.is_none(), "no state yet: {t:?}");
 
     node.set_plant_state(PlantState::at(0, 0.2, 1.0, 0.3));
     node.set_plant_state(PlantState::at(-MS, 9.0, 9.0, 9.0)); // older: ignored
     let sample = node.step(MS, &[]);
-    let t = *node.telemetry();
+    let t = node.telemetry()[0];
     assert_eq!(t.device_age_ns, Some(MS));
     assert!(!t.device_fault);
     assert_eq!((t.x, t.v, t.force), (0.2 + 1.0 * 1e-3, 1.0, 0.3), "carried forward by v age");
-    assert_eq!((sample.x, sample.v), (t.x, t.v));
+    assert_eq!((sample.first().x, sample.first().v), (t.x, t.v));
     assert!(t.u.abs() <= 0.5, "saturated: {}", t.u);
     // Unsaturated, the same step commands more than the limit: the saturation acted.
     let mut free = external(Role::Master, 100.0);
     free.step(0, &[]);
     free.set_plant_state(PlantState::at(0, 0.2, 1.0, 0.3));
     free.step(MS, &[]);
-    assert!(free.telemetry().u.abs() > 0.5, "{}", free.telemetry().u);
-    assert_eq!(t.u, free.telemetry().u.clamp(-0.5, 0.5));
+    assert!(free.telemetry()[0].u.abs() > 0.5, "{}", free.telemetry()[0].u);
+    assert_eq!(t.u, free.telemetry()[0].u.clamp(-0.5, 0.5));
 
     // 11 ms after the last state: a device fault, no force.
     node.step(11 * MS, &[]);
-    let t = *node.telemetry();
+    let t = node.telemetry()[0];
     assert!(t.device_fault && t.safe && t.u == 0.0, "{t:?}");
     assert_eq!(t.device_age_ns, Some(11 * MS));
 }
@@ -64,11 +64,11 @@ fn the_slave_holds_with_damping_on_a_device_fault() {
     let mut node = external(Role::Slave, 100.0);
     node.set_plant_state(PlantState::at(0, 0.3, 0.5, 0.2));
     node.step(0, &[]);
-    assert!(!node.telemetry().safe, "fresh state, link within its bound");
+    assert!(!node.telemetry()[0].safe, "fresh state, link within its bound");
     node.step(20 * MS, &[]);
-    let t = *node.telemetry();
+    let t = node.telemetry()[0];
     assert!(t.device_fault && t.safe);
-    let p = Scenario::paper().models.params;
+    let p = Scenario::paper().models().params;
     // It holds where it was when safe mode began (the latest state carried forward by
     // its velocity, no further than the 10 ms timeout), from that state:
     // -Bs vs - Ks (xs - hold), no environment term.
@@ -86,7 +86,7 @@ fn a_simulated_plant_ignores_measured_states() {
     for k in 0..5 {
         assert_eq!(a.step(k * MS, &[]), b.step(k * MS, &[]));
     }
-    assert!(a.telemetry().device_age_ns.is_none() && !a.telemetry().device_fault);
+    assert!(a.telemetry()[0].device_age_ns.is_none() && !a.telemetry()[0].device_fault);
 }
 
 /// Both nodes with external plants, each a [`SimulatedDevice`] stepped every `device_ns`
@@ -110,13 +110,20 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
     let mut devices = [
         SimulatedDevice::new(
             Role::Master,
-            &setup.models,
-            setup.xm0,
-            setup.vm0,
-            setup.operator_force.clone(),
+            &setup.first().models,
+            setup.first().xm0,
+            setup.first().vm0,
+            setup.first().operator_force.clone(),
             Signal::Zero,
         ),
-        SimulatedDevice::new(Role::Slave, &setup.models, setup.xs0, setup.vs0, Signal::Zero, Signal::Zero),
+        SimulatedDevice::new(
+            Role::Slave,
+            &setup.first().models,
+            setup.first().xs0,
+            setup.first().vs0,
+            Signal::Zero,
+            Signal::Zero,
+        ),
     ];
     let mut channels = [VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone())];
     // In flight: (arrival, state) to each node, (arrival, command) to each device.
@@ -126,7 +133,7 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
     // The devices publish at rest before the run starts, as `teleop device` does.
     let mut t_dev = -20 * MS;
     let (mut arrived, mut sq) = (Vec::new(), [0.0; 2]);
-    let target = simulate_target(&s);
+    let target = simulate_target(&s, 0);
     for (k, tp) in target.iter().enumerate() {
         let t = k as i64 * MS;
         while t_dev <= t {
@@ -154,13 +161,13 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
             // The master hears s2m (channel 1), the slave m2s (channel 0).
             channels[1 - d].deliver(t, &mut arrived);
             sent.push(nodes[d].step(t, &arrived));
-            commands[d].push((t + transport_ns, nodes[d].telemetry().u));
+            commands[d].push((t + transport_ns, nodes[d].telemetry()[0].u));
         }
         for (d, sample) in sent.into_iter().enumerate() {
             channels[d].send(sample.stamp_ns, sample);
         }
-        sq[0] += (nodes[0].telemetry().x - tp.xm).powi(2);
-        sq[1] += (nodes[1].telemetry().x - tp.xs).powi(2);
+        sq[0] += (nodes[0].telemetry()[0].x - tp.xm).powi(2);
+        sq[1] += (nodes[1].telemetry()[0].x - tp.xs).powi(2);
     }
     let n = target.len() as f64;
     ((sq[0] / n).sqrt(), (sq[1] / n).sqrt())
@@ -177,7 +184,7 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
 #[test]
 fn external_plants_co_simulated_with_their_devices_track_the_in_process_run() {
     let s = Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-nominal.toml")).unwrap();
-    let e = common::sim::simulate(&s, &[Scheme::PROPOSED]).runs[0].errors;
+    let e = *common::sim::simulate(&s, &[Scheme::PROPOSED]).runs[0].errors();
     for transport_ns in [300_000, MS] {
         let lead_s = (transport_ns + 250_000 + 500_000) as f64 * 1e-9;
         let (m, sl) = co_simulated(lead_s, 500_000, transport_ns);

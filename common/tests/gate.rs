@@ -50,7 +50,7 @@ fn ungated(s: &Scenario, scheme: Scheme) -> Vec<(Telemetry, Telemetry)> {
             let ss = slave.step(k * s.step_ns, &to_s);
             m2s.send(ms.stamp_ns, ms);
             s2m.send(ss.stamp_ns, ss);
-            (*master.telemetry(), *slave.telemetry())
+            (master.telemetry()[0], slave.telemetry()[0])
         })
         .collect()
 }
@@ -102,13 +102,13 @@ fn the_gate_passes_every_genuine_sample_of_the_paper_scenarios_and_changes_nothi
                     v = v.max(p.v.abs());
                     a = a.max(((q.v - p.v) / (s.step_ns as f64 * 1e-9)).abs());
                 }
-                fh = fh.max(s.operator_force.at(w[0].0.t_ns as f64 * 1e-9).abs());
+                fh = fh.max(s.joints[0].operator_force.at(w[0].0.t_ns as f64 * 1e-9).abs());
                 fe = fe.max(w[0].1.force.abs());
             }
         }
     }
     eprintln!("paper scenarios: |x| <= {x:.3} rad, |v| <= {v:.3} rad/s, |Fhext| <= {fh:.3}, |Fe| <= {fe:.3} N m, |a| <= {a:.2} rad/s^2");
-    let l = Limits::default().master;
+    let l = Limits::default().master[0];
     for (what, limit, seen) in [
         ("position", l.position_rad, x),
         ("velocity", l.velocity_rad_s, v),
@@ -126,15 +126,15 @@ fn short() -> Scenario {
 /// A forgery the gate must drop, and the verdict it must give; the test builds each one
 /// outside the limits (or the clock, or the continuity envelope) with room to spare.
 fn outside() -> impl Strategy<Value = (Forgery, Verdict)> {
-    let l = Limits::default();
+    let (l, m) = (Limits::default(), Limits::default().master[0]);
     let sign = prop_oneof![Just(1.0), Just(-1.0)];
     let forged = prop_oneof![
         (1.001f64..1000.0, sign.clone())
-            .prop_map(move |(f, s)| (Forged::Position(s * f * l.master.position_rad), Verdict::Implausible)),
+            .prop_map(move |(f, s)| (Forged::Position(s * f * m.position_rad), Verdict::Implausible)),
         (1.001f64..100.0, sign.clone())
-            .prop_map(move |(f, s)| (Forged::Velocity(s * f * l.master.velocity_rad_s), Verdict::Implausible)),
+            .prop_map(move |(f, s)| (Forged::Velocity(s * f * m.velocity_rad_s), Verdict::Implausible)),
         (1.001f64..100.0, sign.clone())
-            .prop_map(move |(f, s)| (Forged::Force(s * f * l.master.force_n), Verdict::Implausible)),
+            .prop_map(move |(f, s)| (Forged::Force(s * f * m.force_n), Verdict::Implausible)),
         (1i64..10 * S).prop_map(move |a| (Forged::Ahead(l.stamp_margin_ns + a), Verdict::Future)),
         // 0.05 rad or more against at most 10.5 mrad (a dt^2 / 2 + tolerance over a
         // stamp gap of at most 1 ms) plus |v| dt <= 3 mrad: a jump.
@@ -143,7 +143,7 @@ fn outside() -> impl Strategy<Value = (Forgery, Verdict)> {
     // After the first genuine samples have arrived (0.4 s), so that a jump has a reference.
     (500i64..2000, prop_oneof![Just(Direction::M2s), Just(Direction::S2m)], 1i64..=H, forged).prop_map(
         |(ms, direction, after_ns, (forged, verdict))| {
-            (Forgery { t_ns: ms * H, direction, forged, mode: Mode::Extra { after_ns } }, verdict)
+            (Forgery { joint: 0, t_ns: ms * H, direction, forged, mode: Mode::Extra { after_ns } }, verdict)
         },
     )
 }
@@ -158,7 +158,13 @@ fn maybe() -> impl Strategy<Value = Forgery> {
         (0i64..6_000_000).prop_map(Forged::Ahead),
     ];
     (0i64..2000, prop_oneof![Just(Direction::M2s), Just(Direction::S2m)], 1i64..=H, forged).prop_map(
-        |(ms, direction, after_ns, forged)| Forgery { t_ns: ms * H, direction, forged, mode: Mode::Extra { after_ns } },
+        |(ms, direction, after_ns, forged)| Forgery {
+            joint: 0,
+            t_ns: ms * H,
+            direction,
+            forged,
+            mode: Mode::Extra { after_ns },
+        },
     )
 }
 
@@ -215,7 +221,7 @@ fn the_forgery_of_issue_15_is_dropped_on_both_sides() {
     let mut forgeries = Vec::new();
     for direction in [Direction::M2s, Direction::S2m] {
         for (t_ms, forged) in [(800, Forged::Position(1000.0)), (900, Forged::Ahead(30 * H))] {
-            forgeries.push(Forgery { t_ns: t_ms * H, direction, forged, mode: Mode::Extra { after_ns: 0 } });
+            forgeries.push(Forgery { joint: 0, t_ns: t_ms * H, direction, forged, mode: Mode::Extra { after_ns: 0 } });
         }
     }
     let clean = run(&s, Scheme::PROPOSED, &[]).0;
@@ -241,7 +247,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
     // then, in another run, every slave sample to the master has v = 100 rad/s.
     for (direction, forged) in [(Direction::M2s, Forged::Position(1e4)), (Direction::S2m, Forged::Velocity(100.0))] {
         let forgeries: Vec<Forgery> =
-            (3000..4000).map(|ms| Forgery { t_ns: ms * H, direction, forged, mode: Mode::Replace }).collect();
+            (3000..4000).map(|ms| Forgery { joint: 0, t_ns: ms * H, direction, forged, mode: Mode::Replace }).collect();
         let clean = run(&s, Scheme::PROPOSED, &[]).0;
         let mut sim = Simulator::with_forgeries(&s, Scheme::PROPOSED, &forgeries);
         let (mut enter, mut leave) = ([None; 2], [None; 2]);
@@ -299,7 +305,7 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
         // (A spring-damper around the position at entry: it stops within millimetres.)
         assert!(hold.0 < 0.02, "the slave held within {} rad", hold.0);
         // And the run comes back to the clean one.
-        let (end, last) = (clean.last().unwrap(), (sim.master().telemetry(), sim.slave().telemetry()));
+        let (end, last) = (clean.last().unwrap(), (sim.master().telemetry()[0], sim.slave().telemetry()[0]));
         for (what, got, want) in [("master", last.0.x, end.0.x), ("slave", last.1.x, end.1.x)] {
             assert!((got - want).abs() < 0.05, "{what} at the end {got} vs {want} in the clean run");
         }

@@ -72,10 +72,10 @@ fn eq11_mismatch(step_s: f64) -> (f64, f64) {
         "duration_s = 10.0\nstep_s = {step_s}\n[master]\nx0 = 0.0\n[slave]\nx0 = 0.0\n\
          [delay]\nm2s = {{ kind = \"constant\", delay_s = 0.3 }}\ns2m = {{ kind = \"constant\", delay_s = 0.3 }}\n"
     ));
-    let m = &s.models;
+    let m = s.models();
     let h = s.step_ns as f64 * 1e-9;
     let delay_steps = (0.3 / h).round() as i64;
-    let f = |t: f64| s.operator_force.at(t);
+    let f = |t: f64| s.joints[0].operator_force.at(t);
     let mut sim = Simulator::new(&s, Scheme::PROPOSED);
     let mut z = nalgebra::Vector4::<f64>::zeros();
     let (mut worst, mut scale) = (0.0f64, 0.0f64);
@@ -116,7 +116,7 @@ fn five_millisecond_delay_stays_on_the_target() {
         "[delay]\nm2s = { kind = \"constant\", delay_s = 0.005 }\ns2m = { kind = \"constant\", delay_s = 0.005 }\n",
     );
     let sim = simulate(&s, &[Scheme::PROPOSED]);
-    let e = sim.runs[0].errors;
+    let e = *sim.runs[0].errors();
     eprintln!("5 ms delay: {e:?}");
     assert!(e.max_exm < 3e-3 && e.max_exs < 3e-3, "{e:?}");
 }
@@ -142,8 +142,8 @@ fn halving_the_step_changes_the_rms_errors_little_and_at_first_order() {
         let (a, b, c) = (at(0.001), at(0.0005), at(0.00025));
         for ((ra, rb), rc) in a.runs.iter().zip(&b.runs).zip(&c.runs) {
             let triples = [
-                ("rms exm", ra.errors.rms_exm, rb.errors.rms_exm, rc.errors.rms_exm),
-                ("rms exs", ra.errors.rms_exs, rb.errors.rms_exs, rc.errors.rms_exs),
+                ("rms exm", ra.errors().rms_exm, rb.errors().rms_exm, rc.errors().rms_exm),
+                ("rms exs", ra.errors().rms_exs, rb.errors().rms_exs, rc.errors().rms_exs),
             ];
             for (what, x, y, z) in triples {
                 let change = (x - y).abs() / y;
@@ -170,8 +170,8 @@ fn errors(name: &str) -> (ErrorSummary, ErrorSummary, f64) {
     let s = load(name);
     let sim = simulate(&s, &Scheme::all());
     let bound =
-        sim.runs.iter().flat_map(|r| &r.rows).map(|r| r.master.x.abs().max(r.slave.x.abs())).fold(0.0, f64::max);
-    (sim.runs[0].errors, sim.runs[1].errors, bound)
+        sim.runs.iter().flat_map(|r| r.rows()).map(|r| r.master.x.abs().max(r.slave.x.abs())).fold(0.0, f64::max);
+    (*sim.runs[0].errors(), *sim.runs[1].errors(), bound)
 }
 
 /// Section V's claims, per scenario. What holds and what does not is pinned here and
@@ -215,5 +215,5 @@ fn the_scenario_files_are_the_papers_values() {
     let table = |name: &str| toml::Value::Table(file.spec.schemes[name].clone());
     assert_eq!(table("wave").try_into::<WaveParams>().unwrap(), WaveParams::default());
     assert_eq!(table("tdpa").try_into::<TdpaParams>().unwrap(), TdpaParams::default());
-    assert_eq!(simulate_target(&file).len(), 20_001);
+    assert_eq!(simulate_target(&file, 0).len(), 20_001);
 }

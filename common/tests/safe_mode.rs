@@ -61,7 +61,7 @@ fn run(f: &Faults) -> Outcome {
     );
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
-    let target = simulate_target(&s);
+    let target = simulate_target(&s, 0);
     let fault_start = [&f.m2s_dark, &f.s2m_dark, &f.master_down, &f.slave_down]
         .iter()
         .filter(|r| !r.is_empty())
@@ -85,23 +85,23 @@ fn run(f: &Faults) -> Outcome {
         m2s.deliver(t, &mut to_s);
         // A restart: a new node, at rest where the old one was last recorded.
         if t == f.master_down.end && !f.master_down.is_empty() {
-            master = Scheme::PROPOSED.node(Role::Master, setup.clone(), Some(mt.x));
+            master = Scheme::PROPOSED.node(Role::Master, setup.clone(), Some(&[mt.x]));
         }
         if t == f.slave_down.end && !f.slave_down.is_empty() {
-            slave = Scheme::PROPOSED.node(Role::Slave, setup.clone(), Some(st.x));
+            slave = Scheme::PROPOSED.node(Role::Slave, setup.clone(), Some(&[st.x]));
         }
         let master_up = !f.master_down.contains(&t);
         let slave_up = !f.slave_down.contains(&t);
         if master_up {
             let ms = master.step(t, &to_m);
-            mt = *master.telemetry();
+            mt = master.telemetry()[0];
             if !f.m2s_dark.contains(&t) {
                 m2s.send(ms.stamp_ns, ms);
             }
         }
         if slave_up {
             let ss = slave.step(t, &to_s);
-            st = *slave.telemetry();
+            st = slave.telemetry()[0];
             if !f.s2m_dark.contains(&t) {
                 s2m.send(ss.stamp_ns, ss);
             }
@@ -119,7 +119,7 @@ fn run(f: &Faults) -> Outcome {
         }
         if mt.safe && master_up {
             // No force reflection: um is the master's own impedance only.
-            let p = &s.models.params;
+            let p = s.models().params;
             let own = -p.alpha * mt.force - p.bm * mt.v - p.km * mt.x;
             assert!((mt.u - own).abs() < 1e-9, "t = {t}: um {} vs {own}", mt.u);
         }

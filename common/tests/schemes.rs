@@ -21,7 +21,7 @@ fn scenario(delay: &str, extra: &str) -> Scenario {
 
 fn run(s: &Scenario, scheme: Scheme) -> (Vec<Row>, EnergySummary) {
     let sim = simulate(s, &[scheme]);
-    let rows = sim.runs.into_iter().next().unwrap().rows;
+    let rows = sim.runs.into_iter().next().unwrap().joints.remove(0).rows;
     let e = EnergySummary::of(&rows);
     (rows, e)
 }
@@ -123,7 +123,7 @@ fn tdpa_observed_energy_stays_non_negative_with_the_controller_and_not_without()
 /// (`Fm = Fs`, `vsd = vm`) and TDPA's controllers have nothing to dissipate (`F = Fs`,
 /// `xd = xm`). Returns `(xm, xs)` on the grid.
 fn delay_free(s: &Scenario, scheme: Scheme) -> Vec<(f64, f64)> {
-    let m: &Models = &s.models;
+    let m: &Models = s.models();
     let p = &m.params;
     // xm, vm, w1, w2, xs, vs, xsd
     let f = |t: f64, x: &[f64; 7]| -> [f64; 7] {
@@ -352,8 +352,10 @@ fn a_pair_steps_as_its_two_nodes_alone() {
             let (lm, ls) = (master.step(t_ns, &am), slave.step(t_ns, &as_));
             assert_eq!(format!("{pm:?}"), format!("{lm:?}"), "{scheme}: master's sample at step {k}");
             assert_eq!(format!("{ps:?}"), format!("{ls:?}"), "{scheme}: slave's sample at step {k}");
-            let (pt, lt) =
-                ((pair.master().telemetry(), pair.slave().telemetry()), (master.telemetry(), slave.telemetry()));
+            let (pt, lt) = (
+                (pair.master().telemetry()[0], pair.slave().telemetry()[0]),
+                (master.telemetry()[0], slave.telemetry()[0]),
+            );
             assert_eq!(format!("{pt:?}"), format!("{lt:?}"), "{scheme}: telemetry at step {k}");
             safe |= pt.0.safe;
             if !(2000..3500).contains(&k) {
@@ -362,7 +364,7 @@ fn a_pair_steps_as_its_two_nodes_alone() {
             }
         }
         assert!(safe, "{scheme}: the outage puts the master in safe mode");
-        assert!(!pair.master().telemetry().safe, "{scheme}: and it comes back");
+        assert!(!pair.master().telemetry()[0].safe, "{scheme}: and it comes back");
         let twinned = pair.twinned_steps();
         match (scheme == Scheme::PROPOSED, jm == js) {
             (true, true) => assert!(twinned > steps as u64 / 2, "{scheme}: {twinned} of {steps} steps twinned"),

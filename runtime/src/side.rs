@@ -116,8 +116,8 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let session = args.zenoh.open().await.map_err(Failure::Input);
     let session = side.or_account(session)?;
     let declared = declare(&side, &session).await;
-    let Declared { io, held, mut control, sync } = side.or_account(declared)?;
-    let started = handshake(&side, &session, &mut control, &sync, &stop).await;
+    let Declared { io, held, mut control, sync, foreign_version } = side.or_account(declared)?;
+    let started = handshake(&side, &session, &mut control, &sync, &foreign_version, &stop).await;
     let started = side.or_account(started)?;
     let files = side.or_account(open_recording(&side, &started))?;
     let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await;
@@ -218,6 +218,9 @@ struct Declared {
     held: Held,
     control: Control,
     sync: ClockSync,
+    /// The wire version of the last message of another version on the control key (0:
+    /// none came).
+    foreign_version: Arc<std::sync::atomic::AtomicU8>,
 }
 
 /// Declares the side's publishers and subscribers in a fixed order: its sample
@@ -233,11 +236,12 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
     let peer_key = if side.args.direct { keys.tx(peer) } else { keys.rx(peer) };
     let samples = subscribe_samples(side, session, peer_key, tx.clone(), counters.clone()).await?;
-    let force = if role == Role::Master && matches!(side.scenario.operator_force, common::signal::Signal::External) {
-        Some(subscribe_force(side, session, tx.clone(), counters.clone()).await?)
-    } else {
-        None
-    };
+    let force =
+        if role == Role::Master && matches!(side.scenario.joints[0].operator_force, common::signal::Signal::External) {
+            Some(subscribe_force(side, session, tx.clone(), counters.clone()).await?)
+        } else {
+            None
+        };
     let plant = match (side.scenario.plant(role).kind, side.scenario.ros2()) {
         (common::plant::PlantKind::Simulated, _) => None,
         (common::plant::PlantKind::Ros2, Some(spec)) => {
@@ -246,18 +250,26 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
         _ => Some(PlantLink::open(session, keys, side.role.name(), id, side.clock, tx.clone()).await?),
     };
     let watch = if side.scenario.spec.ros2_watch.enabled {
-        let params = side.scenario.models.params;
+        let params = side.scenario.models().params;
         Some(ros2::Watch::open(session, side.role.name(), &side.scenario.spec.ros2_watch, params).await?)
     } else {
         None
     };
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
+    let foreign_version = Arc::new(std::sync::atomic::AtomicU8::new(0));
+    let seen = foreign_version.clone();
     let control_sub = session
         .declare_subscriber(keys.control())
-        .callback(move |sample| {
-            if let Ok(m) = decode(&sample.payload().to_bytes()) {
+        .callback(move |sample| match decode(&sample.payload().to_bytes()) {
+            Ok(m) => {
                 let _ = ctl_tx.send(m);
             }
+            Err(common::wire::WireError::Version(v)) => {
+                if seen.swap(v, Ordering::Relaxed) != v {
+                    tracing::error!("{}", other_version(v));
+                }
+            }
+            Err(_) => {}
         })
         .await
         .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?;
@@ -276,7 +288,7 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
     let control = Control { clock: sync.view(), publisher: control_pub, inbox: ctl_rx, me };
     let io = LoopIo { publisher, inbound: rx, plant, watch };
     let held = Held { samples, force, control: control_sub, _inbound: tx, counters };
-    Ok(Declared { io, held, control, sync })
+    Ok(Declared { io, held, control, sync, foreign_version })
 }
 
 /// Subscribes to the peer's samples on `key`: each is decoded in the callback, checked
@@ -348,6 +360,7 @@ async fn handshake(
     session: &zenoh::Session,
     ctl: &mut Control,
     sync: &ClockSync,
+    foreign_version: &std::sync::atomic::AtomicU8,
     stop: &AtomicBool,
 ) -> Result<Started, Failure> {
     let (role, args) = (side.role, side.args);
@@ -379,7 +392,10 @@ async fn handshake(
         }
         Err(e) => {
             let _ = session.close().await;
-            return Err(Failure::Run(anyhow!("{e}")));
+            return Err(match foreign_version.load(Ordering::Relaxed) {
+                0 => Failure::Run(anyhow!("{e}")),
+                v => Failure::Input(anyhow!("{e}: {}", other_version(v))),
+            });
         }
     };
     sync.set_running();
@@ -397,6 +413,12 @@ async fn handshake(
         est.err_ns as f64 * 1e-6
     );
     Ok(Started { start, length_from, rejoining, clock })
+}
+
+/// Why a process of wire version `v` cannot be this one's peer.
+fn other_version(v: u8) -> String {
+    let ours = common::wire::WIRE_VERSION;
+    format!("a process of wire version {v} is on this run's control key; this build speaks wire version {ours} (every process of a run needs the same build)")
 }
 
 /// Whose length the run has. The master's length is the run's: a follower (or a master
@@ -456,11 +478,13 @@ async fn step_loop(
             crate::clock::precise_timers();
             // Checked by `prepare` at start-up; kept until the loop ends.
             let entered = realtime.and_then(|r| r.enter().map_err(|e| tracing::error!("{e}")).ok());
-            if let Some(x) = resume_x {
+            if let Some(x) = &resume_x {
                 clock_loop.update();
                 plan.first_step = stepper::rejoin_step(clock_loop.now_ns(), start, step_ns);
+                let x: Vec<String> = x.iter().map(|x| format!("{x:.6}")).collect();
+                let x = x.join(", ");
                 tracing::warn!(
-                    "{} rejoins the run at t = {:.3} s, its plant at rest at x = {x:.6}; safe mode until re-aligned",
+                    "{} rejoins the run at t = {:.3} s, its plant at rest at x = {x}; safe mode until re-aligned",
                     role.name(),
                     plan.first_step as f64 * step_ns as f64 * 1e-9
                 );
@@ -472,11 +496,15 @@ async fn step_loop(
                 if let (Some(p), Some(c)) = (plant.as_mut(), command) {
                     p.command(c);
                 }
-                let bytes =
-                    encode(&if role == Role::Master { Message::Master(*sample) } else { Message::Slave(*sample) });
+                let bytes = encode(&if role == Role::Master {
+                    Message::Master(sample.clone())
+                } else {
+                    Message::Slave(sample.clone())
+                });
                 let _ = publisher.put(bytes).wait();
                 if let Some(w) = &watch {
-                    w.step(telemetry.t_ns / step_ns, start + telemetry.t_ns, telemetry);
+                    let t_ns = telemetry[0].t_ns;
+                    w.step(t_ns / step_ns, start + t_ns, telemetry);
                 }
             });
             let rt = entered.is_some();
@@ -506,7 +534,7 @@ fn loop_plan(side: &SideConfig<'_>, start: &Start, external_plant: bool) -> Loop
         first_step: 0,
         last_step: start.last_step,
         trace_every: side.args.trace_every as i64,
-        limits: side.scenario.limits,
+        limits: side.scenario.limits.clone(),
         horizon_ns: side.setup.horizon_ns,
         delay_bound_ns: side.setup.delay_bound_ns,
         external_plant,

@@ -33,40 +33,64 @@ fn fmt_complex(v: &[Complex<f64>]) -> String {
     v.iter().map(|c| format!("{:.4}{:+.4}i", c.re, c.im)).collect::<Vec<_>>().join(", ")
 }
 
+/// The analysis of every joint's models: for one joint the report of before; for
+/// several, each joint's in turn (text) or in `joints` (JSON).
 pub fn run(args: &AnalyzeArgs) -> Result<(), Failure> {
     let scenario = load_scenario(&args.scenario)?;
-    let m = &scenario.models;
     let grid = FrequencyGrid::default();
-    let r: Report = report(m, &grid).map_err(|e| Failure::Input(anyhow::anyhow!("{}: {e}", scenario.name)))?;
-    if args.json {
-        let p = &r.passivity;
-        let json = serde_json::json!({
-            "scenario": scenario.name,
-            "master_denominator": m.master_den.0,
-            "slave_denominator": m.slave_den.0,
-            "Am": m.am.row_iter().map(|row| row.iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
-            "bm": m.bm.as_slice(), "bf": m.bf.as_slice(), "bnm": m.bnm.as_slice(),
-            "As": m.a_s.row_iter().map(|row| row.iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
-            "bs": m.b_s.as_slice(), "bns": m.bns.as_slice(),
-            "eig_am": complex_json(&r.eig_am),
-            "eig_as": complex_json(&r.eig_as),
-            "gamma_master": r.gamma_master.bisection,
-            "gamma_slave": r.gamma_slave.bisection,
-            "gamma_master_detail": norm_json(&r.gamma_master),
-            "gamma_slave_detail": norm_json(&r.gamma_slave),
-            "gamma_master_position_only": norm_json(&r.gamma_master_position),
-            "gamma_slave_position_only": norm_json(&r.gamma_slave_position),
-            "passivity_min": p.min,
-            "passivity_min_w": p.min_w_rad_s,
-            "passivity_negative_bands_rad_s": p.negative_bands_rad_s,
-            "passivity_grid": { "w_min_rad_s": p.grid.w_min_rad_s, "w_max_rad_s": p.grid.w_max_rad_s, "points": p.grid.points },
-        });
-        print_out(&serde_json::to_string_pretty(&json).map_err(anyhow::Error::from)?);
-        return Ok(());
+    let several = scenario.joint_count() > 1;
+    let mut texts = Vec::new();
+    let mut jsons = Vec::new();
+    for (j, joint) in scenario.joints.iter().enumerate() {
+        let m = &joint.models;
+        let name = if several { format!("{} joint {}", scenario.name, j + 1) } else { scenario.name.clone() };
+        let r: Report = report(m, &grid).map_err(|e| Failure::Input(anyhow::anyhow!("{name}: {e}")))?;
+        jsons.push(joint_json(&scenario.name, m, &r));
+        texts.push(joint_text(&name, m, &r));
     }
+    if args.json {
+        let json = match jsons.as_slice() {
+            [one] => one.clone(),
+            _ => serde_json::json!({ "scenario": scenario.name, "joints": jsons }),
+        };
+        print_out(&serde_json::to_string_pretty(&json).map_err(anyhow::Error::from)?);
+    } else {
+        print_out(texts.join("\n\n").trim_end());
+    }
+    Ok(())
+}
+
+/// One joint's analysis as JSON.
+fn joint_json(scenario: &str, m: &common::model::Models, r: &Report) -> serde_json::Value {
+    let p = &r.passivity;
+    serde_json::json!({
+        "scenario": scenario,
+        "master_denominator": m.master_den.0,
+        "slave_denominator": m.slave_den.0,
+        "Am": m.am.row_iter().map(|row| row.iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "bm": m.bm.as_slice(), "bf": m.bf.as_slice(), "bnm": m.bnm.as_slice(),
+        "As": m.a_s.row_iter().map(|row| row.iter().copied().collect::<Vec<_>>()).collect::<Vec<_>>(),
+        "bs": m.b_s.as_slice(), "bns": m.bns.as_slice(),
+        "eig_am": complex_json(&r.eig_am),
+        "eig_as": complex_json(&r.eig_as),
+        "gamma_master": r.gamma_master.bisection,
+        "gamma_slave": r.gamma_slave.bisection,
+        "gamma_master_detail": norm_json(&r.gamma_master),
+        "gamma_slave_detail": norm_json(&r.gamma_slave),
+        "gamma_master_position_only": norm_json(&r.gamma_master_position),
+        "gamma_slave_position_only": norm_json(&r.gamma_slave_position),
+        "passivity_min": p.min,
+        "passivity_min_w": p.min_w_rad_s,
+        "passivity_negative_bands_rad_s": p.negative_bands_rad_s,
+        "passivity_grid": { "w_min_rad_s": p.grid.w_min_rad_s, "w_max_rad_s": p.grid.w_max_rad_s, "points": p.grid.points },
+    })
+}
+
+/// One joint's analysis as text, headed by `name`.
+fn joint_text(name: &str, m: &common::model::Models, r: &Report) -> String {
     let mut s = String::new();
     use std::fmt::Write as _;
-    let _ = writeln!(s, "{}: closed-loop models of eqs. (7) and (9), observable canonical form", scenario.name);
+    let _ = writeln!(s, "{name}: closed-loop models of eqs. (7) and (9), observable canonical form");
     let _ = writeln!(s, "master denominator (s^0..s^4): {:?}", m.master_den.0);
     let _ = writeln!(s, "Am =\n{}", fmt_matrix(&m.am));
     let _ = writeln!(s, "bm = {:?}  bf = {:?}  bnm = {:?}", m.bm.as_slice(), m.bf.as_slice(), m.bnm.as_slice());
@@ -102,8 +126,7 @@ pub fn run(args: &AnalyzeArgs) -> Result<(), Failure> {
         let bands: Vec<String> = p.negative_bands_rad_s.iter().map(|(a, b)| format!("[{a:.6}, {b:.6}]")).collect();
         let _ = writeln!(s, "  negative on {} (rad/s): NOT passive there", bands.join(" and "));
     }
-    print_out(s.trim_end());
-    Ok(())
+    s
 }
 
 #[allow(clippy::print_stdout)]

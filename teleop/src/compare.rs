@@ -13,7 +13,7 @@ use anyhow::{anyhow, Context};
 use common::output::{CompareRow, RecordWriter};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
-use common::sim::{simulate_scheme, simulate_target};
+use common::sim::{simulate_scheme, simulate_targets};
 use condition::Condition;
 use std::path::{Path, PathBuf};
 
@@ -75,8 +75,8 @@ fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &
 /// Every scheme of `schemes` in one cell, simulated.
 fn simulate_cell(cell: &Cell, schemes: &[Scheme]) -> Vec<CompareRow> {
     let s = &cell.scenario;
-    let target = simulate_target(s);
-    let limit = s.limits.master.position_rad.min(s.limits.slave.position_rad);
+    let target = simulate_targets(s);
+    let limit = s.limits.master[0].position_rad.min(s.limits.slave[0].position_rad);
     schemes
         .iter()
         .map(|&scheme| CompareRow::of(&cell.condition.name, &simulate_scheme(s, scheme, &target), limit, false))
@@ -86,7 +86,7 @@ fn simulate_cell(cell: &Cell, schemes: &[Scheme]) -> Vec<CompareRow> {
 /// Every scheme of `schemes` in one cell, each a networked run in `out/net/<cell>/`.
 fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<Vec<CompareRow>> {
     let s = &cell.scenario;
-    let limit = s.limits.master.position_rad.min(s.limits.slave.position_rad);
+    let limit = s.limits.master[0].position_rad.min(s.limits.slave[0].position_rad);
     // The blackout also as the emulator's scheduled fault, so that the health report
     // excuses the safe mode it causes.
     let window = cell.condition.blackout_s.map(|[a, b]| vec![format!("{a}:{b}")]).unwrap_or_default();
@@ -111,6 +111,7 @@ fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<V
 
 pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     let base = args.scenario.load()?;
+    crate::run::one_joint(&base, "teleop compare")?;
     let schemes = args.schemes.clone().unwrap_or_else(Scheme::all);
     if schemes.is_empty() {
         return Err(Failure::Input(anyhow!("--schemes: name at least one scheme")));

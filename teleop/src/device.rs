@@ -158,13 +158,13 @@ impl Stepping {
     /// The plant of side `role` of `scenario`, with its operator or environment,
     /// stepped at `rate_hz`.
     pub fn of(scenario: &Scenario, role: Role, rate_hz: f64) -> Self {
-        let setup = scenario.node_setup(common::scheme::Scheme::PROPOSED);
+        let joint = &scenario.joints[0];
         let (x0, v0, force, disturbance) = if role == Role::Master {
-            (setup.xm0, setup.vm0, setup.operator_force.clone(), setup.operator_disturbance.clone())
+            (joint.xm0, joint.vm0, joint.operator_force.clone(), joint.operator_disturbance.clone())
         } else {
-            (setup.xs0, setup.vs0, common::signal::Signal::Zero, setup.environment_disturbance.clone())
+            (joint.xs0, joint.vs0, common::signal::Signal::Zero, joint.environment_disturbance.clone())
         };
-        let device = SimulatedDevice::new(role, &setup.models, x0, v0, force, disturbance);
+        let device = SimulatedDevice::new(role, &joint.models, x0, v0, force, disturbance);
         Self::new(device, 1.0 / rate_hz)
     }
 
@@ -196,6 +196,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     // Fails harmlessly when it already leads a process group.
     let _ = nix::unistd::setsid();
     let scenario = args.scenario.load()?;
+    crate::run::one_joint(&scenario, "teleop device")?;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let role = args.role.role();
     if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {

@@ -112,13 +112,14 @@ impl Downsample {
 /// The live row of a side's sample, with the target at its step.
 pub fn row(s: &Sample, master: bool, target: Option<&TargetPoint>) -> LiveRow {
     let x_r = target.map_or(f64::NAN, |t| if master { t.xm } else { t.xs });
+    let q = s.first();
     LiveRow {
         t_s: s.stamp_ns as f64 * 1e-9,
-        x: s.x,
-        v: s.v,
-        force_sent: s.force,
+        x: q.x,
+        v: q.v,
+        force_sent: q.force,
         x_r,
-        e: s.x - x_r,
+        e: q.x - x_r,
         age_in_s: if s.delay_in_ns < 0 { f64::NAN } else { s.delay_in_ns as f64 * 1e-9 },
         safe: s.sync.safe,
         epoch: s.sync.epoch,
@@ -143,7 +144,7 @@ impl LiveView {
         let Some(addr) = args.live else { return Ok(None) };
         let server = ws::Server::start(addr, channels()).map_err(Failure::Input)?;
         tracing::info!("live view: open ws://{} in Foxglove (Foxglove WebSocket)", server.addr);
-        let target = Arc::new(common::sim::simulate_target(scenario));
+        let target = Arc::new(common::sim::simulate_target(scenario, 0));
         Ok(Some(LiveView {
             addr: server.addr,
             publisher: server.publisher(),

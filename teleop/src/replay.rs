@@ -75,9 +75,11 @@ struct Recorded {
     scheme: Scheme,
     role: Role,
     setup: NodeSetup,
-    trace: Vec<SideRow>,
+    /// Each joint's trace rows, in joint order: the `i`-th of every joint is of one step
+    /// (a crash that cut a step's rows short leaves that step out).
+    trace: Vec<Vec<SideRow>>,
     inbox: Vec<InboxRow>,
-    /// The step of each trace row.
+    /// The step of each trace row of a joint.
     steps: Vec<i64>,
     /// The trace's spacing (`--trace-every`), at least 1.
     every: i64,
@@ -99,11 +101,22 @@ impl Recorded {
             .parse()
             .map_err(|e: common::scheme::UnknownScheme| Failure::Input(anyhow!("meta.json: {e}")))?;
         scenario.step_ns = meta.step_ns;
-        let trace = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
+        let rows = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
         let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
         let role = if meta.role == "master" { Role::Master } else { Role::Slave };
         let setup = scenario.side_setup(scheme);
-        let steps: Vec<i64> = trace.iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
+        let mut trace: Vec<Vec<SideRow>> = vec![Vec::new(); setup.joints.len()];
+        for r in rows {
+            let j = r.joint as usize;
+            let Some(joint) = trace.get_mut(j) else {
+                let why = format!("a row of joint {} in a side of {} joints", j + 1, setup.joints.len());
+                return Err(Failure::Input(anyhow!("trace.csv: {why}")));
+            };
+            joint.push(r);
+        }
+        let complete = trace.iter().map(Vec::len).min().unwrap_or(0);
+        trace.iter_mut().for_each(|t| t.truncate(complete));
+        let steps: Vec<i64> = trace[0].iter().map(|r| r.telemetry().t_ns.div_euclid(meta.step_ns)).collect();
         let every = meta.trace_every.max(1) as i64;
         Ok(Self { meta, scenario, scheme, role, setup, trace, inbox, steps, every })
     }
@@ -140,7 +153,8 @@ fn replay_stretch(rec: &Recorded, a: usize, b: usize, progress: &mut Progress) -
     let mut node = if steps[a] == 0 {
         Side::new(rec.scheme, role, rec.setup.clone())
     } else {
-        Side::rejoin(rec.scheme, role, rec.setup.clone(), rec.trace[a].x)
+        let x: Vec<f64> = rec.trace.iter().map(|joint| joint[a].x).collect();
+        Side::rejoin(rec.scheme, role, rec.setup.clone(), &x)
     };
     // The same gate as the process's, fresh with it.
     let mut gate = Gate::new(&rec.scenario.limits, role.peer(), rec.setup.horizon_ns);
@@ -166,12 +180,14 @@ fn replay_stretch(rec: &Recorded, a: usize, b: usize, progress: &mut Progress) -
         if k != steps[i] {
             continue;
         }
-        let got = SideRow::new(node.telemetry(), None, 0, 0, None, None);
-        // A recording from before the energy columns is compared without them.
-        let got = if rec.trace[i].has_energy() { got } else { got.without_energy() }.line();
-        let want = rec.trace[i].node_part().line();
-        if got != want {
-            return Err(format!("step {k}: recorded {want}, replayed {got}"));
+        for (j, (t, recorded)) in node.telemetry().iter().zip(&rec.trace).enumerate() {
+            let got = SideRow::new(t, None, 0, 0, None, None).of_joint(j);
+            // A recording from before the energy columns is compared without them.
+            let got = if recorded[i].has_energy() { got } else { got.without_energy() }.line();
+            let want = recorded[i].node_part().line();
+            if got != want {
+                return Err(format!("step {k}: recorded {want}, replayed {got}"));
+            }
         }
         progress.checked += 1;
         i += 1;
@@ -196,15 +212,21 @@ fn feed(
     }
     while *next < inbox.len() && inbox[*next].step == k {
         let item = &inbox[*next];
-        *next += 1;
+        // A sample of several joints is a row per joint.
+        let mut end = *next + 1;
+        while end < inbox.len() && inbox[end - 1].continued_by(&inbox[end]) {
+            end += 1;
+        }
+        let rows = &inbox[*next..end];
+        *next = end;
         if item.is_plant_state() {
             node.set_plant_state(item.plant_state());
             continue;
         }
         let verdict = if item.is_force() {
-            judge_force(&rec.scenario.limits, item.force)
+            judge_force(&rec.scenario.limits, 0, item.force)
         } else {
-            gate.judge(item.sample(rec.meta.run_id).reading(), item.recv_ns, item.clock_err_ns)
+            gate.judge(&InboxRow::sample(rows, rec.meta.run_id), item.recv_ns, item.clock_err_ns)
         };
         if verdict != item.verdict {
             return Err(format!(
@@ -216,8 +238,8 @@ fn feed(
             ));
         }
         match (verdict, item.is_force()) {
-            (Verdict::Accepted, true) => node.set_external_force(item.force),
-            (Verdict::Accepted, false) => arrived.push(item.sample(rec.meta.run_id)),
+            (Verdict::Accepted, true) => node.set_external_force(&[item.force]),
+            (Verdict::Accepted, false) => arrived.push(InboxRow::sample(rows, rec.meta.run_id)),
             _ => {}
         }
     }

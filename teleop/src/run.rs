@@ -279,7 +279,8 @@ pub fn run_scheme(
     let limit = Duration::from_secs_f64(scenario.duration_s + 45.0);
     let endings = supervise(&mut launched.procs, limit, || {
         // The master writes one row per `trace_every` steps it has run.
-        let t = (master_rows.count() * opts.trace_every.max(1)) as f64 * scenario.step_ns as f64 * 1e-9;
+        let steps = master_rows.count() / scenario.joint_count() as u64;
+        let t = (steps * opts.trace_every.max(1)) as f64 * scenario.step_ns as f64 * 1e-9;
         bar.set_position((t * 10.0) as u64);
         bar.set_message(format!("{t:.1} / {} s simulated time", scenario.duration_s));
     });
@@ -322,28 +323,40 @@ fn gather(
         // A side that did not finish has no meta.json: its health says so.
         Ok((rows, read_if_there(&d.join("meta.json"))))
     };
-    let ((mrows, mmeta), (srows, smeta)) = (side("master")?, side("slave")?);
-    let target = simulate_target(scenario);
-    // Rows of the same step on both sides (every step, or every Nth with --trace-every).
+    let ((all_m, mmeta), (all_s, smeta)) = (side("master")?, side("slave")?);
+    // Rows of the same step and joint on both sides (every step, or every Nth with
+    // --trace-every).
     let step_of = |r: &SideRow| (r.t_s * 1e9 / scenario.step_ns as f64).round() as i64;
-    let slave_at: std::collections::HashMap<i64, &SideRow> = srows.iter().map(|r| (step_of(r), r)).collect();
-    let rows: Vec<Row> = mrows
-        .iter()
-        .filter_map(|m| {
-            let k = step_of(m);
-            let (sl, tg) = (slave_at.get(&k)?, target.get(usize::try_from(k).ok()?)?);
-            let t_ns = k * scenario.step_ns;
-            Some(Row {
-                t_ns,
-                master: m.telemetry(),
-                slave: sl.telemetry(),
-                target: *tg,
-                delay_m2s_s: scenario.delay_m2s.profile.at_ns(t_ns),
-                delay_s2m_s: scenario.delay_s2m.profile.at_ns(t_ns),
-            })
+    let joints: Vec<common::sim::JointRun> = (0..scenario.joint_count())
+        .map(|j| {
+            let target = simulate_target(scenario, j);
+            let of_joint = |r: &&SideRow| r.joint as usize == j;
+            let slave_at: std::collections::HashMap<i64, &SideRow> =
+                all_s.iter().filter(of_joint).map(|r| (step_of(r), r)).collect();
+            let rows: Vec<Row> = all_m
+                .iter()
+                .filter(of_joint)
+                .filter_map(|m| {
+                    let k = step_of(m);
+                    let (sl, tg) = (slave_at.get(&k)?, target.get(usize::try_from(k).ok()?)?);
+                    let t_ns = k * scenario.step_ns;
+                    Some(Row {
+                        t_ns,
+                        master: m.telemetry(),
+                        slave: sl.telemetry(),
+                        target: *tg,
+                        delay_m2s_s: scenario.delay_m2s.profile.at_ns(t_ns),
+                        delay_s2m_s: scenario.delay_s2m.profile.at_ns(t_ns),
+                    })
+                })
+                .collect();
+            let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
+            common::sim::JointRun { rows, errors }
         })
         .collect();
-    let errors = ErrorSummary::of(rows.iter().map(|r| (r.exm(), r.exs())));
+    // The loop's figures are the side's, in every joint's row alike.
+    let first = |rows: Vec<SideRow>| -> Vec<SideRow> { rows.into_iter().filter(|r| r.joint == 0).collect() };
+    let (mrows, srows) = (first(all_m), first(all_s));
     let delay = serde_json::json!({
         "m2s": delay_errors(&dir.join("slave"), &scenario.delay_m2s, direct)?,
         "s2m": delay_errors(&dir.join("master"), &scenario.delay_s2m, direct)?,
@@ -358,7 +371,7 @@ fn gather(
         clock["emulator"] = serde_json::to_value(em.clock.get(run))?;
     }
     let health = crate::health::assess(scenario, opts, endings, mmeta, smeta, emulator.is_some() || direct);
-    Ok(NetRun { run: SchemeRun { scheme, rows, errors }, delay, loop_timing, emulator, clock, health })
+    Ok(NetRun { run: SchemeRun { scheme, joints }, delay, loop_timing, emulator, clock, health })
 }
 
 /// `teleop run`: runs every scheme of the scenario over the network in turn, compares
@@ -391,11 +404,11 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     }
     // The target at the recorded steps (all of them unless --trace-every).
     let target = if args.trace_every > 1 {
-        runs.first().map(|r| r.rows.iter().map(|row| row.target).collect()).unwrap_or_default()
+        runs.first().map(|r| r.rows().iter().map(|row| row.target).collect()).unwrap_or_default()
     } else {
-        simulate_target(&scenario)
+        simulate_target(&scenario, 0)
     };
-    let sim = Simulation { target, runs };
+    let sim = Simulation { targets: vec![target], runs };
     let rows = crate::sim::trace_rows(&sim);
     let (title, convention) = (format!("{} (networked)", scenario.name), scenario.delay_m2s.convention);
     crate::sim::write_outputs(&out, &sim, &rows, &title, convention, args.scenario.trace)?;
@@ -439,6 +452,19 @@ fn validate(args: &RunArgs) -> Result<Scenario, Failure> {
     Ok(scenario)
 }
 
+/// A scenario of several joints is refused by the commands that take one joint so far:
+/// networked runs (the sides' records, the live view, the devices and ROS 2 carry one
+/// joint), sweeps and comparisons; `teleop sim` takes any.
+pub fn one_joint(scenario: &Scenario, command: &str) -> Result<(), Failure> {
+    match scenario.joint_count() {
+        1 => Ok(()),
+        j => Err(Failure::Input(anyhow!(
+            "{command}: scenario `{}` has joints = {j}; this command takes one joint so far (teleop sim takes up to 16)",
+            scenario.name
+        ))),
+    }
+}
+
 /// A scheme's entry of summary.json: the networked run's errors, delay, loop timing,
 /// clock and health, its simulation's errors, the ratio of the two (fidelity) and the
 /// emulator's report.
@@ -448,7 +474,7 @@ fn summary_entry(net: &NetRun, sim_run: &SchemeRun) -> Result<serde_json::Value,
     entry["loop"] = net.loop_timing.clone();
     entry["clock"] = net.clock.clone();
     entry["simulation"] = common::output::summary_json(sim_run);
-    let (e, s) = (&net.run.errors, &sim_run.errors);
+    let (e, s) = (net.run.side_errors(), sim_run.side_errors());
     entry["fidelity"] = serde_json::json!({
         "rms_exm": e.rms_exm / s.rms_exm, "max_exm": e.max_exm / s.max_exm,
         "rms_exs": e.rms_exs / s.rms_exs, "max_exs": e.max_exs / s.max_exs,

@@ -3,7 +3,7 @@
 use crate::{default_out, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{summary_json, Record, TraceRow};
-use common::sim::{simulate_scheme_in_chunks, simulate_target, Row, SchemeRun, Simulation};
+use common::sim::{simulate_scheme_in_chunks, simulate_targets, Row, SchemeRun, Simulation};
 use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
@@ -21,7 +21,8 @@ pub struct SimArgs {
 }
 
 /// Rows of one scheme (by its index) handed to the trace writers.
-type Chunk = (usize, Arc<[Row]>);
+/// A scheme's (by its index) rows of one joint (by its index).
+type Chunk = (usize, usize, Arc<[Row]>);
 
 /// How many rows the simulation hands the writers at a time: 2 s of a 1 ms run.
 const CHUNK_ROWS: usize = 2000;
@@ -66,7 +67,7 @@ pub fn simulate_and_write(
 ) -> anyhow::Result<(Simulation, Duration)> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let started = Instant::now();
-    let target = simulate_target(scenario);
+    let targets = simulate_targets(scenario);
     let names: Vec<&str> = scenario.schemes.iter().map(|s| s.name()).collect();
     let mut runs = Vec::new();
     let compute = std::thread::scope(|scope| -> anyhow::Result<Duration> {
@@ -76,11 +77,11 @@ pub fn simulate_and_write(
         if format.csv() {
             let (tx, rx) = mpsc::channel::<Chunk>();
             senders.push(tx);
-            let path = out.join("trace.csv");
+            let paths: Vec<PathBuf> = (0..scenario.joint_count()).map(|j| out.join(trace_file(j))).collect();
             writers.push(scope.spawn(move || -> anyhow::Result<()> {
-                let mut w = CsvTrace::create(&path)?;
-                for (i, rows) in rx {
-                    w.rows(names[i], &rows)?;
+                let mut w: Vec<CsvTrace> = paths.iter().map(|p| CsvTrace::create(p)).collect::<Result<_, _>>()?;
+                for (i, j, rows) in rx {
+                    w[j].rows(names[i], &rows)?;
                 }
                 Ok(())
             }));
@@ -92,7 +93,7 @@ pub fn simulate_and_write(
             writers.push(scope.spawn(move || -> anyhow::Result<()> {
                 let mut f = crate::export::TraceMcap::create(&path)?;
                 let mut row = TraceRow::default();
-                for (i, rows) in rx {
+                for (i, _, rows) in rx.into_iter().filter(|(_, j, _)| *j == 0) {
                     for r in rows.iter() {
                         row.set(names[i], r);
                         f.row(&row)?;
@@ -107,11 +108,11 @@ pub fn simulate_and_write(
             }));
         }
         for (i, &scheme) in scenario.schemes.iter().enumerate() {
-            runs.push(simulate_scheme_in_chunks(scenario, scheme, &target, CHUNK_ROWS, |rows| {
+            runs.push(simulate_scheme_in_chunks(scenario, scheme, &targets, CHUNK_ROWS, |j, rows| {
                 let rows: Arc<[Row]> = rows.into();
                 for tx in &senders {
                     // A writer that stopped has its error to tell at the join.
-                    let _ = tx.send((i, rows.clone()));
+                    let _ = tx.send((i, j, rows.clone()));
                 }
             }));
         }
@@ -120,13 +121,13 @@ pub fn simulate_and_write(
         write_summary(out, &done)?;
         drop(senders);
         let figure = out.join("figure.svg");
-        crate::figure::write_runs(&figure, &target, &done, &scenario.name, scenario.delay_m2s.convention)?;
+        crate::figure::write_runs(&figure, &targets[0], &done, &scenario.name, scenario.delay_m2s.convention)?;
         for w in writers {
             w.join().map_err(|_| anyhow!("a trace writer panicked"))??;
         }
         Ok(compute)
     })?;
-    let sim = Simulation { target, runs };
+    let sim = Simulation { targets, runs };
     Ok((sim, compute))
 }
 
@@ -199,9 +200,18 @@ fn write_summary(out: &Path, runs: &[&SchemeRun]) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", summary_path.display()))
 }
 
-/// The trace rows of a simulation, scheme after scheme.
+/// The trace file of joint `j` (from 0): `trace.csv` for the first, `trace-<k>.csv`
+/// for joint `k` (from 2) of a scenario of several joints.
+pub fn trace_file(j: usize) -> String {
+    match j {
+        0 => "trace.csv".to_string(),
+        _ => format!("trace-{}.csv", j + 1),
+    }
+}
+
+/// The first joint's trace rows of a simulation, scheme after scheme.
 pub fn trace_rows(sim: &Simulation) -> Vec<TraceRow> {
-    sim.runs.iter().flat_map(|run| run.rows.iter().map(|row| TraceRow::new(run.scheme.name(), row))).collect()
+    sim.runs.iter().flat_map(|run| run.rows().iter().map(|row| TraceRow::new(run.scheme.name(), row))).collect()
 }
 
 /// The `run` metadata record of a trace.mcap: what was run, by which command.
@@ -243,6 +253,15 @@ pub fn write_outputs(
         let t0 = Instant::now();
         CsvTrace::create(&out.join("trace.csv"))?.trace_rows(rows)?;
         took = Some(t0.elapsed());
+        let joints = sim.runs.first().map_or(1, |r| r.joints.len());
+        for j in 1..joints {
+            let rows: Vec<TraceRow> = sim
+                .runs
+                .iter()
+                .flat_map(|run| run.joints[j].rows.iter().map(|row| TraceRow::new(run.scheme.name(), row)))
+                .collect();
+            CsvTrace::create(&out.join(trace_file(j)))?.trace_rows(&rows)?;
+        }
     }
     write_summary(out, &sim.runs.iter().collect::<Vec<_>>())?;
     crate::figure::write_simulation(&out.join("figure.svg"), sim, title, convention)?;
@@ -252,16 +271,24 @@ pub fn write_outputs(
 #[allow(clippy::print_stdout)]
 fn print_table(scenario: &common::scenario::Scenario, sim: &Simulation) {
     println!("{} ({} s, step {} ms)", scenario.name, scenario.duration_s, scenario.step_ns as f64 * 1e-6);
-    println!("{:<15} {:>10} {:>10} {:>10} {:>10}", "scheme", "rms exm", "max exm", "rms exs", "max exs");
-    for run in &sim.runs {
-        let e = &run.errors;
+    let several = scenario.joint_count() > 1;
+    let joint = if several { "joint" } else { "" };
+    println!("{:<15} {:>5} {:>10} {:>10} {:>10} {:>10}", "scheme", joint, "rms exm", "max exm", "rms exs", "max exs");
+    let line = |name: &str, joint: &str, e: &common::sim::ErrorSummary| {
         println!(
-            "{:<15} {:>10.5} {:>10.5} {:>10.5} {:>10.5}",
-            run.scheme.name(),
-            e.rms_exm,
-            e.max_exm,
-            e.rms_exs,
-            e.max_exs
+            "{:<15} {:>5} {:>10.5} {:>10.5} {:>10.5} {:>10.5}",
+            name, joint, e.rms_exm, e.max_exm, e.rms_exs, e.max_exs
         );
+    };
+    for run in &sim.runs {
+        if !several {
+            line(run.scheme.name(), "", run.errors());
+            continue;
+        }
+        for (j, joint) in run.joints.iter().enumerate() {
+            line(run.scheme.name(), &(j + 1).to_string(), &joint.errors);
+        }
+        let all: Vec<_> = run.joints.iter().map(|j| j.errors).collect();
+        line(run.scheme.name(), "all", &common::sim::ErrorSummary::whole(&all));
     }
 }

@@ -94,7 +94,7 @@ pub fn scheme_errors(
     };
     ErrorSummary::of(target.iter().map(|tp| {
         sim.advance();
-        (sim.master().telemetry().x - tp.xm, sim.slave().telemetry().x - tp.xs)
+        (sim.master().telemetry()[0].x - tp.xm, sim.slave().telemetry()[0].x - tp.xs)
     }))
 }
 
@@ -135,6 +135,7 @@ pub fn execute(
         .map_err(Failure::Input)?;
     // The base must be valid on its own: its errors are the user's, not a grid point's.
     let base_scenario = crate::load_scenario(scenario_path)?;
+    crate::run::one_joint(&base_scenario, "teleop sweep")?;
     let base: toml::Table =
         toml::from_str(&text).map_err(|e| Failure::Input(anyhow!("{}: {e}", scenario_path.display())))?;
     let file = scenario_path.display().to_string();
@@ -147,7 +148,7 @@ pub fn execute(
         let step = timed.step_ns as f64 * 1e-9;
         timed.set_timing(d, step).map_err(|e| Failure::Input(anyhow!("--duration: {}", e.problem)))?;
     }
-    let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed));
+    let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed, 0));
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let grid = Grid { base: &base, axes: &axes, schemes: &schemes, file: &file, dir: &dir, duration };
     let started = std::time::Instant::now();
@@ -230,7 +231,7 @@ impl Grid<'_> {
                             let target = match shared_target {
                                 Some(t) => t,
                                 None => {
-                                    own = simulate_target(&s);
+                                    own = simulate_target(&s, 0);
                                     &own
                                 }
                             };
@@ -339,7 +340,7 @@ mod tests {
             for point in &swept.results {
                 let s = point_scenario(&base, &axes, &point.idx, "nominal", dir, Some(2.0)).unwrap();
                 let single: Vec<ErrorSummary> =
-                    common::sim::simulate(&s, &schemes).runs.iter().map(|r| r.errors).collect();
+                    common::sim::simulate(&s, &schemes).runs.iter().map(|r| *r.errors()).collect();
                 assert_eq!(point.errors.as_ref().unwrap(), &single, "{:?}", point.idx);
             }
         }

@@ -51,11 +51,11 @@ fn sim_writes_trace_summary_and_figure() {
     let mut s = common::scenario::Scenario::load(Path::new(&scenario("paper-nominal.toml"))).unwrap();
     s.set_timing(2.0, 0.001).unwrap();
     let sim = common::sim::simulate(&s, &[common::scheme::Scheme::PROPOSED]);
-    assert_eq!(summary["proposed"]["rms_exm"].as_f64().unwrap(), sim.runs[0].errors.rms_exm);
+    assert_eq!(summary["proposed"]["rms_exm"].as_f64().unwrap(), sim.runs[0].errors().rms_exm);
     let lines = |rows: Vec<String>| rows.join("\n");
     assert_eq!(
         lines(rows[..2001].iter().map(|r| r.line()).collect()),
-        lines(sim.runs[0].rows.iter().map(|r| TraceRow::new("proposed", r).line()).collect())
+        lines(sim.runs[0].rows().iter().map(|r| TraceRow::new("proposed", r).line()).collect())
     );
 
     let svg = std::fs::read_to_string(out.join("figure.svg")).unwrap();
@@ -215,8 +215,8 @@ fn sweep_writes_a_grid_that_matches_single_simulations() {
     let mut s = common::scenario::Scenario::load(Path::new(&scenario("paper-nominal.toml"))).unwrap();
     s.set_timing(2.0, 0.001).unwrap();
     let sim = common::sim::simulate(&s, &common::scheme::Scheme::all());
-    assert_eq!(nominal[2].parse::<f64>().unwrap(), sim.runs[0].errors.rms_exm);
-    assert_eq!(nominal[6].parse::<f64>().unwrap(), sim.runs[1].errors.rms_exm);
+    assert_eq!(nominal[2].parse::<f64>().unwrap(), sim.runs[0].errors().rms_exm);
+    assert_eq!(nominal[6].parse::<f64>().unwrap(), sim.runs[1].errors().rms_exm);
     let svg = std::fs::read_to_string(dir.path().join("heatmap.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("ratio rms exm"), "heat map");
     assert_input_error(

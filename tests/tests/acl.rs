@@ -172,18 +172,21 @@ fn forgeries(key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
         run_id: run_id(RUN),
         seq: MARKER_SEQ + round,
         stamp_ns,
-        x: MARKER_X,
-        v: 0.0,
-        force: 0.0,
+        joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+            x: MARKER_X,
+            v: 0.0,
+            force: 0.0,
+            words: [0.0; 6],
+        }]),
         delay_in_ns: 400_000_000,
         sync: Default::default(),
     };
     let m2s = key.contains("/m2s/");
     let wrap = |w: Sample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
     vec![
-        wrap(marker, true),
-        wrap(Sample { stamp_ns: stamp_ns + 10_000_000_000, ..marker }, true),
-        wrap(Sample { run_id: run_id("acl-other"), ..marker }, true),
+        wrap(marker.clone(), true),
+        wrap(Sample { stamp_ns: stamp_ns + 10_000_000_000, ..marker.clone() }, true),
+        wrap(Sample { run_id: run_id("acl-other"), ..marker.clone() }, true),
         wrap(marker, false),
         vec![7u8; 61],
     ]
@@ -195,9 +198,12 @@ fn foreign_sample(stamp_ns: i64) -> Sample {
         run_id: run_id("acl-other"),
         seq: MARKER_SEQ,
         stamp_ns,
-        x: MARKER_X,
-        v: 0.0,
-        force: 0.0,
+        joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+            x: MARKER_X,
+            v: 0.0,
+            force: 0.0,
+            words: [0.0; 6],
+        }]),
         delay_in_ns: 400_000_000,
         sync: Default::default(),
     }

@@ -351,14 +351,17 @@ fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
             run_id: id,
             seq: rounds,
             stamp_ns: 0,
-            x: MARK,
-            v: 0.0,
-            force: 0.0,
+            joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+                x: MARK,
+                v: 0.0,
+                force: 0.0,
+                words: [0.0; 6],
+            }]),
             delay_in_ns: -1,
             sync: Default::default(),
         };
         for (bytes, bad) in [
-            (vec![3u8, 9, 0, 0], true),
+            (vec![4u8, 9, 0, 0], true),
             (b"garbage".to_vec(), true),
             (encode(&Message::PlantState(state(id, f64::NAN, 0.0))), true),
             (encode(&Message::PlantState(state(id, 0.0, f64::INFINITY))), true),

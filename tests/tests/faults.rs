@@ -148,7 +148,7 @@ fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
     // Tracking against the fault-free simulation over the last second.
     let scenario = common::scenario::Scenario::load(&run.dir.path().join("faults.toml")).unwrap();
     let sim = common::sim::simulate(&scenario, &[common::scheme::Scheme::PROPOSED]);
-    let rows = &sim.runs[0].rows;
+    let rows = sim.runs[0].rows();
     let late = |trace: &[SideRow], master: bool| {
         trace
             .iter()

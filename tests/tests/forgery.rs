@@ -47,17 +47,17 @@ impl Kind {
     /// The forged copy of `g`, the genuine sample just heard on the receive key, with
     /// `now` the freshest stamp heard on the sender's key (its clock, now).
     fn forge(self, g: &Sample, now: i64, seq: u64) -> Sample {
-        let l = Limits::default().master;
-        let (mut f, ms) = (Sample { seq, ..*g }, 1_000_000);
+        let l = Limits::default().master[0];
+        let (mut f, ms) = (Sample { seq, ..g.clone() }, 1_000_000);
         match self {
-            Kind::Position => f.x = 1000.0 * l.position_rad,
-            Kind::Velocity => f.v = 1.5 * l.velocity_rad_s,
+            Kind::Position => f.joints[0].x = 1000.0 * l.position_rad,
+            Kind::Velocity => f.joints[0].v = 1.5 * l.velocity_rad_s,
             // 10 ms after the genuine sample, where it would be, plus 0.4 rad (0.5 rad
             // against a real 0.1): inside the limits, far outside the continuity envelope
             // (a dt^2 / 2 + tolerance = 0.06 rad at 10 ms).
             Kind::Jump => {
                 f.stamp_ns = g.stamp_ns + 10 * ms;
-                f.x = g.x + g.v * 0.010 + 0.4;
+                f.joints[0].x = g.first().x + g.first().v * 0.010 + 0.4;
             }
             Kind::Future => f.stamp_ns = now + 30 * ms,
         }
@@ -292,7 +292,7 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         let trace = SideRow::read(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
         let worst = trace
             .iter()
-            .zip(&reference.runs[0].rows)
+            .zip(reference.runs[0].rows())
             .map(|(r, sim)| (r.x - if role == "master" { sim.master.x } else { sim.slave.x }).abs())
             .fold(0.0, f64::max);
         // Against the simulation only a sanity bound: the networked run's own distance

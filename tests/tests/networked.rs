@@ -145,6 +145,55 @@ fn nominal_over_the_network_matches_the_simulation_and_replays_exactly() {
     assert!(log.contains("differs at step"), "{log}");
 }
 
+/// Replays every side of every scheme of a finished `teleop run` in `out`, which must
+/// reproduce its recorded trajectory exactly.
+fn every_side_replays_exactly(out: &Path, schemes: &[&str], logs: &Path) {
+    for scheme in schemes {
+        for side in ["master", "slave"] {
+            let side_dir = out.join(scheme).join(side);
+            let (status, log) = run_to_end(
+                &bin("teleop"),
+                &[s("replay"), side_dir.display().to_string()],
+                logs,
+                "replay",
+                Duration::from_secs(60),
+            );
+            assert!(status.success(), "replay of {scheme}/{side}: {log}");
+            assert!(log.contains("identical"), "{log}");
+        }
+    }
+}
+
+#[test]
+fn several_joints_over_the_network_match_their_simulation_and_replay_exactly() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    for (file, joints) in [("two-link-arm.toml", 2usize), ("seven-joints.toml", 7)] {
+        let name = file.trim_end_matches(".toml");
+        for scheme in ["proposed", "no-prediction"] {
+            let (summary, out) = with_one_more_attempt(
+                |k| {
+                    let out = dir.path().join(format!("{name}-{scheme}-{k}"));
+                    (teleop_run(file, &["--duration", "4", "--scheme", scheme], &out), out)
+                },
+                &[scheme],
+            );
+            let e = &summary[scheme];
+            // Every joint's errors, the networked run's and its simulation's.
+            assert_eq!(e["joints"].as_array().map(Vec::len), Some(joints), "{e:#}");
+            assert_eq!(e["simulation"]["joints"].as_array().map(Vec::len), Some(joints), "{e:#}");
+            // One sample a step carries every joint: the sides' traces have a row per joint.
+            let trace = std::fs::read_to_string(out.join(scheme).join("slave").join("trace.csv")).unwrap();
+            let rows = SideRow::read(&trace).unwrap();
+            assert!(rows.len() > 3000 * joints, "{} rows", rows.len());
+            assert!((0..joints as u32).all(|j| rows.iter().filter(|r| r.joint == j).count() * joints == rows.len()));
+            let meta = read_meta(&out.join(scheme).join("slave").join("meta.json"));
+            assert!(meta.steps_run > 3000 && meta.dropped_implausible == 0, "{meta:?}");
+            every_side_replays_exactly(&out, &[scheme], dir.path());
+        }
+    }
+}
+
 /// Sorted |measured age - profile| over the samples a side received after the first
 /// second, the profile read at the receive time (`at_receive`) or at the stamp.
 fn reading_errors(side_dir: &Path, channel: &common::delay::ChannelDelay, at_receive: bool) -> Vec<f64> {
@@ -456,32 +505,44 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         Duration::from_secs(30),
         "run a to start",
     );
-    let (mut sent_foreign, mut sent_garbage, mut sent_bad_stamp) = (0u64, 0u64, 0u64);
+    let (mut sent_foreign, mut sent_garbage, mut sent_bad_stamp, mut sent_two_joints) = (0u64, 0u64, 0u64, 0u64);
     for k in 0..400u64 {
         let bogus = common::Sample {
             run_id: foreign_id,
             seq: k,
             stamp_ns: 1_000_000_000 + k as i64,
-            x: 9.0,
-            v: 9.0,
-            force: 9.0,
+            joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+                x: 9.0,
+                v: 9.0,
+                force: 9.0,
+                words: [0.0; 6],
+            }]),
             delay_in_ns: -1,
             sync: Default::default(),
         };
-        publisher.put(common::wire::encode(&common::wire::Message::Master(bogus))).wait().unwrap();
+        publisher.put(common::wire::encode(&common::wire::Message::Master(bogus.clone()))).wait().unwrap();
         sent_foreign += 1;
-        let mut garbage = common::wire::encode(&common::wire::Message::Master(bogus));
+        let mut garbage = common::wire::encode(&common::wire::Message::Master(bogus.clone()));
         garbage[0] = 7; // another wire version
         publisher.put(garbage).wait().unwrap();
         publisher.put(vec![1u8, 0, 0]).wait().unwrap(); // truncated
-        let mut nan = common::wire::encode(&common::wire::Message::Master(common::Sample { run_id: own_id, ..bogus }));
-        nan[29..37].copy_from_slice(&f64::NAN.to_le_bytes()); // x of a sample of the right run
+        let mut nan =
+            common::wire::encode(&common::wire::Message::Master(common::Sample { run_id: own_id, ..bogus.clone() }));
+        nan[63..71].copy_from_slice(&f64::NAN.to_le_bytes()); // x of a sample of the right run
         publisher.put(nan).wait().unwrap();
         publisher.put(vec![1u8; 70_000]).wait().unwrap(); // oversized
         sent_garbage += 4;
+        // Right run and time, but of two joints where the run has one: never read.
+        if k % 40 == 0 {
+            let mut two = common::Sample { run_id: own_id, stamp_ns: 2_000_000_000 + k as i64, ..bogus.clone() };
+            two.joints =
+                common::sample::PerJoint::from_elem(common::sample::JointSample { x: 7.0, ..two.joints[0] }, 2);
+            publisher.put(common::wire::encode(&common::wire::Message::Master(two))).wait().unwrap();
+            sent_two_joints += 1;
+        }
         // Right run, but stamped 1000 s in the future or before the start.
         for stamp_ns in [1_000_000_000_000 + k as i64, -5_000_000_000 - k as i64] {
-            let wrong_time = common::Sample { run_id: own_id, stamp_ns, ..bogus };
+            let wrong_time = common::Sample { run_id: own_id, stamp_ns, ..bogus.clone() };
             publisher.put(common::wire::encode(&common::wire::Message::Master(wrong_time))).wait().unwrap();
             sent_bad_stamp += 1;
         }
@@ -509,6 +570,8 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
     assert!(meta.dropped_other_run >= sent_foreign * 9 / 10, "{meta:?} after {sent_foreign} foreign samples");
     assert!(meta.dropped_undecodable >= sent_garbage * 9 / 10, "{meta:?} after {sent_garbage} bad datagrams");
     assert!(meta.dropped_bad_stamp >= sent_bad_stamp * 9 / 10, "{meta:?} after {sent_bad_stamp} mistimed samples");
+    assert!(meta.dropped_implausible >= sent_two_joints * 9 / 10, "{meta:?} after {sent_two_joints} of two joints");
+    assert_eq!(meta.peer_faults, 0, "{meta:?}");
     // Nothing of it reached the node: every sample the gate accepted is run a's
     // master's; the mistimed ones are in the inbox with their verdict, for replay.
     let inbox =
@@ -516,6 +579,9 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
             .unwrap();
     use common::gate::Verdict;
     assert!(inbox.iter().all(|r| r.x != 9.0 || r.verdict != Verdict::Accepted), "a foreign sample was used");
+    let two_joints = inbox.iter().filter(|r| r.x == 7.0);
+    assert!(two_joints.clone().all(|r| r.verdict == Verdict::Implausible), "samples of two joints");
+    assert_eq!(two_joints.filter(|r| r.joint == 1).count() as u64, meta.dropped_implausible, "each in the inbox");
     let mistimed = inbox.iter().filter(|r| r.x == 9.0);
     assert!(mistimed.clone().all(|r| matches!(r.verdict, Verdict::Future | Verdict::Old)), "mistimed samples");
     assert_eq!(mistimed.count() as u64, meta.dropped_bad_stamp);
@@ -529,7 +595,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         let rows =
             SideRow::read(&std::fs::read_to_string(dir.path().join(run).join("slave").join("trace.csv")).unwrap())
                 .unwrap();
-        let worst = rows.iter().zip(&reference.runs[0].rows).map(|(r, s)| (r.x - s.slave.x).abs()).fold(0.0, f64::max);
+        let worst = rows.iter().zip(reference.runs[0].rows()).map(|(r, s)| (r.x - s.slave.x).abs()).fold(0.0, f64::max);
         let meta = read_meta(&dir.path().join(run).join("slave").join("meta.json"));
         assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation\n{meta:?}");
         let (status, log) = run_to_end(

@@ -265,27 +265,30 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
             run_id: own_id,
             seq: MARKER_SEQ + k,
             stamp_ns,
-            x: MARKER_X,
-            v: 0.0,
-            force: 0.0,
+            joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+                x: MARKER_X,
+                v: 0.0,
+                force: 0.0,
+                words: [0.0; 6],
+            }]),
             delay_in_ns: 400_000_000,
             sync: Default::default(),
         };
         for p in &strangers {
             for key in &m2s {
-                p.put(key, encode(&Message::Master(marker)));
+                p.put(key, encode(&Message::Master(marker.clone())));
                 p.put(key, vec![1u8, 0, 0]);
             }
             for key in &s2m {
-                p.put(key, encode(&Message::Slave(marker)));
+                p.put(key, encode(&Message::Slave(marker.clone())));
                 p.put(key, vec![7u8; 61]);
             }
             stranger_puts += 8;
         }
         // Well-formed samples of another run: counted, never used, by emulator and slave.
-        let foreign = Sample { run_id: other_id, ..marker };
+        let foreign = Sample { run_id: other_id, ..marker.clone() };
         for key in &m2s {
-            trusted.put(key, encode(&Message::Master(foreign)));
+            trusted.put(key, encode(&Message::Master(foreign.clone())));
         }
         trusted_puts += 1;
         if k % 20 == 0 {
@@ -416,7 +419,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
         assert!(p50 <= 0.005 && p90 <= 0.050, "{role}: measured delay off the profile: p50 {p50}, p90 {p90}");
         let worst = rows
             .iter()
-            .zip(&sim.runs[0].rows)
+            .zip(sim.runs[0].rows())
             .map(|(r, s)| (r.x - if role == "master" { s.master.x } else { s.slave.x }).abs())
             .fold(0.0, f64::max);
         eprintln!("{role}: strays at most {worst:.2e} rad from the simulation");

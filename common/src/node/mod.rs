@@ -32,12 +32,13 @@ use crate::history::History;
 use crate::law::{Energy, Port, Predicted, Predictions, SideLaw, Signals, StepInputs};
 use crate::plant::{ExternalPlant, PlantState, Reading};
 use crate::role::Role;
-use crate::sample::Sample;
-pub use crate::setup::{lookup_time, DelayEstimate, NodeSetup, UsedDelays};
+use crate::sample::{JointSample, PerJoint, Sample};
+pub use crate::setup::{lookup_time, DelayEstimate, JointSetup, NodeSetup, UsedDelays};
 use crate::trend::Trend;
 
-/// Per-step values of a side, for its trace. Predictions are NaN under a scheme
-/// without them.
+/// Per-step values of one joint of a side, for its trace (the side's values, alike in
+/// every joint's, with the joint's own). Predictions are NaN under a scheme without
+/// them.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Telemetry {
     pub t_ns: i64,
@@ -57,9 +58,10 @@ pub struct Telemetry {
     pub safe: bool,
     /// The epoch of the alignment (see [`crate::align`]).
     pub epoch: u32,
-    /// The port the law reported at the step's start (zero in safe mode, where the side
-    /// is cut off from the channel), the power into the channel there (W: `f v` at the
-    /// master, `-f v` at the slave) and the port's energy counters over `[0, t)`.
+    /// The port the joint's law reported at the step's start (zero in safe mode, where
+    /// the side is cut off from the channel), the power into the channel there (W:
+    /// `f v` at the master, `-f v` at the slave) and the port's energy counters over
+    /// `[0, t)`.
     pub port: Port,
     pub power: f64,
     pub energy: Energy,
@@ -77,20 +79,22 @@ pub trait Node: std::fmt::Debug + Send {
     /// Advances from `t_ns` to `t_ns + step` after taking in `arrived`; returns the
     /// sample of the state at `t_ns`.
     fn step(&mut self, t_ns: i64, arrived: &[Sample]) -> Sample;
-    /// The values of the last step, for the trace.
-    fn telemetry(&self) -> &Telemetry;
+    /// The values of the last step, for the trace: one per joint, in joint order.
+    fn telemetry(&self) -> &[Telemetry];
     /// The plausibility gate says the peer is at fault ([`crate::gate`]): treated as a
     /// stale link until cleared. Held until the next call.
     fn set_peer_fault(&mut self, fault: bool);
-    /// Sets the operator's external force when the scenario's force is `external`; held
-    /// until the next call. Only the master has an operator.
-    fn set_external_force(&mut self, _force_n: f64) {}
+    /// Sets the operator's external force on every joint whose force is `external`
+    /// (one per joint, in joint order; missing ones keep theirs); held until the next
+    /// call. Only the master has an operator.
+    fn set_external_force(&mut self, _force_n: &[f64]) {}
     /// Takes in a measured state of this side's external plant ([`crate::plant`]); the
     /// freshest is held. Ignored by a simulated plant.
     fn set_plant_state(&mut self, state: PlantState);
-    /// The law's own state at the next step's start (the predictor copies
-    /// `zmhat1..4, zshat1..2` under the proposed scheme; empty without one).
-    fn law_state(&self) -> &[f64];
+    /// The law's own state of every joint at the next step's start, joint after joint
+    /// (the predictor copies `zmhat1..4, zshat1..2` under the proposed scheme; empty
+    /// without one).
+    fn law_state(&self) -> Vec<f64>;
     fn boxed_clone(&self) -> Box<dyn Node>;
 }
 
@@ -110,7 +114,7 @@ macro_rules! node_from_core {
             self.end(t_ns, &b, next)
         }
 
-        fn telemetry(&self) -> &Telemetry {
+        fn telemetry(&self) -> &[Telemetry] {
             &self.core.last
         }
 
@@ -124,8 +128,8 @@ macro_rules! node_from_core {
             }
         }
 
-        fn law_state(&self) -> &[f64] {
-            self.core.z.as_slice()
+        fn law_state(&self) -> Vec<f64> {
+            self.core.z.iter().flat_map(|z| z.as_slice().iter().copied()).collect()
         }
 
         fn boxed_clone(&self) -> Box<dyn Node> {
@@ -150,8 +154,6 @@ struct LinkReading {
     /// Age of the freshest sample.
     incoming: Option<i64>,
     used: UsedDelays,
-    /// The freshest sample's `(x, v, force)`, or the peer's rest values.
-    received: Signals,
     /// Too old, none in time, or a peer fault.
     stale: bool,
     /// A fresher sample arrived in this step.
@@ -162,25 +164,24 @@ impl Link {
     /// Takes in one received sample: only a fresher stamp replaces the current one, so
     /// late, duplicated or reordered samples never move time backwards.
     fn receive(&mut self, s: &Sample, estimate: &DelayEstimate) -> bool {
-        if self.freshest.is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
+        if self.freshest.as_ref().is_some_and(|f| s.stamp_ns <= f.stamp_ns) {
             return false;
         }
-        self.freshest = Some(*s);
+        self.freshest = Some(s.clone());
         if let (DelayEstimate::PerDirectionTrend { window_ns }, Some(d)) = (estimate, s.delay_in()) {
             self.trend.report(s.stamp_ns, d, *window_ns);
         }
         true
     }
 
-    /// Takes in `arrived` and reads the link at `t_ns` for the side `role`; `peer_x0` is
-    /// the peer's rest position.
-    fn observe(&mut self, setup: &NodeSetup, t_ns: i64, arrived: &[Sample], role: Role, peer_x0: f64) -> LinkReading {
+    /// Takes in `arrived` and reads the link at `t_ns` for the side `role`.
+    fn observe(&mut self, setup: &NodeSetup, t_ns: i64, arrived: &[Sample], role: Role) -> LinkReading {
         let mut fresh = false;
         for s in arrived {
             fresh |= self.receive(s, &setup.estimate);
         }
-        let incoming = self.freshest.map(|s| (t_ns - s.stamp_ns).max(0));
-        let freshest_report = self.freshest.and_then(|s| s.delay_in());
+        let incoming = self.freshest.as_ref().map(|s| (t_ns - s.stamp_ns).max(0));
+        let freshest_report = self.freshest.as_ref().and_then(|s| s.delay_in());
         let report = match setup.estimate {
             DelayEstimate::PerDirectionTrend { .. } => self.trend.at(t_ns).or(freshest_report),
             _ => freshest_report,
@@ -200,37 +201,49 @@ impl Link {
                 UsedDelays { m2s_ns: Some(m2s.age_on_arrival_ns(t_ns)), s2m_ns: Some(s2m.age_on_arrival_ns(t_ns)) }
             }
         };
-        let received = self.freshest.map_or(Signals { x: peer_x0, v: 0.0, force: 0.0 }, |s| Signals {
-            x: s.x,
-            v: s.v,
-            force: s.force,
-        });
         // Safe mode: the freshest sample is older than the delay bound, or nothing has
         // come although the bound has passed.
         let stale = match incoming {
             Some(a) => a > setup.delay_bound_ns,
             None => t_ns > setup.delay_bound_ns,
         } || self.peer_fault;
-        LinkReading { incoming, used, received, stale, fresh }
+        LinkReading { incoming, used, stale, fresh }
+    }
+
+    /// Joint `j` of the freshest sample as `(x, v, force)` and its words, or the
+    /// peer's rest values `(peer_x0, 0, 0)` and zero words before one has arrived.
+    fn received(&self, j: usize, peer_x0: f64) -> (Signals, [f64; 6]) {
+        match self.freshest.as_ref().and_then(|s| s.joints.get(j)) {
+            Some(s) => (Signals { x: s.x, v: s.v, force: s.force }, s.words),
+            None => (Signals { x: peer_x0, v: 0.0, force: 0.0 }, [0.0; 6]),
+        }
     }
 }
 
-/// What both node kinds share besides the link: the law, its state, the history of
-/// what the side sent, the sample count and the last telemetry.
+/// One joint's part of a side: its law, what it sent, and its port's energy.
+#[derive(Debug, Clone)]
+struct Lane<L> {
+    law: L,
+    /// What this joint sent: `(x, v, force)` by stamp.
+    sent: History<3>,
+    /// The port's energy counters at the next step's start.
+    energy: Energy,
+}
+
+/// What both node kinds share besides the link: every joint's law, state, history of
+/// what it sent and energy, the sample count and the last telemetry.
 #[derive(Debug, Clone)]
 struct Core<L: SideLaw> {
     setup: NodeSetup,
-    law: L,
-    z: L::State,
+    lanes: PerJoint<Lane<L>>,
+    /// Every joint's law state, integrated together by RK4.
+    z: PerJoint<L::State>,
     link: Link,
-    /// What this side sent: `(x, v, force)` by stamp.
-    sent: History<3>,
     seq: u64,
-    last: Telemetry,
-    /// Safe mode's latch and the re-alignment protocol (used when `L::ALIGNS`).
+    last: PerJoint<Telemetry>,
+    /// Safe mode's latch and the re-alignment protocol (used when `L::ALIGNS`), for
+    /// the whole side.
     align: Alignment,
-    /// The port's energy counters at the next step's start.
-    energy: Energy,
     /// Which side this is.
     role: Role,
     /// This side's device when its plant is external.
@@ -246,29 +259,39 @@ impl<L: SideLaw> Core<L> {
         }
     }
 
-    /// Applies the re-alignment the protocol returned for this step, if any, and says
-    /// whether the side is in safe mode (latched until re-aligned, or stale).
+    /// Applies the re-alignment the protocol returned for this step, if any, to every
+    /// joint, and says whether the side is in safe mode (latched until re-aligned, or
+    /// stale).
     fn settle(&mut self, proposal: Option<crate::align::Proposal>, stale: bool) -> bool {
         if let Some(p) = proposal {
-            self.law.realign(&mut self.z, &p.state);
+            for ((lane, z), words) in self.lanes.iter_mut().zip(self.z.iter_mut()).zip(&p.state) {
+                lane.law.realign(z, words);
+            }
         }
         self.align.latched || stale
     }
 
-    fn new(setup: NodeSetup, params: L::Params, sent_rest: [f64; 3], role: Role) -> Self {
-        let (law, z) = L::new(&setup, params);
+    /// The side's core, each joint's history starting at rest at `sent_rest(joint)`.
+    fn new(setup: NodeSetup, params: L::Params, sent_rest: impl Fn(&JointSetup) -> [f64; 3], role: Role) -> Self {
+        let (lanes, z) = setup
+            .joints
+            .iter()
+            .map(|joint| {
+                let (law, z) = L::new(&setup, joint, params.clone());
+                let sent = History::new(sent_rest(joint), setup.horizon_ns);
+                (Lane { law, sent, energy: Energy::default() }, z)
+            })
+            .unzip();
         let plant = if role == Role::Master { setup.master_plant } else { setup.slave_plant };
-        let sent = History::new(sent_rest, setup.horizon_ns);
+        let last = setup.joints.iter().map(|_| Telemetry::default()).collect();
         Self {
             setup,
-            law,
+            lanes,
             z,
             link: Link::default(),
-            sent,
             seq: 0,
-            last: Telemetry::default(),
+            last,
             align: Alignment::default(),
-            energy: Energy::default(),
             role,
             external: ExternalPlant::new(plant),
         }
@@ -279,72 +302,102 @@ impl<L: SideLaw> Core<L> {
         self.external.map(|e| e.read(t_ns))
     }
 
-    /// The law's inputs of a step: `sent_delay` is this side's outgoing delay.
-    fn inputs(&self, t_ns: i64, o: &LinkReading, sent_delay: Option<i64>) -> StepInputs<'_> {
-        let [x, v, force] = self.sent.at(lookup_time(t_ns, sent_delay));
-        StepInputs {
-            models: &self.setup.models,
-            t_ns,
-            used: o.used,
-            received: o.received,
-            sent_delayed: Signals { x, v, force },
-            received_words: self.link.freshest.map_or([0.0; 6], |s| s.sync.state),
-            received_stamp_ns: self.link.freshest.map(|s| s.stamp_ns),
-            fresh: o.fresh,
-            energy: self.energy,
+    /// Every joint's law's held inputs of a step: `sent_delay` is this side's outgoing
+    /// delay, `peer_x0(joint)` the peer's rest position of a joint.
+    fn hold(
+        &self,
+        t_ns: i64,
+        o: &LinkReading,
+        sent_delay: Option<i64>,
+        peer_x0: impl Fn(&JointSetup) -> f64,
+    ) -> PerJoint<L::Held> {
+        let at = lookup_time(t_ns, sent_delay);
+        let received_stamp_ns = self.link.freshest.as_ref().map(|s| s.stamp_ns);
+        (0..self.lanes.len())
+            .map(|j| {
+                let (lane, joint) = (&self.lanes[j], &self.setup.joints[j]);
+                let [x, v, force] = lane.sent.at(at);
+                let (received, received_words) = self.link.received(j, peer_x0(joint));
+                let inputs = StepInputs {
+                    models: &joint.models,
+                    t_ns,
+                    used: o.used,
+                    received,
+                    sent_delayed: Signals { x, v, force },
+                    received_words,
+                    received_stamp_ns,
+                    fresh: o.fresh,
+                    energy: lane.energy,
+                };
+                lane.law.hold(&self.z[j], &inputs)
+            })
+            .collect()
+    }
+
+    /// After RK4 from the state at `t_ns`: records each joint's sent values and its
+    /// law's, fills the telemetry, and returns the sample.
+    fn finish(&mut self, t_ns: i64, o: &LinkReading, s: Stepped, joints: &[JointStepped]) -> Sample {
+        let step_s = self.setup.step_ns as f64 * 1e-9;
+        let master = self.role == Role::Master;
+        let mut sent = PerJoint::with_capacity(joints.len());
+        for (j, js) in joints.iter().enumerate() {
+            let (lane, z) = (&mut self.lanes[j], &self.z[j]);
+            let energy = lane.energy;
+            let port = js.port;
+            let power = if master { port.f * port.v } else { -port.f * port.v };
+            lane.energy = energy.after(power, step_s);
+            let Signals { x, v, force } = js.sent;
+            lane.sent.push(t_ns, [x, v, force]);
+            lane.law.record(t_ns, z, js.predicted);
+            let Predictions { xmhat, vmhat, xshat, vshat } = lane.law.predictions(z, js.predicted);
+            self.last[j] = Telemetry {
+                t_ns,
+                x,
+                v,
+                force: js.plant_force,
+                u: js.u,
+                xmhat,
+                vmhat,
+                xshat,
+                vshat,
+                age_ns: o.incoming,
+                used: o.used,
+                safe: s.safe,
+                epoch: s.sync.epoch,
+                port,
+                power,
+                energy,
+                device_age_ns: s.device.and_then(|m| m.age_ns),
+                device_fault: s.device.is_some_and(|m| m.fault),
+            };
+            sent.push(JointSample { x, v, force, words: js.words });
         }
-    }
-
-    /// The power into the channel at this side's port (`f v` at the master, `-f v` at
-    /// the slave), and the counters advanced over the step.
-    fn account(&mut self, port: Port) -> f64 {
-        let power = if self.role == Role::Master { port.f * port.v } else { -port.f * port.v };
-        self.energy = self.energy.after(power, self.setup.step_ns as f64 * 1e-9);
-        power
-    }
-
-    /// After RK4 from the state at `t_ns`: records the sent values and the law's, fills
-    /// the telemetry, and returns the sample.
-    fn finish(&mut self, t_ns: i64, o: &LinkReading, s: Stepped) -> Sample {
-        let sent = s.sent;
-        let energy = self.energy;
-        let power = self.account(s.port);
-        self.sent.push(t_ns, [sent.x, sent.v, sent.force]);
-        self.law.record(t_ns, &self.z, s.predicted);
-        let Predictions { xmhat, vmhat, xshat, vshat } = self.law.predictions(&self.z, s.predicted);
-        self.last = Telemetry {
-            t_ns,
-            x: sent.x,
-            v: sent.v,
-            force: s.plant_force,
-            u: s.u,
-            xmhat,
-            vmhat,
-            xshat,
-            vshat,
-            age_ns: o.incoming,
-            used: o.used,
-            safe: s.safe,
-            epoch: s.sync.epoch,
-            port: s.port,
-            power,
-            energy,
-            device_age_ns: s.device.and_then(|m| m.age_ns),
-            device_fault: s.device.is_some_and(|m| m.fault),
-        };
         let sample = Sample {
             run_id: 0,
             seq: self.seq,
             stamp_ns: t_ns,
-            x: sent.x,
-            v: sent.v,
-            force: sent.force,
             delay_in_ns: o.incoming.unwrap_or(-1),
             sync: s.sync,
+            joints: sent,
         };
         self.seq += 1;
         sample
     }
+}
+
+/// Every joint's rates at a stage, joint `j`'s derivatives and report from `f(j)`, in
+/// joint order.
+#[inline(always)]
+fn each_joint<X, Z>(n: usize, mut f: impl FnMut(usize) -> (X, Z, StageReport)) -> Rates<PerJoint<X>, PerJoint<Z>> {
+    let (mut dx, mut dz, mut report) =
+        (PerJoint::with_capacity(n), PerJoint::with_capacity(n), PerJoint::with_capacity(n));
+    for j in 0..n {
+        let (x, z, r) = f(j);
+        dx.push(x);
+        dz.push(z);
+        report.push(r);
+    }
+    Rates { dx, dz, report }
 }
 
 /// What a side's rates report at a stage besides the derivatives.
@@ -359,18 +412,24 @@ struct StageReport {
     port: Option<Port>,
 }
 
-/// What a node's step produced, for [`Core::finish`].
+/// What a node's step produced for the whole side, for [`Core::finish`].
 #[derive(Debug, Clone, Copy)]
 struct Stepped {
+    safe: bool,
+    sync: SyncInfo,
+    device: Option<Reading>,
+}
+
+/// What a node's step produced for one joint, for [`Core::finish`].
+#[derive(Debug, Clone, Copy)]
+struct JointStepped {
     /// What the sample carries: `(xm, vm, Fhext)` or `(xs, vs, Fe)` at the step's start.
     sent: Signals,
     /// The force on the plant from outside: `Fh` at the master, `Fe` at the slave.
     plant_force: f64,
     u: f64,
     predicted: Predicted,
-    safe: bool,
-    sync: SyncInfo,
     /// The first stage's port (zero in safe mode).
     port: Port,
-    device: Option<Reading>,
+    words: [f64; 6],
 }

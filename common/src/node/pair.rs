@@ -3,7 +3,7 @@
 use super::rk4::{rk4_pair, Alone, Give, Leg, StageRates, Take};
 use super::{master, slave, MasterNode, Node, SlaveNode};
 use crate::law::{SideLaw, Twinned};
-use crate::sample::Sample;
+use crate::sample::{PerJoint, Sample};
 use std::cell::Cell;
 
 /// Both sides of one scheme in one process, as the simulator steps them: the same steps
@@ -88,7 +88,8 @@ pub struct TwinPair<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, K
 
 impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> TwinPair<M, S> {
     pub fn new(master: MasterNode<M>, slave: SlaveNode<S>) -> Self {
-        let same_models = master.core.setup.models == slave.core.setup.models;
+        let models = |s: &crate::setup::NodeSetup| s.joints.iter().map(|j| j.models.clone()).collect::<Vec<_>>();
+        let same_models = models(&master.core.setup) == models(&slave.core.setup);
         Self { pair: NodePair::new(master, slave), same_models, twinned: 0 }
     }
 }
@@ -120,8 +121,8 @@ impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> P
         let shared = self.same_models && bm.h == bs.h && key.is_some() && key == p.slave.twin_key(&bs);
         self.twinned += u64::from(shared);
         if shared {
-            let part = Cell::new(None);
-            p.step_with(t_ns, (bm, bs), Give(&part), Take(&part))
+            let parts: PerJoint<Cell<Option<M::Part>>> = (0..p.master.joints()).map(|_| Cell::new(None)).collect();
+            p.step_with(t_ns, (bm, bs), Give(&parts), Take(&parts))
         } else {
             p.step_with(t_ns, (bm, bs), Alone, Alone)
         }

@@ -2,25 +2,27 @@
 //! ways a stage's law rates are computed ([`StageRates`]).
 
 use super::StageReport;
-use crate::law::{Law, Output, Stage, StateVector, Twinned};
+use crate::law::{Integrable, Law, Output, Stage, Twinned};
 use crate::model::Models;
+use crate::sample::PerJoint;
 use std::cell::Cell;
 
-/// A side's rates at a stage: the plant's and the law's derivatives, and the report.
-#[derive(Debug, Clone, Copy)]
+/// A side's rates at a stage: the plants' and the laws' derivatives of every joint, and
+/// each joint's report.
+#[derive(Debug, Clone)]
 pub(super) struct Rates<X, Z> {
     pub(super) dx: X,
     pub(super) dz: Z,
-    pub(super) report: StageReport,
+    pub(super) report: PerJoint<StageReport>,
 }
 
-/// What one RK4 step of a side gives: the plant's and the law's next states and what the
+/// What one RK4 step of a side gives: the plants' and the laws' next states and what the
 /// rates reported at the first stage.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(super) struct Integrated<X, Z> {
     pub(super) x: X,
     pub(super) z: Z,
-    pub(super) first: StageReport,
+    pub(super) first: PerJoint<StageReport>,
 }
 
 /// The three times an RK4 step from `t` evaluates its rates at: `t`, `t + h/2`, `t + h`.
@@ -30,12 +32,12 @@ pub(super) fn stage_times(t: f64, h: f64) -> [f64; 3] {
     [t, t + 0.5 * h, t + h]
 }
 
-/// How a stage's law rates are computed: by the law alone ([`Alone`]), or, in a
-/// [`super::TwinPair`], with the part both sides compute alike ([`Twinned::Part`]) passed from
-/// the master's stage ([`Give`]) to the slave's same stage ([`Take`]); [`rk4_pair`]
-/// evaluates the master's stage first.
+/// How a stage's law rates of joint `j` are computed: by the law alone ([`Alone`]), or,
+/// in a [`super::TwinPair`], with the part both sides compute alike ([`Twinned::Part`])
+/// passed from the master's stage ([`Give`]) to the slave's same stage ([`Take`]), a
+/// part per joint; [`rk4_pair`] evaluates the master's stage first.
 pub(super) trait StageRates<L: Law>: Copy {
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State>;
+    fn rates(self, j: usize, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State>;
 }
 
 /// The law computes its rates itself.
@@ -44,32 +46,32 @@ pub(super) struct Alone;
 
 impl<L: Law> StageRates<L> for Alone {
     #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
+    fn rates(self, _: usize, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
         law.rates(m, stage, z, held)
     }
 }
 
-/// The law computes its rates and leaves the shared part for the other side.
+/// The law computes its rates and leaves each joint's shared part for the other side.
 #[derive(Clone, Copy)]
-pub(super) struct Give<'a, P>(pub(super) &'a Cell<Option<P>>);
+pub(super) struct Give<'a, P>(pub(super) &'a [Cell<Option<P>>]);
 
 impl<L: Twinned> StageRates<L> for Give<'_, L::Part> {
     #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
+    fn rates(self, j: usize, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
         let (out, part) = law.rates_twin(m, stage, z, held, None);
-        self.0.set(Some(part));
+        self.0[j].set(Some(part));
         out
     }
 }
 
-/// The law takes the shared part the other side left.
+/// The law takes each joint's shared part the other side left.
 #[derive(Clone, Copy)]
-pub(super) struct Take<'a, P>(pub(super) &'a Cell<Option<P>>);
+pub(super) struct Take<'a, P>(pub(super) &'a [Cell<Option<P>>]);
 
 impl<L: Twinned> StageRates<L> for Take<'_, L::Part> {
     #[inline(always)]
-    fn rates(self, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
-        law.rates_twin(m, stage, z, held, self.0.get().as_ref()).0
+    fn rates(self, j: usize, law: &L, m: &Models, stage: &Stage, z: &L::State, held: &L::Held) -> Output<L::State> {
+        law.rates_twin(m, stage, z, held, self.0[j].get().as_ref()).0
     }
 }
 
@@ -84,13 +86,7 @@ pub(super) trait Rhs<X, Z> {
 /// One RK4 step of `f` from `(x, z)` at `t`, returning the new states and what `f`
 /// reported at the first stage (the values at the step's start time).
 #[inline(always)]
-pub(super) fn rk4<X: StateVector, Z: StateVector>(
-    x: &X,
-    z: &Z,
-    t: f64,
-    h: f64,
-    f: &impl Rhs<X, Z>,
-) -> Integrated<X, Z> {
+pub(super) fn rk4<X: Integrable, Z: Integrable>(x: &X, z: &Z, t: f64, h: f64, f: &impl Rhs<X, Z>) -> Integrated<X, Z> {
     let half = 0.5 * h;
     let [t0, t1, t2] = stage_times(t, h);
     let Rates { dx: k1, dz: l1, report } = f.at(0, t0, x, z);
@@ -114,7 +110,7 @@ pub(super) struct Leg<'a, X, Z, F> {
 /// its own step), stage by stage: the same arithmetic as two calls, each stage of one
 /// beside the other's, so that the processor overlaps their dependency chains.
 #[inline(always)]
-pub(super) fn rk4_pair<X: StateVector, Z: StateVector, Y: StateVector, W: StateVector>(
+pub(super) fn rk4_pair<X: Integrable, Z: Integrable, Y: Integrable, W: Integrable>(
     Leg { x, z, h: hx, f }: Leg<X, Z, impl Rhs<X, Z>>,
     Leg { x: y, z: w, h: hy, f: g }: Leg<Y, W, impl Rhs<Y, W>>,
     t: f64,

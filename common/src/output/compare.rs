@@ -35,10 +35,11 @@ impl CompareRow {
     /// The metrics of `run` (RMS over all its rows, docs/model.md "Conventions");
     /// `position_limit_rad` bounds `|xm|` and `|xs|`.
     pub fn of(condition: &str, run: &SchemeRun, position_limit_rad: f64, networked: bool) -> Self {
-        let n = run.rows.len().max(1) as f64;
-        let rms = |f: &dyn Fn(&crate::sim::Row) -> f64| (run.rows.iter().map(|r| f(r).powi(2)).sum::<f64>() / n).sqrt();
+        let rows = run.rows();
+        let n = rows.len().max(1) as f64;
+        let rms = |f: &dyn Fn(&crate::sim::Row) -> f64| (rows.iter().map(|r| f(r).powi(2)).sum::<f64>() / n).sqrt();
         let inside = |x: f64| x.is_finite() && x.abs() <= position_limit_rad;
-        let e = &run.errors;
+        let e = run.errors();
         Self {
             condition: condition.to_string(),
             scheme: run.scheme.name().to_string(),
@@ -48,8 +49,8 @@ impl CompareRow {
             max_exs: e.max_exs,
             rms_xm_xs: rms(&|r| r.master.x - r.slave.x),
             rms_force_error: rms(&|r| r.master.port.f - r.slave.force),
-            channel_energy_min: EnergySummary::of(&run.rows).channel_energy_min,
-            bounded: run.rows.iter().all(|r| inside(r.master.x) && inside(r.slave.x)),
+            channel_energy_min: EnergySummary::of(rows).channel_energy_min,
+            bounded: rows.iter().all(|r| inside(r.master.x) && inside(r.slave.x)),
             networked,
         }
     }

@@ -4,7 +4,7 @@ use super::{flag, Record};
 use crate::align::SyncInfo;
 use crate::gate::Verdict;
 use crate::plant::PlantState;
-use crate::sample::Sample;
+use crate::sample::{JointSample, Sample};
 use serde::{Deserialize, Serialize};
 
 /// One message taken in: the step it was judged at, its receive time (ns since the
@@ -13,10 +13,11 @@ use serde::{Deserialize, Serialize};
 /// `delay_in_ns` -1; `device`: a measured state of the side's external plant, its
 /// stamp in run time, `x`, `v`, `force` the measured values, the sync fields zero) and
 /// its content. The `sync_*` columns are the sample's
-/// [`SyncInfo`] (`sync_z1..6` its `state`); `verdict` is the plausibility gate's
+/// [`SyncInfo`] (`sync_z1..6` the joint's words); `verdict` is the plausibility gate's
 /// ([`Verdict::name`]: only `accepted` rows reach the node) and `clock_err_ns` the
 /// receiver's clock offset bound it was judged with, so that replay re-runs the gate on
-/// exactly the same inputs.
+/// exactly the same inputs. A sample of `J` joints is `J` rows in a row, alike but for
+/// `joint` (0 to `J - 1`) and the joint's `x`, `v`, `force` and `sync_z1..6`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InboxRow {
     pub step: i64,
@@ -44,10 +45,14 @@ pub struct InboxRow {
     #[serde(with = "verdict")]
     pub verdict: Verdict,
     pub clock_err_ns: i64,
+    pub joint: u32,
 }
 
 impl Record for InboxRow {
     const WHAT: &'static str = "inbox";
+    /// 2: `joint` added (a file of version 1 has one joint).
+    const VERSION: u32 = 2;
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static [&'static str]] = &[&["0"]];
 }
 
 /// The kind of an external operator force's row.
@@ -56,19 +61,45 @@ pub const FORCE_KIND: &str = "force";
 pub const DEVICE_KIND: &str = "device";
 
 impl InboxRow {
-    /// A received sample from side `kind`, with the gate's verdict on it.
-    pub fn of_sample(step: i64, recv_ns: i64, kind: &str, s: &Sample, verdict: Verdict, clock_err_ns: i64) -> Self {
+    /// A received sample from side `kind`, with the gate's verdict on it: a row per
+    /// joint.
+    pub fn of_sample<'a>(
+        step: i64,
+        recv_ns: i64,
+        kind: &str,
+        s: &'a Sample,
+        verdict: Verdict,
+        clock_err_ns: i64,
+    ) -> impl Iterator<Item = Self> + 'a {
+        let kind = kind.to_string();
+        s.joints
+            .iter()
+            .enumerate()
+            .map(move |(j, q)| Self::of_joint(step, recv_ns, kind.clone(), s, j as u32, q, verdict, clock_err_ns))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn of_joint(
+        step: i64,
+        recv_ns: i64,
+        kind: String,
+        s: &Sample,
+        joint: u32,
+        q: &JointSample,
+        verdict: Verdict,
+        clock_err_ns: i64,
+    ) -> Self {
         let y = &s.sync;
-        let [sync_z1, sync_z2, sync_z3, sync_z4, sync_z5, sync_z6] = y.state;
+        let [sync_z1, sync_z2, sync_z3, sync_z4, sync_z5, sync_z6] = q.words;
         Self {
             step,
             recv_ns,
-            kind: kind.to_string(),
+            kind,
             seq: s.seq,
             stamp_ns: s.stamp_ns,
-            x: s.x,
-            v: s.v,
-            force: s.force,
+            x: q.x,
+            v: q.v,
+            force: q.force,
             delay_in_ns: s.delay_in_ns,
             sync_epoch: y.epoch,
             sync_safe: y.safe,
@@ -83,37 +114,27 @@ impl InboxRow {
             sync_z6,
             verdict,
             clock_err_ns,
+            joint,
         }
+    }
+
+    /// A row of one value without a sample: `seq`, `stamp_ns`, `(x, v, force)`.
+    fn of_value(step: i64, recv_ns: i64, kind: &str, seq: u64, stamp_ns: i64, values: [f64; 3]) -> Self {
+        let [x, v, force] = values;
+        let none =
+            Sample { run_id: 0, seq, stamp_ns, delay_in_ns: -1, sync: SyncInfo::default(), joints: Default::default() };
+        let q = JointSample { x, v, force, words: [0.0; 6] };
+        Self::of_joint(step, recv_ns, kind.to_string(), &none, 0, &q, Verdict::Accepted, 0)
     }
 
     /// An external operator force (no stamp, no clock bound).
     pub fn of_force(step: i64, recv_ns: i64, seq: u64, force_n: f64, verdict: Verdict) -> Self {
-        let none = Sample {
-            run_id: 0,
-            seq,
-            stamp_ns: 0,
-            x: 0.0,
-            v: 0.0,
-            force: force_n,
-            delay_in_ns: -1,
-            sync: SyncInfo::default(),
-        };
-        Self::of_sample(step, recv_ns, FORCE_KIND, &none, verdict, 0)
+        Self { verdict, ..Self::of_value(step, recv_ns, FORCE_KIND, seq, 0, [0.0, 0.0, force_n]) }
     }
 
     /// A measured state of the side's external plant (stamped in run time).
     pub fn of_plant_state(step: i64, recv_ns: i64, s: &PlantState) -> Self {
-        let row = Sample {
-            run_id: 0,
-            seq: s.seq,
-            stamp_ns: s.stamp_ns,
-            x: s.x,
-            v: s.v,
-            force: s.force_n,
-            delay_in_ns: -1,
-            sync: SyncInfo::default(),
-        };
-        Self::of_sample(step, recv_ns, DEVICE_KIND, &row, Verdict::Accepted, 0)
+        Self::of_value(step, recv_ns, DEVICE_KIND, s.seq, s.stamp_ns, [s.x, s.v, s.force_n])
     }
 
     pub fn is_plant_state(&self) -> bool {
@@ -129,25 +150,36 @@ impl InboxRow {
         self.kind == FORCE_KIND
     }
 
-    /// The sample as it came (the run's id is not recorded: `run_id`).
-    pub fn sample(&self, run_id: u64) -> Sample {
+    /// The joint of this row as it came.
+    fn joint_sample(&self) -> JointSample {
+        let words = [self.sync_z1, self.sync_z2, self.sync_z3, self.sync_z4, self.sync_z5, self.sync_z6];
+        JointSample { x: self.x, v: self.v, force: self.force, words }
+    }
+
+    /// The sample of `rows`, a message's rows (one per joint, in joint order), as it
+    /// came (the run's id is not recorded: `run_id`).
+    pub fn sample(rows: &[InboxRow], run_id: u64) -> Sample {
+        let first = &rows[0];
         Sample {
             run_id,
-            seq: self.seq,
-            stamp_ns: self.stamp_ns,
-            x: self.x,
-            v: self.v,
-            force: self.force,
-            delay_in_ns: self.delay_in_ns,
+            seq: first.seq,
+            stamp_ns: first.stamp_ns,
+            delay_in_ns: first.delay_in_ns,
             sync: SyncInfo {
-                epoch: self.sync_epoch,
-                safe: self.sync_safe,
-                confirmed: self.sync_confirmed,
-                proposal: self.sync_proposal,
-                resume_ns: self.sync_resume_ns,
-                state: [self.sync_z1, self.sync_z2, self.sync_z3, self.sync_z4, self.sync_z5, self.sync_z6],
+                epoch: first.sync_epoch,
+                safe: first.sync_safe,
+                confirmed: first.sync_confirmed,
+                proposal: first.sync_proposal,
+                resume_ns: first.sync_resume_ns,
             },
+            joints: rows.iter().map(InboxRow::joint_sample).collect(),
         }
+    }
+
+    /// Whether `next` is a further joint of the message this row begins or continues.
+    pub fn continued_by(&self, next: &InboxRow) -> bool {
+        next.joint == self.joint + 1
+            && (next.step, next.recv_ns, next.seq, &next.kind) == (self.step, self.recv_ns, self.seq, &self.kind)
     }
 }
 

@@ -19,7 +19,8 @@ use serde::{Deserialize, Serialize};
 /// device. `port_v`, `port_f` are the side's port to the channel, `power` the power into
 /// the channel there, `e_in`, `e_out` its energy counters over `[0, t)` (as the
 /// simulation trace's `_m`/`_s` columns, docs/model.md "Energy"). Every time is on the
-/// master's clock.
+/// master's clock. A side of `J` joints writes `J` rows a step, alike in the side's
+/// columns, `joint` 0 to `J - 1`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct SideRow {
     pub t_s: f64,
@@ -50,15 +51,17 @@ pub struct SideRow {
     pub power: f64,
     pub e_in: f64,
     pub e_out: f64,
+    pub joint: u32,
 }
 
 impl Record for SideRow {
     const WHAT: &'static str = "side trace";
-    /// 2: `device_age_s` and `device_fault` added; 3: the port and energy columns.
-    const VERSION: u32 = 3;
+    /// 2: `device_age_s` and `device_fault` added; 3: the port and energy columns; 4:
+    /// `joint`.
+    const VERSION: u32 = 4;
     /// A trace of version 1 (from before external plants) is a simulated plant's; the
-    /// energy of versions 1 and 2 was not recorded.
-    const ADDED_COLUMNS_DEFAULT: &'static [&'static [&'static str]] = &[&["NaN", "0"], &["NaN"; 5]];
+    /// energy of versions 1 and 2 was not recorded; before version 4 a side had one joint.
+    const ADDED_COLUMNS_DEFAULT: &'static [&'static [&'static str]] = &[&["NaN", "0"], &["NaN"; 5], &["0"]];
 }
 
 impl SideRow {
@@ -98,7 +101,13 @@ impl SideRow {
             power: t.power,
             e_in: t.energy.e_in,
             e_out: t.energy.e_out,
+            joint: 0,
         }
+    }
+
+    /// This row as joint `joint`'s (from 0).
+    pub fn of_joint(self, joint: usize) -> Self {
+        Self { joint: joint as u32, ..self }
     }
 
     /// The node's telemetry part, as recorded (times rounded to ns).
@@ -128,7 +137,7 @@ impl SideRow {
     /// The step's telemetry alone: the loop's figures left out (as none or zero), so
     /// that a replay, which has no loop, can be compared with the recording.
     pub fn node_part(&self) -> Self {
-        Self::new(&self.telemetry(), None, 0, 0, None, None)
+        Self::new(&self.telemetry(), None, 0, 0, None, None).of_joint(self.joint as usize)
     }
 
     /// Whether the row has its port and energy (a trace of version 3 or later): a

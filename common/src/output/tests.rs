@@ -70,6 +70,7 @@ fn side_cells() -> impl Strategy<Value = Vec<String>> {
         a.extend(b);
         a.push(fault);
         a.extend(c);
+        a.push(epoch.to_string());
         a
     })
 }
@@ -85,7 +86,7 @@ fn inbox_cells() -> impl Strategy<Value = Vec<String>> {
             c.extend(xvf);
             c.extend([din.to_string(), ep.to_string(), sa, co, pr.to_string(), re.to_string()]);
             c.extend(z);
-            c.extend([verdict.name().to_string(), err.to_string()]);
+            c.extend([verdict.name().to_string(), err.to_string(), (err as u32).to_string()]);
             c
         },
     )
@@ -114,9 +115,12 @@ proptest! {
     #[test]
     fn a_sample_comes_back_from_its_inbox_row(cells in inbox_cells(), run_id in any::<u64>()) {
         let row = &InboxRow::read_rows(&format!("{}\n", cells.join(",")), 2).unwrap()[0];
-        let again = InboxRow::of_sample(row.step, row.recv_ns, &row.kind, &row.sample(run_id), row.verdict, row.clock_err_ns);
-        prop_assert_eq!(again.line(), row.line());
-        prop_assert_eq!(row.sample(run_id).run_id, run_id);
+        let one = InboxRow { joint: 0, ..row.clone() };
+        let sample = InboxRow::sample(std::slice::from_ref(&one), run_id);
+        let again: Vec<InboxRow> = InboxRow::of_sample(row.step, row.recv_ns, &row.kind, &sample, row.verdict, row.clock_err_ns).collect();
+        prop_assert_eq!(again.len(), 1);
+        prop_assert_eq!(again[0].line(), one.line());
+        prop_assert_eq!(sample.run_id, run_id);
     }
 
     /// What a loop records (times in ns up to 10^6 s) comes back as it was.
@@ -154,12 +158,12 @@ fn the_headers_are_the_field_names_in_order() {
     assert_eq!(TraceRow::columns()[31], "that_s_s2m_s");
     assert_eq!(&TraceRow::columns()[32..34], ["port_v_m", "port_f_m"]);
     assert_eq!(TraceRow::columns()[42], "e_channel");
-    assert_eq!(SideRow::columns().len(), 26);
+    assert_eq!(SideRow::columns().len(), 27);
     assert_eq!(&SideRow::columns()[19..21], ["device_age_s", "device_fault"]);
-    assert_eq!(&SideRow::columns()[21..], ["port_v", "port_f", "power", "e_in", "e_out"]);
+    assert_eq!(&SideRow::columns()[21..], ["port_v", "port_f", "power", "e_in", "e_out", "joint"]);
     assert_eq!(SideRow::columns()[15], "safe");
-    assert_eq!(InboxRow::columns().len(), 22);
-    assert_eq!(InboxRow::columns()[21], "clock_err_ns");
+    assert_eq!(InboxRow::columns().len(), 23);
+    assert_eq!(&InboxRow::columns()[21..], ["clock_err_ns", "joint"]);
     // A written line has one field per column.
     assert_eq!(SideRow::default().line().split(',').count(), SideRow::columns().len());
     assert_eq!(TraceRow::default().line().split(',').count(), TraceRow::columns().len());
@@ -168,7 +172,7 @@ fn the_headers_are_the_field_names_in_order() {
 #[test]
 fn a_force_row_is_the_force_and_zeros() {
     let row = InboxRow::of_force(3, 5_000_000, 7, -1.5e-9, Verdict::Implausible);
-    assert_eq!(row.line(), "3,5000000,force,7,0,0,0,-0.0000000015,-1,0,0,0,0,0,0,0,0,0,0,0,implausible,0");
+    assert_eq!(row.line(), "3,5000000,force,7,0,0,0,-0.0000000015,-1,0,0,0,0,0,0,0,0,0,0,0,implausible,0,0");
     assert!(row.is_force());
 }
 
@@ -187,7 +191,7 @@ fn a_side_trace_from_before_external_plants_reads_as_a_simulated_plants() {
     let old_head = SideRow::columns()[..19].join(",");
     let row = SideRow { t_s: 0.5, x: 1.0, safe: true, ..SideRow::default() };
     let line = row.line();
-    let old_line = line.rsplitn(8, ',').nth(7).unwrap();
+    let old_line = line.rsplitn(9, ',').nth(8).unwrap();
     let back = SideRow::read(&format!("{old_head}\n{old_line}\n")).unwrap();
     assert_eq!(back.len(), 1);
     assert!(back[0].device_age_s.is_nan() && !back[0].device_fault && back[0].e_in.is_nan());
@@ -200,7 +204,7 @@ fn a_side_trace_from_before_the_energy_columns_reads_with_them_unrecorded() {
     let old_head = SideRow::columns()[..21].join(",");
     let row = SideRow { t_s: 0.5, x: 1.0, device_age_s: 0.001, device_fault: true, ..SideRow::default() };
     let line = row.line();
-    let old_line = line.rsplitn(6, ',').nth(5).unwrap();
+    let old_line = line.rsplitn(7, ',').nth(6).unwrap();
     let back = SideRow::read(&format!("{old_head}\n{old_line}\n")).unwrap();
     assert_eq!((back[0].device_age_s, back[0].device_fault), (0.001, true));
     assert!([back[0].port_v, back[0].port_f, back[0].power, back[0].e_in, back[0].e_out].iter().all(|v| v.is_nan()));
@@ -215,14 +219,14 @@ fn bad_input_is_named_by_line_and_column() {
     let good = SideRow::default().line();
     let err = |text: &str| SideRow::read(text).unwrap_err().to_string();
     assert_eq!(err(""), "side trace line 1: no header line");
-    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 3 is `t_s,x,v,"));
+    assert!(err("t_s,x\n1,2\n").starts_with("side trace line 1: unknown header `t_s,x` (version 4 is `t_s,x,v,"));
     let with = |i: usize, v: &str| {
         let mut cells: Vec<&str> = good.split(',').collect();
         cells[i] = v;
         format!("{head}\n{good}\n{}\n", cells.join(","))
     };
     assert_eq!(err(&with(1, "zero")), "side trace line 3: column `x` is `zero`: invalid float literal");
-    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 27 fields, the header has 26");
+    assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 28 fields, the header has 27");
     assert!(err(&with(15, "2")).ends_with("a flag is 0 or 1, not 2"), "{}", err(&with(15, "2")));
     let inbox = InboxRow::of_force(0, 0, 0, 1.0, Verdict::Accepted).line().replace("accepted", "maybe");
     let e = InboxRow::read(&format!("{}\n{inbox}\n", InboxRow::columns().join(","))).unwrap_err().to_string();

@@ -196,7 +196,7 @@ impl Topics for TraceRow {
 
 impl Topics for SideRow {
     const TOPICS: &'static [Topic<Self>] = &[
-        topic!(SideRow, "plant", "teleop/msg/SidePlant"; F64 x, F64 v, F64 force, F64 u),
+        topic!(SideRow, "plant", "teleop/msg/SidePlant"; F64 x, F64 v, F64 force, F64 u, U32 joint),
         topic!(SideRow, "predictor", "teleop/msg/SideCopy"; F64 xmhat, F64 vmhat, F64 xshat, F64 vshat),
         topic!(SideRow, "delay", "teleop/msg/SideDelay";
             F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s),
@@ -216,7 +216,7 @@ impl Topics for InboxRow {
         I64 step, I64 recv_ns, Str kind => |r: &InboxRow| r.kind.as_str(), U64 seq, I64 stamp_ns,
         F64 x, F64 v, F64 force, I64 delay_in_ns, U32 sync_epoch, Bool sync_safe, Bool sync_confirmed,
         U32 sync_proposal, I64 sync_resume_ns, F64 sync_z1, F64 sync_z2, F64 sync_z3, F64 sync_z4, F64 sync_z5,
-        F64 sync_z6, Str verdict => |r: &InboxRow| r.verdict.name(), I64 clock_err_ns)];
+        F64 sync_z6, Str verdict => |r: &InboxRow| r.verdict.name(), I64 clock_err_ns, U32 joint)];
     fn log_time_ns(&self) -> i64 {
         self.recv_ns
     }
@@ -344,6 +344,7 @@ mod tests {
         for v in [1.5f64, -0.25, f64::NAN, 1e-300] {
             want.extend(v.to_le_bytes());
         }
+        want.extend(0u32.to_le_bytes()); // joint
         assert_eq!(out, want);
     }
 

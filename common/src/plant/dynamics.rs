@@ -36,6 +36,10 @@ pub trait Plant: Clone + Debug + Send + 'static {
     /// `f`. With `measured`, position and velocity are a device's measurement and are
     /// not integrated (their derivatives are zero).
     fn rates(&self, state: &Self::State, u: f64, f: f64, measured: bool) -> Self::State;
+    /// The acceleration in a derivative of the state ([`Plant::rates`]'s).
+    fn acceleration(&self, rates: &Self::State) -> f64;
+    /// `rates` with its acceleration replaced (by a coupled arm's, [`super::Coupling`]).
+    fn accelerate(&self, rates: &mut Self::State, acceleration: f64);
 }
 
 /// What drives the operator's force at a stage: the external force `Fhext` and the
@@ -107,6 +111,14 @@ impl Plant for MasterPlant {
         dx[W2] = dw[1];
         dx
     }
+
+    fn acceleration(&self, d: &Self::State) -> f64 {
+        d[VM]
+    }
+
+    fn accelerate(&self, d: &mut Self::State, a: f64) {
+        d[VM] = a;
+    }
 }
 
 /// The slave arm `Ms xs'' = us - Fe` (eq. 1) in contact with the environment, whose
@@ -154,6 +166,14 @@ impl Plant for SlavePlant {
         } else {
             Self::State::new(s[1], (u - f) / self.ms)
         }
+    }
+
+    fn acceleration(&self, d: &Self::State) -> f64 {
+        d[1]
+    }
+
+    fn accelerate(&self, d: &mut Self::State, a: f64) {
+        d[1] = a;
     }
 }
 

@@ -6,9 +6,10 @@
 use crate::delay::{ChannelDelay, DelayConvention, DelayProfile, DelayShape, Jitter};
 use crate::model::{Models, Params};
 use crate::node::{DelayEstimate, NodeSetup};
-use crate::plant::{PlantKind, PlantSetup};
+use crate::plant::{ArmSetup, PlantKind, PlantSetup};
 use crate::pwl::PiecewiseLinear;
 use crate::scheme::Scheme;
+use crate::setup::JointSetup;
 use crate::signal::Signal;
 use crate::target::TargetPoint;
 use std::path::Path;
@@ -43,11 +44,11 @@ pub use spec::*;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
     pub name: String,
-    pub models: Models,
-    pub initial: TargetPoint,
-    pub operator_force: Signal,
-    pub operator_disturbance: Signal,
-    pub environment_disturbance: Signal,
+    /// Every joint's models, initial state and signals, in joint order (at least one).
+    pub joints: Vec<JointSetup>,
+    /// A side whose two joints are the links of one arm (`[<side>.arm]`).
+    pub master_arm: Option<ArmSetup>,
+    pub slave_arm: Option<ArmSetup>,
     pub delay_m2s: ChannelDelay,
     pub delay_s2m: ChannelDelay,
     pub estimate: DelayEstimate,
@@ -55,7 +56,7 @@ pub struct Scenario {
     pub schemes: Vec<Scheme>,
     pub duration_s: f64,
     pub step_ns: i64,
-    /// What the plausibility gate lets through (`[limits]`).
+    /// What the plausibility gate lets through (`[limits]`, and each joint's).
     pub limits: crate::gate::Limits,
     /// What each direction drops (`[channel]`): m2s, s2m, and the loss seed.
     pub impairments: [crate::channel::Impairment; 2],
@@ -147,22 +148,32 @@ impl Scenario {
     /// says it is.
     pub fn side_setup(&self, scheme: Scheme) -> NodeSetup {
         NodeSetup {
-            models: self.models.clone(),
             scheme_params: self.spec.schemes.get(scheme.name()).cloned().unwrap_or_default(),
             estimate: self.estimate.clone(),
             step_ns: self.step_ns,
             horizon_ns: ((self.delay_bound_s + 0.25) * 1e9) as i64,
             delay_bound_ns: (self.delay_bound_s * 1e9).round() as i64,
-            xm0: self.initial.xm,
-            vm0: self.initial.vm,
-            xs0: self.initial.xs,
-            vs0: self.initial.vs,
-            operator_force: self.operator_force.clone(),
-            operator_disturbance: self.operator_disturbance.clone(),
-            environment_disturbance: self.environment_disturbance.clone(),
             master_plant: self.master_plant,
             slave_plant: self.slave_plant,
+            master_arm: self.master_arm,
+            slave_arm: self.slave_arm,
+            joints: self.joints.clone(),
         }
+    }
+
+    /// The first joint's models: all of a one-joint scenario's.
+    pub fn models(&self) -> &Models {
+        &self.joints[0].models
+    }
+
+    /// The first joint's initial state.
+    pub fn initial(&self) -> TargetPoint {
+        self.joints[0].initial()
+    }
+
+    /// How many joints each side has.
+    pub fn joint_count(&self) -> usize {
+        self.joints.len()
     }
 
     /// The plant of side `role` (the master's, or else the slave's).
@@ -181,23 +192,56 @@ impl Scenario {
     /// Every value the predictors and controllers depend on, as `(field, value)`: both
     /// sides of a networked run must agree on all of them.
     pub fn predictor_fields(&self, scheme: Scheme) -> Vec<(String, String)> {
+        let mut f = self.joints[0].predictor_fields(self.delay_bound_s, self.step_ns);
+        for (k, joint) in self.joints.iter().enumerate().skip(1) {
+            let prefix = format!("joint.{}.", k + 1);
+            for (field, value) in joint.predictor_fields(self.delay_bound_s, self.step_ns) {
+                if field.contains('.') {
+                    f.push((format!("{prefix}{field}"), value));
+                }
+            }
+        }
+        for (side, arm) in [("master", &self.master_arm), ("slave", &self.slave_arm)] {
+            if let Some(a) = arm {
+                f.push((format!("{side}.arm"), format!("{a:?}")));
+            }
+        }
+        f.push(("scheme".into(), scheme.name().into()));
+        for (key, value) in self.spec.schemes.get(scheme.name()).into_iter().flatten() {
+            f.push((format!("schemes.{}.{key}", scheme.name()), value.to_string()));
+        }
+        f.push(("delay.estimate".into(), format!("{:?}", self.estimate)));
+        f
+    }
+}
+
+impl JointSetup {
+    /// The joint's initial state.
+    pub fn initial(&self) -> TargetPoint {
+        TargetPoint { xm: self.xm0, vm: self.vm0, xs: self.xs0, vs: self.vs0 }
+    }
+
+    /// The joint's values its predictors and controllers depend on, with the delay
+    /// bound and the step, as `(field, value)`.
+    fn predictor_fields(&self, delay_bound_s: f64, step_ns: i64) -> Vec<(String, String)> {
         let p = &self.models.params;
-        let mut f: Vec<(String, String)> = [
+        let initial = self.initial();
+        [
             ("master.Mm", p.mm),
             ("master.Bm", p.bm),
             ("master.Km", p.km),
             ("master.alpha", p.alpha),
             ("master.beta", p.beta),
-            ("master.x0", self.initial.xm),
-            ("master.v0", self.initial.vm),
+            ("master.x0", initial.xm),
+            ("master.v0", initial.vm),
             ("slave.Ms", p.ms),
             ("slave.Bs", p.bs),
             ("slave.Ks", p.ks),
             ("slave.kf", p.kf),
             ("slave.Bw", p.bw),
             ("slave.Kw", p.kw),
-            ("slave.x0", self.initial.xs),
-            ("slave.v0", self.initial.vs),
+            ("slave.x0", initial.xs),
+            ("slave.v0", initial.vs),
             ("operator.Mhd", p.mhd),
             ("operator.Bhd", p.bhd),
             ("operator.Khd", p.khd),
@@ -207,20 +251,16 @@ impl Scenario {
             ("environment.sigma1", p.sigma1),
             ("environment.delta", p.delta),
             ("environment.fn", p.f_n),
-            ("delay.bound_s", self.delay_bound_s),
-            ("step_s", self.step_ns as f64 * 1e-9),
+            ("delay.bound_s", delay_bound_s),
+            ("step_s", step_ns as f64 * 1e-9),
         ]
         .iter()
         .map(|(k, v)| (k.to_string(), format!("{v:?}")))
-        .collect();
-        f.push(("scheme".into(), scheme.name().into()));
-        for (key, value) in self.spec.schemes.get(scheme.name()).into_iter().flatten() {
-            f.push((format!("schemes.{}.{key}", scheme.name()), value.to_string()));
-        }
-        f.push(("delay.estimate".into(), format!("{:?}", self.estimate)));
-        f
+        .collect()
     }
+}
 
+impl Scenario {
     /// FNV-1a hash of [`Scenario::predictor_fields`].
     pub fn predictor_hash(&self, scheme: Scheme) -> u64 {
         fnv1a(self.predictor_fields(scheme).iter().flat_map(|(k, v)| [k.as_bytes(), b"=", v.as_bytes(), b"\n"]))

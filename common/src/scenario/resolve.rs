@@ -3,7 +3,11 @@
 
 use super::check::Checker;
 use super::*;
+use crate::plant::arm::TwoLinkArm;
+use crate::plant::ArmSetup;
+use crate::sample::MAX_JOINTS;
 use crate::scheme::UnknownScheme;
+use crate::setup::JointSetup;
 use std::collections::BTreeMap;
 
 /// `[delay]` resolved: the bound, each direction's channel delay and the estimate.
@@ -20,18 +24,28 @@ impl Scenario {
     /// sections, the timing, `[ros2_watch]`.
     pub(super) fn resolve(spec: ScenarioSpec, c: &Checker, name: &str) -> Result<Self, FieldError> {
         check_schemes(&spec.schemes)?;
-        let params = c.params(&spec)?;
-        let initial = c.initial(&spec.master, &spec.slave)?;
-        let models = stable_models(&params)?;
+        let count = joint_count(&spec)?;
+        let mut joints = Vec::with_capacity(count);
+        let mut limits = spec.limits.validate()?;
+        for k in 1..=count {
+            let (joint, side_limits) = c.joint(&spec, k).map_err(|e| match k {
+                1 => e,
+                _ => FieldError::new(format!("joint.{k}.{}", e.field), e.problem),
+            })?;
+            if k > 1 {
+                limits.master.push(side_limits.master[0]);
+                limits.slave.push(side_limits.slave[0]);
+            }
+            joints.push(joint);
+        }
+        let master_arm = c.arm("master", &spec.master.arm, count)?;
+        let slave_arm = c.arm("slave", &spec.slave.arm, count)?;
         let Delays { bound_s, m2s, s2m, estimate } = c.delays(&spec.delay)?;
-        let (o, e) = (&spec.operator, &spec.environment);
         let mut scenario = Self {
             name: name.to_string(),
-            models,
-            initial,
-            operator_force: c.signal("operator.force", &o.force)?,
-            operator_disturbance: c.signal("operator.disturbance", &o.disturbance)?,
-            environment_disturbance: c.signal("environment.disturbance", &e.disturbance)?,
+            joints,
+            master_arm,
+            slave_arm,
             delay_m2s: m2s,
             delay_s2m: s2m,
             estimate,
@@ -39,17 +53,91 @@ impl Scenario {
             schemes: Scheme::select(&spec.scheme).map_err(|e| FieldError::new("scheme", e.to_string()))?,
             duration_s: 0.0,
             step_ns: 0,
-            limits: spec.limits.validate()?,
+            limits,
             impairments: c.channel(&spec.channel)?,
             loss_seed: spec.channel.seed,
             master_plant: c.plant("master", &spec.master.plant)?,
             slave_plant: c.plant("slave", &spec.slave.plant)?,
             spec: spec.clone(),
         };
+        for (side, plant) in [("master", &scenario.master_plant), ("slave", &scenario.slave_plant)] {
+            if count > 1 && plant.external() {
+                let why = format!("a {} plant has one joint; this scenario has joints = {count}", plant.kind.name());
+                return Err(FieldError::new(format!("{side}.plant.kind"), why));
+            }
+        }
         scenario.set_timing(spec.duration_s, spec.step_s)?;
         check_ros2_watch(&spec.ros2_watch)?;
         Ok(scenario)
     }
+}
+
+/// `joints`, from 1 to [`MAX_JOINTS`], and a `[joint.<k>]` table only for a joint the
+/// scenario has (`k` from 2 to `joints`).
+fn joint_count(spec: &ScenarioSpec) -> Result<usize, FieldError> {
+    let count = spec.joints as usize;
+    if !(1..=MAX_JOINTS).contains(&count) {
+        return Err(FieldError::new("joints", format!("must be 1 to {MAX_JOINTS}, got {count}")));
+    }
+    for key in spec.joint.keys() {
+        let ok = key.parse::<usize>().is_ok_and(|k| (2..=count).contains(&k) && *key == k.to_string());
+        if !ok {
+            let why = match count {
+                1 => "the scenario has one joint (joints = 1): there is no joint to change".to_string(),
+                _ => format!(
+                    "names no joint: tables go from [joint.2] to [joint.{count}] (joint 1 is [master], [slave], ...)"
+                ),
+            };
+            return Err(FieldError::new(format!("joint.{key}"), why));
+        }
+    }
+    Ok(count)
+}
+
+/// Joint `k`'s sections as written: joint 1's with what `[joint.<k>]` changes.
+fn joint_spec(spec: &ScenarioSpec, k: usize) -> ScenarioSpec {
+    let mut out = spec.clone();
+    let Some(j) = spec.joint.get(&k.to_string()) else { return out };
+    fn set<T: Clone>(to: &mut T, from: &Option<T>) {
+        if let Some(v) = from {
+            *to = v.clone();
+        }
+    }
+    let (m, s, o, e, l) = (&mut out.master, &mut out.slave, &mut out.operator, &mut out.environment, &mut out.limits);
+    let (jm, js, jo, je, jl) = (&j.master, &j.slave, &j.operator, &j.environment, &j.limits);
+    for (to, from) in [(&mut m.Mm, jm.Mm), (&mut m.Bm, jm.Bm), (&mut m.Km, jm.Km), (&mut m.alpha, jm.alpha)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut m.beta, jm.beta), (&mut m.x0, jm.x0), (&mut m.v0, jm.v0)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut s.Ms, js.Ms), (&mut s.Bs, js.Bs), (&mut s.Ks, js.Ks), (&mut s.kf, js.kf)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut s.Bw, js.Bw), (&mut s.Kw, js.Kw), (&mut s.x0, js.x0), (&mut s.v0, js.v0)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut o.Mhd, jo.Mhd), (&mut o.Bhd, jo.Bhd), (&mut o.Khd, jo.Khd), (&mut o.Mhn, jo.Mhn)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut o.Bhn, jo.Bhn), (&mut o.Khn, jo.Khn)] {
+        set(to, &from);
+    }
+    set(&mut o.force, &jo.force);
+    set(&mut o.disturbance, &jo.disturbance);
+    for (to, from) in [(&mut e.sigma1, je.sigma1), (&mut e.delta, je.delta), (&mut e.f_n, je.f_n)] {
+        set(to, &from);
+    }
+    set(&mut e.disturbance, &je.disturbance);
+    for (to, from) in [(&mut l.position_rad, jl.position_rad), (&mut l.velocity_rad_s, jl.velocity_rad_s)] {
+        set(to, &from);
+    }
+    for (to, from) in [(&mut l.force_n, jl.force_n), (&mut l.acceleration_rad_s2, jl.acceleration_rad_s2)] {
+        set(to, &from);
+    }
+    set(&mut l.master, &jl.master);
+    set(&mut l.slave, &jl.slave);
+    out
 }
 
 /// `[schemes.<name>]`: each names a registered scheme and holds parameters both of its
@@ -86,6 +174,62 @@ fn check_ros2_watch(w: &Ros2WatchSpec) -> Result<(), FieldError> {
 }
 
 impl Checker<'_> {
+    /// Joint `k` (from 1): its models, initial state and signals, and its limits (the
+    /// error's field as for joint 1, without the `joint.<k>.` prefix).
+    fn joint(&self, spec: &ScenarioSpec, k: usize) -> Result<(JointSetup, crate::gate::Limits), FieldError> {
+        let spec = joint_spec(spec, k);
+        let params = self.params(&spec)?;
+        let initial = self.initial(&spec.master, &spec.slave)?;
+        let models = stable_models(&params)?;
+        let (o, e) = (&spec.operator, &spec.environment);
+        let joint = JointSetup {
+            models,
+            xm0: initial.xm,
+            vm0: initial.vm,
+            xs0: initial.xs,
+            vs0: initial.vs,
+            operator_force: self.signal("operator.force", &o.force)?,
+            operator_disturbance: self.signal("operator.disturbance", &o.disturbance)?,
+            environment_disturbance: self.signal("environment.disturbance", &e.disturbance)?,
+        };
+        Ok((joint, spec.limits.validate()?))
+    }
+
+    /// `[<side>.arm]`, for a side of two joints: every link parameter valid, the
+    /// model's mass error above -1.
+    fn arm(&self, side: &str, spec: &Option<ArmSpec>, joints: usize) -> Result<Option<ArmSetup>, FieldError> {
+        let Some(a) = spec else { return Ok(None) };
+        if joints != 2 {
+            return Err(FieldError::new(
+                format!("{side}.arm"),
+                format!("a two-link arm needs joints = 2, got {joints}"),
+            ));
+        }
+        let arm = TwoLinkArm {
+            m1: a.m1,
+            m2: a.m2,
+            l1: a.l1,
+            l2: a.l2,
+            lc1: a.lc1,
+            lc2: a.lc2,
+            i1: a.i1,
+            i2: a.i2,
+            gravity: a.gravity_m_s2,
+        };
+        arm.check().map_err(|(field, why)| {
+            let field = if field == "gravity" { "gravity_m_s2" } else { field };
+            FieldError::new(format!("{side}.arm.{field}"), why)
+        })?;
+        let mass_error = self.finite(&format!("{side}.arm.mass_error"), a.mass_error)?;
+        if mass_error <= -1.0 {
+            return Err(FieldError::new(
+                format!("{side}.arm.mass_error"),
+                format!("must be above -1, got {mass_error}"),
+            ));
+        }
+        Ok(Some(ArmSetup { arm, mass_error }))
+    }
+
     /// The model's parameters from `[master]`, `[slave]`, `[operator]` and
     /// `[environment]`: masses and `delta` positive, everything finite.
     fn params(&self, spec: &ScenarioSpec) -> Result<Params, FieldError> {

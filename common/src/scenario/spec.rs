@@ -87,6 +87,8 @@ pub struct MasterSpec {
     pub v0: f64,
     /// `[master.plant]`: where the master's plant is.
     pub plant: PlantSpec,
+    /// `[master.arm]`: the master's two joints are the links of this arm.
+    pub arm: Option<ArmSpec>,
 }
 
 impl Default for MasterSpec {
@@ -101,8 +103,133 @@ impl Default for MasterSpec {
             x0: 0.1,
             v0: 0.0,
             plant: PlantSpec::default(),
+            arm: None,
         }
     }
+}
+
+/// `[master.arm]`, `[slave.arm]`: a side whose two joints are the links of one planar
+/// arm, `M(q) q'' + C(q, q') q' + g(q) = tau` ([`crate::plant::arm::TwoLinkArm`]),
+/// driven by a computed-torque inner loop that makes each joint's closed loop the
+/// joint's impedance; the defaults are [`crate::plant::arm::TwoLinkArm::example`]'s.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSpec {
+    /// Link masses (kg), lengths (m), centres of mass from each link's proximal joint
+    /// (m) and inertias about them (kg m^2).
+    pub m1: f64,
+    pub m2: f64,
+    pub l1: f64,
+    pub l2: f64,
+    pub lc1: f64,
+    pub lc2: f64,
+    pub i1: f64,
+    pub i2: f64,
+    /// Gravity in the arm's plane (m/s^2): 9.81 for a vertical plane, 0 for a
+    /// horizontal one.
+    pub gravity_m_s2: f64,
+    /// How far the inner loop's model of the masses and inertias is off (0.2: 20 %
+    /// heavier than the arm); 0 is an exact model.
+    pub mass_error: f64,
+}
+
+impl Default for ArmSpec {
+    fn default() -> Self {
+        let a = crate::plant::arm::TwoLinkArm::example();
+        Self {
+            m1: a.m1,
+            m2: a.m2,
+            l1: a.l1,
+            l2: a.l2,
+            lc1: a.lc1,
+            lc2: a.lc2,
+            i1: a.i1,
+            i2: a.i2,
+            gravity_m_s2: a.gravity,
+            mass_error: 0.0,
+        }
+    }
+}
+
+/// `[joint.<k>.master]`: joint `k`'s master keys that differ from joint 1's.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct MasterJointSpec {
+    pub Mm: Option<f64>,
+    pub Bm: Option<f64>,
+    pub Km: Option<f64>,
+    pub alpha: Option<f64>,
+    pub beta: Option<f64>,
+    pub x0: Option<f64>,
+    pub v0: Option<f64>,
+}
+
+/// `[joint.<k>.slave]`: joint `k`'s slave keys that differ from joint 1's.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct SlaveJointSpec {
+    pub Ms: Option<f64>,
+    pub Bs: Option<f64>,
+    pub Ks: Option<f64>,
+    pub kf: Option<f64>,
+    pub Bw: Option<f64>,
+    pub Kw: Option<f64>,
+    pub x0: Option<f64>,
+    pub v0: Option<f64>,
+}
+
+/// `[joint.<k>.operator]`: joint `k`'s operator keys that differ from joint 1's.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct OperatorJointSpec {
+    pub Mhd: Option<f64>,
+    pub Bhd: Option<f64>,
+    pub Khd: Option<f64>,
+    pub Mhn: Option<f64>,
+    pub Bhn: Option<f64>,
+    pub Khn: Option<f64>,
+    pub force: Option<SignalSpec>,
+    pub disturbance: Option<SignalSpec>,
+}
+
+/// `[joint.<k>.environment]`: joint `k`'s environment keys that differ from joint 1's.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentJointSpec {
+    pub sigma1: Option<f64>,
+    pub delta: Option<f64>,
+    #[serde(rename = "fn")]
+    pub f_n: Option<f64>,
+    pub disturbance: Option<SignalSpec>,
+}
+
+/// `[joint.<k>.limits]`: joint `k`'s physical limits that differ from joint 1's (the
+/// stamp margin, the jump tolerances and `fault_after` are the side's).
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsJointSpec {
+    pub position_rad: Option<f64>,
+    pub velocity_rad_s: Option<f64>,
+    pub force_n: Option<f64>,
+    pub acceleration_rad_s2: Option<f64>,
+    pub master: Option<crate::gate::SideLimitsSpec>,
+    pub slave: Option<crate::gate::SideLimitsSpec>,
+}
+
+/// `[joint.<k>]` (`k` from 2 to `joints`): what joint `k` changes of joint 1, whose
+/// values are the file's `[master]`, `[slave]`, `[operator]`, `[environment]` and
+/// `[limits]`. A key left out is joint 1's.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct JointSpec {
+    pub master: MasterJointSpec,
+    pub slave: SlaveJointSpec,
+    pub operator: OperatorJointSpec,
+    pub environment: EnvironmentJointSpec,
+    pub limits: LimitsJointSpec,
 }
 
 /// `[master.plant]`, `[slave.plant]`: where a side's plant is ([`crate::plant`]).
@@ -179,6 +306,8 @@ pub struct SlaveSpec {
     pub v0: f64,
     /// `[slave.plant]`: where the slave's plant is.
     pub plant: PlantSpec,
+    /// `[slave.arm]`: the slave's two joints are the links of this arm.
+    pub arm: Option<ArmSpec>,
 }
 
 impl Default for SlaveSpec {
@@ -194,6 +323,7 @@ impl Default for SlaveSpec {
             x0: 0.1,
             v0: 0.0,
             plant: PlantSpec::default(),
+            arm: None,
         }
     }
 }
@@ -340,6 +470,10 @@ pub struct ScenarioSpec {
     pub step_s: f64,
     /// `"all"` (every registered scheme, in registry order) or one scheme's name.
     pub scheme: String,
+    /// How many joints each side has (1 to [`crate::sample::MAX_JOINTS`]).
+    pub joints: u32,
+    /// `[joint.<k>]`: what joint `k` (2 to `joints`) changes of joint 1.
+    pub joint: BTreeMap<String, JointSpec>,
     /// `[schemes.<name>]`: each scheme's own parameters ([`crate::law::Law::Params`]).
     pub schemes: BTreeMap<String, toml::Table>,
     pub master: MasterSpec,
@@ -377,6 +511,8 @@ impl Default for ScenarioSpec {
             duration_s: 20.0,
             step_s: 0.001,
             scheme: "all".into(),
+            joints: 1,
+            joint: BTreeMap::new(),
             schemes: BTreeMap::new(),
             master: MasterSpec::default(),
             slave: SlaveSpec::default(),

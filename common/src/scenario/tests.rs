@@ -116,7 +116,7 @@ fn traces_resolve_relative_to_the_file() {
     )
     .unwrap();
     let s = Scenario::load(&path).unwrap();
-    assert_eq!(s.operator_force.at(2.5), 2.5);
+    assert_eq!(s.joints[0].operator_force.at(2.5), 2.5);
     let (lo, hi) = s.delay_m2s.profile.bounds_s();
     assert!((lo - 0.09).abs() < 1e-15 && (hi - 0.31).abs() < 1e-15, "{lo} {hi}");
 }

@@ -76,10 +76,13 @@ impl std::fmt::Display for UnknownScheme {
     }
 }
 
+/// Builds one side's node: new, or rejoining with each joint at rest at its position.
+type Build = fn(Role, NodeSetup, Option<&[f64]>) -> Box<dyn Node>;
+
 /// What the registry keeps of a scheme.
 struct Entry {
     name: &'static str,
-    build: fn(Role, NodeSetup, Option<f64>) -> Box<dyn Node>,
+    build: Build,
     pair: fn(NodeSetup) -> Box<dyn Pair>,
     check: fn(&str, &toml::Table) -> Result<(), FieldError>,
 }
@@ -114,7 +117,7 @@ fn check<M: Law, S: Law>(scheme: &str, table: &toml::Table) -> Result<(), FieldE
     params::<S>(scheme, table).map(drop)
 }
 
-fn build<M: SideLaw, S: SideLaw>(role: Role, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
+fn build<M: SideLaw, S: SideLaw>(role: Role, setup: NodeSetup, rejoin_x: Option<&[f64]>) -> Box<dyn Node> {
     let table = setup.scheme_params.clone();
     match role {
         Role::Master => {
@@ -212,9 +215,9 @@ impl Scheme {
     }
 
     /// The node of one side ([`Role::Master`] or [`Role::Slave`]; the emulator has
-    /// none) running this scheme; `rejoin_x` restarts it mid-run with its plant at rest
-    /// there ([`crate::node::MasterNode::rejoin`]).
-    pub fn node(self, role: Role, setup: NodeSetup, rejoin_x: Option<f64>) -> Box<dyn Node> {
+    /// none) running this scheme; `rejoin_x` restarts it mid-run with each joint's
+    /// plant at rest there ([`crate::node::MasterNode::rejoin`]).
+    pub fn node(self, role: Role, setup: NodeSetup, rejoin_x: Option<&[f64]>) -> Box<dyn Node> {
         (REGISTRY[self.0].build)(role, setup, rejoin_x)
     }
 

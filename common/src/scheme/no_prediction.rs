@@ -4,7 +4,7 @@
 
 use crate::law::{Aligning, Law, NoParams, Output, Port, Predicted, Predicting, Stage, StepInputs};
 use crate::model::Models;
-use crate::setup::NodeSetup;
+use crate::setup::{JointSetup, NodeSetup};
 use nalgebra::SVector;
 
 type Nothing = SVector<f64, 0>;
@@ -23,7 +23,7 @@ impl Law for MasterLaw {
     /// The received environment force.
     type Held = f64;
 
-    fn new(_: &NodeSetup, _: NoParams) -> (Self, Nothing) {
+    fn new(_: &NodeSetup, _: &JointSetup, _: NoParams) -> (Self, Nothing) {
         (Self, Nothing::zeros())
     }
 
@@ -46,7 +46,7 @@ impl Law for SlaveLaw {
     /// The received master position and velocity.
     type Held = (f64, f64);
 
-    fn new(_: &NodeSetup, _: NoParams) -> (Self, Nothing) {
+    fn new(_: &NodeSetup, _: &JointSetup, _: NoParams) -> (Self, Nothing) {
         (Self, Nothing::zeros())
     }
 

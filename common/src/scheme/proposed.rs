@@ -8,7 +8,7 @@ use crate::law::{Aligning, Law, NoParams, Output, Port, Predicted, Predicting, P
 use crate::model::Models;
 use crate::role::Role;
 use crate::predictor::{predictor_rates, DelayedPredictions, DelayedSignals, PredictorInputs, PredictorRates};
-use crate::setup::{lookup_time, NodeSetup};
+use crate::setup::{lookup_time, JointSetup, NodeSetup};
 use nalgebra::{SVector, Vector2, Vector4};
 
 /// A copy of the predictor pair: `[zmhat1..4, zshat1..2]`.
@@ -17,7 +17,7 @@ pub type Copies = SVector<f64, 6>;
 const XMHAT: usize = 3;
 const XSHAT: usize = 5;
 
-fn initial(setup: &NodeSetup) -> Copies {
+fn initial(setup: &JointSetup) -> Copies {
     let mut z = Copies::zeros();
     z[XMHAT] = setup.xm0; // zmhat(0) = [0, 0, 0, xm(0)]
     z[XSHAT] = setup.xs0; // zshat(0) = [0, xs(0)]
@@ -166,9 +166,9 @@ impl<C: Controller> Law for PredictiveLaw<C> {
     type State = Copies;
     type Held = (PredictorInputs, C::Held);
 
-    fn new(setup: &NodeSetup, _: NoParams) -> (Self, Copies) {
-        let history = History::new([setup.xm0, 0.0, setup.xs0, 0.0], setup.horizon_ns);
-        (Self { history, controller: std::marker::PhantomData }, initial(setup))
+    fn new(setup: &NodeSetup, joint: &JointSetup, _: NoParams) -> (Self, Copies) {
+        let history = History::new([joint.xm0, 0.0, joint.xs0, 0.0], setup.horizon_ns);
+        (Self { history, controller: std::marker::PhantomData }, initial(joint))
     }
 
     fn hold(&self, _: &Copies, i: &StepInputs) -> Self::Held {
@@ -261,7 +261,7 @@ mod tests {
     #[test]
     fn every_input_of_the_predictor_rates_is_in_the_twin_key() {
         let setup = Scenario::paper().node_setup(Scheme::PROPOSED);
-        let (law, z) = MasterLaw::new(&setup, NoParams::default());
+        let (law, z) = MasterLaw::new(&setup, setup.first(), NoParams::default());
         let inputs = PredictorInputs {
             xs_d: 0.1,
             xm_d: 0.2,

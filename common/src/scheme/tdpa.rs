@@ -12,7 +12,7 @@
 
 use crate::law::{Aligning, Energy, Law, Output, Port, Predicted, Predicting, Stage, StepInputs};
 use crate::model::Models;
-use crate::setup::NodeSetup;
+use crate::setup::{JointSetup, NodeSetup};
 use nalgebra::SVector;
 use serde::Deserialize;
 
@@ -112,7 +112,7 @@ impl Law for MasterLaw {
     type State = Nothing;
     type Held = Held;
 
-    fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Nothing) {
+    fn new(setup: &NodeSetup, _: &JointSetup, p: TdpaParams) -> (Self, Nothing) {
         (Self(Observer::new(setup, p)), Nothing::zeros())
     }
 
@@ -145,7 +145,7 @@ impl Law for SlaveLaw {
     type State = Offset;
     type Held = Held;
 
-    fn new(setup: &NodeSetup, p: TdpaParams) -> (Self, Offset) {
+    fn new(setup: &NodeSetup, _: &JointSetup, p: TdpaParams) -> (Self, Offset) {
         (Self(Observer::new(setup, p)), Offset::zeros())
     }
 

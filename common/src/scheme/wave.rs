@@ -9,7 +9,7 @@
 
 use crate::law::{Aligning, Law, Output, Port, Predicted, Predicting, Stage, StateVector, StepInputs};
 use crate::model::Models;
-use crate::setup::NodeSetup;
+use crate::setup::{JointSetup, NodeSetup};
 use nalgebra::SVector;
 use serde::Deserialize;
 
@@ -174,7 +174,7 @@ impl WavePort {
 pub trait WaveEnd: Clone + std::fmt::Debug + Send + 'static {
     type State: StateVector;
     /// The end's state at the start of the run.
-    fn start(setup: &NodeSetup) -> Self::State;
+    fn start(joint: &JointSetup) -> Self::State;
     /// The control, the state's derivative and the port at a stage.
     fn rates(port: &WavePort, m: &Models, s: &Stage, z: &Self::State, held: &Held) -> Output<Self::State>;
     /// The wave this end sends, from the port of the step's first stage (zero in safe
@@ -207,7 +207,7 @@ pub struct SlaveEnd;
 impl WaveEnd for MasterEnd {
     type State = Nothing;
 
-    fn start(_: &NodeSetup) -> Nothing {
+    fn start(_: &JointSetup) -> Nothing {
         Nothing::zeros()
     }
 
@@ -228,8 +228,8 @@ impl WaveEnd for MasterEnd {
 impl WaveEnd for SlaveEnd {
     type State = Reference;
 
-    fn start(setup: &NodeSetup) -> Reference {
-        Reference::new(setup.xs0)
+    fn start(joint: &JointSetup) -> Reference {
+        Reference::new(joint.xs0)
     }
 
     #[inline]
@@ -253,8 +253,8 @@ impl<E: WaveEnd> Law for WaveLaw<E> {
     type State = E::State;
     type Held = Held;
 
-    fn new(setup: &NodeSetup, p: WaveParams) -> (Self, E::State) {
-        (Self { port: WavePort::new(setup, p), end: std::marker::PhantomData }, E::start(setup))
+    fn new(setup: &NodeSetup, joint: &JointSetup, p: WaveParams) -> (Self, E::State) {
+        (Self { port: WavePort::new(setup, p), end: std::marker::PhantomData }, E::start(joint))
     }
 
     fn hold(&self, _: &E::State, i: &StepInputs) -> Held {

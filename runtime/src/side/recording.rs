@@ -20,7 +20,8 @@ pub(super) struct Files {
 pub(super) struct Sinks {
     pub(super) trace: Sink,
     pub(super) inbox: Sink,
-    pub(super) resume_x: Option<f64>,
+    /// Each joint's position, in joint order.
+    pub(super) resume_x: Option<Vec<f64>>,
 }
 
 /// Opens trace.csv and inbox.csv (continued after their last complete line when the
@@ -39,14 +40,16 @@ pub(super) fn open_recording(side: &SideConfig<'_>, started: &Started) -> Result
     };
     let (trace, last) = csv("trace.csv", SideRow::columns())?;
     let (inbox, _) = csv("inbox.csv", InboxRow::columns())?;
+    let joints = side.setup.joints.len();
     let resume_x = rejoining.then(|| {
-        last_position(last.as_deref()).unwrap_or_else(|why| {
+        let last = match joints {
+            1 => last_position(last.as_deref()).map(|x| vec![x]),
+            _ => last_positions(&out.join("trace.csv"), joints),
+        };
+        last.unwrap_or_else(|why| {
             tracing::warn!("{}: {why}: the plant resumes from the scenario's initial state", out.display());
-            if side.role == Role::Master {
-                side.setup.xm0
-            } else {
-                side.setup.xs0
-            }
+            let master = side.role == Role::Master;
+            side.setup.joints.iter().map(|j| if master { j.xm0 } else { j.xs0 }).collect()
         })
     });
     let tape = if format.mcap() {
@@ -90,6 +93,17 @@ pub(super) fn close_recording(trace: Sink, inbox: Sink, tape: Option<Tape>) -> R
 }
 
 /// The position in a side's last trace row, where a restarted plant resumes.
+/// Each joint's last recorded position in the trace at `path` of a side of `joints`
+/// joints.
+fn last_positions(path: &std::path::Path, joints: usize) -> Result<Vec<f64>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read trace.csv: {e}"))?;
+    let rows = SideRow::read(&text).map_err(|e| e.to_string())?;
+    (0..joints)
+        .map(|j| rows.iter().rev().find(|r| r.joint as usize == j).map(|r| r.x))
+        .collect::<Option<Vec<f64>>>()
+        .ok_or_else(|| format!("trace.csv lacks a row of one of the {joints} joints"))
+}
+
 pub(super) fn last_position(row: Option<&str>) -> Result<f64, String> {
     let row = row.ok_or("trace.csv has no rows")?;
     let rows = SideRow::read_rows(&format!("{row}\n"), 1).map_err(|e| format!("its last row: {}", e.why))?;

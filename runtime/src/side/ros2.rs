@@ -170,21 +170,28 @@ impl Watch {
         Ok(Self { side, every, params, state: (state, node.gid(Self::STATE_ID)), reflected, _tokens: tokens })
     }
 
-    /// After a step: publishes when one is due (`stamp_ns`: the step's instant, Unix).
-    pub fn step(&self, step: i64, stamp_ns: i64, t: &common::node::Telemetry) {
+    /// After a step: publishes when one is due (`stamp_ns`: the step's instant, Unix),
+    /// every joint's state in `joints` (named `<side>` for one joint, `<side>_joint<k>`
+    /// for several) and the first joint's reflected force.
+    pub fn step(&self, step: i64, stamp_ns: i64, joints: &[common::node::Telemetry]) {
         use zenoh::Wait;
         if step % self.every != 0 {
             return;
         }
+        let t = &joints[0];
+        let name = |k: usize| match joints.len() {
+            1 => self.side.to_string(),
+            _ => format!("{}_joint{}", self.side, k + 1),
+        };
         let header = ros2::Header { stamp: ros2::Time::from_unix_ns(stamp_ns), frame_id: String::new() };
         let attachment =
             |gid| Attachment { sequence: step / self.every, source_timestamp_ns: stamp_ns, gid }.to_bytes();
         let js = JointState {
             header: header.clone(),
-            name: vec![self.side.to_string()],
-            position: vec![t.x],
-            velocity: vec![t.v],
-            effort: vec![t.force],
+            name: (0..joints.len()).map(name).collect(),
+            position: joints.iter().map(|t| t.x).collect(),
+            velocity: joints.iter().map(|t| t.v).collect(),
+            effort: joints.iter().map(|t| t.force).collect(),
         };
         let _ = self.state.0.put(ros2::to_cdr(&js)).attachment(attachment(self.state.1)).wait();
         if let Some((publisher, gid)) = &self.reflected {

@@ -27,7 +27,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
 
 /// Something from outside the loop, with its receive time on this process's clock.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Inbound {
     /// A sample of the peer.
     Sample(i64, Sample),
@@ -66,9 +66,9 @@ impl RowSink for Vec<String> {
 
 /// The node of one side, new or (with `resume_x`) restarted mid-run with its plant at
 /// rest there: the one place the loop builds a node.
-pub fn node(scheme: Scheme, role: Role, setup: NodeSetup, resume_x: Option<f64>) -> Side {
+pub fn node(scheme: Scheme, role: Role, setup: NodeSetup, resume_x: Option<Vec<f64>>) -> Side {
     match resume_x {
-        Some(x) => Side::rejoin(scheme, role, setup, x),
+        Some(x) => Side::rejoin(scheme, role, setup, &x),
         None => Side::new(scheme, role, setup),
     }
 }
@@ -283,8 +283,8 @@ impl<R: RowSink> Stepper<R> {
         let recv_run = to_reference(applied, recv) - self.plan.start_ns;
         // The bound of the offset applied now (none known: no future check).
         let err_ns = applied.map_or(i64::MAX / 4, |e| e.err_ns);
-        let verdict = self.gate.judge(s.reading(), recv_run, err_ns);
-        self.inbox_rows.push(InboxRow::of_sample(self.k, recv_run, self.peer_kind(), &s, verdict, err_ns));
+        let verdict = self.gate.judge(&s, recv_run, err_ns);
+        self.inbox_rows.extend(InboxRow::of_sample(self.k, recv_run, self.peer_kind(), &s, verdict, err_ns));
         match verdict {
             Verdict::Accepted => {
                 self.freshest = Some((s.stamp_ns, recv_run));
@@ -300,11 +300,11 @@ impl<R: RowSink> Stepper<R> {
     /// Judges an external operator force, records it in the inbox and gives it to the
     /// node if plausible; an implausible one is counted.
     fn take_force(&mut self, applied: Option<Estimate>, recv: i64, f: Force) {
-        let verdict = judge_force(&self.plan.limits, f.force_n);
+        let verdict = judge_force(&self.plan.limits, 0, f.force_n);
         let recv_run = to_reference(applied, recv) - self.plan.start_ns;
         self.inbox_rows.push(InboxRow::of_force(self.k, recv_run, f.seq, f.force_n, verdict));
         if verdict == Verdict::Accepted {
-            self.node.set_external_force(f.force_n);
+            self.node.set_external_force(&[f.force_n]);
         } else {
             self.counts.implausible += 1;
         }
@@ -356,7 +356,7 @@ impl<R: RowSink> Stepper<R> {
             self.counts.overruns += 1;
         }
         let measured = self.freshest.map(|(stamp, recv)| recv - stamp);
-        let tel = *self.node.telemetry();
+        let tel = self.node.telemetry()[0];
         if tel.safe {
             self.counts.safe_steps += 1;
         }
@@ -406,15 +406,11 @@ impl<R: RowSink> Stepper<R> {
         }
         let (offset_ns, err_ns) = (woke.applied.map(|e| e.offset_ns), woke.applied.map(|e| e.err_ns));
         if k % self.plan.trace_every == 0 || k == self.plan.first_step || k == self.plan.last_step {
-            let row = SideRow::new(
-                self.node.telemetry(),
-                measured,
-                woke.woke_ns - deadline_ns,
-                done_ns - woke.woke_ns,
-                offset_ns,
-                err_ns,
-            );
-            self.trace.row(&row);
+            for (j, t) in self.node.telemetry().iter().enumerate() {
+                let (late, compute) = (woke.woke_ns - deadline_ns, done_ns - woke.woke_ns);
+                let row = SideRow::new(t, measured, late, compute, offset_ns, err_ns).of_joint(j);
+                self.trace.row(&row);
+            }
         }
         self.k += 1;
     }
@@ -423,7 +419,7 @@ impl<R: RowSink> Stepper<R> {
     /// saturated), stamped with the step's instant on this process's clock.
     pub fn command(&self, woke: &Woke) -> Option<PlantCommand> {
         let open = self.open.as_ref()?;
-        let tel = self.node.telemetry();
+        let tel = &self.node.telemetry()[0];
         self.plan.external_plant.then(|| PlantCommand {
             run_id: self.plan.run_id,
             step: self.k as u64,
@@ -470,7 +466,7 @@ pub fn run<C: Clock + Clone, R: RowSink>(
     inbound: &Receiver<Inbound>,
     wall: &mut WallSteps,
     stop: &AtomicBool,
-    mut publish: impl FnMut(&Sample, Option<&PlantCommand>, &common::node::Telemetry),
+    mut publish: impl FnMut(&Sample, Option<&PlantCommand>, &[common::node::Telemetry]),
 ) {
     while let (Some(t_ns), Some(deadline_ns)) = (stepper.t_ns(), stepper.deadline_ns()) {
         if stop.load(Ordering::Relaxed) {

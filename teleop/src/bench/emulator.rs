@@ -87,11 +87,9 @@ async fn offer_load(run: &str, endpoint: String, rate: f64, seconds: f64, expres
             run_id: id,
             seq,
             stamp_ns: t,
-            x: 0.0,
-            v: 0.0,
-            force: 0.0,
             delay_in_ns: -1,
             sync: Default::default(),
+            joints: common::sample::PerJoint::from_buf([Default::default()]),
         };
         let _ = publisher.put(common::wire::encode(&common::wire::Message::Master(s))).wait();
     }

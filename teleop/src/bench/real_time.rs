@@ -1,7 +1,8 @@
 //! 2. Real time: loop lateness and overruns of master and slave at 1 kHz and 5 kHz with
 //!    the emulator on the same machine, against a plain tokio-sleep loop and a plain
 //!    `std::thread::sleep` loop; CPU per process; at 1 kHz the pair once more in
-//!    real-time mode (`--rt`), when this process may use it.
+//!    real-time mode (`--rt`), when this process may use it, and once more with seven
+//!    joints a side, against the one-joint pair.
 
 use super::{stats, BenchArgs, Report};
 use crate::run::run_scheme;
@@ -82,10 +83,12 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
                 continue;
             };
             let key = if realtime { "rt" } else { "default" };
-            pairs.insert(key.into(), pair.json);
             if rate == 1000 && !realtime {
-                transport = Some(pair.delay);
+                let joints = measure_joints(report, args, zero, &pair)?;
+                pairs.insert("seven_joints".into(), joints);
+                transport = Some(pair.delay.clone());
             }
+            pairs.insert(key.into(), pair.json);
         }
         rt.insert(
             format!("{rate}hz"),
@@ -96,11 +99,57 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
     Ok(transport.unwrap_or_default())
 }
 
-/// One master/slave pair measured at `rate`: its part of the JSON report and its
-/// measured minus injected delay.
+/// One master/slave pair measured at `rate`: its part of the JSON report, its measured
+/// minus injected delay, and its sides' p99 lateness (s).
 struct Pair {
     json: serde_json::Value,
     delay: serde_json::Value,
+    p99_s: [f64; 2],
+}
+
+/// The 1 kHz pair once more with seven joints a side (the zero-delay scenario, `joints =
+/// 7`), its p99 lateness and measured-delay error next to the one-joint pair `one`'s.
+fn measure_joints(
+    report: &mut Report,
+    args: &BenchArgs,
+    zero: &Path,
+    one: &Pair,
+) -> Result<serde_json::Value, Failure> {
+    let text = std::fs::read_to_string(zero).map_err(anyhow::Error::from)?;
+    let path = args.out.join("zero-delay-7-joints.toml");
+    std::fs::write(&path, format!("joints = 7\n{text}")).map_err(anyhow::Error::from)?;
+    let mut scenario = crate::load_scenario(&path)?;
+    scenario.set_timing(args.seconds, 0.001).map_err(|e| Failure::Input(anyhow!(e.problem)))?;
+    let dir = args.out.join("rt-1000-7-joints");
+    let net = run_scheme(&path, &scenario, Scheme::PROPOSED, &dir, &crate::run::Options::default())?;
+    let side = |s: &str| -> anyhow::Result<f64> {
+        let rows = SideRow::read(&std::fs::read_to_string(dir.join(s).join("trace.csv"))?)?;
+        Ok(stats(rows.iter().filter(|r| r.joint == 0).map(|r| r.lateness_s).collect())[1])
+    };
+    let seven = [side("master")?, side("slave")?];
+    let err = |d: &serde_json::Value, dir: &str| d[dir]["err_p99_s"].as_f64().unwrap_or(f64::NAN);
+    report.say(format!(
+        "  {:<34} p99 lateness master {:.1} us ({:.2} x one joint's), slave {:.1} us ({:.2} x)",
+        "1000 Hz, 7 joints a side",
+        seven[0] * 1e6,
+        seven[0] / one.p99_s[0],
+        seven[1] * 1e6,
+        seven[1] / one.p99_s[1]
+    ));
+    let ratios = ["m2s", "s2m"].map(|d| err(&net.delay, d) / err(&one.delay, d));
+    report.say(format!(
+        "  {:<34} p99 measured-delay error m2s {:.1} us ({:.2} x), s2m {:.1} us ({:.2} x)",
+        "",
+        err(&net.delay, "m2s") * 1e6,
+        ratios[0],
+        err(&net.delay, "s2m") * 1e6,
+        ratios[1]
+    ));
+    Ok(serde_json::json!({
+        "master_lateness_p99_s": seven[0], "slave_lateness_p99_s": seven[1],
+        "lateness_p99_ratio": [seven[0] / one.p99_s[0], seven[1] / one.p99_s[1]],
+        "delay": net.delay, "delay_err_p99_ratio": ratios,
+    }))
 }
 
 /// Runs the pair at `rate` (in real-time mode with `realtime`) and reports its lateness,
@@ -162,5 +211,5 @@ fn measure_pair(
         ));
     }
     let json = serde_json::json!({ "master_lateness_s": m, "slave_lateness_s": s, "loop": l, "emulator_cpu_fraction": emu_cpu });
-    Ok(Some(Pair { json, delay: net.delay.clone() }))
+    Ok(Some(Pair { json, delay: net.delay.clone(), p99_s: [m[1], s[1]] }))
 }

@@ -89,8 +89,8 @@ impl Loops {
         let paper = Scenario::paper();
         let steps = (paper.steps() + 1) as f64;
         let all = median_time(15, || drop(black_box(simulate(&paper, &Scheme::all()))));
-        let target_time = median_time(15, || drop(black_box(simulate_target(&paper))));
-        let target = simulate_target(&paper);
+        let target_time = median_time(15, || drop(black_box(simulate_target(&paper, 0))));
+        let target = simulate_target(&paper, 0);
         let proposed = median_time(15, || {
             black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target, None));
         });
@@ -247,7 +247,7 @@ mod tests {
             }
         };
         let paper = Scenario::paper();
-        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper), None);
+        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper, 0), None);
         for (theirs, ours) in [(numpy.rms_exm, ours.rms_exm), (numpy.rms_exs, ours.rms_exs)] {
             assert!((theirs / ours - 1.0).abs() < 1e-9, "NumPy {theirs} against ours {ours}");
         }

@@ -1,12 +1,15 @@
 //! 3. Transport: measured minus injected delay through the emulator at zero injected
 //!    delay, against a raw Zenoh publisher/subscriber pair between two processes sending
-//!    payloads of a sample's size (`common::wire::SAMPLE_BYTES`).
+//!    payloads of a one-joint sample's size (`common::wire::sample_bytes`).
 
 use super::{stats, zenoh_config, BenchArgs, Report};
 use crate::run::free_port;
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use common::wire::SAMPLE_BYTES;
+use common::wire::sample_bytes;
+
+/// The size of a one-joint sample on the wire.
+const SAMPLE_BYTES: usize = sample_bytes(1);
 use runtime::clock::now_unix_ns;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -23,7 +23,7 @@ pub fn write_simulation(
     title: &str,
     convention: common::delay::DelayConvention,
 ) -> Result<(), FigureError> {
-    write_runs(path, &sim.target, &sim.runs.iter().collect::<Vec<_>>(), title, convention)
+    write_runs(path, &sim.targets[0], &sim.runs.iter().collect::<Vec<_>>(), title, convention)
 }
 
 /// [`write_simulation`] of the target and the runs of a simulation.
@@ -36,17 +36,17 @@ pub fn write_runs(
 ) -> Result<(), FigureError> {
     let sim = Sim { target, runs };
     let Some(first) = sim.runs.first() else { return Err(FigureError::NoPanels) };
-    let time_s: Vec<f64> = first.rows.iter().map(|r| r.t_ns as f64 * 1e-9).collect();
+    let time_s: Vec<f64> = first.rows().iter().map(|r| r.t_ns as f64 * 1e-9).collect();
     let desired_xm: Vec<f64> = sim.target.iter().map(|p| p.xm).collect();
     let desired_xs: Vec<f64> = sim.target.iter().map(|p| p.xs).collect();
     let column = |f: fn(&common::sim::Row) -> f64| -> Vec<Vec<f64>> {
-        sim.runs.iter().map(|r| r.rows.iter().map(f).collect()).collect()
+        sim.runs.iter().map(|r| r.rows().iter().map(f).collect()).collect()
     };
     let (xm, exm, xs, exs) = (column(|r| r.master.x), column(|r| r.exm()), column(|r| r.slave.x), column(|r| r.exs()));
     let labels: Vec<&str> = sim.runs.iter().map(|r| r.scheme.name()).collect();
     let delays = [
-        first.rows.iter().map(|r| r.delay_m2s_s).collect::<Vec<f64>>(),
-        first.rows.iter().map(|r| r.delay_s2m_s).collect(),
+        first.rows().iter().map(|r| r.delay_m2s_s).collect::<Vec<f64>>(),
+        first.rows().iter().map(|r| r.delay_s2m_s).collect(),
     ];
     let delay_title = match convention {
         common::delay::DelayConvention::Arrival => {

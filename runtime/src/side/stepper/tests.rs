@@ -52,11 +52,9 @@ fn sample(seq: u64, stamp_us: i64, x: f64) -> Sample {
         run_id: RUN,
         seq,
         stamp_ns: stamp_us * 1_000,
-        x,
-        v: 0.0,
-        force: 0.0,
         delay_in_ns: -1,
         sync: Default::default(),
+        joints: common::sample::PerJoint::from_buf([common::sample::JointSample { x, ..Default::default() }]),
     }
 }
 
@@ -76,7 +74,9 @@ fn on_time(s: &mut Stepper<Vec<String>>, inbound: Vec<Inbound>) -> Sample {
 /// The verdict column of an inbox row and its step.
 fn verdict_and_step(row: &str) -> (String, String) {
     let cells: Vec<&str> = row.split(',').collect();
-    (cells[cells.len() - 2].to_string(), cells[0].to_string())
+    let verdict =
+        <common::output::InboxRow as common::output::Record>::columns().iter().position(|c| *c == "verdict").unwrap();
+    (cells[verdict].to_string(), cells[0].to_string())
 }
 
 #[test]
@@ -126,7 +126,7 @@ fn safe_mode_is_entered_when_the_link_goes_stale_and_left_on_a_fresh_sample() {
         // One sample only: stamped 7.5 ms, in at 7.9 ms, taken at step 8.
         let inbound = if k == 8 { vec![received(7_900, sample(0, 7_500, 0.0))] } else { vec![] };
         on_time(&mut s, inbound);
-        safe.push(s.node.telemetry().safe);
+        safe.push(s.node.telemetry()[0].safe);
     }
     // Nothing by 5 ms: safe from step 6; the sample makes it 0.5 ms old at step 8;
     // 5.5 ms old, over the bound, at step 13.
