@@ -22,14 +22,17 @@ fn simulation(c: &mut Criterion) {
     c.bench_function("sim/target_only_20s", |b| b.iter(|| simulate_target(black_box(&s), 0)));
 
     // One grid step of both nodes and the channel, inside a real run (restarted at the
-    // end of the scenario so the states stay on the paper's trajectory).
-    for scheme in Scheme::all() {
-        let mut sim = Simulator::new(&s, scheme);
+    // end of the scenario so the states stay on the paper's trajectory); under the
+    // proposed scheme once more with the paper's joint seven times a side.
+    let seven = Scenario::from_toml("joints = 7\n", "bench", std::path::Path::new("."), "seven").expect("valid");
+    let runs = Scheme::all().into_iter().map(|scheme| (scheme, &s, String::new()));
+    for (scheme, s, tag) in runs.chain([(Scheme::PROPOSED, &seven, "_7_joints".to_string())]) {
+        let mut sim = Simulator::new(s, scheme);
         let mut k = 0;
-        c.bench_function(&format!("step/master_slave_channel_{}", scheme.name()), |b| {
+        c.bench_function(&format!("step/master_slave_channel_{}{tag}", scheme.name()), |b| {
             b.iter(|| {
                 if k > s.steps() {
-                    sim = Simulator::new(&s, scheme);
+                    sim = Simulator::new(s, scheme);
                     k = 0;
                 }
                 k += 1;
