@@ -111,7 +111,7 @@ fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<V
 
 pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     let base = args.scenario.load()?;
-    crate::run::one_joint(&base, "teleop compare")?;
+    crate::one_joint(&base, "teleop compare")?;
     let schemes = args.schemes.clone().unwrap_or_else(Scheme::all);
     if schemes.is_empty() {
         return Err(Failure::Input(anyhow!("--schemes: name at least one scheme")));

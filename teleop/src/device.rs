@@ -196,7 +196,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     // Fails harmlessly when it already leads a process group.
     let _ = nix::unistd::setsid();
     let scenario = args.scenario.load()?;
-    crate::run::one_joint(&scenario, "teleop device")?;
+    crate::one_joint(&scenario, "teleop device")?;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let role = args.role.role();
     if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {

@@ -126,6 +126,19 @@ pub fn load_scenario(path: &Path) -> Result<common::scenario::Scenario, Failure>
     common::scenario::Scenario::load(path).map_err(|e| Failure::Input(e.into()))
 }
 
+/// A scenario of several joints is refused by the commands that take one joint so far:
+/// sweeps, comparisons, soaks and the reference device (`teleop sim` and `teleop run`
+/// take any).
+pub fn one_joint(scenario: &common::scenario::Scenario, command: &str) -> Result<(), Failure> {
+    match scenario.joint_count() {
+        1 => Ok(()),
+        j => Err(Failure::Input(anyhow::anyhow!(
+            "{command}: scenario `{}` has joints = {j}; this command takes one joint so far (teleop sim takes up to 16)",
+            scenario.name
+        ))),
+    }
+}
+
 /// The default output folder for a scenario: `runs/<name>`.
 pub fn default_out(name: &str) -> PathBuf {
     Path::new("runs").join(name)

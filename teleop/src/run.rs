@@ -452,19 +452,6 @@ fn validate(args: &RunArgs) -> Result<Scenario, Failure> {
     Ok(scenario)
 }
 
-/// A scenario of several joints is refused by the commands that take one joint so far:
-/// networked runs (the sides' records, the live view, the devices and ROS 2 carry one
-/// joint), sweeps and comparisons; `teleop sim` takes any.
-pub fn one_joint(scenario: &Scenario, command: &str) -> Result<(), Failure> {
-    match scenario.joint_count() {
-        1 => Ok(()),
-        j => Err(Failure::Input(anyhow!(
-            "{command}: scenario `{}` has joints = {j}; this command takes one joint so far (teleop sim takes up to 16)",
-            scenario.name
-        ))),
-    }
-}
-
 /// A scheme's entry of summary.json: the networked run's errors, delay, loop timing,
 /// clock and health, its simulation's errors, the ratio of the two (fidelity) and the
 /// emulator's report.

@@ -312,7 +312,7 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
 /// the three binaries are there; every error is an input error.
 fn validate(args: &SoakArgs) -> Result<Scenario, Failure> {
     let mut scenario = load_scenario(&args.scenario)?;
-    crate::run::one_joint(&scenario, "teleop soak")?;
+    crate::one_joint(&scenario, "teleop soak")?;
     if !(args.minutes.is_finite() && args.minutes > 0.0) {
         return Err(Failure::Input(anyhow!("--minutes: must be positive, got {}", args.minutes)));
     }

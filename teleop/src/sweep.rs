@@ -135,7 +135,7 @@ pub fn execute(
         .map_err(Failure::Input)?;
     // The base must be valid on its own: its errors are the user's, not a grid point's.
     let base_scenario = crate::load_scenario(scenario_path)?;
-    crate::run::one_joint(&base_scenario, "teleop sweep")?;
+    crate::one_joint(&base_scenario, "teleop sweep")?;
     let base: toml::Table =
         toml::from_str(&text).map_err(|e| Failure::Input(anyhow!("{}: {e}", scenario_path.display())))?;
     let file = scenario_path.display().to_string();

@@ -608,3 +608,64 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         assert!(status.success() && log.contains("identical"), "{run}: {log}");
     }
 }
+
+/// A side whose only peer on the control key speaks another wire version says so when
+/// its handshake times out, and exits as for bad input (code 2); with no such peer the
+/// same timeout is a plain run failure (code 1).
+#[test]
+fn a_peer_of_another_wire_version_is_named_when_the_handshake_times_out() {
+    use zenoh::Wait;
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    for other_version in [true, false] {
+        let port = free_port();
+        let out = dir.path().join(format!("slave-{other_version}"));
+        let args = [
+            scenario("paper-nominal.toml").display().to_string(),
+            s("--run"),
+            s("versions"),
+            s("--handshake-timeout"),
+            s("3"),
+            s("--listen"),
+            endpoint(port),
+            s("--out"),
+            out.display().to_string(),
+        ];
+        let mut slave = spawn("slave", &bin("slave"), &args, dir.path());
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", "\"peer\"").unwrap();
+        config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(port))).unwrap();
+        let session = zenoh::open(config).wait().unwrap();
+        // A Hello of this build with its version byte set to 3, as an older build sends.
+        let hello = common::wire::Hello {
+            run_id: common::scenario::fnv1a([b"versions".as_slice()]),
+            role: common::wire::Role::Master,
+            param_hash: 1,
+            params: vec![],
+            running: false,
+        };
+        let mut old = common::wire::encode(&common::wire::Message::Hello(hello));
+        old[0] = 3;
+        let started = std::time::Instant::now();
+        let status = loop {
+            if other_version {
+                session.put("teleop/versions/control", old.clone()).wait().unwrap();
+            }
+            if let Some(status) = slave.wait_for(Duration::from_millis(100)) {
+                break status;
+            }
+            assert!(started.elapsed() < Duration::from_secs(30), "the slave kept waiting");
+        };
+        let _ = session.close().wait();
+        let log = slave.log_text();
+        let named = log.contains("a process of wire version 3 is on this run's control key");
+        if other_version {
+            assert_eq!(status.code(), Some(2), "{log}");
+            assert!(named && log.contains("this build speaks wire version 4"), "{log}");
+        } else {
+            assert_eq!(status.code(), Some(1), "{log}");
+            assert!(!named, "{log}");
+        }
+    }
+}

@@ -88,8 +88,8 @@ pub struct TwinPair<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, K
 
 impl<M: SideLaw + Twinned, S: SideLaw + Twinned<Part = M::Part, Key = M::Key>> TwinPair<M, S> {
     pub fn new(master: MasterNode<M>, slave: SlaveNode<S>) -> Self {
-        let models = |s: &crate::setup::NodeSetup| s.joints.iter().map(|j| j.models.clone()).collect::<Vec<_>>();
-        let same_models = models(&master.core.setup) == models(&slave.core.setup);
+        let (m, s) = (&master.core.setup.joints, &slave.core.setup.joints);
+        let same_models = m.iter().map(|j| &j.models).eq(s.iter().map(|j| &j.models));
         Self { pair: NodePair::new(master, slave), same_models, twinned: 0 }
     }
 }
