@@ -345,7 +345,7 @@ mod tests {
     }
 
     /// The trimmed contents of all `<text>` elements.
-    fn text_contents(svg: &str) -> Vec<String> {
+    pub(super) fn text_contents(svg: &str) -> Vec<String> {
         let mut out = Vec::new();
         let mut rest = svg;
         while let Some(i) = rest.find("<text") {

@@ -402,13 +402,17 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
         summary.insert(scheme.name().into(), entry);
         runs.push(net.run);
     }
-    // The target at the recorded steps (all of them unless --trace-every).
-    let target = if args.trace_every > 1 {
-        runs.first().map(|r| r.rows().iter().map(|row| row.target).collect()).unwrap_or_default()
-    } else {
-        simulate_target(&scenario, 0)
-    };
-    let sim = Simulation { targets: vec![target], runs };
+    // Every joint's target at the recorded steps (all of them unless --trace-every).
+    let targets = (0..scenario.joint_count())
+        .map(|j| {
+            if args.trace_every > 1 {
+                runs.first().map(|r| r.joints[j].rows.iter().map(|row| row.target).collect()).unwrap_or_default()
+            } else {
+                simulate_target(&scenario, j)
+            }
+        })
+        .collect();
+    let sim = Simulation { targets, runs };
     let rows = crate::sim::trace_rows(&sim);
     let (title, convention) = (format!("{} (networked)", scenario.name), scenario.delay_m2s.convention);
     crate::sim::write_outputs(&out, &sim, &rows, &title, convention, args.scenario.trace)?;

@@ -121,7 +121,7 @@ pub fn simulate_and_write(
         write_summary(out, &done)?;
         drop(senders);
         let figure = out.join("figure.svg");
-        crate::figure::write_runs(&figure, &targets[0], &done, &scenario.name, scenario.delay_m2s.convention)?;
+        crate::figure::write_runs(&figure, &targets, &done, &scenario.name, scenario.delay_m2s.convention)?;
         for w in writers {
             w.join().map_err(|_| anyhow!("a trace writer panicked"))??;
         }

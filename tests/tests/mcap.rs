@@ -3,7 +3,8 @@
 //! `mcap` crate's reader with every topic, one message per CSV row and the CSV's
 //! values bit for bit; a side killed with SIGKILL leaves a file that reads up to its
 //! last flushed chunk, and a rejoin starts the next file; recording changes no
-//! trajectory; `teleop run --live` serves the Foxglove WebSocket protocol.
+//! trajectory; `teleop run --live` serves the Foxglove WebSocket protocol, each joint
+//! of a run of several on channels of its own.
 
 use common::scenario::fnv1a;
 use runtime::mcap::{read, McapRead};
@@ -335,5 +336,104 @@ fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
         let (status, log) =
             run_to_end(&bin("teleop"), &[s("replay"), side], dir.path(), "replay", Duration::from_secs(60));
         assert!(status.success(), "replay of the {role} under --live: {log}");
+    }
+}
+
+/// `teleop run --live` of the two-link arm (two joints): the server advertises joint 1's
+/// eight channels and joint 2's four (`/master/joint2/state`, ...), and the frames of
+/// `/master/joint2/state`, `/slave/joint2/error` and `/master/state` are, bit for bit,
+/// the master's trace rows of joint 2 and of joint 1 and the run's `trace-2.csv` at the
+/// frame's time.
+#[test]
+fn the_live_view_of_two_joints_sends_each_joint_on_its_own_channels() {
+    use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest, Message};
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live");
+    let port = free_port();
+    let mut args = vec![s("run"), scenario("two-link-arm.toml").display().to_string(), s("--scheme"), s("proposed")];
+    args.extend([s("--duration"), s("3"), s("--out"), out.display().to_string(), s("--trace"), s("csv")]);
+    args.extend([s("--live"), format!("127.0.0.1:{port}")]);
+    let mut run = spawn("teleop-run", &bin("teleop"), &args, dir.path());
+    let mut stream = None;
+    wait_until(
+        || {
+            stream = std::net::TcpStream::connect(("127.0.0.1", port)).ok();
+            stream.is_some()
+        },
+        Duration::from_secs(30),
+        "the live view to listen",
+    );
+    let stream = stream.unwrap();
+    stream.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
+    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
+    req.headers_mut().insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
+    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    let mut json = || -> serde_json::Value {
+        match ws.read().unwrap() {
+            Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),
+            other => panic!("expected a text message, got {other:?}"),
+        }
+    };
+    assert_eq!(json()["op"], "serverInfo");
+    let chans = json()["channels"].as_array().unwrap().clone();
+    let listed: Vec<(u64, &str)> =
+        chans.iter().map(|c| (c["id"].as_u64().unwrap(), c["topic"].as_str().unwrap())).collect();
+    let sides = ["master", "slave"];
+    let mut want: Vec<String> =
+        sides.iter().flat_map(|s| ["state", "error", "delay", "safe"].map(|t| format!("/{s}/{t}"))).collect();
+    want.extend(sides.iter().flat_map(|s| ["state", "error"].map(|t| format!("/{s}/joint2/{t}"))));
+    assert_eq!(listed, want.iter().enumerate().map(|(i, t)| (i as u64 + 1, t.as_str())).collect::<Vec<_>>());
+    let chan = |topic: &str| chans.iter().find(|c| c["topic"] == topic).unwrap().clone();
+    // Subscription 10: joint 2's master state, 11: joint 2's slave error, 12: joint 1's
+    // master state.
+    let subscribed =
+        [(10, chan("/master/joint2/state")), (11, chan("/slave/joint2/error")), (12, chan("/master/state"))];
+    let subs: Vec<serde_json::Value> =
+        subscribed.iter().map(|(id, c)| serde_json::json!({ "id": id, "channelId": c["id"] })).collect();
+    ws.send(Message::text(serde_json::json!({ "op": "subscribe", "subscriptions": subs }).to_string())).unwrap();
+    let mut got: Vec<(u32, u64, Vec<String>)> = Vec::new();
+    let t0 = std::time::Instant::now();
+    while subscribed.iter().any(|(id, _)| got.iter().filter(|g| g.0 == *id).count() < 100) {
+        assert!(t0.elapsed() < Duration::from_secs(40), "{} frames after 40 s", got.len());
+        let frame = match ws.read() {
+            Ok(Message::Binary(b)) => b,
+            Ok(_) => continue,
+            Err(tungstenite::Error::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => continue,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(frame[0], 1, "opcode of Message Data");
+        let sub_id = u32::from_le_bytes(frame[1..5].try_into().unwrap());
+        let time = u64::from_le_bytes(frame[5..13].try_into().unwrap());
+        let (_, c) = subscribed.iter().find(|(id, _)| *id == sub_id).unwrap();
+        let fields = common::output::topics::decode(c["schema"].as_str().unwrap(), &frame[13..]).unwrap();
+        let fields = fields.iter().filter(|(n, _)| n != "force_sent");
+        got.push((sub_id, time, fields.map(|(n, v)| format!("{n}={}", v.csv_text())).collect()));
+    }
+    let _ = ws.close(None);
+    let status = run.wait_for(Duration::from_secs(60)).expect("teleop run to finish");
+    assert!(status.success() || status.code() == Some(3), "{}", run.log_text());
+    // The rows of `csv` (of joint `joint` from 0, if it has a `joint` column) by time.
+    let by_time = |csv: &str, joint: &str, cols: &[(&str, &str)]| -> std::collections::HashMap<u64, Vec<String>> {
+        let (header, rows) = cells(csv);
+        let at = |n: &str| header.iter().position(|h| h == n);
+        let (t, j) = (at("t_s").unwrap(), at("joint"));
+        rows.iter()
+            .filter(|r| j.is_none_or(|j| r[j] == joint))
+            .map(|r| {
+                let fields = cols.iter().map(|(live, col)| format!("{live}={}", r[at(col).unwrap()])).collect();
+                (tests::mcap_check::t_ns(&r[t]), fields)
+            })
+            .collect()
+    };
+    let master = text(&out.join("proposed/master/trace.csv"));
+    let want = [
+        (10, by_time(&master, "1", &[("x", "x"), ("v", "v")])),
+        (11, by_time(&text(&out.join("trace-2.csv")), "", &[("x_r", "xs_r"), ("e", "exs")])),
+        (12, by_time(&master, "0", &[("x", "x"), ("v", "v")])),
+    ];
+    for (sub_id, time, fields) in &got {
+        let (_, rows) = want.iter().find(|(id, _)| id == sub_id).unwrap();
+        assert_eq!(Some(fields), rows.get(time), "subscription {sub_id} at {time} ns");
     }
 }

@@ -13,8 +13,14 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
-/// A client that subscribes to every channel and counts the frames it gets, until `stop`.
-fn client(addr: std::net::SocketAddr, stop: Arc<AtomicBool>, frames: Arc<AtomicU64>) -> anyhow::Result<()> {
+/// A client that subscribes to every channel of a run of `joints` joints and counts the
+/// frames it gets, until `stop`.
+fn client(
+    addr: std::net::SocketAddr,
+    joints: usize,
+    stop: Arc<AtomicBool>,
+    frames: Arc<AtomicU64>,
+) -> anyhow::Result<()> {
     use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest, Message};
     let stream = std::net::TcpStream::connect(addr)?;
     stream.set_read_timeout(Some(std::time::Duration::from_millis(200)))?;
@@ -22,7 +28,7 @@ fn client(addr: std::net::SocketAddr, stop: Arc<AtomicBool>, frames: Arc<AtomicU
     req.headers_mut().insert("sec-websocket-protocol", ws::SUBPROTOCOL.parse()?);
     let (mut socket, _) = tungstenite::client(req, stream).map_err(|e| anyhow!("{e}"))?;
     let subs: Vec<serde_json::Value> =
-        channels().iter().map(|c| serde_json::json!({ "id": c.id, "channelId": c.id })).collect();
+        channels(joints).iter().map(|c| serde_json::json!({ "id": c.id, "channelId": c.id })).collect();
     socket.send(Message::text(serde_json::json!({ "op": "subscribe", "subscriptions": subs }).to_string()))?;
     while !stop.load(Ordering::Relaxed) {
         match socket.read() {
@@ -56,8 +62,8 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         let opts = crate::launch::Options { live: live.then(|| view.clone()), ..Default::default() };
         let (stop, frames) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicU64::new(0)));
         let watcher = live.then(|| {
-            let (stop, frames, addr) = (stop.clone(), frames.clone(), view.addr);
-            std::thread::spawn(move || client(addr, stop, frames))
+            let (stop, frames, addr, joints) = (stop.clone(), frames.clone(), view.addr, scenario.joint_count());
+            std::thread::spawn(move || client(addr, joints, stop, frames))
         });
         let net = run_scheme(zero, &scenario, Scheme::PROPOSED, &dir, &opts)?;
         stop.store(true, Ordering::Relaxed);
