@@ -248,12 +248,13 @@ impl Verdict {
     }
 }
 
-/// The verdict on an external operator force (`operator/force`, master only): beyond
-/// the master's force limit it is [`Verdict::Implausible`] and not applied. Forces carry
-/// no stamp and no state to be continuous with, so this is the only check.
-/// `joint` is the joint the force acts on.
-pub fn judge_force(limits: &Limits, joint: usize, force_n: f64) -> Verdict {
-    if limits.master.get(joint).is_some_and(|l| force_n.abs() <= l.force_n) {
+/// The verdict on an external operator force (`operator/force`, master only), one
+/// force per joint: a force of another joint count, or one beyond its joint's force
+/// limit, is [`Verdict::Implausible`] and not applied. Forces carry no stamp and no
+/// state to be continuous with, so this is the only check.
+pub fn judge_forces(limits: &Limits, force_n: &[f64]) -> Verdict {
+    let within = |(l, f): (&SideLimits, &f64)| f.abs() <= l.force_n;
+    if force_n.len() == limits.master.len() && limits.master.iter().zip(force_n).all(within) {
         Verdict::Accepted
     } else {
         Verdict::Implausible
@@ -435,8 +436,9 @@ mod tests {
         };
         assert_eq!(Gate::new(&l, Role::Master, HORIZON).judge(&at(0, 2.0, 0.0), 0, 0), Verdict::Accepted);
         assert_eq!(Gate::new(&l, Role::Slave, HORIZON).judge(&at(0, 2.0, 0.0), 0, 0), Verdict::Implausible);
-        assert_eq!(judge_force(&l, 0, -50.0), Verdict::Accepted);
-        assert_eq!(judge_force(&l, 0, 50.5), Verdict::Implausible);
+        assert_eq!(judge_forces(&l, &[-50.0]), Verdict::Accepted);
+        assert_eq!(judge_forces(&l, &[50.5]), Verdict::Implausible);
+        assert_eq!(judge_forces(&l, &[1.0, 1.0]), Verdict::Implausible, "another joint count");
     }
 
     #[test]

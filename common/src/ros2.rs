@@ -9,6 +9,7 @@
 //! visible to ROS 2 tools. rmw_zenoh's design document (docs/design.md of
 //! ros2/rmw_zenoh) is the reference; the book's wire reference has the byte layouts.
 
+use crate::plant::{JointMeasurement, PlantState};
 use serde::{Deserialize, Serialize};
 
 /// A ROS 2 message type as rmw_zenoh names it.
@@ -171,6 +172,17 @@ impl JointState {
         }
         Ok(JointReading { stamp_ns: self.header.stamp.unix_ns(), position, velocity, effort })
     }
+
+    /// The plant's state of the joints `names`, in that order (the entries may come in
+    /// any order, with other joints among them), stamped by the header: the first joint
+    /// missing, incomplete or non-finite refuses the whole message.
+    pub fn plant_state(&self, names: &[String]) -> Result<PlantState, JointError> {
+        let joints = names
+            .iter()
+            .map(|n| self.reading(n).map(|r| JointMeasurement { x: r.position, v: r.velocity, force_n: r.effort }))
+            .collect::<Result<_, _>>()?;
+        Ok(PlantState { run_id: 0, seq: 0, stamp_ns: self.header.stamp.unix_ns(), joints })
+    }
 }
 
 /// The key expression of a topic: `<domain_id>/<fully qualified name without the
@@ -318,8 +330,17 @@ mod tests {
         assert_eq!(js.reading("b"), Err(JointError::NoJoint("b".into())));
         let short = JointState { effort: vec![0.0], ..js.clone() };
         assert_eq!(short.reading("joint1"), Err(JointError::Incomplete("joint1".into())));
-        let nan = JointState { velocity: vec![0.0, f64::NAN], ..js };
+        let nan = JointState { velocity: vec![0.0, f64::NAN], ..js.clone() };
         assert_eq!(nan.reading("joint1"), Err(JointError::NonFinite("joint1".into())));
+        // Several joints in the order asked for, whatever the message's; one missing or
+        // non-finite refuses all.
+        let names = |n: &[&str]| n.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let state = js.plant_state(&names(&["joint1", "a"])).unwrap();
+        let m = |x, v, force_n| JointMeasurement { x, v, force_n };
+        assert_eq!(state.stamp_ns, 2_000_000_005);
+        assert_eq!(state.joints.as_slice(), &[m(1.0, 2.0, 3.0), m(0.0, 0.0, 0.0)]);
+        assert_eq!(js.plant_state(&names(&["joint1", "b"])), Err(JointError::NoJoint("b".into())));
+        assert_eq!(nan.plant_state(&names(&["a", "joint1"])), Err(JointError::NonFinite("joint1".into())));
     }
 
     #[test]

@@ -5,13 +5,14 @@
 //! side's sample on the wire is the [`Sample`] the nodes exchange.
 
 use crate::plant::PlantState;
-use crate::sample::{Sample, MAX_JOINTS};
+use crate::sample::{PerJoint, Sample, MAX_JOINTS};
 use serde::{Deserialize, Serialize};
 
 /// The version byte every message starts with.
 /// 3: [`Start`] carries the run's step and last step (the planned end); 4: a sample
-/// carries every joint, each with its words.
-pub const WIRE_VERSION: u8 = 4;
+/// carries every joint, each with its words; 5: so do a plant's state and command and
+/// an operator's force.
+pub const WIRE_VERSION: u8 = 5;
 
 /// The size of an encoded sample of `joints` joints: 63 bytes and 72 a joint.
 pub const fn sample_bytes(joints: usize) -> usize {
@@ -68,24 +69,26 @@ pub struct Ack {
     pub start_unix_ns: i64,
 }
 
-/// The operator's external force from an outside program (haptic device, joystick).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The operator's external force from an outside program (haptic device, joystick):
+/// one force (N·m) per joint, in joint order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Force {
     pub seq: u64,
-    pub force_n: f64,
+    pub force_n: PerJoint<f64>,
 }
 
 /// A side's command to its external plant on `teleop/<run>/<side>/plant/command`:
 /// `step` is the step number (from 0 at the run's start), `stamp_ns` the step's
 /// instant as Unix time (ns) on the side's host clock, `t_ns` its run time
-/// (`step * step_ns`), `force_n` the force (N·m), already saturated.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// (`step * step_ns`), `force_n` every joint's force (N·m) in joint order, already
+/// saturated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlantCommand {
     pub run_id: u64,
     pub step: u64,
     pub stamp_ns: i64,
     pub t_ns: i64,
-    pub force_n: f64,
+    pub force_n: PerJoint<f64>,
 }
 
 /// A clock client (slave, emulator) asks the master for its time: `t1_ns` is the
@@ -147,7 +150,7 @@ pub enum WireError {
     Trailing(usize),
     #[error("non-finite number in field `{0}`")]
     NonFinite(&'static str),
-    #[error("a sample of {0} joints (1 to {MAX_JOINTS} are possible)")]
+    #[error("a message of {0} joints (1 to {MAX_JOINTS} are possible)")]
     Joints(usize),
 }
 
@@ -182,11 +185,10 @@ pub fn decode(bytes: &[u8]) -> Result<Message, WireError> {
 
 fn check_finite(m: &Message) -> Result<(), WireError> {
     let finite = |name, v: f64| if v.is_finite() { Ok(()) } else { Err(WireError::NonFinite(name)) };
+    let joints = |n: usize| if (1..=MAX_JOINTS).contains(&n) { Ok(()) } else { Err(WireError::Joints(n)) };
     match m {
         Message::Master(s) | Message::Slave(s) => {
-            if !(1..=MAX_JOINTS).contains(&s.joints.len()) {
-                return Err(WireError::Joints(s.joints.len()));
-            }
+            joints(s.joints.len())?;
             s.joints.iter().try_for_each(|j| {
                 finite("x", j.x)?;
                 finite("v", j.v)?;
@@ -194,13 +196,22 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
                 j.words.iter().try_for_each(|&z| finite("words", z))
             })
         }
-        Message::Force(f) => finite("force_n", f.force_n),
-        Message::PlantState(p) => {
-            finite("x", p.x)?;
-            finite("v", p.v)?;
-            finite("force_n", p.force_n)
+        Message::Force(f) => {
+            joints(f.force_n.len())?;
+            f.force_n.iter().try_for_each(|&z| finite("force_n", z))
         }
-        Message::PlantCommand(c) => finite("force_n", c.force_n),
+        Message::PlantState(p) => {
+            joints(p.joints.len())?;
+            p.joints.iter().try_for_each(|j| {
+                finite("x", j.x)?;
+                finite("v", j.v)?;
+                finite("force_n", j.force_n)
+            })
+        }
+        Message::PlantCommand(c) => {
+            joints(c.force_n.len())?;
+            c.force_n.iter().try_for_each(|&z| finite("force_n", z))
+        }
         _ => Ok(()),
     }
 }
@@ -209,6 +220,7 @@ fn check_finite(m: &Message) -> Result<(), WireError> {
 mod tests {
     use super::*;
     use crate::align::SyncInfo;
+    use crate::plant::JointMeasurement;
     use crate::sample::{JointSample, PerJoint};
     use proptest::prelude::*;
 
@@ -230,7 +242,7 @@ mod tests {
     fn golden_bytes_of_master_samples_of_one_three_and_seven_joints() {
         for n in [1usize, 3, 7] {
             let bytes = encode(&Message::Master(joints(n)));
-            let mut want = vec![4u8, 0, 0, 0, 0]; // version, variant 0 as u32
+            let mut want = vec![WIRE_VERSION, 0, 0, 0, 0]; // version, variant 0 as u32
             want.extend(7u64.to_le_bytes());
             want.extend(3u64.to_le_bytes());
             want.extend(1_000_000i64.to_le_bytes());
@@ -267,9 +279,10 @@ mod tests {
     #[test]
     fn golden_bytes_of_an_operator_force() {
         // The payload a device driver publishes on teleop/<run>/operator/force (docs/src/reference/wire.md).
-        let bytes = encode(&Message::Force(Force { seq: 2, force_n: 1.5 }));
-        let mut want = vec![4u8, 5, 0, 0, 0];
+        let bytes = encode(&Message::Force(Force { seq: 2, force_n: [1.5].into_iter().collect() }));
+        let mut want = vec![WIRE_VERSION, 5, 0, 0, 0];
         want.extend(2u64.to_le_bytes());
+        want.extend(1u64.to_le_bytes()); // the joint count
         want.extend(1.5f64.to_le_bytes());
         assert_eq!(bytes, want);
     }
@@ -279,7 +292,7 @@ mod tests {
         // The master's start instant and planned end (docs/src/reference/wire.md).
         let start = Start { run_id: 7, start_unix_ns: 1_000, step_ns: 1_000_000, last_step: 60_000 };
         let bytes = encode(&Message::Start(start));
-        let mut want = vec![4u8, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
+        let mut want = vec![WIRE_VERSION, 3, 0, 0, 0]; // version 3, variant 3 (Start) as u32
         want.extend(7u64.to_le_bytes());
         want.extend(1_000i64.to_le_bytes());
         want.extend(1_000_000i64.to_le_bytes());
@@ -293,7 +306,7 @@ mod tests {
     #[test]
     fn golden_bytes_of_a_clock_exchange() {
         let bytes = encode(&Message::ClockRequest(ClockRequest { run_id: 7, role: Role::Slave, seq: 2, t1_ns: -5 }));
-        let mut want = vec![4u8, 7, 0, 0, 0];
+        let mut want = vec![WIRE_VERSION, 7, 0, 0, 0];
         want.extend(7u64.to_le_bytes());
         want.extend(1u32.to_le_bytes()); // Role::Slave
         want.extend(2u64.to_le_bytes());
@@ -301,36 +314,59 @@ mod tests {
         assert_eq!(bytes, want);
         let reply = ClockReply { run_id: 7, role: Role::Emulator, seq: 2, t1_ns: 1, t2_ns: 2, t3_ns: 3 };
         let bytes = encode(&Message::ClockReply(reply));
-        assert_eq!(&bytes[..5], &[4u8, 8, 0, 0, 0]);
+        assert_eq!(&bytes[..5], &[WIRE_VERSION, 8, 0, 0, 0]);
         assert_eq!(bytes.len(), 5 + 8 + 4 + 8 * 4);
     }
 
+    /// `n` measured joints: joint `j` at `(0.5 + j, -1 - j, 2 + j)`.
+    fn measured(n: usize) -> PerJoint<JointMeasurement> {
+        (0..n).map(|j| j as f64).map(|j| JointMeasurement { x: 0.5 + j, v: -1.0 - j, force_n: 2.0 + j }).collect()
+    }
+
     #[test]
-    fn golden_bytes_of_a_plant_state_and_command() {
-        // What a device driver publishes and receives (docs/src/guide/devices.md).
-        let state = PlantState { run_id: 7, seq: 2, stamp_ns: -3, x: 0.5, v: -1.0, force_n: 2.0 };
-        let mut want = vec![4u8, 9, 0, 0, 0]; // version 3, variant 9 as u32
-        want.extend(7u64.to_le_bytes());
-        want.extend(2u64.to_le_bytes());
-        want.extend((-3i64).to_le_bytes());
-        want.extend(0.5f64.to_le_bytes());
-        want.extend((-1.0f64).to_le_bytes());
-        want.extend(2.0f64.to_le_bytes());
-        assert_eq!(encode(&Message::PlantState(state)), want);
-        assert_eq!(want.len(), 53);
-        let command = PlantCommand { run_id: 7, step: 4, stamp_ns: 5, t_ns: 6, force_n: -1.5 };
-        let mut want = vec![4u8, 10, 0, 0, 0];
-        want.extend(7u64.to_le_bytes());
-        want.extend(4u64.to_le_bytes());
-        want.extend(5i64.to_le_bytes());
-        want.extend(6i64.to_le_bytes());
-        want.extend((-1.5f64).to_le_bytes());
-        assert_eq!(encode(&Message::PlantCommand(command)), want);
-        assert_eq!(want.len(), 45);
-        let nan = encode(&Message::PlantState(PlantState { v: f64::NAN, ..state }));
-        assert_eq!(decode(&nan), Err(WireError::NonFinite("v")));
-        let inf = encode(&Message::PlantCommand(PlantCommand { force_n: f64::INFINITY, ..command }));
-        assert_eq!(decode(&inf), Err(WireError::NonFinite("force_n")));
+    fn golden_bytes_of_plant_states_and_commands_of_one_and_three_joints() {
+        // What a device driver publishes and receives (docs/src/reference/wire.md).
+        for n in [1usize, 3] {
+            let state = PlantState { run_id: 7, seq: 2, stamp_ns: -3, joints: measured(n) };
+            let mut want = vec![WIRE_VERSION, 9, 0, 0, 0]; // version, variant 9 as u32
+            want.extend(7u64.to_le_bytes());
+            want.extend(2u64.to_le_bytes());
+            want.extend((-3i64).to_le_bytes());
+            want.extend((n as u64).to_le_bytes());
+            for j in 0..n {
+                let j = j as f64;
+                want.extend((0.5 + j).to_le_bytes());
+                want.extend((-1.0 - j).to_le_bytes());
+                want.extend((2.0 + j).to_le_bytes());
+            }
+            assert_eq!(encode(&Message::PlantState(state.clone())), want, "{n} joints");
+            assert_eq!(want.len(), 37 + 24 * n);
+            let forces: PerJoint<f64> = (0..n).map(|j| -1.5 - j as f64).collect();
+            let command = PlantCommand { run_id: 7, step: 4, stamp_ns: 5, t_ns: 6, force_n: forces.clone() };
+            let mut want = vec![WIRE_VERSION, 10, 0, 0, 0];
+            want.extend(7u64.to_le_bytes());
+            want.extend(4u64.to_le_bytes());
+            want.extend(5i64.to_le_bytes());
+            want.extend(6i64.to_le_bytes());
+            want.extend((n as u64).to_le_bytes());
+            for f in &forces {
+                want.extend(f.to_le_bytes());
+            }
+            assert_eq!(encode(&Message::PlantCommand(command.clone())), want, "{n} joints");
+            assert_eq!(want.len(), 45 + 8 * n);
+            let mut nan = state.clone();
+            nan.joints[n - 1].v = f64::NAN;
+            assert_eq!(decode(&encode(&Message::PlantState(nan))), Err(WireError::NonFinite("v")));
+            let mut inf = command.clone();
+            inf.force_n[n - 1] = f64::INFINITY;
+            assert_eq!(decode(&encode(&Message::PlantCommand(inf))), Err(WireError::NonFinite("force_n")));
+        }
+        let none = PlantState { run_id: 7, seq: 2, stamp_ns: -3, joints: measured(0) };
+        assert_eq!(decode(&encode(&Message::PlantState(none))), Err(WireError::Joints(0)));
+        let many = PlantCommand { run_id: 7, step: 4, stamp_ns: 5, t_ns: 6, force_n: vec![0.0; 17].into() };
+        assert_eq!(decode(&encode(&Message::PlantCommand(many))), Err(WireError::Joints(17)));
+        let none = Force { seq: 1, force_n: PerJoint::new() };
+        assert_eq!(decode(&encode(&Message::Force(none))), Err(WireError::Joints(0)));
     }
 
     #[test]
@@ -355,7 +391,7 @@ mod tests {
         let mut bad_bool = good.clone();
         bad_bool[41] = 2; // sync.safe
         assert!(matches!(decode(&bad_bool), Err(WireError::Malformed(_))), "a bool is 0 or 1");
-        let inf = encode(&Message::Force(Force { seq: 1, force_n: f64::INFINITY }));
+        let inf = encode(&Message::Force(Force { seq: 1, force_n: [0.0, f64::INFINITY].into_iter().collect() }));
         assert_eq!(decode(&inf), Err(WireError::NonFinite("force_n")));
         assert_eq!(decode(&vec![1u8; MAX_MESSAGE_BYTES + 1]), Err(WireError::Oversized(MAX_MESSAGE_BYTES + 1)));
     }
@@ -379,7 +415,7 @@ mod tests {
                 last_step: 3_600_000,
             }),
             Message::Ack(Ack { run_id: 1, role: Role::Emulator, start_unix_ns: 5 }),
-            Message::Force(Force { seq: 9, force_n: -3.5 }),
+            Message::Force(Force { seq: 9, force_n: [-3.5, 2.0].into_iter().collect() }),
             Message::Bye { run_id: 1, role: Role::Master },
             Message::ClockRequest(ClockRequest { run_id: 1, role: Role::Slave, seq: 4, t1_ns: 10 }),
             Message::ClockReply(ClockReply {
@@ -390,8 +426,14 @@ mod tests {
                 t2_ns: 11,
                 t3_ns: 12,
             }),
-            Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, x: 4.0, v: 5.0, force_n: 6.0 }),
-            Message::PlantCommand(PlantCommand { run_id: 1, step: 2, stamp_ns: 3, t_ns: 4, force_n: 5.0 }),
+            Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, joints: measured(2) }),
+            Message::PlantCommand(PlantCommand {
+                run_id: 1,
+                step: 2,
+                stamp_ns: 3,
+                t_ns: 4,
+                force_n: [5.0, 6.0].into_iter().collect(),
+            }),
         ];
         for m in messages {
             assert_eq!(decode(&encode(&m)).unwrap(), m);
@@ -417,7 +459,7 @@ mod tests {
             })),
             encode(&Message::Start(Start { run_id: 1, start_unix_ns: 3, step_ns: 1, last_step: 2 })),
             encode(&Message::Ack(Ack { run_id: 1, role: Role::Slave, start_unix_ns: 3 })),
-            encode(&Message::Force(Force { seq: 1, force_n: 2.0 })),
+            encode(&Message::Force(Force { seq: 1, force_n: [2.0].into_iter().collect() })),
             encode(&Message::Bye { run_id: 1, role: Role::Emulator }),
             encode(&Message::ClockRequest(ClockRequest { run_id: 1, role: Role::Slave, seq: 1, t1_ns: 2 })),
             encode(&Message::ClockReply(ClockReply {
@@ -428,8 +470,14 @@ mod tests {
                 t2_ns: 3,
                 t3_ns: 4,
             })),
-            encode(&Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, x: 4.0, v: 5.0, force_n: 6.0 })),
-            encode(&Message::PlantCommand(PlantCommand { run_id: 1, step: 2, stamp_ns: 3, t_ns: 4, force_n: 5.0 })),
+            encode(&Message::PlantState(PlantState { run_id: 1, seq: 2, stamp_ns: 3, joints: measured(2) })),
+            encode(&Message::PlantCommand(PlantCommand {
+                run_id: 1,
+                step: 2,
+                stamp_ns: 3,
+                t_ns: 4,
+                force_n: [5.0, 6.0].into_iter().collect(),
+            })),
         ];
         let mut rng = crate::channel::Rng::new(0x5eed);
         let (mut decoded, mut rejected) = (0u64, 0u64);

@@ -5,7 +5,7 @@
 //! holding with damping. A simulated plant ignores measured states.
 
 use common::node::Node;
-use common::plant::{PlantKind, PlantSetup, PlantState, SimulatedDevice};
+use common::plant::{DeviceJoint, PlantKind, PlantSetup, PlantState, SimulatedDevice};
 use common::role::Role;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
@@ -107,24 +107,17 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
         Scheme::PROPOSED.node(Role::Master, setup.clone(), None),
         Scheme::PROPOSED.node(Role::Slave, setup.clone(), None),
     ];
-    let mut devices = [
-        SimulatedDevice::new(
-            Role::Master,
-            &setup.first().models,
-            setup.first().xm0,
-            setup.first().vm0,
-            setup.first().operator_force.clone(),
-            Signal::Zero,
-        ),
-        SimulatedDevice::new(
-            Role::Slave,
-            &setup.first().models,
-            setup.first().xs0,
-            setup.first().vs0,
-            Signal::Zero,
-            Signal::Zero,
-        ),
-    ];
+    let j = setup.first();
+    let master = DeviceJoint {
+        models: &j.models,
+        x0: j.xm0,
+        v0: j.vm0,
+        force: j.operator_force.clone(),
+        disturbance: Signal::Zero,
+    };
+    let slave = DeviceJoint { models: &j.models, x0: j.xs0, v0: j.vs0, force: Signal::Zero, disturbance: Signal::Zero };
+    let mut devices =
+        [SimulatedDevice::new(Role::Master, &[master], None), SimulatedDevice::new(Role::Slave, &[slave], None)];
     let mut channels = [VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone())];
     // In flight: (arrival, state) to each node, (arrival, command) to each device.
     let mut states: [Vec<(i64, PlantState)>; 2] = Default::default();
@@ -138,21 +131,21 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
         let t = k as i64 * MS;
         while t_dev <= t {
             for d in 0..2 {
-                let (x, v, force) = devices[d].measure(t_dev.max(0) as f64 * 1e-9);
-                states[d].push((t_dev + transport_ns, PlantState::at(t_dev, x, v, force)));
+                let measured = devices[d].measure(t_dev.max(0) as f64 * 1e-9);
+                states[d].push((t_dev + transport_ns, PlantState::of(t_dev, measured)));
                 if let Some(&(_, c)) = commands[d].iter().rev().find(|(at, _)| *at <= t_dev) {
                     held[d] = c;
                 }
                 commands[d].retain(|(at, _)| *at > t_dev);
                 if t_dev >= 0 {
-                    devices[d].advance(t_dev as f64 * 1e-9, device_ns as f64 * 1e-9, held[d]);
+                    devices[d].advance(t_dev as f64 * 1e-9, device_ns as f64 * 1e-9, &[held[d]]);
                 }
             }
             t_dev += device_ns;
         }
         for d in 0..2 {
             for (_, st) in states[d].iter().filter(|(at, _)| *at <= t) {
-                nodes[d].set_plant_state(*st);
+                nodes[d].set_plant_state(st.clone());
             }
             states[d].retain(|(at, _)| *at > t);
         }

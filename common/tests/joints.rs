@@ -80,12 +80,45 @@ fn a_joint_table_that_is_wrong_is_refused_in_one_line_naming_the_field() {
         ("joints = 3\n[master.arm]\n", "`master.arm`: a two-link arm needs joints = 2, got 3"),
         ("joints = 2\n[slave.arm]\nlc2 = 0.5\n", "`slave.arm.lc2`"),
         ("joints = 2\n[slave.arm]\nmass_error = -1.0\n", "`slave.arm.mass_error`: must be above -1"),
-        ("joints = 2\n[slave.plant]\nkind = \"external\"\n", "`slave.plant.kind`: a external plant has one joint"),
+        (
+            "joints = 2\n[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoint = \"a\"\n",
+            "`slave.plant.ros2.joint`: names one joint; the scenario has joints = 2",
+        ),
+        (
+            "joints = 3\n[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoints = [\"a\", \"b\"]\n",
+            "`slave.plant.ros2.joints`: names 2 joints; the scenario has joints = 3",
+        ),
+        (
+            "joints = 2\n[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoints = [\"a\", \"a\"]\n",
+            "`slave.plant.ros2.joints[1]`: `a` is named twice",
+        ),
+        (
+            "[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoint = \"a\"\njoints = [\"a\"]\n",
+            "`slave.plant.ros2.joint`: give `joint` or `joints`, not both",
+        ),
+        (
+            "joints = 2\n[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoints = [\"a\", \"\"]\n",
+            "`slave.plant.ros2.joints[1]`: must name a joint",
+        ),
     ] {
         let got = refused(text);
         assert!(got.contains(want), "{text:?}: got {got:?}, want {want:?}");
         assert_eq!(got.lines().count(), 1, "{got}");
     }
+}
+
+#[test]
+fn a_ros2_robot_of_several_joints_names_them_in_order_by_default_or_as_given() {
+    let ros2 = |extra: &str| {
+        let text = format!("joints = 3\n[slave.plant]\nkind = \"ros2\"\n{extra}");
+        from_toml(&text).ros2().unwrap().joints
+    };
+    assert_eq!(ros2(""), ["joint1", "joint2", "joint3"]);
+    assert_eq!(ros2("[slave.plant.ros2]\njoints = [\"c\", \"a\", \"b\"]\n"), ["c", "a", "b"]);
+    let one = from_toml("[slave.plant]\nkind = \"ros2\"\n[slave.plant.ros2]\njoint = \"wrist\"\n");
+    assert_eq!(one.ros2().unwrap().joints, ["wrist"]);
+    // External plants of several joints load.
+    assert_eq!(from_toml("joints = 4\n[master.plant]\nkind = \"external\"\n").joint_count(), 4);
 }
 
 /// `text` with both sides' arms, or (`arm = false`) without: the same joints decoupled.

@@ -1,7 +1,7 @@
-//! Incremental CSV recording. Rows go over a bounded channel to a writer thread, which
-//! wakes every [`POLL`], writes what is queued and flushes it, so that a crash loses at
-//! most the last few milliseconds and the real-time loop never waits for the disk, nor
-//! makes a system call to hand a row over (a writer parked on the channel would have to
+//! Incremental CSV recording. Rows go as values over a bounded channel to a writer
+//! thread, which wakes every [`POLL`], formats what is queued, writes and flushes it, so
+//! that a crash loses at most the last few milliseconds and the real-time loop never
+//! formats a number, never waits for the disk, nor makes a system call to hand a row over (a writer parked on the channel would have to
 //! be woken, on another CPU: tens of microseconds of the loop's step). A full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
 //! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
@@ -16,16 +16,27 @@ use std::thread::JoinHandle;
 
 pub mod tape;
 
-/// A CSV file being written by its own thread.
+/// A row a [`Recorder`] formats on its writer thread: its CSV line, without the newline.
+pub trait Line: Send + 'static {
+    fn line(&self) -> String;
+}
+
+impl Line for String {
+    fn line(&self) -> String {
+        self.clone()
+    }
+}
+
+/// A CSV file of rows of type `T` being written by its own thread.
 #[derive(Debug)]
-pub struct Recorder {
-    tx: Option<mpsc::SyncSender<String>>,
+pub struct Recorder<T: Line = String> {
+    tx: Option<mpsc::SyncSender<T>>,
     handle: Option<JoinHandle<()>>,
     path: String,
     counts: Arc<Counts>,
 }
 
-impl Recorder {
+impl<T: Line> Recorder<T> {
     /// Creates `path` and writes `header` (the column names).
     pub fn create(path: &Path, header: &[&str]) -> anyhow::Result<Self> {
         let file = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
@@ -71,7 +82,7 @@ impl Recorder {
 
     fn start(mut w: std::io::BufWriter<std::fs::File>, path: &Path) -> anyhow::Result<Self> {
         w.flush()?;
-        let (tx, rx) = mpsc::sync_channel::<String>(QUEUE_ROWS);
+        let (tx, rx) = mpsc::sync_channel::<T>(QUEUE_ROWS);
         let shown = path.display().to_string();
         let counts = Arc::new(Counts::default());
         let handle = {
@@ -83,8 +94,8 @@ impl Recorder {
 
     /// Queues one row (without its newline). Never waits: when the writer is behind by
     /// [`QUEUE_ROWS`] rows (a stalled disk) the row is dropped and counted.
-    pub fn row(&self, line: String) {
-        offer(self.tx.as_ref(), line, &self.counts, &self.path, QUEUE_ROWS);
+    pub fn row(&self, row: T) {
+        offer(self.tx.as_ref(), row, &self.counts, &self.path, QUEUE_ROWS);
     }
 
     /// Writes everything queued, syncs the file, stops the thread and says what was
@@ -186,7 +197,7 @@ pub struct RecordStats {
 
 /// The writer thread: every [`POLL`] writes and flushes whatever is queued; on the first
 /// error logs it once and from then on only counts.
-fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, path: &str, c: &Counts) {
+fn write_rows<T: Line>(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<T>, path: &str, c: &Counts) {
     struct Writer<'a> {
         w: std::io::BufWriter<std::fs::File>,
         failed: bool,
@@ -233,8 +244,8 @@ fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, 
     let mut wr = Writer { w, failed: false, unflushed: (0, 0), path, c };
     poll(&rx, |queued| {
         let mut any = false;
-        for line in queued {
-            wr.put(line);
+        for row in queued {
+            wr.put(row.line());
             any = true;
         }
         // One write per poll, none per row.
@@ -251,7 +262,7 @@ fn write_rows(w: std::io::BufWriter<std::fs::File>, rx: mpsc::Receiver<String>, 
     let _ = wr.w.into_parts();
 }
 
-impl Drop for Recorder {
+impl<T: Line> Drop for Recorder<T> {
     fn drop(&mut self) {
         let _ = self.close();
     }
@@ -266,20 +277,20 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.csv");
         std::fs::write(&path, "a,b\n1,2\n3,4\n5,").unwrap();
-        let (r, last) = Recorder::append(&path, &["a", "b"]).unwrap();
+        let (r, last) = Recorder::<String>::append(&path, &["a", "b"]).unwrap();
         assert_eq!(last.as_deref(), Some("3,4"));
         r.row("7,8".into());
         r.finish();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "a,b\n1,2\n3,4\n7,8\n");
         // Only the header: no row; another header or no file: created afresh.
         std::fs::write(&path, "a,b\n").unwrap();
-        assert_eq!(Recorder::append(&path, &["a", "b"]).unwrap().1, None);
+        assert_eq!(Recorder::<String>::append(&path, &["a", "b"]).unwrap().1, None);
         std::fs::write(&path, "x,y\n1,2\n").unwrap();
-        let (r, last) = Recorder::append(&path, &["a", "b"]).unwrap();
+        let (r, last) = Recorder::<String>::append(&path, &["a", "b"]).unwrap();
         r.finish();
         assert_eq!((last, std::fs::read_to_string(&path).unwrap()), (None, "a,b\n".to_string()));
         let fresh = dir.path().join("new.csv");
-        let (r, last) = Recorder::append(&fresh, &["a", "b"]).unwrap();
+        let (r, last) = Recorder::<String>::append(&fresh, &["a", "b"]).unwrap();
         r.finish();
         assert_eq!((last, std::fs::read_to_string(&fresh).unwrap()), (None, "a,b\n".to_string()));
     }
@@ -311,7 +322,7 @@ mod tests {
     #[test]
     fn a_full_queue_drops_rows_without_waiting() {
         let dir = tempfile::tempdir().unwrap();
-        let r = Recorder::create(&dir.path().join("q.csv"), &["a"]).unwrap();
+        let r = Recorder::<String>::create(&dir.path().join("q.csv"), &["a"]).unwrap();
         let t0 = std::time::Instant::now();
         for k in 0..(3 * QUEUE_ROWS) {
             r.row(k.to_string());

@@ -247,7 +247,10 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
         (common::plant::PlantKind::Ros2, Some(spec)) => {
             Some(ros2::open(session, &spec, id, side.clock, tx.clone()).await?)
         }
-        _ => Some(PlantLink::open(session, keys, side.role.name(), id, side.clock, tx.clone()).await?),
+        _ => {
+            let joints = side.scenario.joint_count();
+            Some(PlantLink::open(session, keys, side.role.name(), (id, joints), side.clock, tx.clone()).await?)
+        }
     };
     let watch = if side.scenario.spec.ros2_watch.enabled {
         let params = side.scenario.models().params;

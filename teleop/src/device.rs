@@ -9,26 +9,27 @@
 //! robot does the same four things, in any language (the bytes are in
 //! docs/src/reference/wire.md):
 //! 1. subscribe to `teleop/<run>/<side>/plant/command` and keep the latest command
-//!    (a `PlantCommand`: run id, step, stamp, run time, force);
+//!    (a `PlantCommand`: run id, step, stamp, run time, every joint's force);
 //! 2. at its own rate, apply the latest command's force to the actuator (hold it
 //!    between commands; apply none before the first, and none once the latest is older
 //!    than a watchdog timeout, `--command-timeout` here);
-//! 3. read position, velocity and the measured force from outside (the operator's on
-//!    a master device, the environment's on a robot) at the same instant;
+//! 3. read every joint's position, velocity and measured force from outside (the
+//!    operator's on a master device, the environment's on a robot) at the same instant;
 //! 4. publish them as a `PlantState` on `teleop/<run>/<side>/plant/state`, stamped with
 //!    the host's clock (Unix time, ns) when they were read: the side runs on the same
 //!    host (or one whose clock is synchronised with it) and judges their age by it.
 //!
-//! Only [`SimulatedDevice`] (steps 2 and 3) is particular to this reference device: it
+//! Only [`SimulatedDevice`] (steps 2 and 3: the scenario's joints, decoupled or the
+//! two-link arm under its inner loop) is particular to this reference device: it
 //! needs the run's time for the operator's force `Fhext(t)`, and takes it from the
 //! commands (`stamp_ns - t_ns` is the run's start on the host clock). It ends when no
 //! command has come for `--idle-exit` seconds after the first one (the run is over).
 
 use crate::Failure;
 use anyhow::anyhow;
-use common::plant::PlantState;
-use common::plant::SimulatedDevice;
+use common::plant::{DeviceJoint, JointMeasurement, PlantState, SimulatedDevice};
 use common::role::Role;
+use common::sample::PerJoint;
 use common::scenario::Scenario;
 use common::wire::{decode, encode, Message};
 use runtime::keys::Keys;
@@ -86,9 +87,10 @@ pub struct DeviceArgs {
 }
 
 /// The latest command as the device loop holds it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Latest {
-    pub force_n: f64,
+    /// Every joint's force, in joint order.
+    pub force_n: PerJoint<f64>,
     /// When it came, on this host's clock (ns).
     pub recv_ns: i64,
     /// The run's start on this host's clock (ns), as the commands tell it.
@@ -115,7 +117,7 @@ impl Inbox {
         if self.latency_ns.len() < 1_000_000 {
             self.latency_ns.push(c.recv_ns - stamp_ns);
         }
-        if self.latest.is_none_or(|l| c.order > l.order) {
+        if self.latest.as_ref().is_none_or(|l| c.order > l.order) {
             self.latest = Some(c);
         }
     }
@@ -155,23 +157,43 @@ impl Stepping {
         Self { device, t_s: None, max_h_s: period_s }
     }
 
-    /// The plant of side `role` of `scenario`, with its operator or environment,
-    /// stepped at `rate_hz`.
+    /// The plant of side `role` of `scenario` (every joint, coupled as the side's arm
+    /// is), with its operator or environment, stepped at `rate_hz`.
     pub fn of(scenario: &Scenario, role: Role, rate_hz: f64) -> Self {
-        let joint = &scenario.joints[0];
-        let (x0, v0, force, disturbance) = if role == Role::Master {
-            (joint.xm0, joint.vm0, joint.operator_force.clone(), joint.operator_disturbance.clone())
-        } else {
-            (joint.xs0, joint.vs0, common::signal::Signal::Zero, joint.environment_disturbance.clone())
-        };
-        let device = SimulatedDevice::new(role, &joint.models, x0, v0, force, disturbance);
-        Self::new(device, 1.0 / rate_hz)
+        let joints: Vec<DeviceJoint<'_>> = scenario
+            .joints
+            .iter()
+            .map(|j| match role {
+                Role::Master => DeviceJoint {
+                    models: &j.models,
+                    x0: j.xm0,
+                    v0: j.vm0,
+                    force: j.operator_force.clone(),
+                    disturbance: j.operator_disturbance.clone(),
+                },
+                _ => DeviceJoint {
+                    models: &j.models,
+                    x0: j.xs0,
+                    v0: j.vs0,
+                    force: common::signal::Signal::Zero,
+                    disturbance: j.environment_disturbance.clone(),
+                },
+            })
+            .collect();
+        let arm = if role == Role::Master { scenario.master_arm.as_ref() } else { scenario.slave_arm.as_ref() };
+        Self::new(SimulatedDevice::new(role, &joints, arm), 1.0 / rate_hz)
     }
 
-    /// Integrates to run time `t_s` with `command_n` held (in pieces no longer than the
-    /// period), and returns what the device measures then. A device that first hears
-    /// of the run at `t_s` starts there (at 0 if the run has only just begun).
-    pub fn advance_to(&mut self, t_s: f64, command_n: f64) -> (f64, f64, f64) {
+    /// How many joints the device has.
+    pub fn joints(&self) -> usize {
+        self.device.joints()
+    }
+
+    /// Integrates to run time `t_s` with `command_n` (one per joint) held (in pieces no
+    /// longer than the period), and returns what the device measures then. A device
+    /// that first hears of the run at `t_s` starts there (at 0 if the run has only just
+    /// begun).
+    pub fn advance_to(&mut self, t_s: f64, command_n: &[f64]) -> PerJoint<JointMeasurement> {
         let from = *self.t_s.get_or_insert(if t_s < 0.5 { 0.0 } else { t_s });
         let mut t = from;
         while t < t_s {
@@ -184,7 +206,7 @@ impl Stepping {
     }
 
     /// What the device measures while the run has not started (at rest).
-    pub fn at_rest(&self) -> (f64, f64, f64) {
+    pub fn at_rest(&self) -> PerJoint<JointMeasurement> {
         self.device.measure(0.0)
     }
 }
@@ -196,7 +218,6 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     // Fails harmlessly when it already leads a process group.
     let _ = nix::unistd::setsid();
     let scenario = args.scenario.load()?;
-    crate::one_joint(&scenario, "teleop device")?;
     let keys = Keys::new(&args.run).map_err(Failure::Input)?;
     let role = args.role.role();
     if !(args.rate.is_finite() && (1.0..=20_000.0).contains(&args.rate)) {
@@ -217,10 +238,12 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     }
     let side = role.name();
     let run_id = runtime::side::run_id(&args.run);
-    // The run's start on this clock is the command's stamp minus its run time.
+    // The run's start on this clock is the command's stamp minus its run time; a command
+    // of another joint count is not this device's.
+    let joints = scenario.joint_count();
     let (session, inbox, sub) =
         open(args, &keys.plant_command(side), move |sample, recv_ns, _| match decode(&sample.payload().to_bytes()) {
-            Ok(Message::PlantCommand(c)) if c.run_id == run_id => {
+            Ok(Message::PlantCommand(c)) if c.run_id == run_id && c.force_n.len() == joints => {
                 let start_ns = c.stamp_ns - c.t_ns;
                 Some((Latest { force_n: c.force_n, recv_ns, start_ns, order: c.step as i64 }, c.stamp_ns))
             }
@@ -229,10 +252,14 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     let publisher = runtime::net::real_time(&session, keys.plant_state(side))
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
-    tracing::info!("{side} device on {} at {} Hz, waiting for commands", keys.plant_state(side), args.rate);
+    tracing::info!(
+        "{side} device of {joints} joint(s) on {} at {} Hz, waiting for commands",
+        keys.plant_state(side),
+        args.rate
+    );
     let stepping = Stepping::of(&scenario, role, args.rate);
-    let outcome = drive(args, stepping, &inbox, &keys.plant_command(side), |seq, now, (x, v, f)| {
-        let state = PlantState { run_id, seq, stamp_ns: now, x, v, force_n: f };
+    let outcome = drive(args, stepping, &inbox, &keys.plant_command(side), |seq, now, joints| {
+        let state = PlantState { run_id, seq, stamp_ns: now, joints };
         let _ = publisher.put(encode(&Message::PlantState(state))).wait();
     });
     drop(sub);
@@ -263,7 +290,7 @@ pub fn open(
         .callback(move |sample| {
             let recv_ns = runtime::clock::now_unix_ns();
             let mut i = sink.lock().unwrap_or_else(|e| e.into_inner());
-            match take(&sample, recv_ns, i.latest) {
+            match take(&sample, recv_ns, i.latest.clone()) {
                 Some((c, stamp_ns)) => i.command(c, stamp_ns),
                 None => i.dropped += 1,
             }
@@ -274,7 +301,8 @@ pub fn open(
 }
 
 /// The device loop: every period, integrates to now with the latest command held (at
-/// rest before the first; no force once it is older than `--command-timeout`), and `publish`es `(seq, now, (x, v, force))`; ends `--idle-exit`
+/// rest before the first; no force once it is older than `--command-timeout`), and
+/// `publish`es `(seq, now, every joint's measurement)`; ends `--idle-exit`
 /// seconds after the last command, or fails when none came within `--wait`. Returns how
 /// many states it published.
 pub fn drive(
@@ -282,7 +310,7 @@ pub fn drive(
     mut stepping: Stepping,
     inbox: &Mutex<Inbox>,
     command_key: &str,
-    mut publish: impl FnMut(u64, i64, (f64, f64, f64)),
+    mut publish: impl FnMut(u64, i64, PerJoint<JointMeasurement>),
 ) -> Result<u64, Failure> {
     let period_ns = (1e9 / args.rate).round() as i64;
     let began = runtime::clock::now_unix_ns();
@@ -295,7 +323,7 @@ pub fn drive(
         runtime::clock::sleep_until(next);
         let now = runtime::clock::now_unix_ns();
         next += period_ns;
-        let latest = inbox.lock().unwrap_or_else(|e| e.into_inner()).latest;
+        let latest = inbox.lock().unwrap_or_else(|e| e.into_inner()).latest.clone();
         let measured = match latest {
             None if now - began > wait_ns => {
                 return Err(Failure::Run(anyhow!("no command on {command_key} within {} s", args.wait)))
@@ -311,7 +339,8 @@ pub fn drive(
                         false => tracing::info!("fresh commands again"),
                     }
                 }
-                stepping.advance_to((now - l.start_ns) as f64 * 1e-9, if stale { 0.0 } else { l.force_n })
+                let none = vec![0.0; stepping.joints()];
+                stepping.advance_to((now - l.start_ns) as f64 * 1e-9, if stale { &none } else { &l.force_n })
             }
         };
         publish(seq, now, measured);

@@ -30,6 +30,10 @@ pub struct ForceArgs {
     /// Seconds to publish for.
     #[arg(long, default_value_t = 10.0)]
     pub duration: f64,
+    /// How many joints the run's master has: each message carries the force for every
+    /// one of them (the same force).
+    #[arg(long, default_value_t = 1)]
+    pub joints: usize,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -47,6 +51,10 @@ pub fn run(args: &ForceArgs) -> Result<(), Failure> {
     if !(args.duration.is_finite() && args.duration > 0.0) {
         return Err(Failure::Input(anyhow!("--duration: must be positive, got {}", args.duration)));
     }
+    if !(1..=common::sample::MAX_JOINTS).contains(&args.joints) {
+        let most = common::sample::MAX_JOINTS;
+        return Err(Failure::Input(anyhow!("--joints: must be 1 to {most}, got {}", args.joints)));
+    }
     let config = args.zenoh.config().map_err(Failure::Input)?;
     let session =
         zenoh::open(config).wait().map_err(|e| Failure::Input(anyhow!("cannot open the Zenoh session: {e}")))?;
@@ -60,6 +68,7 @@ pub fn run(args: &ForceArgs) -> Result<(), Failure> {
         runtime::clock::sleep_until(start + seq as i64 * period_ns);
         let t = seq as f64 * period_ns as f64 * 1e-9;
         let force_n = args.offset + args.amplitude * (args.omega * t).sin();
+        let force_n = std::iter::repeat_n(force_n, args.joints).collect();
         let _ = publisher.put(encode(&Message::Force(Force { seq, force_n }))).wait();
     }
     std::thread::sleep(Duration::from_millis(100));

@@ -21,7 +21,7 @@
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use common::gate::{judge_force, Gate, Verdict};
+use common::gate::{judge_forces, Gate, Verdict};
 use common::node::NodeSetup;
 use common::output::{InboxRow, Record, SideRow};
 use common::role::Role;
@@ -220,11 +220,11 @@ fn feed(
         let rows = &inbox[*next..end];
         *next = end;
         if item.is_plant_state() {
-            node.set_plant_state(item.plant_state());
+            node.set_plant_state(InboxRow::plant_state(rows));
             continue;
         }
         let verdict = if item.is_force() {
-            judge_force(&rec.scenario.limits, 0, item.force)
+            judge_forces(&rec.scenario.limits, &InboxRow::forces(rows))
         } else {
             gate.judge(&InboxRow::sample(rows, rec.meta.run_id), item.recv_ns, item.clock_err_ns)
         };
@@ -238,7 +238,7 @@ fn feed(
             ));
         }
         match (verdict, item.is_force()) {
-            (Verdict::Accepted, true) => node.set_external_force(&[item.force]),
+            (Verdict::Accepted, true) => node.set_external_force(&InboxRow::forces(rows)),
             (Verdict::Accepted, false) => arrived.push(InboxRow::sample(rows, rec.meta.run_id)),
             _ => {}
         }

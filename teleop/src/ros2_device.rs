@@ -2,9 +2,10 @@
 //! slave's plant when the scenario's `[slave.plant] kind = "ros2"`, speaking ROS 2 over
 //! rmw_zenoh's keys (`common::ros2`) as a real robot's ROS 2 stack would: it subscribes
 //! to its forward effort controller's command topic (`std_msgs/msg/Float64MultiArray`,
-//! the first value being the configured joint's effort), holds the latest command, and
-//! at its own rate publishes `sensor_msgs/msg/JointState` (the joint's position,
-//! velocity, and the environment's force as its effort, stamped with the host clock),
+//! one effort per configured joint, in their order; a command of another length is
+//! dropped), holds the latest command, and at its own rate publishes
+//! `sensor_msgs/msg/JointState` (every joint's name, position, velocity, and the
+//! environment's force as its effort, stamped with the host clock),
 //! each with rmw_zenoh's attachment; its node `teleop_robot` declares the liveliness
 //! tokens of its publisher and its subscription.
 //!
@@ -31,11 +32,15 @@ pub fn run(args: &DeviceArgs, scenario: &Scenario) -> Result<(), Failure> {
     })?;
     let state_key = ros2::topic_key(spec.domain_id, &spec.state_topic, &ros2::JOINT_STATE);
     let command_key = ros2::topic_key(spec.domain_id, &spec.command_topic, &ros2::FLOAT64_MULTI_ARRAY);
-    let (session, inbox, sub) = crate::device::open(args, &command_key, |sample, recv_ns, held| {
+    let joints = spec.joints.len();
+    let (session, inbox, sub) = crate::device::open(args, &command_key, move |sample, recv_ns, held| {
         let attachment = sample.attachment().map(|a| a.to_bytes());
         let a = Attachment::from_bytes(attachment.as_deref()?).ok()?;
         let c = ros2::from_cdr::<Float64MultiArray>(&sample.payload().to_bytes()).ok()?;
-        let force_n = c.data.first().copied().filter(|f| f.is_finite())?;
+        if c.data.len() != joints || !c.data.iter().all(|f| f.is_finite()) {
+            return None;
+        }
+        let force_n = c.data.into_iter().collect();
         let start_ns = held.map_or(recv_ns, |l| l.start_ns);
         Some((Latest { force_n, recv_ns, start_ns, order: a.sequence }, a.source_timestamp_ns))
     })?;
@@ -69,15 +74,16 @@ pub fn run(args: &DeviceArgs, scenario: &Scenario) -> Result<(), Failure> {
         tokens.push(session.liveliness().declare_token(key.clone()).wait().map_err(|e| anyhow!("{key}: {e}"))?);
     }
     let gid = node.gid(PUBLISHER_ID);
-    tracing::info!("ROS 2 robot on {state_key} at {} Hz (joint {}), waiting for commands", args.rate, spec.joint);
+    let names = spec.joints.join(", ");
+    tracing::info!("ROS 2 robot on {state_key} at {} Hz (joints {names}), waiting for commands", args.rate);
     let stepping = Stepping::of(scenario, common::role::Role::Slave, args.rate);
-    let outcome = drive(args, stepping, &inbox, &command_key, |seq, now, (x, v, f)| {
+    let outcome = drive(args, stepping, &inbox, &command_key, |seq, now, joints| {
         let msg = JointState {
             header: Header { stamp: Time::from_unix_ns(now), frame_id: String::new() },
-            name: vec![spec.joint.clone()],
-            position: vec![x],
-            velocity: vec![v],
-            effort: vec![f],
+            name: spec.joints.clone(),
+            position: joints.iter().map(|j| j.x).collect(),
+            velocity: joints.iter().map(|j| j.v).collect(),
+            effort: joints.iter().map(|j| j.force_n).collect(),
         };
         let attachment = Attachment { sequence: seq as i64, source_timestamp_ns: now, gid };
         let _ = publisher.put(ros2::to_cdr(&msg)).attachment(attachment.to_bytes()).wait();

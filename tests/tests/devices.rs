@@ -17,10 +17,10 @@ fn s(v: &str) -> String {
     v.to_string()
 }
 
-/// paper-nominal with the plants named external, a state timeout of 0.2 s (a stall of
-/// this shared machine shorter than that is not a device fault), written into `dir`.
-fn external_scenario(dir: &Path, sides: &[&str], extra: &str) -> PathBuf {
-    let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+/// The scenario `base` with the plants named external, a state timeout of 0.2 s (a stall
+/// of this shared machine shorter than that is not a device fault), written into `dir`.
+fn external_scenario(dir: &Path, base: &str, sides: &[&str], extra: &str) -> PathBuf {
+    let mut text = std::fs::read_to_string(scenario(base)).unwrap();
     for side in sides {
         text.push_str(&format!("\n[{side}.plant]\nkind = \"external\"\nstate_timeout_s = 0.2\n"));
     }
@@ -68,8 +68,8 @@ fn replays_exactly(side_dir: &Path) {
 /// with a held command). Returns the problems of the last attempt (the exit status and
 /// the rms errors against the in-process simulation, which integrates the same plants
 /// itself, outside `within`), its summary.json and its folder.
-fn external_run(dir: &Path, sides: &[&str], within: f64) -> (Vec<String>, serde_json::Value, PathBuf) {
-    let path = external_scenario(dir, sides, "");
+fn external_run(dir: &Path, base: &str, sides: &[&str], within: f64) -> (Vec<String>, serde_json::Value, PathBuf) {
+    let path = external_scenario(dir, base, sides, "");
     let attempt = |k: u32| -> (Vec<String>, serde_json::Value, PathBuf) {
         let out = dir.join(format!("run-{k}"));
         let args: Vec<String> = ["run", path.to_str().unwrap(), "--scheme", "proposed", "--duration", "6"]
@@ -128,7 +128,7 @@ fn check_external_side(run: &Path, side: &str, e: &serde_json::Value) {
 fn an_external_slave_plant_driven_by_a_device_process_tracks_the_in_process_run() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
-    let (problems, summary, out) = external_run(dir.path(), &["slave"], 1.1);
+    let (problems, summary, out) = external_run(dir.path(), "paper-nominal.toml", &["slave"], 1.1);
     let e = &summary["proposed"];
     assert!(problems.is_empty(), "{problems:?}\n{e:#}");
     check_external_side(&out.join("proposed"), "slave", e);
@@ -142,7 +142,7 @@ fn an_external_slave_plant_driven_by_a_device_process_tracks_the_in_process_run(
 fn both_plants_external_driven_by_device_processes_track_the_in_process_run() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
-    let (problems, summary, out) = external_run(dir.path(), &["master", "slave"], 1.1);
+    let (problems, summary, out) = external_run(dir.path(), "paper-nominal.toml", &["master", "slave"], 1.1);
     let e = &summary["proposed"];
     assert!(problems.is_empty(), "{problems:?}\n{e:#}");
     for side in ["master", "slave"] {
@@ -155,6 +155,29 @@ fn both_plants_external_driven_by_device_processes_track_the_in_process_run() {
         f(&e["rms_exs"]),
         f(&e["simulation"]["rms_exs"])
     );
+}
+
+/// The two-link arm with both plants external, each a `teleop device` playing the arm
+/// under its own computed-torque inner loop: within 10 % of the in-process run (whose
+/// nodes integrate the same arm), every state and command carries both joints, no
+/// fault, both sides replay exactly.
+#[test]
+fn a_two_link_arm_on_device_processes_tracks_the_in_process_run() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let (problems, summary, out) = external_run(dir.path(), "two-link-arm.toml", &["master", "slave"], 1.1);
+    let e = &summary["proposed"];
+    assert!(problems.is_empty(), "{problems:?}\n{e:#}");
+    for side in ["master", "slave"] {
+        let side_dir = out.join("proposed").join(side);
+        let states: Vec<InboxRow> = inbox(&side_dir).into_iter().filter(|r| r.is_plant_state()).collect();
+        let of_joint = |j| states.iter().filter(|r| r.joint == j).count();
+        assert!(of_joint(0) > 5000 && of_joint(0) == of_joint(1) && of_joint(0) * 2 == states.len(), "{side}");
+        check_external_side(&out.join("proposed"), side, e);
+    }
+    for (k, joint) in e["joints"].as_array().unwrap().iter().enumerate() {
+        eprintln!("joint {}: rms exm {:.5} rms exs {:.5}", k + 1, f(&joint["rms_exm"]), f(&joint["rms_exs"]));
+    }
 }
 
 /// A run's three processes and the master's device, by hand, in `dir`.
@@ -341,7 +364,13 @@ fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
     const MARK: f64 = 7.77;
     let state = |run_id, v, force_n| {
         let stamp_ns = runtime::clock::now_unix_ns() + 1_000_000;
-        common::plant::PlantState { run_id, seq: 0, stamp_ns, x: MARK, v, force_n }
+        let joint = common::plant::JointMeasurement { x: MARK, v, force_n };
+        common::plant::PlantState { run_id, seq: 0, stamp_ns, joints: [joint].into_iter().collect() }
+    };
+    let two_joints = |run_id| {
+        let mut s = state(run_id, 0.0, 0.0);
+        s.joints.push(s.joints[0]);
+        s
     };
     let t0 = Instant::now();
     let (mut rounds, mut undecodable, mut foreign) = (0u64, 0u64, 0u64);
@@ -361,11 +390,12 @@ fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
             sync: Default::default(),
         };
         for (bytes, bad) in [
-            (vec![4u8, 9, 0, 0], true),
+            (vec![common::wire::WIRE_VERSION, 9, 0, 0], true),
             (b"garbage".to_vec(), true),
             (encode(&Message::PlantState(state(id, f64::NAN, 0.0))), true),
             (encode(&Message::PlantState(state(id, 0.0, f64::INFINITY))), true),
             (encode(&Message::PlantState(state(id ^ 1, 0.0, 0.0))), false),
+            (encode(&Message::PlantState(two_joints(id))), false),
             (encode(&Message::Master(sample)), false),
         ] {
             publisher.put(bytes).wait().unwrap();

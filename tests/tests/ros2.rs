@@ -145,6 +145,7 @@ fn the_attachment_is_sequence_timestamp_and_gid_as_the_design_document_lays_it_o
 // ---------------------------------------------------------------------------------
 // Against the real processes.
 
+use common::output::{InboxRow, Record};
 use std::path::Path;
 use std::time::{Duration, Instant};
 use tests::*;
@@ -157,8 +158,15 @@ fn s(v: &str) -> String {
 /// paper-nominal with a ROS 2 robot as the slave's plant (domain 7, the default topics
 /// and joint), written into `dir`.
 fn ros2_scenario(dir: &Path) -> std::path::PathBuf {
-    let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
+    ros2_scenario_of(dir, "paper-nominal.toml", "")
+}
+
+/// The scenario `base` with a ROS 2 robot as the slave's plant (domain 7, the default
+/// topics, `ros2` added to its `[slave.plant.ros2]`), written into `dir`.
+fn ros2_scenario_of(dir: &Path, base: &str, ros2: &str) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(scenario(base)).unwrap();
     text.push_str("\n[slave.plant]\nkind = \"ros2\"\nstate_timeout_s = 0.2\n[slave.plant.ros2]\ndomain_id = 7\n");
+    text.push_str(ros2);
     let path = dir.join("ros2.toml");
     std::fs::write(&path, text).unwrap();
     path
@@ -256,9 +264,12 @@ fn the_simulated_robot_speaks_rmw_zenoh() {
     let t0 = Instant::now();
     let mut seq = 0i64;
     while t0.elapsed() < Duration::from_millis(500) && seq < 1000 {
-        let payload = to_cdr(&Float64MultiArray { data: vec![1.0], ..Default::default() });
         let a = Attachment { sequence: seq, source_timestamp_ns: runtime::clock::now_unix_ns(), gid: [9; 16] };
-        publisher.put(payload).attachment(a.to_bytes()).wait().unwrap();
+        // A command of two efforts is not this one-joint robot's: dropped.
+        for data in [vec![1.0], vec![50.0, 50.0]] {
+            let payload = to_cdr(&Float64MultiArray { data, ..Default::default() });
+            publisher.put(payload).attachment(a.to_bytes()).wait().unwrap();
+        }
         seq += 1;
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -275,7 +286,8 @@ fn the_simulated_robot_speaks_rmw_zenoh() {
     let fastest = got.iter().map(|(js, _)| js.reading("joint1").unwrap().velocity).fold(f64::MIN, f64::max);
     assert!(last.position > 0.5 && fastest > 1.0, "pushed forwards: {last:?}, fastest {fastest}");
     assert_eq!(last.effort, common::model::Params::default().friction(last.velocity), "effort is the friction");
-    assert!(robot.log_text().contains(&format!("{seq} commands taken")), "{}", robot.log_text());
+    let taken = format!("{seq} commands taken, {seq} dropped");
+    assert!(robot.log_text().contains(&taken), "{}", robot.log_text());
 }
 
 /// The slave with a ROS 2 plant declares its node's tokens (the joint-state
@@ -314,15 +326,43 @@ fn a_run_with_the_slave_as_a_ros2_robot_tracks_the_in_process_run() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let path = ros2_scenario(dir.path());
+    let (e, slave) = ros2_run(dir.path(), &path);
+    let meta = read_meta(&slave.join("meta.json"));
+    let plant = meta.plant.clone().unwrap();
+    assert!(plant.taken > 2000, "{plant:?}");
+}
+
+/// seven-joints.toml with the slave a seven-joint ROS 2 robot (`teleop device --ros2`)
+/// whose JointState names the joints `j1..j7`: within 10 % of the in-process run, every
+/// state taken carries the seven joints, the slave replays exactly.
+#[test]
+fn a_seven_joint_ros2_robot_tracks_the_in_process_run() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let names = "joints = [\"j1\", \"j2\", \"j3\", \"j4\", \"j5\", \"j6\", \"j7\"]\n";
+    let path = ros2_scenario_of(dir.path(), "seven-joints.toml", names);
+    let (e, slave) = ros2_run(dir.path(), &path);
+    let rows = InboxRow::read(&std::fs::read_to_string(slave.join("inbox.csv")).unwrap()).unwrap();
+    let states: Vec<&InboxRow> = rows.iter().filter(|r| r.is_plant_state()).collect();
+    assert!(states.len() > 7 * 2000, "{} device rows", states.len());
+    assert!((0..7).all(|j| states.iter().filter(|r| r.joint == j).count() * 7 == states.len()));
+    assert_eq!(e["joints"].as_array().map(Vec::len), Some(7), "{e:#}");
+}
+
+/// A networked run of `path` (the slave a ROS 2 robot played by `teleop device --ros2`,
+/// started by `teleop run --external slave`): within 10 % of the in-process simulation
+/// (one more attempt if the first is spoilt), nothing dropped, an exact replay of the
+/// slave. Returns the scheme's summary entry and the slave's folder.
+fn ros2_run(dir: &Path, path: &Path) -> (serde_json::Value, std::path::PathBuf) {
     let attempt = |k: u32| {
-        let out = dir.path().join(format!("run-{k}"));
+        let out = dir.join(format!("run-{k}"));
         let args: Vec<String> = ["run", path.to_str().unwrap(), "--scheme", "proposed", "--duration", "6"]
             .iter()
             .map(|a| a.to_string())
             .chain([s("--external"), s("slave"), s("--out"), out.display().to_string()])
             .collect();
         let (status, log) =
-            run_to_end(&bin("teleop"), &args, dir.path(), &format!("teleop-run-{k}"), Duration::from_secs(120));
+            run_to_end(&bin("teleop"), &args, dir, &format!("teleop-run-{k}"), Duration::from_secs(120));
         let summary = json(&out.join("summary.json"));
         let e = summary["proposed"].clone();
         let ratio = |f: &str| e["fidelity"][f].as_f64().unwrap_or(f64::NAN);
@@ -347,18 +387,14 @@ fn a_run_with_the_slave_as_a_ros2_robot_tracks_the_in_process_run() {
     let meta = read_meta(&slave.join("meta.json"));
     let plant = meta.plant.clone().unwrap();
     assert_eq!(plant.kind, "ros2");
-    assert!(plant.taken > 2000 && plant.dropped_undecodable == 0 && plant.dropped_foreign == 0, "{plant:?}");
+    assert!(plant.dropped_undecodable == 0 && plant.dropped_foreign == 0, "{plant:?}");
     eprintln!(
         "ROS 2 slave: rms exm ratio {:.4}, rms exs ratio {:.4}; {plant:?}",
         e["fidelity"]["rms_exm"].as_f64().unwrap(),
         e["fidelity"]["rms_exs"].as_f64().unwrap()
     );
-    let (status, log) = run_to_end(
-        &bin("teleop"),
-        &[s("replay"), slave.display().to_string()],
-        dir.path(),
-        "replay",
-        Duration::from_secs(60),
-    );
+    let (status, log) =
+        run_to_end(&bin("teleop"), &[s("replay"), slave.display().to_string()], dir, "replay", Duration::from_secs(60));
     assert!(status.success() && log.contains("identical"), "{log}");
+    (e, slave)
 }

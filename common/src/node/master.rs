@@ -21,7 +21,7 @@ struct Held<H> {
     law: PerJoint<H>,
     /// With an external plant, the measured operator force `Fh` (held over the step:
     /// the plant is measured, not integrated).
-    measured_fh: Option<f64>,
+    measured_fh: Option<PerJoint<f64>>,
     /// What drives each joint's operator force at each of the step's [`stage_times`].
     drive: PerJoint<[OperatorDrive; 3]>,
 }
@@ -126,7 +126,7 @@ impl<L: SideLaw> MasterNode<L> {
             let (plant, x, m) = (&self.plants[j], &x[j], &self.core.setup.joints[j].models);
             let p = &m.params;
             let Motion { x: xm, v: vm } = plant.motion(x);
-            let fh = held.measured_fh.unwrap_or_else(|| plant.outside(x, held.drive[j][i]));
+            let fh = held.measured_fh.as_ref().map_or_else(|| plant.outside(x, held.drive[j][i]), |f| f[j]);
             // Safe mode: the master stops reflecting force and keeps its own impedance
             // only; the law's state stands still (its inputs are stale), on both sides
             // alike.
@@ -161,11 +161,14 @@ impl<L: SideLaw> MasterNode<L> {
         // An external plant is measured: its freshest state replaces the integrated one
         // (carried forward to the step), and the operator filter (the operator's model)
         // runs on the measured position.
-        let device = self.core.measured(t_ns);
-        if let Some(motion) = device.and_then(|d| d.motion()) {
-            self.plants[0].place(&mut self.x[0], motion);
+        let measured = self.core.measured(t_ns);
+        if let Some(motion) = measured.as_ref().and_then(|d| d.motion.as_ref()) {
+            for (j, &m) in motion.iter().enumerate() {
+                self.plants[j].place(&mut self.x[j], m);
+            }
         }
-        let measured_fh = device.map(|d| d.force);
+        let device = measured.as_ref().map(|d| d.reading);
+        let measured_fh = measured.map(|d| d.force);
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);
         let t = t_ns as f64 * 1e-9;
@@ -222,12 +225,12 @@ impl<L: SideLaw> MasterNode<L> {
             lane.law.after(&held.law[j]);
             // Measured, Fhext is what the operator adds to the impedance the model has of
             // them.
-            let fhext = match held.measured_fh {
-                Some(fh) => fh - self.plants[j].modelled(&self.x[j]),
+            let fhext = match &held.measured_fh {
+                Some(fh) => fh[j] - self.plants[j].modelled(&self.x[j]),
                 None => held.drive[j][0].fhext,
             };
             // A device at fault is commanded no force at all.
-            let u = match (device, self.core.external) {
+            let u = match (device, &self.core.external) {
                 (Some(d), _) if d.fault => 0.0,
                 (Some(_), Some(e)) => e.saturate(u),
                 _ => u,

@@ -30,7 +30,7 @@ pub use slave::SlaveNode;
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
 use crate::law::{Energy, Port, Predicted, Predictions, SideLaw, Signals, StepInputs};
-use crate::plant::{ExternalPlant, PlantState, Reading};
+use crate::plant::{ExternalPlant, Motion, PlantState, Reading};
 use crate::role::Role;
 use crate::sample::{JointSample, PerJoint, Sample};
 pub use crate::setup::{lookup_time, DelayEstimate, JointSetup, NodeSetup, UsedDelays};
@@ -284,6 +284,7 @@ impl<L: SideLaw> Core<L> {
             .unzip();
         let plant = if role == Role::Master { setup.master_plant } else { setup.slave_plant };
         let last = setup.joints.iter().map(|_| Telemetry::default()).collect();
+        let joints = setup.joints.len();
         Self {
             setup,
             lanes,
@@ -293,13 +294,18 @@ impl<L: SideLaw> Core<L> {
             last,
             align: Alignment::default(),
             role,
-            external: ExternalPlant::new(plant),
+            external: ExternalPlant::new(plant, joints),
         }
     }
 
-    /// With an external plant: the device as read at `t_ns`.
-    fn measured(&self, t_ns: i64) -> Option<Reading> {
-        self.external.map(|e| e.read(t_ns))
+    /// With an external plant: the device as read at `t_ns`, every joint's measured
+    /// motion and force.
+    fn measured(&self, t_ns: i64) -> Option<Measured> {
+        let e = self.external.as_ref()?;
+        let reading = e.read(t_ns);
+        let n = self.setup.joints.len();
+        let motion = reading.measured.then(|| (0..n).map(|j| e.motion(&reading, j).unwrap_or_default()).collect());
+        Some(Measured { reading, motion, force: (0..n).map(|j| e.force(&reading, j)).collect() })
     }
 
     /// Every joint's law's held inputs of a step: `sent_delay` is this side's outgoing
@@ -410,6 +416,17 @@ struct StageReport {
     force: f64,
     /// The law's port (`None` in safe mode).
     port: Option<Port>,
+}
+
+/// An external plant's device as read at a step's start.
+#[derive(Debug, Clone)]
+struct Measured {
+    reading: Reading,
+    /// Every joint's measured motion carried forward to the step (`None` before the
+    /// first state).
+    motion: Option<PerJoint<Motion>>,
+    /// Every joint's measured force from outside, predicted over the step.
+    force: PerJoint<f64>,
 }
 
 /// What a node's step produced for the whole side, for [`Core::finish`].

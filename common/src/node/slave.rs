@@ -20,7 +20,7 @@ struct Held<H> {
     hold: Option<PerJoint<f64>>,
     law: PerJoint<H>,
     /// With an external plant, the measured environment force `Fe` (held over the step).
-    measured_fe: Option<f64>,
+    measured_fe: Option<PerJoint<f64>>,
     /// The device is at fault: hold with damping alone (its force is not known).
     fault: bool,
     /// Each joint's environment disturbance at each of the step's [`stage_times`].
@@ -96,7 +96,7 @@ impl<L: SideLaw> SlaveNode<L> {
             let (plant, x, m) = (&self.plants[j], &x[j], &self.core.setup.joints[j].models);
             let p = &m.params;
             let Motion { x: xs, v: vs } = plant.motion(x);
-            let fe = held.measured_fe.unwrap_or_else(|| plant.outside(x, held.disturbance[j][i]));
+            let fe = held.measured_fe.as_ref().map_or_else(|| plant.outside(x, held.disturbance[j][i]), |f| f[j]);
             // Safe mode: the slave stops tracking and holds where it was, with damping,
             // compensating the environment's force; the law's state stands still.
             let standing = || self.core.lanes[j].law.standing();
@@ -137,11 +137,14 @@ impl<L: SideLaw> SlaveNode<L> {
         let o = self.core.link.observe(&self.core.setup, t_ns, arrived, Role::Slave);
         // An external plant is measured: its freshest state replaces the integrated one
         // (carried forward to the step).
-        let device = self.core.measured(t_ns);
-        if let Some(motion) = device.and_then(|d| d.motion()) {
-            self.plants[0].place(&mut self.x[0], motion);
+        let measured = self.core.measured(t_ns);
+        if let Some(motion) = measured.as_ref().and_then(|d| d.motion.as_ref()) {
+            for (j, &m) in motion.iter().enumerate() {
+                self.plants[j].place(&mut self.x[j], m);
+            }
         }
-        let measured_fe = device.map(|d| d.force);
+        let device = measured.as_ref().map(|d| d.reading);
+        let measured_fe = measured.map(|d| d.force);
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);
         self.hold = match (safe, self.hold.take()) {
@@ -175,7 +178,7 @@ impl<L: SideLaw> SlaveNode<L> {
             lane.law.after(&held.law[j]);
             let Motion { x, v } = self.plants[j].motion(&self.x[j]);
             let sent = Signals { x, v, force: fe };
-            let u = self.core.external.map_or(u, |e| e.saturate(u));
+            let u = self.core.external.as_ref().map_or(u, |e| e.saturate(u));
             joints.push(JointStepped { sent, plant_force: fe, u, predicted, port: port.unwrap_or_default(), words });
         }
         let sync = self.core.align.info(*safe);

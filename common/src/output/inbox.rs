@@ -3,7 +3,7 @@
 use super::{flag, Record};
 use crate::align::SyncInfo;
 use crate::gate::Verdict;
-use crate::plant::PlantState;
+use crate::plant::{JointMeasurement, PlantState};
 use crate::sample::{JointSample, Sample};
 use serde::{Deserialize, Serialize};
 
@@ -118,36 +118,56 @@ impl InboxRow {
         }
     }
 
-    /// A row of one value without a sample: `seq`, `stamp_ns`, `(x, v, force)`.
-    fn of_value(step: i64, recv_ns: i64, kind: &str, seq: u64, stamp_ns: i64, values: [f64; 3]) -> Self {
+    /// A row of joint `joint`'s value without a sample: `seq`, `stamp_ns`, `(x, v, force)`.
+    fn of_value(step: i64, recv_ns: i64, kind: &str, seq: u64, stamp_ns: i64, joint: u32, values: [f64; 3]) -> Self {
         let [x, v, force] = values;
         let none =
             Sample { run_id: 0, seq, stamp_ns, delay_in_ns: -1, sync: SyncInfo::default(), joints: Default::default() };
         let q = JointSample { x, v, force, words: [0.0; 6] };
-        Self::of_joint(step, recv_ns, kind.to_string(), &none, 0, &q, Verdict::Accepted, 0)
+        Self::of_joint(step, recv_ns, kind.to_string(), &none, joint, &q, Verdict::Accepted, 0)
     }
 
-    /// An external operator force (no stamp, no clock bound).
-    pub fn of_force(step: i64, recv_ns: i64, seq: u64, force_n: f64, verdict: Verdict) -> Self {
-        Self { verdict, ..Self::of_value(step, recv_ns, FORCE_KIND, seq, 0, [0.0, 0.0, force_n]) }
+    /// An external operator force (no stamp, no clock bound): a row per joint.
+    pub fn of_force<'a>(
+        step: i64,
+        recv_ns: i64,
+        seq: u64,
+        force_n: &'a [f64],
+        verdict: Verdict,
+    ) -> impl Iterator<Item = Self> + 'a {
+        force_n.iter().enumerate().map(move |(j, &f)| Self {
+            verdict,
+            ..Self::of_value(step, recv_ns, FORCE_KIND, seq, 0, j as u32, [0.0, 0.0, f])
+        })
     }
 
-    /// A measured state of the side's external plant (stamped in run time).
-    pub fn of_plant_state(step: i64, recv_ns: i64, s: &PlantState) -> Self {
-        Self::of_value(step, recv_ns, DEVICE_KIND, s.seq, s.stamp_ns, [s.x, s.v, s.force_n])
+    /// A measured state of the side's external plant (stamped in run time): a row per
+    /// joint.
+    pub fn of_plant_state<'a>(step: i64, recv_ns: i64, s: &'a PlantState) -> impl Iterator<Item = Self> + 'a {
+        s.joints.iter().enumerate().map(move |(j, m)| {
+            Self::of_value(step, recv_ns, DEVICE_KIND, s.seq, s.stamp_ns, j as u32, [m.x, m.v, m.force_n])
+        })
     }
 
     pub fn is_plant_state(&self) -> bool {
         self.kind == DEVICE_KIND
     }
 
-    /// The measured state of a [`DEVICE_KIND`] row.
-    pub fn plant_state(&self) -> PlantState {
-        PlantState { run_id: 0, seq: self.seq, stamp_ns: self.stamp_ns, x: self.x, v: self.v, force_n: self.force }
+    /// The measured state of `rows`, a [`DEVICE_KIND`] message's rows (one per joint, in
+    /// joint order).
+    pub fn plant_state(rows: &[InboxRow]) -> PlantState {
+        let joints = rows.iter().map(|r| JointMeasurement { x: r.x, v: r.v, force_n: r.force }).collect();
+        PlantState { run_id: 0, seq: rows[0].seq, stamp_ns: rows[0].stamp_ns, joints }
     }
 
     pub fn is_force(&self) -> bool {
         self.kind == FORCE_KIND
+    }
+
+    /// The forces of `rows`, an external operator force's rows (one per joint, in joint
+    /// order).
+    pub fn forces(rows: &[InboxRow]) -> Vec<f64> {
+        rows.iter().map(|r| r.force).collect()
     }
 
     /// The joint of this row as it came.

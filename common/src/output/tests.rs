@@ -171,7 +171,7 @@ fn the_headers_are_the_field_names_in_order() {
 
 #[test]
 fn a_force_row_is_the_force_and_zeros() {
-    let row = InboxRow::of_force(3, 5_000_000, 7, -1.5e-9, Verdict::Implausible);
+    let row = InboxRow::of_force(3, 5_000_000, 7, &[-1.5e-9], Verdict::Implausible).next().unwrap();
     assert_eq!(row.line(), "3,5000000,force,7,0,0,0,-0.0000000015,-1,0,0,0,0,0,0,0,0,0,0,0,implausible,0,0");
     assert!(row.is_force());
 }
@@ -228,7 +228,8 @@ fn bad_input_is_named_by_line_and_column() {
     assert_eq!(err(&with(1, "zero")), "side trace line 3: column `x` is `zero`: invalid float literal");
     assert_eq!(err(&format!("{head}\n{good},1\n")), "side trace line 2: 28 fields, the header has 27");
     assert!(err(&with(15, "2")).ends_with("a flag is 0 or 1, not 2"), "{}", err(&with(15, "2")));
-    let inbox = InboxRow::of_force(0, 0, 0, 1.0, Verdict::Accepted).line().replace("accepted", "maybe");
+    let inbox =
+        InboxRow::of_force(0, 0, 0, &[1.0], Verdict::Accepted).next().unwrap().line().replace("accepted", "maybe");
     let e = InboxRow::read(&format!("{}\n{inbox}\n", InboxRow::columns().join(","))).unwrap_err().to_string();
     assert!(e.starts_with("inbox line 2: ") && e.contains("unknown verdict `maybe` (known: accepted, "), "{e}");
 }

@@ -390,7 +390,7 @@ mod tests {
             let side = SideRow { x: f[0], u: f[1], safe: i.3, epoch: i.2, device_age_s: f[2], device_fault: i.4,
                 e_out: f[3], ..SideRow::default() };
             encodes_as_the_cdr_crate(&side)?;
-            let mut inbox = InboxRow::of_force(i.0, i.0.wrapping_mul(3), i.1, f[4], crate::gate::Verdict::Accepted);
+            let mut inbox = InboxRow::of_force(i.0, i.0.wrapping_mul(3), i.1, &[f[4]], crate::gate::Verdict::Accepted).next().unwrap();
             inbox.kind = kind;
             inbox.sync_safe = i.3;
             inbox.sync_epoch = i.2;
@@ -405,7 +405,7 @@ mod tests {
 
     #[test]
     fn decode_reads_back_every_type_and_names_what_is_wrong() {
-        let row = InboxRow::of_force(7, 1234, 9, -2.5, crate::gate::Verdict::Accepted);
+        let row = InboxRow::of_force(7, 1234, 9, &[-2.5], crate::gate::Verdict::Accepted).next().unwrap();
         let topic = &InboxRow::TOPICS[0];
         let mut out = Vec::new();
         topic.encode(&row, &mut out);

@@ -64,7 +64,7 @@ impl Checker<'_> {
     }
 
     /// `[<side>.plant]`.
-    pub(super) fn plant(&self, side: &str, p: &PlantSpec) -> Result<PlantSetup, FieldError> {
+    pub(super) fn plant(&self, side: &str, p: &PlantSpec, joints: usize) -> Result<PlantSetup, FieldError> {
         let field = |f: &str| format!("{side}.plant.{f}");
         let timeout = self.positive(&field("state_timeout_s"), p.state_timeout_s)?;
         let limit = self.positive(&field("command_limit"), p.command_limit)?;
@@ -85,7 +85,7 @@ impl Checker<'_> {
             (Some(_), k) if k != PlantKind::Ros2 => {
                 return Err(FieldError::new(field("ros2"), "is only used with kind = \"ros2\""));
             }
-            (Some(r), _) => self.ros2(&field("ros2"), r)?,
+            (Some(r), _) => self.ros2(&field("ros2"), r, joints)?,
             _ => {}
         }
         Ok(PlantSetup {
@@ -96,7 +96,7 @@ impl Checker<'_> {
         })
     }
 
-    fn ros2(&self, field: &str, r: &Ros2Spec) -> Result<(), FieldError> {
+    fn ros2(&self, field: &str, r: &Ros2Spec, joints: usize) -> Result<(), FieldError> {
         for (name, topic) in [("state_topic", &r.state_topic), ("command_topic", &r.command_topic)] {
             let ok = topic.starts_with('/')
                 && topic.len() > 1
@@ -113,8 +113,29 @@ impl Checker<'_> {
                 ));
             }
         }
-        if r.joint.is_empty() {
-            return Err(FieldError::new(format!("{field}.joint"), "must name a joint"));
+        match (&r.joint, r.joints.len()) {
+            (Some(_), n) if n > 0 => {
+                return Err(FieldError::new(format!("{field}.joint"), "give `joint` or `joints`, not both"));
+            }
+            (Some(_), _) if joints > 1 => {
+                let why = format!("names one joint; the scenario has joints = {joints}: name them in `joints = [...]`");
+                return Err(FieldError::new(format!("{field}.joint"), why));
+            }
+            (_, n) if n > 0 && n != joints => {
+                let why = format!("names {n} joints; the scenario has joints = {joints}");
+                return Err(FieldError::new(format!("{field}.joints"), why));
+            }
+            _ => {}
+        }
+        let names = r.joint.iter().chain(&r.joints);
+        for (k, name) in names.clone().enumerate() {
+            let at = if r.joint.is_some() { "joint".to_string() } else { format!("joints[{k}]") };
+            if name.is_empty() {
+                return Err(FieldError::new(format!("{field}.{at}"), "must name a joint"));
+            }
+            if names.clone().take(k).any(|n| n == name) {
+                return Err(FieldError::new(format!("{field}.{at}"), format!("`{name}` is named twice")));
+            }
         }
         if r.distro != "jazzy" {
             return Err(FieldError::new(

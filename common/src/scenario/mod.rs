@@ -184,9 +184,19 @@ impl Scenario {
         }
     }
 
-    /// The slave's ROS 2 interface, when its plant is `ros2` (the defaults filled in).
+    /// The slave's ROS 2 interface, when its plant is `ros2`: the defaults filled in,
+    /// `joints` the JointState names of every joint in joint order (`joint` folded in).
     pub fn ros2(&self) -> Option<Ros2Spec> {
-        (self.slave_plant.kind == PlantKind::Ros2).then(|| self.spec.slave.plant.ros2.clone().unwrap_or_default())
+        (self.slave_plant.kind == PlantKind::Ros2).then(|| {
+            let mut r = self.spec.slave.plant.ros2.clone().unwrap_or_default();
+            if let Some(one) = r.joint.take() {
+                r.joints = vec![one];
+            }
+            if r.joints.is_empty() {
+                r.joints = (1..=self.joint_count()).map(|k| format!("joint{k}")).collect();
+            }
+            r
+        })
     }
 
     /// Every value the predictors and controllers depend on, as `(field, value)`: both

@@ -56,16 +56,10 @@ impl Scenario {
             limits,
             impairments: c.channel(&spec.channel)?,
             loss_seed: spec.channel.seed,
-            master_plant: c.plant("master", &spec.master.plant)?,
-            slave_plant: c.plant("slave", &spec.slave.plant)?,
+            master_plant: c.plant("master", &spec.master.plant, count)?,
+            slave_plant: c.plant("slave", &spec.slave.plant, count)?,
             spec: spec.clone(),
         };
-        for (side, plant) in [("master", &scenario.master_plant), ("slave", &scenario.slave_plant)] {
-            if count > 1 && plant.external() {
-                let why = format!("a {} plant has one joint; this scenario has joints = {count}", plant.kind.name());
-                return Err(FieldError::new(format!("{side}.plant.kind"), why));
-            }
-        }
         scenario.set_timing(spec.duration_s, spec.step_s)?;
         check_ros2_watch(&spec.ros2_watch)?;
         Ok(scenario)

@@ -271,8 +271,12 @@ pub struct Ros2Spec {
     pub state_topic: String,
     /// The `std_msgs/msg/Float64MultiArray` topic of its forward effort controller.
     pub command_topic: String,
-    /// The joint (by name in JointState) this side teleoperates.
-    pub joint: String,
+    /// The one joint (by name in JointState) a side of one joint teleoperates; the
+    /// same as `joints = [joint]`.
+    pub joint: Option<String>,
+    /// The joints (by name in JointState) the side's joints are, in joint order: as
+    /// many as the scenario's `joints` (default: `joint1`, `joint2`, ...).
+    pub joints: Vec<String>,
     /// `ROS_DOMAIN_ID`.
     pub domain_id: u32,
     /// The distribution whose rmw_zenoh key and token layout is used (`jazzy`).
@@ -284,7 +288,8 @@ impl Default for Ros2Spec {
         Self {
             state_topic: "/joint_states".into(),
             command_topic: "/effort_controller/commands".into(),
-            joint: "joint1".into(),
+            joint: None,
+            joints: Vec::new(),
             domain_id: 0,
             distro: "jazzy".into(),
         }

@@ -24,7 +24,7 @@ const QUEUE_ROWS: usize = 2 * super::QUEUE_ROWS;
 /// MCAP file, or both (`--trace`).
 #[derive(Debug)]
 pub struct Sink {
-    pub csv: Option<Recorder>,
+    pub csv: Option<Recorder<Item>>,
     pub mcap: Option<Feed>,
 }
 
@@ -32,7 +32,7 @@ impl Sink {
     /// Queues `row` for each file; never waits.
     pub fn put<T: Logged>(&self, row: &T) {
         if let Some(csv) = &self.csv {
-            csv.row(row.line());
+            csv.row(row.item());
         }
         if let Some(feed) = &self.mcap {
             feed.put(row.item());
@@ -46,11 +46,22 @@ impl Sink {
     }
 }
 
-/// A row for the side's MCAP file.
+/// A row for the side's files: the CSV recorder and the MCAP writer format it on their
+/// threads.
 #[derive(Debug, Clone)]
 pub enum Item {
     Trace(SideRow),
     Inbox(InboxRow),
+}
+
+impl super::Line for Item {
+    fn line(&self) -> String {
+        use common::output::Record;
+        match self {
+            Item::Trace(row) => row.line(),
+            Item::Inbox(row) => row.line(),
+        }
+    }
 }
 
 /// The side's MCAP file being written by its own thread.
@@ -210,7 +221,7 @@ mod tests {
         for k in 0..5 {
             feed.put(Item::Trace(SideRow { t_s: k as f64 * 1e-3, ..SideRow::default() }));
         }
-        let inbox = InboxRow::of_force(1, 5, 0, 1.0, common::gate::Verdict::Accepted);
+        let inbox = InboxRow::of_force(1, 5, 0, &[1.0], common::gate::Verdict::Accepted).next().unwrap();
         feed.put(Item::Inbox(inbox));
         drop(feed);
         let stats = tape.finish();

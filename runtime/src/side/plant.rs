@@ -1,7 +1,7 @@
 //! The Zenoh end of a side's external plant: the device's measured states come in on
 //! `teleop/<run>/<side>/plant/state`, decoded in the callback, checked (another wire
-//! version, truncated, non-finite: undecodable; another run's or any other message:
-//! foreign; both dropped and counted), and queued for the loop with their receive time;
+//! version, truncated, non-finite: undecodable; another run's, one of another joint
+//! count, or any other message: foreign; both dropped and counted), and queued for the loop with their receive time;
 //! the loop's commands go out on `teleop/<run>/<side>/plant/command`. What the loop makes
 //! of the states (freshest by the deadline, age, device fault) is the node's
 //! (`common::plant`).
@@ -62,17 +62,19 @@ pub struct PlantLink {
 }
 
 impl PlantLink {
-    /// Declares the keys of `side`'s plant; states go to `tx` for the loop.
+    /// Declares the keys of `side`'s plant of `joints` joints; states go to `tx` for the
+    /// loop.
     pub async fn open(
         session: &zenoh::Session,
         keys: &Keys,
         side: &str,
-        run_id: u64,
+        (run_id, joints): (u64, usize),
         clock: LocalClock,
         tx: Sender<Inbound>,
     ) -> anyhow::Result<Self> {
         let counters = Arc::new(PlantCounters::default());
         let c = counters.clone();
+        let key = keys.plant_state(side);
         let states = session
             .declare_subscriber(keys.plant_state(side))
             .callback(move |sample| {
@@ -81,9 +83,17 @@ impl PlantLink {
                 match decode(&sample.payload().to_bytes()) {
                     // The device stamps on the host's clock; this process's clock is
                     // that plus its artificial offset (`--clock-offset`).
-                    Ok(Message::PlantState(mut s)) if s.run_id == run_id => {
+                    Ok(Message::PlantState(mut s)) if s.run_id == run_id && s.joints.len() == joints => {
                         s.stamp_ns = s.stamp_ns.saturating_add(clock.artificial_offset_ns);
                         let _ = tx.send(Inbound::Plant(recv, s));
+                    }
+                    Ok(Message::PlantState(s)) if s.run_id == run_id => {
+                        if c.foreign.fetch_add(1, Ordering::Relaxed) == 0 {
+                            tracing::warn!(
+                                "{key}: a state of {} joints, the side has {joints}: dropped (counted as foreign)",
+                                s.joints.len()
+                            );
+                        }
                     }
                     Ok(_) => drop(c.foreign.fetch_add(1, Ordering::Relaxed)),
                     Err(_) => drop(c.undecodable.fetch_add(1, Ordering::Relaxed)),
@@ -98,7 +108,7 @@ impl PlantLink {
     /// Sends one command, its stamp put on the host's clock.
     pub fn command(&mut self, c: &PlantCommand) {
         self.sent += 1;
-        let c = PlantCommand { stamp_ns: c.stamp_ns.saturating_sub(self.clock.artificial_offset_ns), ..*c };
+        let c = PlantCommand { stamp_ns: c.stamp_ns.saturating_sub(self.clock.artificial_offset_ns), ..c.clone() };
         let _ = match &self.encoding {
             Commands::Wire => self.commands.put(encode(&Message::PlantCommand(c))).wait(),
             Commands::Ros2(out) => {

@@ -30,7 +30,7 @@ pub(super) struct Sinks {
 pub(super) fn open_recording(side: &SideConfig<'_>, started: &Started) -> Result<Files, Failure> {
     let (out, rejoining) = (&side.out, started.rejoining);
     let format = side.args.scenario.trace;
-    let csv = |name: &str, columns: &[&str]| -> anyhow::Result<(Option<Recorder>, Option<String>)> {
+    let csv = |name: &str, columns: &[&str]| -> anyhow::Result<(Option<Recorder<tape::Item>>, Option<String>)> {
         let path = out.join(name);
         Ok(match (format.csv(), rejoining) {
             (false, _) => (None, None),

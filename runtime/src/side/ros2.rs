@@ -1,9 +1,10 @@
 //! The Zenoh end of a ROS 2 robot as the slave's plant (`[slave.plant] kind = "ros2"`),
 //! over the keys rmw_zenoh (Jazzy) gives its topics (`common::ros2`): the robot's
 //! `sensor_msgs/msg/JointState` come in on the state topic's key (CDR; the configured
-//! joint's position, velocity and effort, stamped by the header), the side's commands go
-//! out as `std_msgs/msg/Float64MultiArray` (one value, the joint's effort) on its forward
-//! effort controller's command topic, each with rmw_zenoh's attachment; the side
+//! joints' positions, velocities and efforts, found by name, stamped by the header; a
+//! message missing one of them is foreign), the side's commands go out as
+//! `std_msgs/msg/Float64MultiArray` (every joint's effort, in the configured order) on
+//! its forward effort controller's command topic, each with rmw_zenoh's attachment; the side
 //! declares the liveliness tokens of a node `teleop_slave` with that subscription and
 //! that publisher, so that ROS 2 tools list them.
 
@@ -33,7 +34,7 @@ pub struct Ros2Out {
 impl Ros2Out {
     /// The payload and attachment of a command.
     pub fn command(&self, c: &PlantCommand) -> (Vec<u8>, Vec<u8>) {
-        let msg = Float64MultiArray { data: vec![c.force_n], ..Default::default() };
+        let msg = Float64MultiArray { data: c.force_n.to_vec(), ..Default::default() };
         let a = Attachment { sequence: c.step as i64, source_timestamp_ns: c.stamp_ns, gid: self.gid };
         (ros2::to_cdr(&msg), a.to_bytes())
     }
@@ -68,23 +69,17 @@ pub async fn open(
     let state_key = ros2::topic_key(spec.domain_id, &spec.state_topic, &ros2::JOINT_STATE);
     let command_key = ros2::topic_key(spec.domain_id, &spec.command_topic, &ros2::FLOAT64_MULTI_ARRAY);
     let counters = Arc::new(PlantCounters::default());
-    let (c, joint, seq) = (counters.clone(), spec.joint.clone(), AtomicU64::new(0));
+    let (c, names, seq) = (counters.clone(), spec.joints.clone(), AtomicU64::new(0));
     let states = session
         .declare_subscriber(state_key.clone())
         .callback(move |sample| {
             let recv = clock.now_ns();
             c.received.fetch_add(1, Ordering::Relaxed);
-            let reading = ros2::from_cdr::<JointState>(&sample.payload().to_bytes()).map(|js| js.reading(&joint));
-            match reading {
-                Ok(Ok(r)) => {
-                    let state = PlantState {
-                        run_id,
-                        seq: seq.fetch_add(1, Ordering::Relaxed),
-                        stamp_ns: r.stamp_ns.saturating_add(clock.artificial_offset_ns),
-                        x: r.position,
-                        v: r.velocity,
-                        force_n: r.effort,
-                    };
+            let state = ros2::from_cdr::<JointState>(&sample.payload().to_bytes()).map(|js| js.plant_state(&names));
+            match state {
+                Ok(Ok(s)) => {
+                    let stamp_ns = s.stamp_ns.saturating_add(clock.artificial_offset_ns);
+                    let state = PlantState { run_id, seq: seq.fetch_add(1, Ordering::Relaxed), stamp_ns, ..s };
                     let _ = tx.send(Inbound::Plant(recv, state));
                 }
                 Ok(Err(JointError::NonFinite(_))) | Err(_) => drop(c.undecodable.fetch_add(1, Ordering::Relaxed)),

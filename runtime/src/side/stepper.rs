@@ -13,7 +13,7 @@ use crate::clocksync::view::to_reference;
 use crate::clocksync::{DisciplinedClock, Estimate};
 use crate::health::{Lateness, SafeLog, SafeReason};
 use crate::record::tape::{Logged, Sink};
-use common::gate::{judge_force, Gate, Limits, Verdict};
+use common::gate::{judge_forces, Gate, Limits, Verdict};
 use common::node::NodeSetup;
 use common::output::{InboxRow, SideRow};
 use common::plant::PlantState;
@@ -239,10 +239,9 @@ impl<R: RowSink> Stepper<R> {
                 Inbound::Force(recv, f) => self.take_force(now.applied, recv, f),
                 // Only the freshest of a step's states is used; the others are counted.
                 Inbound::Plant(recv, p) => {
-                    if let Some((_, older)) = plant.replace((recv, p)) {
-                        if older.stamp_ns > p.stamp_ns {
-                            plant = Some((recv, older));
-                        }
+                    if plant.as_ref().is_some_and(|(_, held)| held.stamp_ns > p.stamp_ns) {
+                        self.counts.plant_superseded += 1;
+                    } else if plant.replace((recv, p)).is_some() {
                         self.counts.plant_superseded += 1;
                     }
                 }
@@ -300,11 +299,11 @@ impl<R: RowSink> Stepper<R> {
     /// Judges an external operator force, records it in the inbox and gives it to the
     /// node if plausible; an implausible one is counted.
     fn take_force(&mut self, applied: Option<Estimate>, recv: i64, f: Force) {
-        let verdict = judge_force(&self.plan.limits, 0, f.force_n);
+        let verdict = judge_forces(&self.plan.limits, &f.force_n);
         let recv_run = to_reference(applied, recv) - self.plan.start_ns;
-        self.inbox_rows.push(InboxRow::of_force(self.k, recv_run, f.seq, f.force_n, verdict));
+        self.inbox_rows.extend(InboxRow::of_force(self.k, recv_run, f.seq, &f.force_n, verdict));
         if verdict == Verdict::Accepted {
-            self.node.set_external_force(&[f.force_n]);
+            self.node.set_external_force(&f.force_n);
         } else {
             self.counts.implausible += 1;
         }
@@ -317,7 +316,7 @@ impl<R: RowSink> Stepper<R> {
         let recv_run = to_reference(applied, recv) - start;
         let stamp_ns = to_reference(applied, p.stamp_ns) - start;
         let state = PlantState { stamp_ns, ..p };
-        self.inbox_rows.push(InboxRow::of_plant_state(self.k, recv_run, &state));
+        self.inbox_rows.extend(InboxRow::of_plant_state(self.k, recv_run, &state));
         self.counts.plant_states += 1;
         self.node.set_plant_state(state);
     }
@@ -419,13 +418,13 @@ impl<R: RowSink> Stepper<R> {
     /// saturated), stamped with the step's instant on this process's clock.
     pub fn command(&self, woke: &Woke) -> Option<PlantCommand> {
         let open = self.open.as_ref()?;
-        let tel = &self.node.telemetry()[0];
+        let tel = self.node.telemetry();
         self.plan.external_plant.then(|| PlantCommand {
             run_id: self.plan.run_id,
             step: self.k as u64,
             stamp_ns: open.deadline_ns + woke.applied.map_or(0, |e| e.offset_ns),
-            t_ns: tel.t_ns,
-            force_n: tel.u,
+            t_ns: tel[0].t_ns,
+            force_n: tel.iter().map(|t| t.u).collect(),
         })
     }
 

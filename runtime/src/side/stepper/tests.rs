@@ -91,7 +91,7 @@ fn the_gate_judges_arrivals_in_order_and_counts_each_verdict() {
         received(1_600, sample(1, 1_000, 0.0)),   // the same stamp again
         received(1_700, sample(2, 1_500, 100.0)), // beyond the 10 rad position limit
         received(1_800, sample(3, 1_800, 0.5)),   // 0.5 rad in 0.8 ms: a jump
-        Inbound::Force(START + 1_950_000, Force { seq: 0, force_n: 1_000.0 }), // beyond 50 N m
+        Inbound::Force(START + 1_950_000, Force { seq: 0, force_n: [1_000.0].into_iter().collect() }), // beyond 50 N m
         received(2_500, sample(5, 2_000, 0.0)),   // after step 2's deadline: in step 3
     ];
     on_time(&mut s, inbound);
