@@ -19,7 +19,7 @@ mod side;
 pub mod topics;
 mod trace;
 
-pub use compare::CompareRow;
+pub use compare::{CompareJointRow, CompareRow};
 pub use inbox::InboxRow;
 pub use release::ReleaseRow;
 pub use side::SideRow;

@@ -160,17 +160,9 @@ pub struct ErrorSummary {
 impl ErrorSummary {
     /// Summarises error pairs `(exm, exs)`.
     pub fn of(errors: impl IntoIterator<Item = (f64, f64)>) -> Self {
-        let (mut n, mut sm, mut ss, mut mm, mut ms) = (0usize, 0.0, 0.0, 0.0f64, 0.0f64);
-        for (em, es) in errors {
-            n += 1;
-            sm += em * em;
-            ss += es * es;
-            // NaN must not hide: max of NaN stays NaN.
-            mm = if em.is_nan() || mm.is_nan() { f64::NAN } else { mm.max(em.abs()) };
-            ms = if es.is_nan() || ms.is_nan() { f64::NAN } else { ms.max(es.abs()) };
-        }
-        let n = n.max(1) as f64;
-        Self { rms_exm: (sm / n).sqrt(), max_exm: mm, rms_exs: (ss / n).sqrt(), max_exs: ms }
+        let mut acc = ErrorAccumulator::default();
+        errors.into_iter().for_each(|(em, es)| acc.add(em, es));
+        acc.summary()
     }
 
     /// The whole side's of joints that each ran over the same grid: the RMS over every
@@ -186,6 +178,46 @@ impl ErrorSummary {
             max_exm: max(|e| e.max_exm),
             rms_exs: rms(|e| e.rms_exs),
             max_exs: max(|e| e.max_exs),
+        }
+    }
+}
+
+/// [`ErrorSummary::of`] one pair at a time: what summarises several joints' errors side
+/// by side, or a stream whose pairs are not all at hand.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ErrorAccumulator {
+    n: usize,
+    sum_sq_exm: f64,
+    sum_sq_exs: f64,
+    max_exm: f64,
+    max_exs: f64,
+}
+
+impl ErrorAccumulator {
+    /// Takes one pair `(exm, exs)`.
+    pub fn add(&mut self, em: f64, es: f64) {
+        self.n += 1;
+        self.sum_sq_exm += em * em;
+        self.sum_sq_exs += es * es;
+        // NaN must not hide: max of NaN stays NaN.
+        let max = |m: f64, e: f64| if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e.abs()) };
+        self.max_exm = max(self.max_exm, em);
+        self.max_exs = max(self.max_exs, es);
+    }
+
+    /// The pairs taken so far.
+    pub fn count(&self) -> usize {
+        self.n
+    }
+
+    /// The summary of the pairs taken so far (zeros for none).
+    pub fn summary(&self) -> ErrorSummary {
+        let n = self.n.max(1) as f64;
+        ErrorSummary {
+            rms_exm: (self.sum_sq_exm / n).sqrt(),
+            max_exm: self.max_exm,
+            rms_exs: (self.sum_sq_exs / n).sqrt(),
+            max_exs: self.max_exs,
         }
     }
 }
@@ -292,14 +324,7 @@ pub fn simulate_targets(s: &Scenario) -> Vec<Vec<TargetPoint>> {
 /// one-joint system without delay (docs/model.md; a coupled arm's inner loop aims at
 /// it too).
 pub fn simulate_target(s: &Scenario, j: usize) -> Vec<TargetPoint> {
-    let joint = &s.joints[j];
-    let mut target = TargetLoop::new(
-        joint.models.clone(),
-        joint.initial(),
-        joint.operator_force.clone(),
-        joint.operator_disturbance.clone(),
-        joint.environment_disturbance.clone(),
-    );
+    let mut target = target_loop(s, j);
     let h = s.step_ns as f64 * 1e-9;
     let n = s.steps();
     let mut out = Vec::with_capacity(n as usize + 1);
@@ -310,6 +335,50 @@ pub fn simulate_target(s: &Scenario, j: usize) -> Vec<TargetPoint> {
         }
     }
     out
+}
+
+/// Joint `j`'s target loop at t = 0.
+fn target_loop(s: &Scenario, j: usize) -> TargetLoop {
+    let joint = &s.joints[j];
+    TargetLoop::new(
+        joint.models.clone(),
+        joint.initial(),
+        joint.operator_force.clone(),
+        joint.operator_disturbance.clone(),
+        joint.environment_disturbance.clone(),
+    )
+}
+
+/// Joint `j`'s target loop read forward, one grid point at a time: the points of
+/// [`simulate_target`], bit for bit, without keeping them (what follows a run as long
+/// as a soak).
+#[derive(Debug, Clone)]
+pub struct TargetCursor {
+    target: TargetLoop,
+    /// The grid index of `target`'s point.
+    k: i64,
+    step_ns: i64,
+}
+
+impl TargetCursor {
+    /// Joint `j`'s target of `s`, at grid point 0.
+    pub fn new(s: &Scenario, j: usize) -> Self {
+        Self { target: target_loop(s, j), k: 0, step_ns: s.step_ns }
+    }
+
+    /// The target at grid point `k`, stepping forward to it; `None` for a point before
+    /// the last one read.
+    pub fn at(&mut self, k: i64) -> Option<TargetPoint> {
+        if k < self.k {
+            return None;
+        }
+        let h = self.step_ns as f64 * 1e-9;
+        while self.k < k {
+            self.target.step((self.k * self.step_ns) as f64 * 1e-9, h);
+            self.k += 1;
+        }
+        Some(self.target.point())
+    }
 }
 
 /// Both nodes and the two channel directions, stepped together on the grid. What each
@@ -503,6 +572,33 @@ pub fn simulate(s: &Scenario, schemes: &[Scheme]) -> Simulation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_target_cursor_reads_the_simulated_target() {
+        let mut s = Scenario::paper();
+        s.set_timing(0.5, 0.001).unwrap();
+        let target = simulate_target(&s, 0);
+        let mut cursor = TargetCursor::new(&s, 0);
+        // Every third point, skipping as a trace of every third step does.
+        for k in (0..target.len()).step_by(3) {
+            assert_eq!(cursor.at(k as i64), Some(target[k]), "point {k}");
+        }
+        assert_eq!(cursor.at(1), None);
+    }
+
+    #[test]
+    fn errors_accumulate_to_their_rms_and_largest_magnitude() {
+        let mut acc = ErrorAccumulator::default();
+        assert_eq!(acc.summary(), ErrorSummary { rms_exm: 0.0, max_exm: 0.0, rms_exs: 0.0, max_exs: 0.0 });
+        acc.add(1.0, -2.0);
+        acc.add(-3.0, 0.0);
+        // rms exm = sqrt((1 + 9) / 2), rms exs = sqrt(4 / 2).
+        let want = ErrorSummary { rms_exm: 5f64.sqrt(), max_exm: 3.0, rms_exs: 2f64.sqrt(), max_exs: 2.0 };
+        assert_eq!((acc.count(), acc.summary()), (2, want));
+        assert_eq!(ErrorSummary::of([(1.0, -2.0), (-3.0, 0.0)]), want);
+        acc.add(f64::NAN, 0.5);
+        assert!(acc.summary().max_exm.is_nan() && acc.summary().max_exs == 2.0);
+    }
 
     fn scenario(delay: &str, channel: &str) -> Scenario {
         let text = format!("[delay]\n{delay}\n[channel]\n{channel}\n");

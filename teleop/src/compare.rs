@@ -2,18 +2,20 @@
 //! condition turns the scenario file into a cell scenario ([`condition`]), written to
 //! `DIR/cells/<condition>.toml` so that `teleop sim` (or `teleop run`) of that file gives
 //! the same cell again; each scheme runs in it in the simulator, or networked with
-//! `--networked`. Writes compare.csv ([`common::output::CompareRow`]), compare.md (the
-//! table it prints) and compare.svg ([`figure`]).
+//! `--networked`. Writes compare.csv ([`common::output::CompareRow`], the whole side),
+//! compare.md (the table it prints) and compare.svg ([`figure`], the whole side); with
+//! several joints also compare-joints.csv ([`common::output::CompareJointRow`]), and the
+//! table has a row per joint before each cell's whole side.
 
 pub mod condition;
 mod figure;
 
 use crate::{default_out, Failure};
 use anyhow::{anyhow, Context};
-use common::output::{CompareRow, RecordWriter};
+use common::output::{CompareJointRow, CompareRow, Record, RecordWriter};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
-use common::sim::{simulate_scheme, simulate_targets};
+use common::sim::{simulate_scheme, simulate_targets, SchemeRun};
 use condition::Condition;
 use std::path::{Path, PathBuf};
 
@@ -72,21 +74,37 @@ fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &
     Ok(cells)
 }
 
+/// One scheme under one condition: the whole side's metrics and each joint's.
+#[derive(Debug, Clone)]
+struct Compared {
+    side: CompareRow,
+    /// In joint order; one joint's is the whole side's.
+    joints: Vec<CompareRow>,
+}
+
+impl Compared {
+    /// The metrics of `run` in `cell`.
+    fn of(cell: &Cell, run: &SchemeRun, networked: bool) -> Self {
+        let (s, name) = (&cell.scenario, &cell.condition.name);
+        let limits: Vec<f64> =
+            s.limits.master.iter().zip(&s.limits.slave).map(|(m, sl)| m.position_rad.min(sl.position_rad)).collect();
+        Self {
+            side: CompareRow::of_side(name, run, &limits, networked),
+            joints: (0..run.joints.len()).map(|j| CompareRow::of_joint(name, run, j, limits[j], networked)).collect(),
+        }
+    }
+}
+
 /// Every scheme of `schemes` in one cell, simulated.
-fn simulate_cell(cell: &Cell, schemes: &[Scheme]) -> Vec<CompareRow> {
+fn simulate_cell(cell: &Cell, schemes: &[Scheme]) -> Vec<Compared> {
     let s = &cell.scenario;
     let target = simulate_targets(s);
-    let limit = s.limits.master[0].position_rad.min(s.limits.slave[0].position_rad);
-    schemes
-        .iter()
-        .map(|&scheme| CompareRow::of(&cell.condition.name, &simulate_scheme(s, scheme, &target), limit, false))
-        .collect()
+    schemes.iter().map(|&scheme| Compared::of(cell, &simulate_scheme(s, scheme, &target), false)).collect()
 }
 
 /// Every scheme of `schemes` in one cell, each a networked run in `out/net/<cell>/`.
-fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<Vec<CompareRow>> {
+fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<Vec<Compared>> {
     let s = &cell.scenario;
-    let limit = s.limits.master[0].position_rad.min(s.limits.slave[0].position_rad);
     // The blackout also as the emulator's scheduled fault, so that the health report
     // excuses the safe mode it causes.
     let window = cell.condition.blackout_s.map(|[a, b]| vec![format!("{a}:{b}")]).unwrap_or_default();
@@ -104,14 +122,13 @@ fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<V
         for line in &net.health.reasons {
             tracing::warn!("{} under {}: {line}", scheme.name(), cell.condition.name);
         }
-        rows.push(CompareRow::of(&cell.condition.name, &net.run, limit, true));
+        rows.push(Compared::of(cell, &net.run, true));
     }
     Ok(rows)
 }
 
 pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     let base = args.scenario.load()?;
-    crate::one_joint(&base, "teleop compare")?;
     let schemes = args.schemes.clone().unwrap_or_else(Scheme::all);
     if schemes.is_empty() {
         return Err(Failure::Input(anyhow!("--schemes: name at least one scheme")));
@@ -127,7 +144,7 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     }
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-compare", base.name)));
     let cells = cells(args, &base, conditions, &out)?;
-    let rows: Vec<CompareRow> = if args.networked {
+    let rows: Vec<Compared> = if args.networked {
         let mut rows = Vec::new();
         for cell in &cells {
             rows.extend(network_cell(cell, &schemes, &out).map_err(Failure::Run)?);
@@ -140,42 +157,63 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
             handles.into_iter().flat_map(|h| h.join().expect("a simulation does not panic")).collect()
         })
     };
-    write(&out, &rows, &base.name).map_err(Failure::Run)?;
-    print_table(&rows);
+    let several = base.joint_count() > 1;
+    let title = match base.joint_count() {
+        1 => base.name.clone(),
+        j => format!("{} (whole side of {j} joints)", base.name),
+    };
+    write(&out, &rows, several, &title).map_err(Failure::Run)?;
+    print_table(&rows, several);
     tracing::info!("compared {} schemes under {} conditions; wrote {}", schemes.len(), cells.len(), out.display());
     Ok(())
 }
 
 /// The table on stdout: what compare.md holds.
 #[allow(clippy::print_stdout)]
-fn print_table(rows: &[CompareRow]) {
-    print!("{}", table(rows));
+fn print_table(rows: &[Compared], several: bool) {
+    print!("{}", table(rows, several));
 }
 
-/// Writes compare.csv, compare.md and compare.svg into `out`.
-fn write(out: &Path, rows: &[CompareRow], title: &str) -> anyhow::Result<()> {
-    let path = out.join("compare.csv");
+/// Writes compare.csv, compare.md and compare.svg into `out`, and with `several` joints
+/// compare-joints.csv.
+fn write(out: &Path, rows: &[Compared], several: bool, title: &str) -> anyhow::Result<()> {
+    let sides: Vec<CompareRow> = rows.iter().map(|r| r.side.clone()).collect();
+    write_records(&out.join("compare.csv"), &sides)?;
+    if several {
+        let joints: Vec<CompareJointRow> = rows
+            .iter()
+            .flat_map(|r| r.joints.iter().enumerate().map(|(j, row)| CompareJointRow::new(row, j)))
+            .collect();
+        write_records(&out.join("compare-joints.csv"), &joints)?;
+    }
+    let md = out.join("compare.md");
+    std::fs::write(&md, table(rows, several)).with_context(|| format!("cannot write {}", md.display()))?;
+    figure::write(&out.join("compare.svg"), &sides, title)
+}
+
+/// Writes a record file of `rows` at `path`.
+fn write_records<R: Record>(path: &Path, rows: &[R]) -> anyhow::Result<()> {
     let cannot = || format!("cannot write {}", path.display());
-    let file = std::fs::File::create(&path).with_context(cannot)?;
+    let file = std::fs::File::create(path).with_context(cannot)?;
     let mut w = RecordWriter::new(file).with_context(cannot)?;
     for row in rows {
         w.write(row).with_context(cannot)?;
     }
     w.finish().with_context(cannot)?;
-    let md = out.join("compare.md");
-    std::fs::write(&md, table(rows)).with_context(|| format!("cannot write {}", md.display()))?;
-    figure::write(&out.join("compare.svg"), rows, title)
+    Ok(())
 }
 
-/// The Markdown table of every cell, in the order run.
-pub fn table(rows: &[CompareRow]) -> String {
-    let mut s = String::from(
-        "| condition | scheme | rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
-         |---|---|---:|---:|---:|---:|---:|---:|---:|---|\n",
+/// The Markdown table of every cell, in the order run; with `several` joints, a `joint`
+/// column and each joint's row (1 to J) before the cell's whole side (`all`).
+fn table(rows: &[Compared], several: bool) -> String {
+    let (joint, align) = if several { (" joint |", "---|") } else { ("", "") };
+    let mut s = format!(
+        "| condition | scheme |{joint} rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
+         |---|---|{align}---:|---:|---:|---:|---:|---:|---:|---|\n",
     );
-    for r in rows {
-        s += &format!(
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {} |\n",
+    let line = |r: &CompareRow, joint: &str| {
+        format!(
+            "| {} | {} |{joint} {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {} |\n",
             r.condition,
             r.scheme,
             r.rms_exm,
@@ -186,7 +224,17 @@ pub fn table(rows: &[CompareRow]) -> String {
             r.rms_force_error,
             r.channel_energy_min,
             if r.bounded { "yes" } else { "no" }
-        );
+        )
+    };
+    for r in rows {
+        if several {
+            for (j, row) in r.joints.iter().enumerate() {
+                s += &line(row, &format!(" {} |", j + 1));
+            }
+            s += &line(&r.side, " all |");
+        } else {
+            s += &line(&r.side, "");
+        }
     }
     s
 }

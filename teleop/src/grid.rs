@@ -1,5 +1,6 @@
 //! A sweep's grid: its axes (`KEY=START:STOP:N` or `KEY=V1,V2,...`), how an axis value
-//! is set in a scenario's TOML table, and one point's result. [`crate::sweep`] runs the
+//! is set in a scenario's TOML table, and one point's result (every joint's errors and
+//! the whole side's). [`crate::sweep`] runs the
 //! grid and [`crate::heatmap`] draws it; both depend on this module, not on each other.
 
 use anyhow::anyhow;
@@ -106,11 +107,33 @@ pub(crate) fn set_key(table: &mut toml::Table, key: &str, axis: &Axis, i: usize)
     Ok(())
 }
 
-/// One grid point's result.
+/// One scheme's errors at one grid point: the whole side's and each joint's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SchemeErrors {
+    /// The whole side's: the only joint's for one joint, else [`ErrorSummary::whole`] of
+    /// `joints` (as summary.json's).
+    pub side: ErrorSummary,
+    /// Each joint's, in joint order.
+    pub joints: Vec<ErrorSummary>,
+}
+
+impl SchemeErrors {
+    /// The errors of a side whose joints' errors are `joints`.
+    pub fn of(joints: Vec<ErrorSummary>) -> Self {
+        let side = match joints.as_slice() {
+            [one] => *one,
+            all => ErrorSummary::whole(all),
+        };
+        Self { side, joints }
+    }
+}
+
+/// One grid point's result: each scheme's errors, in the order run, or why the point's
+/// scenario is invalid.
 #[derive(Debug, Clone)]
 pub struct PointResult {
     pub idx: Vec<usize>,
-    pub errors: Result<Vec<ErrorSummary>, String>,
+    pub errors: Result<Vec<SchemeErrors>, String>,
 }
 
 #[cfg(test)]

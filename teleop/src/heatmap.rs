@@ -1,9 +1,10 @@
 //! The sweep's heat map: one panel per error (rms exm, rms exs) and per scheme, plus the
 //! proposed / no-prediction ratio when both ran, over the first two grid axes; grey cells are invalid
-//! points. Colours run from dark (low) to yellow (high), each panel on its own scale,
+//! points. A panel shows the whole side's error (a scenario of several joints has its
+//! joints' errors in sweep.csv only). Colours run from dark (low) to yellow (high), each panel on its own scale,
 //! printed in its caption.
 
-use crate::grid::{Axis, PointResult};
+use crate::grid::{Axis, PointResult, SchemeErrors};
 use anyhow::anyhow;
 use common::scheme::Scheme;
 use common::sim::ErrorSummary;
@@ -33,7 +34,7 @@ fn edges(values: &[f64]) -> Vec<f64> {
 }
 
 /// The value a panel shows at a valid point, from the point's errors (one per scheme).
-type Getter = Box<dyn Fn(&[ErrorSummary]) -> f64>;
+type Getter = Box<dyn Fn(&[SchemeErrors]) -> f64>;
 
 /// Writes the heat map; needs one or two axes (more: the first two, the rest at their first value).
 pub fn write_heatmap(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointResult]) -> anyhow::Result<()> {
@@ -64,13 +65,13 @@ fn panels(schemes: &[Scheme]) -> Vec<(String, Getter)> {
     for (field, pick) in [("rms exm", 0usize), ("rms exs", 1)] {
         let get = move |e: &ErrorSummary| if pick == 0 { e.rms_exm } else { e.rms_exs };
         for (k, s) in schemes.iter().enumerate() {
-            panels.push((format!("{} {field}", s.name()), Box::new(move |errs: &[ErrorSummary]| get(&errs[k]))));
+            panels.push((format!("{} {field}", s.name()), Box::new(move |errs: &[SchemeErrors]| get(&errs[k].side))));
         }
         let at = |s: Scheme| schemes.iter().position(|&x| x == s);
         if let (Some(p), Some(n)) = (at(Scheme::PROPOSED), at(Scheme::NO_PREDICTION)) {
             panels.push((
                 format!("ratio {field}, proposed / no-prediction"),
-                Box::new(move |errs: &[ErrorSummary]| get(&errs[p]) / get(&errs[n])),
+                Box::new(move |errs: &[SchemeErrors]| get(&errs[p].side) / get(&errs[n].side)),
             ));
         }
     }

@@ -127,8 +127,7 @@ pub fn load_scenario(path: &Path) -> Result<common::scenario::Scenario, Failure>
 }
 
 /// A scenario of several joints is refused by the commands that take one joint so far:
-/// sweeps, comparisons, soaks and the reference device (`teleop sim` and `teleop run`
-/// take any).
+/// the reference device (every other command takes any).
 pub fn one_joint(scenario: &common::scenario::Scenario, command: &str) -> Result<(), Failure> {
     match scenario.joint_count() {
         1 => Ok(()),

@@ -4,14 +4,18 @@
 //! samples each process's memory and CPU from /proc, then prints one line and appends
 //! one row to `soak.csv` (and `soak.json`): lateness p50/p99 and overruns per side,
 //! measured minus injected delay p50/p99 per direction, the slave's clock offset
-//! estimate and its bound, RSS and CPU per process, bytes written. It ends with the run's
-//! health (`teleop run`'s), and exits 3 if the run was degraded.
+//! estimate and its bound, RSS and CPU per process, bytes written. A scenario of several
+//! joints also gets each joint's tracking errors and the whole side's per row; the side's
+//! figures are its steps', taken once per step (from joint 1's rows) whatever the
+//! joints. It ends with the run's health (`teleop run`'s), and exits 3 if the run was
+//! degraded.
 
 use crate::launch::{launch, Options};
 use crate::{load_scenario, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
 use common::scenario::Scenario;
+use common::sim::TargetCursor;
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::PathBuf;
@@ -87,6 +91,50 @@ struct Bucket {
     safe_rows: [u64; 2],
     delay_err: [Vec<f64>; 2],
     offset: Option<(f64, f64)>,
+    /// With several joints, each side's (master, slave) tracking error of each joint;
+    /// empty for one joint.
+    tracking: [Vec<Spread>; 2],
+}
+
+/// The RMS and the largest magnitude of an error over some rows.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Spread {
+    n: usize,
+    sum_sq: f64,
+    max: f64,
+}
+
+impl Spread {
+    fn add(&mut self, e: f64) {
+        self.n += 1;
+        self.sum_sq += e * e;
+        // NaN must not hide: max of NaN stays NaN.
+        self.max = if e.is_nan() || self.max.is_nan() { f64::NAN } else { self.max.max(e.abs()) };
+    }
+
+    /// The spread over the rows of both.
+    fn merge(self, other: Spread) -> Spread {
+        let max = if self.max.is_nan() || other.max.is_nan() { f64::NAN } else { self.max.max(other.max) };
+        Spread { n: self.n + other.n, sum_sq: self.sum_sq + other.sum_sq, max }
+    }
+
+    /// RMS (NaN over no rows).
+    fn rms(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
+    }
+
+    /// The largest magnitude (NaN over no rows).
+    fn largest(&self) -> f64 {
+        if self.n == 0 {
+            f64::NAN
+        } else {
+            self.max
+        }
+    }
 }
 
 /// Sorts `v` in place and takes its `q` quantile (`runtime::stats::percentile`).
@@ -119,6 +167,9 @@ const PROCS: [&str; 3] = ["master", "slave", "channel-emulator"];
 /// The watcher of one run: the four tails, the open buckets, the rows written.
 struct Watch<'a> {
     scenario: &'a Scenario,
+    /// With several joints, each side's (master, slave) target of each joint, read
+    /// forward as the traces come in; empty for one joint.
+    targets: [Vec<TargetCursor>; 2],
     dir: PathBuf,
     every_s: f64,
     traces: [Tail<SideRow>; 2],
@@ -138,8 +189,13 @@ impl<'a> Watch<'a> {
     /// read yet.
     fn new(scenario: &'a Scenario, dir: &std::path::Path, every_s: f64, csv: std::fs::File) -> Self {
         let file = |side: &str, f: &str| dir.join(side).join(f);
+        let cursors = || match scenario.joint_count() {
+            1 => Vec::new(),
+            j => (0..j).map(|j| TargetCursor::new(scenario, j)).collect(),
+        };
         Watch {
             scenario,
+            targets: [cursors(), cursors()],
             dir: dir.to_path_buf(),
             every_s,
             traces: [Tail::new(file("master", "trace.csv")), Tail::new(file("slave", "trace.csv"))],
@@ -170,6 +226,13 @@ impl<'a> Watch<'a> {
         let step_s = self.scenario.step_ns as f64 * 1e-9;
         for i in 0..2 {
             for r in self.traces[i].rows() {
+                if !self.targets[i].is_empty() {
+                    self.track(i, &r);
+                }
+                // The loop's figures are the side's, in every joint's row alike.
+                if r.joint != 0 {
+                    continue;
+                }
                 let (t_s, l, c) = (r.t_s, r.lateness_s, r.compute_s);
                 if i == 0 {
                     self.latest_t = self.latest_t.max(t_s);
@@ -188,7 +251,8 @@ impl<'a> Watch<'a> {
             // The master's inbox holds s2m samples; the slave's m2s.
             let channel = if i == 0 { &self.scenario.delay_s2m } else { &self.scenario.delay_m2s };
             for r in self.inboxes[i].rows() {
-                if r.is_force() {
+                // A sample of several joints is a row per joint, one receipt.
+                if r.is_force() || r.joint != 0 {
                     continue;
                 }
                 let (recv_ns, stamp_ns) = (r.recv_ns, r.stamp_ns);
@@ -197,6 +261,19 @@ impl<'a> Watch<'a> {
                 self.bucket(r.step as f64 * step_s).delay_err[i].push(err);
             }
         }
+    }
+
+    /// Adds side `i`'s (0 master, 1 slave) row `r` to its joint's tracking error: its
+    /// position minus the delay-free target's at the row's step.
+    fn track(&mut self, i: usize, r: &SideRow) {
+        let j = r.joint as usize;
+        let k = (r.t_s * 1e9 / self.scenario.step_ns as f64).round() as i64;
+        let Some(target) = self.targets[i].get_mut(j).and_then(|c| c.at(k)) else { return };
+        let e = r.x - if i == 0 { target.xm } else { target.xs };
+        let joints = self.targets[i].len();
+        let spreads = &mut self.bucket(r.t_s).tracking[i];
+        spreads.resize(joints, Spread::default());
+        spreads[j].add(e);
     }
 
     /// Reports every interval the master's trace has passed (by half a second, so that
@@ -239,11 +316,12 @@ impl<'a> Watch<'a> {
                 }
             }
             row["bytes_written_mb"] = (bytes as f64 / 1e6).into();
+            let tracking = self.tracking_figures(&mut row, &b);
             let g = |k: &str| row[k].as_f64().unwrap_or(f64::NAN);
             tracing::info!(
                 "{:>6.0} s: lateness p50/p99 master {:.0}/{:.0} us slave {:.0}/{:.0} us, overruns {}/{}; \
                  delay err p50/p99 m2s {:.0}/{:.0} us s2m {:.0}/{:.0} us; clock {:+.1} ± {:.1} us; \
-                 RSS master/slave/emulator {:.1}/{:.1}/{:.1} MB, CPU {:.0}/{:.0}/{:.0} %; {:.1} MB written",
+                 RSS master/slave/emulator {:.1}/{:.1}/{:.1} MB, CPU {:.0}/{:.0}/{:.0} %; {:.1} MB written{tracking}",
                 g("t_s"),
                 g("master_lateness_p50_us"),
                 g("master_lateness_p99_us"),
@@ -270,6 +348,38 @@ impl<'a> Watch<'a> {
             self.reported = i;
         }
         Ok(())
+    }
+
+    /// With several joints, sets the interval's tracking figures in `row` (rad): the whole
+    /// side's `rms_exm`, `max_exm`, `rms_exs`, `max_exs` over every joint's rows, then
+    /// each joint's as `joint<k>_rms_exm` .. (from 1); returns their words for the log
+    /// line (empty for one joint).
+    fn tracking_figures(&self, row: &mut serde_json::Value, b: &Bucket) -> String {
+        let joints = self.targets[0].len();
+        if joints == 0 {
+            return String::new();
+        }
+        let spread = |i: usize, j: usize| b.tracking[i].get(j).copied().unwrap_or_default();
+        let whole = |i: usize| (0..joints).map(|j| spread(i, j)).fold(Spread::default(), Spread::merge);
+        let mut set = |prefix: &str, m: Spread, s: Spread| {
+            for (k, v) in
+                [("rms_exm", m.rms()), ("max_exm", m.largest()), ("rms_exs", s.rms()), ("max_exs", s.largest())]
+            {
+                row[format!("{prefix}{k}")] = v.into();
+            }
+        };
+        set("", whole(0), whole(1));
+        for j in 0..joints {
+            set(&format!("joint{}_", j + 1), spread(0, j), spread(1, j));
+        }
+        let worst = (0..joints).max_by(|&a, &c| spread(0, a).rms().total_cmp(&spread(0, c).rms())).unwrap_or(0);
+        format!(
+            "; tracking rms exm/exs {:.4}/{:.4} rad, largest rms exm joint {} {:.4} rad",
+            whole(0).rms(),
+            whole(1).rms(),
+            worst + 1,
+            spread(0, worst).rms()
+        )
     }
 
     /// Appends `row` to soak.csv (its header first, before the first row) and flushes.
@@ -312,7 +422,6 @@ pub fn run(args: &SoakArgs) -> Result<(), Failure> {
 /// the three binaries are there; every error is an input error.
 fn validate(args: &SoakArgs) -> Result<Scenario, Failure> {
     let mut scenario = load_scenario(&args.scenario)?;
-    crate::one_joint(&scenario, "teleop soak")?;
     if !(args.minutes.is_finite() && args.minutes > 0.0) {
         return Err(Failure::Input(anyhow!("--minutes: must be positive, got {}", args.minutes)));
     }

@@ -1,6 +1,7 @@
 //! `teleop sweep`: many simulations over a grid of scenario parameters, in parallel on
 //! all cores, with a progress bar; writes `sweep.csv` and `heatmap.svg` (RMS errors of
-//! both schemes and their ratio).
+//! both schemes and their ratio). Errors are the whole side's, and in sweep.csv each
+//! joint's too when a point has several joints.
 //!
 //! A grid axis is `KEY=START:STOP:N` (N evenly spaced values, both ends included) or
 //! `KEY=V1,V2,...`, where KEY is the dotted path of any scenario field as written in the
@@ -8,13 +9,13 @@
 //! A list may name words instead of numbers (`delay.convention=arrival,departure`).
 //! The grid's axes and point results are [`crate::grid`]'s, shared with [`crate::heatmap`].
 
-use crate::grid::{parse_axis, set_key, Axis, PointResult};
+use crate::grid::{parse_axis, set_key, Axis, PointResult, SchemeErrors};
 use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::error::FieldError;
 use common::scenario::{Scenario, ScenarioError, ScenarioSpec};
 use common::scheme::Scheme;
-use common::sim::{simulate_target, Arrivals, ErrorSummary, Simulator};
+use common::sim::{simulate_targets, Arrivals, ErrorAccumulator, ErrorSummary, Simulator};
 use common::target::TargetPoint;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -80,22 +81,29 @@ fn point_scenario(
     Ok(s)
 }
 
-/// The errors of one scheme without keeping the rows; with `arrivals` (of `s`), its
-/// channel's arrival times are taken from them ([`Simulator::sharing`]).
+/// Each joint's errors of one scheme without keeping the rows, against `targets` (each
+/// joint's, [`simulate_targets`]); with `arrivals` (of `s`), its channel's arrival times
+/// are taken from them ([`Simulator::sharing`]).
 pub fn scheme_errors(
     s: &Scenario,
     scheme: Scheme,
-    target: &[TargetPoint],
+    targets: &[Vec<TargetPoint>],
     arrivals: Option<&Arrivals>,
-) -> ErrorSummary {
+) -> Vec<ErrorSummary> {
     let mut sim = match arrivals {
         Some(a) => Simulator::sharing(s, scheme, a),
         None => Simulator::new(s, scheme),
     };
-    ErrorSummary::of(target.iter().map(|tp| {
+    let mut joints = vec![ErrorAccumulator::default(); targets.len()];
+    let steps = targets.first().map_or(0, Vec::len);
+    for k in 0..steps {
         sim.advance();
-        (sim.master().telemetry()[0].x - tp.xm, sim.slave().telemetry()[0].x - tp.xs)
-    }))
+        let (master, slave) = (sim.master().telemetry(), sim.slave().telemetry());
+        for (j, (acc, target)) in joints.iter_mut().zip(targets).enumerate() {
+            acc.add(master[j].x - target[k].xm, slave[j].x - target[k].xs);
+        }
+    }
+    joints.iter().map(ErrorAccumulator::summary).collect()
 }
 
 /// A finished sweep.
@@ -135,7 +143,6 @@ pub fn execute(
         .map_err(Failure::Input)?;
     // The base must be valid on its own: its errors are the user's, not a grid point's.
     let base_scenario = crate::load_scenario(scenario_path)?;
-    crate::one_joint(&base_scenario, "teleop sweep")?;
     let base: toml::Table =
         toml::from_str(&text).map_err(|e| Failure::Input(anyhow!("{}: {e}", scenario_path.display())))?;
     let file = scenario_path.display().to_string();
@@ -148,11 +155,11 @@ pub fn execute(
         let step = timed.step_ns as f64 * 1e-9;
         timed.set_timing(d, step).map_err(|e| Failure::Input(anyhow!("--duration: {}", e.problem)))?;
     }
-    let shared_target = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_target(&timed, 0));
+    let shared_targets = axes.iter().all(|a| a.key.starts_with("delay.")).then(|| simulate_targets(&timed));
     let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let grid = Grid { base: &base, axes: &axes, schemes: &schemes, file: &file, dir: &dir, duration };
     let started = std::time::Instant::now();
-    let results = grid.run(&points, shared_target.as_deref(), threads, progress);
+    let results = grid.run(&points, shared_targets.as_deref(), threads, progress);
     let elapsed_s = started.elapsed().as_secs_f64();
     Ok(Swept { axes, schemes, results, elapsed_s, threads, name: base_scenario.name })
 }
@@ -199,12 +206,12 @@ struct Grid<'a> {
 
 impl Grid<'_> {
     /// Runs `points` on `threads` workers (each takes the next point), with a progress
-    /// bar if `progress`; the results come back sorted by point. With `shared_target`,
-    /// every point compares with it instead of simulating its own.
+    /// bar if `progress`; the results come back sorted by point. With `shared_targets`
+    /// (each joint's), every point compares with them instead of simulating its own.
     fn run(
         &self,
         points: &[Vec<usize>],
-        shared_target: Option<&[TargetPoint]>,
+        shared_targets: Option<&[Vec<TargetPoint>]>,
         threads: usize,
         progress: bool,
     ) -> Vec<PointResult> {
@@ -228,16 +235,17 @@ impl Grid<'_> {
                     let errors =
                         point_scenario(base, axes, &idx, file, dir, duration).map_err(|e| e.to_string()).map(|s| {
                             let own;
-                            let target = match shared_target {
+                            let targets = match shared_targets {
                                 Some(t) => t,
                                 None => {
-                                    own = simulate_target(&s, 0);
+                                    own = simulate_targets(&s);
                                     &own
                                 }
                             };
                             // The schemes of a point share its channel's arrival times.
                             let arrivals = Arrivals::of(&s);
-                            schemes.iter().map(|&scheme| scheme_errors(&s, scheme, target, Some(&arrivals))).collect()
+                            let errors = |scheme| SchemeErrors::of(scheme_errors(&s, scheme, targets, Some(&arrivals)));
+                            schemes.iter().map(|&scheme| errors(scheme)).collect()
                         });
                     results.lock().unwrap_or_else(|e| e.into_inner()).push(PointResult { idx, errors });
                     bar.inc(1);
@@ -276,17 +284,24 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
 }
 
 /// Writes sweep.csv: a row per point, with its value on each axis, each scheme's errors
-/// (and their ratios with two schemes) and whether the point was valid.
+/// of the whole side (and their ratios with two schemes), each joint's errors when a
+/// point has several joints, and whether the point was valid.
 fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointResult]) -> anyhow::Result<()> {
+    const FIELDS: [&str; 4] = ["rms_exm", "max_exm", "rms_exs", "max_exs"];
+    let values = |e: &ErrorSummary| [e.rms_exm, e.max_exm, e.rms_exs, e.max_exs];
+    let joints = joint_columns(results);
     let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut header: Vec<String> = axes.iter().map(|a| a.key.clone()).collect();
     for s in schemes {
-        for f in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
-            header.push(format!("{}.{f}", s.name()));
-        }
+        header.extend(FIELDS.iter().map(|f| format!("{}.{f}", s.name())));
     }
     if schemes.len() == 2 {
         header.extend(["ratio.rms_exm".into(), "ratio.rms_exs".into()]);
+    }
+    for s in schemes {
+        for k in 1..=joints {
+            header.extend(FIELDS.iter().map(|f| format!("{}.joint{k}.{f}", s.name())));
+        }
     }
     header.push("status".into());
     w.write_record(&header)?;
@@ -295,11 +310,17 @@ fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointRes
         match &r.errors {
             Ok(errs) => {
                 for e in errs {
-                    row.extend([e.rms_exm, e.max_exm, e.rms_exs, e.max_exs].iter().map(|v| v.to_string()));
+                    row.extend(values(&e.side).iter().map(|v| v.to_string()));
                 }
                 if errs.len() == 2 {
-                    row.push((errs[0].rms_exm / errs[1].rms_exm).to_string());
-                    row.push((errs[0].rms_exs / errs[1].rms_exs).to_string());
+                    row.push((errs[0].side.rms_exm / errs[1].side.rms_exm).to_string());
+                    row.push((errs[0].side.rms_exs / errs[1].side.rms_exs).to_string());
+                }
+                for e in errs.iter().filter(|_| joints > 0) {
+                    for k in 0..joints {
+                        let v = e.joints.get(k).map_or([f64::NAN; 4], values);
+                        row.extend(v.iter().map(|v| v.to_string()));
+                    }
                 }
                 row.push("ok".into());
             }
@@ -313,6 +334,22 @@ fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointRes
     }
     w.flush()?;
     Ok(())
+}
+
+/// How many joints sweep.csv has columns for: the most any valid point has, or none
+/// when no point has more than one (a sweep of one joint is written as it always was).
+fn joint_columns(results: &[PointResult]) -> usize {
+    let most = results
+        .iter()
+        .filter_map(|r| r.errors.as_ref().ok())
+        .flat_map(|errs| errs.iter().map(|e| e.joints.len()))
+        .max()
+        .unwrap_or(1);
+    if most > 1 {
+        most
+    } else {
+        0
+    }
 }
 
 #[cfg(test)]
@@ -341,8 +378,43 @@ mod tests {
                 let s = point_scenario(&base, &axes, &point.idx, "nominal", dir, Some(2.0)).unwrap();
                 let single: Vec<ErrorSummary> =
                     common::sim::simulate(&s, &schemes).runs.iter().map(|r| *r.errors()).collect();
-                assert_eq!(point.errors.as_ref().unwrap(), &single, "{:?}", point.idx);
+                let swept: Vec<ErrorSummary> = point.errors.as_ref().unwrap().iter().map(|e| e.side).collect();
+                assert_eq!(swept, single, "{:?}", point.idx);
             }
+        }
+    }
+
+    /// A sweep of three decoupled joints, the second joint's stiffness on the grid: at
+    /// every point each joint's errors and the whole side's are those of the single
+    /// simulation of the point, bit for bit; the first and third joints (the file's
+    /// joint 1 and an identical copy) do not move with the second's stiffness and are
+    /// equal; the second is the first where its stiffness is the first's, and differs
+    /// where it does not.
+    #[test]
+    fn a_sweep_of_several_joints_is_each_joint_of_its_single_simulation() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("three.toml");
+        std::fs::write(&file, "joints = 3\n[joint.2]\nmaster = { Km = 2.5 }\n").unwrap();
+        let schemes = vec![Scheme::PROPOSED, Scheme::WAVE];
+        let axes = vec![Axis::numeric("joint.2.master.Km", vec![2.0, 3.0])];
+        let swept = execute(&file, axes.clone(), schemes.clone(), Some(1.0), Some(2), false).unwrap();
+        let base: toml::Table = toml::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        let errs = |i: usize| swept.results[i].errors.as_ref().unwrap().clone();
+        for (i, point) in swept.results.iter().enumerate() {
+            let s = point_scenario(&base, &axes, &point.idx, "three", dir.path(), Some(1.0)).unwrap();
+            let sim = common::sim::simulate(&s, &schemes);
+            for (e, run) in errs(i).iter().zip(&sim.runs) {
+                assert_eq!(e.joints, run.joints.iter().map(|j| j.errors).collect::<Vec<_>>(), "{:?}", point.idx);
+                assert_eq!(e.side, run.side_errors(), "{:?}", point.idx);
+                assert_eq!(e.joints[0], e.joints[2], "joint 3 is a copy of joint 1");
+            }
+        }
+        for k in 0..schemes.len() {
+            // The file's (the paper's) Km is 2: at Km = 2 the second joint is the first.
+            let (at2, at3) = (&errs(0)[k], &errs(1)[k]);
+            assert_eq!((at2.joints[1], at3.joints[0]), (at2.joints[0], at2.joints[0]));
+            assert_ne!(at3.joints[1], at3.joints[0]);
+            assert_ne!(at3.side, at2.side);
         }
     }
 }

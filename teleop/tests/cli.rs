@@ -228,3 +228,185 @@ fn sweep_writes_a_grid_that_matches_single_simulations() {
         "expected START:STOP:N",
     );
 }
+
+/// Three decoupled joints under the paper's delays (written out, for a sweep to set):
+/// joint 2 a copy of joint 1 (the file's defaults), joint 3 with an operator of its own;
+/// written into `dir` as `three.toml`.
+fn three_joints(dir: &Path) -> PathBuf {
+    let path = dir.join("three.toml");
+    let text = "joints = 3\n\
+                [delay]\n\
+                m2s = { kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2 }\n\
+                s2m = { kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2 }\n\
+                [joint.3]\n\
+                operator = { force = { kind = \"sine\", amplitude = 3.0, omega_rad_s = 1.5 } }\n";
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A scenario file simulated for `duration_s`, every scheme.
+fn simulated(path: &Path, duration_s: f64) -> common::sim::Simulation {
+    let mut s = common::scenario::Scenario::load(path).unwrap();
+    s.set_timing(duration_s, 0.001).unwrap();
+    common::sim::simulate(&s, &common::scheme::Scheme::all())
+}
+
+/// sweep.csv of three joints: the whole side's columns as for one joint, then each
+/// joint's; at the point that is the file itself they are the simulation's, bit for bit
+/// (the whole side as summary.json's); the copied joint has the first joint's numbers,
+/// the other joint not.
+#[test]
+fn sweep_of_three_joints_has_each_joints_errors_and_the_whole_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = three_joints(dir.path());
+    let out = dir.path().join("sweep");
+    let o = teleop(&[
+        "sweep",
+        file.to_str().unwrap(),
+        "--grid",
+        "delay.*.mean_s=0.3,0.4",
+        "--duration",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 1 + 2, "{csv}");
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let schemes = common::scheme::Scheme::all();
+    let fields = ["rms_exm", "max_exm", "rms_exs", "max_exs"];
+    let mut want = vec!["delay.*.mean_s".to_string()];
+    for s in &schemes {
+        want.extend(fields.iter().map(|f| format!("{}.{f}", s.name())));
+    }
+    for s in &schemes {
+        for k in 1..=3 {
+            want.extend(fields.iter().map(|f| format!("{}.joint{k}.{f}", s.name())));
+        }
+    }
+    want.push("status".into());
+    assert_eq!(header, want);
+    // Mean 0.4 s is the file's own delay (the paper's).
+    let row: Vec<&str> = lines[2].split(',').collect();
+    assert!(row[0] == "0.4" && *row.last().unwrap() == "ok", "{}", lines[2]);
+    let at = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+    let value = |name: &str| at(name).parse::<f64>().unwrap();
+    let sim = simulated(&file, 1.0);
+    for run in &sim.runs {
+        let name = run.scheme.name();
+        let side = run.side_errors();
+        let whole = [side.rms_exm, side.max_exm, side.rms_exs, side.max_exs];
+        for (f, w) in fields.iter().zip(whole) {
+            assert_eq!(value(&format!("{name}.{f}")), w, "{name}.{f}");
+        }
+        for (j, joint) in run.joints.iter().enumerate() {
+            let e = joint.errors;
+            for (f, w) in fields.iter().zip([e.rms_exm, e.max_exm, e.rms_exs, e.max_exs]) {
+                assert_eq!(value(&format!("{name}.joint{}.{f}", j + 1)), w, "{name} joint {} {f}", j + 1);
+            }
+        }
+        for f in fields {
+            assert_eq!(at(&format!("{name}.joint1.{f}")), at(&format!("{name}.joint2.{f}")), "{name} {f}");
+            assert_ne!(at(&format!("{name}.joint1.{f}")), at(&format!("{name}.joint3.{f}")), "{name} {f}");
+        }
+    }
+    let svg = std::fs::read_to_string(out.join("heatmap.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("ratio rms exm"), "heat map");
+}
+
+/// A sweep of one joint has no joint columns: its header is as it always was.
+#[test]
+fn sweep_of_one_joint_keeps_its_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let nominal = scenario("paper-nominal.toml");
+    let args = ["sweep", &nominal, "--grid", "slave.Ks=4,6", "--scheme", "proposed", "--duration", "0.5", "--out", out];
+    let o = teleop(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("sweep.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert_eq!(header, "slave.Ks,proposed.rms_exm,proposed.max_exm,proposed.rms_exs,proposed.max_exs,status");
+}
+
+/// `teleop compare` with `conditions` (a conditions file's text) into `out`.
+fn compare(file: &str, conditions: &str, extra: &[&str], out: &Path) -> Output {
+    std::fs::create_dir_all(out).unwrap();
+    let path = out.join("conditions.toml");
+    std::fs::write(&path, conditions).unwrap();
+    let mut args = vec!["compare", file, "--conditions", path.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    args.extend(extra);
+    teleop(&args)
+}
+
+/// compare of three joints: compare.csv has the whole side of each cell (summary.json's
+/// errors of the cell's scenario, bit for bit; `rms_xm_xs` the RMS over every joint's
+/// rows), compare-joints.csv each joint's (the simulation's joints, the copied joint
+/// equal to the first, the other not), compare.md a row per joint and one `all` per cell.
+#[test]
+fn compare_of_three_joints_reports_every_joint_and_the_whole_side() {
+    use common::output::{CompareJointRow, CompareRow};
+    let dir = tempfile::tempdir().unwrap();
+    let file = three_joints(dir.path());
+    let out = dir.path().join("compare");
+    let conditions = "[[condition]]\nname = \"nominal\"\n[[condition]]\nname = \"lossy\"\nloss = { kind = \"bernoulli\", p = 0.05 }\n";
+    let o = compare(file.to_str().unwrap(), conditions, &["--schemes", "proposed,tdpa", "--duration", "1"], &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sides = CompareRow::read(&std::fs::read_to_string(out.join("compare.csv")).unwrap()).unwrap();
+    let joints = CompareJointRow::read(&std::fs::read_to_string(out.join("compare-joints.csv")).unwrap()).unwrap();
+    assert_eq!((sides.len(), joints.len()), (4, 12));
+    for c in ["nominal", "lossy"] {
+        let sim = simulated(&out.join("cells").join(format!("{c}.toml")), 1.0);
+        for run in sim.runs.iter().filter(|r| ["proposed", "tdpa"].contains(&r.scheme.name())) {
+            let name = run.scheme.name();
+            let side = sides.iter().find(|r| r.condition == c && r.scheme == name).unwrap();
+            let e = run.side_errors();
+            assert_eq!(
+                (side.rms_exm, side.max_exm, side.rms_exs, side.max_exs),
+                (e.rms_exm, e.max_exm, e.rms_exs, e.max_exs)
+            );
+            let rows: Vec<&common::sim::Row> = run.joints.iter().flat_map(|j| &j.rows).collect();
+            let gap = (rows.iter().map(|r| (r.master.x - r.slave.x).powi(2)).sum::<f64>() / rows.len() as f64).sqrt();
+            assert!((side.rms_xm_xs - gap).abs() <= 1e-12 * gap, "{c} {name}: {} vs {gap}", side.rms_xm_xs);
+            assert!(side.bounded && !side.networked);
+            let of: Vec<&CompareJointRow> = joints.iter().filter(|r| r.condition == c && r.scheme == name).collect();
+            assert_eq!(of.iter().map(|r| r.joint).collect::<Vec<_>>(), [1, 2, 3]);
+            for (r, j) in of.iter().zip(&run.joints) {
+                let e = j.errors;
+                assert_eq!((r.rms_exm, r.max_exm, r.rms_exs, r.max_exs), (e.rms_exm, e.max_exm, e.rms_exs, e.max_exs));
+            }
+            let metrics = |r: &CompareJointRow| CompareJointRow { joint: 0, ..r.clone() };
+            assert_eq!(metrics(of[0]), metrics(of[1]), "{c} {name}: joint 2 is joint 1's copy");
+            assert_ne!(metrics(of[0]), metrics(of[2]), "{c} {name}");
+        }
+    }
+    let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
+    let lines: Vec<&str> = md.lines().collect();
+    assert!(lines[0].starts_with("| condition | scheme | joint | rms exm |"), "{md}");
+    assert_eq!(lines.len(), 2 + 4 * 4, "{md}");
+    assert!(lines[2].starts_with("| nominal | proposed | 1 |") && lines[5].starts_with("| nominal | proposed | all |"));
+    assert_eq!(String::from_utf8(o.stdout).unwrap(), md);
+    let svg = std::fs::read_to_string(out.join("compare.svg")).unwrap();
+    assert!(svg.contains("whole side of 3 joints"), "the figure says what it shows");
+}
+
+/// compare of one joint: no compare-joints.csv, the table as it always was.
+#[test]
+fn compare_of_one_joint_keeps_its_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("compare");
+    let o = compare(
+        &scenario("paper-nominal.toml"),
+        "[[condition]]\nname = \"nominal\"\n",
+        &["--schemes", "proposed", "--duration", "0.5"],
+        &out,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!out.join("compare-joints.csv").exists());
+    let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
+    let head = "| condition | scheme | rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
+                |---|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
+    assert!(md.starts_with(head) && md.lines().count() == 3, "{md}");
+    assert!(md.lines().nth(2).unwrap().starts_with("| nominal | proposed | 0."), "{md}");
+}

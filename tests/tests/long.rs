@@ -1,6 +1,6 @@
 //! Takes about two minutes and a half: one run is 60 s of real-time control on purpose
 //! (a run longer than its scenario file's `duration_s` must keep its channel to the
-//! end), the others 3 to 9 s each.
+//! end), the others 3 to 9 s each (a soak of three joints, 6 s).
 //!
 //! Long sessions: the run's length is the master's (announced in its Start), a degraded
 //! run says so and exits 3, and the loops schedule on the monotonic clock, so that a
@@ -311,4 +311,76 @@ fn a_two_minute_soak_has_flat_memory_and_no_drift() {
     }
     let csv = std::fs::read_to_string(out.join("proposed").join("soak.csv")).unwrap();
     assert_eq!(csv.lines().count(), soak["intervals"].as_array().unwrap().len() + 1);
+}
+
+/// A soak of three decoupled joints (6 s, a row every 2 s; joint 2 a copy of joint 1,
+/// joint 3 with an operator of its own): each row has the side's figures once per step
+/// (the overruns and safe rows are joint 1's rows' count, not three times it), and each
+/// joint's tracking errors and the whole side's, which are those computed again from the
+/// two traces against `common::sim::simulate_target`; the copy tracks exactly as joint 1
+/// (the same law on the same samples), joint 3 not.
+#[test]
+fn a_soak_of_three_joints_reports_each_joint() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("three.toml");
+    let text =
+        "joints = 3\n[joint.3]\noperator = { force = { kind = \"sine\", amplitude = 3.0, omega_rad_s = 1.5 } }\n";
+    std::fs::write(&file, text).unwrap();
+    let out = dir.path().join("soak");
+    let mut args = vec![s("soak"), file.display().to_string()];
+    args.extend([s("--minutes"), s("0.1"), s("--every"), s("2"), s("--scheme"), s("proposed")]);
+    args.extend([s("--out"), out.display().to_string()]);
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-soak", Duration::from_secs(120));
+    // A degraded soak (exit 3: a stall of the machine tripped safe mode) still reports.
+    assert!(matches!(status.code(), Some(0) | Some(3)), "teleop soak:\n{log}");
+    let soak = json(&out.join("proposed").join("soak.json"));
+    let intervals = soak["intervals"].as_array().unwrap();
+    assert!(intervals.len() >= 3, "{:#}", soak["intervals"]);
+    let mut scenario = common::scenario::Scenario::load(&file).unwrap();
+    scenario.set_timing(6.0, 0.001).unwrap();
+    let step = |r: &SideRow| (r.t_s * 1e3).round() as usize;
+    let sides = [trace(&out, "master"), trace(&out, "slave")];
+    let targets: Vec<_> = (0..3).map(|j| common::sim::simulate_target(&scenario, j)).collect();
+    for row in intervals {
+        let i = row["interval"].as_i64().unwrap();
+        let within = |r: &&SideRow| (r.t_s / 2.0).floor() as i64 == i;
+        for (side, rows) in ["master", "slave"].into_iter().zip(&sides) {
+            let first: Vec<&SideRow> = rows.iter().filter(within).filter(|r| r.joint == 0).collect();
+            let overruns = first.iter().filter(|r| r.lateness_s + r.compute_s > 0.001).count();
+            let safe = first.iter().filter(|r| r.safe).count();
+            assert_eq!(row[format!("{side}_overruns")], overruns, "interval {i} {side}");
+            assert_eq!(row[format!("{side}_safe_rows")], safe, "interval {i} {side}");
+        }
+        // (sum of squares, rows, largest) of each side's error of joint `j`, or of every
+        // joint's for None.
+        let spread = |k: usize, j: Option<u32>| {
+            let rows = sides[k].iter().filter(within).filter(|r| j.is_none_or(|j| r.joint == j));
+            rows.fold((0.0, 0usize, 0.0f64), |(sq, n, max), r| {
+                let t = targets[r.joint as usize][step(r)];
+                let e = r.x - if k == 0 { t.xm } else { t.xs };
+                (sq + e * e, n + 1, max.max(e.abs()))
+            })
+        };
+        let close = |got: &serde_json::Value, want: f64, what: &str| {
+            let got = f(got);
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-9), "interval {i} {what}: {got} vs {want}");
+        };
+        for (prefix, j) in [("", None), ("joint1_", Some(0)), ("joint2_", Some(1)), ("joint3_", Some(2))] {
+            for (k, e) in [(0, "exm"), (1, "exs")] {
+                let (sq, n, max) = spread(k, j);
+                close(&row[format!("{prefix}rms_{e}")], (sq / n as f64).sqrt(), &format!("{prefix}rms_{e}"));
+                close(&row[format!("{prefix}max_{e}")], max, &format!("{prefix}max_{e}"));
+            }
+        }
+        for k in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
+            assert_eq!(row[format!("joint1_{k}")], row[format!("joint2_{k}")], "interval {i} {k}");
+            assert_ne!(row[format!("joint1_{k}")], row[format!("joint3_{k}")], "interval {i} {k}");
+        }
+    }
+    let csv = std::fs::read_to_string(out.join("proposed").join("soak.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for k in ["master_overruns", "rms_exm", "joint3_max_exs"] {
+        assert!(header.contains(&k), "soak.csv lacks {k}: {header:?}");
+    }
 }

@@ -263,9 +263,14 @@ fn json_null_reads_as_nan() {
 #[test]
 fn the_book_lists_every_header() {
     let page = include_str!("../../../docs/src/reference/files.md");
-    for header in
-        [TraceRow::columns(), SideRow::columns(), InboxRow::columns(), CompareRow::columns(), ReleaseRow::columns()]
-    {
+    for header in [
+        TraceRow::columns(),
+        SideRow::columns(),
+        InboxRow::columns(),
+        CompareRow::columns(),
+        CompareJointRow::columns(),
+        ReleaseRow::columns(),
+    ] {
         let header = format!("`{}`", header.join(","));
         assert!(page.contains(&header), "docs/src/reference/files.md lacks {header}");
     }

@@ -92,11 +92,12 @@ impl Loops {
         let target_time = median_time(15, || drop(black_box(simulate_target(&paper, 0))));
         let target = simulate_target(&paper, 0);
         let proposed = median_time(15, || {
-            black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target, None));
+            black_box(crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, std::slice::from_ref(&target), None));
         });
-        let proposed_errors = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &target, None);
+        let proposed_errors =
+            crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, std::slice::from_ref(&target), None)[0];
         let no_prediction = median_time(15, || {
-            black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, &target, None));
+            black_box(crate::sweep::scheme_errors(&paper, Scheme::NO_PREDICTION, std::slice::from_ref(&target), None));
         });
         Self { all, target: target_time, proposed, proposed_errors, no_prediction, steps }
     }
@@ -247,7 +248,7 @@ mod tests {
             }
         };
         let paper = Scenario::paper();
-        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &simulate_target(&paper, 0), None);
+        let ours = crate::sweep::scheme_errors(&paper, Scheme::PROPOSED, &[simulate_target(&paper, 0)], None)[0];
         for (theirs, ours) in [(numpy.rms_exm, ours.rms_exm), (numpy.rms_exs, ours.rms_exs)] {
             assert!((theirs / ours - 1.0).abs() < 1e-9, "NumPy {theirs} against ours {ours}");
         }

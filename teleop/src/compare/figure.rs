@@ -1,6 +1,7 @@
 //! compare.svg: one panel per metric, the conditions along the horizontal axis and the
 //! schemes side by side as bars within each condition (a hatched grey bar where a value
-//! is not finite; a red cross under a scheme that did not stay bounded).
+//! is not finite; a red cross under a scheme that did not stay bounded). The bars are
+//! compare.csv's rows: the whole side's metrics, for any number of joints.
 
 use anyhow::anyhow;
 use common::output::CompareRow;
