@@ -362,20 +362,26 @@ fn a_soak_of_three_joints_reports_each_joint() {
                 (sq + e * e, n + 1, max.max(e.abs()))
             })
         };
-        let close = |got: &serde_json::Value, want: f64, what: &str| {
+        // An interval without a side's rows (the last, partial one) has `null` there.
+        let close = |got: &serde_json::Value, want: f64, n: usize, what: &str| {
+            if n == 0 {
+                return assert!(got.is_null(), "interval {i} {what}: {got} over no rows");
+            }
             let got = f(got);
             assert!((got - want).abs() <= 1e-12 * want.abs().max(1e-9), "interval {i} {what}: {got} vs {want}");
         };
         for (prefix, j) in [("", None), ("joint1_", Some(0)), ("joint2_", Some(1)), ("joint3_", Some(2))] {
             for (k, e) in [(0, "exm"), (1, "exs")] {
                 let (sq, n, max) = spread(k, j);
-                close(&row[format!("{prefix}rms_{e}")], (sq / n as f64).sqrt(), &format!("{prefix}rms_{e}"));
-                close(&row[format!("{prefix}max_{e}")], max, &format!("{prefix}max_{e}"));
+                close(&row[format!("{prefix}rms_{e}")], (sq / n as f64).sqrt(), n, &format!("{prefix}rms_{e}"));
+                close(&row[format!("{prefix}max_{e}")], max, n, &format!("{prefix}max_{e}"));
             }
         }
         for k in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
             assert_eq!(row[format!("joint1_{k}")], row[format!("joint2_{k}")], "interval {i} {k}");
-            assert_ne!(row[format!("joint1_{k}")], row[format!("joint3_{k}")], "interval {i} {k}");
+            if !row[format!("joint1_{k}")].is_null() {
+                assert_ne!(row[format!("joint1_{k}")], row[format!("joint3_{k}")], "interval {i} {k}");
+            }
         }
     }
     let csv = std::fs::read_to_string(out.join("proposed").join("soak.csv")).unwrap();
