@@ -53,7 +53,8 @@ pub enum Command {
     /// trace.csv, summary.json and figure.svg.
     Sim(sim::SimArgs),
     /// Run every scheme under every channel condition (the scenario's delays, twice
-    /// those, jitter, loss, bursts, a blackout); write compare.csv, compare.md, compare.svg.
+    /// those, jitter, loss, bursts, a blackout); write compare.csv, compare.md, compare.svg
+    /// (and, for several joints, compare-joints.csv).
     Compare(compare::CompareArgs),
     /// Print the closed-loop matrices, eigenvalues, gamma_min and the passivity test.
     Analyze(analyze::AnalyzeArgs),

@@ -132,7 +132,8 @@ pub struct NetRun {
     pub health: crate::health::Health,
 }
 
-/// Measured minus injected delay of every sample a side received: its age on receipt,
+/// Measured minus injected delay of every sample a side received (once, however many
+/// joints it carries; not the device's states nor the operator's forces): its age on receipt,
 /// `recv - stamp`, minus the delay the channel gave it, `release(stamp) - stamp` (the
 /// profile read at the arrival or the departure time as the convention says).
 fn delay_errors(dir: &Path, channel: &common::delay::ChannelDelay, direct: bool) -> anyhow::Result<serde_json::Value> {
@@ -141,7 +142,8 @@ fn delay_errors(dir: &Path, channel: &common::delay::ChannelDelay, direct: bool)
     let err = sorted_finite(
         inbox
             .iter()
-            .filter(|r| !r.is_force() && r.verdict == common::gate::Verdict::Accepted)
+            .filter(|r| r.joint == 0 && !r.is_force() && !r.is_plant_state())
+            .filter(|r| r.verdict == common::gate::Verdict::Accepted)
             .map(|r| {
                 let stamp = r.stamp_ns;
                 let injected = if direct { 0 } else { channel.release_ns(stamp) - stamp };

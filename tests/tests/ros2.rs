@@ -326,7 +326,7 @@ fn a_run_with_the_slave_as_a_ros2_robot_tracks_the_in_process_run() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let path = ros2_scenario(dir.path());
-    let (e, slave) = ros2_run(dir.path(), &path);
+    let (_, slave) = ros2_run(dir.path(), &path);
     let meta = read_meta(&slave.join("meta.json"));
     let plant = meta.plant.clone().unwrap();
     assert!(plant.taken > 2000, "{plant:?}");

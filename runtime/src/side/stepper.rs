@@ -239,10 +239,12 @@ impl<R: RowSink> Stepper<R> {
                 Inbound::Force(recv, f) => self.take_force(now.applied, recv, f),
                 // Only the freshest of a step's states is used; the others are counted.
                 Inbound::Plant(recv, p) => {
-                    if plant.as_ref().is_some_and(|(_, held)| held.stamp_ns > p.stamp_ns) {
+                    let fresher = plant.as_ref().is_none_or(|(_, held)| held.stamp_ns <= p.stamp_ns);
+                    if plant.is_some() {
                         self.counts.plant_superseded += 1;
-                    } else if plant.replace((recv, p)).is_some() {
-                        self.counts.plant_superseded += 1;
+                    }
+                    if fresher {
+                        plant = Some((recv, p));
                     }
                 }
             }
