@@ -420,7 +420,7 @@ pub fn run(args: &RunArgs) -> Result<(), Failure> {
     std::fs::write(&summary_path, serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)? + "\n")
         .with_context(|| format!("cannot write {}", summary_path.display()))?;
     if args.scenario.trace.mcap() {
-        write_joined_mcap(&out, &scenario, &args.scenario.scenario, &rows)?;
+        write_joined_mcap(&out, &scenario, &args.scenario.scenario, &sim, rows)?;
     }
     print_tables(&scenario, &summary);
     tracing::info!("wrote {}", out.display());
@@ -477,13 +477,15 @@ fn summary_entry(net: &NetRun, sim_run: &SchemeRun) -> Result<serde_json::Value,
     Ok(entry)
 }
 
-/// DIR/trace.mcap: the joined trace, and each side's own record from its CSV files
+/// DIR/trace.mcap: the joined trace (`rows`, joint 1's, and every joint of `sim` on the
+/// JointState topics), and each side's own record from its CSV files
 /// (whole across a rejoin, which splits the side's trace.mcap files).
 fn write_joined_mcap(
     out: &Path,
     scenario: &Scenario,
     scenario_path: &Path,
-    rows: &[common::output::TraceRow],
+    sim: &common::sim::Simulation,
+    rows: Vec<common::output::TraceRow>,
 ) -> anyhow::Result<()> {
     let schemes: Vec<String> = scenario.schemes.iter().map(|s| s.name().to_string()).collect();
     let sides = crate::export::side_records(out, &schemes)?;
@@ -492,8 +494,11 @@ fn write_joined_mcap(
     extras.attachments.extend(crate::export::attachment(&out.join("summary.json"), "application/json"));
     extras.run = crate::sim::run_metadata(scenario, "run");
     extras.releases = crate::export::emulator_releases(out, &schemes)?;
+    extras.joint_names = crate::export::JointNames::of(scenario);
     let t0 = Instant::now();
-    crate::export::write_trace(&out.join("trace.mcap"), rows, &sides, &extras)?;
+    let mut joints = vec![rows];
+    joints.extend((1..scenario.joint_count()).map(|j| crate::sim::joint_trace_rows(sim, j)));
+    crate::export::write_trace(&out.join("trace.mcap"), &joints, &sides, &extras)?;
     crate::sim::log_written(&out.join("trace.mcap"), t0.elapsed());
     Ok(())
 }

@@ -90,13 +90,23 @@ pub fn simulate_and_write(
             let (tx, rx) = mpsc::channel::<Chunk>();
             senders.push(tx);
             let (path, summary) = (out.join("trace.mcap"), out.join("summary.json"));
+            let (joint_names, joint_count) = (crate::export::JointNames::of(scenario), scenario.joint_count());
             writers.push(scope.spawn(move || -> anyhow::Result<()> {
-                let mut f = crate::export::TraceMcap::create(&path)?;
+                let mut f = crate::export::TraceMcap::create(&path, joint_names)?;
                 let mut row = TraceRow::default();
-                for (i, _, rows) in rx.into_iter().filter(|(_, j, _)| *j == 0) {
-                    for r in rows.iter() {
-                        row.set(names[i], r);
-                        f.row(&row)?;
+                // The chunks of every joint of the same steps, joint 0's first.
+                let mut steps: Vec<Arc<[Row]>> = Vec::with_capacity(joint_count);
+                for (i, j, rows) in rx {
+                    if j == 0 {
+                        for r in rows.iter() {
+                            row.set(names[i], r);
+                            f.row(&row)?;
+                        }
+                    }
+                    steps.push(rows);
+                    if steps.len() == joint_count {
+                        write_joints(&mut f, names[i], &steps)?;
+                        steps.clear();
                     }
                 }
                 // The channel closes once summary.json is written.
@@ -129,6 +139,18 @@ pub fn simulate_and_write(
     })?;
     let sim = Simulation { targets, runs };
     Ok((sim, compute))
+}
+
+/// The steps of `chunks` (one a joint, of the same steps) on the JointState topics of `scheme`.
+fn write_joints(f: &mut crate::export::TraceMcap, scheme: &str, chunks: &[Arc<[Row]>]) -> anyhow::Result<()> {
+    use runtime::mcap::JointValue;
+    let joint = |p: &common::node::Telemetry| JointValue { position: p.x, velocity: p.v, effort: p.force };
+    for (k, first) in chunks[0].iter().enumerate() {
+        // The log time of the step's trace row: its `t_s` back to ns.
+        let log_time_ns = (first.t_ns as f64 * 1e-9 * 1e9).round() as i64;
+        f.joints(scheme, log_time_ns, chunks.iter().map(|rows| (joint(&rows[k].master), joint(&rows[k].slave))))?;
+    }
+    Ok(())
 }
 
 /// trace.csv being written, row by row.
@@ -214,6 +236,11 @@ pub fn trace_rows(sim: &Simulation) -> Vec<TraceRow> {
     sim.runs.iter().flat_map(|run| run.rows().iter().map(|row| TraceRow::new(run.scheme.name(), row))).collect()
 }
 
+/// Joint `j`'s (from 0) trace rows of a simulation, scheme after scheme.
+pub fn joint_trace_rows(sim: &Simulation, j: usize) -> Vec<TraceRow> {
+    sim.runs.iter().flat_map(|run| run.joints[j].rows.iter().map(|row| TraceRow::new(run.scheme.name(), row))).collect()
+}
+
 /// The `run` metadata record of a trace.mcap: what was run, by which command.
 pub fn run_metadata(
     scenario: &common::scenario::Scenario,
@@ -255,12 +282,7 @@ pub fn write_outputs(
         took = Some(t0.elapsed());
         let joints = sim.runs.first().map_or(1, |r| r.joints.len());
         for j in 1..joints {
-            let rows: Vec<TraceRow> = sim
-                .runs
-                .iter()
-                .flat_map(|run| run.joints[j].rows.iter().map(|row| TraceRow::new(run.scheme.name(), row)))
-                .collect();
-            CsvTrace::create(&out.join(trace_file(j)))?.trace_rows(&rows)?;
+            CsvTrace::create(&out.join(trace_file(j)))?.trace_rows(&joint_trace_rows(sim, j))?;
         }
     }
     write_summary(out, &sim.runs.iter().collect::<Vec<_>>())?;

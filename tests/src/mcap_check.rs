@@ -126,3 +126,80 @@ fn assert_all_columns_recorded(r: &McapRead, prefix: &str, header: &[String]) {
         assert!(fields.contains(h), "column {h} is on no topic under {prefix}");
     }
 }
+
+/// One joint of a step as the CSV files have it: position, velocity and effort, each in
+/// the CSV's text.
+pub type JointCells = [String; 3];
+
+/// A step of every joint: its log time and each joint's cells, in joint order.
+pub type JointStep = (u64, Vec<JointCells>);
+
+/// Each step of `scheme` in a `teleop sim`/`teleop run` trace, every joint's CSV (joint 1's
+/// `trace.csv` first, then `trace-2.csv`, ...) giving its joint: the master's `xm`, `vm`,
+/// `fh`, or the slave's `xs`, `vs`, `fe`.
+pub fn trace_joint_steps(csvs: &[String], scheme: &str, role: &str) -> Vec<JointStep> {
+    let cols = if role == "master" { ["xm", "vm", "fh"] } else { ["xs", "vs", "fe"] };
+    let joints: Vec<Vec<(u64, JointCells)>> = csvs
+        .iter()
+        .map(|csv| {
+            let (header, rows) = cells(csv);
+            let at = |n: &str| header.iter().position(|h| h == n).unwrap();
+            let (s, t) = (at("scheme"), at("t_s"));
+            rows.iter().filter(|r| r[s] == scheme).map(|r| (t_ns(&r[t]), cols.map(|c| r[at(c)].clone()))).collect()
+        })
+        .collect();
+    (0..joints[0].len())
+        .map(|k| {
+            let t = joints[0][k].0;
+            for j in &joints {
+                assert_eq!(j[k].0, t, "step {k}: the joints' trace rows are at other times");
+            }
+            (t, joints.iter().map(|j| j[k].1.clone()).collect())
+        })
+        .collect()
+}
+
+/// Each step of a side's trace.csv (its `J` rows alike in `t_s`, `joint` 0 to `J - 1`):
+/// every joint's `x`, `v` and `force`.
+pub fn side_joint_steps(trace_csv: &str) -> Vec<JointStep> {
+    let (header, rows) = cells(trace_csv);
+    let at = |n: &str| header.iter().position(|h| h == n).unwrap();
+    let (t, joint) = (at("t_s"), at("joint"));
+    let mut steps: Vec<JointStep> = Vec::new();
+    for r in &rows {
+        let cells = ["x", "v", "force"].map(|c| r[at(c)].clone());
+        match steps.last_mut() {
+            Some((at_ns, joints)) if *at_ns == t_ns(&r[t]) && r[joint] != "0" => joints.push(cells),
+            _ => steps.push((t_ns(&r[t]), vec![cells])),
+        }
+    }
+    steps
+}
+
+/// Checks the `sensor_msgs/msg/JointState` topic `topic` against `steps`: one message a
+/// step at its log time, stamped with it, every joint named `names[j]` with the CSV's
+/// position, velocity and effort bit for bit. Returns the values compared.
+pub fn check_joint_states(r: &McapRead, topic: &str, names: &[&str], steps: &[JointStep]) -> usize {
+    let t = r.topics.get(topic).unwrap_or_else(|| panic!("no topic {topic}: {:?}", r.topics.keys()));
+    assert_eq!(t.schema_name, "sensor_msgs/msg/JointState", "{topic}");
+    assert_eq!(t.schema_text, runtime::mcap::JOINT_STATE_SCHEMA, "{topic}");
+    assert_eq!((t.schema_encoding.as_str(), t.message_encoding.as_str()), ("ros2msg", "cdr"), "{topic}");
+    assert_eq!(t.messages.len(), steps.len(), "{topic}: messages against steps");
+    let mut compared = 0;
+    for (k, ((log_time, fields), (t_ns, joints))) in t.messages.iter().zip(steps).enumerate() {
+        assert_eq!(log_time, t_ns, "{topic} message {k}: log time");
+        let mut want = vec![
+            format!("header.stamp.sec={}", t_ns / 1_000_000_000),
+            format!("header.stamp.nanosec={}", t_ns % 1_000_000_000),
+            "header.frame_id=".to_string(),
+        ];
+        want.extend(joints.iter().enumerate().map(|(j, _)| format!("name[{j}]={}", names[j])));
+        for (i, array) in ["position", "velocity", "effort"].iter().enumerate() {
+            want.extend(joints.iter().enumerate().map(|(j, c)| format!("{array}[{j}]={}", c[i])));
+        }
+        let got: Vec<String> = fields.iter().map(|(n, v)| format!("{n}={}", v.csv_text())).collect();
+        assert_eq!(got, want, "{topic} message {k}");
+        compared += 3 * joints.len();
+    }
+    compared
+}

@@ -133,6 +133,81 @@ fn run_mcap_and_each_sides_mcap_hold_the_csv_rows_bit_for_bit() {
     }
 }
 
+/// The trace CSVs of a run's folder of two joints: `trace.csv` and `trace-2.csv`.
+fn two_joint_csvs(out: &Path) -> Vec<String> {
+    vec![text(&out.join("trace.csv")), text(&out.join("trace-2.csv"))]
+}
+
+/// `teleop sim` of the two-link arm: each scheme's `/<scheme>/master/joint_states` and
+/// `/<scheme>/slave/joint_states` hold one `sensor_msgs/msg/JointState` a step with both
+/// joints, named `joint1` and `joint2`, their values the CSVs' (`trace.csv` for joint 1,
+/// `trace-2.csv` for joint 2) bit for bit; `teleop export` of the folder writes the same.
+#[test]
+fn sim_of_two_joints_has_both_in_one_joint_state_a_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("arm");
+    let mut args = vec![s("sim"), scenario("two-link-arm.toml").display().to_string(), s("--duration"), s("2")];
+    args.extend([s("--out"), out.display().to_string()]);
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-sim", Duration::from_secs(60));
+    assert!(status.success(), "{log}");
+    let r = read_file(&out.join("trace.mcap"));
+    assert_eq!(r.torn, None);
+    check_trace(&r, &text(&out.join("trace.csv")));
+    let csvs = two_joint_csvs(&out);
+    let (header, rows) = cells(&csvs[0]);
+    let scheme = header.iter().position(|h| h == "scheme").unwrap();
+    let mut schemes: Vec<&str> = rows.iter().map(|r| r[scheme].as_str()).collect();
+    schemes.dedup();
+    let mut compared = 0;
+    for scheme in &schemes {
+        for role in ["master", "slave"] {
+            let steps = tests::mcap_check::trace_joint_steps(&csvs, scheme, role);
+            assert!(steps.iter().all(|(_, joints)| joints.len() == 2));
+            let topic = format!("/{scheme}/{role}/joint_states");
+            compared += tests::mcap_check::check_joint_states(&r, &topic, &["joint1", "joint2"], &steps);
+        }
+    }
+    // Each scheme's 2001 steps, 2 sides, 2 joints, 3 values.
+    assert_eq!(compared, schemes.len() * 2001 * 2 * 2 * 3);
+    let exported = dir.path().join("exported.mcap");
+    let args =
+        [s("export"), out.display().to_string(), s("--to"), s("mcap"), s("--out"), exported.display().to_string()];
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-export", Duration::from_secs(60));
+    assert!(status.success(), "{log}");
+    assert_eq!(texts(&read_file(&exported)), texts(&r));
+}
+
+/// `teleop run` of the two-link arm: the joined trace.mcap's JointState topics (the
+/// run's, from its trace CSVs, and each side's own record) and each side's own
+/// trace.mcap hold one message a step with both joints, equal to the CSVs bit for bit.
+#[test]
+fn run_of_two_joints_records_both_in_one_joint_state_a_step() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net");
+    let mut args = vec![s("run"), scenario("two-link-arm.toml").display().to_string(), s("--scheme"), s("proposed")];
+    args.extend([s("--duration"), s("2"), s("--out"), out.display().to_string()]);
+    let (status, log) = run_to_end(&bin("teleop"), &args, dir.path(), "teleop-run", Duration::from_secs(120));
+    assert!(status.success() || status.code() == Some(3), "{log}");
+    let joined = read_file(&out.join("trace.mcap"));
+    assert_eq!(joined.torn, None);
+    let names = ["joint1", "joint2"];
+    let csvs = two_joint_csvs(&out);
+    for role in ["master", "slave"] {
+        let steps = tests::mcap_check::trace_joint_steps(&csvs, "proposed", role);
+        assert!(steps.len() > 1900 && steps.iter().all(|(_, j)| j.len() == 2), "{} steps", steps.len());
+        tests::mcap_check::check_joint_states(&joined, &format!("/proposed/{role}/joint_states"), &names, &steps);
+        let trace = text(&out.join("proposed").join(role).join("trace.csv"));
+        let steps = tests::mcap_check::side_joint_steps(&trace);
+        assert!(steps.len() > 1900 && steps.iter().all(|(_, j)| j.len() == 2), "{role}: {} steps", steps.len());
+        let topic = format!("/proposed/sides/{role}/joint_states");
+        tests::mcap_check::check_joint_states(&joined, &topic, &names, &steps);
+        let own = read_file(&out.join("proposed").join(role).join("trace.mcap"));
+        let n = tests::mcap_check::check_joint_states(&own, &format!("/{role}/joint_states"), &names, &steps);
+        eprintln!("{role}: {n} joint values of its trace.mcap equal to its trace.csv");
+    }
+}
+
 /// Three processes of one run in a temporary folder, started by hand so that a side can
 /// be killed and started again.
 struct Run {

@@ -3,16 +3,23 @@
 //! schemas, CDR messages, log time = run time), the scenario and summaries as attachments
 //! and metadata, in uncompressed chunks with message indexes and a full summary section
 //! (its own writer of the MCAP records, spec version 0, faster than the `mcap` crate's
-//! per-message path); [`read`] (`read`) reads a file back with
+//! per-message path), and messages it is given encoded on channels declared raw;
+//! [`JointStates`] (`joints`) writes a side's `sensor_msgs/msg/JointState` topic, every
+//! joint of a step in one message; [`read`] (`read`) reads a file back with
 //! the `mcap` crate, a torn one up to its last complete chunk.
 
+mod joints;
 mod read;
 #[cfg(test)]
 mod tests;
 mod write;
 
+pub use joints::{
+    default_joint_name, fields as joint_state_fields, joint_names, JointStates, JointValue, JOINT_STATES,
+    JOINT_STATE_SCHEMA,
+};
 pub use read::{read, McapRead, TopicRead};
-pub use write::{McapFile, CHUNK_BYTES};
+pub use write::{McapFile, RawChannel, CHUNK_BYTES};
 
 /// What an MCAP file begins and ends with.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";

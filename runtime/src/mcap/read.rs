@@ -27,7 +27,8 @@ pub struct McapRead {
 }
 
 /// Reads a whole file with the `mcap` crate's readers, decoding every message by its
-/// channel's schema; a torn file (no footer, a cut chunk) is read up to the last
+/// channel's schema (a `sensor_msgs/msg/JointState` as [`super::joint_state_fields`] lays
+/// it out); a torn file (no footer, a cut chunk) is read up to the last
 /// complete record, and `torn` says where it stopped.
 pub fn read(bytes: &[u8]) -> anyhow::Result<McapRead> {
     use mcap::read::Options;
@@ -52,8 +53,14 @@ pub fn read(bytes: &[u8]) -> anyhow::Result<McapRead> {
             message_encoding: ch.message_encoding.clone(),
             messages: Vec::new(),
         });
-        let fields = decode(&entry.schema_text, &m.data)
-            .map_err(|e| anyhow::anyhow!("{} message {}: {e}", ch.topic, entry.messages.len()))?;
+        let decoded = if entry.schema_name == common::ros2::JOINT_STATE.name {
+            common::ros2::from_cdr::<common::ros2::JointState>(&m.data)
+                .map(|js| super::joints::fields(&js))
+                .map_err(|e| anyhow::anyhow!("{e}"))
+        } else {
+            decode(&entry.schema_text, &m.data).map_err(anyhow::Error::from)
+        };
+        let fields = decoded.map_err(|e| anyhow::anyhow!("{} message {}: {e}", ch.topic, entry.messages.len()))?;
         entry.messages.push((m.log_time, fields));
     }
     // Channels without messages, attachments and metadata: the top-level records.

@@ -126,3 +126,137 @@ fn a_torn_file_reads_up_to_the_cut() {
     assert!(counts.iter().filter(|&&n| n == 10).count() >= 10, "{counts:?}");
     assert_eq!(read(b"not mcap").unwrap_err().to_string(), "not an MCAP file");
 }
+
+/// A side of two joints, its rows written on their topics and gathered into one
+/// JointState a step: read back with the `mcap` crate alone, each message's CDR decoded
+/// as `sensor_msgs/msg/JointState` holds the step's joints in order with the rows'
+/// values, stamped with the step's run time; a step whose second joint's row is missing
+/// has one entry, still named.
+#[test]
+fn a_steps_joints_are_one_joint_state_with_the_rows_values() {
+    use common::ros2::{from_cdr, JointState};
+    let row = |k: i64, joint: u32| SideRow {
+        t_s: k as f64 * 1e-3 + 1.5,
+        x: k as f64 * 0.1 + joint as f64,
+        v: -(k as f64) / 3.0,
+        force: f64::NAN,
+        joint,
+        ..SideRow::default()
+    };
+    let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
+    f.declare::<SideRow>("/slave").unwrap();
+    let names = vec!["shoulder".to_string(), "elbow".to_string()];
+    let mut joints = JointStates::declare(&mut f, "/slave/joint_states", names).unwrap();
+    let rows: Vec<SideRow> = [(0, 0), (0, 1), (1, 0), (2, 0), (2, 1)].map(|(k, j)| row(k, j)).to_vec();
+    for r in &rows {
+        f.write("/slave", r).unwrap();
+        let value = JointValue { position: r.x, velocity: r.v, effort: r.force };
+        joints.push(&mut f, r.log_time_ns(), r.joint as usize, value).unwrap();
+    }
+    joints.flush(&mut f).unwrap();
+    let bytes = f.finish().unwrap().into_inner();
+
+    let mut got = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/slave/joint_states" {
+            continue;
+        }
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("sensor_msgs/msg/JointState", "ros2msg"));
+        assert_eq!(std::str::from_utf8(&schema.data).unwrap(), JOINT_STATE_SCHEMA);
+        assert_eq!(m.channel.message_encoding, "cdr");
+        got.push((m.log_time, from_cdr::<JointState>(&m.data).unwrap()));
+    }
+    let steps: [&[SideRow]; 3] = [&rows[0..2], &rows[2..3], &rows[3..5]];
+    assert_eq!(got.len(), steps.len());
+    for ((log_time, js), step) in got.iter().zip(steps) {
+        let t_ns = (step[0].t_s * 1e9).round() as u64;
+        assert_eq!(*log_time, t_ns);
+        assert_eq!(js.header.stamp.unix_ns() as u64, t_ns);
+        assert_eq!(js.header.frame_id, "");
+        assert_eq!(js.name, ["shoulder", "elbow"][..step.len()]);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&js.position), bits(&step.iter().map(|r| r.x).collect::<Vec<_>>()));
+        assert_eq!(bits(&js.velocity), bits(&step.iter().map(|r| r.v).collect::<Vec<_>>()));
+        assert_eq!(bits(&js.effort), bits(&step.iter().map(|r| r.force).collect::<Vec<_>>()));
+    }
+    // Our reader lays a JointState out by field path; the side's other topics are as they were.
+    let r = read(&bytes).unwrap();
+    let first = &r.topics["/slave/joint_states"].messages[0].1;
+    let text: Vec<String> = first.iter().map(|(n, v)| format!("{n}={}", v.csv_text())).collect();
+    assert_eq!(
+        text,
+        [
+            "header.stamp.sec=1",
+            "header.stamp.nanosec=500000000",
+            "header.frame_id=",
+            "name[0]=shoulder",
+            "name[1]=elbow",
+            "position[0]=0",
+            "position[1]=1",
+            "velocity[0]=-0",
+            "velocity[1]=-0",
+            "effort[0]=NaN",
+            "effort[1]=NaN",
+        ]
+    );
+    assert_eq!(r.topics["/slave/plant"].messages.len(), rows.len());
+}
+
+/// A raw channel declared twice is one channel; its messages are in the summary's
+/// statistics and indexes like the rows'; a joint past the names given is `jointN`.
+#[test]
+fn raw_channels_are_counted_and_indexed_and_unnamed_joints_numbered() {
+    let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
+    let a = f.declare_raw("/x", "sensor_msgs/msg/JointState", JOINT_STATE_SCHEMA).unwrap();
+    assert_eq!(f.declare_raw("/x", "sensor_msgs/msg/JointState", JOINT_STATE_SCHEMA).unwrap(), a);
+    let mut joints = JointStates::declare(&mut f, "/master/joint_states", vec!["a".into()]).unwrap();
+    for k in 0..3 {
+        let value = |p: f64| JointValue { position: p, velocity: 0.0, effort: 0.0 };
+        joints.step(&mut f, k * 1_000_000, [value(1.0), value(2.0), value(3.0)]).unwrap();
+    }
+    let bytes = f.finish().unwrap().into_inner();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let stats = summary.stats.as_ref().unwrap();
+    assert_eq!((stats.message_count, stats.channel_count, stats.schema_count), (3, 2, 1));
+    assert_eq!((stats.message_start_time, stats.message_end_time), (0, 2_000_000));
+    let mut indexed = 0;
+    for chunk in &summary.chunk_indexes {
+        for (channel, entries) in summary.read_message_indexes(&bytes, chunk).unwrap() {
+            for e in &entries {
+                let m = summary.seek_message(&bytes, chunk, e).unwrap();
+                assert_eq!(channel.topic, "/master/joint_states");
+                let js: common::ros2::JointState = common::ros2::from_cdr(&m.data).unwrap();
+                assert_eq!(js.name, ["a", "joint2", "joint3"]);
+                assert_eq!(js.position, [1.0, 2.0, 3.0]);
+                indexed += 1;
+            }
+        }
+    }
+    assert_eq!(indexed, 3);
+}
+
+/// The bytes of a JointState message of one joint, derived by hand from XCDR1: the
+/// header; `sec`, `nanosec`; `frame_id` (length 1, the NUL); 3 bytes of padding to the
+/// names' count, the count, "a" (length 2, `a`, NUL); 2 bytes of padding to the
+/// positions' count, the count, the float64 (already at 8); each of the other two arrays
+/// a count, 4 bytes of padding and the float64.
+#[test]
+fn a_joint_state_is_xcdr1_as_ros_2_writes_it() {
+    let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap();
+    let mut joints = JointStates::declare(&mut f, "/master/joint_states", vec!["a".into()]).unwrap();
+    joints.step(&mut f, 1_000_000_002, [JointValue { position: 1.0, velocity: 2.0, effort: 3.0 }]).unwrap();
+    let bytes = f.finish().unwrap().into_inner();
+    let m = mcap::MessageStream::new(&bytes).unwrap().next().unwrap().unwrap();
+    let mut want = vec![0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0];
+    want.extend([1, 0, 0, 0, 2, 0, 0, 0, b'a', 0, 0, 0]);
+    want.extend([1, 0, 0, 0]);
+    want.extend(1.0f64.to_le_bytes());
+    for v in [2.0f64, 3.0] {
+        want.extend([1, 0, 0, 0, 0, 0, 0, 0]);
+        want.extend(v.to_le_bytes());
+    }
+    assert_eq!(m.data.as_ref(), want.as_slice());
+    assert_eq!(m.log_time, 1_000_000_002);
+}

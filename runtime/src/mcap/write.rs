@@ -82,6 +82,10 @@ impl Put for Vec<u8> {
     }
 }
 
+/// A channel declared with [`McapFile::declare_raw`], for [`McapFile::write_raw`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RawChannel(u16);
+
 /// A schema or channel as declared: kept for the summary section.
 #[derive(Debug)]
 struct Schema {
@@ -241,6 +245,44 @@ impl<W: Write> McapFile<W> {
         }
         self.groups.push((ty, prefix.to_string(), ids));
         Ok(self.groups.len() - 1)
+    }
+
+    /// A channel on `topic` whose messages the caller encodes (CDR of the `ros2msg`
+    /// schema `schema_name` with definition `schema_text`), declared on first use like
+    /// [`McapFile::declare`]; declaring the same topic and schema again gives the same channel.
+    pub fn declare_raw(&mut self, topic: &str, schema_name: &str, schema_text: &str) -> anyhow::Result<RawChannel> {
+        let schema = self.schema(schema_name, schema_text.to_string());
+        if let Some(i) = self.channels.iter().position(|c| c.topic == topic && c.schema_id == schema) {
+            return Ok(RawChannel(i as u16 + 1));
+        }
+        anyhow::ensure!(self.channels.len() + 1 < u16::MAX as usize, "more than 65534 channels");
+        Ok(RawChannel(self.channel(schema, topic.to_string())))
+    }
+
+    /// Writes `data`, a message already encoded, on `channel` at `log_time_ns` of run time.
+    pub fn write_raw(&mut self, channel: RawChannel, log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
+        let RawChannel(channel) = channel;
+        anyhow::ensure!((1..=self.channels.len()).contains(&(channel as usize)), "no channel {channel}");
+        self.chunk_times = Some(
+            self.chunk_times.map_or((log_time_ns, log_time_ns), |(a, b)| (a.min(log_time_ns), b.max(log_time_ns))),
+        );
+        let at = self.chunk.len();
+        let ch = &mut self.channels[channel as usize - 1];
+        ch.index.push((log_time_ns, at as u64));
+        ch.messages += 1;
+        let c = &mut self.chunk;
+        c.open(op::MESSAGE);
+        c.u16(channel);
+        c.u32(self.seq);
+        c.u64(log_time_ns);
+        c.u64(log_time_ns);
+        c.extend_from_slice(data);
+        c.close(at);
+        self.seq = self.seq.wrapping_add(1);
+        if self.chunk.len() >= CHUNK_BYTES {
+            self.close_chunk()?;
+        }
+        Ok(())
     }
 
     /// Whether group `i` holds rows of type `ty` written under `prefix` in `group`.

@@ -1,12 +1,14 @@
 //! The side's MCAP recording (`trace.mcap`), on its own writer thread like the CSV
 //! files of [`super`]: the loop hands it typed rows over a bounded queue it never waits
-//! on nor wakes; the thread takes them every [`super::POLL`], writes them on their topics and closes a chunk and flushes it every
+//! on nor wakes; the thread takes them every [`super::POLL`], writes them on their topics
+//! (and each step's trace rows, one a joint, as one JointState on `/<role>/joint_states`)
+//! and closes a chunk and flushes it every
 //! [`FLUSH_EVERY`], so that after a crash the file reads up to its last flushed chunk
 //! (`crate::mcap::read`). A full queue or a failed write loses rows, counted, never a step.
 
 use super::{Counts, RecordStats, Recorder};
-use crate::mcap::McapFile;
-use common::output::{InboxRow, SideRow};
+use crate::mcap::{JointStates, JointValue, McapFile, JOINT_STATES};
+use common::output::{InboxRow, SideRow, Topics};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -98,13 +100,26 @@ pub fn path_in(out: &Path, rejoining: bool) -> PathBuf {
 }
 
 impl Tape {
-    /// Creates `path` with the header, the `side` metadata (`pairs`) and the scenario
-    /// attached, its topics under `/<role>`, and starts the writer.
+    /// [`Tape::create_named`] with the joints named `joint1`, `joint2`, ...
     pub fn create(path: &Path, role: &str, pairs: Vec<(String, String)>, scenario: &[u8]) -> anyhow::Result<Self> {
+        Self::create_named(path, role, pairs, scenario, Vec::new())
+    }
+
+    /// Creates `path` with the header, the `side` metadata (`pairs`) and the scenario
+    /// attached, its topics under `/<role>` (the rows' and `joint_states`, whose joints
+    /// are named `joint_names` in joint order), and starts the writer.
+    pub fn create_named(
+        path: &Path,
+        role: &str,
+        pairs: Vec<(String, String)>,
+        scenario: &[u8],
+        joint_names: Vec<String>,
+    ) -> anyhow::Result<Self> {
         let mut f = McapFile::create(path)?;
         let prefix = format!("/{role}");
         f.declare::<SideRow>(&prefix)?;
         f.declare::<InboxRow>(&prefix)?;
+        let joints = JointStates::declare(&mut f, &format!("{prefix}/{JOINT_STATES}"), joint_names)?;
         f.metadata("side", pairs.into_iter().collect())?;
         f.attach("scenario.toml", "application/toml", scenario, 0)?;
         f.flush()?;
@@ -115,7 +130,7 @@ impl Tape {
             let (counts, shown) = (counts.clone(), shown.clone());
             std::thread::Builder::new()
                 .name("mcap-recorder".into())
-                .spawn(move || write_items(f, &prefix, rx, &shown, &counts))?
+                .spawn(move || write_items(f, joints, &prefix, rx, &shown, &counts))?
         };
         Ok(Self { feed: Feed { tx: Some(tx), path: shown, counts }, handle: Some(handle) })
     }
@@ -154,10 +169,19 @@ impl Logged for InboxRow {
     }
 }
 
-/// The writer thread: every [`super::POLL`] the messages queued, a chunk closed and
+/// The writer thread: every [`super::POLL`] the messages queued (each trace row also
+/// into its step's JointState, written when the next step's first row comes and at the
+/// end), a chunk closed and
 /// flushed every [`FLUSH_EVERY`] while rows are pending; the first error stops the file (logged once)
 /// and from then on rows are only counted.
-fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receiver<Item>, path: &str, c: &Counts) {
+fn write_items(
+    mut f: McapFile<BufWriter<File>>,
+    mut joints: JointStates,
+    prefix: &str,
+    rx: mpsc::Receiver<Item>,
+    path: &str,
+    c: &Counts,
+) {
     let mut unflushed = 0u64;
     let mut failed = false;
     let mut last_flush = Instant::now();
@@ -175,7 +199,10 @@ fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receive
                 continue;
             }
             let written = match &item {
-                Item::Trace(row) => f.write(prefix, row),
+                Item::Trace(row) => f.write(prefix, row).and_then(|()| {
+                    let value = JointValue { position: row.x, velocity: row.v, effort: row.force };
+                    joints.push(&mut f, row.log_time_ns(), row.joint as usize, value)
+                }),
                 Item::Inbox(row) => f.write(prefix, row),
             };
             match written {
@@ -197,7 +224,10 @@ fn write_items(mut f: McapFile<BufWriter<File>>, prefix: &str, rx: mpsc::Receive
     if failed {
         return;
     }
-    let done = f.finish().and_then(|w| Ok(w.into_inner().map_err(|e| e.into_error())?.sync_all()?));
+    let done = joints
+        .flush(&mut f)
+        .and_then(|()| f.finish())
+        .and_then(|w| Ok(w.into_inner().map_err(|e| e.into_error())?.sync_all()?));
     match done {
         Ok(()) => {
             c.written.fetch_add(unflushed, Ordering::Relaxed);
@@ -234,5 +264,46 @@ mod tests {
         assert_eq!(stats.bytes_written, std::fs::metadata(&path).unwrap().len());
         assert_eq!(path_in(dir.path(), true), dir.path().join("trace.2.mcap"));
         assert_eq!(path_in(dir.path(), false), path);
+    }
+
+    /// A side of two joints: its thread gathers each step's two trace rows into one
+    /// JointState on `/master/joint_states` (the last step at the end), and counts rows,
+    /// not messages.
+    #[test]
+    fn a_steps_trace_rows_are_one_joint_state() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = path_in(dir.path(), false);
+        let names = vec!["j1".to_string(), "j2".to_string()];
+        let tape = Tape::create_named(&path, "master", Vec::new(), b"", names).unwrap();
+        let feed = tape.feed();
+        let row = |k: u32, joint: u32| SideRow {
+            t_s: k as f64 * 1e-3,
+            x: 0.1 * k as f64 + joint as f64,
+            v: 0.7 * k as f64,
+            force: -1.25 * joint as f64,
+            joint,
+            ..SideRow::default()
+        };
+        let rows: Vec<SideRow> = (0..4).flat_map(|k| [row(k, 0), row(k, 1)]).collect();
+        rows.iter().for_each(|r| feed.put(Item::Trace(*r)));
+        drop(feed);
+        let stats = tape.finish();
+        assert_eq!((stats.rows_written, stats.rows_lost, stats.error), (8, 0, None));
+        let r = crate::mcap::read(&std::fs::read(&path).unwrap()).unwrap();
+        assert_eq!(r.topics["/master/plant"].messages.len(), 8);
+        let js = &r.topics["/master/joint_states"];
+        assert_eq!(js.schema_name, "sensor_msgs/msg/JointState");
+        assert_eq!(js.messages.len(), 4);
+        for (k, (t, fields)) in js.messages.iter().enumerate() {
+            assert_eq!(*t, k as u64 * 1_000_000);
+            let value = |name: &str| fields.iter().find(|(n, _)| n == name).map(|(_, v)| v.csv_text()).unwrap();
+            let step = &rows[2 * k..2 * k + 2];
+            assert_eq!((value("name[0]"), value("name[1]")), ("j1".into(), "j2".into()));
+            for (j, r) in step.iter().enumerate() {
+                assert_eq!(value(&format!("position[{j}]")), r.x.to_string());
+                assert_eq!(value(&format!("velocity[{j}]")), r.v.to_string());
+                assert_eq!(value(&format!("effort[{j}]")), r.force.to_string());
+            }
+        }
     }
 }

@@ -61,7 +61,8 @@ pub(super) fn open_recording(side: &SideConfig<'_>, started: &Started) -> Result
             ("step_ns".into(), start.step_ns.to_string()),
         ]);
         let scenario_text = std::fs::read(out.join("scenario.toml")).unwrap_or_default();
-        Some(Tape::create(&tape::path_in(out, rejoining), role, pairs, &scenario_text)?)
+        let names = crate::mcap::joint_names(&side.scenario, side.role);
+        Some(Tape::create_named(&tape::path_in(out, rejoining), role, pairs, &scenario_text, names)?)
     } else {
         None
     };
