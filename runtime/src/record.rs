@@ -87,7 +87,10 @@ impl<T: Line> Recorder<T> {
         let counts = Arc::new(Counts::default());
         let handle = {
             let counts = counts.clone();
-            std::thread::Builder::new().name("recorder".into()).spawn(move || write_rows(w, rx, &shown, &counts))?
+            std::thread::Builder::new().name("recorder".into()).spawn(move || {
+                crate::rt::yield_to_the_loop();
+                write_rows(w, rx, &shown, &counts)
+            })?
         };
         Ok(Self { tx: Some(tx), handle: Some(handle), path: path.display().to_string(), counts })
     }

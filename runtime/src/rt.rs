@@ -178,6 +178,21 @@ impl Drop for RtGuard {
     }
 }
 
+/// The niceness of a recording thread ([`yield_to_the_loop`]).
+pub const WRITER_NICE: i32 = 10;
+
+/// Lowers the calling thread (a recorder's writer) to niceness [`WRITER_NICE`], so that
+/// the loop's thread, at 0, takes the CPU from it at once when they contend (on a
+/// machine with fewer cores than busy threads), while it keeps a share under load: a
+/// writer's burst of formatting delays no step. Best effort: a system that refuses
+/// leaves it as it was.
+pub fn yield_to_the_loop() {
+    // The crate maps priority 22 of 0..=99 to niceness 10 under SCHED_OTHER.
+    let Ok(value) = ThreadPriorityValue::try_from(22u8) else { return };
+    let normal = ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Other);
+    let _ = set_thread_priority_and_policy(thread_native_id(), ThreadPriority::Crossplatform(value), normal);
+}
+
 /// The CPUs the process may run on (its affinity at start-up, from the main thread's
 /// point of view: the calling thread's).
 fn allowed_cpus() -> Result<Vec<usize>, RtError> {
@@ -206,6 +221,24 @@ pub fn current_policy() -> Result<(i32, i32), RtError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The calling thread's niceness, field 19 of `/proc/thread-self/stat`.
+    fn niceness() -> i32 {
+        let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap();
+        let rest = stat.rsplit_once(')').map(|(_, r)| r.to_string()).unwrap();
+        rest.split_whitespace().nth(19 - 3).unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn a_writer_thread_yields_to_the_loop_at_niceness_ten_and_no_other_thread_does() {
+        let before = niceness();
+        let writer = std::thread::spawn(|| {
+            yield_to_the_loop();
+            (niceness(), current_policy().unwrap())
+        });
+        assert_eq!(writer.join().unwrap(), (WRITER_NICE, (0, 0)), "SCHED_OTHER at nice 10");
+        assert_eq!(niceness(), before, "the spawning thread keeps its own");
+    }
 
     #[test]
     fn without_rt_nothing_is_prepared_and_no_flag_is_passed_on() {

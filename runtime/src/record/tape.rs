@@ -128,9 +128,10 @@ impl Tape {
         let shown: Arc<str> = path.display().to_string().into();
         let handle = {
             let (counts, shown) = (counts.clone(), shown.clone());
-            std::thread::Builder::new()
-                .name("mcap-recorder".into())
-                .spawn(move || write_items(f, joints, &prefix, rx, &shown, &counts))?
+            std::thread::Builder::new().name("mcap-recorder".into()).spawn(move || {
+                crate::rt::yield_to_the_loop();
+                write_items(f, joints, &prefix, rx, &shown, &counts)
+            })?
         };
         Ok(Self { feed: Feed { tx: Some(tx), path: shown, counts }, handle: Some(handle) })
     }
