@@ -662,7 +662,8 @@ fn a_peer_of_another_wire_version_is_named_when_the_handshake_times_out() {
         let named = log.contains("a process of wire version 3 is on this run's control key");
         if other_version {
             assert_eq!(status.code(), Some(2), "{log}");
-            assert!(named && log.contains("this build speaks wire version 4"), "{log}");
+            let ours = format!("this build speaks wire version {}", common::wire::WIRE_VERSION);
+            assert!(named && log.contains(&ours), "{log}");
         } else {
             assert_eq!(status.code(), Some(1), "{log}");
             assert!(!named, "{log}");
