@@ -196,10 +196,15 @@ impl Run {
         let mut text = std::fs::read_to_string(scenario("paper-nominal.toml")).unwrap();
         let at = text.find("[delay]").unwrap();
         text.truncate(at); // the sections from [delay] on: theirs below, the rest defaults
-        let path = dir.join("device.toml");
         let watch = "\n[ros2_watch]\nenabled = true\ndomain_id = 5\nevery = 10\n";
         let plant = "\n[master.plant]\nkind = \"external\"\nstate_timeout_s = 0.2\n";
-        std::fs::write(&path, format!("{text}{extra}{watch}{plant}")).unwrap();
+        Run::of(dir, name, &format!("{text}{extra}{watch}{plant}"))
+    }
+
+    /// A run of the scenario `text` (written into `dir`).
+    fn of(dir: &Path, name: &str, text: &str) -> Run {
+        let path = dir.join("device.toml");
+        std::fs::write(&path, text).unwrap();
         Run { dir: dir.into(), scenario: path, name: name.into(), ports: [free_port(), free_port(), free_port()] }
     }
 
@@ -231,6 +236,56 @@ impl Run {
         let text = std::fs::read_to_string(self.dir.join(role).join("trace.csv")).unwrap_or_default();
         let last = text.lines().last().unwrap_or("");
         last.split(',').next().and_then(|t| t.parse().ok()).unwrap_or(-1.0)
+    }
+}
+
+/// `[ros2_watch]` of sides of two joints (the two-link arm): each side's JointState names
+/// both of its joints, `<side>_joint1` and `<side>_joint2`, with both joints' values.
+#[test]
+fn the_ros2_watch_of_two_joints_publishes_both() {
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let mut text = std::fs::read_to_string(scenario("two-link-arm.toml")).unwrap();
+    text.push_str("\n[ros2_watch]\nenabled = true\ndomain_id = 6\nevery = 10\n");
+    let run = Run::of(dir.path(), &format!("dev{}w", std::process::id()), &text);
+    let duration = 3.0;
+    let mut procs = vec![run.spawn("emulator", "emulator", duration), run.spawn("slave", "slave", duration)];
+    procs.push(run.spawn("master", "master", duration));
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config.insert_json5("connect/endpoints", &format!("[\"{}\"]", endpoint(run.ports[0]))).unwrap();
+    let session = zenoh::open(config).wait().unwrap();
+    use common::ros2::{self, JointState};
+    type Seen = std::sync::Arc<std::sync::Mutex<Vec<JointState>>>;
+    let seen: [Seen; 2] = Default::default();
+    let subs: Vec<_> = ["master", "slave"]
+        .iter()
+        .zip(&seen)
+        .map(|(side, sink)| {
+            let sink = sink.clone();
+            let key = ros2::topic_key(6, &format!("/teleop/{side}/joint_state"), &ros2::JOINT_STATE);
+            session
+                .declare_subscriber(key)
+                .callback(move |s| sink.lock().unwrap().push(ros2::from_cdr(&s.payload().to_bytes()).unwrap()))
+                .wait()
+                .unwrap()
+        })
+        .collect();
+    let enough = || seen.iter().all(|s| s.lock().unwrap().len() > 100);
+    wait_until(enough, Duration::from_secs(60), "100 JointState of each side");
+    drop(subs);
+    let _ = session.close().wait();
+    finish(&mut procs);
+    for (side, seen) in ["master", "slave"].iter().zip(&seen) {
+        let seen = seen.lock().unwrap();
+        let names = [format!("{side}_joint1"), format!("{side}_joint2")];
+        assert!(seen.iter().all(|j| j.name == names), "{side}: {:?}", seen[0].name);
+        let finite = |v: &[f64]| v.len() == 2 && v.iter().all(|x| x.is_finite());
+        assert!(seen.iter().all(|j| finite(&j.position) && finite(&j.velocity) && finite(&j.effort)), "{side}");
+        // The joints are two: the elbow starts at 0.3 rad, the shoulder where the paper's joint does.
+        assert!(seen.iter().any(|j| j.position[0] != j.position[1]), "{side}: one joint's values twice");
     }
 }
 
