@@ -183,8 +183,6 @@ pub struct ExternalPlant {
 /// An external plant's device as a node reads it at a step's start.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reading {
-    /// Whether a state has come.
-    pub measured: bool,
     /// The freshest state's age at the step (`None`: no state yet).
     pub age_ns: Option<i64>,
     /// No state, or one older than the timeout: the side is in safe mode.
@@ -213,7 +211,7 @@ impl ExternalPlant {
         let (age_ns, fault) = self.device.judge(t_ns, &self.setup);
         // Carried forward no further than the timeout: a stale state is not guessed on.
         let forward_s = age_ns.unwrap_or(0).min(self.setup.state_timeout_ns) as f64 * 1e-9;
-        Reading { measured: self.device.freshest.is_some(), age_ns, fault, forward_s }
+        Reading { age_ns, fault, forward_s }
     }
 
     /// Joint `j`'s measured position carried forward to the step read as `r`, and its

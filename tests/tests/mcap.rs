@@ -305,22 +305,15 @@ fn topic_prefix(t: &runtime::mcap::TopicRead, k: usize) -> runtime::mcap::TopicR
     runtime::mcap::TopicRead { messages: t.messages[..k].to_vec(), ..t.clone() }
 }
 
-/// `teleop run --live`: a WebSocket client offers `foxglove.websocket.v1`, gets
-/// serverInfo and the advertised channels, subscribes to two of them and receives
-/// Message Data frames whose CDR payloads are, bit for bit, the side's trace row and the
-/// run's trace row at the frame's time, 100 per second of run time. The sides' replays
-/// of that run are exact: the live view changed nothing they computed.
-#[test]
-fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
-    use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest, Message};
-    let _one = exclusive();
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("live");
-    let port = free_port();
-    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string(), s("--scheme"), s("proposed")];
-    args.extend([s("--duration"), s("4"), s("--out"), out.display().to_string()]);
-    args.extend([s("--live"), format!("127.0.0.1:{port}")]);
-    let mut run = spawn("teleop-run", &bin("teleop"), &args, dir.path());
+/// A Foxglove WebSocket client of the live view on `port` once it listens, with its
+/// handshake's response.
+fn live_client(
+    port: u16,
+) -> (
+    tokio_tungstenite::tungstenite::WebSocket<std::net::TcpStream>,
+    tokio_tungstenite::tungstenite::handshake::client::Response,
+) {
+    use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest};
     let mut stream = None;
     wait_until(
         || {
@@ -334,7 +327,26 @@ fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
     stream.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
     let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
     req.headers_mut().insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
-    let (mut ws, resp) = tungstenite::client(req, stream).unwrap();
+    tungstenite::client(req, stream).unwrap()
+}
+
+/// `teleop run --live`: a WebSocket client offers `foxglove.websocket.v1`, gets
+/// serverInfo and the advertised channels, subscribes to two of them and receives
+/// Message Data frames whose CDR payloads are, bit for bit, the side's trace row and the
+/// run's trace row at the frame's time, 100 per second of run time. The sides' replays
+/// of that run are exact: the live view changed nothing they computed.
+#[test]
+fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
+    use tokio_tungstenite::tungstenite::{self, Message};
+    let _one = exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("live");
+    let port = free_port();
+    let mut args = vec![s("run"), scenario("paper-nominal.toml").display().to_string(), s("--scheme"), s("proposed")];
+    args.extend([s("--duration"), s("4"), s("--out"), out.display().to_string()]);
+    args.extend([s("--live"), format!("127.0.0.1:{port}")]);
+    let mut run = spawn("teleop-run", &bin("teleop"), &args, dir.path());
+    let (mut ws, resp) = live_client(port);
     assert_eq!(resp.headers()["sec-websocket-protocol"], "foxglove.websocket.v1");
     let mut json = || -> serde_json::Value {
         match ws.read().unwrap() {
@@ -421,7 +433,7 @@ fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
 /// frame's time.
 #[test]
 fn the_live_view_of_two_joints_sends_each_joint_on_its_own_channels() {
-    use tokio_tungstenite::tungstenite::{self, client::IntoClientRequest, Message};
+    use tokio_tungstenite::tungstenite::{self, Message};
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("live");
@@ -430,20 +442,7 @@ fn the_live_view_of_two_joints_sends_each_joint_on_its_own_channels() {
     args.extend([s("--duration"), s("3"), s("--out"), out.display().to_string(), s("--trace"), s("csv")]);
     args.extend([s("--live"), format!("127.0.0.1:{port}")]);
     let mut run = spawn("teleop-run", &bin("teleop"), &args, dir.path());
-    let mut stream = None;
-    wait_until(
-        || {
-            stream = std::net::TcpStream::connect(("127.0.0.1", port)).ok();
-            stream.is_some()
-        },
-        Duration::from_secs(30),
-        "the live view to listen",
-    );
-    let stream = stream.unwrap();
-    stream.set_read_timeout(Some(Duration::from_millis(500))).unwrap();
-    let mut req = format!("ws://127.0.0.1:{port}/").into_client_request().unwrap();
-    req.headers_mut().insert("sec-websocket-protocol", "foxglove.websocket.v1".parse().unwrap());
-    let (mut ws, _) = tungstenite::client(req, stream).unwrap();
+    let (mut ws, _) = live_client(port);
     let mut json = || -> serde_json::Value {
         match ws.read().unwrap() {
             Message::Text(t) => serde_json::from_str(t.as_str()).unwrap(),

@@ -161,14 +161,7 @@ impl<L: SideLaw> MasterNode<L> {
         // An external plant is measured: its freshest state replaces the integrated one
         // (carried forward to the step), and the operator filter (the operator's model)
         // runs on the measured position.
-        let measured = self.core.measured(t_ns);
-        if let Some(motion) = measured.as_ref().and_then(|d| d.motion.as_ref()) {
-            for (j, &m) in motion.iter().enumerate() {
-                self.plants[j].place(&mut self.x[j], m);
-            }
-        }
-        let device = measured.as_ref().map(|d| d.reading);
-        let measured_fh = measured.map(|d| d.force);
+        let (device, measured_fh) = self.core.measure(t_ns, &self.plants, &mut self.x);
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);
         let t = t_ns as f64 * 1e-9;

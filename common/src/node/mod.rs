@@ -30,7 +30,7 @@ pub use slave::SlaveNode;
 use crate::align::{Alignment, SyncInfo};
 use crate::history::History;
 use crate::law::{Energy, Port, Predicted, Predictions, SideLaw, Signals, StepInputs};
-use crate::plant::{ExternalPlant, Motion, PlantState, Reading};
+use crate::plant::{ExternalPlant, Plant, PlantState, Reading};
 use crate::role::Role;
 use crate::sample::{JointSample, PerJoint, Sample};
 pub use crate::setup::{lookup_time, DelayEstimate, JointSetup, NodeSetup, UsedDelays};
@@ -298,14 +298,23 @@ impl<L: SideLaw> Core<L> {
         }
     }
 
-    /// With an external plant: the device as read at `t_ns`, every joint's measured
-    /// motion and force.
-    fn measured(&self, t_ns: i64) -> Option<Measured> {
-        let e = self.external.as_ref()?;
+    /// With an external plant: reads the device at `t_ns`, puts every joint's measured
+    /// motion (carried forward to the step) in place of its integrated one in `x`, and
+    /// returns the reading and every joint's measured force from outside.
+    fn measure<P: Plant>(
+        &self,
+        t_ns: i64,
+        plants: &[P],
+        x: &mut [P::State],
+    ) -> (Option<Reading>, Option<PerJoint<f64>>) {
+        let Some(e) = self.external.as_ref() else { return (None, None) };
         let reading = e.read(t_ns);
-        let n = self.setup.joints.len();
-        let motion = reading.measured.then(|| (0..n).map(|j| e.motion(&reading, j).unwrap_or_default()).collect());
-        Some(Measured { reading, motion, force: (0..n).map(|j| e.force(&reading, j)).collect() })
+        for (j, (plant, x)) in plants.iter().zip(x.iter_mut()).enumerate() {
+            if let Some(m) = e.motion(&reading, j) {
+                plant.place(x, m);
+            }
+        }
+        (Some(reading), Some((0..plants.len()).map(|j| e.force(&reading, j)).collect()))
     }
 
     /// Every joint's law's held inputs of a step: `sent_delay` is this side's outgoing
@@ -416,17 +425,6 @@ struct StageReport {
     force: f64,
     /// The law's port (`None` in safe mode).
     port: Option<Port>,
-}
-
-/// An external plant's device as read at a step's start.
-#[derive(Debug, Clone)]
-struct Measured {
-    reading: Reading,
-    /// Every joint's measured motion carried forward to the step (`None` before the
-    /// first state).
-    motion: Option<PerJoint<Motion>>,
-    /// Every joint's measured force from outside, predicted over the step.
-    force: PerJoint<f64>,
 }
 
 /// What a node's step produced for the whole side, for [`Core::finish`].

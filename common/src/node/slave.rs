@@ -137,14 +137,7 @@ impl<L: SideLaw> SlaveNode<L> {
         let o = self.core.link.observe(&self.core.setup, t_ns, arrived, Role::Slave);
         // An external plant is measured: its freshest state replaces the integrated one
         // (carried forward to the step).
-        let measured = self.core.measured(t_ns);
-        if let Some(motion) = measured.as_ref().and_then(|d| d.motion.as_ref()) {
-            for (j, &m) in motion.iter().enumerate() {
-                self.plants[j].place(&mut self.x[j], m);
-            }
-        }
-        let device = measured.as_ref().map(|d| d.reading);
-        let measured_fe = measured.map(|d| d.force);
+        let (device, measured_fe) = self.core.measure(t_ns, &self.plants, &mut self.x);
         let fault = device.is_some_and(|d| d.fault);
         let safe = self.safe(t_ns, o.stale || fault);
         self.hold = match (safe, self.hold.take()) {

@@ -10,6 +10,7 @@
 
 mod joints;
 mod read;
+mod records;
 #[cfg(test)]
 mod tests;
 mod write;
