@@ -376,7 +376,8 @@ fn a_killed_device_puts_its_side_in_safe_mode_until_it_is_started_again() {
 
 /// While the master's device drives the run, an intruder publishes on the master's
 /// state key every 5 ms for 3 s: garbage bytes, a state with a NaN velocity, one with
-/// an infinite force, a state of another run, and a peer's sample (a foreign kind);
+/// an infinite force, a state of another run, a state of two joints (the master has
+/// one), and a peer's sample (a foreign kind);
 /// each forged state carries a marker position. The master counts every one as
 /// undecodable or foreign, none is in its inbox or its trajectory, and replay from the inbox is exact (the node saw the inbox's states and no
 /// other). The run also has `[ros2_watch]` on: the intruder's session hears the master's
