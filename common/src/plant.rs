@@ -13,9 +13,11 @@
 pub mod arm;
 mod coupled;
 pub mod dynamics;
+mod environment;
 
 pub use coupled::{ArmSetup, Coupling};
 pub use dynamics::{MasterPlant, Motion, OperatorDrive, Plant, SlavePlant};
+pub use environment::Environment;
 
 use crate::law::Integrable;
 use crate::model::Models;
@@ -285,10 +287,12 @@ where
 }
 
 /// One joint of a [`SimulatedDevice`] as the scenario gives it: its models, initial
-/// state, the operator's `Fhext(t)` (ignored on the slave) and the additive disturbance.
+/// state, the operator's `Fhext(t)` (ignored on the slave), the environment (ignored on
+/// the master) and the additive disturbance.
 #[derive(Debug, Clone)]
 pub struct DeviceJoint<'a> {
     pub models: &'a Models,
+    pub environment: Environment,
     pub x0: f64,
     pub v0: f64,
     pub force: Signal,
@@ -307,7 +311,8 @@ impl SimulatedDevice {
                 DeviceArm::Master(plants, states)
             }
             _ => {
-                let plants: PerJoint<SlavePlant> = joints.iter().map(|j| SlavePlant::new(j.models)).collect();
+                let plants: PerJoint<SlavePlant> =
+                    joints.iter().map(|j| SlavePlant::new(j.models, j.environment)).collect();
                 let states = plants.iter().zip(joints).map(|(p, j)| p.start(at(j))).collect();
                 DeviceArm::Slave(plants, states)
             }
@@ -411,7 +416,14 @@ mod tests {
         // Ms vs' = -Fe, Fe = sigma1 vs + fn atan(vs/delta): from vs = 1 with no command the
         // velocity decays, and the measured force is the friction at that velocity.
         let models = Models::new(&Params::default());
-        let joint = DeviceJoint { models: &models, x0: 0.0, v0: 1.0, force: Signal::Zero, disturbance: Signal::Zero };
+        let joint = DeviceJoint {
+            models: &models,
+            environment: Environment::paper(&models.params),
+            x0: 0.0,
+            v0: 1.0,
+            force: Signal::Zero,
+            disturbance: Signal::Zero,
+        };
         let mut d = SimulatedDevice::new(Role::Slave, &[joint], None);
         let JointMeasurement { v: v0, force_n: f0, .. } = d.measure(0.0)[0];
         assert_eq!(f0, models.params.friction(1.0));
@@ -432,6 +444,7 @@ mod tests {
         let push = |amplitude| Signal::Sine { amplitude, omega_rad_s: 2.0, phase_rad: 0.0, offset: 0.0 };
         let joint = |x0, amplitude| DeviceJoint {
             models: &models,
+            environment: Environment::paper(&models.params),
             x0,
             v0: 0.0,
             force: push(amplitude),
@@ -473,7 +486,14 @@ mod tests {
         // At rest at 0 with Fhext = 1: Mm vm' = Fh = Gh xm + 1 = 1 at the start.
         let models = Models::new(&Params::default());
         let one = Signal::Sine { amplitude: 0.0, omega_rad_s: 1.0, phase_rad: 0.0, offset: 1.0 };
-        let joint = DeviceJoint { models: &models, x0: 0.0, v0: 0.0, force: one, disturbance: Signal::Zero };
+        let joint = DeviceJoint {
+            models: &models,
+            environment: Environment::paper(&models.params),
+            x0: 0.0,
+            v0: 0.0,
+            force: one,
+            disturbance: Signal::Zero,
+        };
         let mut d = SimulatedDevice::new(Role::Master, &[joint], None);
         assert_eq!(d.measure(0.0)[0], JointMeasurement { x: 0.0, v: 0.0, force_n: 1.0 });
         let h = 1e-4;

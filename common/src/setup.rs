@@ -2,7 +2,7 @@
 
 use crate::delay::{ChannelDelay, DelayProfile};
 use crate::model::Models;
-use crate::plant::{ArmSetup, PlantSetup};
+use crate::plant::{ArmSetup, Environment, PlantSetup};
 use crate::signal::Signal;
 
 /// How a side obtains the `That` it uses for the artificial delays.
@@ -64,6 +64,8 @@ pub struct JointSetup {
     pub operator_force: Signal,
     /// Additive disturbance on the real operator force, unknown to the predictors.
     pub operator_disturbance: Signal,
+    /// What the joint's slave touches; the predictors' models keep eq. (3) whatever it is.
+    pub environment: Environment,
     /// Additive disturbance on the real environment force, unknown to the predictors.
     pub environment_disturbance: Signal,
 }

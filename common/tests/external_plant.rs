@@ -110,12 +110,20 @@ fn co_simulated(lead_s: f64, device_ns: i64, transport_ns: i64) -> (f64, f64) {
     let j = setup.first();
     let master = DeviceJoint {
         models: &j.models,
+        environment: j.environment,
         x0: j.xm0,
         v0: j.vm0,
         force: j.operator_force.clone(),
         disturbance: Signal::Zero,
     };
-    let slave = DeviceJoint { models: &j.models, x0: j.xs0, v0: j.vs0, force: Signal::Zero, disturbance: Signal::Zero };
+    let slave = DeviceJoint {
+        models: &j.models,
+        environment: j.environment,
+        x0: j.xs0,
+        v0: j.vs0,
+        force: Signal::Zero,
+        disturbance: Signal::Zero,
+    };
     let mut devices =
         [SimulatedDevice::new(Role::Master, &[master], None), SimulatedDevice::new(Role::Slave, &[slave], None)];
     let mut channels = [VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone())];

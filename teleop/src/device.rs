@@ -166,6 +166,7 @@ impl Stepping {
             .map(|j| match role {
                 Role::Master => DeviceJoint {
                     models: &j.models,
+                    environment: j.environment,
                     x0: j.xm0,
                     v0: j.vm0,
                     force: j.operator_force.clone(),
@@ -173,6 +174,7 @@ impl Stepping {
                 },
                 _ => DeviceJoint {
                     models: &j.models,
+                    environment: j.environment,
                     x0: j.xs0,
                     v0: j.vs0,
                     force: common::signal::Signal::Zero,

@@ -51,7 +51,8 @@ pub struct SlaveNode<L: SideLaw> {
 
 impl<L: SideLaw> SlaveNode<L> {
     pub fn new(setup: NodeSetup, params: L::Params) -> Self {
-        let plants: PerJoint<SlavePlant> = setup.joints.iter().map(|j| SlavePlant::new(&j.models)).collect();
+        let plants: PerJoint<SlavePlant> =
+            setup.joints.iter().map(|j| SlavePlant::new(&j.models, j.environment)).collect();
         let x = plants.iter().zip(&setup.joints).map(|(p, j)| p.start(Motion { x: j.xs0, v: j.vs0 })).collect();
         let coupling = Coupling::new(setup.slave_arm.as_ref());
         Self { core: Core::new(setup, params, |j| [j.xs0, 0.0, 0.0], Role::Slave), plants, coupling, x, hold: None }

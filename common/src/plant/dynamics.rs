@@ -1,11 +1,12 @@
 //! The plant seam: what a node integrates for its side. A [`Plant`] owns its equations of
 //! motion and the force on it from outside; the node supplies the control force and,
 //! for a measured device, the force the device measured. [`MasterPlant`] is the master
-//! arm with the operator (eqs. 1 and 2), [`SlavePlant`] the slave arm with the
-//! environment (eqs. 1 and 3).
+//! arm with the operator (eqs. 1 and 2), [`SlavePlant`] the slave arm with its
+//! [`Environment`] (eq. 1 and the environment's force, eq. 3 by default).
 
+use super::Environment;
 use crate::law::StateVector;
-use crate::model::{Models, OperatorFilter, Params};
+use crate::model::{Models, OperatorFilter};
 use nalgebra::SVector;
 use std::fmt::Debug;
 
@@ -121,17 +122,17 @@ impl Plant for MasterPlant {
     }
 }
 
-/// The slave arm `Ms xs'' = us - Fe` (eq. 1) in contact with the environment, whose
-/// force is the friction of eq. (3) plus an additive disturbance (the drive).
+/// The slave arm `Ms xs'' = us - Fe` (eq. 1) in contact with its environment, whose
+/// force is the [`Environment`]'s plus an additive disturbance (the drive).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SlavePlant {
     ms: f64,
-    environment: Params,
+    environment: Environment,
 }
 
 impl SlavePlant {
-    pub fn new(models: &Models) -> Self {
-        Self { ms: models.params.ms, environment: models.params }
+    pub fn new(models: &Models, environment: Environment) -> Self {
+        Self { ms: models.params.ms, environment }
     }
 }
 
@@ -156,7 +157,7 @@ impl Plant for SlavePlant {
 
     #[inline(always)]
     fn outside(&self, s: &Self::State, disturbance: f64) -> f64 {
-        self.environment.friction(s[1]) + disturbance
+        self.environment.force(s[0], s[1]) + disturbance
     }
 
     #[inline(always)]
@@ -180,6 +181,7 @@ impl Plant for SlavePlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::Params;
 
     #[test]
     fn the_master_arm_is_pushed_by_the_operator_and_its_filter_runs_when_measured() {
@@ -198,9 +200,11 @@ mod tests {
     #[test]
     fn the_slave_arm_meets_the_environment_s_friction() {
         let models = Models::new(&Params::default());
-        let plant = SlavePlant::new(&models);
+        let plant = SlavePlant::new(&models, Environment::paper(&models.params));
         let s = plant.start(Motion { x: 0.0, v: 2.0 });
         assert_eq!(plant.outside(&s, 0.5), models.params.friction(2.0) + 0.5);
+        let wall = SlavePlant::new(&models, Environment::Wall { position: -0.5, k: 100.0, b: 1.0 });
+        assert_eq!(wall.outside(&s, 0.5), 100.0 * 0.5 + 2.0 + 0.5);
         let dx = plant.rates(&s, 3.0, 1.0, false);
         assert_eq!((dx[0], dx[1]), (2.0, 2.0 / models.params.ms));
         assert_eq!(plant.rates(&s, 3.0, 1.0, true), SVector::<f64, 2>::zeros());

@@ -164,6 +164,50 @@ impl Checker<'_> {
                 offset: self.finite(&format!("{field}.offset"), *offset)?,
             },
             SignalSpec::Trace { file } => Signal::Trace(self.trace(&format!("{field}.file"), file)?),
+            SignalSpec::Points { points } => {
+                let points: Vec<(f64, f64)> = points.iter().map(|&[t, v]| (t, v)).collect();
+                let pwl = PiecewiseLinear::new(&points)
+                    .map_err(|e| FieldError::new(format!("{field}.points"), e.to_string()))?;
+                Signal::Trace(pwl)
+            }
+            SignalSpec::Press { approach_n, press_at_s, press_n, hold_s, release_n, release_hold_s, ramp_s } => {
+                let f = |name: &str, v: f64| self.finite(&format!("{field}.{name}"), v);
+                let (approach, press, release) =
+                    (f("approach_n", *approach_n)?, f("press_n", *press_n)?, f("release_n", *release_n)?);
+                let ramp = self.positive(&format!("{field}.ramp_s"), *ramp_s)?;
+                let at = f("press_at_s", *press_at_s)?;
+                if at < ramp {
+                    return Err(FieldError::new(
+                        format!("{field}.press_at_s"),
+                        format!("must be at least ramp_s ({ramp}), got {at}"),
+                    ));
+                }
+                let hold = self.positive(&format!("{field}.hold_s"), *hold_s)?;
+                let release_hold = self.positive(&format!("{field}.release_hold_s"), *release_hold_s)?;
+                let mut t = at + ramp + hold;
+                let mut points = vec![(0.0, 0.0), (ramp, approach), (at, approach), (at + ramp, press), (t, press)];
+                t += ramp;
+                points.push((t, release));
+                t += release_hold;
+                points.push((t, release));
+                points.push((t + ramp, 0.0));
+                Signal::Trace(PiecewiseLinear::new(&points).map_err(|e| FieldError::new(field, e.to_string()))?)
+            }
+            SignalSpec::Chirp { amplitude, f0_hz, f1_hz, sweep_s, start_s, offset } => {
+                let f = |name: &str, v: f64| self.finite(&format!("{field}.{name}"), v);
+                let (f0, f1) = (
+                    self.positive(&format!("{field}.f0_hz"), *f0_hz)?,
+                    self.positive(&format!("{field}.f1_hz"), *f1_hz)?,
+                );
+                Signal::Chirp(crate::signal::Chirp {
+                    amplitude: f("amplitude", *amplitude)?,
+                    f0_hz: f0,
+                    f1_hz: f1,
+                    start_s: f("start_s", *start_s)?,
+                    sweep_s: self.positive(&format!("{field}.sweep_s"), *sweep_s)?,
+                    offset: f("offset", *offset)?,
+                })
+            }
             SignalSpec::External if field == "operator.force" => Signal::External,
             SignalSpec::External => return Err(FieldError::new(field, "only operator.force can be external")),
         })
@@ -188,8 +232,66 @@ impl Checker<'_> {
             DelaySpec::Trace { .. } => {
                 FieldError::new(format!("{field}.file"), format!("a segment rises with slope {rise}: {why}"))
             }
+            DelaySpec::Step { before_s, after_s, ramp_s, .. } => FieldError::new(
+                format!("{field}.ramp_s"),
+                format!("a rise of {} s over ramp_s = {ramp_s} s: {why}", after_s - before_s),
+            ),
+            DelaySpec::Spikes { height_s, rise_s, .. } => FieldError::new(
+                format!("{field}.rise_s"),
+                format!("a rise of height_s = {height_s} s over rise_s = {rise_s} s: {why}"),
+            ),
             _ => FieldError::new(field, format!("amplitude_s * omega_rad_s = {rise}: {why}")),
         })
+    }
+
+    /// The points of a step or spikes profile (a rise or fall of no duration takes a
+    /// nanosecond).
+    fn delay_points(&self, field: &str, d: &DelaySpec) -> Result<PiecewiseLinear, FieldError> {
+        let f = |name: &str, v: f64| self.finite(&format!("{field}.{name}"), v);
+        let not_negative = |name: &str, v: f64| {
+            if f(name, v)? < 0.0 {
+                return Err(FieldError::new(format!("{field}.{name}"), format!("must not be negative, got {v}")));
+            }
+            Ok(v)
+        };
+        let at_least_a_ns = |v: f64| v.max(1e-9);
+        let points = match *d {
+            DelaySpec::Step { before_s, after_s, at_s, ramp_s, .. } => {
+                let (before, after, at) =
+                    (f("before_s", before_s)?, f("after_s", after_s)?, not_negative("at_s", at_s)?);
+                let ramp = at_least_a_ns(not_negative("ramp_s", ramp_s)?);
+                vec![(0.0, before), (at.max(1e-9), before), (at.max(1e-9) + ramp, after)]
+            }
+            DelaySpec::Spikes { base_s, height_s, first_s, every_s, count, rise_s, hold_s, fall_s, .. } => {
+                let (base, height) = (f("base_s", base_s)?, f("height_s", height_s)?);
+                let first = not_negative("first_s", first_s)?.max(1e-9);
+                let (rise, hold, fall) = (
+                    at_least_a_ns(not_negative("rise_s", rise_s)?),
+                    not_negative("hold_s", hold_s)?,
+                    at_least_a_ns(not_negative("fall_s", fall_s)?),
+                );
+                let every = f("every_s", every_s)?;
+                if count > 1 && every <= rise + hold + fall {
+                    let why = format!(
+                        "must be longer than a spike (rise_s + hold_s + fall_s = {}), got {every}",
+                        rise + hold + fall
+                    );
+                    return Err(FieldError::new(format!("{field}.every_s"), why));
+                }
+                let mut points = vec![(0.0, base)];
+                for i in 0..count {
+                    let t = first + f64::from(i) * every;
+                    points.extend([(t, base), (t + rise, base + height)]);
+                    if hold > 0.0 {
+                        points.push((t + rise + hold, base + height));
+                    }
+                    points.push((t + rise + hold + fall, base));
+                }
+                points
+            }
+            _ => unreachable!("only a step or spikes profile has points"),
+        };
+        PiecewiseLinear::new(&points).map_err(|e| FieldError::new(field, e.to_string()))
     }
 
     /// A profile as written; `convention` is that of the channel it drives (`None` for an
@@ -231,6 +333,9 @@ impl Checker<'_> {
                 shape: DelayShape::Trace(self.trace(&format!("{field}.file"), file)?),
                 jitter: jitter_of(jitter)?,
             },
+            DelaySpec::Step { jitter, .. } | DelaySpec::Spikes { jitter, .. } => {
+                DelayProfile { shape: DelayShape::Trace(self.delay_points(field, d)?), jitter: jitter_of(jitter)? }
+            }
         };
         if let Some(convention) = convention {
             self.order_preserving(field, d, &profile, convention)?;

@@ -30,6 +30,7 @@ pub enum ScenarioError {
 }
 
 mod check;
+mod environment;
 mod resolve;
 mod spec;
 #[cfg(test)]
@@ -38,6 +39,7 @@ mod tests;
 use crate::error::FieldError;
 use check::{check_stable, Checker};
 pub use check::{differing_fields, fnv1a};
+pub use environment::{EnvironmentJointSpec, EnvironmentKind, EnvironmentSpec};
 pub use spec::*;
 
 /// A validated scenario, ready to build nodes and simulations from.

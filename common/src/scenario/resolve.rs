@@ -119,10 +119,7 @@ fn joint_spec(spec: &ScenarioSpec, k: usize) -> ScenarioSpec {
     }
     set(&mut o.force, &jo.force);
     set(&mut o.disturbance, &jo.disturbance);
-    for (to, from) in [(&mut e.sigma1, je.sigma1), (&mut e.delta, je.delta), (&mut e.f_n, je.f_n)] {
-        set(to, &from);
-    }
-    set(&mut e.disturbance, &je.disturbance);
+    *e = e.with(je);
     for (to, from) in [(&mut l.position_rad, jl.position_rad), (&mut l.velocity_rad_s, jl.velocity_rad_s)] {
         set(to, &from);
     }
@@ -177,6 +174,7 @@ impl Checker<'_> {
         let models = stable_models(&params)?;
         let (o, e) = (&spec.operator, &spec.environment);
         let joint = JointSetup {
+            environment: self.environment(e, &params)?,
             models,
             xm0: initial.xm,
             vm0: initial.vm,

@@ -1,5 +1,6 @@
 //! The scenario file as written: every section with its defaults (the paper's).
 
+use super::environment::{EnvironmentJointSpec, EnvironmentSpec};
 use crate::delay::DelayConvention;
 use crate::model::Params;
 use serde::Deserialize;
@@ -8,6 +9,10 @@ use std::path::PathBuf;
 
 fn one() -> f64 {
     1.0
+}
+
+fn half() -> f64 {
+    0.5
 }
 
 /// A force signal as written in the file.
@@ -27,6 +32,38 @@ pub enum SignalSpec {
     /// A CSV of `t_s,value` rows, relative to the scenario file.
     Trace {
         file: PathBuf,
+    },
+    /// `[t_s, value]` points, linear between them and held at the ends.
+    Points {
+        points: Vec<[f64; 2]>,
+    },
+    /// Approach, press and release: from 0 to `approach_n` over `ramp_s`, held until
+    /// `press_at_s`; up to `press_n` over `ramp_s`, held `hold_s`; down to `release_n`
+    /// (negative pulls back) over `ramp_s`, held `release_hold_s`; back to 0 over `ramp_s`.
+    Press {
+        approach_n: f64,
+        press_at_s: f64,
+        press_n: f64,
+        hold_s: f64,
+        #[serde(default)]
+        release_n: f64,
+        #[serde(default = "one")]
+        release_hold_s: f64,
+        #[serde(default = "half")]
+        ramp_s: f64,
+    },
+    /// A logarithmic chirp `offset + amplitude sin(phi(t))` from `f0_hz` at `start_s` to
+    /// `f1_hz` at `start_s + sweep_s` (instantaneous frequency `f0 (f1/f0)^(tau/sweep_s)`),
+    /// zero before and `offset` after.
+    Chirp {
+        amplitude: f64,
+        f0_hz: f64,
+        f1_hz: f64,
+        sweep_s: f64,
+        #[serde(default)]
+        start_s: f64,
+        #[serde(default)]
+        offset: f64,
     },
     /// Published by another program on the run's operator-force key (networked runs).
     External,
@@ -62,6 +99,30 @@ pub enum DelaySpec {
     /// A CSV of `t_s,delay_s` rows, relative to the scenario file.
     Trace {
         file: PathBuf,
+        jitter: Option<JitterSpec>,
+    },
+    /// `before_s` until `at_s`, then linearly to `after_s` over `ramp_s` (0: at once),
+    /// then `after_s`.
+    Step {
+        before_s: f64,
+        after_s: f64,
+        at_s: f64,
+        #[serde(default)]
+        ramp_s: f64,
+        jitter: Option<JitterSpec>,
+    },
+    /// `base_s`, and `count` spikes every `every_s` from `first_s`: each rises to
+    /// `base_s + height_s` over `rise_s`, stays `hold_s` and falls back over `fall_s`.
+    Spikes {
+        base_s: f64,
+        height_s: f64,
+        first_s: f64,
+        every_s: f64,
+        count: u32,
+        rise_s: f64,
+        #[serde(default)]
+        hold_s: f64,
+        fall_s: f64,
         jitter: Option<JitterSpec>,
     },
 }
@@ -192,17 +253,6 @@ pub struct OperatorJointSpec {
     pub Bhn: Option<f64>,
     pub Khn: Option<f64>,
     pub force: Option<SignalSpec>,
-    pub disturbance: Option<SignalSpec>,
-}
-
-/// `[joint.<k>.environment]`: joint `k`'s environment keys that differ from joint 1's.
-#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
-#[serde(deny_unknown_fields)]
-pub struct EnvironmentJointSpec {
-    pub sigma1: Option<f64>,
-    pub delta: Option<f64>,
-    #[serde(rename = "fn")]
-    pub f_n: Option<f64>,
     pub disturbance: Option<SignalSpec>,
 }
 
@@ -363,25 +413,6 @@ impl Default for OperatorSpec {
             force: SignalSpec::Sine { amplitude: 5.0, omega_rad_s: 1.0, phase_rad: 0.0, offset: 0.0 },
             disturbance: SignalSpec::Zero,
         }
-    }
-}
-
-/// `[environment]`: tyre friction, eq. (3).
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct EnvironmentSpec {
-    pub sigma1: f64,
-    pub delta: f64,
-    #[serde(rename = "fn")]
-    pub f_n: f64,
-    /// Added to the real environment force; unknown to the predictors (case iii).
-    pub disturbance: SignalSpec,
-}
-
-impl Default for EnvironmentSpec {
-    fn default() -> Self {
-        let p = Params::default();
-        Self { sigma1: p.sigma1, delta: p.delta, f_n: p.f_n, disturbance: SignalSpec::Zero }
     }
 }
 

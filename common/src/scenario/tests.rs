@@ -128,3 +128,97 @@ fn a_scheme_is_chosen_by_its_name() {
     assert_eq!(s.schemes, vec![Scheme::PROPOSED]);
     assert!(s.node_setup(Scheme::PROPOSED).scheme_params.is_empty());
 }
+
+#[test]
+fn environments_are_read_per_joint_with_their_own_keys() {
+    use crate::plant::Environment;
+    let s = load("joints = 3\n[environment]\nkind = \"wall\"\nk = 800.0\n[joint.2.environment]\nposition = 0.2\n[joint.3.environment]\nkind = \"hunt-crossley\"\n").unwrap();
+    let kinds: Vec<Environment> = s.joints.iter().map(|j| j.environment).collect();
+    assert_eq!(kinds[0], Environment::Wall { position: 0.5, k: 800.0, b: 5.0 });
+    assert_eq!(kinds[1], Environment::Wall { position: 0.2, k: 800.0, b: 5.0 });
+    // A joint of another kind starts from that kind's defaults, not joint 1's `k`.
+    assert_eq!(kinds[2], Environment::HuntCrossley { position: 0.5, k: 200.0, lambda: 5.0, n: 1.5 });
+    // The predictors keep the paper's friction model whatever the environment.
+    assert_eq!(s.joints[0].models, Scenario::paper().joints[0].models);
+    assert_eq!(Scenario::paper().joints[0].environment, Environment::paper(&Params::default()));
+    assert_eq!(load("[environment]\nkind = \"free\"\n").unwrap().joints[0].environment, Environment::Free);
+    let cases = [
+        (
+            "[environment]\nkind = \"wall\"\nn = 2.0\n",
+            "s.toml: `environment.n`: a `wall` environment has no n (it has position, k, b)",
+        ),
+        ("[environment]\nk = 2.0\n", "s.toml: `environment.k`: a `friction` environment has no k"),
+        ("[environment]\nkind = \"wall\"\nk = 0.0\n", "s.toml: `environment.k`: must be positive, got 0"),
+        ("[environment]\nkind = \"spring\"\nb = -1.0\n", "s.toml: `environment.b`: must not be negative, got -1"),
+        ("[environment]\nkind = \"hunt-crossley\"\nn = 0.5\n", "s.toml: `environment.n`: must be at least 1, got 0.5"),
+        ("[environment]\nkind = \"glass\"\n", "unknown variant `glass`"),
+    ];
+    for (text, want) in cases {
+        let e = load(text).unwrap_err();
+        assert!(e.contains(want), "{text}: {e}");
+    }
+}
+
+#[test]
+fn operator_profiles_press_and_chirp() {
+    let press = "[operator]\nforce = { kind = \"press\", approach_n = 1.0, press_at_s = 3.0, press_n = 4.0, hold_s = 5.0, release_n = -1.0 }\n";
+    let s = load(press).unwrap();
+    let f = &s.joints[0].operator_force;
+    // Ramps of 0.5 s: approach at 1 N, press from 3 s to 4 N, held to 8.5 s, down to
+    // -1 N at 9 s, held a second, back to 0 at 10.5 s.
+    for (t, want) in
+        [(0.25, 0.5), (2.0, 1.0), (3.25, 2.5), (8.0, 4.0), (9.0, -1.0), (9.9, -1.0), (10.25, -0.5), (12.0, 0.0)]
+    {
+        assert!((f.at(t) - want).abs() < 1e-12, "at {t}: {}", f.at(t));
+    }
+    let e = load(
+        "[operator]\nforce = { kind = \"press\", approach_n = 1.0, press_at_s = 0.1, press_n = 4.0, hold_s = 5.0 }\n",
+    )
+    .unwrap_err();
+    assert!(e.contains("`operator.force.press_at_s`: must be at least ramp_s (0.5), got 0.1"), "{e}");
+    let chirp =
+        load("[operator]\nforce = { kind = \"chirp\", amplitude = 2.0, f0_hz = 0.1, f1_hz = 5.0, sweep_s = 30.0 }\n")
+            .unwrap();
+    assert!(matches!(chirp.joints[0].operator_force, Signal::Chirp(c) if c.amplitude == 2.0 && c.f1_hz == 5.0));
+    let e =
+        load("[operator]\nforce = { kind = \"chirp\", amplitude = 2.0, f0_hz = 0.0, f1_hz = 5.0, sweep_s = 30.0 }\n")
+            .unwrap_err();
+    assert!(e.contains("`operator.force.f0_hz`: must be positive, got 0"), "{e}");
+    let points = load("[operator]\nforce = { kind = \"points\", points = [[0.0, 0.0], [1.0, 2.0]] }\n").unwrap();
+    assert_eq!(points.joints[0].operator_force.at(0.5), 1.0);
+    let e = load("[operator]\nforce = { kind = \"points\", points = [[1.0, 0.0], [1.0, 2.0]] }\n").unwrap_err();
+    assert!(e.contains("`operator.force.points`: line 2: time 1 is not after the previous time 1"), "{e}");
+}
+
+#[test]
+fn a_delay_step_or_spikes_is_refused_under_arrival_only_when_it_rises_as_fast_as_time() {
+    let step = |ramp: f64, convention: &str| {
+        load(&format!(
+            "[delay]\nconvention = \"{convention}\"\nm2s = {{ kind = \"step\", before_s = 0.2, after_s = 0.6, at_s = 8.0, ramp_s = {ramp} }}\n"
+        ))
+    };
+    let s = step(0.5, "arrival").unwrap();
+    assert!((s.delay_m2s.profile.shape_at_s(8.25) - 0.4).abs() < 1e-12);
+    assert_eq!(s.delay_m2s.profile.shape_at_s(20.0), 0.6);
+    let e = step(0.0, "arrival").unwrap_err();
+    assert!(
+        e.contains(
+            "`delay.m2s.ramp_s`: a rise of 0.39999999999999997 s over ramp_s = 0 s: under convention = \"arrival\""
+        ),
+        "{e}"
+    );
+    assert!(step(0.0, "departure").is_ok());
+    // A step down is a gap, under either convention.
+    let down = load("[delay]\nm2s = { kind = \"step\", before_s = 0.6, after_s = 0.2, at_s = 8.0 }\n").unwrap();
+    assert_eq!(down.delay_m2s.profile.shape_at_s(9.0), 0.2);
+    let spikes = "[delay]\nm2s = { kind = \"spikes\", base_s = 0.1, height_s = 0.3, first_s = 2.0, every_s = 4.0, count = 3, rise_s = 0.5, hold_s = 0.1, fall_s = 0.0 }\n";
+    let s = load(spikes).unwrap();
+    let p = &s.delay_m2s.profile;
+    for (t, want) in [(1.0, 0.1), (2.25, 0.25), (6.55, 0.4), (10.6, 0.4), (10.7, 0.1), (20.0, 0.1)] {
+        assert!((p.shape_at_s(t) - want).abs() < 1e-6, "at {t}: {}", p.shape_at_s(t));
+    }
+    let e = load(&spikes.replace("rise_s = 0.5", "rise_s = 0.2")).unwrap_err();
+    assert!(e.contains("`delay.m2s.rise_s`: a rise of height_s = 0.3 s over rise_s = 0.2 s"), "{e}");
+    let e = load(&spikes.replace("every_s = 4.0", "every_s = 0.5")).unwrap_err();
+    assert!(e.contains("`delay.m2s.every_s`: must be longer than a spike"), "{e}");
+}
