@@ -16,13 +16,15 @@ mod line;
 pub mod number;
 mod release;
 mod side;
+mod suite;
 pub mod topics;
 mod trace;
 
-pub use compare::{CompareJointRow, CompareRow};
+pub use compare::{CompareCell, CompareJointRow, CompareRow};
 pub use inbox::InboxRow;
 pub use release::ReleaseRow;
 pub use side::SideRow;
+pub use suite::ContactTraceRow;
 pub use topics::Topics;
 pub use trace::TraceRow;
 

@@ -16,7 +16,9 @@ use crate::target::{TargetLoop, TargetPoint};
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+mod metrics;
 mod results;
+pub use metrics::{drift_rad, ContactMetrics};
 pub use results::{EnergySummary, ErrorAccumulator, ErrorSummary, JointRun, Row, SchemeRun};
 
 /// One direction of the virtual channel: each sample is delivered at

@@ -8,15 +8,19 @@
 //! table has a row per joint before each cell's whole side.
 
 pub mod condition;
+mod contact;
 mod figure;
+pub mod suite;
+mod table;
 
 use crate::{default_out, Failure};
 use anyhow::{anyhow, Context};
-use common::output::{CompareJointRow, CompareRow, Record, RecordWriter};
+use common::output::{CompareCell, CompareJointRow, CompareRow, ContactTraceRow, Record, RecordWriter};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate_scheme, simulate_targets, SchemeRun};
 use condition::Condition;
+use suite::Experiment;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
@@ -30,6 +34,11 @@ pub struct CompareArgs {
     /// blackout_s) instead of the default six.
     #[arg(long)]
     pub conditions: Option<PathBuf>,
+    /// Run a suite of experiments (environments and operator profiles) under its
+    /// conditions instead of the scenario under the default six ("field": free motion,
+    /// the paper's friction, a stiff wall, soft tissue, a chirp for transparency).
+    #[arg(long, value_enum)]
+    pub suite: Option<suite::Suite>,
     /// Run each cell as a real networked run (emulator, slave and master processes)
     /// instead of the simulator.
     #[arg(long)]
@@ -39,15 +48,27 @@ pub struct CompareArgs {
     pub out: Option<PathBuf>,
 }
 
-/// One condition's cell scenario: its table, loaded, and where it was written.
+/// One experiment under one condition: its scenario's table, loaded, and where it was
+/// written.
 struct Cell {
+    /// `<condition>` for the file's own experiment, else `<experiment>-<condition>`.
+    name: String,
+    experiment: Experiment,
     condition: Condition,
     scenario: Scenario,
     path: PathBuf,
 }
 
-/// The cell scenarios of every condition, written into `out/cells`.
-fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &Path) -> Result<Vec<Cell>, Failure> {
+/// The cell scenarios of every experiment under every condition, written into
+/// `out/cells` (`<condition>.toml` for the file's own experiment, else
+/// `<experiment>-<condition>.toml`).
+fn cells(
+    args: &CompareArgs,
+    base: &Scenario,
+    experiments: &[Experiment],
+    conditions: &[Condition],
+    out: &Path,
+) -> Result<Vec<Cell>, Failure> {
     let file = &args.scenario.scenario;
     let text = std::fs::read_to_string(file)
         .with_context(|| format!("cannot read {}", file.display()))
@@ -61,15 +82,21 @@ fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &
     let dir = out.join("cells");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut cells = Vec::new();
-    for condition in conditions {
-        let name = &condition.name;
-        let t = condition.apply(&table, folder).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
-        let text = toml::to_string(&t).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
-        let path = dir.join(format!("{name}.toml"));
-        std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
-        let scenario = Scenario::from_toml(&text, &path.display().to_string(), folder, &base.name)
-            .map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
-        cells.push(Cell { condition, scenario, path });
+    for experiment in experiments {
+        let with = experiment.apply(&table).map_err(|e| Failure::Input(anyhow!("experiment `{}`: {e}", experiment.name)))?;
+        for condition in conditions {
+            let name = match experiment.name.as_str() {
+                "scenario" => condition.name.clone(),
+                e => format!("{e}-{}", condition.name),
+            };
+            let t = condition.apply(&with, folder).map_err(|e| Failure::Input(anyhow!("cell `{name}`: {e}")))?;
+            let text = toml::to_string(&t).map_err(|e| Failure::Input(anyhow!("cell `{name}`: {e}")))?;
+            let path = dir.join(format!("{name}.toml"));
+            std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+            let scenario = Scenario::from_toml(&text, &path.display().to_string(), folder, &base.name)
+                .map_err(|e| Failure::Input(anyhow!("cell `{name}`: {e}")))?;
+            cells.push(Cell { name, experiment: experiment.clone(), condition: condition.clone(), scenario, path });
+        }
     }
     Ok(cells)
 }
@@ -80,17 +107,34 @@ struct Compared {
     side: CompareRow,
     /// In joint order; one joint's is the whole side's.
     joints: Vec<CompareRow>,
+    /// The contact traces of the suite's wall experiment under the nominal condition
+    /// (empty in any other cell).
+    contact: Vec<ContactTraceRow>,
 }
 
 impl Compared {
     /// The metrics of `run` in `cell`.
     fn of(cell: &Cell, run: &SchemeRun, networked: bool) -> Self {
-        let (s, name) = (&cell.scenario, &cell.condition.name);
+        let s = &cell.scenario;
         let limits: Vec<f64> =
             s.limits.master.iter().zip(&s.limits.slave).map(|(m, sl)| m.position_rad.min(sl.position_rad)).collect();
+        let surfaces: Vec<Option<f64>> = s.joints.iter().map(|j| j.environment.surface()).collect();
+        let at = CompareCell {
+            experiment: &cell.experiment.name,
+            condition: &cell.condition.name,
+            networked,
+            limits_rad: &limits,
+            surfaces: &surfaces,
+            release_s: cell.experiment.release_s,
+        };
+        let contact = match cell.experiment.contact_figure && cell.condition.name == "nominal" {
+            true => ContactTraceRow::of(&cell.experiment.name, &cell.condition.name, run.scheme.name(), &run.joints[0], 2),
+            false => Vec::new(),
+        };
         Self {
-            side: CompareRow::of_side(name, run, &limits, networked),
-            joints: (0..run.joints.len()).map(|j| CompareRow::of_joint(name, run, j, limits[j], networked)).collect(),
+            side: CompareRow::of_side(&at, run),
+            joints: (0..run.joints.len()).map(|j| CompareRow::of_joint(&at, run, j)).collect(),
+            contact,
         }
     }
 }
@@ -116,11 +160,11 @@ fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<V
     };
     let mut rows = Vec::new();
     for &scheme in schemes {
-        let dir = out.join("net").join(&cell.condition.name).join(scheme.name());
-        tracing::info!("networked cell: {} under {}", scheme.name(), cell.condition.name);
+        let dir = out.join("net").join(&cell.name).join(scheme.name());
+        tracing::info!("networked cell: {} in {}", scheme.name(), cell.name);
         let net = crate::run::run_scheme(&cell.path, s, scheme, &dir, &opts)?;
         for line in &net.health.reasons {
-            tracing::warn!("{} under {}: {line}", scheme.name(), cell.condition.name);
+            tracing::warn!("{} in {}: {line}", scheme.name(), cell.name);
         }
         rows.push(Compared::of(cell, &net.run, true));
     }
@@ -133,9 +177,14 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     if schemes.is_empty() {
         return Err(Failure::Input(anyhow!("--schemes: name at least one scheme")));
     }
+    let (experiments, conditions) = match args.suite {
+        Some(suite::Suite::Field) => (Experiment::field(), suite::DURATION_S),
+        None => (vec![Experiment::scenario()], base.duration_s),
+    };
     let conditions = match &args.conditions {
         Some(path) => Condition::load(path).map_err(Failure::Input)?,
-        None => Condition::defaults(base.duration_s),
+        None if args.suite.is_some() => Condition::field(conditions),
+        None => Condition::defaults(conditions),
     };
     if args.networked {
         for bin in ["master", "slave", "channel-emulator"] {
@@ -143,7 +192,7 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
         }
     }
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-compare", base.name)));
-    let cells = cells(args, &base, conditions, &out)?;
+    let cells = cells(args, &base, &experiments, &conditions, &out)?;
     let rows: Vec<Compared> = if args.networked {
         let mut rows = Vec::new();
         for cell in &cells {
@@ -162,21 +211,28 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
         1 => base.name.clone(),
         j => format!("{} (whole side of {j} joints)", base.name),
     };
-    write(&out, &rows, several, &title).map_err(Failure::Run)?;
-    print_table(&rows, several);
+    let suite = args.suite.is_some();
+    write(&out, &rows, several, suite, &title).map_err(Failure::Run)?;
+    print_table(&rows, several, suite);
     tracing::info!("compared {} schemes under {} conditions; wrote {}", schemes.len(), cells.len(), out.display());
     Ok(())
 }
 
 /// The table on stdout: what compare.md holds.
 #[allow(clippy::print_stdout)]
-fn print_table(rows: &[Compared], several: bool) {
-    print!("{}", table(rows, several));
+fn print_table(rows: &[Compared], several: bool, suite: bool) {
+    print!("{}", markdown(rows, several, suite));
+}
+
+/// compare.md of `rows`.
+fn markdown(rows: &[Compared], several: bool, suite: bool) -> String {
+    let cells: Vec<table::Rows<'_>> = rows.iter().map(|r| table::Rows { side: &r.side, joints: &r.joints }).collect();
+    table::table(&cells, several, suite)
 }
 
 /// Writes compare.csv, compare.md and compare.svg into `out`, and with `several` joints
 /// compare-joints.csv.
-fn write(out: &Path, rows: &[Compared], several: bool, title: &str) -> anyhow::Result<()> {
+fn write(out: &Path, rows: &[Compared], several: bool, suite: bool, title: &str) -> anyhow::Result<()> {
     let sides: Vec<CompareRow> = rows.iter().map(|r| r.side.clone()).collect();
     write_records(&out.join("compare.csv"), &sides)?;
     if several {
@@ -187,8 +243,14 @@ fn write(out: &Path, rows: &[Compared], several: bool, title: &str) -> anyhow::R
         write_records(&out.join("compare-joints.csv"), &joints)?;
     }
     let md = out.join("compare.md");
-    std::fs::write(&md, table(rows, several)).with_context(|| format!("cannot write {}", md.display()))?;
-    figure::write(&out.join("compare.svg"), &sides, title)
+    std::fs::write(&md, markdown(rows, several, suite)).with_context(|| format!("cannot write {}", md.display()))?;
+    figure::write(&out.join("compare.svg"), &sides, title)?;
+    let contact: Vec<ContactTraceRow> = rows.iter().flat_map(|r| r.contact.iter().cloned()).collect();
+    if !contact.is_empty() {
+        write_records(&out.join("contact.csv"), &contact)?;
+        contact::write(&out.join("contact.svg"), &contact, suite::SURFACE_RAD)?;
+    }
+    Ok(())
 }
 
 /// Writes a record file of `rows` at `path`.
@@ -203,38 +265,3 @@ fn write_records<R: Record>(path: &Path, rows: &[R]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The Markdown table of every cell, in the order run; with `several` joints, a `joint`
-/// column and each joint's row (1 to J) before the cell's whole side (`all`).
-fn table(rows: &[Compared], several: bool) -> String {
-    let (joint, align) = if several { (" joint |", "---|") } else { ("", "") };
-    let mut s = format!(
-        "| condition | scheme |{joint} rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
-         |---|---|{align}---:|---:|---:|---:|---:|---:|---:|---|\n",
-    );
-    let line = |r: &CompareRow, joint: &str| {
-        format!(
-            "| {} | {} |{joint} {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {} |\n",
-            r.condition,
-            r.scheme,
-            r.rms_exm,
-            r.max_exm,
-            r.rms_exs,
-            r.max_exs,
-            r.rms_xm_xs,
-            r.rms_force_error,
-            r.channel_energy_min,
-            if r.bounded { "yes" } else { "no" }
-        )
-    };
-    for r in rows {
-        if several {
-            for (j, row) in r.joints.iter().enumerate() {
-                s += &line(row, &format!(" {} |", j + 1));
-            }
-            s += &line(&r.side, " all |");
-        } else {
-            s += &line(&r.side, "");
-        }
-    }
-    s
-}

@@ -29,6 +29,10 @@ pub struct Condition {
     /// A blackout of both directions, `[from_s, to_s]`.
     #[serde(default)]
     pub blackout_s: Option<[f64; 2]>,
+    /// A delay profile (a `[delay] m2s` table) for both directions instead of the
+    /// scenario's, before `delay_scale` and `jitter_s` apply.
+    #[serde(default)]
+    pub delay: Option<toml::Table>,
 }
 
 /// A conditions file: `[[condition]]` tables.
@@ -40,7 +44,7 @@ struct ConditionsFile {
 
 impl Condition {
     fn named(name: &str) -> Self {
-        Self { name: name.into(), delay_scale: 1.0, jitter_s: 0.0, loss: LossSpec::None, blackout_s: None }
+        Self { name: name.into(), delay_scale: 1.0, jitter_s: 0.0, loss: LossSpec::None, blackout_s: None, delay: None }
     }
 
     /// The default conditions for a run of `duration_s`: the scenario's delays; twice
@@ -60,6 +64,26 @@ impl Condition {
             },
             Condition { blackout_s: Some([mid - 0.75, mid + 0.75]), ..Condition::named("blackout-1.5s") },
         ]
+    }
+
+    /// The field suite's conditions for a run of `duration_s`: the defaults, a delay step
+    /// of both directions from 0.2 s to 0.6 s at 8 s (over 0.5 s, as fast as the arrival
+    /// reading allows with margin), and delay spikes: from 0.2 s, three spikes of 0.4 s
+    /// (rising over 0.5 s, held 0.2 s, falling at once) every 4 s from 3 s.
+    pub fn field(duration_s: f64) -> Vec<Condition> {
+        let table = |text: &str| toml::from_str::<toml::Table>(text).expect("a literal table");
+        let mut all = Self::defaults(duration_s);
+        all.push(Condition {
+            delay: Some(table("kind = \"step\"\nbefore_s = 0.2\nafter_s = 0.6\nat_s = 8.0\nramp_s = 0.5\n")),
+            ..Condition::named("delay-step")
+        });
+        all.push(Condition {
+            delay: Some(table(
+                "kind = \"spikes\"\nbase_s = 0.2\nheight_s = 0.4\nfirst_s = 3.0\nevery_s = 4.0\ncount = 3\nrise_s = 0.5\nhold_s = 0.2\nfall_s = 0.0\n",
+            )),
+            ..Condition::named("spikes")
+        });
+        all
     }
 
     /// Reads a conditions file; names must be unique and usable as file names.
@@ -97,6 +121,9 @@ impl Condition {
         absolute_traces(&mut t, folder);
         let delay = table(&mut t, "delay");
         for key in ["m2s", "s2m"] {
+            if let Some(profile) = &self.delay {
+                delay.insert(key.into(), toml::Value::Table(profile.clone()));
+            }
             let profile = delay.entry(key).or_insert_with(|| toml::Value::Table(paper_delay()));
             let profile = profile.as_table_mut().ok_or_else(|| anyhow!("delay.{key} is not a table"))?;
             if self.delay_scale != 1.0 {
@@ -172,7 +199,9 @@ fn scale(profile: &mut toml::Table, k: f64) -> Result<(), String> {
     let keys: &[&str] = match kind {
         "constant" => &["delay_s"],
         "sine" => &["mean_s", "amplitude_s"],
-        other => return Err(format!("a `{other}` profile cannot be scaled (constant or sine only)")),
+        "step" => &["before_s", "after_s", "ramp_s"],
+        "spikes" => &["base_s", "height_s", "rise_s"],
+        other => return Err(format!("a `{other}` profile cannot be scaled (constant, sine, step or spikes only)")),
     };
     for key in keys {
         let v = profile.get(*key).and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
@@ -228,7 +257,7 @@ mod tests {
         let base: toml::Table = toml::from_str("[delay]\nm2s = { kind = \"trace\", file = \"d.csv\" }\n").unwrap();
         let c = Condition { delay_scale: 2.0, ..Condition::named("x") };
         let e = c.apply(&base, Path::new("/tmp")).unwrap_err().to_string();
-        assert_eq!(e, "delay.m2s: a `trace` profile cannot be scaled (constant or sine only)");
+        assert_eq!(e, "delay.m2s: a `trace` profile cannot be scaled (constant, sine, step or spikes only)");
         let t = Condition::named("y").apply(&base, Path::new("/tmp")).unwrap();
         assert_eq!(t["delay"]["m2s"]["file"].as_str(), Some("/tmp/d.csv"));
     }

@@ -1,0 +1,179 @@
+//! The experiments of `teleop compare --suite field` (docs/model.md, "The field
+//! experiments"): what each changes of the scenario file (the slave's environment, the
+//! operator's force, the initial positions and the duration), applied before a channel
+//! condition. The controllers' and predictors' parameters stay the file's.
+
+use anyhow::anyhow;
+
+/// The suites `--suite` names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// Free motion, the paper's friction, a stiff wall, soft tissue and a chirp against
+    /// a spring, each under the field conditions.
+    Field,
+}
+
+/// One experiment: a name and the scenario keys it sets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    /// Its name in compare.csv and in the cells' file names.
+    pub name: String,
+    /// Top-level keys and sections merged into the scenario file (a section's keys
+    /// replace the file's keys of that name, the others stay).
+    pub table: toml::Table,
+    /// When the operator stops pressing (the contact metrics' end).
+    pub release_s: Option<f64>,
+    /// The transparency is estimated from this experiment's runs.
+    pub chirp: bool,
+    /// Its traces under the nominal condition are drawn (contact.csv, contact.svg).
+    pub contact_figure: bool,
+}
+
+/// The wall's and the tissue's surface (rad), where the slave meets them from rest at 0.
+pub const SURFACE_RAD: f64 = 0.05;
+/// How long every experiment runs but the chirp (s).
+pub const DURATION_S: f64 = 16.0;
+/// How long the chirp experiment runs (s): a sweep from 0.1 Hz to 5 Hz over 30 s.
+pub const CHIRP_DURATION_S: f64 = 32.0;
+/// The band the transparency is measured over (Hz).
+pub const BAND_HZ: (f64, f64) = (0.2, 4.0);
+
+/// The press of the contact experiments: 0.6 N of approach, 3 N from 3 s held 6 s, a
+/// 1 N pull back from 10 s; the operator stops pressing at 9.5 s.
+const PRESS: &str = "{ kind = \"press\", approach_n = 0.6, press_at_s = 3.0, press_n = 3.0, hold_s = 6.0, \
+                     release_n = -1.0 }";
+const RELEASE_S: f64 = 9.5;
+
+/// The `[environment]` keys an experiment's environment of another kind keeps: the
+/// predictors' friction model and the disturbance.
+const MODEL_KEYS: [&str; 4] = ["sigma1", "delta", "fn", "disturbance"];
+
+impl Experiment {
+    fn new(name: &str, text: &str, release_s: Option<f64>, chirp: bool) -> Self {
+        let table = toml::from_str(text).expect("a literal table");
+        Self { name: name.into(), table, release_s, chirp, contact_figure: name == "wall" }
+    }
+
+    /// A field experiment: `text` and wave variables with their time-varying delay
+    /// correction, as the literature compares them.
+    fn field_one(name: &str, text: &str, release_s: Option<f64>, chirp: bool) -> Self {
+        let text = format!("{text}[schemes.wave]\ndelay_correction = true\n");
+        let table = toml::from_str(&text).expect("a literal table");
+        Self { name: name.into(), table, release_s, chirp, contact_figure: name == "wall" }
+    }
+
+    /// The experiment that changes nothing: `teleop compare` without a suite.
+    pub fn scenario() -> Self {
+        Self::new("scenario", "", None, false)
+    }
+
+    /// The field suite: `free` (no contact, the file's operator), `friction` (the file
+    /// as it is, the paper's environment), `wall` (a wall at 0.05 rad, `k = 1000 N m/rad`,
+    /// `b = 1 N m s/rad`, pressed), `tissue` (Hunt-Crossley at 0.05 rad, `k = 200`,
+    /// `lambda = 5`, `n = 1.5`, pressed) and `chirp` (a spring `k = 5`, `b = 0.5` at 0
+    /// driven by a 2 N chirp from 0.1 to 5 Hz). The contact and chirp experiments start
+    /// both sides at rest at 0. Every experiment runs [`DURATION_S`] but the chirp,
+    /// [`CHIRP_DURATION_S`]. Wave variables run with their delay correction.
+    pub fn field() -> Vec<Experiment> {
+        let at_rest = "[master]\nx0 = 0.0\nv0 = 0.0\n[slave]\nx0 = 0.0\nv0 = 0.0\n";
+        let timed = |d: f64| format!("duration_s = {d:?}\n");
+        vec![
+            Self::field_one("free", &format!("{}[environment]\nkind = \"free\"\n", timed(DURATION_S)), None, false),
+            Self::field_one("friction", &timed(DURATION_S), None, false),
+            Self::field_one(
+                "wall",
+                &format!(
+                    "{}{at_rest}[operator]\nforce = {PRESS}\n[environment]\nkind = \"wall\"\nposition = {SURFACE_RAD:?}\nk = 1000.0\nb = 1.0\n",
+                    timed(DURATION_S)
+                ),
+                Some(RELEASE_S),
+                false,
+            ),
+            Self::field_one(
+                "tissue",
+                &format!(
+                    "{}{at_rest}[operator]\nforce = {PRESS}\n[environment]\nkind = \"hunt-crossley\"\nposition = {SURFACE_RAD:?}\nk = 200.0\nlambda = 5.0\nn = 1.5\n",
+                    timed(DURATION_S)
+                ),
+                Some(RELEASE_S),
+                false,
+            ),
+            Self::field_one(
+                "chirp",
+                &format!(
+                    "{}{at_rest}[operator]\nforce = {{ kind = \"chirp\", amplitude = 2.0, f0_hz = 0.1, f1_hz = 5.0, sweep_s = 30.0, start_s = 1.0 }}\n[environment]\nkind = \"spring\"\nposition = 0.0\nk = 5.0\nb = 0.5\n",
+                    timed(CHIRP_DURATION_S)
+                ),
+                None,
+                true,
+            ),
+        ]
+    }
+
+    /// `base` with this experiment's keys merged in. An `[environment]` of another kind
+    /// keeps only the file's friction (the predictors' model) and disturbance.
+    pub fn apply(&self, base: &toml::Table) -> anyhow::Result<toml::Table> {
+        let mut t = base.clone();
+        for (key, value) in &self.table {
+            match (value, t.get_mut(key)) {
+                (toml::Value::Table(keys), Some(toml::Value::Table(section))) => {
+                    if key == "environment" && keys.contains_key("kind") {
+                        section.retain(|k, _| MODEL_KEYS.contains(&k));
+                    }
+                    merge(section, keys);
+                }
+                (_, Some(toml::Value::Table(_))) => return Err(anyhow!("`{key}` is a section of the scenario file")),
+                _ => drop(t.insert(key.clone(), value.clone())),
+            }
+        }
+        // Several joints: every joint in the experiment's environment and at rest where
+        // it starts; the file's other per-joint keys stay.
+        if let Some(toml::Value::Table(joints)) = t.get_mut("joint") {
+            for joint in joints.iter_mut().filter_map(|(_, v)| v.as_table_mut()) {
+                for (section, keys) in self.table.iter().filter_map(|(k, v)| Some((k, v.as_table()?))) {
+                    let replaced = section == "environment" && keys.contains_key("kind");
+                    if let Some(toml::Value::Table(own)) = joint.get_mut(section) {
+                        own.retain(|k, _| !keys.contains_key(k) && (!replaced || MODEL_KEYS.contains(&k)));
+                    }
+                }
+            }
+        }
+        Ok(t)
+    }
+}
+
+/// `from`'s keys into `to`, table into table, any other value replaced.
+fn merge(to: &mut toml::Table, from: &toml::Table) {
+    for (key, value) in from {
+        match (value, to.get_mut(key)) {
+            (toml::Value::Table(inner), Some(toml::Value::Table(own))) => merge(own, inner),
+            _ => drop(to.insert(key.clone(), value.clone())),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_experiment_replaces_the_environment_but_keeps_the_model_s_friction() {
+        let base: toml::Table = toml::from_str(
+            "duration_s = 20.0\n[schemes.wave]\nb = 2.0\n[environment]\nsigma1 = 0.3\n[slave]\nKs = 5.0\n[joint.2.environment]\nfn = 0.2\nk = 3.0\n[joint.2.master]\nx0 = 0.4\nKm = 3.0\n",
+        )
+        .unwrap();
+        let wall = Experiment::field().into_iter().find(|e| e.name == "wall").unwrap();
+        let t = wall.apply(&base).unwrap();
+        assert_eq!(t["duration_s"].as_float(), Some(16.0));
+        assert_eq!(t["environment"]["kind"].as_str(), Some("wall"));
+        assert_eq!(t["environment"]["sigma1"].as_float(), Some(0.3));
+        assert_eq!(t["slave"]["Ks"].as_float(), Some(5.0));
+        assert_eq!(t["slave"]["x0"].as_float(), Some(0.0));
+        assert_eq!(t["schemes"]["wave"]["b"].as_float(), Some(2.0));
+        assert_eq!(t["schemes"]["wave"]["delay_correction"].as_bool(), Some(true));
+        // Joint 2 keeps its friction model and its own gains, not its start or contact keys.
+        assert_eq!(t["joint"]["2"]["environment"].as_table().unwrap().keys().collect::<Vec<_>>(), ["fn"]);
+        assert_eq!(t["joint"]["2"]["master"].as_table().unwrap().keys().collect::<Vec<_>>(), ["Km"]);
+        assert_eq!(Experiment::scenario().apply(&base).unwrap(), base);
+    }
+}
