@@ -1,6 +1,7 @@
-//! The files every runner writes: the per-step traces, the inbox and the emulator's
-//! releases as CSV, one typed row per line ([`Record`]), and the error summary as JSON. Formatting only; the
-//! caller owns the writer.
+//! The files every runner writes: the per-step traces, the inbox, the emulator's
+//! releases, the comparisons and the transparency estimates as CSV, one typed row per
+//! line ([`Record`]), and the error summary as JSON. Formatting only; the caller owns the
+//! writer.
 //!
 //! Every record is a flat serde struct: its field names are the header, in order, and
 //! the header is the format's version (docs/src/reference/files.md). Numbers are written in
@@ -18,6 +19,7 @@ mod release;
 mod side;
 pub mod topics;
 mod trace;
+mod transparency;
 
 pub use compare::{CompareJointRow, CompareRow};
 pub use inbox::InboxRow;
@@ -25,6 +27,7 @@ pub use release::ReleaseRow;
 pub use side::SideRow;
 pub use topics::Topics;
 pub use trace::TraceRow;
+pub use transparency::{ImpedanceKind, TransparencyRow};
 
 use crate::sim::{EnergySummary, ErrorSummary, SchemeRun};
 use serde::de::{DeserializeOwned, Visitor};

@@ -7,6 +7,7 @@
 //! several joints also compare-joints.csv ([`common::output::CompareJointRow`]), and the
 //! table has a row per joint before each cell's whole side.
 
+pub mod bode;
 pub mod condition;
 mod figure;
 

@@ -9,10 +9,13 @@
 //! * [`passivity`] / [`passivity_lambda_min`] (`passivity.rs`): the passivity test
 //!   `lambda_min(G(jw) + G(jw)^H) >= 0` of the target impedance two-port.
 //! * [`report`] (`report.rs`): everything `teleop analyze` prints for one scenario.
+//! * [`transparency`] (`transparency.rs`): impedances estimated from a recorded run
+//!   (Welch spectra, H1, coherence) and the transparency errors between two of them.
 
 mod hinf;
 mod passivity;
 mod report;
+pub mod transparency;
 
 pub use hinf::{hinf_norm, HinfNorm};
 pub use nalgebra::Complex;

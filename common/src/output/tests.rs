@@ -271,8 +271,38 @@ fn the_book_lists_every_header() {
         CompareRow::columns(),
         CompareJointRow::columns(),
         ReleaseRow::columns(),
+        TransparencyRow::columns(),
     ] {
         let header = format!("`{}`", header.join(","));
         assert!(page.contains(&header), "docs/src/reference/files.md lacks {header}");
     }
+}
+
+#[test]
+fn a_transparency_row_round_trips() {
+    use crate::analysis::transparency::ImpedanceEstimate;
+    use nalgebra::Complex;
+    let estimate = ImpedanceEstimate {
+        step_s: 1e-3,
+        segment: 4,
+        segments: 3,
+        freq_hz: vec![250.0, 500.0],
+        z: vec![Complex::new(0.0, 10.0), Complex::new(-1.0, -0.0)],
+        coherence: vec![0.75, 1.0],
+    };
+    let rows = TransparencyRow::of("chirp", "nominal", "proposed", ImpedanceKind::Zt, &estimate);
+    let mut w = RecordWriter::<_, TransparencyRow>::new(Vec::new()).unwrap();
+    for r in &rows {
+        w.write(r).unwrap();
+    }
+    let text = String::from_utf8(w.finish().unwrap()).unwrap();
+    let want = "experiment,condition,scheme,which,freq_hz,magnitude_db,phase_deg,coherence\n\
+                chirp,nominal,proposed,Zt,250,20,90,0.75\n\
+                chirp,nominal,proposed,Zt,500,0,180,1\n";
+    assert_eq!(text, want);
+    assert_eq!(TransparencyRow::read(&text).unwrap(), rows);
+    let ze = TransparencyRow { which: ImpedanceKind::Ze, magnitude_db: f64::NEG_INFINITY, ..rows[0].clone() };
+    assert_eq!(ze.line(), "chirp,nominal,proposed,Ze,250,-inf,90,0.75");
+    let e = TransparencyRow::read(&text.replace("Zt,500", "Zs,500")).unwrap_err().to_string();
+    assert_eq!(e, "transparency line 3: unknown variant `Zs`, expected `Zt` or `Ze`");
 }
