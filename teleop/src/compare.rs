@@ -16,13 +16,15 @@ mod table;
 
 use crate::{default_out, Failure};
 use anyhow::{anyhow, Context};
-use common::output::{CompareCell, CompareJointRow, CompareRow, ContactTraceRow, Record, RecordWriter};
+use common::output::{
+    CompareCell, CompareJointRow, CompareRow, ContactTraceRow, ImpedanceKind, Record, RecordWriter, TransparencyRow,
+};
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate_scheme, simulate_targets, SchemeRun};
 use condition::Condition;
-use suite::Experiment;
 use std::path::{Path, PathBuf};
+use suite::Experiment;
 
 #[derive(Debug, clap::Args)]
 pub struct CompareArgs {
@@ -84,7 +86,8 @@ fn cells(
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut cells = Vec::new();
     for experiment in experiments {
-        let with = experiment.apply(&table).map_err(|e| Failure::Input(anyhow!("experiment `{}`: {e}", experiment.name)))?;
+        let with =
+            experiment.apply(&table).map_err(|e| Failure::Input(anyhow!("experiment `{}`: {e}", experiment.name)))?;
         for condition in conditions {
             let name = match experiment.name.as_str() {
                 "scenario" => condition.name.clone(),
@@ -111,6 +114,9 @@ struct Compared {
     /// The contact traces of the suite's wall experiment under the nominal condition
     /// (empty in any other cell).
     contact: Vec<ContactTraceRow>,
+    /// Joint 1's impedance estimates of the suite's chirp experiment under the nominal
+    /// condition (empty in any other cell).
+    transparency: Vec<TransparencyRow>,
 }
 
 impl Compared {
@@ -129,14 +135,39 @@ impl Compared {
             release_s: cell.experiment.release_s,
         };
         let contact = match cell.experiment.contact_figure && cell.condition.name == "nominal" {
-            true => ContactTraceRow::of(&cell.experiment.name, &cell.condition.name, run.scheme.name(), &run.joints[0], 2),
+            true => {
+                ContactTraceRow::of(&cell.experiment.name, &cell.condition.name, run.scheme.name(), &run.joints[0], 2)
+            }
             false => Vec::new(),
         };
-        Self {
-            side: CompareRow::of_side(&at, run),
-            joints: (0..run.joints.len()).map(|j| CompareRow::of_joint(&at, run, j)).collect(),
-            contact,
+        let mut side = CompareRow::of_side(&at, run);
+        let mut joints: Vec<CompareRow> = (0..run.joints.len()).map(|j| CompareRow::of_joint(&at, run, j)).collect();
+        let mut transparency = Vec::new();
+        if cell.experiment.chirp {
+            for (j, row) in joints.iter_mut().enumerate() {
+                let felt = suite::transparency(&run.joints[j], s.step_ns);
+                match &felt {
+                    Ok((t, _, _)) => {
+                        (row.transparency_db, row.transparency_deg) = (t.rms_magnitude_db, t.rms_phase_deg)
+                    }
+                    Err(e) => {
+                        tracing::warn!("{} in {}, joint {}: no transparency: {e}", run.scheme.name(), cell.name, j + 1)
+                    }
+                }
+                if let (Ok((_, zt, ze)), 0, "nominal") = (&felt, j, cell.condition.name.as_str()) {
+                    let (e, c, scheme) = (&cell.experiment.name, &cell.condition.name, run.scheme.name());
+                    transparency.extend(TransparencyRow::of(e, c, scheme, ImpedanceKind::Zt, zt));
+                    transparency.extend(TransparencyRow::of(e, c, scheme, ImpedanceKind::Ze, ze));
+                }
+            }
+            // The whole side: the joint farthest from transparent.
+            let worst = |f: fn(&CompareRow) -> f64| {
+                joints.iter().map(f).fold(f64::NAN, |a, b| if b.abs() > a.abs() || a.is_nan() { b } else { a })
+            };
+            (side.transparency_db, side.transparency_deg) =
+                (worst(|r| r.transparency_db), worst(|r| r.transparency_deg));
         }
+        Self { side, joints, contact, transparency }
     }
 }
 
@@ -251,6 +282,11 @@ fn write(out: &Path, rows: &[Compared], several: bool, suite: bool, title: &str)
         write_records(&out.join("contact.csv"), &contact)?;
         contact::write(&out.join("contact.svg"), &contact, suite::SURFACE_RAD)?;
     }
+    let transparency: Vec<TransparencyRow> = rows.iter().flat_map(|r| r.transparency.iter().cloned()).collect();
+    if !transparency.is_empty() {
+        write_records(&out.join("transparency.csv"), &transparency)?;
+        suite::write_bode(&out.join("bode.svg"), &transparency)?;
+    }
     Ok(())
 }
 
@@ -265,4 +301,3 @@ fn write_records<R: Record>(path: &Path, rows: &[R]) -> anyhow::Result<()> {
     w.finish().with_context(cannot)?;
     Ok(())
 }
-

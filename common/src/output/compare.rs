@@ -191,8 +191,7 @@ impl CompareRow {
         if run.joints.len() == 1 {
             return Self::of_joint(cell, run, 0);
         }
-        let joints: Vec<Sums> =
-            run.joints.iter().zip(cell.limits_rad).map(|(j, &l)| Sums::of(&j.rows, l)).collect();
+        let joints: Vec<Sums> = run.joints.iter().zip(cell.limits_rad).map(|(j, &l)| Sums::of(&j.rows, l)).collect();
         let sums = Sums {
             n: joints.iter().map(|s| s.n).sum(),
             gap_sq: joints.iter().map(|s| s.gap_sq).sum(),
@@ -206,7 +205,14 @@ impl CompareRow {
         Self::made(cell, run, &run.side_errors(), &sums, min, &fields)
     }
 
-    fn made(cell: &CompareCell<'_>, run: &SchemeRun, e: &ErrorSummary, sums: &Sums, channel_energy_min: f64, fields: &[Field]) -> Self {
+    fn made(
+        cell: &CompareCell<'_>,
+        run: &SchemeRun,
+        e: &ErrorSummary,
+        sums: &Sums,
+        channel_energy_min: f64,
+        fields: &[Field],
+    ) -> Self {
         // The largest of the joints' figures, NaN only when every joint's is.
         let largest = |f: fn(&Field) -> f64| fields.iter().map(f).fold(f64::NAN, f64::max);
         Self {

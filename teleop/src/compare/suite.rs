@@ -3,7 +3,14 @@
 //! operator's force, the initial positions and the duration), applied before a channel
 //! condition. The controllers' and predictors' parameters stay the file's.
 
+use super::bode::{self, BodeCurve, Stroke};
 use anyhow::anyhow;
+use common::analysis::transparency::{
+    impedance, transparency as errors, ImpedanceEstimate, Transparency, DEFAULT_SEGMENT,
+};
+use common::output::{ImpedanceKind, TransparencyRow};
+use common::sim::JointRun;
+use std::path::Path;
 
 /// The suites `--suite` names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -33,10 +40,11 @@ pub struct Experiment {
 pub const SURFACE_RAD: f64 = 0.05;
 /// How long every experiment runs but the chirp (s).
 pub const DURATION_S: f64 = 16.0;
-/// How long the chirp experiment runs (s): a sweep from 0.1 Hz to 5 Hz over 30 s.
-pub const CHIRP_DURATION_S: f64 = 32.0;
-/// The band the transparency is measured over (Hz).
-pub const BAND_HZ: (f64, f64) = (0.2, 4.0);
+/// How long the chirp experiment runs (s): a sweep from 0.1 Hz to 8 Hz over 40 s from
+/// 1 s, beyond the band at both ends.
+pub const CHIRP_DURATION_S: f64 = 42.0;
+/// The band the transparency is measured over (Hz): from the estimate's second bin.
+pub const BAND_HZ: (f64, f64) = (0.25, 4.0);
 
 /// The press of the contact experiments: 0.6 N of approach, 3 N from 3 s held 6 s, a
 /// 1 N pull back from 10 s; the operator stops pressing at 9.5 s.
@@ -71,7 +79,7 @@ impl Experiment {
     /// as it is, the paper's environment), `wall` (a wall at 0.05 rad, `k = 1000 N m/rad`,
     /// `b = 1 N m s/rad`, pressed), `tissue` (Hunt-Crossley at 0.05 rad, `k = 200`,
     /// `lambda = 5`, `n = 1.5`, pressed) and `chirp` (a spring `k = 5`, `b = 0.5` at 0
-    /// driven by a 2 N chirp from 0.1 to 5 Hz). The contact and chirp experiments start
+    /// driven by a 2 N chirp from 0.1 to 8 Hz over 40 s). The contact and chirp experiments start
     /// both sides at rest at 0. Every experiment runs [`DURATION_S`] but the chirp,
     /// [`CHIRP_DURATION_S`]. Wave variables run with their delay correction.
     pub fn field() -> Vec<Experiment> {
@@ -101,7 +109,7 @@ impl Experiment {
             Self::field_one(
                 "chirp",
                 &format!(
-                    "{}{at_rest}[operator]\nforce = {{ kind = \"chirp\", amplitude = 2.0, f0_hz = 0.1, f1_hz = 5.0, sweep_s = 30.0, start_s = 1.0 }}\n[environment]\nkind = \"spring\"\nposition = 0.0\nk = 5.0\nb = 0.5\n",
+                    "{}{at_rest}[operator]\nforce = {{ kind = \"chirp\", amplitude = 2.0, f0_hz = 0.1, f1_hz = 8.0, sweep_s = 40.0, start_s = 1.0 }}\n[environment]\nkind = \"spring\"\nposition = 0.0\nk = 5.0\nb = 0.5\n",
                     timed(CHIRP_DURATION_S)
                 ),
                 None,
@@ -142,6 +150,47 @@ impl Experiment {
     }
 }
 
+/// The transparency of one joint's run: the impedance the operator feels (the force the
+/// master displays over `vm`) against the environment's (`Fe` over `vs`) over
+/// [`BAND_HZ`], and the two estimates.
+pub fn transparency(
+    run: &JointRun,
+    step_ns: i64,
+) -> anyhow::Result<(Transparency, ImpedanceEstimate, ImpedanceEstimate)> {
+    let column = |f: fn(&common::sim::Row) -> f64| -> Vec<f64> { run.rows.iter().map(f).collect() };
+    let h = step_ns as f64 * 1e-9;
+    let zt = impedance(&column(|r| r.master.port.f), &column(|r| r.master.v), h, DEFAULT_SEGMENT)?;
+    let ze = impedance(&column(|r| r.slave.force), &column(|r| r.slave.v), h, DEFAULT_SEGMENT)?;
+    Ok((errors(&zt, &ze, BAND_HZ)?, zt, ze))
+}
+
+/// bode.svg from transparency.csv's rows: every scheme's `Zt` solid and the first
+/// scheme's `Ze` dashed (the environment is the same in every run).
+pub fn write_bode(path: &Path, rows: &[TransparencyRow]) -> anyhow::Result<()> {
+    let mut schemes: Vec<&str> = Vec::new();
+    for r in rows {
+        if !schemes.contains(&r.scheme.as_str()) {
+            schemes.push(&r.scheme);
+        }
+    }
+    fn of<'a>(
+        rows: &'a [TransparencyRow],
+        scheme: &'a str,
+        which: ImpedanceKind,
+    ) -> impl Iterator<Item = &'a TransparencyRow> {
+        rows.iter().filter(move |r| r.scheme == scheme && r.which == which)
+    }
+    let mut curves: Vec<BodeCurve> = schemes
+        .iter()
+        .map(|s| BodeCurve::of_rows(&format!("Zt {s}"), Stroke::Solid, of(rows, s, ImpedanceKind::Zt)))
+        .collect();
+    if let Some(first) = schemes.first() {
+        curves.push(BodeCurve::of_rows("Ze environment", Stroke::Dashed, of(rows, first, ImpedanceKind::Ze)));
+    }
+    let title = rows.first().map(|r| format!("felt impedance Zt against Ze: {} under {}", r.experiment, r.condition));
+    bode::write(path, &title.unwrap_or_default(), &curves)
+}
+
 /// `from`'s keys into `to`, table into table, any other value replaced.
 fn merge(to: &mut toml::Table, from: &toml::Table) {
     for (key, value) in from {
@@ -175,5 +224,39 @@ mod tests {
         assert_eq!(t["joint"]["2"]["environment"].as_table().unwrap().keys().collect::<Vec<_>>(), ["fn"]);
         assert_eq!(t["joint"]["2"]["master"].as_table().unwrap().keys().collect::<Vec<_>>(), ["Km"]);
         assert_eq!(Experiment::scenario().apply(&base).unwrap(), base);
+    }
+
+    /// A run with no delay and a near-ideal coupling (the slave a stiff PD on the
+    /// master's position with the environment force cancelled, `kf = 0`, and a master
+    /// stiff enough to hold against the spring it displays): the felt impedance is the
+    /// environment's within 0.5 dB and 6 degrees over the band (the phase lag of the
+    /// loop's two one-step transports, `2 w h` = 2.9 degrees at 4 Hz, and of the PD, 1.2
+    /// degrees there); the paper's slave, which
+    /// follows the master with a gain of `Kw / Ks = 1/8`, is far from it.
+    #[test]
+    fn no_delay_and_an_ideal_coupling_is_transparent() {
+        use common::scenario::Scenario;
+        use common::scheme::Scheme;
+        use common::sim::{simulate_scheme, simulate_targets};
+        let chirp = Experiment::field().into_iter().find(|e| e.chirp).unwrap();
+        let run = |slave: &str| {
+            let base: toml::Table = toml::from_str(&format!(
+                "[delay]\nm2s = {{ kind = \"constant\", delay_s = 0.0 }}\ns2m = {{ kind = \"constant\", delay_s = 0.0 }}\n{slave}"
+            ))
+            .unwrap();
+            let text = toml::to_string(&chirp.apply(&base).unwrap()).unwrap();
+            let s = Scenario::from_toml(&text, "t.toml", Path::new("."), "t").unwrap();
+            let r = simulate_scheme(&s, Scheme::NO_PREDICTION, &simulate_targets(&s));
+            transparency(&r.joints[0], s.step_ns).unwrap().0
+        };
+        // The paper's master takes `+beta Fe` (section 2): against a spring it needs a
+        // stiffness above the spring's to stay put.
+        let ideal =
+            run("[master]\nKm = 20.0\nBm = 2.0\n[slave]\nkf = 0.0\nBs = 40.0\nBw = 40.0\nKs = 400.0\nKw = 400.0\n");
+        assert!(ideal.bins >= 20, "{ideal:?}");
+        assert!(ideal.rms_magnitude_db.abs() < 0.5 && ideal.max_magnitude_db.abs() < 0.5, "{ideal:?}");
+        assert!(ideal.rms_phase_deg.abs() < 6.0 && ideal.max_phase_deg.abs() < 6.0, "{ideal:?}");
+        let paper = run("");
+        assert!(paper.rms_magnitude_db > 6.0, "{paper:?}");
     }
 }
