@@ -47,7 +47,9 @@ impl ContactMetrics {
             Some(last) if last.slave.force != 0.0 => {
                 let target = last.slave.force;
                 let out = pressing[first..].iter().rposition(|r| (r.slave.force - target).abs() > 0.1 * target.abs());
-                let settled_ns = out.map_or(pressing[first].t_ns, |i| pressing[first + i].t_ns);
+                // The first row of the stretch in the band up to the release (the last
+                // row, the target itself, is in it).
+                let settled_ns = out.map_or(pressing[first].t_ns, |i| pressing[first + i + 1].t_ns);
                 (settled_ns - pressing[first].t_ns) as f64 * 1e-9
             }
             _ => f64::NAN,
