@@ -5,18 +5,24 @@
 //! `--networked`. Writes compare.csv ([`common::output::CompareRow`], the whole side),
 //! compare.md (the table it prints) and compare.svg ([`figure`], the whole side); with
 //! several joints also compare-joints.csv ([`common::output::CompareJointRow`]), and the
-//! table has a row per joint before each cell's whole side.
+//! table has a row per joint before each cell's whole side ([`output`] writes them all).
+//! With `--shard K/N` it runs the cells (a scheme under a condition, in compare.csv's
+//! order) whose index `i` has `i mod N == K`, and writes their rows, their cells' files
+//! and shard.json for `teleop merge` ([`crate::shard`]).
 
 pub mod condition;
 mod figure;
+pub mod output;
 
+use crate::shard::{Manifest, Shard, ShardedCommand};
 use crate::{default_out, Failure};
 use anyhow::{anyhow, Context};
-use common::output::{CompareJointRow, CompareRow, Record, RecordWriter};
+use common::output::CompareRow;
 use common::scenario::Scenario;
 use common::scheme::Scheme;
 use common::sim::{simulate_scheme, simulate_targets, SchemeRun};
 use condition::Condition;
+pub use output::{CompareRun, Compared, Comparison};
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
@@ -37,16 +43,32 @@ pub struct CompareArgs {
     /// Output folder (default: runs/<scenario name>-compare).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Run only shard K of N (K from 0 to N-1): the cells (a scheme under a condition)
+    /// whose index i in compare.csv's row order has i mod N = K; write their rows, their
+    /// cells' files and shard.json for `teleop merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
 }
 
-/// One condition's cell scenario: its table, loaded, and where it was written.
+/// One condition's cell scenario: its table, loaded, and where it is written.
 struct Cell {
     condition: Condition,
     scenario: Scenario,
+    /// The scenario file's text.
+    text: String,
     path: PathBuf,
 }
 
-/// The cell scenarios of every condition, written into `out/cells`.
+impl Cell {
+    /// Writes the cell's scenario file.
+    fn write(&self) -> anyhow::Result<()> {
+        let dir = self.path.parent().unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::write(&self.path, &self.text).with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}
+
+/// The cell scenarios of every condition, each to be written in `out/cells`.
 fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &Path) -> Result<Vec<Cell>, Failure> {
     let file = &args.scenario.scenario;
     let text = std::fs::read_to_string(file)
@@ -59,27 +81,17 @@ fn cells(args: &CompareArgs, base: &Scenario, conditions: Vec<Condition>, out: &
     table.insert("step_s".into(), (base.step_ns as f64 * 1e-9).into());
     let folder = file.parent().unwrap_or(Path::new("."));
     let dir = out.join("cells");
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut cells = Vec::new();
     for condition in conditions {
         let name = &condition.name;
         let t = condition.apply(&table, folder).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
         let text = toml::to_string(&t).map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
         let path = dir.join(format!("{name}.toml"));
-        std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
         let scenario = Scenario::from_toml(&text, &path.display().to_string(), folder, &base.name)
             .map_err(|e| Failure::Input(anyhow!("condition `{name}`: {e}")))?;
-        cells.push(Cell { condition, scenario, path });
+        cells.push(Cell { condition, scenario, text, path });
     }
     Ok(cells)
-}
-
-/// One scheme under one condition: the whole side's metrics and each joint's.
-#[derive(Debug, Clone)]
-struct Compared {
-    side: CompareRow,
-    /// In joint order; one joint's is the whole side's.
-    joints: Vec<CompareRow>,
 }
 
 impl Compared {
@@ -127,6 +139,35 @@ fn network_cell(cell: &Cell, schemes: &[Scheme], out: &Path) -> anyhow::Result<V
     Ok(rows)
 }
 
+/// The schemes of each cell that `shard` holds, cell by cell (cells without one left
+/// out): cell `c`'s scheme `s` is item `c * S + s` of S schemes.
+fn planned<'a>(cells: &'a [Cell], schemes: &[Scheme], shard: Shard) -> Vec<(&'a Cell, Vec<Scheme>)> {
+    let n = schemes.len();
+    let held = |c: usize| -> Vec<Scheme> {
+        schemes.iter().enumerate().filter(|(s, _)| shard.holds(c * n + s)).map(|(_, &x)| x).collect()
+    };
+    cells.iter().enumerate().map(|(c, cell)| (cell, held(c))).filter(|(_, s)| !s.is_empty()).collect()
+}
+
+/// Runs the schemes of each cell of `plan`, networked (into `out/net`) or simulated;
+/// the rows come in the plan's order.
+fn run_cells(plan: &[(&Cell, Vec<Scheme>)], networked: bool, out: &Path) -> anyhow::Result<Vec<Compared>> {
+    if networked {
+        let mut rows = Vec::new();
+        for (cell, schemes) in plan {
+            rows.extend(network_cell(cell, schemes, out)?);
+        }
+        return Ok(rows);
+    }
+    // One thread per condition: cells are independent and deterministic.
+    Ok(std::thread::scope(|scope| {
+        let handles: Vec<_> = plan.iter().map(|(c, s)| scope.spawn(|| simulate_cell(c, s))).collect();
+        handles.into_iter().flat_map(|h| h.join().expect("a simulation does not panic")).collect()
+    }))
+}
+
+/// `teleop compare`: every planned cell run and the output written, or a shard's rows
+/// and manifest.
 pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     let base = args.scenario.load()?;
     let schemes = args.schemes.clone().unwrap_or_else(Scheme::all);
@@ -144,97 +185,59 @@ pub fn run(args: &CompareArgs) -> Result<(), Failure> {
     }
     let out = args.out.clone().unwrap_or_else(|| default_out(&format!("{}-compare", base.name)));
     let cells = cells(args, &base, conditions, &out)?;
-    let rows: Vec<Compared> = if args.networked {
-        let mut rows = Vec::new();
-        for cell in &cells {
-            rows.extend(network_cell(cell, &schemes, &out).map_err(Failure::Run)?);
+    let total = cells.len() * schemes.len();
+    // A shard's manifest, made before the run: of the files as they were read.
+    let manifest = match args.shard {
+        Some(shard) => {
+            let run = describe(args, &base, &schemes, &cells).map_err(Failure::Input)?;
+            Some(Manifest::new(ShardedCommand::Compare, shard, total, &run)?)
         }
-        rows
-    } else {
-        // One thread per condition: cells are independent and deterministic.
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = cells.iter().map(|c| scope.spawn(|| simulate_cell(c, &schemes))).collect();
-            handles.into_iter().flat_map(|h| h.join().expect("a simulation does not panic")).collect()
-        })
+        None => None,
     };
-    let several = base.joint_count() > 1;
-    let title = match base.joint_count() {
-        1 => base.name.clone(),
-        j => format!("{} (whole side of {j} joints)", base.name),
-    };
-    write(&out, &rows, several, &title).map_err(Failure::Run)?;
-    print_table(&rows, several);
-    tracing::info!("compared {} schemes under {} conditions; wrote {}", schemes.len(), cells.len(), out.display());
-    Ok(())
-}
-
-/// The table on stdout: what compare.md holds.
-#[allow(clippy::print_stdout)]
-fn print_table(rows: &[Compared], several: bool) {
-    print!("{}", table(rows, several));
-}
-
-/// Writes compare.csv, compare.md and compare.svg into `out`, and with `several` joints
-/// compare-joints.csv.
-fn write(out: &Path, rows: &[Compared], several: bool, title: &str) -> anyhow::Result<()> {
-    let sides: Vec<CompareRow> = rows.iter().map(|r| r.side.clone()).collect();
-    write_records(&out.join("compare.csv"), &sides)?;
-    if several {
-        let joints: Vec<CompareJointRow> = rows
-            .iter()
-            .flat_map(|r| r.joints.iter().enumerate().map(|(j, row)| CompareJointRow::new(row, j)))
-            .collect();
-        write_records(&out.join("compare-joints.csv"), &joints)?;
+    let plan = planned(&cells, &schemes, args.shard.unwrap_or(Shard::WHOLE));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    for (cell, _) in &plan {
+        cell.write()?;
     }
-    let md = out.join("compare.md");
-    std::fs::write(&md, table(rows, several)).with_context(|| format!("cannot write {}", md.display()))?;
-    figure::write(&out.join("compare.svg"), &sides, title)
-}
-
-/// Writes a record file of `rows` at `path`.
-fn write_records<R: Record>(path: &Path, rows: &[R]) -> anyhow::Result<()> {
-    let cannot = || format!("cannot write {}", path.display());
-    let file = std::fs::File::create(path).with_context(cannot)?;
-    let mut w = RecordWriter::new(file).with_context(cannot)?;
-    for row in rows {
-        w.write(row).with_context(cannot)?;
+    let rows = run_cells(&plan, args.networked, &out).map_err(Failure::Run)?;
+    let comparison = Comparison { name: base.name.clone(), joints: base.joint_count(), cells: rows };
+    match manifest {
+        None => comparison.render(&out).map_err(Failure::Run)?,
+        Some(manifest) => {
+            comparison.write_rows(&out).map_err(Failure::Run)?;
+            manifest.write(&out)?;
+        }
     }
-    w.finish().with_context(cannot)?;
-    Ok(())
-}
-
-/// The Markdown table of every cell, in the order run; with `several` joints, a `joint`
-/// column and each joint's row (1 to J) before the cell's whole side (`all`).
-fn table(rows: &[Compared], several: bool) -> String {
-    let (joint, align) = if several { (" joint |", "---|") } else { ("", "") };
-    let mut s = format!(
-        "| condition | scheme |{joint} rms exm | max exm | rms exs | max exs | rms xm-xs | rms force err | min channel energy (J) | bounded |\n\
-         |---|---|{align}---:|---:|---:|---:|---:|---:|---:|---|\n",
+    print_table(&comparison);
+    let (n, c) = (comparison.cells.len(), cells.len());
+    tracing::info!(
+        "compared {n} of {total} cells ({} schemes under {c} conditions); wrote {}",
+        schemes.len(),
+        out.display()
     );
-    let line = |r: &CompareRow, joint: &str| {
-        format!(
-            "| {} | {} |{joint} {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {} |\n",
-            r.condition,
-            r.scheme,
-            r.rms_exm,
-            r.max_exm,
-            r.rms_exs,
-            r.max_exs,
-            r.rms_xm_xs,
-            r.rms_force_error,
-            r.channel_energy_min,
-            if r.bounded { "yes" } else { "no" }
-        )
-    };
-    for r in rows {
-        if several {
-            for (j, row) in r.joints.iter().enumerate() {
-                s += &line(row, &format!(" {} |", j + 1));
-            }
-            s += &line(&r.side, " all |");
-        } else {
-            s += &line(&r.side, "");
-        }
-    }
-    s
+    Ok(())
+}
+
+/// The manifest's description of the run.
+fn describe(args: &CompareArgs, base: &Scenario, schemes: &[Scheme], cells: &[Cell]) -> anyhow::Result<CompareRun> {
+    let conditions_crc32 = args.conditions.as_deref().map(crate::shard::crc32).transpose()?;
+    Ok(CompareRun {
+        scenario: args.scenario.scenario.display().to_string(),
+        scenario_crc32: crate::shard::crc32(&args.scenario.scenario)?,
+        conditions_file: args.conditions.as_ref().map(|p| p.display().to_string()),
+        conditions_crc32,
+        name: base.name.clone(),
+        joints: base.joint_count(),
+        duration_s: base.duration_s,
+        step_s: base.step_ns as f64 * 1e-9,
+        networked: args.networked,
+        schemes: schemes.iter().map(|s| s.name().to_string()).collect(),
+        conditions: cells.iter().map(|c| c.condition.name.clone()).collect(),
+    })
+}
+
+/// The table on stdout: what compare.md holds (of a shard's cells, for a shard).
+#[allow(clippy::print_stdout)]
+fn print_table(comparison: &Comparison) {
+    print!("{}", comparison.table());
 }

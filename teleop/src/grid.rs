@@ -1,7 +1,7 @@
 //! A sweep's grid: its axes (`KEY=START:STOP:N` or `KEY=V1,V2,...`), how an axis value
-//! is set in a scenario's TOML table, and one point's result (every joint's errors and
-//! the whole side's). [`crate::sweep`] runs the
-//! grid and [`crate::heatmap`] draws it; both depend on this module, not on each other.
+//! is set in a scenario's TOML table, how its points are numbered, and one point's
+//! result (every joint's errors and the whole side's). [`crate::sweep`] runs the grid
+//! and [`crate::heatmap`] draws it; both depend on this module, not on each other.
 
 use anyhow::anyhow;
 use common::sim::ErrorSummary;
@@ -107,6 +107,22 @@ pub(crate) fn set_key(table: &mut toml::Table, key: &str, axis: &Axis, i: usize)
     Ok(())
 }
 
+/// How many points the grid of `axes` has.
+pub fn point_count(axes: &[Axis]) -> usize {
+    axes.iter().map(|a| a.values.len()).product()
+}
+
+/// Point `flat` of the grid of `axes` (from 0, the last axis varying fastest) as its
+/// index on each axis.
+pub fn point_at(axes: &[Axis], mut flat: usize) -> Vec<usize> {
+    let mut idx = vec![0; axes.len()];
+    for (d, axis) in axes.iter().enumerate().rev() {
+        idx[d] = flat % axis.values.len();
+        flat /= axis.values.len();
+    }
+    idx
+}
+
 /// One scheme's errors at one grid point: the whole side's and each joint's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SchemeErrors {
@@ -161,6 +177,14 @@ mod tests {
         set_key(&mut t, "seed", &Axis::numeric("seed", vec![4.0]), 0).unwrap();
         assert_eq!(t["seed"].as_integer(), Some(4));
         assert!(set_key(&mut t, "seed.x", &Axis::numeric("seed.x", vec![1.0]), 0).is_err(), "seed is not a table");
+    }
+
+    #[test]
+    fn points_are_numbered_with_the_last_axis_fastest() {
+        let axes = [Axis::numeric("a", vec![1.0, 2.0]), Axis::numeric("b", vec![1.0, 2.0, 3.0])];
+        assert_eq!(point_count(&axes), 6);
+        let points: Vec<Vec<usize>> = (0..6).map(|i| point_at(&axes, i)).collect();
+        assert_eq!(points, [[0, 0], [0, 1], [0, 2], [1, 0], [1, 1], [1, 2]]);
     }
 
     #[test]

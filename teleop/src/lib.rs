@@ -3,11 +3,12 @@
 //! analysis (eigenvalues, gamma_min, passivity); `teleop run` runs it networked as
 //! separate processes; `teleop replay` re-runs one side from its recording; `teleop soak`
 //! watches a long networked run minute by minute; `teleop compare` runs every scheme
-//! under every channel condition; `teleop export` writes an earlier run's MCAP trace
-//! from its CSV files ([`export`], which writes every trace.mcap). Commands live in their own modules;
-//! [`launch`] starts and watches a run's processes ([`child`] is the one child-process
-//! helper, the tests' too), [`health`] says whether a run was
-//! degraded, [`figure`] draws the paper-style figure.
+//! under every channel condition and `teleop sweep` a grid of scenario parameters, each
+//! whole or in shards ([`shard`]) that `teleop merge` joins ([`merge`]); `teleop export`
+//! writes an earlier run's MCAP trace from its CSV files ([`export`], which writes every
+//! trace.mcap). Commands live in their own modules; [`launch`] starts and watches a
+//! run's processes ([`child`] is the one child-process helper, the tests' too),
+//! [`health`] says whether a run was degraded, [`figure`] draws the paper-style figure.
 
 pub mod analyze;
 pub mod bench;
@@ -22,10 +23,12 @@ pub mod health;
 pub mod heatmap;
 pub mod launch;
 pub mod live;
+pub mod merge;
 pub mod pki;
 pub mod replay;
 pub mod ros2_device;
 pub mod run;
+pub mod shard;
 pub mod sim;
 pub mod soak;
 pub mod sweep;
@@ -66,6 +69,9 @@ pub enum Command {
     Replay(replay::ReplayArgs),
     /// Simulate a grid of scenario parameters in parallel; write sweep.csv and heatmap.svg.
     Sweep(sweep::SweepArgs),
+    /// Join the output folders of the shards of one `teleop compare` or `teleop sweep`
+    /// run (`--shard K/N`) into what the unsharded run writes.
+    Merge(merge::MergeArgs),
     /// A reference device process for a side whose plant is external: simulates its
     /// plant and operator (or environment) and speaks the plant keys (a driver template).
     Device(device::DeviceArgs),
@@ -116,6 +122,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Force(args) => force::run(&args),
         Command::Device(args) => device::run(&args),
         Command::Sweep(args) => sweep::run(&args),
+        Command::Merge(args) => merge::run(&args),
         Command::Pki(args) => pki::run(&args),
         Command::Export(args) => export::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),

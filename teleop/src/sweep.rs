@@ -7,9 +7,15 @@
 //! `KEY=V1,V2,...`, where KEY is the dotted path of any scenario field as written in the
 //! TOML file (`master.Km`, `delay.m2s.mean_s`); `delay.*.X` sets X in both directions.
 //! A list may name words instead of numbers (`delay.convention=arrival,departure`).
-//! The grid's axes and point results are [`crate::grid`]'s, shared with [`crate::heatmap`].
+//! The grid's axes and point results are [`crate::grid`]'s, shared with [`crate::heatmap`];
+//! [`output`] writes the files. With `--shard K/N` it runs the points whose number `i`
+//! (the last axis varying fastest) has `i mod N == K`, and writes their rows and
+//! shard.json for `teleop merge` ([`crate::shard`]).
 
-use crate::grid::{parse_axis, set_key, Axis, PointResult, SchemeErrors};
+pub mod output;
+
+use crate::grid::{parse_axis, point_at, point_count, set_key, Axis, PointResult, SchemeErrors};
+use crate::shard::{Manifest, Shard, ShardedCommand};
 use crate::{Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::error::FieldError;
@@ -40,6 +46,11 @@ pub struct SweepArgs {
     /// Output folder (default: runs/<scenario name>-sweep).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Run only shard K of N (K from 0 to N-1): the grid points whose index i in
+    /// sweep.csv's row order has i mod N = K; write their rows and shard.json for
+    /// `teleop merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
 }
 
 /// Why a grid point is not a valid scenario (its text is the point's status).
@@ -129,13 +140,14 @@ impl Swept {
     }
 }
 
-/// Runs every point of the grid on `threads` workers.
+/// Runs every point of the grid that `shard` holds on `threads` workers.
 pub fn execute(
     scenario_path: &Path,
     axes: Vec<Axis>,
     schemes: Vec<Scheme>,
     duration: Option<f64>,
     threads: Option<usize>,
+    shard: Shard,
     progress: bool,
 ) -> Result<Swept, Failure> {
     let text = std::fs::read_to_string(scenario_path)
@@ -148,7 +160,8 @@ pub fn execute(
     let file = scenario_path.display().to_string();
     let dir = scenario_path.parent().unwrap_or(Path::new(".")).to_path_buf();
     check_keys(&base, &axes)?;
-    let points = grid_points(&axes);
+    let points: Vec<Vec<usize>> =
+        crate::shard::indices(shard, point_count(&axes)).map(|i| point_at(&axes, i)).collect();
     // Only delay keys: the delay-free target is the same at every point.
     let mut timed = base_scenario.clone();
     if let Some(d) = duration {
@@ -176,21 +189,6 @@ fn check_keys(base: &toml::Table, axes: &[Axis]) -> Result<(), Failure> {
         }
     }
     Ok(())
-}
-
-/// Every point of the grid as its index on each axis, the last axis varying fastest.
-fn grid_points(axes: &[Axis]) -> Vec<Vec<usize>> {
-    let total: usize = axes.iter().map(|a| a.values.len()).product();
-    (0..total)
-        .map(|mut flat| {
-            let mut idx = vec![0; axes.len()];
-            for (d, axis) in axes.iter().enumerate().rev() {
-                idx[d] = flat % axis.values.len();
-                flat /= axis.values.len();
-            }
-            idx
-        })
-        .collect()
 }
 
 /// What every grid point is built from: the base scenario's table, the axes, the
@@ -259,17 +257,42 @@ impl Grid<'_> {
     }
 }
 
-/// `teleop sweep`: runs the grid and writes sweep.csv and heatmap.svg.
+/// `teleop sweep`: runs the grid and writes sweep.csv and heatmap.svg, or a shard's
+/// sweep.csv and manifest.
 #[allow(clippy::print_stdout)]
 pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     let axes: Vec<Axis> =
         args.grid.iter().map(|g| parse_axis(g)).collect::<anyhow::Result<_>>().map_err(Failure::Input)?;
     let schemes = args.scheme.0.clone();
-    let swept = execute(&args.scenario, axes, schemes, args.duration, args.threads, true)?;
+    // A shard's manifest, made before the run: of the file as it was read.
+    let manifest = match args.shard {
+        Some(shard) => {
+            let run = output::SweepRun {
+                scenario: args.scenario.display().to_string(),
+                scenario_crc32: crate::shard::crc32(&args.scenario).map_err(Failure::Input)?,
+                grid: args.grid.clone(),
+                schemes: schemes.iter().map(|s| s.name().to_string()).collect(),
+                duration_s: args.duration,
+            };
+            Some(Manifest::new(ShardedCommand::Sweep, shard, point_count(&axes), &run)?)
+        }
+        None => None,
+    };
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    let swept = execute(&args.scenario, axes, schemes, args.duration, args.threads, shard, true)?;
     let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-sweep", swept.name)));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_csv(&out.join("sweep.csv"), &swept.axes, &swept.schemes, &swept.results)?;
-    crate::heatmap::write_heatmap(&out.join("heatmap.svg"), &swept.axes, &swept.schemes, &swept.results)?;
+    let written = match manifest {
+        None => {
+            output::render(&out, &swept.axes, &swept.schemes, &swept.results)?;
+            ["sweep.csv", "heatmap.svg"]
+        }
+        Some(manifest) => {
+            output::write_rows(&out, &swept.axes, &swept.schemes, &swept.results)?;
+            manifest.write(&out)?;
+            ["sweep.csv", crate::shard::MANIFEST]
+        }
+    };
     println!(
         "swept {} points ({} invalid) x {} schemes in {:.2} s on {} threads: {:.1} simulations per second",
         swept.results.len(),
@@ -279,77 +302,8 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         swept.threads,
         swept.simulations_per_s()
     );
-    println!("wrote {} and {}", out.join("sweep.csv").display(), out.join("heatmap.svg").display());
+    println!("wrote {} and {}", out.join(written[0]).display(), out.join(written[1]).display());
     Ok(())
-}
-
-/// Writes sweep.csv: a row per point, with its value on each axis, each scheme's errors
-/// of the whole side (and their ratios with two schemes), each joint's errors when a
-/// point has several joints, and whether the point was valid.
-fn write_csv(path: &Path, axes: &[Axis], schemes: &[Scheme], results: &[PointResult]) -> anyhow::Result<()> {
-    const FIELDS: [&str; 4] = ["rms_exm", "max_exm", "rms_exs", "max_exs"];
-    let values = |e: &ErrorSummary| [e.rms_exm, e.max_exm, e.rms_exs, e.max_exs];
-    let joints = joint_columns(results);
-    let mut w = csv::Writer::from_path(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut header: Vec<String> = axes.iter().map(|a| a.key.clone()).collect();
-    for s in schemes {
-        header.extend(FIELDS.iter().map(|f| format!("{}.{f}", s.name())));
-    }
-    if schemes.len() == 2 {
-        header.extend(["ratio.rms_exm".into(), "ratio.rms_exs".into()]);
-    }
-    for s in schemes {
-        for k in 1..=joints {
-            header.extend(FIELDS.iter().map(|f| format!("{}.joint{k}.{f}", s.name())));
-        }
-    }
-    header.push("status".into());
-    w.write_record(&header)?;
-    for r in results {
-        let mut row: Vec<String> = axes.iter().zip(&r.idx).map(|(a, &i)| a.label(i)).collect();
-        match &r.errors {
-            Ok(errs) => {
-                for e in errs {
-                    row.extend(values(&e.side).iter().map(|v| v.to_string()));
-                }
-                if errs.len() == 2 {
-                    row.push((errs[0].side.rms_exm / errs[1].side.rms_exm).to_string());
-                    row.push((errs[0].side.rms_exs / errs[1].side.rms_exs).to_string());
-                }
-                for e in errs.iter().filter(|_| joints > 0) {
-                    for k in 0..joints {
-                        let v = e.joints.get(k).map_or([f64::NAN; 4], values);
-                        row.extend(v.iter().map(|v| v.to_string()));
-                    }
-                }
-                row.push("ok".into());
-            }
-            Err(why) => {
-                let n = header.len() - axes.len() - 1;
-                row.extend(std::iter::repeat_n("NaN".to_string(), n));
-                row.push(format!("invalid: {why}"));
-            }
-        }
-        w.write_record(&row)?;
-    }
-    w.flush()?;
-    Ok(())
-}
-
-/// How many joints sweep.csv has columns for: the most any valid point has, or none
-/// when no point has more than one (a sweep of one joint is written as it always was).
-fn joint_columns(results: &[PointResult]) -> usize {
-    let most = results
-        .iter()
-        .filter_map(|r| r.errors.as_ref().ok())
-        .flat_map(|errs| errs.iter().map(|e| e.joints.len()))
-        .max()
-        .unwrap_or(1);
-    if most > 1 {
-        most
-    } else {
-        0
-    }
 }
 
 #[cfg(test)]
@@ -370,7 +324,8 @@ mod tests {
             vec![Axis::numeric("delay.*.mean_s", vec![0.3]), Axis::numeric("slave.Ks", vec![4.0, 6.0])],
         ];
         for axes in grids {
-            let swept = execute(&nominal, axes.clone(), schemes.clone(), Some(2.0), Some(2), false).unwrap();
+            let swept =
+                execute(&nominal, axes.clone(), schemes.clone(), Some(2.0), Some(2), Shard::WHOLE, false).unwrap();
             assert_eq!(swept.results.len(), axes.iter().map(|a| a.values.len()).product::<usize>());
             let base: toml::Table = toml::from_str(&std::fs::read_to_string(&nominal).unwrap()).unwrap();
             let dir = nominal.parent().unwrap();
@@ -397,7 +352,7 @@ mod tests {
         std::fs::write(&file, "joints = 3\n[joint.2]\nmaster = { Km = 2.5 }\n").unwrap();
         let schemes = vec![Scheme::PROPOSED, Scheme::WAVE];
         let axes = vec![Axis::numeric("joint.2.master.Km", vec![2.0, 3.0])];
-        let swept = execute(&file, axes.clone(), schemes.clone(), Some(1.0), Some(2), false).unwrap();
+        let swept = execute(&file, axes.clone(), schemes.clone(), Some(1.0), Some(2), Shard::WHOLE, false).unwrap();
         let base: toml::Table = toml::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
         let errs = |i: usize| swept.results[i].errors.as_ref().unwrap().clone();
         for (i, point) in swept.results.iter().enumerate() {

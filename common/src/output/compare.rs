@@ -79,6 +79,25 @@ impl CompareJointRow {
             networked: r.networked,
         }
     }
+
+    /// The joint's metrics as a [`CompareRow`]: the row [`CompareJointRow::new`] made
+    /// this from.
+    pub fn metrics(&self) -> CompareRow {
+        let r = self.clone();
+        CompareRow {
+            condition: r.condition,
+            scheme: r.scheme,
+            rms_exm: r.rms_exm,
+            max_exm: r.max_exm,
+            rms_exs: r.rms_exs,
+            max_exs: r.max_exs,
+            rms_xm_xs: r.rms_xm_xs,
+            rms_force_error: r.rms_force_error,
+            channel_energy_min: r.channel_energy_min,
+            bounded: r.bounded,
+            networked: r.networked,
+        }
+    }
 }
 
 /// The sums a cell's metrics are made of, over some rows.

@@ -23,7 +23,7 @@ pub(super) fn measure(report: &mut Report, nominal: &Path, out: &Path) -> Result
         Axis::numeric("delay.*.mean_s", (0..50).map(|i| 0.3 + 0.4 * i as f64 / 49.0).collect()),
         Axis::numeric("delay.*.amplitude_s", (0..50).map(|i| 0.25 * i as f64 / 49.0).collect()),
     ];
-    let swept = execute(nominal, grid, Scheme::all(), None, None, true)?;
+    let swept = execute(nominal, grid, Scheme::all(), None, None, crate::shard::Shard::WHOLE, true)?;
     report.say("1. simulation (median of 15; the paper's 20 s nominal scenario at 1 ms)".into());
     report.say(format!(
         "  every scheme + target:          {:>9.2} ms  = {:>7.0} simulated s per wall s",
