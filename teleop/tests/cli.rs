@@ -377,8 +377,10 @@ fn compare_of_three_joints_reports_every_joint_and_the_whole_side() {
                 assert_eq!((r.rms_exm, r.max_exm, r.rms_exs, r.max_exs), (e.rms_exm, e.max_exm, e.rms_exs, e.max_exs));
             }
             let metrics = |r: &CompareJointRow| CompareJointRow { joint: 0, ..r.clone() };
-            assert_eq!(metrics(of[0]), metrics(of[1]), "{c} {name}: joint 2 is joint 1's copy");
-            assert_ne!(metrics(of[0]), metrics(of[2]), "{c} {name}");
+            // NaN (the metrics that do not apply) is not equal to itself: compare the lines.
+            let line = |r: &CompareJointRow| metrics(r).line();
+            assert_eq!(line(of[0]), line(of[1]), "{c} {name}: joint 2 is joint 1's copy");
+            assert_ne!(line(of[0]), line(of[2]), "{c} {name}");
         }
     }
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();

@@ -110,6 +110,33 @@ impl CompareJointRow {
             networked: r.networked,
         }
     }
+
+    /// The joint's metrics as a [`CompareRow`]: the row [`CompareJointRow::new`] made
+    /// this from.
+    pub fn metrics(&self) -> CompareRow {
+        let r = self.clone();
+        CompareRow {
+            experiment: r.experiment,
+            condition: r.condition,
+            scheme: r.scheme,
+            rms_exm: r.rms_exm,
+            max_exm: r.max_exm,
+            rms_exs: r.rms_exs,
+            max_exs: r.max_exs,
+            rms_xm_xs: r.rms_xm_xs,
+            max_xm_xs: r.max_xm_xs,
+            rms_force_error: r.rms_force_error,
+            channel_energy_min: r.channel_energy_min,
+            drift_rad: r.drift_rad,
+            penetration_max_rad: r.penetration_max_rad,
+            contact_losses: r.contact_losses,
+            settle_s: r.settle_s,
+            transparency_db: r.transparency_db,
+            transparency_deg: r.transparency_deg,
+            bounded: r.bounded,
+            networked: r.networked,
+        }
+    }
 }
 
 /// What a cell's metrics need besides its run.
