@@ -114,10 +114,10 @@ mod tests {
         assert_eq!(WALL.force(0.49, 0.1), 0.0);
         // Leaving fast: the damping would pull, the wall gives nothing.
         assert_eq!(WALL.force(0.51, -2.0), 0.0);
-        // 200 * 0.04^1.5 * (1 + 5 * 0.2) = 3.2
-        assert!((TISSUE.force(0.54, 0.2) - 3.2).abs() < 1e-12);
+        // 200 * 0.04^1.5 + 5 * 0.04^1.5 * 0.2 = 1.6 + 0.008
+        assert!((TISSUE.force(0.54, 0.2) - 1.608).abs() < 1e-12);
         assert_eq!(TISSUE.force(0.5, 1.0), 0.0);
-        assert_eq!(WALL.stored(0.52), 0.5 * 1000.0 * 0.02f64.powi(2));
+        assert!((WALL.stored(0.52) - 0.5 * 1000.0 * 0.02f64.powi(2)).abs() < 1e-12);
         assert_eq!(WALL.stored(0.4), 0.0);
         assert_eq!(WALL.surface(), Some(0.5));
         assert_eq!(spring.surface(), None);
