@@ -75,9 +75,10 @@ fn wave_time_varying_delay_generates_energy_without_the_correction() {
 /// The observed energy after each step at both ports: at the master, the slave's
 /// `E_in` carried by the freshest slave sample minus the master's `E_out` after the
 /// step; at the slave the same the other way. Recomputed here from each side's
-/// counters and the age of what it used, independently of the law.
-fn observed_min(s: &Scenario) -> (f64, f64) {
-    let mut sim = Simulator::new(s, Scheme::TDPA);
+/// counters and the age of what it used, independently of the law (`scheme` is one whose
+/// observers count from the start of the run, as `tdpa`'s).
+fn observed_min(s: &Scenario, scheme: Scheme) -> (f64, f64) {
+    let mut sim = Simulator::new(s, scheme);
     let h = s.step_ns as f64 * 1e-9;
     let (mut em, mut es) = (Vec::new(), Vec::new());
     let (mut worst_m, mut worst_s) = (f64::INFINITY, f64::INFINITY);
@@ -99,19 +100,24 @@ fn observed_min(s: &Scenario) -> (f64, f64) {
     (worst_m, worst_s)
 }
 
+const JITTERED: &str = "{ kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2, jitter = { bound_s = 0.02, seed = 3 } }";
+const LOSSY: &str =
+    "[channel]\nloss_m2s = { kind = \"bernoulli\", p = 0.05 }\nloss_s2m = { kind = \"bernoulli\", p = 0.05 }\n";
+
 #[test]
 fn tdpa_observed_energy_stays_non_negative_with_the_controller_and_not_without() {
-    let jittered = "{ kind = \"sine\", mean_s = 0.4, amplitude_s = 0.2, jitter = { bound_s = 0.02, seed = 3 } }";
-    let lossy =
-        "[channel]\nloss_m2s = { kind = \"bernoulli\", p = 0.05 }\nloss_s2m = { kind = \"bernoulli\", p = 0.05 }\n";
-    let on = scenario(jittered, lossy);
-    let (m, s) = observed_min(&on);
-    eprintln!("controller on: observed minimum master {m:e} J, slave {s:e} J");
-    assert!(m >= -1e-12 && s >= -1e-12, "{m} {s}");
-    let (_, e) = run(&on, Scheme::TDPA);
-    assert!(passive(&e), "{e:?}");
-    let off = scenario(jittered, &format!("{lossy}[schemes.tdpa]\ncontroller = false\n"));
-    let (m, s) = observed_min(&off);
+    // With the controllers, and with the drift compensation too (it spends only what
+    // the slave's observer has in hand).
+    for options in ["", "drift = \"energy\"\n"] {
+        let on = scenario(JITTERED, &format!("{LOSSY}[schemes.tdpa]\n{options}"));
+        let (m, s) = observed_min(&on, Scheme::TDPA);
+        eprintln!("controller on {options:?}: observed minimum master {m:e} J, slave {s:e} J");
+        assert!(m >= -1e-12 && s >= -1e-12, "{options}: {m} {s}");
+        let (_, e) = run(&on, Scheme::TDPA);
+        assert!(passive(&e), "{options}: {e:?}");
+    }
+    let off = scenario(JITTERED, &format!("{LOSSY}[schemes.tdpa]\ncontroller = false\n"));
+    let (m, s) = observed_min(&off, Scheme::TDPA);
     eprintln!("controller off: observed minimum master {m:e} J, slave {s:e} J");
     assert!(m.min(s) < -0.01, "{m} {s}");
     let (_, e) = run(&off, Scheme::TDPA);

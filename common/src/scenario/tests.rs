@@ -68,6 +68,11 @@ fn errors_name_the_field() {
         ("[schemes.wave]\nb = 0.0\n", "s.toml: `schemes.wave.b`: the wave impedance must be positive, got 0"),
         ("[schemes.wave]\non_gap = \"skip\"\n", "s.toml: `schemes.wave`: unknown variant `skip`"),
         ("[schemes.tdpa]\nkd = -1.0\n", "s.toml: `schemes.tdpa.kd`: must be a finite number, not negative, got -1"),
+        ("[schemes.tdpa]\ndrift = \"position\"\n", "s.toml: `schemes.tdpa`: unknown variant `position`"),
+        (
+            "[schemes.tdpa]\ndrift_limit = 0.0\n",
+            "s.toml: `schemes.tdpa.drift_limit`: must be a finite positive number, got 0",
+        ),
         (
             "[channel]\nloss_s2m = { kind = \"bernoulli\", p = 1.5 }\n",
             "s.toml: `channel.loss_s2m.p`: a probability must be in [0, 1]",

@@ -186,6 +186,9 @@ schemes! {
     TDPA = "tdpa": tdpa,
 }
 
+/// The time-domain passivity observer, controllers and drift compensation of [`tdpa`].
+pub mod passivity;
+
 impl Scheme {
     /// Every registered scheme, in registry order.
     pub fn all() -> Vec<Scheme> {

@@ -7,16 +7,20 @@
 //! energy that entered at the other port (the received counter, monotone, so late, lost
 //! or reordered samples only make it conservative); a passivity controller dissipates
 //! exactly the excess: impedance type at the master (a damping force), admittance type
-//! at the slave (a velocity correction, integrated into its reference position).
-//! docs/model.md, "Time-domain passivity", gives the discrete-time equations.
+//! at the slave (a velocity correction, integrated into its reference position), which
+//! an optional drift compensation pulls back with the energy the slave's observer has in
+//! hand ([`super::passivity`]). docs/model.md, "Time-domain passivity", gives the
+//! discrete-time equations.
 
+use super::passivity::{DriftMode, DriftCompensation, PortObserver};
 use crate::law::{Aligning, Energy, Law, Output, Port, Predicted, Predicting, Stage, StepInputs};
 use crate::model::Models;
 use crate::setup::{JointSetup, NodeSetup};
 use nalgebra::SVector;
 use serde::Deserialize;
 
-/// `[schemes.tdpa]`, read by both sides; checked at load (gains finite, not negative).
+/// `[schemes.tdpa]`, read by both sides; checked at load (gains finite, not negative;
+/// the drift bound positive).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default, try_from = "Unchecked")]
 pub struct TdpaParams {
@@ -25,6 +29,9 @@ pub struct TdpaParams {
     pub kd: f64,
     /// The passivity controllers act; `false` leaves the observers watching only.
     pub controller: bool,
+    /// The slave's drift compensation (`drift`, `drift_gain` in 1/s, `drift_limit` in
+    /// rad/s); none by default.
+    pub drift: DriftCompensation,
 }
 
 /// [`TdpaParams`] as written, before the check.
@@ -34,30 +41,35 @@ struct Unchecked {
     kp: f64,
     kd: f64,
     controller: bool,
+    drift: DriftMode,
+    drift_gain: f64,
+    drift_limit: f64,
 }
 
 impl Default for Unchecked {
     fn default() -> Self {
-        let TdpaParams { kp, kd, controller } = TdpaParams::default();
-        Self { kp, kd, controller }
+        let TdpaParams { kp, kd, controller, drift } = TdpaParams::default();
+        Self { kp, kd, controller, drift: drift.mode, drift_gain: drift.gain, drift_limit: drift.limit }
     }
 }
 
 impl TryFrom<Unchecked> for TdpaParams {
     type Error = crate::error::FieldError;
-    fn try_from(Unchecked { kp, kd, controller }: Unchecked) -> Result<Self, Self::Error> {
-        for (name, v) in [("kp", kp), ("kd", kd)] {
+    fn try_from(u: Unchecked) -> Result<Self, Self::Error> {
+        for (name, v) in [("kp", u.kp), ("kd", u.kd)] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Self::Error::new(name, format!("must be a finite number, not negative, got {v}")));
             }
         }
-        Ok(Self { kp, kd, controller })
+        let drift = DriftCompensation::checked(u.drift, u.drift_gain, u.drift_limit)?;
+        Ok(Self { kp: u.kp, kd: u.kd, controller: u.controller, drift })
     }
 }
 
 impl Default for TdpaParams {
     fn default() -> Self {
-        Self { kp: 4.0, kd: 0.5, controller: true }
+        let drift = DriftCompensation { mode: DriftMode::None, gain: 2.0, limit: 0.5 };
+        Self { kp: 4.0, kd: 0.5, controller: true, drift }
     }
 }
 
@@ -76,36 +88,21 @@ pub struct Held {
     energy: Energy,
 }
 
-/// A port's passivity observer and controller, alike on both sides.
-#[derive(Debug, Clone)]
-pub struct Observer {
-    p: TdpaParams,
-    h: f64,
-}
-
-impl Observer {
-    fn new(setup: &NodeSetup, p: TdpaParams) -> Self {
-        Self { p, h: setup.step_ns as f64 * 1e-9 }
-    }
-
-    /// The observed energy after a step whose power out of the channel here is
-    /// `out_w`: what the observer allows minus what leaves in the step.
-    fn observed(&self, held: &Held, out_w: f64) -> f64 {
-        held.allowed - self.h * out_w.max(0.0)
-    }
-}
-
 /// The master: displays the slave's coupling force `Fs(t-T)`, plus the impedance
 /// controller's damping `a vm` with `a = -W / (h vm^2)` when the observed `W < 0`;
 /// `um = -alpha Fh - Bm vm - Km xm - F`.
 #[derive(Debug, Clone)]
-pub struct MasterLaw(Observer);
+pub struct MasterLaw(PortObserver);
 
 /// The slave: `Fs = kp (xm(t-T) - delta - xs) - kd vs`, `us = Fs`; its port velocity
-/// is `vm(t-T) - c Fs` with the admittance controller's `c = -W / (h Fs^2)` when the
-/// observed `W < 0`, and `delta' = c Fs`.
+/// is `vm(t-T) + v_dc - c Fs` with the drift compensation's `v_dc` and the admittance
+/// controller's `c = -W / (h Fs^2)` when the observed `W < 0`, and
+/// `delta' = c Fs - v_dc`.
 #[derive(Debug, Clone)]
-pub struct SlaveLaw(Observer);
+pub struct SlaveLaw {
+    observer: PortObserver,
+    p: TdpaParams,
+}
 
 impl Law for MasterLaw {
     type Params = TdpaParams;
@@ -113,7 +110,7 @@ impl Law for MasterLaw {
     type Held = Held;
 
     fn new(setup: &NodeSetup, _: &JointSetup, p: TdpaParams) -> (Self, Nothing) {
-        (Self(Observer::new(setup, p)), Nothing::zeros())
+        (Self(PortObserver::new(setup.step_ns, p.controller)), Nothing::zeros())
     }
 
     fn hold(&self, _: &Nothing, i: &StepInputs) -> Held {
@@ -126,11 +123,7 @@ impl Law for MasterLaw {
         let p = &m.params;
         let (xm, vm, fh) = (s.own.x, s.own.v, s.own.force);
         let mut f = held.received;
-        // Power out of the channel at the master: -F vm.
-        let w = self.0.observed(held, -f * vm);
-        if self.0.p.controller && w < 0.0 && vm != 0.0 {
-            f += -w / (self.0.h * vm * vm) * vm;
-        }
+        f += self.0.impedance(held.allowed, vm, f);
         let u = -p.alpha * fh - p.bm * vm - p.km * xm - f;
         Output { u, dz: Nothing::zeros(), predicted: Predicted::NONE, port: Port { v: vm, f } }
     }
@@ -146,7 +139,7 @@ impl Law for SlaveLaw {
     type Held = Held;
 
     fn new(setup: &NodeSetup, _: &JointSetup, p: TdpaParams) -> (Self, Offset) {
-        (Self(Observer::new(setup, p)), Offset::zeros())
+        (Self { observer: PortObserver::new(setup.step_ns, p.controller), p }, Offset::zeros())
     }
 
     fn hold(&self, _: &Offset, i: &StepInputs) -> Held {
@@ -156,15 +149,12 @@ impl Law for SlaveLaw {
 
     #[inline]
     fn rates(&self, _: &Models, s: &Stage, z: &Offset, held: &Held) -> Output<Offset> {
-        let TdpaParams { kp, kd, controller } = self.0.p;
+        let TdpaParams { kp, kd, drift, .. } = self.p;
         let (xs, vs) = (s.own.x, s.own.v);
         let f = kp * (held.xm_r - z[0] - xs) - kd * vs;
         let mut v = held.received;
-        // Power out of the channel at the slave: Fs v.
-        let w = self.0.observed(held, f * v);
-        if controller && w < 0.0 && f != 0.0 {
-            v -= -w / (self.0.h * f * f) * f;
-        }
+        v += self.observer.drift(&drift, held.allowed, f, v, z[0]);
+        v += self.observer.admittance(held.allowed, f, v);
         Output { u: f, dz: Offset::new(held.received - v), predicted: Predicted::NONE, port: Port { v, f } }
     }
 
