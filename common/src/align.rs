@@ -13,7 +13,9 @@
 //!   too and, once its own samples are fresh, proposes in every sample it sends: a new epoch, a resume time `R` on the step
 //!   grid `3 T* + 50 ms` ahead, and the predictor state both copies will restart from:
 //!   its own standing copies, or, when the master itself has restarted, the slave's
-//!   (carried in the slave's samples): state transfer.
+//!   (carried in the slave's samples): state transfer. A law whose samples carry its
+//!   copies only in safe mode (other words outside it) has them taken only from a slave
+//!   sample sent in safe mode; from another, the restarted master proposes its own.
 //! - Three messages, each within the delay bound `T*`: the slave accepts the newest
 //!   proposal that reaches it more than `2 T*` before `R`, latches and says so in its
 //!   samples; the master confirms it in its samples if the acceptance reaches it at
@@ -86,12 +88,21 @@ pub struct Alignment {
     rejoined: bool,
     /// The highest epoch the master has proposed.
     last_proposed: u32,
+    /// The slave's words are its copies only in the samples it sends in safe mode
+    /// ([`crate::law::Aligning::COPIES_OUTSIDE_SAFE_MODE`] false).
+    copies_in_safe_mode_only: bool,
 }
 
 impl Alignment {
+    /// A side's part from the start, for a law whose samples carry its copies outside
+    /// safe mode too (`copies_outside_safe_mode`) or only in it.
+    pub fn new(copies_outside_safe_mode: bool) -> Self {
+        Self { copies_in_safe_mode_only: !copies_outside_safe_mode, ..Self::default() }
+    }
+
     /// A side that has just restarted mid-run: latched, nothing aligned.
-    pub fn rejoined() -> Self {
-        Self { latched: true, rejoined: true, ..Self::default() }
+    pub fn rejoined(copies_outside_safe_mode: bool) -> Self {
+        Self { latched: true, rejoined: true, ..Self::new(copies_outside_safe_mode) }
     }
 
     /// The proposal this side sends (master) or has accepted (slave).
@@ -157,7 +168,11 @@ impl Alignment {
         }
         let state = match (self.rejoined, peer) {
             (false, _) => own(),
-            (true, Some(s)) => s.words(),
+            (true, Some(s)) if s.sync.safe || !self.copies_in_safe_mode_only => s.words(),
+            // The slave's words are not its copies (it has not gone to safe mode: the
+            // restart was shorter than the bound): its own copies, rather than wait for
+            // a safe mode that may never come.
+            (true, Some(_)) => own(),
             // Restarted, and nothing from the slave yet: wait for its copies.
             (true, None) => return None,
         };
@@ -321,7 +336,7 @@ mod tests {
 
     #[test]
     fn a_restarted_master_adopts_the_slaves_copies() {
-        let mut m = Alignment::rejoined();
+        let mut m = Alignment::rejoined(true);
         // Nothing from the slave yet: no proposal.
         assert_eq!(m.master_step(7 * B, H, B, true, None, one([9.0; 6])), None);
         assert!(m.proposal().is_none() && m.latched);
@@ -330,6 +345,24 @@ mod tests {
         m.master_step(7 * B + H, H, B, false, Some(&slave), one([9.0; 6]));
         let p = m.proposal().unwrap();
         assert_eq!((p.epoch, p.state.as_slice()), (4, [slave_copies].as_slice()));
+        // Copies carried outside safe mode too: a slave that is not in safe mode sends them.
+        let mut m = Alignment::rejoined(true);
+        m.master_step(7 * B + H, H, B, false, Some(&sample(7 * B, 3, false, None, slave_copies)), one([9.0; 6]));
+        assert_eq!(m.proposal().unwrap().state.as_slice(), [slave_copies].as_slice());
+    }
+
+    /// Under a law that carries its copies in safe mode only, a restarted master adopts
+    /// the slave's words from a sample sent in safe mode; from one sent outside it (other
+    /// words) it proposes its own copies instead.
+    #[test]
+    fn a_restarted_master_adopts_only_copies_sent_in_safe_mode() {
+        let slave_words = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+        for (safe, expected) in [(true, slave_words), (false, [9.0; 6])] {
+            let mut m = Alignment::rejoined(false);
+            m.master_step(7 * B + H, H, B, false, Some(&sample(7 * B, 3, safe, None, slave_words)), one([9.0; 6]));
+            let p = m.proposal().unwrap();
+            assert_eq!((p.epoch, p.state.as_slice()), (4, [expected].as_slice()), "slave safe: {safe}");
+        }
     }
 
     #[test]

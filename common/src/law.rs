@@ -82,6 +82,10 @@ pub struct StepInputs<'a> {
     pub received_words: [f64; 6],
     /// The freshest received sample's stamp (`None` before one has arrived).
     pub received_stamp_ns: Option<i64>,
+    /// The freshest received sample's sender was in safe mode (its
+    /// [`SyncInfo::safe`](crate::align::SyncInfo::safe)); false before one has arrived.
+    /// Its words are then its re-alignment words ([`Law::words`], or a proposal).
+    pub received_safe: bool,
     /// Whether a fresher sample than the step before's arrived in this step.
     pub fresh: bool,
     /// This side's port energy counters at `t` (over `[0, t)`), kept by the node.
@@ -217,6 +221,11 @@ pub trait Predicting: Law {
 pub trait Aligning: Law {
     /// Whether safe mode latches until the re-alignment protocol has run.
     const ALIGNS: bool = false;
+    /// Whether every sample's words are [`Law::words`] (the copies re-alignment
+    /// proposes); `false` for a law that sends them in safe mode only and other words
+    /// outside it, so that a restarted master adopts the slave's copies only from a
+    /// sample the slave sent in safe mode ([`crate::align`]).
+    const COPIES_OUTSIDE_SAFE_MODE: bool = true;
     /// Re-alignment (only when [`Aligning::ALIGNS`]): the state becomes `words` and every
     /// stored value of it its standing value.
     fn realign(&mut self, _z: &mut Self::State, _words: &[f64; 6]) {}

@@ -1,8 +1,9 @@
 //! Safe mode and re-alignment on the simulator: blackouts of one or both
-//! directions and a side that crashes and restarts. Each side enters safe mode once its
-//! freshest sample is older than the delay bound T*, stays in it until the master has
-//! re-aligned the two predictor copies (`common::align`), and from then on the copies
-//! are bit-identical again.
+//! directions and a side that crashes and restarts, under both predictive schemes (the
+//! paper's and the one with passivity control, whose samples carry the copies only in
+//! safe mode). Each side enters safe mode once its freshest sample is older than the
+//! delay bound T*, stays in it until the master has re-aligned the two predictor copies
+//! (`common::align`), and from then on the copies are bit-identical again.
 
 use common::node::Telemetry;
 use common::role::Role;
@@ -52,13 +53,17 @@ fn scenario() -> Scenario {
     .unwrap()
 }
 
-fn run(f: &Faults) -> Outcome {
+/// The schemes whose predictor copies are re-aligned.
+const ALIGNING: [Scheme; 2] = [Scheme::PROPOSED, Scheme::PROPOSED_PASSIVE];
+
+/// The predictor copies of a side's law state (`zmhat1..4, zshat1..2` first).
+const COPIES: usize = 6;
+
+fn run(scheme: Scheme, f: &Faults) -> Outcome {
     let s = scenario();
-    let setup = s.node_setup(Scheme::PROPOSED);
-    let (mut master, mut slave) = (
-        Scheme::PROPOSED.node(Role::Master, setup.clone(), None),
-        Scheme::PROPOSED.node(Role::Slave, setup.clone(), None),
-    );
+    let setup = s.node_setup(scheme);
+    let (mut master, mut slave) =
+        (scheme.node(Role::Master, setup.clone(), None), scheme.node(Role::Slave, setup.clone(), None));
     let (mut m2s, mut s2m) = (VirtualChannel::new(s.delay_m2s.clone()), VirtualChannel::new(s.delay_s2m.clone()));
     let (mut to_m, mut to_s) = (Vec::new(), Vec::new());
     let target = simulate_target(&s, 0);
@@ -85,10 +90,10 @@ fn run(f: &Faults) -> Outcome {
         m2s.deliver(t, &mut to_s);
         // A restart: a new node, at rest where the old one was last recorded.
         if t == f.master_down.end && !f.master_down.is_empty() {
-            master = Scheme::PROPOSED.node(Role::Master, setup.clone(), Some(&[mt.x]));
+            master = scheme.node(Role::Master, setup.clone(), Some(&[mt.x]));
         }
         if t == f.slave_down.end && !f.slave_down.is_empty() {
-            slave = Scheme::PROPOSED.node(Role::Slave, setup.clone(), Some(&[st.x]));
+            slave = scheme.node(Role::Slave, setup.clone(), Some(&[st.x]));
         }
         let master_up = !f.master_down.contains(&t);
         let slave_up = !f.slave_down.contains(&t);
@@ -130,7 +135,8 @@ fn run(f: &Faults) -> Outcome {
             hold = None;
         }
         if master_up && slave_up {
-            let gap = master.law_state().iter().zip(slave.law_state()).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+            let (zm, zs) = (master.law_state(), slave.law_state());
+            let gap = zm.iter().zip(&zs).take(COPIES).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
             if t < fault_start {
                 o.gap_before = o.gap_before.max(gap);
             }
@@ -144,7 +150,7 @@ fn run(f: &Faults) -> Outcome {
         }
     }
     o.epochs = [mt.epoch, st.epoch];
-    eprintln!("{o:?}");
+    eprintln!("{scheme}: {o:?}");
     o
 }
 
@@ -163,23 +169,29 @@ fn assert_realigned(o: &Outcome, outage_end: i64) {
 
 #[test]
 fn a_blackout_of_both_directions_enters_within_the_bound_and_recovers_realigned() {
-    let o = run(&Faults { m2s_dark: 5 * S..8 * S, s2m_dark: 5 * S..8 * S, master_down: NONE, slave_down: NONE });
-    // The last fresh sample is stamped just before the blackout; safe mode starts once its
-    // age passes T*: within T* plus a few steps of its stamp.
-    let last_stamp = 5 * S - H;
-    for (i, side) in ["master", "slave"].into_iter().enumerate() {
-        let latency = o.enter[i].expect("entered") - last_stamp;
-        eprintln!("{side}: safe mode {:.3} s after its freshest sample's stamp (T* = 1 s)", latency as f64 * 1e-9);
-        assert!(latency > BOUND && latency <= BOUND + 3 * H, "{side}: latency {latency} ns");
+    for scheme in ALIGNING {
+        let o = run(
+            scheme,
+            &Faults { m2s_dark: 5 * S..8 * S, s2m_dark: 5 * S..8 * S, master_down: NONE, slave_down: NONE },
+        );
+        // The last fresh sample is stamped just before the blackout; safe mode starts once
+        // its age passes T*: within T* plus a few steps of its stamp.
+        let last_stamp = 5 * S - H;
+        for (i, side) in ["master", "slave"].into_iter().enumerate() {
+            let latency = o.enter[i].expect("entered") - last_stamp;
+            eprintln!("{side}: safe mode {:.3} s after its freshest sample's stamp (T* = 1 s)", latency as f64 * 1e-9);
+            assert!(latency > BOUND && latency <= BOUND + 3 * H, "{scheme}, {side}: latency {latency} ns");
+        }
+        assert_realigned(&o, 8 * S);
     }
-    assert_realigned(&o, 8 * S);
 }
 
 #[test]
 fn a_one_way_outage_puts_both_sides_in_safe_mode_and_realigns_the_copies() {
-    for (name, m2s_dark, s2m_dark) in [("m2s", 5 * S..8 * S, NONE), ("s2m", NONE, 5 * S..8 * S)] {
-        eprintln!("outage of {name}:");
-        let o = run(&Faults { m2s_dark, s2m_dark, master_down: NONE, slave_down: NONE });
+    let outages = [("m2s", 5 * S..8 * S, NONE), ("s2m", NONE, 5 * S..8 * S)];
+    for (scheme, (name, m2s_dark, s2m_dark)) in ALIGNING.into_iter().flat_map(|s| outages.clone().map(|o| (s, o))) {
+        eprintln!("{scheme}, outage of {name}:");
+        let o = run(scheme, &Faults { m2s_dark, s2m_dark, master_down: NONE, slave_down: NONE });
         // The side whose incoming direction is dark enters within the bound; the other
         // follows when the proposal starts (at once for the master, whose slave reports
         // safe mode; or on the master's proposal for the slave).
@@ -193,9 +205,10 @@ fn a_one_way_outage_puts_both_sides_in_safe_mode_and_realigns_the_copies() {
 
 #[test]
 fn a_side_that_crashes_and_restarts_is_brought_back_into_the_same_state() {
-    for (name, master_down, slave_down) in [("slave", NONE, 5 * S..7 * S), ("master", 5 * S..7 * S, NONE)] {
-        eprintln!("{name} down from 5 s to 7 s:");
-        let o = run(&Faults { m2s_dark: NONE, s2m_dark: NONE, master_down, slave_down });
+    let downs = [("slave", NONE, 5 * S..7 * S), ("master", 5 * S..7 * S, NONE)];
+    for (scheme, (name, master_down, slave_down)) in ALIGNING.into_iter().flat_map(|s| downs.clone().map(|d| (s, d))) {
+        eprintln!("{scheme}, {name} down from 5 s to 7 s:");
+        let o = run(scheme, &Faults { m2s_dark: NONE, s2m_dark: NONE, master_down, slave_down });
         let survivor = if name == "slave" { 0 } else { 1 };
         let latency = o.enter[survivor].expect("the survivor entered safe mode") - (5 * S - H);
         assert!(latency > BOUND && latency <= BOUND + 3 * H, "{name}: latency {latency} ns");

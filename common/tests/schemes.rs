@@ -1,6 +1,7 @@
-//! The wave-variable and TDPA schemes on the simulator: passivity of the channel as the
-//! port energy shows it, the passivity observers and controllers, each scheme at zero
-//! delay against its own delay-free loop, and the trends of a delay and loss sweep.
+//! The wave-variable, TDPA and passivity-controlled predictive schemes on the simulator:
+//! passivity of the channel as the port energy shows it, the passivity observers and
+//! controllers, each scheme at zero delay against its own delay-free loop, and the
+//! trends of a delay and loss sweep.
 
 use common::model::Models;
 use common::role::Role;
@@ -75,8 +76,9 @@ fn wave_time_varying_delay_generates_energy_without_the_correction() {
 /// The observed energy after each step at both ports: at the master, the slave's
 /// `E_in` carried by the freshest slave sample minus the master's `E_out` after the
 /// step; at the slave the same the other way. Recomputed here from each side's
-/// counters and the age of what it used, independently of the law (`scheme` is one whose
-/// observers count from the start of the run, as `tdpa`'s).
+/// counters and the age of what it used, independently of the law (`scheme` is `tdpa`
+/// or `proposed-passive`, whose observers count from the start of a run without
+/// re-alignment).
 fn observed_min(s: &Scenario, scheme: Scheme) -> (f64, f64) {
     let mut sim = Simulator::new(s, scheme);
     let h = s.step_ns as f64 * 1e-9;
@@ -121,6 +123,25 @@ fn tdpa_observed_energy_stays_non_negative_with_the_controller_and_not_without()
     eprintln!("controller off: observed minimum master {m:e} J, slave {s:e} J");
     assert!(m.min(s) < -0.01, "{m} {s}");
     let (_, e) = run(&off, Scheme::TDPA);
+    assert!(e.channel_energy_min < -0.01, "{e:?}");
+}
+
+/// The predictive scheme with passivity control observes the same energies at its ports
+/// as TDPA does at its own (section 18): with its controllers they never go below zero;
+/// without them (the paper's scheme's motion) they do, and so does the channel's energy.
+#[test]
+fn proposed_passive_observed_energy_stays_non_negative_with_the_controller_and_not_without() {
+    let on = scenario(JITTERED, LOSSY);
+    let (m, s) = observed_min(&on, Scheme::PROPOSED_PASSIVE);
+    eprintln!("controller on: observed minimum master {m:e} J, slave {s:e} J");
+    assert!(m >= -1e-12 && s >= -1e-12, "{m} {s}");
+    let (_, e) = run(&on, Scheme::PROPOSED_PASSIVE);
+    assert!(passive(&e), "{e:?}");
+    let off = scenario(JITTERED, &format!("{LOSSY}[schemes.proposed-passive]\ncontroller = false\n"));
+    let (m, s) = observed_min(&off, Scheme::PROPOSED_PASSIVE);
+    eprintln!("controller off: observed minimum master {m:e} J, slave {s:e} J");
+    assert!(m.min(s) < -0.01, "{m} {s}");
+    let (_, e) = run(&off, Scheme::PROPOSED_PASSIVE);
     assert!(e.channel_energy_min < -0.01, "{e:?}");
 }
 
@@ -372,7 +393,7 @@ fn a_pair_steps_as_its_two_nodes_alone() {
         assert!(safe, "{scheme}: the outage puts the master in safe mode");
         assert!(!pair.master().telemetry()[0].safe, "{scheme}: and it comes back");
         let twinned = pair.twinned_steps();
-        match (scheme == Scheme::PROPOSED, jm == js) {
+        match ([Scheme::PROPOSED, Scheme::PROPOSED_PASSIVE].contains(&scheme), jm == js) {
             (true, true) => assert!(twinned > steps as u64 / 2, "{scheme}: {twinned} of {steps} steps twinned"),
             (true, false) => assert!(twinned < steps as u64 / 10, "{scheme}, {jm} and {js}: {twinned} twinned"),
             (false, _) => assert_eq!(twinned, 0, "{scheme}: nothing to twin"),

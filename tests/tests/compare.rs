@@ -36,7 +36,7 @@ fn the_default_comparison_has_every_cell_with_the_numbers_of_teleop_sim() {
     let out = dir.path().join("compare");
     let rows = compare(&[], &out);
     let conditions = ["nominal", "delay-x2", "jitter-20ms", "loss-5%", "bursts", "blackout-1.5s"];
-    let schemes = ["proposed", "no-prediction", "wave", "tdpa"];
+    let schemes = ["proposed", "no-prediction", "wave", "tdpa", "proposed-passive"];
     assert_eq!(rows.len(), conditions.len() * schemes.len());
     for c in conditions {
         let cell = out.join("cells").join(format!("{c}.toml"));

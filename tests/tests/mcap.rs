@@ -57,13 +57,16 @@ fn sim_mcap_has_every_topic_and_the_csv_values_bit_for_bit() {
     let r = read_file(&out.join("trace.mcap"));
     assert_eq!(r.torn, None);
     let compared = check_trace(&r, &text(&out.join("trace.csv")));
-    // The scenario's 4 schemes x 2001 steps x the 41 columns besides scheme and t_s.
-    assert_eq!(compared, 4 * 2001 * 41);
+    // The scenario's 5 schemes x 2001 steps x the 41 columns besides scheme and t_s.
+    assert_eq!(compared, 5 * 2001 * 41);
     let names: Vec<&str> = r.attachments.iter().map(|a| a.0.as_str()).collect();
     assert_eq!(names, ["paper-nominal.toml", "summary.json"]);
     assert_eq!(r.attachments[1].2, std::fs::read(out.join("summary.json")).unwrap());
     let run = &r.metadata.iter().find(|m| m.0 == "run").expect("a run metadata record").1;
-    assert_eq!((run["command"].as_str(), run["schemes"].as_str()), ("sim", "proposed,no-prediction,wave,tdpa"));
+    assert_eq!(
+        (run["command"].as_str(), run["schemes"].as_str()),
+        ("sim", "proposed,no-prediction,wave,tdpa,proposed-passive")
+    );
     // No prediction: its predictor copies are NaN, on the topic as in the CSV.
     let copies = &r.topics["/no-prediction/master/predictor"].messages;
     assert!(copies.iter().all(|(_, f)| f.iter().all(|(_, v)| v.csv_text() == "NaN")));

@@ -255,7 +255,7 @@ impl<L: SideLaw> Core<L> {
     /// aligns ([`crate::align`]).
     fn rejoined(&mut self) {
         if L::ALIGNS {
-            self.align = Alignment::rejoined();
+            self.align = Alignment::rejoined(L::COPIES_OUTSIDE_SAFE_MODE);
         }
     }
 
@@ -292,7 +292,7 @@ impl<L: SideLaw> Core<L> {
             link: Link::default(),
             seq: 0,
             last,
-            align: Alignment::default(),
+            align: Alignment::new(L::COPIES_OUTSIDE_SAFE_MODE),
             role,
             external: ExternalPlant::new(plant, joints),
         }
@@ -328,6 +328,7 @@ impl<L: SideLaw> Core<L> {
     ) -> PerJoint<L::Held> {
         let at = lookup_time(t_ns, sent_delay);
         let received_stamp_ns = self.link.freshest.as_ref().map(|s| s.stamp_ns);
+        let received_safe = self.link.freshest.as_ref().is_some_and(|s| s.sync.safe);
         (0..self.lanes.len())
             .map(|j| {
                 let (lane, joint) = (&self.lanes[j], &self.setup.joints[j]);
@@ -341,6 +342,7 @@ impl<L: SideLaw> Core<L> {
                     sent_delayed: Signals { x, v, force },
                     received_words,
                     received_stamp_ns,
+                    received_safe,
                     fresh: o.fresh,
                     energy: lane.energy,
                 };

@@ -10,7 +10,10 @@ fn empty_file_is_the_paper() {
     assert_eq!(Scenario { name: "paper-nominal".into(), ..s.clone() }, Scenario::paper());
     assert_eq!(s.step_ns, 1_000_000);
     assert_eq!(s.steps(), 20_000);
-    assert_eq!(s.schemes, vec![Scheme::PROPOSED, Scheme::NO_PREDICTION, Scheme::WAVE, Scheme::TDPA]);
+    assert_eq!(
+        s.schemes,
+        vec![Scheme::PROPOSED, Scheme::NO_PREDICTION, Scheme::WAVE, Scheme::TDPA, Scheme::PROPOSED_PASSIVE]
+    );
 }
 
 #[test]
@@ -52,11 +55,11 @@ fn errors_name_the_field() {
         ),
         (
             "scheme = \"best\"\n",
-            "s.toml: `scheme`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa), or `all`",
+            "s.toml: `scheme`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa, proposed-passive), or `all`",
         ),
         (
             "[schemes.best]\n",
-            "s.toml: `schemes.best`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa)",
+            "s.toml: `schemes.best`: unknown scheme `best` (known: proposed, no-prediction, wave, tdpa, proposed-passive)",
         ),
         ("[schemes.proposed]\ngain = 2.0\n", "s.toml: `schemes.proposed`: unknown field `gain`"),
         ("[limits]\nposition_rad = 0.0\n", "s.toml: `limits.position_rad`: must be positive, got 0"),
@@ -73,6 +76,11 @@ fn errors_name_the_field() {
             "[schemes.tdpa]\ndrift_limit = 0.0\n",
             "s.toml: `schemes.tdpa.drift_limit`: must be a finite positive number, got 0",
         ),
+        (
+            "[schemes.proposed-passive]\ndrift_gain = -1.0\n",
+            "s.toml: `schemes.proposed-passive.drift_gain`: must be a finite number, not negative, got -1",
+        ),
+        ("[schemes.proposed-passive]\nkp = 1.0\n", "s.toml: `schemes.proposed-passive`: unknown field `kp`"),
         (
             "[channel]\nloss_s2m = { kind = \"bernoulli\", p = 1.5 }\n",
             "s.toml: `channel.loss_s2m.p`: a probability must be in [0, 1]",

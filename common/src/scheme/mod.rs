@@ -13,7 +13,9 @@
 //!    law `SlaveLaw` (each a [`Law`](crate::law::Law)) and their parameters (`Params`,
 //!    read from the scenario's `[schemes.<name>]` table; [`NoParams`] if there are none).
 //!    [`no_prediction`] is the smallest example, [`proposed`] the paper's, [`wave`] and
-//!    [`tdpa`] the two that exchange other words than the plant's. Each law also
+//!    [`tdpa`] the two that exchange other words than the plant's, [`proposed_passive`]
+//!    one that wraps another scheme's laws (with [`passivity`], the observer and
+//!    controllers it shares with [`tdpa`]). Each law also
 //!    implements [`Predicting`](crate::law::Predicting) and
 //!    [`Aligning`](crate::law::Aligning), empty when it predicts nothing and never
 //!    re-aligns.
@@ -184,9 +186,11 @@ schemes! {
     NO_PREDICTION = "no-prediction": no_prediction,
     WAVE = "wave": wave,
     TDPA = "tdpa": tdpa,
+    PROPOSED_PASSIVE = "proposed-passive": proposed_passive twinned,
 }
 
-/// The time-domain passivity observer, controllers and drift compensation of [`tdpa`].
+/// The time-domain passivity observer, controllers and drift compensation that
+/// [`tdpa`] and [`proposed_passive`] share.
 pub mod passivity;
 
 impl Scheme {

@@ -1,6 +1,7 @@
 //! The time-domain passivity observer and controllers of one port, and the energy-limited
-//! drift compensation of a slave's reference offset, of [`super::tdpa`]. docs/model.md,
-//! "Time-domain passivity", gives the equations.
+//! drift compensation of a slave's reference offset, shared by [`super::tdpa`] and
+//! [`super::proposed_passive`]. docs/model.md, "Time-domain passivity", gives the
+//! equations.
 
 use crate::error::FieldError;
 use serde::Deserialize;

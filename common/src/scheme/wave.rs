@@ -296,6 +296,7 @@ mod tests {
             sent_delayed: Signals::default(),
             received_words: [0.0; 6],
             received_stamp_ns: stamp_ms.map(|ms| ms * 1_000_000),
+            received_safe: false,
             fresh,
             energy: Energy::default(),
         }
