@@ -7,7 +7,8 @@
 //! its own y-range (non-finite samples are skipped), a light grid, a frame and
 //! a legend placed where it hides the least data ([`legend`]). Series whose label names a
 //! role of the paper get a fixed style: `desired` / `reference` is black and
-//! dashed, `proposed` is solid blue, `no prediction` / `no-prediction` is red;
+//! dashed, `proposed` (not `proposed-passive`) is solid blue, `no prediction` /
+//! `no-prediction` is red;
 //! any other label takes the next colour of a palette.
 //!
 //! Long series are decimated (min/max per bucket, so spikes survive; [`data`]) to at most

@@ -121,3 +121,17 @@ fn merged_shards_of_a_sweep_are_the_whole_sweep() {
     let (ok, log) = teleop(&args, dir.path(), "merge-twice");
     assert!(!ok && log.contains(&format!("error: duplicate shard 1/3: {} and {}", shards[1], shards[1])), "{log}");
 }
+
+/// The field suite in shards: its contact traces, impedance estimates and heat maps
+/// merge into the whole suite's, byte for byte.
+#[test]
+fn merged_shards_of_the_field_suite_are_the_whole_suite() {
+    let dir = tempfile::tempdir().unwrap();
+    let nominal = scenario("paper-nominal.toml").display().to_string();
+    let command = strings(&["compare", &nominal, "--suite", "field", "--schemes", "proposed,wave"]);
+    whole_equals_merged(&command, dir.path());
+    let whole = files(&dir.path().join("whole"));
+    for name in ["contact.csv", "contact.svg", "transparency.csv", "bode.svg", "heatmap-contact-losses.svg"] {
+        assert!(whole.contains_key(Path::new(name)), "the suite wrote no {name}");
+    }
+}

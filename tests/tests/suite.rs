@@ -61,7 +61,8 @@ fn the_field_suite_runs_every_cell_and_shows_which_schemes_stay_passive_on_the_w
     }
     assert!(cell("wall", "nominal", "proposed").contact_losses > 0);
     let contact = ContactTraceRow::read(&std::fs::read_to_string(out.join("contact.csv")).unwrap()).unwrap();
-    assert_eq!(contact.len(), schemes.len() * 8000);
+    // 16 s at 1 ms from t = 0 to 16 s inclusive, every other row.
+    assert_eq!(contact.len(), schemes.len() * 8001);
     assert!(contact.iter().all(|r| r.experiment == "wall" && r.condition == "nominal"));
     let bode = TransparencyRow::read(&std::fs::read_to_string(out.join("transparency.csv")).unwrap()).unwrap();
     assert_eq!(bode.len(), schemes.len() * 2 * 4096);

@@ -191,11 +191,14 @@ pub fn write_bode(path: &Path, rows: &[TransparencyRow]) -> anyhow::Result<()> {
     bode::write(path, &title.unwrap_or_default(), &curves)
 }
 
-/// `from`'s keys into `to`, table into table, any other value replaced.
+/// `from`'s keys into `to`, table into table, any other value replaced; a table with a
+/// `kind` (a signal, a profile) is one value and replaces the one it meets.
 fn merge(to: &mut toml::Table, from: &toml::Table) {
     for (key, value) in from {
         match (value, to.get_mut(key)) {
-            (toml::Value::Table(inner), Some(toml::Value::Table(own))) => merge(own, inner),
+            (toml::Value::Table(inner), Some(toml::Value::Table(own))) if !inner.contains_key("kind") => {
+                merge(own, inner)
+            }
             _ => drop(to.insert(key.clone(), value.clone())),
         }
     }
@@ -208,7 +211,7 @@ mod tests {
     #[test]
     fn an_experiment_replaces_the_environment_but_keeps_the_model_s_friction() {
         let base: toml::Table = toml::from_str(
-            "duration_s = 20.0\n[schemes.wave]\nb = 2.0\n[environment]\nsigma1 = 0.3\n[slave]\nKs = 5.0\n[joint.2.environment]\nfn = 0.2\nk = 3.0\n[joint.2.master]\nx0 = 0.4\nKm = 3.0\n",
+            "duration_s = 20.0\n[schemes.wave]\nb = 2.0\n[operator]\nforce = { kind = \"sine\", amplitude = 1.0 }\n[environment]\nsigma1 = 0.3\n[slave]\nKs = 5.0\n[joint.2.environment]\nfn = 0.2\nk = 3.0\n[joint.2.master]\nx0 = 0.4\nKm = 3.0\n",
         )
         .unwrap();
         let wall = Experiment::field().into_iter().find(|e| e.name == "wall").unwrap();
@@ -219,6 +222,9 @@ mod tests {
         assert_eq!(t["slave"]["Ks"].as_float(), Some(5.0));
         assert_eq!(t["slave"]["x0"].as_float(), Some(0.0));
         assert_eq!(t["schemes"]["wave"]["b"].as_float(), Some(2.0));
+        // A signal is replaced whole.
+        assert_eq!(t["operator"]["force"].get("amplitude"), None);
+        assert_eq!(t["operator"]["force"]["kind"].as_str(), Some("press"));
         assert_eq!(t["schemes"]["wave"]["delay_correction"].as_bool(), Some(true));
         // Joint 2 keeps its friction model and its own gains, not its start or contact keys.
         assert_eq!(t["joint"]["2"]["environment"].as_table().unwrap().keys().collect::<Vec<_>>(), ["fn"]);

@@ -35,7 +35,7 @@ impl Role {
             Role::NoPrediction
         } else if norm.contains("desired") || norm.contains("reference") {
             Role::Desired
-        } else if norm.contains("proposed") {
+        } else if norm.contains("proposed") && !norm.contains("proposed passive") {
             Role::Proposed
         } else {
             *next_other += 1;
@@ -158,7 +158,7 @@ mod tests {
     #[test]
     fn roles_from_labels() {
         let mut next = 0;
-        let labels = ["Desired", "proposed", "no-prediction", "No_Prediction", "x", "y"];
+        let labels = ["Desired", "proposed", "no-prediction", "No_Prediction", "x", "proposed-passive"];
         let roles: Vec<Role> = labels.iter().map(|l| Role::of(l, &mut next)).collect();
         let want =
             [Role::Desired, Role::Proposed, Role::NoPrediction, Role::NoPrediction, Role::Other(0), Role::Other(1)];

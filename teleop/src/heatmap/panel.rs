@@ -113,6 +113,12 @@ impl ValueFormatter<f64> for GridRange {
     }
 }
 
+/// The width (pixels) the tick labels of `axis` need beside the panel, at least 60.
+fn label_room(axis: &Axis) -> u32 {
+    let longest = (0..axis.values.len()).map(|i| axis.label(i).chars().count()).max().unwrap_or(0);
+    (longest as u32 * 7 + 24).max(60)
+}
+
 /// Draws a panel titled `title` in `area`: `cells` over `x_axis` and `y_axis` (a cell
 /// per index pair, at most), coloured on the scale of their finite values, and the
 /// colour bar of that scale on the right; the title says when no value is finite.
@@ -131,7 +137,7 @@ pub fn draw_panel(
         .caption(caption, ("sans-serif", 15))
         .margin(8)
         .x_label_area_size(36)
-        .y_label_area_size(60)
+        .y_label_area_size(label_room(y_axis))
         .build_cartesian_2d(xs.clone(), ys.clone())
         .map_err(|e| anyhow!("{e}"))?;
     chart
