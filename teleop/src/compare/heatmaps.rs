@@ -58,7 +58,7 @@ pub fn write(out: &Path, rows: &[CompareRow]) -> anyhow::Result<()> {
         {
             let cols = experiments.len().min(3) as u32;
             let lines = experiments.len().div_ceil(3) as u32;
-            let root = SVGBackend::with_string(&mut svg, (620 * cols, 360 * lines)).into_drawing_area();
+            let root = SVGBackend::with_string(&mut svg, (800 * cols, 360 * lines)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
             let areas = root.split_evenly((lines as usize, cols as usize));
             for (experiment, area) in experiments.iter().zip(areas) {
