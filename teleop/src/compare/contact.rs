@@ -10,12 +10,7 @@ use std::path::Path;
 /// Writes the figure of `rows` (every scheme's rows of one experiment and condition, each
 /// scheme's at the same times) with the surface at `surface_rad`.
 pub fn write(path: &Path, rows: &[ContactTraceRow], surface_rad: f64) -> anyhow::Result<()> {
-    let mut schemes: Vec<&str> = Vec::new();
-    for r in rows {
-        if !schemes.contains(&r.scheme.as_str()) {
-            schemes.push(&r.scheme);
-        }
-    }
+    let schemes = super::first_seen(rows.iter().map(|r| r.scheme.as_str()));
     let column = |f: fn(&ContactTraceRow) -> f64| -> Vec<Vec<f64>> {
         schemes.iter().map(|s| rows.iter().filter(|r| r.scheme == *s).map(f).collect()).collect()
     };

@@ -30,17 +30,6 @@ const METRICS: [Metric; 8] = [
     ("transparency-db", "rms |Zt/Ze| error (dB)", |r| r.transparency_db),
 ];
 
-/// The names of `rows`' field `f`, in the order they first appear.
-fn names(rows: &[CompareRow], f: fn(&CompareRow) -> &str) -> Vec<String> {
-    let mut out: Vec<String> = Vec::new();
-    for r in rows {
-        if !out.iter().any(|n| n == f(r)) {
-            out.push(f(r).to_string());
-        }
-    }
-    out
-}
-
 /// An axis of words.
 fn words(key: &str, labels: &[String]) -> Axis {
     Axis { key: key.into(), values: (0..labels.len()).map(|i| i as f64).collect(), labels: labels.to_vec() }
@@ -48,9 +37,11 @@ fn words(key: &str, labels: &[String]) -> Axis {
 
 /// Writes every metric's heat map of the whole side's `rows` into `out`.
 pub fn write(out: &Path, rows: &[CompareRow]) -> anyhow::Result<()> {
-    let experiments = names(rows, |r| &r.experiment);
-    let conditions = names(rows, |r| &r.condition);
-    let schemes = names(rows, |r| &r.scheme);
+    let names = |f: fn(&CompareRow) -> &str| -> Vec<String> {
+        super::first_seen(rows.iter().map(f)).into_iter().map(String::from).collect()
+    };
+    let (experiments, conditions) = (names(|r| &r.experiment), names(|r| &r.condition));
+    let schemes = names(|r| &r.scheme);
     let (x, y) = (words("condition", &conditions), words("scheme", &schemes));
     for (file, caption, value) in METRICS {
         let path = out.join(format!("heatmap-{file}.svg"));

@@ -138,9 +138,7 @@ impl Comparison {
 
     /// The Markdown table of every cell, in the order run ([`table`]).
     pub fn table(&self) -> String {
-        let cells: Vec<table::Rows<'_>> =
-            self.cells.iter().map(|r| table::Rows { side: &r.side, joints: &r.joints }).collect();
-        table::table(&cells, self.several(), self.suite)
+        table::table(&self.cells, self.several(), self.suite)
     }
 }
 

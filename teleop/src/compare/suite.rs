@@ -65,9 +65,7 @@ impl Experiment {
     /// A field experiment: `text` and wave variables with their time-varying delay
     /// correction, as the literature compares them.
     fn field_one(name: &str, text: &str, release_s: Option<f64>, chirp: bool) -> Self {
-        let text = format!("{text}[schemes.wave]\ndelay_correction = true\n");
-        let table = toml::from_str(&text).expect("a literal table");
-        Self { name: name.into(), table, release_s, chirp, contact_figure: name == "wall" }
+        Self::new(name, &format!("{text}[schemes.wave]\ndelay_correction = true\n"), release_s, chirp)
     }
 
     /// The experiment that changes nothing: `teleop compare` without a suite.
@@ -167,12 +165,7 @@ pub fn transparency(
 /// bode.svg from transparency.csv's rows: every scheme's `Zt` solid and the first
 /// scheme's `Ze` dashed (the environment is the same in every run).
 pub fn write_bode(path: &Path, rows: &[TransparencyRow]) -> anyhow::Result<()> {
-    let mut schemes: Vec<&str> = Vec::new();
-    for r in rows {
-        if !schemes.contains(&r.scheme.as_str()) {
-            schemes.push(&r.scheme);
-        }
-    }
+    let schemes = super::first_seen(rows.iter().map(|r| r.scheme.as_str()));
     fn of<'a>(
         rows: &'a [TransparencyRow],
         scheme: &'a str,

@@ -1,18 +1,12 @@
 //! compare.md: the Markdown table of every cell, in the order run. Without a suite the
 //! tracking columns; with one, the experiment and the field metrics.
 
+use super::Compared;
 use common::output::CompareRow;
-
-/// One cell's rows: the whole side's and, with several joints, each joint's (in joint
-/// order).
-pub struct Rows<'a> {
-    pub side: &'a CompareRow,
-    pub joints: &'a [CompareRow],
-}
 
 /// The table of `cells`; with several joints a `joint` column and each joint's row (1 to
 /// J) before the cell's whole side (`all`); `suite` chooses the field metrics' columns.
-pub fn table(cells: &[Rows<'_>], several: bool, suite: bool) -> String {
+pub fn table(cells: &[Compared], several: bool, suite: bool) -> String {
     let (joint, align) = if several { (" joint |", "---|") } else { ("", "") };
     let mut s = if suite {
         format!(
@@ -66,9 +60,9 @@ pub fn table(cells: &[Rows<'_>], several: bool, suite: bool) -> String {
             for (j, row) in cell.joints.iter().enumerate() {
                 s += &line(row, &format!(" {} |", j + 1));
             }
-            s += &line(cell.side, " all |");
+            s += &line(&cell.side, " all |");
         } else {
-            s += &line(cell.side, "");
+            s += &line(&cell.side, "");
         }
     }
     s
