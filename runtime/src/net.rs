@@ -6,9 +6,33 @@ use std::path::PathBuf;
 use zenoh::pubsub::{Publisher, PublisherBuilder};
 use zenoh::qos::{CongestionControl, Priority};
 
+/// How a process takes part in the Zenoh network.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Connects to the endpoints given and may listen; peers meet each other directly.
+    #[default]
+    Peer,
+    /// Talks only to its routers (`--connect`), and opens no listening port.
+    Client,
+}
+
+impl Mode {
+    /// The name Zenoh's `mode` key takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+        }
+    }
+}
+
 /// Zenoh session flags: peer mode, multicast scouting off unless asked.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ZenohArgs {
+    /// Zenoh mode: `peer` (the default, or the --zenoh-config file's) or `client`, which
+    /// reaches the network only through the routers given with --connect.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub mode: Option<Mode>,
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447, or quic/ or tls/ with a
     /// --zenoh-config that holds the certificates (repeatable).
     #[arg(long = "listen", value_name = "ENDPOINT")]
@@ -42,13 +66,28 @@ impl ZenohArgs {
         let set = |c: &mut zenoh::Config, key: &str, value: String| {
             c.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config `{key}` = {value}: {e}"))
         };
-        if self.config.is_none() {
-            set(&mut c, "mode", "\"peer\"".into())?;
+        let mode = match (self.mode, &self.config) {
+            (Some(m), _) => Some(m),
+            (None, None) => Some(Mode::Peer),
+            (None, Some(_)) => None,
+        };
+        if let Some(m) = mode {
+            set(&mut c, "mode", format!("\"{}\"", m.name()))?;
+        }
+        if mode == Some(Mode::Client) {
+            if !self.listen.is_empty() {
+                anyhow::bail!("--listen: a client opens no listening port (--mode client talks only to its routers)");
+            }
+            if self.connect.is_empty() && self.config.is_none() {
+                anyhow::bail!(
+                    "--mode client needs its router: give --connect ENDPOINT (or a --zenoh-config that names it)"
+                );
+            }
         }
         set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
         if !self.listen.is_empty() {
             set(&mut c, "listen/endpoints", json_list(&self.listen))?;
-        } else if self.config.is_none() {
+        } else if self.config.is_none() || mode == Some(Mode::Client) {
             set(&mut c, "listen/endpoints", "[]".into())?;
         }
         if !self.connect.is_empty() {

@@ -54,6 +54,18 @@ pub struct Options {
     pub side_trace: runtime::mcap::TraceFormat,
     /// The live view to feed (`teleop run --live`), if any.
     pub live: Option<crate::live::LiveView>,
+    /// Every process's Zenoh mode (peer when not given).
+    pub mode: Option<runtime::net::Mode>,
+    /// Routers every process connects to (`--connect`); with client mode, the only
+    /// endpoints: no process listens and none connects to another.
+    pub routers: Vec<String>,
+}
+
+impl Options {
+    /// Every process a client of the routers: no listening port, no direct link.
+    pub fn clients(&self) -> bool {
+        self.mode == Some(runtime::net::Mode::Client)
+    }
 }
 
 impl Options {
@@ -69,8 +81,11 @@ pub(crate) struct Launched {
     pub(crate) procs: Vec<Proc>,
     /// The run's name on the network.
     pub(crate) run: String,
-    /// Every process's listening endpoint, for one more peer (the live view).
+    /// Where one more process (the live view) joins the run: every process's listening
+    /// endpoint, or the routers when the processes are clients.
     pub(crate) endpoints: Vec<String>,
+    /// The Zenoh mode of every process, the live view's too.
+    pub(crate) mode: Option<runtime::net::Mode>,
 }
 
 /// Starts the three processes of one scheme's run into `dir`.
@@ -110,9 +125,14 @@ pub(crate) fn launch(
         let name = format!("{side}-device");
         procs.push(Proc::spawn(&name, &std::env::current_exe()?, &a, dir.join(format!("{name}.log")))?);
     }
-    let endpoints =
-        if direct { vec![endpoint(ps), endpoint(pm)] } else { vec![endpoint(pe), endpoint(ps), endpoint(pm)] };
-    Ok(Launched { procs, run, endpoints })
+    let endpoints = if opts.clients() {
+        opts.routers.clone()
+    } else if direct {
+        vec![endpoint(ps), endpoint(pm)]
+    } else {
+        vec![endpoint(pe), endpoint(ps), endpoint(pm)]
+    };
+    Ok(Launched { procs, run, endpoints, mode: opts.mode })
 }
 
 /// The TCP endpoint of `port` on this host.
@@ -167,10 +187,7 @@ impl Flags<'_> {
         ];
         a.extend(["--step".into(), self.step.clone()]);
         a.extend(["--run".into(), self.run.clone(), "--out".into(), self.dir.join(role).display().to_string()]);
-        a.extend(["--listen".into(), endpoint(listen)]);
-        for c in connect {
-            a.extend(["--connect".into(), endpoint(c)]);
-        }
+        a.extend(self.network(Some(listen), connect));
         if opts.direct {
             a.push("--direct".into());
         }
@@ -188,7 +205,8 @@ impl Flags<'_> {
     fn emulator(&self, listen: u16) -> Vec<String> {
         let opts = self.opts;
         let mut args = vec![self.scenario.clone(), "--run".into(), self.run.clone(), "--out".into()];
-        args.extend([self.dir.join("emulator").display().to_string(), "--listen".into(), endpoint(listen)]);
+        args.push(self.dir.join("emulator").display().to_string());
+        args.extend(self.network(Some(listen), vec![]));
         for w in &opts.blackout_m2s {
             args.extend(["--blackout-m2s".into(), w.clone()]);
         }
@@ -216,14 +234,24 @@ impl Flags<'_> {
         if ros2 {
             a.push("--ros2".into());
         }
-        a.extend([
-            "--duration".into(),
-            self.duration.clone(),
-            "--step".into(),
-            self.step.clone(),
-            "--connect".into(),
-            endpoint(port),
-        ]);
+        a.extend(["--duration".into(), self.duration.clone(), "--step".into(), self.step.clone()]);
+        a.extend(self.network(None, vec![port]));
+        a
+    }
+
+    /// A process's Zenoh flags: listening on `listen` and connecting to the processes on
+    /// `connect`, then to the routers; as a client, only the routers.
+    fn network(&self, listen: Option<u16>, connect: Vec<u16>) -> Vec<String> {
+        let opts = self.opts;
+        let mut a = Vec::new();
+        if let Some(mode) = opts.mode {
+            a.extend(["--mode".into(), mode.name().into()]);
+        }
+        if !opts.clients() {
+            a.extend(listen.into_iter().flat_map(|p| ["--listen".into(), endpoint(p)]));
+            a.extend(connect.into_iter().flat_map(|p| ["--connect".into(), endpoint(p)]));
+        }
+        a.extend(opts.routers.iter().flat_map(|r| ["--connect".into(), r.clone()]));
         a
     }
 }

@@ -220,8 +220,8 @@ impl LiveView {
     }
 
     /// Feeds it from the run whose processes listen at `endpoints`.
-    pub fn feed(&self, endpoints: &[String], run: &str) -> Result<Feed, Failure> {
-        Feed::start(endpoints, run, self.targets.clone(), self.step_ns, self.rate_hz, self.publisher.clone())
+    pub fn feed(&self, endpoints: &[String], mode: Option<runtime::net::Mode>, run: &str) -> Result<Feed, Failure> {
+        Feed::start((endpoints, mode), run, self.targets.clone(), self.step_ns, self.rate_hz, self.publisher.clone())
     }
 }
 
@@ -242,19 +242,14 @@ impl Feed {
     /// Joins run `run` through `endpoints` (the run's processes) and feeds `publisher`
     /// at `rate_hz` per side; `targets` is every joint's simulated target at every step.
     pub fn start(
-        endpoints: &[String],
+        (endpoints, mode): (&[String], Option<runtime::net::Mode>),
         run: &str,
         targets: Arc<Vec<Vec<TargetPoint>>>,
         step_ns: i64,
         rate_hz: f64,
         publisher: ws::Publisher,
     ) -> Result<Feed, Failure> {
-        let zenoh_args = runtime::net::ZenohArgs {
-            listen: Vec::new(),
-            connect: endpoints.to_vec(),
-            config: None,
-            multicast_scouting: false,
-        };
+        let zenoh_args = runtime::net::ZenohArgs { connect: endpoints.to_vec(), mode, ..Default::default() };
         let config = zenoh_args.config().map_err(Failure::Input)?;
         let session =
             zenoh::open(config).wait().map_err(|e| anyhow!("live view: cannot open the Zenoh session: {e}"))?;

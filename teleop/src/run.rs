@@ -59,6 +59,14 @@ pub struct RunArgs {
     /// external.
     #[arg(long, value_delimiter = ',', value_parser = parse_side)]
     pub external: Vec<String>,
+    /// Every process's Zenoh mode: `peer` (the default; the processes connect to each
+    /// other on localhost) or `client`, each talking only to the routers of --connect.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub mode: Option<runtime::net::Mode>,
+    /// A Zenoh router every process connects to, e.g. tcp/127.0.0.1:7447 (repeatable;
+    /// needed with --mode client).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub routers: Vec<String>,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -86,6 +94,8 @@ impl RunArgs {
             // The summary and replay read the sides' CSV files: they always write them.
             side_trace: if self.scenario.trace.mcap() { TraceFormat::Both } else { TraceFormat::Csv },
             live: None,
+            mode: self.mode,
+            routers: self.routers.clone(),
         }
     }
 }
@@ -268,7 +278,7 @@ pub fn run_scheme(
 ) -> anyhow::Result<NetRun> {
     let mut launched = crate::launch::launch(scenario_path, scenario, scheme, dir, opts)?;
     let live = match &opts.live {
-        Some(view) => Some(view.feed(&launched.endpoints, &launched.run).map_err(|e| anyhow!("{e}"))?),
+        Some(view) => Some(view.feed(&launched.endpoints, launched.mode, &launched.run).map_err(|e| anyhow!("{e}"))?),
         None => None,
     };
     let bar = indicatif::ProgressBar::new((scenario.duration_s * 10.0) as u64);

@@ -4,6 +4,7 @@
 //! child from a `Drop` guard, and wait with [`wait_until`], never a bare sleep.
 
 pub mod mcap_check;
+pub mod router;
 pub mod side_cli;
 
 pub use runtime::meta::Meta;
