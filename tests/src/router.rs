@@ -23,6 +23,7 @@ pub fn zenohd() -> Option<PathBuf> {
 }
 
 /// A running `zenohd`, stopped by its `Drop` guard (the [`Proc`]'s).
+#[derive(Debug)]
 pub struct Router {
     pub proc: Proc,
     /// What it was started with, to start it again after [`Router::kill`].
