@@ -73,6 +73,9 @@ enum State {
 pub struct Handshake {
     me: Hello,
     state: State,
+    /// The other roles of this run heard so far, in the order first heard: what a
+    /// timeout names.
+    heard: Vec<Role>,
 }
 
 impl Handshake {
@@ -99,7 +102,7 @@ impl Handshake {
             emulator: !expect_emulator,
             running: None,
         };
-        Self { me, state }
+        Self { me, state, heard: Vec::new() }
     }
 
     /// The slave's and the emulator's: checks the master's parameters (unless `check`
@@ -114,7 +117,7 @@ impl Handshake {
             unsynchronised_start: false,
             start: None,
         };
-        Self { me, state }
+        Self { me, state, heard: Vec::new() }
     }
 
     /// A process whose run is going: answers every peer that announces itself (a
@@ -123,7 +126,7 @@ impl Handshake {
     /// match, the run's [`Start`].
     pub fn running(mut me: Hello, start: Start) -> Self {
         me.running = true;
-        Self { me, state: State::Running { start, answered: 0 } }
+        Self { me, state: State::Running { start, answered: 0 }, heard: Vec::new() }
     }
 
     /// How often the driver should tick: the master repeats its start every 20 ms,
@@ -140,6 +143,20 @@ impl Handshake {
         match self.state {
             State::Running { answered, .. } => answered,
             _ => 0,
+        }
+    }
+
+    /// Who of the run this process heard, for a timeout: `heard no other process of the
+    /// run`, or `heard the channel emulator and the slave`.
+    fn heard(&self) -> String {
+        let name = |r: &Role| match r {
+            Role::Emulator => "the channel emulator",
+            Role::Master => "the master",
+            Role::Slave => "the slave",
+        };
+        match self.heard.as_slice() {
+            [] => "heard no other process of the run".into(),
+            roles => format!("heard {}", roles.iter().map(name).collect::<Vec<_>>().join(" and ")),
         }
     }
 
@@ -183,6 +200,11 @@ impl Handshake {
             Input::Message(Message::Hello(h)) if h.run_id == run_id => Some(self.check(h)),
             _ => None,
         };
+        if let Input::Message(Message::Hello(h)) = &input {
+            if h.run_id == run_id && h.role != self.me.role && !self.heard.contains(&h.role) {
+                self.heard.push(h.role);
+            }
+        }
         let hello = self.hello_message();
         match (&mut self.state, input) {
             (State::Gathering { .. } | State::Following { .. }, Input::Tick) => out.push(Action::Send(hello)),
@@ -284,7 +306,10 @@ impl Handshake {
             }
             State::Gathering { deadline_ns, timeout_s, slave, .. } if now.ns > *deadline_ns => {
                 let missing = if *slave { "the channel emulator" } else { "the slave" };
-                Err(HandshakeError::Timeout(format!("{missing} did not answer within {timeout_s} s")))
+                Err(HandshakeError::Timeout(format!(
+                    "{missing} did not answer within {timeout_s} s ({})",
+                    self.heard()
+                )))
             }
             State::Starting { start, slave_ack: true, emulator_ack: true } => Ok(Some(*start)),
             State::Starting { start, .. } if now.ns > start.start_unix_ns - START_LEAD_NS / 5 => {
@@ -300,7 +325,7 @@ impl Handshake {
                 } else {
                     "no master started the run"
                 };
-                Err(HandshakeError::Timeout(format!("{what} within {timeout_s} s")))
+                Err(HandshakeError::Timeout(format!("{what} within {timeout_s} s ({})", self.heard())))
             }
             _ => Ok(None),
         }

@@ -107,8 +107,8 @@ fn lost_hellos_are_repeated_until_one_gets_through() {
     assert_eq!(s.0, Some(start));
     // Every Hello lost: the master gives up at its deadline, naming who is missing.
     let [m, s] = exchange(master(), slave(), |_, _| true);
-    assert_eq!(m.1.as_deref(), Some("the slave did not answer within 2 s"));
-    assert_eq!(s.1.as_deref(), Some("no master started the run within 2 s"));
+    assert_eq!(m.1.as_deref(), Some("the slave did not answer within 2 s (heard no other process of the run)"));
+    assert_eq!(s.1.as_deref(), Some("no master started the run within 2 s (heard no other process of the run)"));
     assert_eq!((m.2, s.2), (2_100, 2_100), "both give up at their first tick past the deadline");
 }
 
@@ -248,7 +248,10 @@ fn a_follower_waits_for_a_clock_estimate_and_a_master_that_keeps_its_instant() {
     let unsynchronised = Now { ns: 2 * MS, synchronised: false };
     assert!(s.on(Input::Message(Message::Start(start_at(1_000))), unsynchronised).is_empty());
     let late = Now { ns: 2_001 * MS, synchronised: false };
-    assert_eq!(failure(&s.on(Input::Tick, late)).as_deref(), Some("the master answered no clock request within 2 s"));
+    assert_eq!(
+        failure(&s.on(Input::Tick, late)).as_deref(),
+        Some("the master answered no clock request within 2 s (heard the master)")
+    );
     // A Start before the master's Hello (lost) is not taken either.
     let mut s = slave();
     assert!(s.on(Input::Message(Message::Start(start_at(1_000))), at(1)).is_empty());
@@ -262,4 +265,22 @@ fn a_follower_waits_for_a_clock_estimate_and_a_master_that_keeps_its_instant() {
         Some("the master changed the start instant (from 1000000000 to 1200000000 ns on its clock): a restarted master, or two on one run")
     );
     assert!(matches!(changed.last(), Some(Action::Failed(HandshakeError::StartChanged { .. }))));
+}
+
+#[test]
+fn a_timeout_names_who_was_heard() {
+    // A master that heard the emulator (twice) and a process of another run, never
+    // the slave; a slave that heard only the emulator.
+    let mut m = Handshake::lead(hello(Role::Master, 1), LENGTH, true, true, Duration::from_secs(1), at(0));
+    let emulator = Message::Hello(hello(Role::Emulator, 0));
+    let stranger = Message::Hello(Hello { run_id: RUN + 1, ..hello(Role::Slave, 1) });
+    for (t, msg) in [(10, &emulator), (20, &stranger), (30, &emulator)] {
+        assert!(failure(&m.on(Input::Message(msg.clone()), at(t))).is_none());
+    }
+    let failed = failure(&m.on(Input::Tick, at(1_001)));
+    assert_eq!(failed.as_deref(), Some("the slave did not answer within 1 s (heard the channel emulator)"));
+    let mut s = Handshake::follow(hello(Role::Slave, 1), true, Some(Duration::from_secs(1)), at(0));
+    s.on(Input::Message(emulator), at(5));
+    let failed = failure(&s.on(Input::Tick, at(1_001)));
+    assert_eq!(failed.as_deref(), Some("no master started the run within 1 s (heard the channel emulator)"));
 }
