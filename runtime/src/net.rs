@@ -99,8 +99,25 @@ impl ZenohArgs {
     /// Opens the session.
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
         let config = self.config()?;
-        zenoh::open(config).await.map_err(|e| anyhow!("{e}")).context("cannot open the Zenoh session")
+        zenoh::open(config).await.map_err(|e| anyhow!("{}", tidy(&e))).context("cannot open the Zenoh session")
     }
+}
+
+/// A Zenoh error's text without the source locations it carries (` at /.../x.rs:12.`),
+/// which say nothing to a user.
+pub fn tidy(e: &dyn std::fmt::Display) -> String {
+    let mut text = e.to_string();
+    while let Some(at) = text.find(" at /") {
+        let rest = &text[at..];
+        let Some(rs) = rest.find(".rs:") else { break };
+        let digits = rest[rs + 4..].chars().take_while(char::is_ascii_digit).count();
+        let mut end = at + rs + 4 + digits;
+        if text[end..].starts_with('.') {
+            end += 1;
+        }
+        text.replace_range(at..end, "");
+    }
+    text.trim_end().to_string()
 }
 
 /// The publisher of a real-time stream (samples, clock exchanges, the emulator's
@@ -119,4 +136,36 @@ pub fn real_time(session: &zenoh::Session, key: String) -> PublisherBuilder<'_, 
 /// Declares a [`real_time`] publisher on `key`; the error names the key.
 pub async fn real_time_publisher(session: &zenoh::Session, key: String) -> anyhow::Result<Publisher<'static>> {
     real_time(session, key.clone()).await.map_err(|e| anyhow!("cannot declare the publisher on {key}: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_locations_are_taken_out_of_zenoh_errors() {
+        let raw = "Unable to connect to any of [Single(tcp/127.0.0.1:2)]!  at /root/.cargo/registry/src/x/zenoh-1.10.2/src/net/runtime/orchestrator.rs:447.";
+        assert_eq!(tidy(&raw), "Unable to connect to any of [Single(tcp/127.0.0.1:2)]!");
+        let nested = "a at /x/a.rs:1. b at /y/b.rs:22.";
+        assert_eq!(tidy(&nested), "a b");
+        assert_eq!(tidy(&"no location here"), "no location here");
+    }
+
+    #[test]
+    fn a_client_needs_a_router_and_opens_no_listener() {
+        let client = |listen: &[&str], connect: &[&str]| ZenohArgs {
+            mode: Some(Mode::Client),
+            listen: listen.iter().map(|s| s.to_string()).collect(),
+            connect: connect.iter().map(|s| s.to_string()).collect(),
+            ..Default::default()
+        };
+        let err = client(&[], &[]).config().unwrap_err().to_string();
+        assert!(err.starts_with("--mode client needs its router"), "{err}");
+        let err = client(&["tcp/127.0.0.1:7447"], &["tcp/127.0.0.1:7448"]).config().unwrap_err().to_string();
+        assert!(err.starts_with("--listen: a client opens no listening port"), "{err}");
+        let c = client(&[], &["tcp/127.0.0.1:7448"]).config().unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(c.get_json("listen/endpoints").unwrap().replace(' ', ""), "[]");
+        assert_eq!(ZenohArgs::default().config().unwrap().get_json("mode").unwrap(), "\"peer\"");
+    }
 }
