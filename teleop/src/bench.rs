@@ -10,8 +10,11 @@
 //!    delay, against a raw Zenoh publisher/subscriber pair between two processes;
 //! 4. [`emulator`]: release error against offered sample rate, and ten master/slave
 //!    pairs at 1 kHz through one emulator;
-//! 5. [`live`]: loop lateness without and with `teleop run --live` and a client
-//!    (`--only live` runs this section alone, `--only simulation` the first).
+//! 5. [`live`]: loop lateness without and with `teleop run --live` and a client;
+//! 6. [`router`]: pairs at 1 kHz through one real Zenoh router, until the lateness or
+//!    the delay doubles against one pair, and the cost of the router's hop
+//!    (`--only live` or `--only router` runs that section alone, `--only simulation` the
+//!    first).
 //!
 //! The scenarios are built in (the paper's nominal file is embedded, the zero-delay one
 //! written out), so the bench runs from any folder.
@@ -19,6 +22,7 @@
 mod emulator;
 mod live;
 mod real_time;
+mod router;
 mod simulation;
 mod transport;
 
@@ -43,9 +47,13 @@ pub struct BenchArgs {
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
     /// Only some sections: `simulation` (1), `network` (2 to 4: real time, transport,
-    /// emulator capacity) or `live` (5).
+    /// emulator capacity), `live` (5) or `router` (6).
     #[arg(long, value_enum)]
     pub only: Option<Section>,
+    /// The Zenoh router for section 6 (default: `zenohd` on PATH; without one the
+    /// section is skipped, saying so).
+    #[arg(long, value_name = "PATH")]
+    pub zenohd: Option<PathBuf>,
 }
 
 /// A section [`BenchArgs::only`] can run alone.
@@ -54,6 +62,7 @@ pub enum Section {
     Simulation,
     Network,
     Live,
+    Router,
 }
 
 /// `[p50, p99, max]` of the finite values; NaN for none.
@@ -144,6 +153,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             network(&mut report, args, &zero, &nominal)?;
             return write(out, &report);
         }
+        Some(Section::Router) => {
+            router::measure(&mut report, args, &zero)?;
+            return write(out, &report);
+        }
         None => {}
     }
     tracing::info!("1/4 simulation");
@@ -152,6 +165,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     network(&mut report, args, &zero, &nominal)?;
     report.say(String::new());
     live::measure(&mut report, args, &zero)?;
+    report.say(String::new());
+    tracing::info!("router");
+    router::measure(&mut report, args, &zero)?;
     write(out, &report)
 }
 

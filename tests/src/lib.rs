@@ -3,7 +3,9 @@
 //! put each child's log in a temporary folder and print it when a test fails, kill every
 //! child from a `Drop` guard, and wait with [`wait_until`], never a bare sleep.
 
+pub mod episode;
 pub mod mcap_check;
+pub mod netns;
 pub mod router;
 pub mod side_cli;
 
@@ -109,4 +111,59 @@ pub fn read_meta(path: &Path) -> Meta {
 /// Reads the emulator's emulator.json.
 pub fn read_emulator(path: &Path) -> EmulatorSummary {
     runtime::report::read_json(path).unwrap_or_else(|e| panic!("{e:#}"))
+}
+
+/// The machine's own timing noise while a networked test runs: a thread that sleeps 1 ms
+/// over and over and records how late each wake-up is. A test's timing bounds add what
+/// it saw, so that a busy host fails no correct code (counts, replay and fidelity stay
+/// strict).
+#[derive(Debug)]
+pub struct NoiseProbe {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<Vec<f64>>>,
+}
+
+/// What a [`NoiseProbe`] saw: the lateness of its 1 ms sleeps, s.
+#[derive(Debug, Clone, Copy)]
+pub struct Noise {
+    pub p50_s: f64,
+    pub p90_s: f64,
+    pub p99_s: f64,
+    pub samples: usize,
+}
+
+impl NoiseProbe {
+    /// Starts probing (at most 10 minutes of 1 ms sleeps).
+    pub fn start() -> NoiseProbe {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stop.clone();
+        let thread = std::thread::spawn(move || {
+            let mut late = Vec::new();
+            while !flag.load(std::sync::atomic::Ordering::Relaxed) && late.len() < 600_000 {
+                let t0 = Instant::now();
+                std::thread::sleep(Duration::from_millis(1));
+                late.push((t0.elapsed().as_secs_f64() - 1e-3).max(0.0));
+            }
+            late
+        });
+        NoiseProbe { stop, thread: Some(thread) }
+    }
+
+    /// Stops it and says what it saw.
+    pub fn finish(mut self) -> Noise {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let mut late = self.thread.take().and_then(|t| t.join().ok()).unwrap_or_default();
+        if late.is_empty() {
+            late.push(0.0);
+        }
+        late.sort_by(f64::total_cmp);
+        let q = |p| runtime::stats::percentile(&late, p);
+        Noise { p50_s: q(0.5), p90_s: q(0.9), p99_s: q(0.99), samples: late.len() }
+    }
+}
+
+impl Drop for NoiseProbe {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
 }

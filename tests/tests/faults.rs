@@ -11,22 +11,14 @@
 use common::output::{InboxRow, Record, SideRow};
 use std::path::PathBuf;
 use std::time::Duration;
+use tests::episode::{episode, Episode, BOUND_S, SCENARIO};
 use tests::{bin, endpoint, exclusive, free_port, read_emulator, read_meta, spawn, wait_until, Proc};
 
-const BOUND_S: f64 = 0.75;
 const STEP_S: f64 = 0.001;
 
 fn s(v: &str) -> String {
     v.to_string()
 }
-
-const SCENARIO: &str = "duration_s = 10.0
-scheme = \"proposed\"
-[delay]
-bound_s = 0.75
-m2s = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1, omega_rad_s = 1.0 }
-s2m = { kind = \"sine\", mean_s = 0.2, amplitude_s = 0.1, omega_rad_s = 1.0 }
-";
 
 /// Three processes of one run in a temporary folder.
 struct Run {
@@ -91,81 +83,10 @@ fn finish(procs: &mut [Proc]) {
     }
 }
 
-/// What one side's trace shows about a fault that starts at `fault_s`.
-#[derive(Debug)]
-struct Episode {
-    /// First safe step at or after the fault.
-    enter_s: f64,
-    /// The last step at which the epoch changed (the re-alignment), and the epoch.
-    resume_s: f64,
-    epoch: u32,
-    /// Whether any step after the resume is in safe mode.
-    safe_after: bool,
-}
-
-fn episode(rows: &[SideRow], fault_s: f64) -> Episode {
-    for r in rows {
-        for v in [r.t_s, r.x, r.v, r.force, r.u, r.xmhat, r.vmhat, r.xshat, r.vshat] {
-            assert!(v.is_nan() || (v.is_finite() && v.abs() < 100.0), "t = {}: {r:?}", r.t_s);
-        }
-        assert!(r.x.abs() < 5.0, "bounded: {r:?}");
-    }
-    if let Some(r) = rows.iter().find(|r| r.t_s < fault_s && r.safe) {
-        panic!("safe mode at t = {} s, before the fault: nothing arrived within T* (a stall of the machine?)", r.t_s);
-    }
-    let entry = rows.iter().find(|r| r.t_s >= fault_s && r.safe).expect("entered safe mode");
-    let resume = rows.windows(2).rfind(|w| w[1].epoch != w[0].epoch).expect("re-aligned")[1];
-    Episode {
-        enter_s: entry.t_s,
-        resume_s: resume.t_s,
-        epoch: resume.epoch,
-        safe_after: rows.iter().any(|r| r.t_s >= resume.t_s && r.safe),
-    }
-}
-
-fn row_at(rows: &[SideRow], t_s: f64) -> SideRow {
-    *rows.iter().find(|r| (r.t_s - t_s).abs() < STEP_S / 2.0).unwrap_or_else(|| panic!("no row at t = {t_s}"))
-}
-
-/// Both sides resume at the same step with bit-identical predictor copies, stay out of
-/// safe mode after it, and track as the fault-free simulation does by the end.
+/// Both sides re-aligned after the fault ([`tests::episode::assert_realigned`]).
 fn assert_realigned(run: &Run, m: &Episode, sl: &Episode) {
-    assert_eq!(m.resume_s, sl.resume_s, "both sides resume at the same step: {m:?} {sl:?}");
-    assert_eq!(m.epoch, sl.epoch, "same epoch");
-    assert!(!m.safe_after && !sl.safe_after, "out of safe mode after the resume: {m:?} {sl:?}");
-    let (mr, sr) = (run.trace("master"), run.trace("slave"));
-    let (a, b) = (row_at(&mr, m.resume_s), row_at(&sr, sl.resume_s));
-    assert_eq!((a.xmhat, a.xshat), (b.xmhat, b.xshat), "copies at the resume");
-    // After the resume the copies are fed nearly the same numbers again: they differ by
-    // what the two sides' measured delays differ by (jitter, and any stall of a loop),
-    // as in a fault-free run. Reported, not asserted: it depends on the machine's load.
-    let gap = mr
-        .iter()
-        .filter(|r| r.t_s >= m.resume_s)
-        .filter_map(|r| sr.iter().find(|q| (q.t_s - r.t_s).abs() < STEP_S / 2.0).map(|q| (r, q)))
-        .map(|(r, q)| (r.xmhat - q.xmhat).abs().max((r.xshat - q.xshat).abs()))
-        .fold(0.0, f64::max);
-    // Tracking against the fault-free simulation over the last second.
     let scenario = common::scenario::Scenario::load(&run.dir.path().join("faults.toml")).unwrap();
-    let sim = common::sim::simulate(&scenario, &[common::scheme::Scheme::PROPOSED]);
-    let rows = sim.runs[0].rows();
-    let late = |trace: &[SideRow], master: bool| {
-        trace
-            .iter()
-            .filter(|r| r.t_s >= scenario.duration_s - 1.0)
-            .map(|r| {
-                let k = (r.t_s / STEP_S).round() as usize;
-                (r.x - if master { rows[k].master.x } else { rows[k].slave.x }).abs()
-            })
-            .fold(0.0, f64::max)
-    };
-    let (em, es) = (late(&mr, true), late(&sr, false));
-    eprintln!(
-        "resumed at {:.3} s (epoch {}); copies identical there, largest gap after it {gap:.2e}; \
-         |x - x_sim| over the last second: master {em:.4}, slave {es:.4}",
-        m.resume_s, m.epoch
-    );
-    assert!(em < 0.05 && es < 0.05, "back on the fault-free trajectory: {em} {es}");
+    tests::episode::assert_realigned(&scenario, &run.trace("master"), &run.trace("slave"), m, sl);
 }
 
 /// The stamp of the freshest sample a side had received before `t_s`.

@@ -15,17 +15,13 @@
 //! slave each have a route to the other's subnet through it, so master-slave traffic
 //! crosses two veth links and a router, even `--direct` with no emulator process. The
 //! veth pairs are created inside the namespaces and the 10.200.x.y addresses exist only
-//! there: nothing reaches the host's own network. A `Drop` guard deletes every veth and
-//! namespace the test created, also on panic. Without the rights for `ip netns` (not root,
-//! no iproute2, a container without the capability) each test prints "skipped: ..." and
-//! passes, except under CI (`CI=true`, root, iproute2 installed by `.ci/run`), where a
-//! skip fails.
+//! there: nothing reaches the host's own network (`tests::netns`: deleted on drop, a
+//! skip with a reason without the rights, a failure under CI).
 
 use common::output::{Record, SideRow};
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use tests::netns::{ip, must, or_skip, Netns};
 use tests::*;
 
 const MASTER_IP: &str = "10.200.1.2";
@@ -44,51 +40,13 @@ fn nominal_delay(stamp_s: f64) -> f64 {
     nominal_injected_delay_s(stamp_s)
 }
 
-/// `ip args`, at most 10 s; `Err` carries why it could not run or its stderr.
-fn ip(args: &[&str]) -> Result<String, String> {
-    let mut child = Command::new("ip")
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot run `ip` ({e}); install iproute2"))?;
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().map_err(|e| e.to_string())? {
-            break s;
-        }
-        if t0.elapsed() > Duration::from_secs(10) {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err(format!("`ip {}` did not finish within 10 s", args.join(" ")));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    let (mut out, mut err) = (String::new(), String::new());
-    let _ = child.stdout.take().map(|mut o| o.read_to_string(&mut out));
-    let _ = child.stderr.take().map(|mut e| e.read_to_string(&mut err));
-    if status.success() {
-        Ok(out)
-    } else {
-        Err(format!("`ip {}` failed ({status}): {}", args.join(" "), err.trim()))
-    }
-}
-
-fn must(r: Result<String, String>) -> String {
-    r.unwrap_or_else(|e| panic!("{e}"))
-}
-
-/// The three namespaces and two veth pairs; deleted on drop.
+/// The three namespaces and two veth pairs; deleted on drop (their [`Netns`]).
 #[derive(Debug)]
 struct Hosts {
     master: String,
     slave: String,
     emulator: String,
-    /// Namespaces this test added, in order.
-    namespaces: Vec<String>,
-    /// (namespace, device) of each veth pair this test added; deleting one end deletes both.
-    veths: Vec<(String, String)>,
+    net: Netns,
 }
 
 impl Hosts {
@@ -96,36 +54,14 @@ impl Hosts {
     fn create(tag: &str) -> Result<Hosts, String> {
         let pid = std::process::id();
         let name = |role: &str| format!("tlp-{role}-{pid}-{tag}");
-        let mut h =
-            Hosts { master: name("m"), slave: name("s"), emulator: name("e"), namespaces: vec![], veths: vec![] };
-        // The probe: can we add a namespace at all?
+        let mut h = Hosts { master: name("m"), slave: name("s"), emulator: name("e"), net: Netns::default() };
         for ns in [h.master.clone(), h.slave.clone(), h.emulator.clone()] {
-            match ip(&["netns", "add", &ns]) {
-                Ok(_) => h.namespaces.push(ns),
-                Err(e) if e.contains("File exists") => panic!("namespace {ns} exists already (left over?): {e}"),
-                Err(e) => return Err(format!("cannot create a network namespace: {e}")),
-            }
+            h.net.add(&ns)?;
         }
-        for ns in &h.namespaces {
-            must(ip(&["-n", ns, "link", "set", "lo", "up"]));
-        }
-        // Each pair is created in the emulator namespace with its peer in the other one:
-        // no device ever appears in the host's namespace.
-        for (dev, peer, other) in [("em", "me", h.master.clone()), ("es", "se", h.slave.clone())] {
-            let e = h.emulator.clone();
-            ip(&["-n", &e, "link", "add", dev, "type", "veth", "peer", "name", peer, "netns", &other])
-                .map_err(|e| format!("cannot create a veth pair: {e}"))?;
-            h.veths.push((e, dev.to_string()));
-        }
-        for (ns, dev, addr) in [
-            (&h.emulator, "em", EMULATOR_IP_M),
-            (&h.emulator, "es", EMULATOR_IP_S),
-            (&h.master, "me", MASTER_IP),
-            (&h.slave, "se", SLAVE_IP),
-        ] {
-            must(ip(&["-n", ns, "addr", "add", &format!("{addr}/24"), "dev", dev]));
-            must(ip(&["-n", ns, "link", "set", dev, "up"]));
-        }
+        let (e, m, sl) = (h.emulator.clone(), h.master.clone(), h.slave.clone());
+        let cidr = |a: &str| format!("{a}/24");
+        h.net.veth((&e, "em", &cidr(EMULATOR_IP_M)), (&m, "me", &cidr(MASTER_IP)))?;
+        h.net.veth((&e, "es", &cidr(EMULATOR_IP_S)), (&sl, "se", &cidr(SLAVE_IP)))?;
         // Routing: only the emulator namespace forwards; /proc/sys/net is per namespace.
         must(ip(&["netns", "exec", &h.emulator, "sh", "-c", "echo 1 > /proc/sys/net/ipv4/ip_forward"]));
         let forward = must(ip(&["netns", "exec", &h.emulator, "cat", "/proc/sys/net/ipv4/ip_forward"]));
@@ -137,56 +73,18 @@ impl Hosts {
 
     /// Packets a device of the emulator namespace has sent.
     fn tx_packets(&self, dev: &str) -> u64 {
-        let text = must(ip(&["-n", &self.emulator, "-j", "-s", "link", "show", "dev", dev]));
-        let v: serde_json::Value = serde_json::from_str(&text).expect("ip -j output");
-        v[0]["stats64"]["tx"]["packets"].as_u64().unwrap_or_else(|| panic!("no tx packets for {dev}: {v}"))
+        Netns::tx_packets(&self.emulator, dev)
     }
-
-    fn names(&self) -> Vec<String> {
-        vec![self.master.clone(), self.slave.clone(), self.emulator.clone()]
-    }
-}
-
-/// Those of `names` that `ip netns list` still lists.
-fn leftovers(names: &[String]) -> Vec<String> {
-    let list = must(ip(&["netns", "list"]));
-    let listed: Vec<&str> = list.lines().filter_map(|l| l.split_whitespace().next()).collect();
-    names.iter().filter(|n| listed.contains(&n.as_str())).cloned().collect()
 }
 
 /// Drops `hosts` and checks that its namespaces are gone.
 fn clean_up(hosts: Hosts) {
-    let names = hosts.names();
-    drop(hosts);
-    let left = leftovers(&names);
-    assert!(left.is_empty(), "namespaces left after cleanup: {left:?}");
-}
-
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for (ns, dev) in self.veths.drain(..).rev() {
-            if let Err(e) = ip(&["-n", &ns, "link", "del", &dev]) {
-                eprintln!("cleanup: {e}");
-            }
-        }
-        for ns in self.namespaces.drain(..).rev() {
-            if let Err(e) = ip(&["netns", "del", &ns]) {
-                eprintln!("cleanup: {e}");
-            }
-        }
-    }
+    hosts.net.clean_up();
 }
 
 /// `Hosts::create`, or `None` after printing why the test is skipped.
 fn hosts_or_skip(tag: &str) -> Option<Hosts> {
-    match Hosts::create(tag) {
-        Ok(h) => Some(h),
-        Err(reason) => {
-            assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but the two-host test cannot run: {reason}");
-            eprintln!("skipped: {reason}");
-            None
-        }
-    }
+    or_skip("two-host test", || Hosts::create(tag))
 }
 
 fn s(v: &str) -> String {

@@ -1,6 +1,7 @@
 //! 4. The emulator's capacity: release error against offered sample rate (from a
 //!    publisher that batches, standing for many senders, and at 50 000 samples/s also
-//!    from an express one), and ten master/slave pairs at 1 kHz through one emulator.
+//!    from an express one), and ten master/slave pairs at 1 kHz through one emulator
+//!    ([`many_pairs`], which section 6 runs through a router).
 
 use super::{stats, zenoh_config, BenchArgs, Report};
 use crate::run::{free_port, sibling, Proc};
@@ -146,19 +147,47 @@ impl Lead {
     }
 }
 
-/// Ten master/slave pairs at 1 kHz through one emulator: overruns and lateness.
-fn many_pairs(scenario: &Path, pairs: usize, seconds: f64, dir: &Path) -> anyhow::Result<serde_json::Value> {
+/// How the processes of [`many_pairs`] reach each other.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Net<'a> {
+    /// Peers on localhost, each listening on a port of its own (the default layout).
+    Peers,
+    /// Every process a client of this router.
+    Router(&'a str),
+}
+
+impl Net<'_> {
+    /// The Zenoh flags of a process that listens on `listen` (as a peer) and connects to
+    /// `connect`.
+    fn flags(self, listen: u16, connect: Vec<u16>) -> Vec<String> {
+        let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+        match self {
+            Net::Peers => std::iter::once(["--listen".to_string(), ep(listen)])
+                .chain(connect.into_iter().map(|c| ["--connect".to_string(), ep(c)]))
+                .flatten()
+                .collect(),
+            Net::Router(r) => vec!["--mode".into(), "client".into(), "--connect".into(), r.into()],
+        }
+    }
+}
+
+/// `pairs` master/slave pairs at 1 kHz through one emulator (it carries every run):
+/// overruns, lateness, and the measured delay's error (the measured delay itself on a
+/// zero-delay scenario).
+pub(super) fn many_pairs(
+    scenario: &Path,
+    pairs: usize,
+    seconds: f64,
+    dir: &Path,
+    net: Net<'_>,
+) -> anyhow::Result<serde_json::Value> {
     std::fs::create_dir_all(dir)?;
-    let runs: Vec<String> = (0..pairs).map(|i| format!("pair{}x{i}", std::process::id())).collect();
+    // Names of their own in every call: a router remembers nothing of the last one's.
+    let tag = free_port()?;
+    let runs: Vec<String> = (0..pairs).map(|i| format!("pair{}x{tag}x{i}", std::process::id())).collect();
     let pe = free_port()?;
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
-    let mut emu_args = vec![
-        scenario.display().to_string(),
-        "--out".into(),
-        dir.join("emulator").display().to_string(),
-        "--listen".into(),
-        ep(pe),
-    ];
+    let mut emu_args = vec![scenario.display().to_string(), "--out".into(), dir.join("emulator").display().to_string()];
+    emu_args.extend(net.flags(pe, vec![]));
     for r in &runs {
         emu_args.extend(["--run".into(), r.clone()]);
     }
@@ -174,27 +203,19 @@ fn many_pairs(scenario: &Path, pairs: usize, seconds: f64, dir: &Path) -> anyhow
                 "--duration".into(),
                 seconds.to_string(),
             ];
-            a.extend(["--out".into(), dir.join(r).join(role).display().to_string(), "--listen".into(), ep(listen)]);
-            a.extend(connect.into_iter().flat_map(|c| ["--connect".to_string(), ep(c)]));
+            a.extend(["--out".into(), dir.join(r).join(role).display().to_string()]);
+            a.extend(net.flags(listen, connect));
             a
         };
-        procs.push(Proc::spawn(
-            "slave",
-            &sibling("slave")?,
-            &side("slave", ps, vec![pe]),
-            dir.join(format!("{r}-slave.log")),
-        )?);
-        procs.push(Proc::spawn(
-            "master",
-            &sibling("master")?,
-            &side("master", pm, vec![ps, pe]),
-            dir.join(format!("{r}-master.log")),
-        )?);
+        let (slave, master) = (side("slave", ps, vec![pe]), side("master", pm, vec![ps, pe]));
+        procs.push(Proc::spawn("slave", &sibling("slave")?, &slave, dir.join(format!("{r}-slave.log")))?);
+        procs.push(Proc::spawn("master", &sibling("master")?, &master, dir.join(format!("{r}-master.log")))?);
     }
     for p in procs.iter_mut().rev() {
         p.wait(Duration::from_secs_f64(seconds + 60.0))?;
     }
     let (mut overruns, mut steps, mut worst_p99, mut cpu) = (0u64, 0i64, 0.0f64, 0.0f64);
+    let mut delays = Vec::new();
     for r in &runs {
         for role in ["master", "slave"] {
             let d = dir.join(r).join(role);
@@ -204,12 +225,16 @@ fn many_pairs(scenario: &Path, pairs: usize, seconds: f64, dir: &Path) -> anyhow
             cpu += meta.cpu_s;
             let rows = SideRow::read(&std::fs::read_to_string(d.join("trace.csv"))?)?;
             worst_p99 = worst_p99.max(stats(rows.iter().map(|r| r.lateness_s).collect())[1]);
+            // After the first second: the delay is measured once samples flow.
+            delays.extend(rows.iter().filter(|r| r.t_s >= 1.0).map(|r| r.measured_delay_s));
         }
     }
+    let [delay_p50, delay_p99, _] = stats(delays);
     let emu: EmulatorSummary = read_json(&dir.join("emulator").join("emulator.json"))?;
     Ok(serde_json::json!({
         "pairs": pairs, "steps": steps, "overruns": overruns, "worst_lateness_p99_s": worst_p99,
         "cpu_s_all_sides": cpu, "emulator_cpu_s": emu.cpu_s, "release_err_p99_s": emu.m2s.release_err_p99_s,
+        "measured_delay_p50_s": delay_p50, "measured_delay_p99_s": delay_p99,
     }))
 }
 
@@ -248,7 +273,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path, nomina
         }));
     }
     report.say(format!("  highest rate with p99 release error under 1 ms (and 99 % forwarded): {best} samples/s"));
-    let pairs = many_pairs(nominal, 10, args.seconds, &out.join("pairs"))?;
+    let pairs = many_pairs(nominal, 10, args.seconds, &out.join("pairs"), Net::Peers)?;
     report.say(format!(
         "  10 master/slave pairs at 1 kHz through one emulator: {} overruns in {} steps, worst p99 lateness {:.1}, sides' CPU {:.0} % of a core in all, emulator {:.0} %",
         pairs["overruns"], pairs["steps"], us(g(&pairs["worst_lateness_p99_s"])),
