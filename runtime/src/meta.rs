@@ -136,6 +136,9 @@ pub struct Recording {
     pub inbox: crate::record::RecordStats,
     #[serde(default)]
     pub mcap: Option<crate::record::RecordStats>,
+    /// The MCAP pieces this process wrote, in order (`trace.mcap`, `trace.2.mcap`, ...).
+    #[serde(default)]
+    pub mcap_pieces: Vec<String>,
 }
 
 /// Room kept for meta.json from the start, so that it can be written at the end even

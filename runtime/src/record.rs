@@ -5,7 +5,7 @@
 //! be woken, on another CPU: tens of microseconds of the loop's step). A full queue or a
 //! failed write (disk full, I/O error) loses rows, counted in [`RecordStats`] and logged
 //! once, never a step. The side's MCAP file has a writer thread of its own ([`tape`]);
-//! a [`tape::Sink`] feeds one kind of row to either or both.
+//! a [`tape::Sink`] feeds one kind of row to either or both; [`args`] are its flags.
 
 use anyhow::Context;
 use std::io::Write;
@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
 
+pub mod args;
 pub mod tape;
 
 /// A row a [`Recorder`] formats on its writer thread: its CSV line, without the newline.

@@ -69,6 +69,8 @@ pub struct SideArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub trace_every: u64,
     #[command(flatten)]
+    pub record: crate::record::args::RecordArgs,
+    #[command(flatten)]
     pub clock: ClockArgs,
     #[command(flatten)]
     pub zenoh: ZenohArgs,

@@ -52,6 +52,8 @@ pub struct Options {
     pub external: Vec<String>,
     /// The sides' `--trace` (their CSV files are always wanted by `teleop run`).
     pub side_trace: runtime::mcap::TraceFormat,
+    /// The sides' MCAP flags (`--mcap-compression`, `--max-file-size`, `--max-file-duration`).
+    pub record: runtime::record::args::RecordArgs,
     /// The live view to feed (`teleop run --live`), if any.
     pub live: Option<crate::live::LiveView>,
     /// Every process's Zenoh mode (peer when not given).
@@ -195,6 +197,7 @@ impl Flags<'_> {
             a.extend(["--trace-every".into(), opts.trace_every.to_string()]);
         }
         a.extend(["--trace".into(), opts.side_trace.name().into()]);
+        a.extend(opts.record.flags());
         a.extend(self.faults(role));
         a.extend(self.rt());
         a

@@ -12,6 +12,9 @@
 //! restarted process ran it. The last steps before a crash are checked only up to the
 //! last inbox row the crash left (the two files are cut at slightly different points).
 //!
+//! A side recorded as MCAP alone (`--trace mcap`) is read from its pieces (`trace.mcap`,
+//! `trace.2.mcap`, ...), whose rows are its CSV rows bit for bit.
+//!
 //! A side with an external plant took its device's measured states: they are in the
 //! inbox too (kind `device`, stamped in run time) and are given to the node at the
 //! recorded steps.
@@ -34,7 +37,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
-    /// A side's output folder (with meta.json, scenario.toml, inbox.csv, trace.csv).
+    /// A side's output folder (with meta.json, scenario.toml, and inbox.csv and
+    /// trace.csv or, without them, the MCAP pieces trace.mcap, trace.2.mcap, ...).
     pub side_dir: PathBuf,
 }
 
@@ -86,8 +90,9 @@ struct Recorded {
 }
 
 impl Recorded {
-    /// Reads meta.json, scenario.toml, trace.csv and inbox.csv from `dir`, in that
-    /// order; every error is an input error that names the file.
+    /// Reads meta.json, scenario.toml, trace.csv and inbox.csv (or, without trace.csv,
+    /// the MCAP pieces) from `dir`, in that order; every error is an input error that
+    /// names the file.
     fn read(dir: &Path) -> Result<Self, Failure> {
         let read = |name: &str| {
             std::fs::read_to_string(dir.join(name))
@@ -101,9 +106,24 @@ impl Recorded {
             .parse()
             .map_err(|e: common::scheme::UnknownScheme| Failure::Input(anyhow!("meta.json: {e}")))?;
         scenario.step_ns = meta.step_ns;
-        let rows = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
-        let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
         let role = if meta.role == "master" { Role::Master } else { Role::Slave };
+        let (rows, inbox) = if dir.join("trace.csv").exists() {
+            let rows = SideRow::read(&read("trace.csv")?).map_err(|e| Failure::Input(anyhow!("trace.csv: {e}")))?;
+            let inbox = InboxRow::read(&read("inbox.csv")?).map_err(|e| Failure::Input(anyhow!("inbox.csv: {e}")))?;
+            (rows, inbox)
+        } else {
+            let rec = runtime::mcap::pieces::read_side(dir, role.name()).map_err(Failure::Input)?;
+            if rec.pieces.is_empty() {
+                return Err(Failure::Input(anyhow!("{}: neither trace.csv nor trace.mcap", dir.display())));
+            }
+            for (piece, why) in &rec.torn {
+                tracing::info!(
+                    "{} is torn (its writer died): read up to its last complete chunk ({why})",
+                    piece.display()
+                );
+            }
+            (rec.trace, rec.inbox)
+        };
         let setup = scenario.side_setup(scheme);
         let mut trace: Vec<Vec<SideRow>> = vec![Vec::new(); setup.joints.len()];
         for r in rows {

@@ -67,6 +67,9 @@ pub struct RunArgs {
     /// needed with --mode client).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub routers: Vec<String>,
+    /// The sides' MCAP recording (the joined trace.mcap is always lz4).
+    #[command(flatten)]
+    pub record: runtime::record::args::RecordArgs,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -93,6 +96,7 @@ impl RunArgs {
             external: self.external.clone(),
             // The summary and replay read the sides' CSV files: they always write them.
             side_trace: if self.scenario.trace.mcap() { TraceFormat::Both } else { TraceFormat::Csv },
+            record: self.record.clone(),
             live: None,
             mode: self.mode,
             routers: self.routers.clone(),

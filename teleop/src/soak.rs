@@ -40,6 +40,9 @@ pub struct SoakArgs {
     /// Output folder (default: runs/<scenario name>-soak).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The sides' MCAP recording.
+    #[command(flatten)]
+    pub record: runtime::record::args::RecordArgs,
 }
 
 /// The complete rows appended to a record file since the last call.
@@ -399,7 +402,7 @@ impl<'a> Watch<'a> {
 pub fn run(args: &SoakArgs) -> Result<(), Failure> {
     let scenario = validate(args)?;
     let out = args.out.clone().unwrap_or_else(|| crate::default_out(&format!("{}-soak", scenario.name)));
-    let opts = Options { trace_every: args.trace_every, ..Options::default() };
+    let opts = Options { trace_every: args.trace_every, record: args.record.clone(), ..Options::default() };
     let mut summary = serde_json::Map::new();
     let mut degraded = Vec::new();
     for &scheme in &scenario.schemes {

@@ -203,3 +203,42 @@ pub fn check_joint_states(r: &McapRead, topic: &str, names: &[&str], steps: &[Jo
     }
     compared
 }
+
+/// Validates a whole MCAP file with the `mcap` crate's linear reader (with the runtime's
+/// `lz4` decompressor): every chunk's CRC of its decompressed records, the data
+/// section's and the summary's CRCs, nothing after the end magic; and its summary's
+/// chunk indexes, each of compression `compression`. Returns the number of messages;
+/// panics naming what is wrong.
+pub fn validate(bytes: &[u8], compression: &str, what: &str) -> usize {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let options = LinearReaderOptions::default()
+        .with_validate_chunk_crcs(true)
+        .with_validate_data_section_crc(true)
+        .with_validate_summary_section_crc(true)
+        .with_check_finishes_after_end_magic(true);
+    let mut reader = LinearReader::new_with_options(options);
+    reader.add_decompressor(runtime::mcap::Lz4Frames::default()).expect("a decompressor");
+    let (mut rest, mut messages) = (bytes, 0);
+    while let Some(event) = reader.next_event() {
+        match event.unwrap_or_else(|e| panic!("{what}: {e}")) {
+            LinearReadEvent::ReadRequest(need) => {
+                let k = need.min(rest.len());
+                reader.insert(k).copy_from_slice(&rest[..k]);
+                reader.notify_read(k);
+                rest = &rest[k..];
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                mcap::parse_record(opcode, data).unwrap_or_else(|e| panic!("{what}: {e}"));
+                messages += usize::from(opcode == 0x05);
+            }
+        }
+    }
+    let summary = mcap::Summary::read(bytes).unwrap_or_else(|e| panic!("{what}: {e}")).expect("a summary");
+    assert!(!summary.chunk_indexes.is_empty(), "{what}: no chunk");
+    for c in &summary.chunk_indexes {
+        assert_eq!(c.compression, compression, "{what}: {c:?}");
+    }
+    let stats = summary.stats.as_ref().unwrap_or_else(|| panic!("{what}: no statistics"));
+    assert_eq!(stats.message_count as usize, messages, "{what}: statistics");
+    messages
+}

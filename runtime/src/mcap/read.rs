@@ -1,7 +1,6 @@
 //! The reader: a whole file through the `mcap` crate, decoded by each channel's schema.
 
 use super::MAGIC;
-use anyhow::Context;
 use common::output::topics::{decode, Fields};
 use std::collections::BTreeMap;
 
@@ -26,17 +25,31 @@ pub struct McapRead {
     pub torn: Option<String>,
 }
 
-/// Reads a whole file with the `mcap` crate's readers, decoding every message by its
-/// channel's schema (a `sensor_msgs/msg/JointState` as [`super::joint_state_fields`] lays
-/// it out); a torn file (no footer, a cut chunk) is read up to the last
-/// complete record, and `torn` says where it stopped.
+/// The messages of a whole file in file order, through the `mcap` crate's streaming
+/// reader with our `lz4` decompressor: every chunk's CRC checked before any of its
+/// messages is given, the end magic not required (a torn file gives its messages up to
+/// its last complete chunk, then an error).
+pub fn messages(bytes: &[u8]) -> mcap::io::MessageReader<std::io::Cursor<&[u8]>> {
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_prevalidate_chunk_crcs(true)
+        // No record, nor chunk decompressed, larger than LZ4's largest ratio (255) allows.
+        .with_record_length_limit(bytes.len().saturating_mul(256));
+    let mut reader = mcap::io::MessageReader::new_with_options(std::io::Cursor::new(bytes), options);
+    // The name is not empty: registering cannot fail.
+    let _ = reader.add_decompressor(super::Lz4Frames::default());
+    reader
+}
+
+/// Reads a whole file with the `mcap` crate's readers ([`messages`]), decoding every
+/// message by its channel's schema (a `sensor_msgs/msg/JointState` as
+/// [`super::joint_state_fields`] lays it out); a torn file (no footer, a cut chunk) is
+/// read up to the last complete chunk, and `torn` says where it stopped.
 pub fn read(bytes: &[u8]) -> anyhow::Result<McapRead> {
     use mcap::read::Options;
     anyhow::ensure!(bytes.starts_with(MAGIC), "not an MCAP file");
     let mut out = McapRead::default();
-    let messages =
-        mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic.into()).context("not an MCAP file")?;
-    for m in messages {
+    for m in messages(bytes) {
         let m = match m {
             Ok(m) => m,
             Err(e) => {

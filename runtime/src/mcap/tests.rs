@@ -260,3 +260,67 @@ fn a_joint_state_is_xcdr1_as_ros_2_writes_it() {
     assert_eq!(m.data.as_ref(), want.as_slice());
     assert_eq!(m.log_time, 1_000_000_002);
 }
+
+/// A file of lz4 chunks: the `mcap` crate's validating reader, with our decompressor,
+/// checks every chunk's CRC of its decompressed records and the data and summary
+/// sections' CRCs; the chunk indexes say `lz4` with both sizes; our reader reads every
+/// message the uncompressed file has; a wrong chunk CRC is caught.
+#[test]
+fn lz4_chunks_read_back_with_every_crc_checked() {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let write = |compression: Compression| {
+        let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap().compressed(compression);
+        f.attach("scenario.toml", "application/toml", b"name = \"x\"", 0).unwrap();
+        for k in 0..3000 {
+            f.write("/master", &side_row(k)).unwrap();
+        }
+        f.finish().unwrap().into_inner()
+    };
+    let (packed, plain) = (write(Compression::Lz4), write(Compression::None));
+    assert!(packed.len() * 2 < plain.len(), "{} bytes against {}", packed.len(), plain.len());
+    let validate = |bytes: &[u8]| -> Result<usize, mcap::McapError> {
+        let options = LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_check_finishes_after_end_magic(true);
+        let mut reader = LinearReader::new_with_options(options);
+        reader.add_decompressor(Lz4Frames::default())?;
+        let (mut rest, mut messages) = (bytes, 0);
+        while let Some(event) = reader.next_event() {
+            match event? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let k = need.min(rest.len());
+                    reader.insert(k).copy_from_slice(&rest[..k]);
+                    reader.notify_read(k);
+                    rest = &rest[k..];
+                }
+                LinearReadEvent::Record { opcode, .. } => messages += usize::from(opcode == 0x05),
+            }
+        }
+        Ok(messages)
+    };
+    assert_eq!(validate(&packed).unwrap(), 3000 * SideRow::TOPICS.len());
+    let summary = mcap::Summary::read(&packed).unwrap().expect("a summary");
+    assert!(summary.chunk_indexes.len() > 1);
+    for c in &summary.chunk_indexes {
+        assert_eq!(c.compression, "lz4");
+        assert!(c.compressed_size < c.uncompressed_size, "{c:?}");
+    }
+    let texts = |r: McapRead| -> Vec<(String, Vec<(u64, String)>)> {
+        let msg = |(t, f): &(u64, common::output::topics::Fields)| (*t, format!("{f:?}"));
+        r.topics.into_iter().map(|(name, t)| (name, t.messages.iter().map(msg).collect())).collect()
+    };
+    let (a, b) = (read(&packed).unwrap(), read(&plain).unwrap());
+    assert_eq!((a.torn.as_deref(), a.attachments.len()), (None, 1));
+    assert_eq!(texts(a), texts(b));
+    // The first chunk's uncompressed_crc (after the opcode, length, two times and the
+    // uncompressed size) made wrong: both readers stop there.
+    let chunk = summary.chunk_indexes[0].chunk_start_offset as usize;
+    let mut bad = packed.clone();
+    bad[chunk + 9 + 24] ^= 0xff;
+    assert!(validate(&bad).unwrap_err().to_string().contains("CRC"), "{:?}", validate(&bad));
+    let torn = read(&bad).unwrap();
+    assert!(torn.torn.as_deref().is_some_and(|t| t.contains("CRC")), "{:?}", torn.torn);
+    assert!(torn.topics.get("/master/plant").is_none_or(|t| t.messages.is_empty()));
+}

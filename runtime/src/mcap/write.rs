@@ -1,5 +1,6 @@
 //! The writer: MCAP records built by hand into the open chunk and the file.
 
+use super::compress::{lz4_frame, Compression};
 use super::records::{op, put_attachment_indexes, put_channel, put_metadata_indexes, put_schema, Put};
 use super::MAGIC;
 use anyhow::Context;
@@ -45,6 +46,9 @@ struct ChunkIndex {
     /// (channel id, offset of its MessageIndex record).
     message_indexes: Vec<(u16, u64)>,
     message_index_length: u64,
+    compression: Compression,
+    /// The records' size as stored (compressed) and as they are.
+    compressed_size: u64,
     size: u64,
 }
 
@@ -53,9 +57,13 @@ struct ChunkIndex {
 /// message indexes; attachments and metadata between chunks, and schemas and channels
 /// declared before them with no message in between), the summary section
 /// (schemas, channels, statistics, chunk, attachment and metadata indexes, their
-/// summary offsets) and the footer at [`McapFile::finish`]. Every CRC is computed.
+/// summary offsets) and the footer at [`McapFile::finish`]. Every CRC is computed. A
+/// chunk's records are stored as they are or, [`McapFile::compressed`], as one LZ4 frame.
 pub struct McapFile<W: Write> {
     w: W,
+    compression: Compression,
+    /// The open chunk's records compressed, as it is closed.
+    packed: Vec<u8>,
     /// Bytes written to `w`.
     pos: u64,
     /// CRC of every byte written to `w` (the data section, until DataEnd).
@@ -64,6 +72,8 @@ pub struct McapFile<W: Write> {
     chunk: Vec<u8>,
     /// The open chunk's (earliest, latest) log time, if it holds a message.
     chunk_times: Option<(u64, u64)>,
+    /// The bytes of the message indexes that will follow the open chunk.
+    index_bytes: u64,
     /// Schema ids are 1-based: schema `i` is `schemas[i - 1]`.
     schemas: Vec<Schema>,
     /// Channel ids are 1-based too.
@@ -99,10 +109,13 @@ impl<W: Write> McapFile<W> {
     pub fn new(w: W) -> anyhow::Result<Self> {
         let mut f = Self {
             w,
+            compression: Compression::None,
+            packed: Vec::new(),
             pos: 0,
             crc: crc32fast::Hasher::new(),
             chunk: Vec::with_capacity(CHUNK_BYTES + 4096),
             chunk_times: None,
+            index_bytes: 0,
             schemas: Vec::new(),
             channels: Vec::new(),
             chunks: Vec::new(),
@@ -120,6 +133,26 @@ impl<W: Write> McapFile<W> {
         r.close(at);
         f.emit(&r)?;
         Ok(f)
+    }
+
+    /// The file with its chunks compressed as `compression` says, from the next one on.
+    pub fn compressed(mut self, compression: Compression) -> Self {
+        self.compression = compression;
+        self
+    }
+
+    /// Bytes written so far, with the open chunk's records as they are (uncompressed)
+    /// and its message indexes: what the file holds once that chunk is closed, at most,
+    /// besides the summary.
+    pub fn bytes(&self) -> u64 {
+        self.pos + self.chunk.len() as u64 + self.index_bytes
+    }
+
+    /// Counts a message of channel `id` (1-based) in the open chunk's message indexes:
+    /// 16 bytes an entry, 15 for a channel's record.
+    fn count_index(&mut self, id: u16) {
+        let first = self.channels[id as usize - 1].index.is_empty();
+        self.index_bytes += 16 + if first { 15 } else { 0 };
     }
 
     /// Writes `bytes` to the file, counted and in the data-section CRC.
@@ -199,6 +232,7 @@ impl<W: Write> McapFile<W> {
             self.chunk_times.map_or((log_time_ns, log_time_ns), |(a, b)| (a.min(log_time_ns), b.max(log_time_ns))),
         );
         let at = self.chunk.len();
+        self.count_index(channel);
         let ch = &mut self.channels[channel as usize - 1];
         ch.index.push((log_time_ns, at as u64));
         ch.messages += 1;
@@ -248,6 +282,7 @@ impl<W: Write> McapFile<W> {
         for (k, topic) in R::TOPICS.iter().enumerate() {
             let channel = self.groups[i].2[k];
             let at = self.chunk.len();
+            self.count_index(channel);
             let ch = &mut self.channels[channel as usize - 1];
             ch.index.push((log_time, at as u64));
             ch.messages += 1;
@@ -279,20 +314,39 @@ impl<W: Write> McapFile<W> {
         };
         self.times = Some(self.times.map_or((start_time, end_time), |(s, e)| (s.min(start_time), e.max(end_time))));
         let size = self.chunk.len() as u64;
+        let mut records = crc32fast::Hasher::new();
+        records.update(&self.chunk);
+        let compression = self.compression;
+        let stored = match compression {
+            Compression::None => size,
+            Compression::Lz4 => {
+                self.packed.clear();
+                lz4_frame(&self.chunk, &mut self.packed)?;
+                self.packed.len() as u64
+            }
+        };
+        let name = compression.name();
         let mut head = Vec::with_capacity(64);
         head.push(op::CHUNK);
-        head.u64(8 + 8 + 8 + 4 + 4 + 8 + size);
+        head.u64(8 + 8 + 8 + 4 + 4 + name.len() as u64 + 8 + stored);
         head.u64(start_time);
         head.u64(end_time);
         head.u64(size);
-        let mut records = crc32fast::Hasher::new();
-        records.update(&self.chunk);
         head.u32(records.clone().finalize());
-        head.str("");
-        head.u64(size);
+        head.str(name);
+        head.u64(stored);
         let offset = self.pos;
         self.emit(&head)?;
-        self.emit_chunk(Some(records))?;
+        match compression {
+            Compression::None => self.emit_chunk(Some(records))?,
+            Compression::Lz4 => {
+                let packed = std::mem::take(&mut self.packed);
+                let done = self.emit(&packed);
+                self.packed = packed;
+                self.chunk.clear();
+                done?;
+            }
+        }
         let length = self.pos - offset;
         // One MessageIndex record per channel with messages here, in channel order.
         let mut indexes = Vec::new();
@@ -310,6 +364,7 @@ impl<W: Write> McapFile<W> {
             entries.clear();
         }
         self.emit(&indexes)?;
+        self.index_bytes = 0;
         self.chunks.push(ChunkIndex {
             start_time,
             end_time,
@@ -317,6 +372,8 @@ impl<W: Write> McapFile<W> {
             length,
             message_indexes,
             message_index_length: indexes.len() as u64,
+            compression,
+            compressed_size: stored,
             size,
         });
         Ok(())
@@ -482,8 +539,8 @@ fn put_chunk_indexes(s: &mut Vec<u8>, chunks: &[ChunkIndex]) {
             s.u64(o);
         }
         s.u64(c.message_index_length);
-        s.str("");
-        s.u64(c.size);
+        s.str(c.compression.name());
+        s.u64(c.compressed_size);
         s.u64(c.size);
         s.close(at);
     }
