@@ -4,7 +4,7 @@
 //! same trace, summary and figure as `teleop sim`, plus the measured delay error, the
 //! loop timing and a fidelity table against the deterministic simulation.
 
-use crate::launch::Endings;
+use crate::launch::{parse_clock_offset, parse_wall_step, Endings};
 use crate::{default_out, Failure, SchemeArg};
 use anyhow::{anyhow, Context};
 use common::output::{InboxRow, Record, SideRow};
@@ -102,32 +102,6 @@ impl RunArgs {
             routers: self.routers.clone(),
         }
     }
-}
-
-/// Parses a process's role for a clock fault: `master`, `slave` or `emulator`.
-fn parse_role(role: &str) -> Result<String, String> {
-    if !["master", "slave", "emulator"].contains(&role) {
-        return Err(format!("unknown role `{role}`: master, slave or emulator"));
-    }
-    Ok(role.to_string())
-}
-
-/// Parses `ROLE=SECONDS@RUN_TIME`, a wall-clock step of one process.
-fn parse_wall_step(text: &str) -> Result<(String, String), String> {
-    let (role, step) = text.split_once('=').ok_or("expected ROLE=SECONDS@RUN_TIME, e.g. slave=-2@3")?;
-    runtime::clock::WallStep::parse(step).map_err(|e| e.to_string())?;
-    Ok((parse_role(role)?, step.to_string()))
-}
-
-/// Parses `ROLE=SECONDS`, a finite clock offset of one process.
-fn parse_clock_offset(text: &str) -> Result<(String, f64), String> {
-    let (role, seconds) = text.split_once('=').ok_or("expected ROLE=SECONDS, e.g. slave=0.25")?;
-    let role = parse_role(role)?;
-    let seconds: f64 = seconds.parse().map_err(|_| format!("`{seconds}` is not a number of seconds"))?;
-    if !seconds.is_finite() {
-        return Err(format!("`{seconds}` is not a number of seconds"));
-    }
-    Ok((role, seconds))
 }
 
 pub use crate::launch::Options;
