@@ -25,6 +25,12 @@ pub fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     }
 }
 
+/// The first file `name` in a folder of `PATH` (an installed tool such as `zenohd`).
+pub fn on_path(name: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path).map(|d| d.join(name)).find(|p| p.is_file())
+}
+
 /// A free TCP port on 127.0.0.1 (bound and released; the OS does not hand it out again soon).
 pub fn free_port() -> anyhow::Result<u16> {
     Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
@@ -68,9 +74,7 @@ impl Options {
     pub fn clients(&self) -> bool {
         self.mode == Some(runtime::net::Mode::Client)
     }
-}
 
-impl Options {
     /// Faults the user scheduled that put a side in safe mode (the blackouts).
     pub fn scheduled_outage(&self) -> bool {
         !(self.blackout_m2s.is_empty() && self.blackout_s2m.is_empty())
@@ -86,8 +90,6 @@ pub(crate) struct Launched {
     /// Where one more process (the live view) joins the run: every process's listening
     /// endpoint, or the routers when the processes are clients.
     pub(crate) endpoints: Vec<String>,
-    /// The Zenoh mode of every process, the live view's too.
-    pub(crate) mode: Option<runtime::net::Mode>,
 }
 
 /// Starts the three processes of one scheme's run into `dir`.
@@ -134,7 +136,7 @@ pub(crate) fn launch(
     } else {
         vec![endpoint(pe), endpoint(ps), endpoint(pm)]
     };
-    Ok(Launched { procs, run, endpoints, mode: opts.mode })
+    Ok(Launched { procs, run, endpoints })
 }
 
 /// The TCP endpoint of `port` on this host.

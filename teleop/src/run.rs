@@ -256,7 +256,7 @@ pub fn run_scheme(
 ) -> anyhow::Result<NetRun> {
     let mut launched = crate::launch::launch(scenario_path, scenario, scheme, dir, opts)?;
     let live = match &opts.live {
-        Some(view) => Some(view.feed(&launched.endpoints, launched.mode, &launched.run).map_err(|e| anyhow!("{e}"))?),
+        Some(view) => Some(view.feed(&launched.endpoints, opts.mode, &launched.run).map_err(|e| anyhow!("{e}"))?),
         None => None,
     };
     let bar = indicatif::ProgressBar::new((scenario.duration_s * 10.0) as u64);

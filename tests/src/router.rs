@@ -10,10 +10,7 @@ use std::time::{Duration, Instant};
 /// The `zenohd` binary: `$ZENOHD`, else the first on `PATH`; `None` (after printing why
 /// the test is skipped) when there is none, a failure under CI.
 pub fn zenohd() -> Option<PathBuf> {
-    let found = std::env::var_os("ZENOHD").map(PathBuf::from).or_else(|| {
-        let path = std::env::var_os("PATH")?;
-        std::env::split_paths(&path).map(|d| d.join("zenohd")).find(|p| p.is_file())
-    });
+    let found = std::env::var_os("ZENOHD").map(PathBuf::from).or_else(|| teleop::launch::on_path("zenohd"));
     if found.is_none() {
         let reason = "no zenohd on PATH (cargo install --locked zenohd --version 1.10.2, or set ZENOHD)";
         assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but the router tests cannot run: {reason}");

@@ -17,10 +17,7 @@ const MAX_PAIRS: usize = 16;
 
 /// `--zenohd`, else the first `zenohd` on `PATH`.
 fn zenohd(args: &BenchArgs) -> Option<PathBuf> {
-    args.zenohd.clone().or_else(|| {
-        let path = std::env::var_os("PATH")?;
-        std::env::split_paths(&path).map(|d| d.join("zenohd")).find(|p| p.is_file())
-    })
+    args.zenohd.clone().or_else(|| crate::launch::on_path("zenohd"))
 }
 
 /// Starts `exe` listening on a free loopback port and waits (at most 20 s) until it
