@@ -73,6 +73,11 @@ pub struct Cli {
     /// The release thread's real-time mode (`--rt`, as the sides').
     #[command(flatten)]
     pub rt: runtime::rt::RtArgs,
+    /// With a key, the emulator forwards only samples with a valid code (their code
+    /// unchanged) and counts the others; without one it forwards every attachment as it
+    /// came.
+    #[command(flatten)]
+    pub auth: runtime::auth::AuthArgs,
 }
 
 /// `p` if it is a probability, else an error naming `--flag`.
@@ -165,6 +170,8 @@ pub struct Plan {
     pub clock: LocalClock,
     /// Real-time mode for the release thread, checked (`--rt`).
     pub realtime: Option<runtime::rt::RealTime>,
+    /// The runs' authentication key (`--auth-key`), if any.
+    pub auth: runtime::auth::Auth,
 }
 
 /// Validates the command line and loads the scenario.
@@ -192,7 +199,8 @@ pub fn plan(cli: Cli) -> anyhow::Result<Plan> {
         return Err(anyhow!("--handshake-timeout: must be a positive number of seconds, got {t}"));
     }
     let realtime = cli.rt.prepare().map_err(|e| anyhow!(e))?;
-    Ok(Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock, realtime })
+    let auth = cli.auth.load()?;
+    Ok(Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock, realtime, auth })
 }
 
 #[cfg(test)]

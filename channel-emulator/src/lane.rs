@@ -1,19 +1,39 @@
 //! One lane: one direction of one run, sans IO. It takes the bytes that came in on the
-//! direction's key, keeps only that direction's samples of its run (master samples
-//! master-to-slave, slave samples slave-to-master), drops those stamped in a blackout
-//! window or lost, and holds the rest in its delay line until their release. Everything
-//! else is counted where it belongs: another run's samples, wrong-kind messages and
-//! undecodable bytes. [`Lane::release_due`] hands out what is due, both to the release
-//! thread and, on arrival, to the subscriber (the fast path).
+//! direction's key with their attachment, refuses those without a valid authentication
+//! code when it has a key, keeps only that direction's samples of its run (master
+//! samples master-to-slave, slave samples slave-to-master), drops those stamped in a
+//! blackout window or lost, and holds the rest, attachment and all, in its delay line
+//! until their release. Everything else is counted where it belongs: unauthenticated
+//! samples, another run's samples, wrong-kind messages and undecodable bytes.
+//! [`Lane::release_due`] hands out what is due, both to the release thread and, on
+//! arrival, to the subscriber (the fast path).
 
 use crate::summary::DirectionStats;
+use common::auth::Seal;
 use common::channel::{DelayLine, LossProcess};
 use common::wire::{decode, Message};
 use runtime::keys::Direction;
 
+/// One message as it came in and as it goes out: the payload and the Zenoh attachment,
+/// both forwarded unchanged.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Packet {
+    pub payload: Vec<u8>,
+    pub attachment: Option<Vec<u8>>,
+}
+
+impl From<Vec<u8>> for Packet {
+    /// A payload without an attachment.
+    fn from(payload: Vec<u8>) -> Self {
+        Self { payload, attachment: None }
+    }
+}
+
 /// What a lane did with one message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Admission {
+    /// Without a valid authentication code (the lane has a key).
+    Unauthenticated,
     /// Held in the delay line until its release.
     Queued,
     /// Stamped in a blackout window.
@@ -37,7 +57,9 @@ pub struct Lane {
     pub direction: Direction,
     /// The run's start, on its master's clock (0 until the handshake says).
     pub start: i64,
-    pub line: DelayLine<Vec<u8>>,
+    /// What authenticates the direction's samples (off without a key).
+    pub seal: Seal,
+    pub line: DelayLine<Packet>,
     pub loss: LossProcess,
     /// Blackout windows, ns of run time.
     pub dark: Vec<(i64, i64)>,
@@ -48,27 +70,37 @@ impl Lane {
     pub fn new(
         id: u64,
         direction: Direction,
-        line: DelayLine<Vec<u8>>,
+        line: DelayLine<Packet>,
         loss: LossProcess,
         dark: Vec<(i64, i64)>,
     ) -> Self {
-        Self { id, direction, start: 0, line, loss, dark, stats: DirectionStats::default() }
+        Self { id, direction, start: 0, seal: Seal::off(), line, loss, dark, stats: DirectionStats::default() }
+    }
+
+    /// The lane, refusing what `seal` does not authenticate.
+    pub fn sealed(self, seal: Seal) -> Self {
+        Self { seal, ..self }
     }
 
     /// Takes one message that came in on the direction's key, and counts it.
-    pub fn receive(&mut self, bytes: Vec<u8>) -> Admission {
+    pub fn receive(&mut self, packet: impl Into<Packet>) -> Admission {
+        let packet = packet.into();
         self.stats.counts.received += 1;
+        if self.seal.check(&packet.payload, packet.attachment.as_deref()).is_err() {
+            self.stats.counts.unauthenticated += 1;
+            return Admission::Unauthenticated;
+        }
         let own = |m: &Message| match (self.direction, m) {
             (Direction::M2s, Message::Master(s)) | (Direction::S2m, Message::Slave(s)) => Some(s.stamp_ns),
             _ => None,
         };
-        let admission = match decode(&bytes) {
+        let admission = match decode(&packet.payload) {
             Ok(Message::Master(s) | Message::Slave(s)) if s.run_id != self.id => Admission::OtherRun,
             Ok(m) => match own(&m) {
                 Some(stamp_ns) if self.dark.iter().any(|&(a, b)| (a..b).contains(&stamp_ns)) => Admission::BlackedOut,
                 Some(_) if self.loss.lose() => Admission::Lost,
                 Some(stamp_ns) => {
-                    self.line.push(stamp_ns, bytes);
+                    self.line.push(stamp_ns, packet);
                     Admission::Queued
                 }
                 None => Admission::WrongKind,
@@ -76,7 +108,7 @@ impl Lane {
             Err(_) => Admission::Undecodable,
         };
         let counter = match admission {
-            Admission::Queued => None,
+            Admission::Queued | Admission::Unauthenticated => None,
             Admission::BlackedOut => Some(&mut self.stats.counts.blacked_out),
             Admission::Lost => Some(&mut self.stats.counts.lost),
             Admission::OtherRun => Some(&mut self.stats.counts.other_run),
@@ -96,10 +128,10 @@ impl Lane {
     /// out at once instead of waiting for the release thread to wake.
     /// `publish` sends one and returns how late it went out (ns after its release), which
     /// goes into the lane's release-error histogram.
-    pub fn release_due(&mut self, now_ns: i64, mut publish: impl FnMut(i64, Vec<u8>) -> i64) -> usize {
+    pub fn release_due(&mut self, now_ns: i64, mut publish: impl FnMut(i64, Packet) -> i64) -> usize {
         let mut n = 0;
-        while let Some((release, bytes)) = self.line.pop_due(now_ns) {
-            let late_ns = publish(release, bytes);
+        while let Some((release, packet)) = self.line.pop_due(now_ns) {
+            let late_ns = publish(release, packet);
             self.stats.errors.add(late_ns);
             n += 1;
         }
@@ -178,15 +210,46 @@ mod tests {
         let t = release as f64 * 1e-9;
         assert!((t - 0.4 - 0.2 * t.sin()).abs() < 1e-8, "{t}");
         assert_eq!(l.line.pop_due(release - 1), None);
-        assert_eq!(l.line.pop_due(release), Some((release, bytes)));
+        assert_eq!(l.line.pop_due(release), Some((release, bytes.into())));
+    }
+
+    #[test]
+    fn with_a_key_only_authenticated_samples_are_queued_and_their_code_goes_out_unchanged() {
+        use common::auth::MacKey;
+        let key = std::sync::Arc::new(MacKey::new(&[9; 32]));
+        let mut l = lane(Direction::M2s, Loss::None, vec![]).sealed(Seal::new(Some(key.clone()), "teleop/r/m2s"));
+        let bytes = encode(&Message::Master(sample(RUN, 0)));
+        let signed =
+            |scope: &str| Packet { payload: bytes.clone(), attachment: Some(key.sign(scope, &bytes).to_vec()) };
+        let other_key = MacKey::new(&[8; 32]).sign("teleop/r/m2s", &bytes).to_vec();
+        for refused in [
+            Packet::from(bytes.clone()),
+            signed("teleop/r/s2m"),
+            signed("teleop/other/m2s"),
+            Packet { payload: bytes.clone(), attachment: Some(other_key) },
+            Packet { payload: bytes.clone(), attachment: Some(vec![1; 17]) },
+        ] {
+            assert_eq!(l.receive(refused), Admission::Unauthenticated);
+        }
+        assert_eq!(l.receive(signed("teleop/r/m2s")), Admission::Queued);
+        let s = &l.stats.counts;
+        assert_eq!((s.received, s.unauthenticated, s.undecodable, l.line.len()), (6, 5, 0, 1));
+        let release = l.line.next_release_ns().expect("queued");
+        assert_eq!(l.line.pop_due(release), Some((release, signed("teleop/r/m2s"))));
+        // Without a key the attachment is forwarded as it came, whatever it is.
+        let mut open = lane(Direction::M2s, Loss::None, vec![]);
+        let odd = Packet { payload: bytes.clone(), attachment: Some(vec![0xee; 3]) };
+        assert_eq!(open.receive(odd.clone()), Admission::Queued);
+        let release = open.line.next_release_ns().expect("queued");
+        assert_eq!(open.line.pop_due(release), Some((release, odd)));
     }
 
     use proptest::prelude::*;
 
     /// Decodes what a lane hands out into `(now, release, seq)`.
-    fn released(out: &mut Vec<(i64, i64, u64)>, now: i64) -> impl FnMut(i64, Vec<u8>) -> i64 + '_ {
-        move |release, bytes| {
-            let Ok(Message::Master(s)) = decode(&bytes) else { panic!("not a master sample") };
+    fn released(out: &mut Vec<(i64, i64, u64)>, now: i64) -> impl FnMut(i64, Packet) -> i64 + '_ {
+        move |release, packet| {
+            let Ok(Message::Master(s)) = decode(&packet.payload) else { panic!("not a master sample") };
             out.push((now, release, s.seq));
             now - release
         }

@@ -3,7 +3,7 @@
 //! lanes, publishes each sample at its release, and writes `emulator.json`.
 
 use crate::args::Plan;
-use crate::lane::Lane;
+use crate::lane::{Lane, Packet};
 use crate::summary::DirectionStats;
 use anyhow::{anyhow, Context};
 use common::channel::{DelayLine, Loss, LossProcess};
@@ -32,7 +32,7 @@ struct Outlet {
     clock: DisciplinedClock,
     publisher: zenoh::pubsub::Publisher<'static>,
     /// Messages that came before the run's start was known, taken in when it is.
-    early: Vec<Vec<u8>>,
+    early: Vec<Packet>,
     started: bool,
     /// Where each release is recorded (the run's `releases.csv`, shared by its lanes),
     /// with the run's name and this lane's direction.
@@ -48,13 +48,13 @@ impl Outlet {
         let now = self.clock.to_reference(local.now_ns()) - self.lane.start;
         let Outlet { lane, clock, publisher, releases, run, direction, .. } = self;
         let start = lane.start;
-        lane.release_due(now, |release, bytes| {
+        lane.release_due(now, |release, Packet { payload, attachment }| {
             // The lane queued only its direction's samples: they decode.
-            let (seq, stamp_ns) = match decode(&bytes) {
+            let (seq, stamp_ns) = match decode(&payload) {
                 Ok(Message::Master(s) | Message::Slave(s)) => (s.seq, s.stamp_ns),
                 _ => (0, 0),
             };
-            let _ = publisher.put(bytes).wait();
+            let _ = publisher.put(payload).attachment(attachment).wait();
             let error_ns = clock.now_ns() - (start + release);
             let t_s = (release + error_ns) as f64 * 1e-9;
             let row = ReleaseRow {
@@ -75,12 +75,12 @@ impl Outlet {
 
     /// The subscriber's part: takes one message in and publishes what is due; whether
     /// something is left for the release thread.
-    fn take(&mut self, bytes: Vec<u8>, local: LocalClock) -> bool {
+    fn take(&mut self, packet: Packet, local: LocalClock) -> bool {
         if !self.started {
-            self.early.push(bytes);
+            self.early.push(packet);
             return false;
         }
-        self.lane.receive(bytes);
+        self.lane.receive(packet);
         self.release(local);
         !self.lane.line.is_empty()
     }
@@ -89,8 +89,8 @@ impl Outlet {
     fn begin(&mut self, start_ns: i64, local: LocalClock) {
         self.lane.start = start_ns;
         self.started = true;
-        for bytes in std::mem::take(&mut self.early) {
-            self.lane.receive(bytes);
+        for packet in std::mem::take(&mut self.early) {
+            self.lane.receive(packet);
         }
         self.release(local);
     }
@@ -126,7 +126,7 @@ struct Channels {
 /// `emulator.json`: create the folder, open the session, declare every run's keys,
 /// handshake with every run, release, report, undeclare, close.
 pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    let Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock, realtime } = plan;
+    let Plan { cli, scenario, profiles, losses, dark, seed, runs, out, clock, realtime, auth } = plan;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let session = cli.zenoh.open().await?;
     let channels = Channels { profiles, losses, dark, seed, preserve_order: cli.preserve_order };
@@ -135,7 +135,8 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     // One releases.csv for every run (each row names its run).
     let releases: Releases =
         Arc::new(Mutex::new(Some(Recorder::create(&out.join("releases.csv"), ReleaseRow::columns())?)));
-    let Declared { subs, lanes, served, syncs } = declare(&session, runs, &channels, clock, &releases, &wake).await?;
+    let Declared { subs, lanes, served, syncs } =
+        declare(&session, runs, &channels, (clock, &auth), &releases, &wake).await?;
     let names: Vec<String> = served.iter().map(|s| s.keys.run().to_string()).collect();
     tracing::info!("channel emulator waiting on teleop/{{{}}}/", names.join(","));
     let timeout = cli.handshake_timeout.map(Duration::from_secs_f64);
@@ -158,6 +159,7 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
     drop(subs);
     let mut report = summarise(&lanes, &names);
     add_clock_estimates(&mut report, &names, &syncs);
+    report.ignored_unauthenticated = auth.refused();
     finish_releases(&releases);
     report.cpu_s = runtime::cpu_seconds();
     std::fs::write(out.join("emulator.json"), serde_json::to_string_pretty(&report)? + "\n")
@@ -183,19 +185,19 @@ struct Declared {
 
 /// Declares every run's keys, run by run: its clock synchronisation, then per direction
 /// the publisher on the receiving side's key and the subscriber on the sending side's,
-/// then its control key.
+/// then its control key; everything under `auth`'s key, if any.
 async fn declare(
     session: &zenoh::Session,
     runs: Vec<Keys>,
     channels: &Channels,
-    clock: LocalClock,
+    (clock, auth): (LocalClock, &runtime::auth::Auth),
     releases: &Releases,
     wake: &Sender<()>,
 ) -> anyhow::Result<Declared> {
     let mut declared = Declared { subs: Vec::new(), lanes: Vec::new(), served: Vec::new(), syncs: Vec::new() };
     for (r, keys) in runs.into_iter().enumerate() {
         let id = runtime::side::run_id(keys.run());
-        let sync = ClockSync::start(session, &keys, id, Role::Emulator, clock).await?;
+        let sync = ClockSync::start(session, &keys, id, Role::Emulator, clock, auth).await?;
         for (d, dir) in [Direction::M2s, Direction::S2m].into_iter().enumerate() {
             let lane = 2 * r + d;
             let outlet = Arc::new(Mutex::new(Outlet {
@@ -205,7 +207,8 @@ async fn declare(
                     DelayLine::new(channels.profiles[d].clone(), channels.preserve_order),
                     LossProcess::new(channels.losses[d].clone(), channels.seed.wrapping_add(lane as u64)),
                     channels.dark[d].clone(),
-                ),
+                )
+                .sealed(auth.seal(&keys.sample_scope(dir))),
                 clock: sync.view().disciplined(),
                 publisher: runtime::net::real_time_publisher(session, keys.rx(dir)).await?,
                 early: Vec::new(),
@@ -219,7 +222,9 @@ async fn declare(
                 session
                     .declare_subscriber(keys.tx(dir))
                     .callback(move |s| {
-                        if lock(&o).take(s.payload().to_bytes().into_owned(), clock) {
+                        let attachment = s.attachment().map(|a| a.to_bytes().into_owned());
+                        let packet = Packet { payload: s.payload().to_bytes().into_owned(), attachment };
+                        if lock(&o).take(packet, clock) {
                             let _ = wake.send(());
                         }
                     })
@@ -228,7 +233,7 @@ async fn declare(
             );
             declared.lanes.push(outlet);
         }
-        let (sub, served) = declare_control(session, keys, id, sync.view()).await?;
+        let (sub, served) = declare_control(session, keys, id, sync.view(), auth).await?;
         declared.subs.push(sub);
         declared.served.push(served);
         declared.syncs.push(sync);
@@ -237,19 +242,26 @@ async fn declare(
 }
 
 /// Declares run `id`'s control key: a subscriber that counts its byes and queues every
-/// message for the handshake, and the emulator's publisher.
+/// message for the handshake (those with a valid code, under a key), and the emulator's
+/// publisher.
 async fn declare_control(
     session: &zenoh::Session,
     keys: Keys,
     id: u64,
     clock: ClockView,
+    auth: &runtime::auth::Auth,
 ) -> anyhow::Result<(Subscriber<()>, Served)> {
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
     let byes = Arc::new(AtomicU32::new(0));
     let byes_cb = byes.clone();
+    let (seal, auth) = (auth.seal(&keys.control()), auth.clone());
+    let seal_cb = seal.clone();
     let sub = session
         .declare_subscriber(keys.control())
         .callback(move |s| {
+            if !auth.admits(&seal_cb, &s) {
+                return;
+            }
             if let Ok(m) = decode(&s.payload().to_bytes()) {
                 if matches!(m, Message::Bye { run_id, .. } if run_id == id) {
                     byes_cb.fetch_add(1, Ordering::Relaxed);
@@ -261,7 +273,7 @@ async fn declare_control(
         .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?;
     let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
     let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![], running: false };
-    Ok((sub, Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock } }))
+    Ok((sub, Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock, seal } }))
 }
 
 /// Follows every run's handshake at once (every run starts on its own master's

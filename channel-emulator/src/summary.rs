@@ -21,6 +21,7 @@ impl DirectionStats {
         let (c, n) = (&mut self.counts, &o.counts);
         c.received += n.received;
         c.undecodable += n.undecodable;
+        c.unauthenticated += n.unauthenticated;
         c.other_run += n.other_run;
         c.wrong_kind += n.wrong_kind;
         c.lost += n.lost;

@@ -29,10 +29,12 @@
 //! - [`analysis`]: eigenvalues, gamma_min of LMIs (10) and (12), the passivity test.
 //! - [`output`]: the trace CSV and the summary JSON both runners write.
 //! - [`channel`]: the emulator's delay line and loss models, sans IO.
-//! - [`wire`]: the one `encode`/`decode` pair of the network protocol.
+//! - [`wire`]: the one `encode`/`decode` pair of the network protocol; [`auth`]: the
+//!   message authentication code that may ride with each message.
 
 pub mod align;
 pub mod analysis;
+pub mod auth;
 pub mod channel;
 pub mod delay;
 pub mod error;

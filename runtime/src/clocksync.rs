@@ -27,8 +27,11 @@
 //!
 //! [`ntp`] holds the pure part (the exchange, the filter, the slew, the matching of
 //! replies to requests), [`view`] the shared estimate and the loop's clock; this module
-//! only moves their messages over Zenoh.
+//! only moves their messages over Zenoh. With an authentication key (`crate::auth`) every
+//! request and reply carries its code, and one without a valid code is ignored: a
+//! stranger's reply cannot move the offset.
 
+use crate::auth::Auth;
 use crate::clock::LocalClock;
 use crate::keys::Keys;
 use crate::net::real_time_publisher;
@@ -37,7 +40,6 @@ use common::wire::{decode, encode, ClockReply, ClockRequest, Message, Role};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use zenoh::Wait;
 
 pub mod ntp;
 pub mod view;
@@ -57,24 +59,30 @@ pub struct ClockServer {
 }
 
 /// Starts answering the clients of run `run_id`; `view` must be the master's
-/// ([`ClockView::reference`]) and counts the answers.
+/// ([`ClockView::reference`]) and counts the answers. With a key, only requests with a
+/// valid code are answered, and every reply carries one.
 pub async fn serve(
     session: &zenoh::Session,
     keys: &Keys,
     run_id: u64,
     view: &ClockView,
+    auth: &Auth,
 ) -> anyhow::Result<ClockServer> {
     let publisher = real_time_publisher(session, keys.clock_reply()).await?;
     let (clock, answered) = (view.clock, view.answered.clone());
+    let (auth, asked, replied) = (auth.clone(), auth.seal(&keys.clock_request()), auth.seal(&keys.clock_reply()));
     let requests = session
         .declare_subscriber(keys.clock_request())
         .callback(move |sample| {
             let t2_ns = clock.now_ns();
+            if !auth.admits(&asked, &sample) {
+                return;
+            }
             if let Ok(Message::ClockRequest(r)) = decode(&sample.payload().to_bytes()) {
                 if r.run_id == run_id {
                     let t3_ns = clock.now_ns();
                     let reply = ClockReply { run_id, role: r.role, seq: r.seq, t1_ns: r.t1_ns, t2_ns, t3_ns };
-                    let _ = publisher.put(encode(&Message::ClockReply(reply))).wait();
+                    let _ = crate::auth::put(&publisher, &replied, encode(&Message::ClockReply(reply)));
                     answered.fetch_add(1, Ordering::Relaxed);
                 }
             }
@@ -113,22 +121,28 @@ impl Drop for ClockClient {
 }
 
 /// Starts synchronising `role`'s clock with the master of run `run_id`. Call from
-/// within the async runtime.
+/// within the async runtime. With a key, every request carries its code and only
+/// replies with a valid one are taken.
 pub async fn client(
     session: &zenoh::Session,
     keys: &Keys,
     run_id: u64,
     role: Role,
     clock: LocalClock,
+    auth: &Auth,
 ) -> anyhow::Result<ClockClient> {
     let state = Arc::new(Mutex::new(ClientState::default()));
     let view = ClockView::client(clock, state.clone());
     let replies = {
         let state = state.clone();
+        let (auth, replied) = (auth.clone(), auth.seal(&keys.clock_reply()));
         session
             .declare_subscriber(keys.clock_reply())
             .callback(move |sample| {
                 let t4_ns = clock.now_ns();
+                if !auth.admits(&replied, &sample) {
+                    return;
+                }
                 let Ok(Message::ClockReply(r)) = decode(&sample.payload().to_bytes()) else { return };
                 if r.run_id != run_id || r.role != role {
                     return;
@@ -141,13 +155,16 @@ pub async fn client(
     };
     let publisher = real_time_publisher(session, keys.clock_request()).await?;
     let running = Arc::new(AtomicBool::new(false));
+    let asked = auth.seal(&keys.clock_request());
     let sender = {
         let running = running.clone();
         tokio::spawn(async move {
             for seq in 0u64.. {
                 let t1_ns = clock.now_ns();
                 state.lock().unwrap_or_else(|e| e.into_inner()).sent(seq, t1_ns);
-                let _ = publisher.put(encode(&Message::ClockRequest(ClockRequest { run_id, role, seq, t1_ns }))).await;
+                let request = encode(&Message::ClockRequest(ClockRequest { run_id, role, seq, t1_ns }));
+                let attachment = asked.attachment(&request).map(|a| a.to_vec());
+                let _ = publisher.put(request).attachment(attachment).await;
                 let period = if running.load(Ordering::Relaxed) { RUN_PERIOD_MS } else { HANDSHAKE_PERIOD_MS };
                 tokio::time::sleep(Duration::from_millis(period)).await;
             }
@@ -164,19 +181,21 @@ pub enum ClockSync {
 }
 
 impl ClockSync {
-    /// Starts `role`'s part for run `run_id`: the master answers, anyone else asks.
+    /// Starts `role`'s part for run `run_id`: the master answers, anyone else asks;
+    /// under `auth`'s key, if any.
     pub async fn start(
         session: &zenoh::Session,
         keys: &Keys,
         run_id: u64,
         role: Role,
         clock: LocalClock,
+        auth: &Auth,
     ) -> anyhow::Result<Self> {
         Ok(if role == Role::Master {
             let view = ClockView::reference(clock);
-            ClockSync::Server(serve(session, keys, run_id, &view).await?, view)
+            ClockSync::Server(serve(session, keys, run_id, &view, auth).await?, view)
         } else {
-            ClockSync::Client(client(session, keys, run_id, role, clock).await?)
+            ClockSync::Client(client(session, keys, run_id, role, clock, auth).await?)
         })
     }
 

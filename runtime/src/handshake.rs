@@ -22,7 +22,6 @@ use crate::clocksync::ClockView;
 use common::wire::{encode, Hello, Message, Start};
 use std::time::Duration;
 use tokio::sync::mpsc::UnboundedReceiver;
-use zenoh::Wait;
 
 pub mod machine;
 
@@ -59,11 +58,14 @@ pub struct Control {
     pub me: Hello,
     /// The master's clock as this process knows it.
     pub clock: ClockView,
+    /// Signs what this process says on the control key (`crate::auth`; off without a key).
+    pub seal: common::auth::Seal,
 }
 
 impl Control {
-    fn say(&self, m: &Message) {
-        let _ = self.publisher.put(encode(m)).wait();
+    /// Puts `m` on the control key, with its code.
+    pub fn say(&self, m: &Message) {
+        let _ = crate::auth::put(&self.publisher, &self.seal, encode(m));
     }
 
     fn now(&self) -> Now {

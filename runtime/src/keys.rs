@@ -1,6 +1,8 @@
 //! Key expressions. A run's traffic lives under `teleop/<run>/`; a sender publishes on
 //! `<dir>/tx`, the emulator forwards `tx` to `<dir>/rx`, a receiver subscribes to `rx`
 //! (or to `tx` with `--direct`). Control and clock synchronisation have keys of their own.
+//! Each key's authentication scope (`crate::auth`) is the key itself, except the samples'
+//! ([`Keys::sample_scope`]).
 
 /// One direction of the channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,6 +61,12 @@ impl Keys {
     /// Where the receiver of `dir` listens when an emulator is in between.
     pub fn rx(&self, dir: Direction) -> String {
         format!("teleop/{}/{}/rx", self.run, dir.name())
+    }
+
+    /// The authentication scope of a direction's samples (`common::auth`): both hops,
+    /// `tx` and `rx`, share it, so the emulator forwards a sample's code unchanged.
+    pub fn sample_scope(&self, dir: Direction) -> String {
+        format!("teleop/{}/{}", self.run, dir.name())
     }
 
     /// Hello, Start, Ack and Bye of every process of the run.

@@ -3,6 +3,8 @@
 //! no control logic of its own.
 //!
 //! - [`keys`]: every Zenoh key expression of a run, built in one place.
+//! - [`auth`]: `--auth-key`, the run's key, and each message's code in its Zenoh
+//!   attachment (the pure part is `common::auth`).
 //! - [`net`]: the Zenoh flags shared by all binaries and the session they open.
 //! - [`clock`]: the [`clock::Clock`] trait; this process's clock (the monotonic clock
 //!   mapped to Unix time, optionally offset), absolute-deadline sleep, the `--wall-step`
@@ -29,6 +31,7 @@
 //! - [`rt`]: the opt-in real-time mode of a loop thread (`--rt`: SCHED_FIFO, locked
 //!   memory, CPU affinity), checked at start-up.
 
+pub mod auth;
 pub mod cli_doc;
 pub mod clock;
 pub mod clocksync;

@@ -23,6 +23,18 @@ pub struct Meta {
     pub dropped_undecodable: u64,
     pub dropped_other_run: u64,
     pub dropped_wrong_kind: u64,
+    /// Whether the side ran with an authentication key (`--auth-key`): every message it
+    /// sent carried a code, and it read only messages with a valid one.
+    #[serde(default)]
+    pub authenticated: bool,
+    /// With a key: the peer's samples without a valid code (no attachment, another key,
+    /// another direction or run, altered bytes), dropped before they were decoded; none
+    /// reaches the gate, the inbox or the node.
+    #[serde(default)]
+    pub dropped_unauthenticated: u64,
+    /// With a key: control and clock messages without a valid code, ignored.
+    #[serde(default)]
+    pub ignored_unauthenticated: u64,
     /// The plausibility gate (`common::gate`): beyond the sender's physical limits
     /// (`[limits]`), and an external operator force beyond the master's force limit.
     pub dropped_implausible: u64,

@@ -25,6 +25,10 @@ pub struct EmulatorSummary {
     /// CPU time (user + system) of the emulator process, s.
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub cpu_s: f64,
+    /// With an authentication key: control and clock messages without a valid code,
+    /// ignored (absent before authentication existed: read as 0).
+    #[serde(default)]
+    pub ignored_unauthenticated: u64,
     pub m2s: LaneStats,
     /// Per run, present only when the emulator served more than one.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -58,6 +62,10 @@ pub struct LaneStats {
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub release_err_p99_s: f64,
     pub undecodable: u64,
+    /// With an authentication key: samples without a valid code, refused and not
+    /// forwarded (absent before authentication existed: read as 0).
+    #[serde(default)]
+    pub unauthenticated: u64,
     /// Messages of this run that are not this direction's samples (absent before the
     /// emulator counted them: read as 0).
     #[serde(default)]

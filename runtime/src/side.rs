@@ -35,7 +35,6 @@ use std::sync::Arc;
 use std::time::Duration;
 use stepper::{Inbound, LoopPlan, Stepper};
 use zenoh::pubsub::{Publisher, Subscriber};
-use zenoh::Wait;
 
 mod account;
 pub mod plant;
@@ -74,6 +73,8 @@ pub struct SideArgs {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub rt: crate::rt::RtArgs,
+    #[command(flatten)]
+    pub auth: crate::auth::AuthArgs,
 }
 
 /// The numeric identity of a run name.
@@ -91,6 +92,8 @@ struct Counters {
     undecodable: AtomicU64,
     other_run: AtomicU64,
     wrong_kind: AtomicU64,
+    /// Without a valid authentication code (only with a key).
+    unauthenticated: AtomicU64,
 }
 
 /// Loads the scenario with the command line's overrides; errors are input errors.
@@ -122,7 +125,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let files = side.or_account(open_recording(&side, &started))?;
     let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await;
     let ran = side.or_account(ran)?;
-    let _ = ran.control.publisher.put(encode(&Message::Bye { run_id: side.id, role })).wait();
+    ran.control.say(&Message::Bye { run_id: side.id, role });
     let est_end = started.clock.estimate();
     drop(sync);
     let recording = close_recording(ran.trace, ran.inbox, files.tape);
@@ -159,6 +162,8 @@ struct SideConfig<'a> {
     id: u64,
     clock: LocalClock,
     out: PathBuf,
+    /// The run's authentication key, if any.
+    auth: crate::auth::Auth,
 }
 
 impl<'a> SideConfig<'a> {
@@ -184,19 +189,21 @@ impl<'a> SideConfig<'a> {
         let scheme = args.scheme;
         let keys = Keys::new(&args.run).map_err(Failure::Input)?;
         let clock = args.clock.clock().map_err(Failure::Input)?;
+        let auth = args.auth.load().map_err(Failure::Input)?;
         let out = args.out.clone().unwrap_or_else(|| Path::new("runs").join(&args.run).join(role.name()));
         std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
         std::fs::copy(&args.scenario.scenario, out.join("scenario.toml")).context("cannot copy the scenario")?;
         reserve(&out.join("meta.json"))?;
         let setup = scenario.side_setup(scheme);
-        Ok(Self { role, args, scenario, scheme, setup, realtime, keys, id: run_id(&args.run), clock, out })
+        Ok(Self { role, args, scenario, scheme, setup, realtime, keys, id: run_id(&args.run), clock, out, auth })
     }
 }
 
-/// What the loop thread takes: the sample publisher, the inbound queue and this side's
-/// external plant and ROS 2 watch, if any.
+/// What the loop thread takes: the sample publisher with its seal, the inbound queue and
+/// this side's external plant and ROS 2 watch, if any.
 struct LoopIo {
     publisher: Publisher<'static>,
+    seal: common::auth::Seal,
     inbound: Receiver<Inbound>,
     plant: Option<PlantLink>,
     watch: Option<ros2::Watch>,
@@ -235,7 +242,8 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
     let counters = Arc::new(Counters::default());
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
     let peer_key = if side.args.direct { keys.tx(peer) } else { keys.rx(peer) };
-    let samples = subscribe_samples(side, session, peer_key, tx.clone(), counters.clone()).await?;
+    let seal = side.auth.seal(&keys.sample_scope(peer));
+    let samples = subscribe_samples(side, session, (peer_key, seal), tx.clone(), counters.clone()).await?;
     let force =
         if role == Role::Master && matches!(side.scenario.joints[0].operator_force, common::signal::Signal::External) {
             Some(subscribe_force(side, session, tx.clone(), counters.clone()).await?)
@@ -260,10 +268,11 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
     };
     let (ctl_tx, ctl_rx) = tokio::sync::mpsc::unbounded_channel();
     let foreign_version = Arc::new(std::sync::atomic::AtomicU8::new(0));
-    let seen = foreign_version.clone();
+    let (seen, auth, seal) = (foreign_version.clone(), side.auth.clone(), side.auth.seal(&keys.control()));
     let control_sub = session
         .declare_subscriber(keys.control())
         .callback(move |sample| match decode(&sample.payload().to_bytes()) {
+            _ if !auth.admits(&seal, &sample) => {}
             Ok(m) => {
                 let _ = ctl_tx.send(m);
             }
@@ -280,7 +289,7 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
         .declare_publisher(keys.control())
         .await
         .map_err(|e| anyhow!("cannot declare the control publisher: {e}"))?;
-    let sync = ClockSync::start(session, keys, id, side.role, side.clock).await?;
+    let sync = ClockSync::start(session, keys, id, side.role, side.clock, &side.auth).await?;
     let me = Hello {
         run_id: id,
         role: side.role,
@@ -288,18 +297,20 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
         params: side.scenario.predictor_fields(side.scheme),
         running: false,
     };
-    let control = Control { clock: sync.view(), publisher: control_pub, inbox: ctl_rx, me };
-    let io = LoopIo { publisher, inbound: rx, plant, watch };
+    let seal = side.auth.seal(&keys.control());
+    let control = Control { clock: sync.view(), publisher: control_pub, inbox: ctl_rx, me, seal };
+    let io = LoopIo { publisher, seal: side.auth.seal(&keys.sample_scope(own)), inbound: rx, plant, watch };
     let held = Held { samples, force, control: control_sub, _inbound: tx, counters };
     Ok(Declared { io, held, control, sync, foreign_version })
 }
 
-/// Subscribes to the peer's samples on `key`: each is decoded in the callback, checked
-/// (this run, the peer's kind) and queued with its receive time; the rest is counted.
+/// Subscribes to the peer's samples on `key`: each is authenticated under `seal` (with
+/// a key) before anything else, then decoded in the callback, checked (this run, the
+/// peer's kind) and queued with its receive time; the rest is counted.
 async fn subscribe_samples(
     side: &SideConfig<'_>,
     session: &zenoh::Session,
-    key: String,
+    (key, seal): (String, common::auth::Seal),
     tx: Sender<Inbound>,
     counters: Arc<Counters>,
 ) -> anyhow::Result<Subscriber<()>> {
@@ -310,6 +321,10 @@ async fn subscribe_samples(
             let recv = clock.now_ns();
             let bytes = sample.payload().to_bytes();
             counters.received.fetch_add(1, Ordering::Relaxed);
+            if crate::auth::check(&seal, &sample).is_err() {
+                counters.unauthenticated.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
             match decode(&bytes) {
                 Ok(Message::Slave(s)) | Ok(Message::Master(s)) if s.run_id != id => {
                     counters.other_run.fetch_add(1, Ordering::Relaxed);
@@ -387,7 +402,7 @@ async fn handshake(
         Err(e @ HandshakeError::Mismatch { .. }) => {
             // Let the peer see our Hello too before we leave, so both sides can name it.
             for _ in 0..5 {
-                let _ = ctl.publisher.put(encode(&Message::Hello(ctl.me.clone()))).wait();
+                ctl.say(&Message::Hello(ctl.me.clone()));
                 tokio::time::sleep(Duration::from_millis(60)).await;
             }
             let _ = session.close().await;
@@ -472,7 +487,7 @@ async fn step_loop(
     let mut plan = loop_plan(side, &started.start, io.plant.is_some());
     let (realtime, scheme, setup) = (side.realtime.take(), side.scheme, side.setup.clone());
     let mut clock_loop = started.clock.disciplined();
-    let LoopIo { publisher, inbound, mut plant, watch } = io;
+    let LoopIo { publisher, seal, inbound, mut plant, watch } = io;
     let Sinks { trace, inbox, resume_x } = sinks;
     // The loop runs on its own OS thread: no async runtime between it and its deadlines.
     let looped = std::thread::Builder::new()
@@ -504,7 +519,7 @@ async fn step_loop(
                 } else {
                     Message::Slave(sample.clone())
                 });
-                let _ = publisher.put(bytes).wait();
+                let _ = crate::auth::put(&publisher, &seal, bytes);
                 if let Some(w) = &watch {
                     let t_ns = telemetry[0].t_ns;
                     w.step(t_ns / step_ns, start + t_ns, telemetry);

@@ -59,6 +59,9 @@ pub struct Options {
     /// Routers every process connects to (`--connect`); with client mode, the only
     /// endpoints: no process listens and none connects to another.
     pub routers: Vec<String>,
+    /// Authenticated messages: a fresh key in each run's folder (`auth.key`), given to
+    /// the emulator and both sides with `--auth-key`.
+    pub auth: bool,
 }
 
 impl Options {
@@ -100,6 +103,11 @@ pub(crate) fn launch(
     let direct = opts.direct;
     let run = format!("run{}x{}", std::process::id(), free_port()?);
     let (pm, ps, pe) = (free_port()?, free_port()?, free_port()?);
+    if opts.auth {
+        // A fresh key per run: the one a former run left here is not reused.
+        let _ = std::fs::remove_file(dir.join(AUTH_KEY));
+        crate::key::write_new(&dir.join(AUTH_KEY))?;
+    }
     let flags = Flags {
         scenario: scenario_path.display().to_string(),
         run: run.clone(),
@@ -135,6 +143,9 @@ pub(crate) fn launch(
     Ok(Launched { procs, run, endpoints, mode: opts.mode })
 }
 
+/// The run's key in its folder, with [`Options::auth`].
+pub const AUTH_KEY: &str = "auth.key";
+
 /// The TCP endpoint of `port` on this host.
 fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
@@ -166,13 +177,14 @@ impl Flags<'_> {
         a
     }
 
-    /// `--rt` when the options ask for real-time mode.
-    fn rt(&self) -> Vec<String> {
-        if self.opts.rt {
-            vec!["--rt".into()]
-        } else {
-            vec![]
+    /// The flags of every process: `--rt` when the options ask for real-time mode, and
+    /// the run's `--auth-key`.
+    fn every_process(&self) -> Vec<String> {
+        let mut a = if self.opts.rt { vec!["--rt".into()] } else { vec![] };
+        if self.opts.auth {
+            a.extend(["--auth-key".into(), self.dir.join(AUTH_KEY).display().to_string()]);
         }
+        a
     }
 
     /// The arguments of side `role`, listening on `listen` and connecting to `connect`.
@@ -196,7 +208,7 @@ impl Flags<'_> {
         }
         a.extend(["--trace".into(), opts.side_trace.name().into()]);
         a.extend(self.faults(role));
-        a.extend(self.rt());
+        a.extend(self.every_process());
         a
     }
 
@@ -216,7 +228,7 @@ impl Flags<'_> {
         // It waits for its master however long the sides take to come up.
         args.extend(["--handshake-timeout".into(), "60".into()]);
         args.extend(self.faults("emulator"));
-        args.extend(self.rt());
+        args.extend(self.every_process());
         args
     }
 

@@ -21,6 +21,7 @@ pub mod force;
 pub mod grid;
 pub mod health;
 pub mod heatmap;
+pub mod key;
 pub mod launch;
 pub mod live;
 pub mod merge;
@@ -86,6 +87,9 @@ pub enum Command {
     /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
+    /// Write a fresh authentication key for a run (32 random bytes as hex, mode 0600),
+    /// to give every process of the run with --auth-key.
+    Key(key::KeyArgs),
     /// Convert an earlier run's CSV files: `teleop export DIR --to mcap` writes
     /// DIR/trace.mcap (see the book, docs/src/guide/looking.md).
     Export(export::ExportArgs),
@@ -124,6 +128,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Sweep(args) => sweep::run(&args),
         Command::Merge(args) => merge::run(&args),
         Command::Pki(args) => pki::run(&args),
+        Command::Key(args) => key::run(&args),
         Command::Export(args) => export::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }

@@ -67,6 +67,11 @@ pub struct RunArgs {
     /// needed with --mode client).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub routers: Vec<String>,
+    /// Authenticate every sample, control and clock message: a fresh key per run,
+    /// written to OUT/<scheme>/auth.key (mode 0600) and given to the emulator and both
+    /// sides (their --auth-key).
+    #[arg(long)]
+    pub auth: bool,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -96,6 +101,7 @@ impl RunArgs {
             live: None,
             mode: self.mode,
             routers: self.routers.clone(),
+            auth: self.auth,
         }
     }
 }

@@ -137,8 +137,22 @@ impl Lead {
             params: vec![],
             running: false,
         };
-        let clock = runtime::clocksync::ClockSync::start(session, keys, id, me.role, Default::default()).await?;
-        let mut ctl = runtime::handshake::Control { publisher: control, inbox: ctl_rx, me, clock: clock.view() };
+        let clock = runtime::clocksync::ClockSync::start(
+            session,
+            keys,
+            id,
+            me.role,
+            Default::default(),
+            &runtime::auth::Auth::off(),
+        )
+        .await?;
+        let mut ctl = runtime::handshake::Control {
+            publisher: control,
+            inbox: ctl_rx,
+            me,
+            clock: clock.view(),
+            seal: common::auth::Seal::off(),
+        };
         let stop = std::sync::atomic::AtomicBool::new(false);
         let start = runtime::handshake::lead(&mut ctl, length, false, true, Duration::from_secs(20), &stop).await;
         let start_ns = start.map_err(|e| anyhow!("{e}"))?.start_unix_ns;
