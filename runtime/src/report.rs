@@ -61,11 +61,11 @@ pub struct LaneStats {
     pub release_err_p50_s: f64,
     #[serde(deserialize_with = "common::output::null_as_nan")]
     pub release_err_p99_s: f64,
-    pub undecodable: u64,
     /// With an authentication key: samples without a valid code, refused and not
     /// forwarded (absent before authentication existed: read as 0).
     #[serde(default)]
     pub unauthenticated: u64,
+    pub undecodable: u64,
     /// Messages of this run that are not this direction's samples (absent before the
     /// emulator counted them: read as 0).
     #[serde(default)]
@@ -92,7 +92,7 @@ mod tests {
         serde_json::json!({
             "received": n + 4, "undecodable": 0, "other_run": 0, "lost": 1, "blacked_out": 3, "forwarded": n,
             "release_err_p50_s": err_s, "release_err_p99_s": err_s * 5.0, "release_err_max_s": err_s * 50.0,
-            "wrong_kind": 2,
+            "wrong_kind": 2, "unauthenticated": 6,
         })
     }
 
@@ -107,6 +107,7 @@ mod tests {
                 "b": { "offset_s": f64::NAN, "err_s": f64::NAN, "exchanges": 0 },
             },
             "cpu_s": 1.5,
+            "ignored_unauthenticated": 7,
         });
         serde_json::to_string_pretty(&report).unwrap()
     }
@@ -118,7 +119,12 @@ mod tests {
         assert_eq!(e.m2s.forwarded, 20000);
         assert!(e.s2m.release_err_p99_s.is_nan() && e.clock["b"].offset_s.is_nan());
         assert_eq!(e.runs["a"].m2s, e.m2s);
+        assert_eq!((e.m2s.unauthenticated, e.ignored_unauthenticated), (6, 7));
         assert_eq!(serde_json::to_string_pretty(&e).unwrap(), written);
+        // A file from before authentication: its counts read as 0.
+        let old = written.replace(",\n  \"ignored_unauthenticated\": 7", "").replace("\"unauthenticated\": 6,", "");
+        let o: EmulatorSummary = serde_json::from_str(&old).unwrap();
+        assert_eq!((o.m2s.unauthenticated, o.ignored_unauthenticated), (0, 0));
         // Through a `serde_json::Value` (how summary.json embeds it): the same again.
         assert_eq!(serde_json::to_string_pretty(&serde_json::to_value(&e).unwrap()).unwrap(), written);
         // One run: no `runs`.
