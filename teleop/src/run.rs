@@ -70,6 +70,11 @@ pub struct RunArgs {
     /// The sides' MCAP recording (the joined trace.mcap is always lz4).
     #[command(flatten)]
     pub record: runtime::record::args::RecordArgs,
+    /// Authenticate every sample, control and clock message: a fresh key per run,
+    /// written to OUT/<scheme>/auth.key (mode 0600) and given to the emulator and both
+    /// sides (their --auth-key).
+    #[arg(long)]
+    pub auth: bool,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
 }
@@ -100,6 +105,7 @@ impl RunArgs {
             live: None,
             mode: self.mode,
             routers: self.routers.clone(),
+            auth: self.auth,
         }
     }
 }
