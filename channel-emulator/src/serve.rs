@@ -14,6 +14,7 @@ use runtime::clock::LocalClock;
 use runtime::clocksync::{ClockSync, ClockView, DisciplinedClock};
 use runtime::handshake::{self, Control};
 use runtime::keys::{Direction, Keys};
+use runtime::presence::{Identity, Presence};
 use runtime::record::Recorder;
 use runtime::report::{ClockEstimate, EmulatorSummary};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -105,11 +106,13 @@ fn lock(o: &Mutex<Outlet>) -> std::sync::MutexGuard<'_, Outlet> {
     o.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// One run the emulator serves: its keys, its control channel, the byes seen.
+/// One run the emulator serves: its keys, its control channel, the byes seen, and its
+/// presence in the run (`teleop ls`).
 struct Served {
     keys: Keys,
     byes: Arc<AtomicU32>,
     control: Control,
+    presence: Presence,
 }
 
 /// The channel of each direction, from the plan: lane `2 r + d` draws its losses from
@@ -154,6 +157,9 @@ pub async fn run(plan: Plan, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
         stop,
     };
     let lanes = tokio::task::spawn_blocking(move || release.run()).await?;
+    for (sv, _) in &served {
+        sv.presence.ending();
+    }
     // The subscribers go first: nothing is counted after the figures are read.
     drop(subs);
     let mut report = summarise(&lanes, &names);
@@ -236,8 +242,8 @@ async fn declare(
     Ok(declared)
 }
 
-/// Declares run `id`'s control key: a subscriber that counts its byes and queues every
-/// message for the handshake, and the emulator's publisher.
+/// Declares run `id`'s control key (a subscriber that counts its byes and queues every
+/// message for the handshake, and the emulator's publisher), then its presence.
 async fn declare_control(
     session: &zenoh::Session,
     keys: Keys,
@@ -261,7 +267,8 @@ async fn declare_control(
         .map_err(|e| anyhow!("cannot subscribe to the control key: {e}"))?;
     let publisher = session.declare_publisher(keys.control()).await.map_err(|e| anyhow!("{e}"))?;
     let me = Hello { run_id: id, role: Role::Emulator, param_hash: 0, params: vec![], running: false };
-    Ok((sub, Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock } }))
+    let presence = Presence::declare(session, &keys, Identity::emulator(), Some(clock.clone()))?;
+    Ok((sub, Served { keys, byes, control: Control { publisher, inbox: ctl_rx, me, clock }, presence }))
 }
 
 /// Follows every run's handshake at once (every run starts on its own master's
@@ -295,6 +302,7 @@ async fn handshake_all(
         );
         lock(&lanes[2 * r]).begin(start.start_unix_ns, clock);
         lock(&lanes[2 * r + 1]).begin(start.start_unix_ns, clock);
+        sv.presence.started(&start);
         served[r] = Some((sv, start));
     }
     Ok(served.into_iter().flatten().collect())

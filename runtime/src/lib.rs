@@ -18,6 +18,8 @@
 //! - [`report`]: meta.json and the emulator's emulator.json read back into their types.
 //! - [`handshake`]: who is there, do the parameters agree, when do we start: a sans-IO
 //!   state machine ([`handshake::Handshake`]) and the Zenoh code that drives it.
+//! - [`presence`]: a process's liveliness token and the status it answers queries with,
+//!   for whoever lists the live runs (`teleop ls`).
 //! - [`side`]: one side's lifecycle: validate, open, declare, handshake, loop, close;
 //!   the loop's body is [`side::stepper`], stepped with explicit times.
 //! - [`program`]: what every binary's `main` shares: the command line, logging, the
@@ -38,6 +40,7 @@ pub mod keys;
 pub mod mcap;
 pub mod meta;
 pub mod net;
+pub mod presence;
 pub mod program;
 pub mod record;
 pub mod report;

@@ -16,6 +16,7 @@ use crate::keys::{Direction, Keys};
 pub use crate::meta::Meta;
 use crate::meta::{reserve, write_reserved};
 use crate::net::{real_time_publisher, ZenohArgs};
+use crate::presence::{Identity, Presence, Progress};
 use crate::program::Failure;
 use crate::record::tape::Sink;
 use crate::rt::RealTime;
@@ -117,11 +118,16 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
     let session = side.or_account(session)?;
     let declared = declare(&side, &session).await;
     let Declared { io, held, mut control, sync, foreign_version } = side.or_account(declared)?;
+    let me = Identity::side(role, side.scheme.name(), args.direct);
+    let presence =
+        side.or_account(Presence::declare(&session, &side.keys, me, Some(sync.view())).map_err(Failure::Run))?;
     let started = handshake(&side, &session, &mut control, &sync, &foreign_version, &stop).await;
     let started = side.or_account(started)?;
+    presence.started(&started.start);
     let files = side.or_account(open_recording(&side, &started))?;
-    let ran = step_loop(&mut side, &started, io, files.sinks, control, stop).await;
+    let ran = step_loop(&mut side, &started, io, files.sinks, control, stop, presence.progress()).await;
     let ran = side.or_account(ran)?;
+    presence.ending();
     let _ = ran.control.publisher.put(encode(&Message::Bye { run_id: side.id, role })).wait();
     let est_end = started.clock.estimate();
     drop(sync);
@@ -132,6 +138,7 @@ pub async fn run(role: Role, args: &SideArgs, stop: Arc<AtomicBool>) -> Result<M
         &(serde_json::to_string_pretty(&meta).map_err(anyhow::Error::from)? + "\n"),
     )?;
     undeclare(held, ran.plant);
+    drop(presence);
     close(session).await;
     tracing::info!(
         "{} done: {} of {} steps, {} overruns, wrote {}",
@@ -455,8 +462,8 @@ struct Ran {
 }
 
 /// Steps the node on its own OS thread, on absolute deadlines of the master's clock,
-/// to the run's last step or until `stop` is set, while the control key's announcements
-/// are answered; returns once both have ended.
+/// to the run's last step or until `stop` is set, each step told to `progress`, while the
+/// control key's announcements are answered; returns once both have ended.
 async fn step_loop(
     side: &mut SideConfig<'_>,
     started: &Started,
@@ -464,6 +471,7 @@ async fn step_loop(
     sinks: Sinks,
     control: Control,
     stop: Arc<AtomicBool>,
+    progress: Arc<Progress>,
 ) -> Result<Ran, Failure> {
     let (role, step_ns, start) = (side.role, started.start.step_ns, started.start.start_unix_ns);
     let done = Arc::new(tokio::sync::Notify::new());
@@ -505,6 +513,7 @@ async fn step_loop(
                     Message::Slave(sample.clone())
                 });
                 let _ = publisher.put(bytes).wait();
+                progress.stepped(telemetry[0].t_ns / step_ns, telemetry.iter().any(|t| t.safe));
                 if let Some(w) = &watch {
                     let t_ns = telemetry[0].t_ns;
                     w.step(t_ns / step_ns, start + t_ns, telemetry);

@@ -19,6 +19,10 @@
 //!    the host's clock (Unix time, ns) when they were read: the side runs on the same
 //!    host (or one whose clock is synchronised with it) and judges their age by it.
 //!
+//! It also declares itself to whoever lists the live runs (`teleop ls`): the token
+//! `teleop/<run>/live/<side>-device/any` and its status (`runtime::presence`), which a
+//! driver may do too but need not.
+//!
 //! Only [`SimulatedDevice`] (steps 2 and 3: the scenario's joints, decoupled or the
 //! two-link arm under its inner loop) is particular to this reference device: it
 //! needs the run's time for the operator's force `Fhext(t)`, and takes it from the
@@ -34,6 +38,7 @@ use common::scenario::Scenario;
 use common::wire::{decode, encode, Message};
 use runtime::keys::Keys;
 use runtime::net::ZenohArgs;
+use runtime::presence::{Identity, Presence};
 use runtime::scenario_args::ScenarioArgs;
 use std::sync::{Arc, Mutex};
 use zenoh::Wait;
@@ -254,6 +259,9 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
     let publisher = runtime::net::real_time(&session, keys.plant_state(side))
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.plant_state(side)))?;
+    let me = Identity::device(&format!("{side}-device"), side);
+    let presence = Presence::declare(&session, &keys, me, None)?;
+    presence.running();
     tracing::info!(
         "{side} device of {joints} joint(s) on {} at {} Hz, waiting for commands",
         keys.plant_state(side),
@@ -265,6 +273,7 @@ pub fn run(args: &DeviceArgs) -> Result<(), Failure> {
         let _ = publisher.put(encode(&Message::PlantState(state))).wait();
     });
     drop(sub);
+    drop(presence);
     let _ = session.close().wait();
     let published = outcome?;
     inbox.lock().unwrap_or_else(|e| e.into_inner()).report(&format!("{side} device"), published);

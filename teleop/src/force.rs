@@ -7,6 +7,7 @@ use anyhow::anyhow;
 use common::wire::{encode, Force, Message};
 use runtime::keys::Keys;
 use runtime::net::ZenohArgs;
+use runtime::presence::{Identity, Presence};
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -61,6 +62,8 @@ pub fn run(args: &ForceArgs) -> Result<(), Failure> {
     let publisher = runtime::net::real_time(&session, keys.operator_force())
         .wait()
         .map_err(|e| anyhow!("cannot declare {}: {e}", keys.operator_force()))?;
+    let presence = Presence::declare(&session, &keys, Identity::device("operator", "master"), None)?;
+    presence.running();
     let period_ns = (1e9 / args.rate) as i64;
     let count = (args.duration * args.rate).ceil() as u64;
     let start = runtime::clock::now_unix_ns();
@@ -72,6 +75,7 @@ pub fn run(args: &ForceArgs) -> Result<(), Failure> {
         let _ = publisher.put(encode(&Message::Force(Force { seq, force_n }))).wait();
     }
     std::thread::sleep(Duration::from_millis(100));
+    drop(presence);
     let _ = session.close().wait();
     tracing::info!("published {count} force samples on {}", keys.operator_force());
     Ok(())

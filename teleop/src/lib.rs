@@ -6,9 +6,10 @@
 //! under every channel condition and `teleop sweep` a grid of scenario parameters, each
 //! whole or in shards ([`shard`]) that `teleop merge` joins ([`merge`]); `teleop export`
 //! writes an earlier run's MCAP trace from its CSV files ([`export`], which writes every
-//! trace.mcap). Commands live in their own modules; [`launch`] starts and watches a
-//! run's processes ([`child`] is the one child-process helper, the tests' too),
-//! [`health`] says whether a run was degraded, [`figure`] draws the paper-style figure.
+//! trace.mcap); `teleop ls` lists the runs live on the network ([`ls`]). Commands live
+//! in their own modules; [`launch`] starts and watches a run's processes ([`child`] is
+//! the one child-process helper, the tests' too), [`health`] says whether a run was
+//! degraded, [`figure`] draws the paper-style figure.
 
 pub mod analyze;
 pub mod bench;
@@ -23,6 +24,7 @@ pub mod health;
 pub mod heatmap;
 pub mod launch;
 pub mod live;
+pub mod ls;
 pub mod merge;
 pub mod pki;
 pub mod replay;
@@ -86,6 +88,9 @@ pub enum Command {
     /// Make a CA, one certificate per role and each role's Zenoh configuration (mutual
     /// TLS, endpoints, access control) for a secure run on named hosts.
     Pki(pki::PkiArgs),
+    /// List the runs live on the Zenoh network (through a router, --connect): each
+    /// process, its state, run time, step, safe mode and clock offset, and the roles gone.
+    Ls(ls::LsArgs),
     /// Convert an earlier run's CSV files: `teleop export DIR --to mcap` writes
     /// DIR/trace.mcap (see the book, docs/src/guide/looking.md).
     Export(export::ExportArgs),
@@ -124,6 +129,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Sweep(args) => sweep::run(&args),
         Command::Merge(args) => merge::run(&args),
         Command::Pki(args) => pki::run(&args),
+        Command::Ls(args) => ls::run(&args),
         Command::Export(args) => export::run(&args),
         Command::RawSink(args) => bench::raw_sink(&args),
     }

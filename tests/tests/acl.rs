@@ -17,7 +17,9 @@
 //! up (each has peers); the witness does hear the master's clock replies; and the
 //! second slave's samples of another run on its own key, `s2m/tx`, do reach the
 //! emulator, which counts them. Without the access-control section in the generated
-//! configurations this test fails.
+//! configurations this test fails. The presence of `teleop ls` is bound the same way: the
+//! witness sees the master's liveliness token and gets its status, and of the tokens the
+//! intruders declare only the second slave's of its own role (a slave's).
 
 use common::output::{InboxRow, Record};
 use common::wire::{encode, ClockReply, Message, Role};
@@ -296,6 +298,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         Duration::from_secs(10),
         "both intruders to be linked to the three processes and the witness",
     );
+    presence_is_bound_to_the_role(&witness, &rogue, &slave2);
 
     let (mut forged, mut control, mut rounds, mut least_peers) = (0u64, 0u64, 0u64, usize::MAX);
     while rounds < ROUNDS && now_ns() < run_end_ns - 1_000_000_000 {
@@ -397,6 +400,38 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         assert!(got as f64 >= 0.25 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
     }
     eprintln!("{transport} test done after {:.1} s", t0.elapsed().as_secs_f64());
+}
+
+/// The key and payload of every reply to a query, each waited for at most 2 s.
+fn replies_of(replies: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>) -> Vec<(String, Vec<u8>)> {
+    std::iter::from_fn(|| replies.recv_timeout(Duration::from_secs(2)).ok().flatten())
+        .filter_map(|r| r.result().ok().map(|s| (s.key_expr().to_string(), s.payload().to_bytes().to_vec())))
+        .collect()
+}
+
+/// The liveliness tokens and status queryables of `runtime::presence` under the same
+/// rules: the witness (the emulator's configuration) sees the master's token and gets its
+/// status; of the tokens the intruders declare, it sees only the one of the second
+/// slave's own role (the control), neither one of another role's.
+fn presence_is_bound_to_the_role(witness: &Peer, rogue: &Peer, slave2: &Peer) {
+    let key = |k: &str| format!("teleop/{RUN}/{k}");
+    let declared = [(rogue, "live/slave/rogue"), (rogue, "live/master/forged"), (slave2, "live/emulator/forged")];
+    let _tokens: Vec<_> =
+        declared.iter().map(|(p, k)| p.session.liveliness().declare_token(key(k)).wait().unwrap()).collect();
+    let mut seen = Vec::new();
+    wait_until(
+        || {
+            seen = replies_of(witness.session.liveliness().get(key("live/**")).wait().unwrap());
+            [key("live/master/proposed"), key("live/slave/rogue")].iter().all(|k| seen.iter().any(|(s, _)| s == k))
+        },
+        Duration::from_secs(10),
+        "the witness to see the master's token and the second slave's own",
+    );
+    eprintln!("witness: tokens {:?}", seen.iter().map(|(k, _)| k).collect::<Vec<_>>());
+    assert!(!seen.iter().any(|(k, _)| k.ends_with("/forged")), "a token of another role came through: {seen:?}");
+    let replies = witness.session.get(key("status/master")).timeout(Duration::from_secs(2)).wait().unwrap();
+    let statuses: Vec<_> = replies_of(replies).iter().filter_map(|(_, b)| runtime::presence::Status::parse(b)).collect();
+    assert!(statuses.iter().any(|s| s.run == RUN && s.role == "master"), "no status of the master: {statuses:?}");
 }
 
 #[test]

@@ -52,6 +52,12 @@ impl Role {
         }
     }
 
+    /// The keys of the role's presence (`runtime::presence`): its liveliness token,
+    /// whatever its scheme, and its status queryable; only this role may declare them.
+    pub fn presence(self, keys: &Keys) -> Vec<String> {
+        vec![keys.live_token(self.name(), "*"), keys.status(self.name())]
+    }
+
     /// Whether the role opens a listener (the operator's device only connects).
     pub fn listens(self) -> bool {
         self != Role::Operator
@@ -273,6 +279,26 @@ fn access_control(role: Role, keys: &Keys) -> String {
         "      {{ id: \"own-puts\", messages: [\"put\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
         list(&role.puts(keys))
     );
+    let _ = writeln!(w, "      // Each role's liveliness token and status queryable, from a link to that role; this");
+    let _ = writeln!(w, "      // process's own, to master, slave and emulator; asking for them, within the run.");
+    for r in Role::ALL {
+        let _ = writeln!(
+            w,
+            "      {{ id: \"{}-presence\", messages: [\"liveliness_token\", \"declare_queryable\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }},",
+            r.name(),
+            list(&r.presence(keys))
+        );
+    }
+    let _ = writeln!(
+        w,
+        "      {{ id: \"own-presence\", messages: [\"liveliness_token\", \"declare_queryable\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
+        list(&role.presence(keys))
+    );
+    let _ = writeln!(
+        w,
+        "      {{ id: \"presence-queries\", messages: [\"liveliness_query\", \"declare_liveliness_subscriber\", \"query\", \"reply\"], flows: [\"ingress\", \"egress\"], permission: \"allow\", key_exprs: {} }},",
+        list(&[keys.live_tokens(), keys.statuses()])
+    );
     let _ = writeln!(w, "      // Subscriptions within the run, both ways, so that the samples are routed.");
     let _ = writeln!(
         w,
@@ -302,7 +328,7 @@ fn access_control(role: Role, keys: &Keys) -> String {
     }
     let _ = writeln!(
         w,
-        "      {{ id: \"operator\", rules: [\"operator-puts\", \"force-subscription\"], subjects: [\"operator\"] }},"
+        "      {{ id: \"operator\", rules: [\"operator-puts\", \"force-subscription\", \"operator-presence\"], subjects: [\"operator\"] }},"
     );
     let _ = writeln!(w, "    ],");
     let _ = writeln!(w, "  }},");
@@ -395,13 +421,23 @@ mod tests {
             let acl: serde_json::Value = serde_json::from_str(&get("access_control")).unwrap();
             assert_eq!(acl["enabled"], true);
             assert_eq!(acl["default_permission"], "deny");
-            assert_eq!(acl["rules"].as_array().unwrap().len(), 7);
+            assert_eq!(acl["rules"].as_array().unwrap().len(), 13);
             assert_eq!(acl["subjects"][0]["cert_common_names"][0], "master");
             let own = acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == "own-puts").unwrap();
             let own_keys: Vec<String> =
                 own["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_string()).collect();
             assert_eq!(own_keys, role.puts(&keys));
             assert_eq!(own["flows"][0], "egress");
+            let rule = |id: &str| acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == id).unwrap().clone();
+            let presence = rule("own-presence");
+            let name = role.name();
+            let want = serde_json::json!([format!("teleop/*/live/{name}/*"), format!("teleop/*/status/{name}")]);
+            assert_eq!((&presence["key_exprs"], &presence["flows"][0]), (&want, &serde_json::json!("egress")));
+            assert_eq!(rule(&format!("{name}-presence"))["key_exprs"], want);
+            assert_eq!(
+                rule("presence-queries")["key_exprs"],
+                serde_json::json!(["teleop/*/live/**", "teleop/*/status/*"])
+            );
         }
     }
 }
