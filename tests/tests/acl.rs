@@ -430,7 +430,8 @@ fn presence_is_bound_to_the_role(witness: &Peer, rogue: &Peer, slave2: &Peer) {
     eprintln!("witness: tokens {:?}", seen.iter().map(|(k, _)| k).collect::<Vec<_>>());
     assert!(!seen.iter().any(|(k, _)| k.ends_with("/forged")), "a token of another role came through: {seen:?}");
     let replies = witness.session.get(key("status/master")).timeout(Duration::from_secs(2)).wait().unwrap();
-    let statuses: Vec<_> = replies_of(replies).iter().filter_map(|(_, b)| runtime::presence::Status::parse(b)).collect();
+    let statuses: Vec<_> =
+        replies_of(replies).iter().filter_map(|(_, b)| runtime::presence::Status::parse(b)).collect();
     assert!(statuses.iter().any(|s| s.run == RUN && s.role == "master"), "no status of the master: {statuses:?}");
 }
 

@@ -322,7 +322,7 @@ fn access_control(role: Role, keys: &Keys) -> String {
     for r in [Role::Master, Role::Slave, Role::Emulator] {
         let _ = writeln!(
             w,
-            "      {{ id: \"{0}\", rules: [\"{0}-puts\", \"own-puts\", \"subscriptions\"], subjects: [\"{0}\"] }},",
+            "      {{ id: \"{0}\", rules: [\"{0}-puts\", \"own-puts\", \"subscriptions\", \"{0}-presence\", \"own-presence\", \"presence-queries\"], subjects: [\"{0}\"] }},",
             r.name()
         );
     }
