@@ -69,7 +69,7 @@ fn ls_lists_a_run_through_a_router_and_sees_a_killed_side_go() {
     let logs = dir.path();
     let router = endpoint(free_port());
     let _router = Router::plain("router", &zenohd, &[], &router, &[], logs);
-    let mut watch = spawn(
+    let watch = spawn(
         "ls-watch",
         &bin("teleop"),
         &["ls", "--mode", "client", "--connect", &router, "--json", "--watch", "0.2"].map(s),
@@ -93,7 +93,7 @@ fn ls_lists_a_run_through_a_router_and_sees_a_killed_side_go() {
         }
         a
     };
-    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
+    let emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
     let mut slave = spawn("slave", &bin("slave"), &args("slave", true), logs);
     let master_spawned = Instant::now();
     let mut master = spawn("master", &bin("master"), &args("master", true), logs);
