@@ -35,11 +35,13 @@ use std::sync::mpsc::{Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
 use stepper::{Inbound, LoopPlan, Stepper};
+use subscribe::{subscribe_force, subscribe_samples};
 use zenoh::pubsub::{Publisher, Subscriber};
 
 mod account;
 pub mod plant;
 mod recording;
+mod subscribe;
 pub mod ros2;
 pub mod stepper;
 
@@ -311,60 +313,6 @@ async fn declare(side: &SideConfig<'_>, session: &zenoh::Session) -> Result<Decl
     let io = LoopIo { publisher, seal: side.auth.seal(&keys.sample_scope(own)), inbound: rx, plant, watch };
     let held = Held { samples, force, control: control_sub, _inbound: tx, counters };
     Ok(Declared { io, held, control, sync, foreign_version })
-}
-
-/// Subscribes to the peer's samples on `key`: each is authenticated under `seal` (with
-/// a key) before anything else, then decoded in the callback, checked (this run, the
-/// peer's kind) and queued with its receive time; the rest is counted.
-async fn subscribe_samples(
-    side: &SideConfig<'_>,
-    session: &zenoh::Session,
-    (key, seal): (String, common::auth::Seal),
-    tx: Sender<Inbound>,
-    counters: Arc<Counters>,
-) -> anyhow::Result<Subscriber<()>> {
-    let (role, id, clock) = (side.role, side.id, side.clock);
-    session
-        .declare_subscriber(key)
-        .callback(move |sample| {
-            let recv = clock.now_ns();
-            let bytes = sample.payload().to_bytes();
-            counters.received.fetch_add(1, Ordering::Relaxed);
-            if crate::auth::check(&seal, &sample).is_err() {
-                counters.unauthenticated.fetch_add(1, Ordering::Relaxed);
-                return;
-            }
-            match decode(&bytes) {
-                Ok(Message::Slave(s)) | Ok(Message::Master(s)) if s.run_id != id => {
-                    counters.other_run.fetch_add(1, Ordering::Relaxed);
-                }
-                Ok(Message::Slave(s)) if role == Role::Master => drop(tx.send(Inbound::Sample(recv, s))),
-                Ok(Message::Master(s)) if role == Role::Slave => drop(tx.send(Inbound::Sample(recv, s))),
-                Ok(_) => drop(counters.wrong_kind.fetch_add(1, Ordering::Relaxed)),
-                Err(_) => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
-            }
-        })
-        .await
-        .map_err(|e| anyhow!("cannot subscribe to the peer's samples: {e}"))
-}
-
-/// Subscribes to the external operator force: each is queued with its receive time;
-/// anything else on the key is counted as undecodable.
-async fn subscribe_force(
-    side: &SideConfig<'_>,
-    session: &zenoh::Session,
-    tx: Sender<Inbound>,
-    counters: Arc<Counters>,
-) -> anyhow::Result<Subscriber<()>> {
-    let clock = side.clock;
-    session
-        .declare_subscriber(side.keys.operator_force())
-        .callback(move |sample| match decode(&sample.payload().to_bytes()) {
-            Ok(Message::Force(f)) => drop(tx.send(Inbound::Force(clock.now_ns(), f))),
-            _ => drop(counters.undecodable.fetch_add(1, Ordering::Relaxed)),
-        })
-        .await
-        .map_err(|e| anyhow!("cannot subscribe to the operator force: {e}"))
 }
 
 /// The run as the handshake settled it.
