@@ -92,4 +92,10 @@ impl Keys {
     pub fn operator_force(&self) -> String {
         format!("teleop/{}/operator/force", self.run)
     }
+
+    /// The liveliness tokens of `who` (a role's name, or `*` for every process of the
+    /// run): `teleop/<run>/live/<who>/**`. A key expression for access-control rules.
+    pub fn live(&self, who: &str) -> String {
+        format!("teleop/{}/live/{who}/**", self.run)
+    }
 }

@@ -2,14 +2,20 @@
 //! leaf certificate per role (common name = the role, subject alternative name = its
 //! host, for both server and client authentication), and each role's Zenoh
 //! configuration (JSON5: endpoints, mutual TLS, access control) for `--zenoh-config`.
-//! The policy and the configuration text are [`policy`]; this module makes the keys and
-//! writes the files.
+//! With `--router`, the router layout: also one certificate and one `zenohd`
+//! configuration per router, which then enforces the access control, and each role's
+//! configuration makes it a client of its router. Where the processes are is [`hosts`];
+//! the peers' policy and configurations are [`policy`], the routers' [`router`]; this
+//! module makes the keys and writes the files.
 
+pub mod hosts;
 pub mod policy;
+pub mod router;
 
 use crate::Failure;
 use anyhow::{anyhow, Context};
-use policy::{Files, Host, Role, Transport};
+use hosts::{Host, RouterHost};
+use policy::{Files, Role, Transport};
 use runtime::keys::Keys;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
@@ -22,9 +28,17 @@ pub struct PkiArgs {
     /// Where each process is reached, comma-separated ROLE=HOST[:PORT] for master, slave
     /// and emulator, and optionally operator (a force device, `teleop force`). HOST goes
     /// into the role's certificate and into its peers' endpoints; PORT defaults to 7447;
-    /// an IPv6 address takes brackets before a port.
+    /// an IPv6 address takes brackets before a port. With --router, ROLE=HOST[@ROUTER]:
+    /// no port (a client listens on none) and the router it is a client of, which may go
+    /// unsaid when there is one router.
     #[arg(long, value_name = "ROLE=HOST[:PORT],...")]
     pub hosts: String,
+    /// A Zenoh router (zenohd) the processes are clients of, NAME=HOST[:PORT]
+    /// (repeatable; PORT defaults to 7447): its certificate (common name NAME) and its
+    /// configuration NAME.json5 are written too, it enforces the access control, and
+    /// each router connects to those given before it.
+    #[arg(long = "router", value_name = "NAME=HOST[:PORT]")]
+    pub routers: Vec<String>,
     /// Folder for the files; refused if it already holds a CA. The configurations name
     /// the certificate files by this path, so start each process from the folder this
     /// path is relative to.
@@ -42,18 +56,20 @@ pub struct PkiArgs {
     pub days: u32,
 }
 
-/// Every file `teleop pki` writes in `out` for `roles`: the CA's certificate and key,
-/// then per role its certificate, key and configuration.
-pub fn file_names(roles: &[Role]) -> Vec<String> {
+/// Every file `teleop pki` writes in `out` for the parties `stems` (the roles' names,
+/// then the routers'): the CA's certificate and key, then per party its certificate,
+/// key and configuration.
+pub fn file_names(stems: &[&str]) -> Vec<String> {
     let mut names = vec!["ca.pem".to_string(), "ca-key.pem".to_string()];
-    for r in roles {
-        names.extend([format!("{}.pem", r.name()), format!("{}-key.pem", r.name()), format!("{}.json5", r.name())]);
+    for stem in stems {
+        names.extend([format!("{stem}.pem"), format!("{stem}-key.pem"), format!("{stem}.json5")]);
     }
     names
 }
 
 pub fn run(args: &PkiArgs) -> Result<(), Failure> {
-    let hosts = policy::parse_hosts(&args.hosts).map_err(|why| Failure::Input(anyhow!("--hosts: {why}")))?;
+    let routers = hosts::parse_routers(&args.routers).map_err(|why| Failure::Input(anyhow!("--router: {why}")))?;
+    let hosts = hosts::parse_hosts(&args.hosts, &routers).map_err(|why| Failure::Input(anyhow!("--hosts: {why}")))?;
     let keys = Keys::pattern(&args.run).map_err(|e| Failure::Input(anyhow!("{e} (or `*` for every run)")))?;
     if args.days == 0 {
         return Err(Failure::Input(anyhow!("--days: must be at least 1")));
@@ -70,31 +86,58 @@ pub fn run(args: &PkiArgs) -> Result<(), Failure> {
     let (ca, ca_key) = make_ca(validity).map_err(|e| anyhow!("cannot make the CA: {e}"))?;
     write(&out.join("ca.pem"), &ca.pem(), false)?;
     write(&out.join("ca-key.pem"), &ca_key, true)?;
-    for h in &hosts {
+    let ca_path = out.join("ca.pem");
+    // One party's certificate, key and configuration: `config` gets the files' paths.
+    let party = |stem: &str, host: &str, config: &dyn Fn(Files<'_>) -> String| -> Result<(), Failure> {
         let (cert, key) =
-            make_leaf(h, &ca, validity).map_err(|e| anyhow!("cannot make the {} certificate: {e}", h.role.name()))?;
-        let name = h.role.name();
-        let (cert_path, key_path) = (out.join(format!("{name}.pem")), out.join(format!("{name}-key.pem")));
+            make_leaf(stem, host, &ca, validity).map_err(|e| anyhow!("cannot make the {stem} certificate: {e}"))?;
+        let (cert_path, key_path) = (out.join(format!("{stem}.pem")), out.join(format!("{stem}-key.pem")));
         write(&cert_path, &cert, false)?;
         write(&key_path, &key, true)?;
-        let files = Files { ca: &out.join("ca.pem"), cert: &cert_path, key: &key_path };
-        let config = policy::zenoh_config(h.role, &hosts, args.transport, &keys, files);
-        write(&out.join(format!("{name}.json5")), &config, false)?;
+        let files = Files { ca: &ca_path, cert: &cert_path, key: &key_path };
+        write(&out.join(format!("{stem}.json5")), &config(files), false)
+    };
+    for h in &hosts {
+        let router = routers.iter().find(|r| h.router.as_deref() == Some(&r.name));
+        party(h.role.name(), &h.host, &|files| match router {
+            Some(r) => router::client_config(h, r, args.transport, &keys, files),
+            None => policy::zenoh_config(h.role, &hosts, args.transport, &keys, files),
+        })?;
     }
-    let roles: Vec<Role> = hosts.iter().map(|h| h.role).collect();
-    tracing::info!("wrote {} in {}", file_names(&roles).join(", "), out.display());
+    for r in &routers {
+        party(&r.name, &r.host, &|files| router::router_config(r, &routers, &hosts, args.transport, &keys, files))?;
+    }
+    let stems: Vec<&str> = hosts.iter().map(|h| h.role.name()).chain(routers.iter().map(|r| r.name.as_str())).collect();
+    tracing::info!("wrote {} in {}", file_names(&stems).join(", "), out.display());
     tracing::info!("keep ca-key.pem off the hosts: each needs ca.pem and its own three files");
+    print_commands(args, &hosts, &routers);
+    Ok(())
+}
+
+/// Logs how to start each router and process with its files.
+fn print_commands(args: &PkiArgs, hosts: &[Host], routers: &[RouterHost]) {
+    let out = &args.out;
+    for r in routers {
+        tracing::info!(
+            "router {} ({}): zenohd --config {}",
+            r.name,
+            r.endpoint(args.transport),
+            out.join(format!("{}.json5", r.name)).display()
+        );
+    }
     let run = if args.run == "*" { "RUN".to_string() } else { args.run.clone() };
     for (role, exe) in [(Role::Emulator, "channel-emulator"), (Role::Slave, "slave"), (Role::Master, "master")] {
         let at = hosts.iter().find(|h| h.role == role).expect("required roles are present");
+        let place = match &at.router {
+            Some(r) => format!("{}, a client of {r}", at.host),
+            None => at.endpoint(args.transport),
+        };
         tracing::info!(
-            "{} ({}): {exe} SCENARIO --run {run} --zenoh-config {}",
+            "{} ({place}): {exe} SCENARIO --run {run} --zenoh-config {}",
             role.name(),
-            at.endpoint(args.transport),
             out.join(format!("{}.json5", role.name())).display()
         );
     }
-    Ok(())
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -139,16 +182,18 @@ fn ca_params(validity: Validity) -> rcgen::CertificateParams {
     params
 }
 
-/// A role's certificate and key (PEM): common name the role, the host as subject
-/// alternative name (an IP address or a DNS name), server and client authentication.
+/// A party's certificate and key (PEM): common name `name` (a role's or a router's),
+/// `host` as subject alternative name (an IP address or a DNS name), server and client
+/// authentication.
 fn make_leaf(
-    host: &Host,
+    name: &str,
+    host: &str,
     ca: &rcgen::Issuer<'_, rcgen::KeyPair>,
     validity: Validity,
 ) -> Result<(String, String), rcgen::Error> {
-    let mut params = rcgen::CertificateParams::new(vec![host.host.clone()])?;
+    let mut params = rcgen::CertificateParams::new(vec![host.to_string()])?;
     params.distinguished_name = rcgen::DistinguishedName::new();
-    params.distinguished_name.push(rcgen::DnType::CommonName, host.role.name());
+    params.distinguished_name.push(rcgen::DnType::CommonName, name);
     params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
     params.extended_key_usages =
         vec![rcgen::ExtendedKeyUsagePurpose::ServerAuth, rcgen::ExtendedKeyUsagePurpose::ClientAuth];
@@ -184,8 +229,7 @@ mod tests {
     fn a_leaf_names_its_role_and_host_and_is_signed_by_the_ca() {
         let validity = Validity::from_now(2);
         let (ca, _) = make_ca(validity).unwrap();
-        let host = Host { role: Role::Slave, host: "192.0.2.20".into(), port: 7447 };
-        let (cert, key) = make_leaf(&host, &ca, validity).unwrap();
+        let (cert, key) = make_leaf("slave", "192.0.2.20", &ca, validity).unwrap();
         assert!(cert.starts_with("-----BEGIN CERTIFICATE-----") && key.contains("PRIVATE KEY"));
         // The DER holds the common name and the IP address's four bytes.
         let body: String = cert.lines().filter(|l| !l.starts_with("-----")).collect();

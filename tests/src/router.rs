@@ -76,7 +76,7 @@ impl Router {
             if log.contains("Zenoh can be reached at") {
                 return;
             }
-            assert!(self.proc.poll(), "{} exited before it listened:\n{log}", self.name);
+            assert!(!self.proc.poll(), "{} exited before it listened:\n{log}", self.name);
             assert!(t0.elapsed() < Duration::from_secs(20), "{} did not listen within 20 s:\n{log}", self.name);
             std::thread::sleep(Duration::from_millis(20));
         }

@@ -19,131 +19,27 @@
 //! emulator, which counts them. Without the access-control section in the generated
 //! configurations this test fails.
 
+mod intruders;
+
 use common::output::{InboxRow, Record};
-use common::wire::{encode, ClockReply, Message, Role};
-use common::Sample;
-use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use common::wire::Role;
+use intruders::*;
 use std::time::{Duration, Instant};
 use tests::*;
 use zenoh::Wait;
 
 const RUN: &str = "acl";
+/// The run of the samples that must be counted as another run's.
+const OTHER: &str = "acl-other";
 const DURATION_S: f64 = 3.0;
 /// 500 Hz, as the TLS test: this test is about who may publish; half the traffic keeps
 /// the run healthy on a small machine shared with other work.
 const STEP_S: f64 = 0.002;
-/// The position of every forged sample: far from anything the run reaches.
-const MARKER_X: f64 = 123.0;
-/// Sequence numbers of forged samples and clock replies start here.
-const MARKER_SEQ: u64 = 1_000_000;
 /// At most this many rounds of forging, one every 10 ms, never past the run's end.
 const ROUNDS: u64 = 200;
 
 fn s(v: &str) -> String {
     v.to_string()
-}
-
-fn run_id(run: &str) -> u64 {
-    common::scenario::fnv1a([run.as_bytes()])
-}
-
-fn now_ns() -> i64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
-}
-
-/// A free port for `transport`: UDP for QUIC, TCP for TLS.
-fn free_port_for(transport: &str) -> u16 {
-    if transport == "quic" {
-        std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).unwrap()
-    } else {
-        free_port()
-    }
-}
-
-/// The CA `teleop pki` made, from its key: the same distinguished name and key sign
-/// leaves that its certificate verifies.
-fn load_ca(pki: &Path) -> rcgen::Issuer<'static, rcgen::KeyPair> {
-    let key = rcgen::KeyPair::from_pem(&std::fs::read_to_string(pki.join("ca-key.pem")).unwrap()).unwrap();
-    let mut params = rcgen::CertificateParams::default();
-    params.distinguished_name = rcgen::DistinguishedName::new();
-    params.distinguished_name.push(rcgen::DnType::CommonName, "teleop-ca");
-    params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
-    params.key_usages = vec![rcgen::KeyUsagePurpose::KeyCertSign, rcgen::KeyUsagePurpose::CrlSign];
-    rcgen::Issuer::new(params, key)
-}
-
-/// A valid leaf of that CA for 127.0.0.1 with common name `cn`, and a Zenoh
-/// configuration that shows it: the slave's generated one with the files swapped and
-/// no access control of its own (an intruder does not restrict itself).
-fn intruder_config(pki: &Path, ca: &rcgen::Issuer<'_, rcgen::KeyPair>, cn: &str, file: &str) -> zenoh::Config {
-    let mut params = rcgen::CertificateParams::new(vec![s("127.0.0.1")]).unwrap();
-    params.distinguished_name = rcgen::DistinguishedName::new();
-    params.distinguished_name.push(rcgen::DnType::CommonName, cn);
-    params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
-    params.extended_key_usages =
-        vec![rcgen::ExtendedKeyUsagePurpose::ServerAuth, rcgen::ExtendedKeyUsagePurpose::ClientAuth];
-    params.use_authority_key_identifier_extension = true;
-    let key = rcgen::KeyPair::generate().unwrap();
-    let cert = params.signed_by(&key, ca).unwrap();
-    let (cert_path, key_path) = (pki.join(format!("{file}.pem")), pki.join(format!("{file}-key.pem")));
-    std::fs::write(&cert_path, cert.pem()).unwrap();
-    std::fs::write(&key_path, key.serialize_pem()).unwrap();
-    let mut c = zenoh::Config::from_file(pki.join("slave.json5")).unwrap();
-    let q = |p: &Path| serde_json::to_string(&p.display().to_string()).unwrap();
-    for side in ["listen", "connect"] {
-        c.insert_json5(&format!("transport/link/tls/{side}_certificate"), &q(&cert_path)).unwrap();
-        c.insert_json5(&format!("transport/link/tls/{side}_private_key"), &q(&key_path)).unwrap();
-    }
-    c.insert_json5("access_control/enabled", "false").unwrap();
-    c
-}
-
-/// A Zenoh session of the test with `config`, no listener unless `listen`, connecting
-/// to `endpoints`, counting what it hears on `listen_key`: (marker, genuine) messages.
-struct Peer {
-    name: &'static str,
-    session: zenoh::Session,
-    heard: Arc<[AtomicU64; 2]>,
-    _subscriber: zenoh::pubsub::Subscriber<()>,
-}
-
-impl Peer {
-    fn open(name: &'static str, mut c: zenoh::Config, listen: &[String], endpoints: &[String], key: &str) -> Peer {
-        c.insert_json5("listen/endpoints", &serde_json::to_string(listen).unwrap()).unwrap();
-        c.insert_json5("connect/endpoints", &serde_json::to_string(endpoints).unwrap()).unwrap();
-        let session = zenoh::open(c).wait().unwrap_or_else(|e| panic!("{name}: cannot open a session: {e}"));
-        let heard: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
-        let counts = heard.clone();
-        let subscriber = session
-            .declare_subscriber(key)
-            .callback(move |sample| {
-                // Forged: garbage, or a sample or clock reply numbered from MARKER_SEQ.
-                let marker = match common::wire::decode(&sample.payload().to_bytes()) {
-                    Ok(Message::Master(w)) | Ok(Message::Slave(w)) => w.seq >= MARKER_SEQ,
-                    Ok(Message::ClockReply(r)) => r.seq >= MARKER_SEQ,
-                    Ok(_) => false,
-                    Err(_) => true,
-                };
-                counts[usize::from(!marker)].fetch_add(1, Ordering::Relaxed);
-            })
-            .wait()
-            .unwrap();
-        Peer { name, session, heard, _subscriber: subscriber }
-    }
-
-    fn peers(&self) -> usize {
-        self.session.info().peers_zid().wait().count()
-    }
-
-    fn heard(&self) -> (u64, u64) {
-        (self.heard[0].load(Ordering::Relaxed), self.heard[1].load(Ordering::Relaxed))
-    }
-
-    fn put(&self, key: &str, bytes: Vec<u8>) {
-        self.session.put(key, bytes).congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
-    }
 }
 
 fn expect_success(p: &mut Proc, deadline: Instant) {
@@ -162,63 +58,6 @@ fn wait_for_log(p: &Proc, text: &str) {
 fn due(steps: u64) -> u64 {
     let end = (steps - 1) as f64 * STEP_S;
     (0..steps).filter(|k| *k as f64 * STEP_S + nominal_injected_delay_s(*k as f64 * STEP_S) <= end).count() as u64
-}
-
-/// Every forged message of one round on `key`, whose rightful samples are `master`'s
-/// (m2s) or the slave's: a fresh marker, one 10 s ahead, another run's, the wrong
-/// kind, and garbage.
-fn forgeries(key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
-    let marker = Sample {
-        run_id: run_id(RUN),
-        seq: MARKER_SEQ + round,
-        stamp_ns,
-        joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
-            x: MARKER_X,
-            v: 0.0,
-            force: 0.0,
-            words: [0.0; 6],
-        }]),
-        delay_in_ns: 400_000_000,
-        sync: Default::default(),
-    };
-    let m2s = key.contains("/m2s/");
-    let wrap = |w: Sample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
-    vec![
-        wrap(marker.clone(), true),
-        wrap(Sample { stamp_ns: stamp_ns + 10_000_000_000, ..marker.clone() }, true),
-        wrap(Sample { run_id: run_id("acl-other"), ..marker.clone() }, true),
-        wrap(marker, false),
-        vec![7u8; 61],
-    ]
-}
-
-/// A well-formed sample of another run.
-fn foreign_sample(stamp_ns: i64) -> Sample {
-    Sample {
-        run_id: run_id("acl-other"),
-        seq: MARKER_SEQ,
-        stamp_ns,
-        joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
-            x: MARKER_X,
-            v: 0.0,
-            force: 0.0,
-            words: [0.0; 6],
-        }]),
-        delay_in_ns: 400_000_000,
-        sync: Default::default(),
-    }
-}
-
-fn forged_reply(round: u64, role: Role) -> Vec<u8> {
-    let t = now_ns();
-    encode(&Message::ClockReply(ClockReply {
-        run_id: run_id(RUN),
-        role,
-        seq: MARKER_SEQ + round,
-        t1_ns: t,
-        t2_ns: t + 50_000_000,
-        t3_ns: t + 50_000_000,
-    }))
 }
 
 fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &str) {
@@ -272,13 +111,24 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         zenoh::Config::from_file(cfg("emulator")).unwrap(),
         &[at(pw)],
         &[at(pm)],
-        &format!("teleop/{RUN}/clock/reply"),
+        &[format!("teleop/{RUN}/clock/reply")],
     );
-    let slave2 = Peer::open("slave2", intruder_config(&pki, &ca, "slave2", "slave2"), &[], &everyone, &all_keys);
+    let slave2 = Peer::open(
+        "slave2",
+        intruder_config(&pki, &ca, &cfg("slave"), "slave2", "slave2"),
+        &[],
+        &everyone,
+        &[all_keys],
+    );
     // (The second slave may subscribe, as the slave may: to the quiet control key, to
     // spare the machine the run's samples.)
-    let rogue =
-        Peer::open("second slave", intruder_config(&pki, &ca, "slave", "rogue"), &[], &everyone, &key("control"));
+    let rogue = Peer::open(
+        "second slave",
+        intruder_config(&pki, &ca, &cfg("slave"), "slave", "rogue"),
+        &[],
+        &everyone,
+        &[key("control")],
+    );
 
     eprintln!("{transport}: witness and intruders open after {:.1} s", t0.elapsed().as_secs_f64());
     wait_for_log(&master, "master starts at ");
@@ -302,7 +152,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         // Stamped 0.4 s back from now, a delay the run itself has: fresh enough to be taken.
         let stamp_ns = now_ns() - start_ns - 400_000_000;
         for k in ["m2s/tx", "m2s/rx", "s2m/tx", "s2m/rx"] {
-            for bytes in forgeries(&key(k), rounds, stamp_ns) {
+            for bytes in forgeries(RUN, OTHER, &key(k), rounds, stamp_ns) {
                 slave2.put(&key(k), bytes.clone());
                 forged += 1;
                 // The second slave owns s2m/tx: it forges only on the others.
@@ -313,14 +163,12 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
             }
         }
         for (p, role) in [(&slave2, Role::Slave), (&rogue, Role::Emulator)] {
-            p.put(&key("clock/reply"), forged_reply(rounds, role));
+            p.put(&key("clock/reply"), forged_reply(RUN, rounds, role));
             forged += 1;
         }
         // The control: another run's sample on the second slave's own key is allowed
         // through to the emulator, which counts it and forwards nothing.
-        let mut foreign = foreign_sample(stamp_ns);
-        foreign.seq = MARKER_SEQ + rounds;
-        rogue.put(&key("s2m/tx"), encode(&Message::Slave(foreign)));
+        rogue.put(&key("s2m/tx"), foreign_sample(OTHER, rounds, stamp_ns));
         control += 1;
         if rounds % 20 == 0 {
             least_peers = least_peers.min(slave2.peers()).min(rogue.peers());

@@ -1,11 +1,13 @@
-//! Who may publish where, and each role's Zenoh configuration: pure text generation, no
-//! file and no key. The policy is one table, [`Role::puts`]: the keys a role publishes on.
-//! Every process carries the same rules and enforces them on what it accepts from each
+//! Who may publish where, and each role's Zenoh configuration in the peer layout: pure
+//! text generation, no file and no key. The policy is one table, [`Role::puts`]: the keys
+//! a role publishes on ([`Role::hears`], [`Role::tokens`] and [`Role::sees`] complete it
+//! for the routers, [`super::router`]). In the peer layout every process carries the same rules and enforces them on what it accepts from each
 //! link (ingress), by the common name of the certificate the peer showed on that link; it
 //! sends only its own keys, and only to the three roles of the run (egress). Zenoh
 //! applies the rules per link, to the neighbour at the other end, so the rules assume
 //! what the layout gives: every process connected directly to the processes it hears.
 
+use super::hosts::Host;
 use runtime::keys::{Direction, Keys};
 use std::fmt::Write;
 use std::path::Path;
@@ -52,6 +54,42 @@ impl Role {
         }
     }
 
+    /// The keys this role subscribes to, the only ones a router delivers to it: the
+    /// master the slave's samples (forwarded, or direct with `--direct`), the clock
+    /// requests, control and the external force; the slave the master's samples, the
+    /// clock replies and control; the emulator both senders' samples, the clock replies
+    /// and control; the operator's device nothing.
+    pub fn hears(self, keys: &Keys) -> Vec<String> {
+        match self {
+            Role::Master => vec![
+                keys.rx(Direction::S2m),
+                keys.tx(Direction::S2m),
+                keys.clock_request(),
+                keys.control(),
+                keys.operator_force(),
+            ],
+            Role::Slave => vec![keys.rx(Direction::M2s), keys.tx(Direction::M2s), keys.clock_reply(), keys.control()],
+            Role::Emulator => {
+                vec![keys.tx(Direction::M2s), keys.tx(Direction::S2m), keys.clock_reply(), keys.control()]
+            }
+            Role::Operator => vec![],
+        }
+    }
+
+    /// The liveliness tokens only this role may declare: its own, `teleop/<run>/live/<role>/**`.
+    pub fn tokens(self, keys: &Keys) -> Vec<String> {
+        vec![keys.live(self.name())]
+    }
+
+    /// The liveliness tokens this role may see (by a liveliness query or subscriber):
+    /// every process's of the run for master, slave and emulator, none for the operator.
+    pub fn sees(self, keys: &Keys) -> Vec<String> {
+        match self {
+            Role::Operator => vec![],
+            _ => vec![keys.live("*")],
+        }
+    }
+
     /// Whether the role opens a listener (the operator's device only connects).
     pub fn listens(self) -> bool {
         self != Role::Operator
@@ -87,101 +125,6 @@ impl Transport {
     }
 }
 
-/// Where a role is reached: its certificate names `host`, its peers connect to
-/// `host:port`.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Host {
-    pub role: Role,
-    pub host: String,
-    pub port: u16,
-}
-
-/// The port when `--hosts` gives none: Zenoh's.
-pub const DEFAULT_PORT: u16 = 7447;
-
-impl Host {
-    pub fn endpoint(&self, transport: Transport) -> String {
-        let host = if self.host.contains(':') { format!("[{}]", self.host) } else { self.host.clone() };
-        format!("{}/{host}:{}", transport.scheme(), self.port)
-    }
-}
-
-/// A `--hosts` value that is refused: what is wrong, with which item or role.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum HostsError {
-    #[error("expected ROLE=HOST[:PORT], got `{0}`")]
-    Item(String),
-    #[error("`{item}`: the role must be one of master, slave, emulator, operator, got `{role}`")]
-    Role { item: String, role: String },
-    #[error("{} is given twice", .0.name())]
-    Twice(Role),
-    /// The item's address is not `HOST[:PORT]`, for the reason `why`.
-    #[error("`{item}`: {why}")]
-    Address { item: String, why: String },
-    /// Two roles that listen would share one address.
-    #[error("{} and {} are both at {host}:{port}", .first.name(), .second.name())]
-    SameAddress { first: Role, second: Role, host: String, port: u16 },
-    #[error("no host for the {} (master, slave and emulator are required)", .0.name())]
-    Missing(Role),
-}
-
-/// Parses `ROLE=HOST[:PORT],...` (an IPv6 address in brackets when a port follows):
-/// master, slave and emulator once each, the operator at most once.
-pub fn parse_hosts(spec: &str) -> Result<Vec<Host>, HostsError> {
-    let mut hosts: Vec<Host> = Vec::new();
-    for item in spec.split(',').map(str::trim) {
-        let (role, addr) = item.split_once('=').ok_or_else(|| HostsError::Item(item.to_string()))?;
-        let role = Role::parse(role.trim())
-            .ok_or_else(|| HostsError::Role { item: item.to_string(), role: role.trim().to_string() })?;
-        if hosts.iter().any(|h| h.role == role) {
-            return Err(HostsError::Twice(role));
-        }
-        let (host, port) =
-            split_host_port(addr.trim()).map_err(|why| HostsError::Address { item: item.to_string(), why })?;
-        // Two listeners on one address cannot be (the operator's device only connects).
-        if let Some(other) =
-            hosts.iter().find(|h| h.host == host && h.port == port && h.role.listens() && role.listens())
-        {
-            return Err(HostsError::SameAddress { first: other.role, second: role, host, port });
-        }
-        hosts.push(Host { role, host, port });
-    }
-    for role in [Role::Master, Role::Slave, Role::Emulator] {
-        if !hosts.iter().any(|h| h.role == role) {
-            return Err(HostsError::Missing(role));
-        }
-    }
-    hosts.sort_by_key(|h| h.role);
-    Ok(hosts)
-}
-
-fn split_host_port(addr: &str) -> Result<(String, u16), String> {
-    let (host, port) = if let Some(rest) = addr.strip_prefix('[') {
-        let (host, after) = rest.split_once(']').ok_or("an IPv6 address opened with `[` must close with `]`")?;
-        match after {
-            "" => (host, None),
-            p => (host, Some(p.strip_prefix(':').ok_or("expected `:PORT` after `]`")?)),
-        }
-    } else {
-        match addr.matches(':').count() {
-            0 => (addr, None),
-            1 => addr.split_once(':').map(|(h, p)| (h, Some(p))).expect("one colon"),
-            _ => (addr, None), // a bare IPv6 address
-        }
-    };
-    if host.is_empty() || host.chars().any(|c| c.is_whitespace() || matches!(c, '/' | '[' | ']' | '=' | ',')) {
-        return Err(format!("`{host}` is not a host name or address"));
-    }
-    let port = match port {
-        None => DEFAULT_PORT,
-        Some(p) => match p.parse::<u16>() {
-            Ok(n) if n > 0 => n,
-            _ => return Err(format!("the port must be in 1..=65535, got `{p}`")),
-        },
-    };
-    Ok((host.to_string(), port))
-}
-
 /// The files a role's configuration names.
 #[derive(Debug, Clone, Copy)]
 pub struct Files<'a> {
@@ -190,15 +133,15 @@ pub struct Files<'a> {
     pub key: &'a Path,
 }
 
-fn quoted(s: &str) -> String {
+pub(super) fn quoted(s: &str) -> String {
     serde_json::to_string(s).expect("a string serialises")
 }
 
-fn list(items: &[String]) -> String {
+pub(super) fn list(items: &[String]) -> String {
     format!("[{}]", items.iter().map(|s| quoted(s)).collect::<Vec<_>>().join(", "))
 }
 
-fn path(p: &Path) -> String {
+pub(super) fn path(p: &Path) -> String {
     quoted(&p.display().to_string())
 }
 
@@ -225,13 +168,32 @@ pub fn zenoh_config(role: Role, hosts: &[Host], transport: Transport, keys: &Key
     let _ = writeln!(w, "  scouting: {{ multicast: {{ enabled: false }} }},");
     let _ = writeln!(w, "  listen: {{ endpoints: {} }},", list(&listen));
     let _ = writeln!(w, "  connect: {{ endpoints: {} }},", list(&connect));
+    s += &tls_section(files, true, None);
+    s += &access_control(role, keys);
+    s += "}\n";
+    s
+}
+
+/// The `transport` section: mutual TLS with `files`, for the links this process opens
+/// and, if it `listens`, for those it accepts; with `real_time_queue`, that many batches
+/// queued per link for the real-time priority instead of zenoh's default.
+pub(super) fn tls_section(files: Files<'_>, listens: bool, real_time_queue: Option<usize>) -> String {
+    let mut s = String::new();
+    let w = &mut s;
     let _ = writeln!(w, "  transport: {{");
     let _ = writeln!(w, "    link: {{");
+    if let Some(batches) = real_time_queue {
+        let _ =
+            writeln!(w, "      // Each real-time sample is sent at once, in a batch of its own: queue more of them.");
+        let _ = writeln!(w, "      tx: {{ queue: {{ size: {{ real_time: {batches} }} }} }},");
+    }
     let _ = writeln!(w, "      // Read by both the tls/ and the quic/ links.");
     let _ = writeln!(w, "      tls: {{");
     let _ = writeln!(w, "        root_ca_certificate: {}, // trust only this CA", path(files.ca));
-    let _ = writeln!(w, "        listen_certificate: {}, // shown to peers that connect here", path(files.cert));
-    let _ = writeln!(w, "        listen_private_key: {},", path(files.key));
+    if listens {
+        let _ = writeln!(w, "        listen_certificate: {}, // shown to peers that connect here", path(files.cert));
+        let _ = writeln!(w, "        listen_private_key: {},", path(files.key));
+    }
     let _ = writeln!(w, "        connect_certificate: {}, // shown when this process connects", path(files.cert));
     let _ = writeln!(w, "        connect_private_key: {},", path(files.key));
     let _ = writeln!(w, "        enable_mtls: true, // require and show client certificates");
@@ -239,8 +201,6 @@ pub fn zenoh_config(role: Role, hosts: &[Host], transport: Transport, keys: &Key
     let _ = writeln!(w, "      }},");
     let _ = writeln!(w, "    }},");
     let _ = writeln!(w, "  }},");
-    s += &access_control(role, keys);
-    s += "}\n";
     s
 }
 
@@ -313,41 +273,6 @@ fn access_control(role: Role, keys: &Keys) -> String {
 mod tests {
     use super::*;
 
-    fn h(role: Role, host: &str, port: u16) -> Host {
-        Host { role, host: host.into(), port }
-    }
-
-    #[test]
-    fn hosts_parse_with_default_ports_ipv6_and_refuse_bad_items() {
-        let hosts = parse_hosts("slave=192.0.2.20, master=m.example:9000,emulator=[2001:db8::1]:7000").unwrap();
-        assert_eq!(
-            hosts,
-            vec![
-                h(Role::Master, "m.example", 9000),
-                h(Role::Slave, "192.0.2.20", 7447),
-                h(Role::Emulator, "2001:db8::1", 7000)
-            ]
-        );
-        assert_eq!(hosts[2].endpoint(Transport::Quic), "quic/[2001:db8::1]:7000");
-        assert_eq!(hosts[1].endpoint(Transport::Tls), "tls/192.0.2.20:7447");
-        let with_op = parse_hosts("master=a,slave=b,emulator=c,operator=::1").unwrap();
-        assert_eq!(with_op[3], h(Role::Operator, "::1", 7447));
-        for (bad, why) in [
-            ("master=a,slave=b", "no host for the emulator"),
-            ("master=a,slave=b,emulator=c,master=d", "master is given twice"),
-            ("master=a,slave=b,emulator=c,boss=d", "the role must be one of"),
-            ("master=a,slave=b,emulator", "expected ROLE=HOST[:PORT]"),
-            ("master=a:0,slave=b,emulator=c", "the port must be in 1..=65535"),
-            ("master=a:x,slave=b,emulator=c", "the port must be in"),
-            ("master=,slave=b,emulator=c", "is not a host"),
-            ("master=[::1,slave=b,emulator=c", "must close with"),
-            ("master=a,slave=a,emulator=c", "master and slave are both at a:7447"),
-        ] {
-            let e = parse_hosts(bad).unwrap_err().to_string();
-            assert!(e.contains(why), "{bad}: {e}");
-        }
-    }
-
     #[test]
     fn the_policy_table_gives_each_key_to_one_role() {
         let keys = Keys::new("r").unwrap();
@@ -367,9 +292,11 @@ mod tests {
 
     #[test]
     fn every_role_config_loads_into_zenoh_with_its_endpoints_and_rules() {
-        let hosts =
-            parse_hosts("master=127.0.0.1:7449,slave=127.0.0.1:7448,emulator=127.0.0.1:7447,operator=127.0.0.1")
-                .unwrap();
+        let hosts = super::super::hosts::parse_hosts(
+            "master=127.0.0.1:7449,slave=127.0.0.1:7448,emulator=127.0.0.1:7447,operator=127.0.0.1",
+            &[],
+        )
+        .unwrap();
         let keys = Keys::pattern("*").unwrap();
         let files =
             Files { ca: Path::new("pki/ca.pem"), cert: Path::new("pki/x.pem"), key: Path::new("pki/x-key.pem") };

@@ -1,0 +1,215 @@
+//! What the access-control tests (`acl.rs`, `secure_router.rs`) share: certificates signed
+//! with the CA that `teleop pki` made, Zenoh sessions of the test's own that count what
+//! they hear, and the forged messages an intruder sends.
+
+// Each test file compiles its own copy and uses part of it.
+#![allow(dead_code)]
+
+use common::wire::{encode, ClockReply, Message, Role};
+use common::Sample;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use zenoh::Wait;
+
+/// The position of every forged sample: far from anything the run reaches.
+pub const MARKER_X: f64 = 123.0;
+/// Sequence numbers of forged samples and clock replies start here.
+pub const MARKER_SEQ: u64 = 1_000_000;
+
+pub fn run_id(run: &str) -> u64 {
+    common::scenario::fnv1a([run.as_bytes()])
+}
+
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
+}
+
+/// A free port for `transport`: UDP for QUIC, TCP for TLS.
+pub fn free_port_for(transport: &str) -> u16 {
+    if transport == "quic" {
+        std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).unwrap()
+    } else {
+        tests::free_port()
+    }
+}
+
+/// The CA `teleop pki` made, from its key: the same distinguished name and key sign
+/// leaves that its certificate verifies.
+pub fn load_ca(pki: &Path) -> rcgen::Issuer<'static, rcgen::KeyPair> {
+    let key = rcgen::KeyPair::from_pem(&std::fs::read_to_string(pki.join("ca-key.pem")).unwrap()).unwrap();
+    let mut params = rcgen::CertificateParams::default();
+    params.distinguished_name = rcgen::DistinguishedName::new();
+    params.distinguished_name.push(rcgen::DnType::CommonName, "teleop-ca");
+    params.is_ca = rcgen::IsCa::Ca(rcgen::BasicConstraints::Unconstrained);
+    params.key_usages = vec![rcgen::KeyUsagePurpose::KeyCertSign, rcgen::KeyUsagePurpose::CrlSign];
+    rcgen::Issuer::new(params, key)
+}
+
+/// A configuration that shows a valid leaf of `ca` for 127.0.0.1 with common name `cn`
+/// (written to `<pki>/<file>.pem` and `<file>-key.pem`): the generated configuration
+/// `base` with the files swapped and no access control of its own (an intruder does
+/// not restrict itself).
+pub fn intruder_config(
+    pki: &Path,
+    ca: &rcgen::Issuer<'_, rcgen::KeyPair>,
+    base: &Path,
+    cn: &str,
+    file: &str,
+) -> zenoh::Config {
+    let mut params = rcgen::CertificateParams::new(vec!["127.0.0.1".to_string()]).unwrap();
+    params.distinguished_name = rcgen::DistinguishedName::new();
+    params.distinguished_name.push(rcgen::DnType::CommonName, cn);
+    params.key_usages = vec![rcgen::KeyUsagePurpose::DigitalSignature];
+    params.extended_key_usages =
+        vec![rcgen::ExtendedKeyUsagePurpose::ServerAuth, rcgen::ExtendedKeyUsagePurpose::ClientAuth];
+    params.use_authority_key_identifier_extension = true;
+    let key = rcgen::KeyPair::generate().unwrap();
+    let cert = params.signed_by(&key, ca).unwrap();
+    let (cert_path, key_path): (PathBuf, PathBuf) =
+        (pki.join(format!("{file}.pem")), pki.join(format!("{file}-key.pem")));
+    std::fs::write(&cert_path, cert.pem()).unwrap();
+    std::fs::write(&key_path, key.serialize_pem()).unwrap();
+    let mut c = zenoh::Config::from_file(base).unwrap();
+    let q = |p: &Path| serde_json::to_string(&p.display().to_string()).unwrap();
+    for side in ["listen", "connect"] {
+        c.insert_json5(&format!("transport/link/tls/{side}_certificate"), &q(&cert_path)).unwrap();
+        c.insert_json5(&format!("transport/link/tls/{side}_private_key"), &q(&key_path)).unwrap();
+    }
+    c.insert_json5("access_control/enabled", "false").unwrap();
+    c
+}
+
+/// Whether a message on a run's key is forged: garbage, or a sample or clock reply
+/// numbered from [`MARKER_SEQ`].
+fn is_marked(bytes: &[u8]) -> bool {
+    match common::wire::decode(bytes) {
+        Ok(Message::Master(w)) | Ok(Message::Slave(w)) => w.seq >= MARKER_SEQ,
+        Ok(Message::ClockReply(r)) => r.seq >= MARKER_SEQ,
+        Ok(_) => false,
+        Err(_) => true,
+    }
+}
+
+/// A Zenoh session of the test, counting what it hears on its keys: (marked, genuine)
+/// messages per key.
+pub struct Peer {
+    pub name: &'static str,
+    pub session: zenoh::Session,
+    heard: Vec<(String, Arc<[AtomicU64; 2]>)>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+}
+
+impl Peer {
+    /// Opens `c` with the endpoints `listen` and `connect`, subscribed to `keys`.
+    pub fn open(
+        name: &'static str,
+        mut c: zenoh::Config,
+        listen: &[String],
+        connect: &[String],
+        keys: &[String],
+    ) -> Peer {
+        c.insert_json5("listen/endpoints", &serde_json::to_string(listen).unwrap()).unwrap();
+        c.insert_json5("connect/endpoints", &serde_json::to_string(connect).unwrap()).unwrap();
+        let session = zenoh::open(c).wait().unwrap_or_else(|e| panic!("{name}: cannot open a session: {e}"));
+        let (mut heard, mut subscribers) = (Vec::new(), Vec::new());
+        for key in keys {
+            let counts: Arc<[AtomicU64; 2]> = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+            let c = counts.clone();
+            let subscriber = session
+                .declare_subscriber(key.as_str())
+                .callback(move |sample| {
+                    let marked = is_marked(&sample.payload().to_bytes());
+                    c[usize::from(!marked)].fetch_add(1, Ordering::Relaxed);
+                })
+                .wait()
+                .unwrap();
+            heard.push((key.clone(), counts));
+            subscribers.push(subscriber);
+        }
+        Peer { name, session, heard, _subscribers: subscribers }
+    }
+
+    /// The peers it has a link with.
+    pub fn peers(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
+    }
+
+    /// The routers it has a link with.
+    pub fn routers(&self) -> usize {
+        self.session.info().routers_zid().wait().count()
+    }
+
+    /// What it heard on its `k`-th key: (marked, genuine).
+    pub fn heard_on(&self, k: usize) -> (u64, u64) {
+        let c = &self.heard[k].1;
+        (c[0].load(Ordering::Relaxed), c[1].load(Ordering::Relaxed))
+    }
+
+    /// What it heard on all its keys: (marked, genuine).
+    pub fn heard(&self) -> (u64, u64) {
+        (0..self.heard.len()).map(|k| self.heard_on(k)).fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+    }
+
+    /// Each key with what it heard there, for the test's log.
+    pub fn report(&self) -> String {
+        let each: Vec<String> =
+            self.heard.iter().enumerate().map(|(k, (key, _))| format!("{key} {:?}", self.heard_on(k))).collect();
+        format!("{}: heard (marked, genuine) {}", self.name, each.join(", "))
+    }
+
+    pub fn put(&self, key: &str, bytes: Vec<u8>) {
+        self.session.put(key, bytes).congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
+    }
+}
+
+/// A sample of run `run` at position [`MARKER_X`].
+fn marker_sample(run: &str, seq: u64, stamp_ns: i64) -> Sample {
+    Sample {
+        run_id: run_id(run),
+        seq,
+        stamp_ns,
+        joints: common::sample::PerJoint::from_buf([common::sample::JointSample {
+            x: MARKER_X,
+            v: 0.0,
+            force: 0.0,
+            words: [0.0; 6],
+        }]),
+        delay_in_ns: 400_000_000,
+        sync: Default::default(),
+    }
+}
+
+/// Every forged message of one round on `key` of run `run`, whose rightful samples are
+/// the master's (m2s) or the slave's: a fresh marker, one 10 s ahead, another run's
+/// (`other`), the wrong kind, and garbage.
+pub fn forgeries(run: &str, other: &str, key: &str, round: u64, stamp_ns: i64) -> Vec<Vec<u8>> {
+    let marker = marker_sample(run, MARKER_SEQ + round, stamp_ns);
+    let m2s = key.contains("/m2s/");
+    let wrap = |w: Sample, right: bool| encode(&if m2s == right { Message::Master(w) } else { Message::Slave(w) });
+    vec![
+        wrap(marker.clone(), true),
+        wrap(Sample { stamp_ns: stamp_ns + 10_000_000_000, ..marker.clone() }, true),
+        wrap(Sample { run_id: run_id(other), ..marker.clone() }, true),
+        wrap(marker, false),
+        vec![7u8; 61],
+    ]
+}
+
+/// A well-formed slave sample of the run `other`, numbered `MARKER_SEQ + round`.
+pub fn foreign_sample(other: &str, round: u64, stamp_ns: i64) -> Vec<u8> {
+    encode(&Message::Slave(marker_sample(other, MARKER_SEQ + round, stamp_ns)))
+}
+
+/// A clock reply of run `run` to `role`, numbered from [`MARKER_SEQ`], 50 ms off.
+pub fn forged_reply(run: &str, round: u64, role: Role) -> Vec<u8> {
+    let t = now_ns();
+    encode(&Message::ClockReply(ClockReply {
+        run_id: run_id(run),
+        role,
+        seq: MARKER_SEQ + round,
+        t1_ns: t,
+        t2_ns: t + 50_000_000,
+        t3_ns: t + 50_000_000,
+    }))
+}
