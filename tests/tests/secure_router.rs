@@ -1,4 +1,4 @@
-//! Takes about 10 s: one secure run through two Zenoh routers, 3 s of 500 Hz control plus
+//! Takes about 5 s: one secure run through two Zenoh routers, 3 s of 500 Hz control plus
 //! the 1 s start lead and the handshake, with three Zenoh sessions of the test's own.
 //!
 //! The router layout of `teleop pki` (docs/src/guide/tls.md, "Through a secure router").
