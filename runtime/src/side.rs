@@ -41,9 +41,9 @@ use zenoh::pubsub::{Publisher, Subscriber};
 mod account;
 pub mod plant;
 mod recording;
-mod subscribe;
 pub mod ros2;
 pub mod stepper;
+mod subscribe;
 
 /// The flags of `master` and `slave`.
 #[derive(Debug, Clone, clap::Args)]

@@ -42,9 +42,11 @@ impl Router {
     pub fn start(name: &str, exe: &Path, prefix: &[String], config: &str, logs: &Path) -> Router {
         let file = logs.join(format!("{name}.json5"));
         std::fs::write(&file, config).expect("the router's configuration is written");
-        // Its log at warnings, but for the line that says where it listens.
-        let mut args = prefix.to_vec();
-        args.extend(["env".into(), format!("RUST_LOG={LOG}"), exe.display().to_string()]);
+        // Its log at warnings, but for the line that says where it listens (unless the
+        // prefix sets RUST_LOG after this).
+        let mut args = vec!["env".into(), format!("RUST_LOG={LOG}")];
+        args.extend(prefix.iter().cloned());
+        args.push(exe.display().to_string());
         let exe = PathBuf::from(args.remove(0));
         args.extend(["--config".into(), file.display().to_string(), "--no-multicast-scouting".into()]);
         let proc = spawn(name, &exe, &args, logs);
