@@ -11,7 +11,9 @@
 //! 4. [`emulator`]: release error against offered sample rate, and ten master/slave
 //!    pairs at 1 kHz through one emulator;
 //! 5. [`live`]: loop lateness without and with `teleop run --live` and a client
-//!    (`--only live` runs this section alone, `--only simulation` the first).
+//!    (`--only live` runs this section alone, `--only simulation` the first);
+//! 6. [`recording`]: the side's MCAP writer uncompressed and lz4, its cost per step and
+//!    the loop lateness with each (`--only recording`).
 //!
 //! The scenarios are built in (the paper's nominal file is embedded, the zero-delay one
 //! written out), so the bench runs from any folder.
@@ -19,6 +21,7 @@
 mod emulator;
 mod live;
 mod real_time;
+mod recording;
 mod simulation;
 mod transport;
 
@@ -43,7 +46,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
     /// Only some sections: `simulation` (1), `network` (2 to 4: real time, transport,
-    /// emulator capacity) or `live` (5).
+    /// emulator capacity), `live` (5) or `recording` (6).
     #[arg(long, value_enum)]
     pub only: Option<Section>,
 }
@@ -54,6 +57,7 @@ pub enum Section {
     Simulation,
     Network,
     Live,
+    Recording,
 }
 
 /// `[p50, p99, max]` of the finite values; NaN for none.
@@ -136,6 +140,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             live::measure(&mut report, args, &zero)?;
             return write(out, &report);
         }
+        Some(Section::Recording) => {
+            recording::measure(&mut report, args, &zero)?;
+            return write(out, &report);
+        }
         Some(Section::Simulation) => {
             simulation::measure(&mut report, &nominal, out)?;
             return write(out, &report);
@@ -152,6 +160,8 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     network(&mut report, args, &zero, &nominal)?;
     report.say(String::new());
     live::measure(&mut report, args, &zero)?;
+    report.say(String::new());
+    recording::measure(&mut report, args, &zero)?;
     write(out, &report)
 }
 

@@ -134,7 +134,7 @@ impl Assembler {
     fn message(&mut self, topic: &str, schema: &[u8], log_time_ns: u64, data: &[u8]) -> anyhow::Result<()> {
         let Some(name) = topic.strip_prefix(&self.prefix) else { return Ok(()) };
         let fields = || -> anyhow::Result<Fields> {
-            decode(std::str::from_utf8(schema).unwrap_or_default(), data).with_context(|| format!("{topic}"))
+            decode(std::str::from_utf8(schema).unwrap_or_default(), data).with_context(|| topic.to_string())
         };
         if name == InboxRow::TOPICS[0].name {
             let mut cells = vec![String::new(); self.inbox_columns.len()];
