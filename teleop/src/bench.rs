@@ -12,9 +12,11 @@
 //!    pairs at 1 kHz through one emulator;
 //! 5. [`live`]: loop lateness without and with `teleop run --live` and a client;
 //! 6. [`router`]: pairs at 1 kHz through one real Zenoh router, until the lateness or
-//!    the delay doubles against one pair, and the cost of the router's hop
-//!    (`--only live` or `--only router` runs that section alone, `--only simulation` the
-//!    first).
+//!    the delay doubles against one pair, and the cost of the router's hop;
+//! 7. [`recording`]: the side's MCAP writer uncompressed and lz4, its cost per step and
+//!    the loop lateness with each
+//!    (`--only live`, `--only router` or `--only recording` runs that section alone,
+//!    `--only simulation` the first).
 //!
 //! The scenarios are built in (the paper's nominal file is embedded, the zero-delay one
 //! written out), so the bench runs from any folder.
@@ -22,6 +24,7 @@
 mod emulator;
 mod live;
 mod real_time;
+mod recording;
 mod router;
 mod simulation;
 mod transport;
@@ -47,7 +50,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "runs/bench")]
     pub out: PathBuf,
     /// Only some sections: `simulation` (1), `network` (2 to 4: real time, transport,
-    /// emulator capacity), `live` (5) or `router` (6).
+    /// emulator capacity), `live` (5), `router` (6) or `recording` (7).
     #[arg(long, value_enum)]
     pub only: Option<Section>,
     /// The Zenoh router for section 6 (default: `zenohd` on PATH; without one the
@@ -63,6 +66,7 @@ pub enum Section {
     Network,
     Live,
     Router,
+    Recording,
 }
 
 /// `[p50, p99, max]` of the finite values; NaN for none.
@@ -145,6 +149,10 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
             live::measure(&mut report, args, &zero)?;
             return write(out, &report);
         }
+        Some(Section::Recording) => {
+            recording::measure(&mut report, args, &zero)?;
+            return write(out, &report);
+        }
         Some(Section::Simulation) => {
             simulation::measure(&mut report, &nominal, out)?;
             return write(out, &report);
@@ -168,6 +176,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Failure> {
     report.say(String::new());
     tracing::info!("router");
     router::measure(&mut report, args, &zero)?;
+    report.say(String::new());
+    tracing::info!("recording");
+    recording::measure(&mut report, args, &zero)?;
     write(out, &report)
 }
 
