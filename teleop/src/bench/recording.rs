@@ -94,7 +94,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         [Compression::None, Compression::Lz4, Compression::None, Compression::Lz4].into_iter().enumerate()
     {
         let lz4 = compression == Compression::Lz4;
-        tracing::info!("6 recording: run {} of 4 ({})", k + 1, if lz4 { "lz4" } else { "uncompressed" });
+        tracing::info!("7 recording: run {} of 4 ({})", k + 1, if lz4 { "lz4" } else { "uncompressed" });
         let dir = args.out.join(format!("recording-{k}"));
         let record = RecordArgs { mcap_compression: compression, ..RecordArgs::default() };
         let opts = crate::launch::Options { record, ..Default::default() };
@@ -130,8 +130,11 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         ("slave_lateness_s", 1, "slave p99"),
     ] {
         let (off, on) = (median(false, side, q), median(true, side, q));
-        report.say(format!("  {name}: {:.1} us uncompressed, {:.1} us lz4: ratio {:.2}", us(off), us(on), on / off));
-        ratios.insert(name.replace(' ', "_"), serde_json::json!({ "none_s": off, "lz4_s": on, "ratio": on / off }));
+        // Below a microsecond a lateness is the clock's resolution, not a cost: no ratio.
+        let ratio = (off.max(on) >= 1e-6).then_some(on / off);
+        let said = ratio.map_or("no ratio, both under 1 us".into(), |r| format!("ratio {r:.2}"));
+        report.say(format!("  {name}: {:.1} us uncompressed, {:.1} us lz4: {said}", us(off), us(on)));
+        ratios.insert(name.replace(' ', "_"), serde_json::json!({ "none_s": off, "lz4_s": on, "ratio": ratio }));
     }
     report.insert("recording", serde_json::json!({ "writer": writer, "runs": runs, "medians": ratios }));
     Ok(())
