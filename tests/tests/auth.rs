@@ -10,7 +10,7 @@
 //! About 25 s.
 
 use common::gate::Verdict;
-use common::output::{InboxRow, Record};
+use common::output::{InboxRow, Record, SideRow};
 use common::wire::{decode, encode, Message};
 use common::Sample;
 use runtime::health::SafeReason;
@@ -162,6 +162,17 @@ fn replay(side: &Path, logs: &Path) {
     assert!(status.success() && log.contains("identical"), "replay of {}: {log}", side.display());
 }
 
+/// How far (rad, the worst step) a side's position strays from the simulation of the
+/// run's scenario, the trajectory of a run without a forger.
+fn strays_from_simulation(dir: &Path, role: &str) -> f64 {
+    let sc = common::scenario::Scenario::load(&dir.join("scenario.toml")).unwrap();
+    let sim = common::sim::simulate(&sc, &[common::scheme::Scheme::PROPOSED]);
+    let rows = SideRow::read(&std::fs::read_to_string(dir.join(role).join("trace.csv")).unwrap()).unwrap();
+    assert!(rows.len() > 5000, "{role}: {} trace rows", rows.len());
+    let sim_x = |s: &common::sim::Row| if role == "master" { s.master.x } else { s.slave.x };
+    rows.iter().zip(sim.runs[0].rows()).map(|(r, s)| (r.x - sim_x(s)).abs()).fold(0.0, f64::max)
+}
+
 /// Seconds a side spent in safe mode because of its peer's samples (a peer fault).
 fn forgery_safe_s(meta: &Meta) -> f64 {
     meta.safe_mode.by_reason.get(&SafeReason::Forgery).copied().unwrap_or(0.0)
@@ -205,7 +216,11 @@ fn with_a_key_forged_samples_are_counted_dropped_and_change_nothing_and_without_
         let wire = (meta.dropped_undecodable, meta.dropped_other_run, meta.dropped_wrong_kind);
         assert_eq!(wire, (0, 0, 0), "{role}: {meta:?}");
         assert!(rows.len() > 1000, "{role}: {} genuine samples", rows.len());
-        // The trajectory is the node's on the genuine arrivals alone, step for step.
+        // The trajectory is the one without a forger (the TLS test's bound), and the
+        // node's on the genuine arrivals alone, step for step.
+        let worst = strays_from_simulation(&on, role);
+        eprintln!("with a key, {role}: strays at most {worst:.2e} rad from the simulation");
+        assert!(worst < 0.02, "{role}: strays {worst} rad from the simulation");
         replay(&side, dir.path());
     }
 
@@ -231,6 +246,10 @@ fn with_a_key_forged_samples_are_counted_dropped_and_change_nothing_and_without_
         assert_eq!(forged.len(), BURST, "{role}");
         assert!(forged.iter().all(|r| r.verdict == Verdict::Future), "{role}: {forged:?}");
         assert!(meta.peer_faults >= 1 && forgery_safe_s(&meta) > 0.0, "{role}: {meta:?}");
+        eprintln!(
+            "without a key, {role}: strays at most {:.2e} rad from the simulation",
+            strays_from_simulation(&off, role)
+        );
         replay(&side, dir.path());
     }
 }
