@@ -75,6 +75,37 @@ fn stats(v: Vec<f64>) -> [f64; 3] {
     [percentile(&v, 0.5), percentile(&v, 0.99), v.last().copied().unwrap_or(f64::NAN)]
 }
 
+/// Each side's lateness p50 and p99, the median over the runs `runs` of each kind (the
+/// boolean field `kind` of each run, with its `master_lateness_s` and `slave_lateness_s`
+/// as [`stats`] gives them), said as `without` against `with` and their ratio (none when
+/// both are under a microsecond: that is the clock's resolution, not a cost); returned by
+/// name (`master_p50`, ...) as `{without_s, with_s, ratio}`.
+fn lateness_ratios(
+    report: &mut Report,
+    runs: &[serde_json::Value],
+    kind: &str,
+    (without, with): (&str, &str),
+) -> serde_json::Map<String, serde_json::Value> {
+    let median = |on: bool, side: &str, q: usize| -> f64 {
+        let v: Vec<f64> = runs.iter().filter(|r| r[kind] == on).filter_map(|r| r[side][q].as_f64()).collect();
+        percentile(&sorted_finite(v), 0.5)
+    };
+    let mut ratios = serde_json::Map::new();
+    for (side, q, name) in [
+        ("master_lateness_s", 0, "master p50"),
+        ("master_lateness_s", 1, "master p99"),
+        ("slave_lateness_s", 0, "slave p50"),
+        ("slave_lateness_s", 1, "slave p99"),
+    ] {
+        let (off, on) = (median(false, side, q), median(true, side, q));
+        let ratio = (off.max(on) >= 1e-6).then_some(on / off);
+        let said = ratio.map_or("no ratio, both under 1 us".into(), |r| format!("ratio {r:.2}"));
+        report.say(format!("  {name}: {:.1} us {without}, {:.1} us {with}: {said}", off * 1e6, on * 1e6));
+        ratios.insert(name.replace(' ', "_"), serde_json::json!({ "without_s": off, "with_s": on, "ratio": ratio }));
+    }
+    ratios
+}
+
 /// The median wall time of `reps` calls of `f`, s.
 fn median_time(reps: usize, mut f: impl FnMut()) -> f64 {
     let t: Vec<f64> = (0..reps)

@@ -44,24 +44,6 @@ fn s(v: &str) -> String {
     v.to_string()
 }
 
-fn expect_success(p: &mut Proc, deadline: Instant) {
-    match p.wait_for(deadline.saturating_duration_since(Instant::now())) {
-        Some(st) => assert!(st.success(), "{} exited with {st}:\n{}", p.name, p.log_text()),
-        None => panic!("{} did not finish in time:\n{}", p.name, p.log_text()),
-    }
-}
-
-fn wait_for_log(p: &Proc, text: &str) {
-    wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
-}
-
-/// How many of a sender's `steps` samples arrive by its last step under paper-nominal's
-/// channel.
-fn due(steps: u64) -> u64 {
-    let end = (steps - 1) as f64 * STEP_S;
-    (0..steps).filter(|k| *k as f64 * STEP_S + nominal_injected_delay_s(*k as f64 * STEP_S) <= end).count() as u64
-}
-
 fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &str) {
     let _one = exclusive();
     let t0 = Instant::now();
@@ -241,11 +223,15 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         assert!(inbox.iter().all(|r| r.x != MARKER_X && r.seq < MARKER_SEQ), "a forged sample is in the {role} inbox");
         let (sent, got) = (other.steps_run as u64, side.received);
         assert!(got <= lane.forwarded, "{role} received {got}, more than the emulator forwarded: {lane:?}");
-        eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
+        eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent, STEP_S));
         // A loose bound: on a loaded machine a starved process's publishers drop
         // samples (congestion control "drop", on purpose); the soak test measures the
         // links' delivery, this one who may use them.
-        assert!(got as f64 >= 0.25 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
+        assert!(
+            got as f64 >= 0.25 * due(sent, STEP_S) as f64,
+            "{role} received {got} of the {} due",
+            due(sent, STEP_S)
+        );
     }
     eprintln!("{transport} test done after {:.1} s", t0.elapsed().as_secs_f64());
 }

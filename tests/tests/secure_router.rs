@@ -63,24 +63,6 @@ fn s(v: &str) -> String {
     v.to_string()
 }
 
-fn expect_success(p: &mut Proc, deadline: Instant) {
-    match p.wait_for(deadline.saturating_duration_since(Instant::now())) {
-        Some(st) => assert!(st.success(), "{} exited with {st}:\n{}", p.name, p.log_text()),
-        None => panic!("{} did not finish in time:\n{}", p.name, p.log_text()),
-    }
-}
-
-fn wait_for_log(p: &Proc, text: &str) {
-    wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
-}
-
-/// How many of a sender's `steps` samples arrive by its last step under paper-nominal's
-/// channel.
-fn due(steps: u64) -> u64 {
-    let end = (steps - 1) as f64 * STEP_S;
-    (0..steps).filter(|k| *k as f64 * STEP_S + nominal_injected_delay_s(*k as f64 * STEP_S) <= end).count() as u64
-}
-
 /// CPU seconds process `pid` has used (Linux's /proc/<pid>/stat: user and system time,
 /// in ticks of USER_HZ = 100 per second), for the test's log.
 fn cpu_s(pid: u32) -> f64 {
@@ -360,8 +342,12 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
         assert!(inbox.iter().all(|r| r.x != MARKER_X && r.seq < MARKER_SEQ), "a forged sample is in the {role} inbox");
         let (sent, got) = (other.steps_run as u64, side.received);
         assert!(got <= lane.forwarded, "{role} received {got}, more than the emulator forwarded: {lane:?}");
-        eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent));
-        assert!(got as f64 >= 0.25 * due(sent) as f64, "{role} received {got} of the {} due", due(sent));
+        eprintln!("{role}: received {got} of the other's {sent} samples ({} due before the end)", due(sent, STEP_S));
+        assert!(
+            got as f64 >= 0.25 * due(sent, STEP_S) as f64,
+            "{role} received {got} of the {} due",
+            due(sent, STEP_S)
+        );
         let peer = if role == "master" { "slave" } else { "master" };
         let mut errs: Vec<f64> = inbox
             .iter()

@@ -2,7 +2,7 @@
 //!    (a WebSocket client subscribed to every channel), in alternating runs of the same
 //!    bench, medians and ratios (docs/src/guide/looking.md).
 
-use super::{stats, BenchArgs, Report};
+use super::{lateness_ratios, stats, BenchArgs, Report};
 use crate::live::{channels, ws, LiveArgs, LiveView};
 use crate::run::run_scheme;
 use crate::Failure;
@@ -88,22 +88,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         ));
         rows.push(serde_json::json!({ "live": live, "master_lateness_s": m, "slave_lateness_s": s, "frames": n, "loop": net.loop_timing }));
     }
-    // Medians over the runs of each kind, and with / without.
-    let median = |live: bool, side: &str, q: usize| -> f64 {
-        let v: Vec<f64> = rows.iter().filter(|r| r["live"] == live).filter_map(|r| r[side][q].as_f64()).collect();
-        runtime::stats::percentile(&runtime::stats::sorted_finite(v), 0.5)
-    };
-    let mut ratios = serde_json::Map::new();
-    for (side, q, name) in [
-        ("master_lateness_s", 0, "master p50"),
-        ("master_lateness_s", 1, "master p99"),
-        ("slave_lateness_s", 0, "slave p50"),
-        ("slave_lateness_s", 1, "slave p99"),
-    ] {
-        let (off, on) = (median(false, side, q), median(true, side, q));
-        report.say(format!("  {name}: {:.1} us without, {:.1} us with: ratio {:.2}", us(off), us(on), on / off));
-        ratios.insert(name.replace(' ', "_"), serde_json::json!({ "without_s": off, "with_s": on, "ratio": on / off }));
-    }
+    let ratios = lateness_ratios(report, &rows, "live", ("without", "with"));
     report.insert("live", serde_json::json!({ "runs": rows, "medians": ratios }));
     Ok(())
 }

@@ -4,7 +4,7 @@
 //!    a step takes; (b) loop lateness of master and slave at 1 kHz with each, in
 //!    alternating runs of the same bench, medians and ratios (docs/src/guide/long-sessions.md).
 
-use super::{median_time, stats, BenchArgs, Report};
+use super::{lateness_ratios, median_time, stats, BenchArgs, Report};
 use crate::run::run_scheme;
 use crate::Failure;
 use anyhow::anyhow;
@@ -118,24 +118,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
             serde_json::json!({ "lz4": lz4, "master_lateness_s": m, "slave_lateness_s": s, "slave_mcap_bytes": mcap }),
         );
     }
-    let median = |lz4: bool, side: &str, q: usize| -> f64 {
-        let v: Vec<f64> = runs.iter().filter(|r| r["lz4"] == lz4).filter_map(|r| r[side][q].as_f64()).collect();
-        runtime::stats::percentile(&runtime::stats::sorted_finite(v), 0.5)
-    };
-    let mut ratios = serde_json::Map::new();
-    for (side, q, name) in [
-        ("master_lateness_s", 0, "master p50"),
-        ("master_lateness_s", 1, "master p99"),
-        ("slave_lateness_s", 0, "slave p50"),
-        ("slave_lateness_s", 1, "slave p99"),
-    ] {
-        let (off, on) = (median(false, side, q), median(true, side, q));
-        // Below a microsecond a lateness is the clock's resolution, not a cost: no ratio.
-        let ratio = (off.max(on) >= 1e-6).then_some(on / off);
-        let said = ratio.map_or("no ratio, both under 1 us".into(), |r| format!("ratio {r:.2}"));
-        report.say(format!("  {name}: {:.1} us uncompressed, {:.1} us lz4: {said}", us(off), us(on)));
-        ratios.insert(name.replace(' ', "_"), serde_json::json!({ "none_s": off, "lz4_s": on, "ratio": ratio }));
-    }
+    let ratios = lateness_ratios(report, &runs, "lz4", ("uncompressed", "lz4"));
     report.insert("recording", serde_json::json!({ "writer": writer, "runs": runs, "medians": ratios }));
     Ok(())
 }

@@ -10,7 +10,29 @@ use common::Sample;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tests::{nominal_injected_delay_s, wait_until, Proc};
 use zenoh::Wait;
+
+/// Waits until `p` has ended (by `deadline`) and asserts that it succeeded.
+pub fn expect_success(p: &mut Proc, deadline: Instant) {
+    match p.wait_for(deadline.saturating_duration_since(Instant::now())) {
+        Some(st) => assert!(st.success(), "{} exited with {st}:\n{}", p.name, p.log_text()),
+        None => panic!("{} did not finish in time:\n{}", p.name, p.log_text()),
+    }
+}
+
+/// Waits (at most 20 s) until `p`'s log holds `text`.
+pub fn wait_for_log(p: &Proc, text: &str) {
+    wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
+}
+
+/// How many of a sender's `steps` samples, one every `step_s`, arrive by its last step
+/// under paper-nominal's channel.
+pub fn due(steps: u64, step_s: f64) -> u64 {
+    let end = (steps - 1) as f64 * step_s;
+    (0..steps).filter(|k| *k as f64 * step_s + nominal_injected_delay_s(*k as f64 * step_s) <= end).count() as u64
+}
 
 /// The position of every forged sample: far from anything the run reaches.
 pub const MARKER_X: f64 = 123.0;
