@@ -103,6 +103,25 @@ pub fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
 }
 
+/// A JSON number, or a panic naming what was there instead.
+pub fn number(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// What is off in one scheme's figures of summary.json (`e`): each error figure of the
+/// networked run (`rms_exm`, `max_exm`, `rms_exs`, `max_exs`) must be within 10 % of the
+/// simulation's of the same scenario and duration (`fidelity`, their ratios).
+pub fn fidelity_problems(name: &str, e: &serde_json::Value) -> Vec<String> {
+    let mut problems = Vec::new();
+    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
+        let ratio = number(&e["fidelity"][field]);
+        if !(0.9..=1.1).contains(&ratio) {
+            problems.push(format!("{name} {field}: networked/simulated = {ratio}"));
+        }
+    }
+    problems
+}
+
 /// Reads a side's meta.json.
 pub fn read_meta(path: &Path) -> Meta {
     runtime::report::read_json(path).unwrap_or_else(|e| panic!("{e:#}"))

@@ -98,12 +98,7 @@ fn delays_and_fidelity(name: &str, out: &Path, e: &serde_json::Value) -> Vec<Str
         }
     }
     eprintln!("{name}: fidelity {}", e["fidelity"]);
-    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
-        let ratio = f(&e["fidelity"][field]);
-        if !(0.9..=1.1).contains(&ratio) {
-            problems.push(format!("{name} {field}: networked/simulated = {ratio}"));
-        }
-    }
+    problems.extend(fidelity_problems(name, e));
     problems
 }
 

@@ -35,18 +35,6 @@ fn trace(out: &Path, side: &str) -> Vec<SideRow> {
     SideRow::read(&std::fs::read_to_string(&path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The networked errors are within 10 % of the simulation's (as in networked.rs).
-fn fidelity_problems(name: &str, e: &serde_json::Value) -> Vec<String> {
-    let mut problems = Vec::new();
-    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
-        let ratio = f(&e["fidelity"][field]);
-        if !(0.9..=1.1).contains(&ratio) {
-            problems.push(format!("{name} {field}: networked/simulated = {ratio}"));
-        }
-    }
-    problems
-}
-
 /// A run that went as planned. Asserted: teleop run ran it (exit 0, or 3 if degraded),
 /// both sides completed the master's length, and their traces end at its end. Returned
 /// as problems, because a machine starved by other work causes them too (a stall of

@@ -39,13 +39,7 @@ fn f(v: &serde_json::Value) -> f64 {
 /// (The 90th percentile, not the 99th: a VM stall of a few tens of ms delays every
 /// sample queued behind it, and that is the machine, not the runtime.)
 fn load_sensitive_problems(name: &str, e: &serde_json::Value) -> Vec<String> {
-    let mut problems = Vec::new();
-    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
-        let ratio = f(&e["fidelity"][field]);
-        if !(0.9..=1.1).contains(&ratio) {
-            problems.push(format!("{name} {field}: networked/simulated = {ratio}"));
-        }
-    }
+    let mut problems = fidelity_problems(name, e);
     for dir in ["m2s", "s2m"] {
         let d = &e["delay"][dir];
         if !(f(&d["samples"]) > 3000.0 && f(&d["err_p50_s"]).abs() < 0.002 && f(&d["err_p90_s"]) < 0.005) {

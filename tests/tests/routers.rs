@@ -32,13 +32,7 @@ fn f(v: &serde_json::Value) -> f64 {
 /// 90th percentile (each plus the lateness of the machine's own 1 ms sleeps at that
 /// quantile, `noise`), and at least what a transport costs (the router's hop is in it).
 fn problems(name: &str, e: &serde_json::Value, noise: &Noise) -> Vec<String> {
-    let mut p = Vec::new();
-    for field in ["rms_exm", "max_exm", "rms_exs", "max_exs"] {
-        let ratio = f(&e["fidelity"][field]);
-        if !(0.9..=1.1).contains(&ratio) {
-            p.push(format!("{name} {field}: networked/simulated = {ratio}"));
-        }
-    }
+    let mut p = fidelity_problems(name, e);
     for dir in ["m2s", "s2m"] {
         let d = &e["delay"][dir];
         let (p50, p90) = (f(&d["err_p50_s"]), f(&d["err_p90_s"]));
