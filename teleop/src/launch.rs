@@ -31,9 +31,55 @@ pub fn on_path(name: &str) -> Option<PathBuf> {
     std::env::split_paths(&path).map(|d| d.join(name)).find(|p| p.is_file())
 }
 
-/// A free TCP port on 127.0.0.1 (bound and released; the OS does not hand it out again soon).
+/// A free TCP port on 127.0.0.1 for a process to listen on: [`free_port_where`] a TCP
+/// listener binds.
 pub fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+    free_port_where(|port| std::net::TcpListener::bind(("127.0.0.1", port)).is_ok())
+}
+
+/// A free UDP port on 127.0.0.1 (for QUIC): [`free_port_where`] a UDP socket binds.
+pub fn free_udp_port() -> anyhow::Result<u16> {
+    free_port_where(|port| std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok())
+}
+
+/// A port that `binds` (bound and released), taken outside the kernel's ephemeral range
+/// (`/proc/sys/net/ipv4/ip_local_port_range`): the local ports of outgoing connections
+/// come from that range, so a port released there can be taken by some process's
+/// connection before the process meant to listen on it does. Each call of a process walks
+/// on from the last (from a start that differs between processes), so one process never
+/// hands out one port twice until it has gone round the range.
+pub fn free_port_where(binds: impl Fn(u16) -> bool) -> anyhow::Result<u16> {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::OnceLock;
+    static START: OnceLock<u32> = OnceLock::new();
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let (low, high) = outside_ephemeral();
+    let span = u32::from(high - low) + 1;
+    let start = *START.get_or_init(|| {
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+        std::process::id().wrapping_mul(2_654_435_761) ^ nanos
+    });
+    for _ in 0..span.min(4096) {
+        let port = low as u32 + start.wrapping_add(NEXT.fetch_add(1, Ordering::Relaxed)) % span;
+        if binds(port as u16) {
+            return Ok(port as u16);
+        }
+    }
+    anyhow::bail!("no free port on 127.0.0.1 in {low}..={high}")
+}
+
+/// The ports below the ephemeral range (from 10000), or above it when it starts too low
+/// to leave a thousand below.
+fn outside_ephemeral() -> (u16, u16) {
+    let range = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range").ok().and_then(|t| {
+        let mut n = t.split_whitespace().map(|w| w.parse::<u16>().ok());
+        Some((n.next()??, n.next()??))
+    });
+    match range {
+        Some((low, _)) if low > 11_000 => (10_000, low - 1),
+        Some((_, high)) if high < 64_000 => (high + 1, 65_535),
+        _ => (20_000, 29_999),
+    }
 }
 
 /// How to start a run's processes, besides the scenario: faults to inject and
@@ -301,4 +347,27 @@ pub(crate) fn parse_clock_offset(text: &str) -> Result<(String, f64), String> {
         return Err(format!("`{seconds}` is not a number of seconds"));
     }
     Ok((role, seconds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn free_ports_are_outside_the_ephemeral_range_distinct_and_bindable() {
+        let (low, high) = outside_ephemeral();
+        let ports: Vec<u16> = (0..50).map(|_| free_port().unwrap()).collect();
+        let mut distinct = ports.clone();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(distinct.len(), ports.len(), "{ports:?}");
+        for p in ports {
+            assert!((low..=high).contains(&p), "{p} outside {low}..={high}");
+            std::net::TcpListener::bind(("127.0.0.1", p)).unwrap();
+        }
+        // A port that does not bind is passed over; none binding is an error.
+        let taken = free_port().unwrap();
+        assert_ne!(free_port_where(|p| p != taken).unwrap(), taken);
+        assert!(free_port_where(|_| false).unwrap_err().to_string().contains("no free port"));
+    }
 }

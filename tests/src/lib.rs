@@ -54,9 +54,14 @@ pub fn nominal_injected_delay_s(stamp_s: f64) -> f64 {
     (channel.release_ns(stamp_ns) - stamp_ns) as f64 * 1e-9
 }
 
-/// A free TCP port on 127.0.0.1.
+/// A free TCP port on 127.0.0.1, outside the ephemeral range ([`teleop::launch::free_port`]).
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port")
+    teleop::launch::free_port().expect("a free port")
+}
+
+/// A free UDP port on 127.0.0.1 (for QUIC), outside the ephemeral range.
+pub fn free_udp_port() -> u16 {
+    teleop::launch::free_udp_port().expect("a free UDP port")
 }
 
 pub fn endpoint(port: u16) -> String {

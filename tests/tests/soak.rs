@@ -35,7 +35,7 @@ fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
 
 fn free_port_for(transport: &str) -> u16 {
     if transport == "quic" {
-        std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).unwrap()
+        tests::free_udp_port()
     } else {
         free_port()
     }

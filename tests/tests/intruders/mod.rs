@@ -50,7 +50,7 @@ pub fn now_ns() -> i64 {
 /// A free port for `transport`: UDP for QUIC, TCP for TLS.
 pub fn free_port_for(transport: &str) -> u16 {
     if transport == "quic" {
-        std::net::UdpSocket::bind("127.0.0.1:0").and_then(|s| s.local_addr()).map(|a| a.port()).unwrap()
+        tests::free_udp_port()
     } else {
         tests::free_port()
     }
