@@ -67,20 +67,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     assert!(status.success(), "teleop pki failed: {log}");
     let cfg = |role: &str| pki.join(format!("{role}.json5"));
 
-    let scen = scenario("paper-nominal.toml").display().to_string();
-    let args = |role: &str, duration: bool| {
-        let mut a = vec![scen.clone(), s("--run"), s(RUN), s("--out"), out(role).display().to_string()];
-        a.extend([s("--handshake-timeout"), s("20"), s("--zenoh-config"), cfg(role).display().to_string()]);
-        if duration {
-            a.extend([s("--duration"), DURATION_S.to_string(), s("--step"), STEP_S.to_string()]);
-        }
-        a
-    };
-    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
-    wait_for_log(&emulator, "channel emulator waiting");
-    let mut slave = spawn("slave", &bin("slave"), &args("slave", true), logs);
-    wait_for_log(&slave, "slave waiting for its peers");
-    let mut master = spawn("master", &bin("master"), &args("master", true), logs);
+    let [mut emulator, mut slave, mut master] = start_run(logs, &pki, RUN, (DURATION_S, STEP_S));
 
     eprintln!("{transport}: pki and processes started after {:.1} s", t0.elapsed().as_secs_f64());
     let ca = load_ca(&pki);

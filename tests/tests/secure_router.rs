@@ -37,7 +37,6 @@ mod intruders;
 use common::output::{InboxRow, Record, SideRow};
 use common::wire::{Message, Role};
 use intruders::*;
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tests::router::{zenohd, Router};
@@ -118,20 +117,7 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
     let desk = Router::start("desk", &zenohd, &[s("env"), s("RUST_LOG=info")], &text("desk"), logs);
     let lab = Router::start("lab", &zenohd, &[s("env"), s(TRACE_ACL)], &text("lab"), logs);
 
-    let scen = scenario("paper-nominal.toml").display().to_string();
-    let args = |role: &str, duration: bool| {
-        let mut a = vec![scen.clone(), s("--run"), s(RUN), s("--out"), out(role).display().to_string()];
-        a.extend([s("--handshake-timeout"), s("20"), s("--zenoh-config"), cfg(role).display().to_string()]);
-        if duration {
-            a.extend([s("--duration"), DURATION_S.to_string(), s("--step"), STEP_S.to_string()]);
-        }
-        a
-    };
-    let mut emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), logs);
-    wait_for_log(&emulator, "channel emulator waiting");
-    let mut slave = spawn("slave", &bin("slave"), &args("slave", true), logs);
-    wait_for_log(&slave, "slave waiting for its peers");
-    let mut master = spawn("master", &bin("master"), &args("master", true), logs);
+    let [mut emulator, mut slave, mut master] = start_run(logs, &pki, RUN, (DURATION_S, STEP_S));
     eprintln!("routers and processes started after {:.1} s", t0.elapsed().as_secs_f64());
 
     let ca = load_ca(&pki);
@@ -332,7 +318,7 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
     // carries both directions' releases.
     let (allow_p50, allow_p90) = (0.005 + transit_p90, 0.050 + transit_p90);
     let sim = {
-        let mut sc = common::scenario::Scenario::load(Path::new(&scen)).unwrap();
+        let mut sc = common::scenario::Scenario::load(&scenario("paper-nominal.toml")).unwrap();
         sc.set_timing(DURATION_S, STEP_S).unwrap();
         common::sim::simulate(&sc, &[common::scheme::Scheme::PROPOSED])
     };

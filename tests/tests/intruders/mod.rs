@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tests::{nominal_injected_delay_s, wait_until, Proc};
+use tests::{bin, nominal_injected_delay_s, scenario, spawn, wait_until, Proc};
 use zenoh::Wait;
 
 /// Waits until `p` has ended (by `deadline`) and asserts that it succeeded.
@@ -25,6 +25,28 @@ pub fn expect_success(p: &mut Proc, deadline: Instant) {
 /// Waits (at most 20 s) until `p`'s log holds `text`.
 pub fn wait_for_log(p: &Proc, text: &str) {
     wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
+}
+
+/// Starts emulator, slave and master of `run` (paper-nominal, `duration_s` at `step_s`)
+/// in `dir` (each its output folder `dir/<role>` and its log), each with its generated
+/// configuration `<pki>/<role>.json5`, each once the one before waits for its peers.
+pub fn start_run(dir: &Path, pki: &Path, run: &str, (duration_s, step_s): (f64, f64)) -> [Proc; 3] {
+    let scen = scenario("paper-nominal.toml").display().to_string();
+    let args = |role: &str, duration: bool| {
+        let out = dir.join(role).display().to_string();
+        let mut a = vec![scen.clone(), "--run".into(), run.into(), "--out".into(), out, "--handshake-timeout".into()];
+        a.extend(["20".into(), "--zenoh-config".into(), pki.join(format!("{role}.json5")).display().to_string()]);
+        if duration {
+            a.extend(["--duration".into(), duration_s.to_string(), "--step".into(), step_s.to_string()]);
+        }
+        a
+    };
+    let emulator = spawn("emulator", &bin("channel-emulator"), &args("emulator", false), dir);
+    wait_for_log(&emulator, "channel emulator waiting");
+    let slave = spawn("slave", &bin("slave"), &args("slave", true), dir);
+    wait_for_log(&slave, "slave waiting for its peers");
+    let master = spawn("master", &bin("master"), &args("master", true), dir);
+    [emulator, slave, master]
 }
 
 /// How many of a sender's `steps` samples, one every `step_s`, arrive by its last step
