@@ -129,7 +129,7 @@ pub struct TraceMcap {
 impl TraceMcap {
     /// Creates `path`; the sides' joints are named `names` on the JointState topics.
     pub fn create(path: &Path, names: JointNames) -> anyhow::Result<Self> {
-        let f = McapFile::create(path)?.compressed(Compression::Lz4);
+        let f = McapFile::create(path)?.compressed(Compression::default());
         Ok(Self { path: path.to_path_buf(), f, messages: 0, names, joints: Vec::new(), step: Default::default() })
     }
 
@@ -377,7 +377,7 @@ fn other_joint_traces(dir: &Path) -> anyhow::Result<Vec<Vec<TraceRow>>> {
 /// its scenario and meta.json attached.
 fn write_side(out: &Path, rec: &SideRecord, dir: &Path, names: Vec<String>) -> anyhow::Result<u64> {
     let cannot = || format!("cannot write {}", out.display());
-    let mut f = McapFile::create(out)?.compressed(Compression::Lz4);
+    let mut f = McapFile::create(out)?.compressed(Compression::default());
     let messages = put_side(&mut f, &format!("/{}", rec.role), rec, names).with_context(cannot)?;
     let files = [("scenario.toml", "application/toml"), ("meta.json", "application/json")];
     for (name, media, data) in files.iter().filter_map(|(n, m)| attachment(&dir.join(n), m)) {

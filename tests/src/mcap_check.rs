@@ -22,8 +22,8 @@ pub const TRACE_TOPICS: [&str; 11] = [
     "slave/energy",
     "channel/energy",
 ];
-/// The topics of a side's trace under `/<role>/`.
-pub const SIDE_TOPICS: [&str; 7] = ["plant", "predictor", "delay", "safe", "loop", "device", "energy"];
+/// The topics of a side's trace under `/<role>/`: one, the row.
+pub const SIDE_TOPICS: [&str; 1] = ["trace"];
 
 /// A CSV file as its header and rows of cells (the files here are never quoted).
 pub fn cells(text: &str) -> (Vec<String>, Vec<Vec<String>>) {
@@ -176,6 +176,20 @@ pub fn side_joint_steps(trace_csv: &str) -> Vec<JointStep> {
     steps
 }
 
+/// The steps of a side's own recording (one piece, from its first step) that have a
+/// JointState: the first at or after each multiple of 10 ms of run time.
+pub fn every_10_ms(steps: &[JointStep]) -> Vec<JointStep> {
+    let mut next = 0;
+    let mut kept = Vec::new();
+    for step in steps {
+        if kept.is_empty() || step.0 >= next {
+            next = (step.0 / 10_000_000 + 1) * 10_000_000;
+            kept.push(step.clone());
+        }
+    }
+    kept
+}
+
 /// Checks the `sensor_msgs/msg/JointState` topic `topic` against `steps`: one message a
 /// step at its log time, stamped with it, every joint named `names[j]` with the CSV's
 /// position, velocity and effort bit for bit. Returns the values compared.
@@ -204,8 +218,8 @@ pub fn check_joint_states(r: &McapRead, topic: &str, names: &[&str], steps: &[Jo
     compared
 }
 
-/// Validates a whole MCAP file with the `mcap` crate's linear reader (with the runtime's
-/// `lz4` decompressor): every chunk's CRC of its decompressed records, the data
+/// Validates a whole MCAP file with the `mcap` crate's linear reader (with its own
+/// `zstd` decoder and the runtime's `lz4` decompressor): every chunk's CRC of its decompressed records, the data
 /// section's and the summary's CRCs, nothing after the end magic; and its summary's
 /// chunk indexes, each of compression `compression`. Returns the number of messages;
 /// panics naming what is wrong.

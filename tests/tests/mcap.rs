@@ -181,10 +181,11 @@ fn sim_of_two_joints_has_both_in_one_joint_state_a_step() {
 }
 
 /// `teleop run` of the two-link arm: the joined trace.mcap's JointState topics (the
-/// run's, from its trace CSVs, and each side's own record) and each side's own
-/// trace.mcap hold one message a step with both joints, equal to the CSVs bit for bit.
+/// run's, from its trace CSVs, and each side's own record) hold one message a step with
+/// both joints, each side's own trace.mcap one every 10 ms, equal to the CSVs bit for
+/// bit.
 #[test]
-fn run_of_two_joints_records_both_in_one_joint_state_a_step() {
+fn run_of_two_joints_records_both_in_one_joint_state() {
     let _one = exclusive();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("net");
@@ -206,7 +207,8 @@ fn run_of_two_joints_records_both_in_one_joint_state_a_step() {
         let topic = format!("/proposed/sides/{role}/joint_states");
         tests::mcap_check::check_joint_states(&joined, &topic, &names, &steps);
         let own = read_file(&out.join("proposed").join(role).join("trace.mcap"));
-        let n = tests::mcap_check::check_joint_states(&own, &format!("/{role}/joint_states"), &names, &steps);
+        let own_steps = tests::mcap_check::every_10_ms(&steps);
+        let n = tests::mcap_check::check_joint_states(&own, &format!("/{role}/joint_states"), &names, &own_steps);
         eprintln!("{role}: {n} joint values of its trace.mcap equal to its trace.csv");
     }
 }
@@ -264,12 +266,12 @@ fn a_killed_side_leaves_an_mcap_readable_to_its_last_chunk_and_rejoins_into_the_
     assert!(torn.torn.is_some(), "a killed writer leaves no footer: {:?}", torn.torn);
     let trace = text(&run.out("slave").join("trace.csv"));
     let (header, rows) = cells(&trace);
-    let plant = &torn.topics["/slave/plant"].messages;
-    eprintln!("killed: {} rows in trace.csv, {} on /slave/plant in the torn trace.mcap", csv_rows, plant.len());
-    // 200 ms of flush interval plus a 256 KiB chunk (about 250 rows of all topics).
+    let recorded = &torn.topics["/slave/trace"].messages;
+    eprintln!("killed: {} rows in trace.csv, {} on /slave/trace in the torn trace.mcap", csv_rows, recorded.len());
+    // 200 ms of flush interval plus a 256 KiB chunk (about 550 rows of all topics).
     // (The two writer threads race by a row or so: the CSV one flushes every burst.)
-    assert!(plant.len() + 700 >= csv_rows && plant.len() <= csv_rows + 5, "{} of {csv_rows}", plant.len());
-    let head: Vec<&Vec<String>> = rows.iter().take(plant.len()).collect();
+    assert!(recorded.len() + 700 >= csv_rows && recorded.len() <= csv_rows + 5, "{} of {csv_rows}", recorded.len());
+    let head: Vec<&Vec<String>> = rows.iter().take(recorded.len()).collect();
     let t = header.iter().position(|h| h == "t_s").unwrap();
     for name in tests::mcap_check::SIDE_TOPICS {
         let topic = &torn.topics[&format!("/slave/{name}")];
@@ -290,7 +292,7 @@ fn a_killed_side_leaves_an_mcap_readable_to_its_last_chunk_and_rejoins_into_the_
     }
     let second = read_file(&run.out("slave").join("trace.2.mcap"));
     assert_eq!(second.torn, None);
-    let rejoined = &second.topics["/slave/plant"].messages;
+    let rejoined = &second.topics["/slave/trace"].messages;
     let first_s = rejoined.first().map_or(0.0, |m| m.0 as f64 * 1e-9);
     assert!(first_s > 2.0 && rejoined.last().is_some_and(|m| m.0 == 6_000_000_000), "{first_s} s ..");
     // `teleop export` of the side's folder joins both parts from the CSV files.

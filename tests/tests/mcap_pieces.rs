@@ -92,12 +92,12 @@ fn mcap_alone_in_pieces_of_a_second_holds_every_step_once_and_replays_exactly() 
         let mut messages = 0;
         for (k, (n, path)) in list.iter().enumerate() {
             let bytes = std::fs::read(path).unwrap();
-            messages += validate(&bytes, "lz4", &path.display().to_string());
+            messages += validate(&bytes, "zstd", &path.display().to_string());
             let r = runtime::mcap::read(&bytes).unwrap();
             assert_eq!(r.torn, None, "{}", path.display());
             assert_eq!(r.metadata[0].1["piece"], n.to_string());
             assert_eq!(r.attachments[0].0, "scenario.toml");
-            let plant = &r.topics[&format!("/{role}/plant")].messages;
+            let plant = &r.topics[&format!("/{role}/trace")].messages;
             let (first, last) = (plant[0].0, plant[plant.len() - 1].0);
             let (from, to) = (k as u64 * 1_000_000_000, (k as u64 + 1) * 1_000_000_000);
             assert!(first == from && last < to, "{}: {first}..{last} ns", path.display());
@@ -112,8 +112,10 @@ fn mcap_alone_in_pieces_of_a_second_holds_every_step_once_and_replays_exactly() 
         assert_eq!(m.rows_written as usize, rec.trace.len() + rec.inbox.len());
         assert_eq!(meta.recording.mcap_pieces, names);
         assert_eq!(meta.recording.trace.rows_written, 0);
-        // Every row's messages: seven topics, the JointState, and the inbox.
-        assert_eq!(messages, rec.trace.len() * 8 + rec.inbox.len());
+        // Every row's message, the inbox's, and a JointState every 10 steps (each piece
+        // starts at a multiple of 10 ms).
+        let joint_states = rec.trace.iter().filter(|r| step(r) % 10 == 0).count();
+        assert_eq!(messages, rec.trace.len() + joint_states + rec.inbox.len());
         let log = replay(&d, run.dir.path());
         assert!(log.contains("replayed 4001 recorded steps"), "{log}");
         eprintln!(
@@ -157,7 +159,7 @@ fn a_side_recording_mcap_alone_rejoins_from_its_pieces_and_replays_exactly() {
     assert!((b.x - last_x).abs() < 1e-3, "resumed at {} rad, last recorded {last_x} rad", b.x);
     assert_eq!(rec.trace.last().map(step), Some(6000));
     for (k, (_, p)) in pieces::list(&d).iter().enumerate().filter(|(k, _)| *k != 2) {
-        validate(&std::fs::read(p).unwrap(), "lz4", &format!("piece {}", k + 1));
+        validate(&std::fs::read(p).unwrap(), "zstd", &format!("piece {}", k + 1));
     }
     let log = replay(&d, run.dir.path());
     assert!(log.contains("rejoined 1 time(s)"), "{log}");

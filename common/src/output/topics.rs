@@ -195,17 +195,13 @@ impl Topics for TraceRow {
 }
 
 impl Topics for SideRow {
-    const TOPICS: &'static [Topic<Self>] = &[
-        topic!(SideRow, "plant", "teleop/msg/SidePlant"; F64 x, F64 v, F64 force, F64 u, U32 joint),
-        topic!(SideRow, "predictor", "teleop/msg/SideCopy"; F64 xmhat, F64 vmhat, F64 xshat, F64 vshat),
-        topic!(SideRow, "delay", "teleop/msg/SideDelay";
-            F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s),
-        topic!(SideRow, "safe", "teleop/msg/SideSafe"; Bool safe, U32 epoch),
-        topic!(SideRow, "loop", "teleop/msg/SideLoop";
-            F64 lateness_s, F64 compute_s, F64 clock_offset_s, F64 clock_offset_err_s),
-        topic!(SideRow, "device", "teleop/msg/SideDevice"; F64 device_age_s, Bool device_fault),
-        topic!(SideRow, "energy", "teleop/msg/SideEnergy"; F64 port_v, F64 port_f, F64 power, F64 e_in, F64 e_out),
-    ];
+    /// One topic, the CSV row: a side writes one message a joint a step, so that the
+    /// messages, each indexed in the file, stay few.
+    const TOPICS: &'static [Topic<Self>] = &[topic!(SideRow, "trace", "teleop/msg/SideTrace";
+        F64 x, F64 v, F64 force, F64 u, F64 xmhat, F64 vmhat, F64 xshat, F64 vshat,
+        F64 age_in_s, F64 that_m2s_s, F64 that_s2m_s, F64 measured_delay_s, F64 lateness_s, F64 compute_s,
+        Bool safe, U32 epoch, F64 clock_offset_s, F64 clock_offset_err_s, F64 device_age_s, Bool device_fault,
+        F64 port_v, F64 port_f, F64 power, F64 e_in, F64 e_out, U32 joint)];
     fn log_time_ns(&self) -> i64 {
         ns_of(self.t_s)
     }
@@ -326,26 +322,39 @@ mod tests {
         assert_eq!(unrecorded_columns::<ReleaseRow>(), Vec::<&str>::new());
     }
 
-    /// The bytes of a `SideSafe` message, derived by hand from XCDR1: the header, a bool
-    /// (1 byte), 3 bytes of padding to the uint32's alignment, the uint32 little-endian.
+    /// The bytes of a `SideTrace` message, derived by hand from XCDR1: the header, then
+    /// each field at its size's alignment, counted from the end of the header: the first
+    /// bool (1 byte) is followed by 3 bytes of padding to the uint32's alignment, the
+    /// second by 7 to the next float64's; numbers are little-endian.
     #[test]
     fn cdr_bytes_are_xcdr1_little_endian() {
-        let row = SideRow { safe: true, epoch: 0x0102_0304, ..SideRow::default() };
-        let topic = SideRow::TOPICS.iter().find(|t| t.name == "safe").unwrap();
+        let row = SideRow {
+            x: 1.5,
+            v: -0.25,
+            force: f64::NAN,
+            u: 1e-300,
+            safe: true,
+            epoch: 0x0102_0304,
+            device_fault: true,
+            joint: 7,
+            ..SideRow::default()
+        };
+        let topic = &SideRow::TOPICS[0];
         let mut out = Vec::new();
         topic.encode(&row, &mut out);
-        assert_eq!(out, [0, 1, 0, 0, 1, 0, 0, 0, 4, 3, 2, 1]);
-        assert_eq!(topic.schema_text(), "bool safe\nuint32 epoch\n");
-        let plant = &SideRow::TOPICS[0];
-        let row = SideRow { x: 1.5, v: -0.25, force: f64::NAN, u: 1e-300, ..SideRow::default() };
-        out.clear();
-        plant.encode(&row, &mut out);
         let mut want = vec![0, 1, 0, 0];
         for v in [1.5f64, -0.25, f64::NAN, 1e-300] {
             want.extend(v.to_le_bytes());
         }
-        want.extend(0u32.to_le_bytes()); // joint
+        want.extend([0; 10 * 8]); // xmhat .. compute_s
+        want.extend([1, 0, 0, 0, 4, 3, 2, 1]); // safe, padding, epoch
+        want.extend([0; 3 * 8]); // clock_offset_s, clock_offset_err_s, device_age_s
+        want.extend([1, 0, 0, 0, 0, 0, 0, 0]); // device_fault, padding
+        want.extend([0; 5 * 8]); // port_v .. e_out
+        want.extend(7u32.to_le_bytes()); // joint
         assert_eq!(out, want);
+        assert!(topic.schema_text().starts_with("float64 x\nfloat64 v\n"), "{}", topic.schema_text());
+        assert!(topic.schema_text().contains("\nbool safe\nuint32 epoch\n"), "{}", topic.schema_text());
     }
 
     /// The `cdr` crate's encoding of a topic's fields: the reference for [`Topic::encode`].

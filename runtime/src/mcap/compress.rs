@@ -1,28 +1,32 @@
-//! Chunk compression: [`Compression`] (the MCAP specification's `""` or `lz4`), the
-//! writer's LZ4 frame ([`lz4_frame`]) and [`Lz4Frames`], the `lz4` decompressor that the
-//! `mcap` crate's streaming readers take (the crate is built without its own, C-backed
-//! ones).
+//! Chunk compression: [`Compression`] (the MCAP specification's `""`, `zstd` or `lz4`),
+//! the writer's frames ([`zstd_frame`], [`lz4_frame`]) and [`Lz4Frames`], the `lz4`
+//! decompressor that the `mcap` crate's streaming readers take (the crate is built with
+//! its own zstd decoder only).
 
 use mcap::sans_io::decompressor::{DecompressResult, Decompressor};
 use mcap::{McapError, McapResult};
 use std::io::{Read, Write};
 
-/// How a file's chunks are compressed (`--mcap-compression none|lz4`).
+/// How a file's chunks are compressed (`--mcap-compression zstd|lz4|none`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Compression {
+    /// One Zstandard frame per chunk (RFC 8878), at libzstd's default level:
+    /// `compression` is `zstd`.
+    #[default]
+    Zstd,
+    /// One LZ4 frame per chunk (the LZ4 frame format): `compression` is `lz4`.
+    Lz4,
     /// The records as they are: the chunk's `compression` is `""`.
     None,
-    /// One LZ4 frame per chunk (the LZ4 frame format): `compression` is `lz4`.
-    #[default]
-    Lz4,
 }
 
 impl Compression {
     /// The chunk's `compression` field.
     pub fn name(self) -> &'static str {
         match self {
-            Compression::None => "",
+            Compression::Zstd => "zstd",
             Compression::Lz4 => "lz4",
+            Compression::None => "",
         }
     }
 }
@@ -40,6 +44,14 @@ pub(super) fn lz4_frame(records: &[u8], out: &mut Vec<u8>) -> std::io::Result<()
     let mut encoder = lz4_flex::frame::FrameEncoder::with_frame_info(info, out);
     encoder.write_all(records)?;
     encoder.finish().map_err(std::io::Error::other)?;
+    Ok(())
+}
+
+/// Appends `records` to `out` as one Zstandard frame at libzstd's default level, its
+/// content size in the frame header, without a checksum (the chunk's CRC covers the
+/// records).
+pub(super) fn zstd_frame(records: &[u8], out: &mut Vec<u8>) -> std::io::Result<()> {
+    out.extend_from_slice(&zstd::bulk::compress(records, zstd::DEFAULT_COMPRESSION_LEVEL)?);
     Ok(())
 }
 

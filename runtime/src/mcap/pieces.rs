@@ -69,8 +69,7 @@ pub struct SideRows {
 }
 
 /// Reads every piece of side `role` in `out` in order: the rows of the `/<role>/`
-/// topics ([`SideRow`]'s, whose messages of one row come together, and the inbox), each
-/// row equal to its CSV row bit for bit. A torn piece is read up to its last complete
+/// topics ([`SideRow`]'s and the inbox, a message a row), each row equal to its CSV row bit for bit. A torn piece is read up to its last complete
 /// chunk. Errors name the piece.
 pub fn read_side(out: &Path, role: &str) -> anyhow::Result<SideRows> {
     let mut rows = SideRows::default();
@@ -108,9 +107,6 @@ struct Assembler {
     prefix: String,
     side_columns: HashMap<&'static str, usize>,
     inbox_columns: HashMap<&'static str, usize>,
-    /// The row being gathered and the next of its topics expected.
-    cells: Vec<String>,
-    next_topic: usize,
     trace_lines: String,
     inbox_lines: String,
 }
@@ -122,8 +118,6 @@ impl Assembler {
             prefix: format!("/{role}/"),
             side_columns: columns(SideRow::columns()),
             inbox_columns: columns(InboxRow::columns()),
-            cells: vec![String::new(); SideRow::columns().len()],
-            next_topic: 0,
             trace_lines: String::new(),
             inbox_lines: String::new(),
         }
@@ -143,23 +137,18 @@ impl Assembler {
             self.inbox_lines.push('\n');
             return Ok(());
         }
-        let Some(k) = SideRow::TOPICS.iter().position(|t| t.name == name) else { return Ok(()) };
-        anyhow::ensure!(k == self.next_topic, "{topic} at {log_time_ns} ns: a row's topics out of order");
-        if k == 0 {
-            self.cells.iter_mut().for_each(String::clear);
-            self.cells[self.side_columns["t_s"]] = (log_time_ns as f64 * 1e-9).to_string();
+        if name != SideRow::TOPICS[0].name {
+            return Ok(());
         }
-        put(&mut self.cells, &self.side_columns, fields()?, topic)?;
-        self.next_topic = (k + 1) % SideRow::TOPICS.len();
-        if self.next_topic == 0 {
-            self.trace_lines.push_str(&self.cells.join(","));
-            self.trace_lines.push('\n');
-        }
+        let mut cells = vec![String::new(); self.side_columns.len()];
+        cells[self.side_columns["t_s"]] = (log_time_ns as f64 * 1e-9).to_string();
+        put(&mut cells, &self.side_columns, fields()?, topic)?;
+        self.trace_lines.push_str(&cells.join(","));
+        self.trace_lines.push('\n');
         Ok(())
     }
 
-    /// The rows gathered: complete rows only (a torn file ends on a whole chunk, which
-    /// holds whole rows).
+    /// The rows gathered (a torn file is read up to its last whole chunk).
     fn finish(self) -> anyhow::Result<(Vec<SideRow>, Vec<InboxRow>)> {
         let trace = SideRow::read_rows(&self.trace_lines, 1).map_err(|e| anyhow!("trace row {}: {}", e.line, e.why))?;
         let inbox =
@@ -278,7 +267,8 @@ fn chunk_records(body: &[u8]) -> anyhow::Result<Vec<u8>> {
             }
             out
         }
-        other => anyhow::bail!("chunk compression `{other}`: this reader knows none and lz4"),
+        "zstd" => zstd::bulk::decompress(&data, size)?,
+        other => anyhow::bail!("chunk compression `{other}`: this reader knows none, zstd and lz4"),
     };
     let crc = crc32fast::hash(&records);
     anyhow::ensure!(

@@ -20,12 +20,13 @@ fn rows_read_back_on_their_topics_with_attachments_and_metadata() {
     let bytes = f.finish().unwrap().into_inner();
     let r = read(&bytes).unwrap();
     assert_eq!(r.torn, None);
-    let safe = &r.topics["/master/safe"];
-    assert_eq!((safe.schema_name.as_str(), safe.schema_encoding.as_str()), ("teleop/msg/SideSafe", "ros2msg"));
-    assert_eq!(safe.message_encoding, "cdr");
-    let times: Vec<u64> = safe.messages.iter().map(|m| m.0).collect();
+    let side = &r.topics["/master/trace"];
+    assert_eq!((side.schema_name.as_str(), side.schema_encoding.as_str()), ("teleop/msg/SideTrace", "ros2msg"));
+    assert_eq!(side.message_encoding, "cdr");
+    let times: Vec<u64> = side.messages.iter().map(|m| m.0).collect();
     assert_eq!(times, [0, 1_000_000, 2_000_000]);
-    assert_eq!(safe.messages[1].1[1], ("epoch".to_string(), common::output::topics::Value::U32(1)));
+    let epoch = side.messages[1].1.iter().find(|(name, _)| name == "epoch");
+    assert_eq!(epoch, Some(&("epoch".to_string(), common::output::topics::Value::U32(1))));
     assert_eq!(r.topics["/proposed/master/plant"].messages.len(), 1);
     assert_eq!(r.attachments, vec![("scenario.toml".into(), "application/toml".into(), b"name = \"x\"".to_vec())]);
     assert_eq!(r.metadata[0].1["scheme"], "proposed");
@@ -96,8 +97,8 @@ fn the_crates_readers_validate_and_index_our_files() {
     }
     assert_eq!(indexed, 2 * per_side);
     let whole = read(&bytes).unwrap();
-    assert_eq!(whole.topics["/slave/plant"].messages.len(), n as usize);
-    assert!(whole.topics["/never/plant"].messages.is_empty());
+    assert_eq!(whole.topics["/slave/trace"].messages.len(), n as usize);
+    assert!(whole.topics["/never/trace"].messages.is_empty());
 }
 
 #[test]
@@ -111,7 +112,7 @@ fn a_torn_file_reads_up_to_the_cut() {
         f.write("/slave", &side_row(k)).unwrap();
     }
     let whole = f.finish().unwrap().into_inner();
-    assert_eq!(read(&whole).unwrap().topics["/slave/plant"].messages.len(), 20);
+    assert_eq!(read(&whole).unwrap().topics["/slave/trace"].messages.len(), 20);
     // Cut anywhere: the file reads without an error and says it is torn, with every
     // message before the cut (a chunk is uncompressed: its complete records read
     // before the chunk is closed); the first chunk's ten rows whole while its
@@ -120,7 +121,7 @@ fn a_torn_file_reads_up_to_the_cut() {
     for len in (16..whole.len()).step_by(7) {
         let r = read(&whole[..len]).unwrap();
         assert!(r.torn.is_some(), "cut at {len}");
-        counts.push(r.topics.get("/slave/plant").map_or(0, |t| t.messages.len()));
+        counts.push(r.topics.get("/slave/trace").map_or(0, |t| t.messages.len()));
     }
     assert!(counts.windows(2).all(|w| w[0] <= w[1]) && counts.iter().all(|&n| n <= 20), "{counts:?}");
     assert!(counts.iter().filter(|&&n| n == 10).count() >= 10, "{counts:?}");
@@ -201,7 +202,7 @@ fn a_steps_joints_are_one_joint_state_with_the_rows_values() {
             "effort[1]=NaN",
         ]
     );
-    assert_eq!(r.topics["/slave/plant"].messages.len(), rows.len());
+    assert_eq!(r.topics["/slave/trace"].messages.len(), rows.len());
 }
 
 /// A raw channel declared twice is one channel; its messages are in the summary's
@@ -261,12 +262,19 @@ fn a_joint_state_is_xcdr1_as_ros_2_writes_it() {
     assert_eq!(m.log_time, 1_000_000_002);
 }
 
-/// A file of lz4 chunks: the `mcap` crate's validating reader, with our decompressor,
-/// checks every chunk's CRC of its decompressed records and the data and summary
-/// sections' CRCs; the chunk indexes say `lz4` with both sizes; our reader reads every
-/// message the uncompressed file has; a wrong chunk CRC is caught.
+/// A file of zstd or of lz4 chunks: the `mcap` crate's validating reader, with its zstd
+/// decoder and our lz4 decompressor, checks every chunk's CRC of its decompressed records
+/// and the data and summary sections' CRCs; the chunk indexes say `zstd` or `lz4` with
+/// both sizes; our reader reads every message the uncompressed file has; a wrong chunk
+/// CRC is caught.
 #[test]
-fn lz4_chunks_read_back_with_every_crc_checked() {
+fn compressed_chunks_read_back_with_every_crc_checked() {
+    for compression in [Compression::Zstd, Compression::Lz4] {
+        compressed_chunks_read_back(compression);
+    }
+}
+
+fn compressed_chunks_read_back(compression: Compression) {
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
     let write = |compression: Compression| {
         let mut f = McapFile::new(std::io::Cursor::new(Vec::new())).unwrap().compressed(compression);
@@ -276,7 +284,7 @@ fn lz4_chunks_read_back_with_every_crc_checked() {
         }
         f.finish().unwrap().into_inner()
     };
-    let (packed, plain) = (write(Compression::Lz4), write(Compression::None));
+    let (packed, plain) = (write(compression), write(Compression::None));
     assert!(packed.len() * 2 < plain.len(), "{} bytes against {}", packed.len(), plain.len());
     let validate = |bytes: &[u8]| -> Result<usize, mcap::McapError> {
         let options = LinearReaderOptions::default()
@@ -304,7 +312,7 @@ fn lz4_chunks_read_back_with_every_crc_checked() {
     let summary = mcap::Summary::read(&packed).unwrap().expect("a summary");
     assert!(summary.chunk_indexes.len() > 1);
     for c in &summary.chunk_indexes {
-        assert_eq!(c.compression, "lz4");
+        assert_eq!(c.compression, compression.name());
         assert!(c.compressed_size < c.uncompressed_size, "{c:?}");
     }
     let texts = |r: McapRead| -> Vec<(String, Vec<(u64, String)>)> {
@@ -322,5 +330,5 @@ fn lz4_chunks_read_back_with_every_crc_checked() {
     assert!(validate(&bad).unwrap_err().to_string().contains("CRC"), "{:?}", validate(&bad));
     let torn = read(&bad).unwrap();
     assert!(torn.torn.as_deref().is_some_and(|t| t.contains("CRC")), "{:?}", torn.torn);
-    assert!(torn.topics.get("/master/plant").is_none_or(|t| t.messages.is_empty()));
+    assert!(torn.topics.get("/master/trace").is_none_or(|t| t.messages.is_empty()));
 }

@@ -1,6 +1,6 @@
 //! The writer: MCAP records built by hand into the open chunk and the file.
 
-use super::compress::{lz4_frame, Compression};
+use super::compress::{lz4_frame, zstd_frame, Compression};
 use super::records::{op, put_attachment_indexes, put_channel, put_metadata_indexes, put_schema, Put};
 use super::MAGIC;
 use anyhow::Context;
@@ -12,6 +12,9 @@ use std::path::Path;
 
 /// The profile field of the header: none of the well-known profiles (not a ROS bag).
 const PROFILE: &str = "";
+/// Every message's sequence number: the specification's "not used" (the order of a
+/// file's messages is their order in it; a counter would be bytes in every record).
+const SEQUENCE: u32 = 0;
 /// A chunk is closed once it holds this much; [`McapFile::flush`] closes it earlier.
 pub const CHUNK_BYTES: usize = 256 * 1024;
 
@@ -58,7 +61,7 @@ struct ChunkIndex {
 /// declared before them with no message in between), the summary section
 /// (schemas, channels, statistics, chunk, attachment and metadata indexes, their
 /// summary offsets) and the footer at [`McapFile::finish`]. Every CRC is computed. A
-/// chunk's records are stored as they are or, [`McapFile::compressed`], as one LZ4 frame.
+/// chunk's records are stored as they are or, [`McapFile::compressed`], as one Zstandard or LZ4 frame.
 pub struct McapFile<W: Write> {
     w: W,
     compression: Compression,
@@ -88,12 +91,11 @@ pub struct McapFile<W: Write> {
     groups: Vec<(&'static str, String, Vec<u16>)>,
     /// The group the last row went to.
     last: usize,
-    seq: u32,
 }
 
 impl<W: Write> std::fmt::Debug for McapFile<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.debug_struct("McapFile").field("channels", &self.channels.len()).field("seq", &self.seq).finish()
+        f.debug_struct("McapFile").field("channels", &self.channels.len()).finish()
     }
 }
 
@@ -124,7 +126,6 @@ impl<W: Write> McapFile<W> {
             times: None,
             groups: Vec::new(),
             last: 0,
-            seq: 0,
         };
         let mut r = MAGIC.to_vec();
         let at = r.open(op::HEADER);
@@ -239,12 +240,11 @@ impl<W: Write> McapFile<W> {
         let c = &mut self.chunk;
         c.open(op::MESSAGE);
         c.u16(channel);
-        c.u32(self.seq);
+        c.u32(SEQUENCE);
         c.u64(log_time_ns);
         c.u64(log_time_ns);
         c.extend_from_slice(data);
         c.close(at);
-        self.seq = self.seq.wrapping_add(1);
         if self.chunk.len() >= CHUNK_BYTES {
             self.close_chunk()?;
         }
@@ -289,12 +289,11 @@ impl<W: Write> McapFile<W> {
             let c = &mut self.chunk;
             c.open(op::MESSAGE);
             c.u16(channel);
-            c.u32(self.seq);
+            c.u32(SEQUENCE);
             c.u64(log_time);
             c.u64(log_time);
             topic.encode(row, c);
             c.close(at);
-            self.seq = self.seq.wrapping_add(1);
         }
         if self.chunk.len() >= CHUNK_BYTES {
             self.close_chunk()?;
@@ -319,9 +318,10 @@ impl<W: Write> McapFile<W> {
         let compression = self.compression;
         let stored = match compression {
             Compression::None => size,
-            Compression::Lz4 => {
+            Compression::Zstd | Compression::Lz4 => {
                 self.packed.clear();
-                lz4_frame(&self.chunk, &mut self.packed)?;
+                let frame = if compression == Compression::Zstd { zstd_frame } else { lz4_frame };
+                frame(&self.chunk, &mut self.packed)?;
                 self.packed.len() as u64
             }
         };
@@ -339,7 +339,7 @@ impl<W: Write> McapFile<W> {
         self.emit(&head)?;
         match compression {
             Compression::None => self.emit_chunk(Some(records))?,
-            Compression::Lz4 => {
+            Compression::Zstd | Compression::Lz4 => {
                 let packed = std::mem::take(&mut self.packed);
                 let done = self.emit(&packed);
                 self.packed = packed;

@@ -4,12 +4,12 @@
 use super::tape::TapeOptions;
 use crate::mcap::Compression;
 
-/// `[--mcap-compression lz4|none] [--max-file-size BYTES] [--max-file-duration SECONDS]`.
+/// `[--mcap-compression zstd|lz4|none] [--max-file-size BYTES] [--max-file-duration SECONDS]`.
 #[derive(Debug, Clone, Default, PartialEq, clap::Args)]
 pub struct RecordArgs {
-    /// How trace.mcap's chunks are compressed: `lz4` (MCAP's `lz4`, the LZ4 frame format)
-    /// or `none`.
-    #[arg(long, value_enum, value_name = "KIND", default_value_t = Compression::Lz4)]
+    /// How trace.mcap's chunks are compressed: `zstd` (MCAP's `zstd`, a Zstandard frame),
+    /// `lz4` (MCAP's `lz4`, the LZ4 frame format) or `none`.
+    #[arg(long, value_enum, value_name = "KIND", default_value_t = Compression::Zstd)]
     pub mcap_compression: Compression,
     /// Split the side's MCAP recording by size: a new piece (trace.2.mcap, trace.3.mcap,
     /// ...) starts before the first step at which the current one holds BYTES (a number
@@ -117,6 +117,6 @@ mod tests {
         let again = Cli::parse_from(std::iter::once("x".to_string()).chain(args.flags())).record;
         assert_eq!(again, args);
         assert!(RecordArgs::default().flags().is_empty());
-        assert_eq!(RecordArgs::default().mcap_compression, Compression::Lz4, "Default is clap's default");
+        assert_eq!(RecordArgs::default().mcap_compression, Compression::Zstd, "Default is clap's default");
     }
 }

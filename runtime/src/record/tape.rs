@@ -22,6 +22,11 @@ use std::time::{Duration, Instant};
 
 /// How often the writer closes its chunk and flushes it: what a SIGKILL can cost.
 pub const FLUSH_EVERY: Duration = Duration::from_millis(200);
+/// The side's JointState topic is a view for robot-model panels at this period: a
+/// step's message is written when the step is the first at or after the next multiple
+/// of it (and at each piece's first step); every joint's values at every recorded step
+/// are on the trace topic.
+pub const JOINT_STATE_PERIOD_NS: i64 = 10_000_000;
 /// Rows that may wait for the writer (trace and inbox together).
 const QUEUE_ROWS: usize = 2 * super::QUEUE_ROWS;
 
@@ -124,6 +129,10 @@ struct Piece {
     path: PathBuf,
     /// The run time of its first trace row, once it has one.
     first_ns: Option<i64>,
+    /// The run time from which the next step has its JointState written, and whether
+    /// the step being written has it.
+    next_joint_state_ns: i64,
+    joint_state: bool,
 }
 
 impl Opening {
@@ -140,7 +149,7 @@ impl Opening {
         f.metadata("side", pairs)?;
         f.attach("scenario.toml", "application/toml", &self.scenario, 0)?;
         f.flush()?;
-        Ok(Piece { f, joints, path, first_ns: None })
+        Ok(Piece { f, joints, path, first_ns: None, next_joint_state_ns: i64::MIN, joint_state: false })
     }
 }
 
@@ -304,12 +313,21 @@ impl Writer {
                 }
             }
             piece.first_ns.get_or_insert(t_ns);
+            if row.joint == 0 {
+                piece.joint_state = t_ns >= piece.next_joint_state_ns;
+                if piece.joint_state {
+                    piece.next_joint_state_ns = (t_ns.div_euclid(JOINT_STATE_PERIOD_NS) + 1) * JOINT_STATE_PERIOD_NS;
+                }
+            }
         }
         let prefix = format!("/{}", self.opening.role);
         let written = match item {
             Item::Trace(row) => piece.f.write(&prefix, row).and_then(|()| {
                 let value = JointValue { position: row.x, velocity: row.v, effort: row.force };
-                piece.joints.push(&mut piece.f, row.log_time_ns(), row.joint as usize, value)
+                match piece.joint_state {
+                    true => piece.joints.push(&mut piece.f, row.log_time_ns(), row.joint as usize, value),
+                    false => Ok(()),
+                }
             }),
             Item::Inbox(row) => piece.f.write(&prefix, row),
         };
@@ -386,7 +404,7 @@ mod tests {
         let path = dir.path().join("trace.mcap");
         let r = crate::mcap::read(&std::fs::read(&path).unwrap()).unwrap();
         assert_eq!(r.torn, None);
-        assert_eq!(r.topics["/slave/plant"].messages.len(), 5);
+        assert_eq!(r.topics["/slave/trace"].messages.len(), 5);
         assert_eq!(r.topics["/slave/inbox"].messages.len(), 1);
         assert_eq!(r.attachments[0].2, b"x = 1");
         assert_eq!((r.metadata[0].1["run"].as_str(), r.metadata[0].1["piece"].as_str()), ("r", "1"));
@@ -394,36 +412,37 @@ mod tests {
         assert_eq!(pieces::next(dir.path()), 2);
     }
 
-    /// A side of two joints: its thread gathers each step's two trace rows into one
-    /// JointState on `/master/joint_states` (the last step at the end), and counts rows,
-    /// not messages.
+    /// A side of two joints, a step every 4 ms: its thread gathers a step's two trace
+    /// rows into one JointState on `/master/joint_states`, for the first step at or after
+    /// each multiple of 10 ms (0, 12, 20, 32 ms), and counts rows, not messages.
     #[test]
-    fn a_steps_trace_rows_are_one_joint_state() {
+    fn a_steps_trace_rows_are_one_joint_state_every_10_ms() {
         let dir = tempfile::tempdir().unwrap();
         let names = vec!["j1".to_string(), "j2".to_string()];
         let tape = Tape::create(dir.path(), 1, opening("master", names), TapeOptions::default()).unwrap();
         let feed = tape.feed();
         let row = |k: u32, joint: u32| SideRow {
-            t_s: k as f64 * 1e-3,
+            t_s: (k * 4_000_000) as f64 * 1e-9,
             x: 0.1 * k as f64 + joint as f64,
             v: 0.7 * k as f64,
             force: -1.25 * joint as f64,
             joint,
             ..SideRow::default()
         };
-        let rows: Vec<SideRow> = (0..4).flat_map(|k| [row(k, 0), row(k, 1)]).collect();
+        let rows: Vec<SideRow> = (0..10).flat_map(|k| [row(k, 0), row(k, 1)]).collect();
         rows.iter().for_each(|r| feed.put(Item::Trace(*r)));
         drop(feed);
         let (stats, _) = tape.finish();
-        assert_eq!((stats.rows_written, stats.rows_lost, stats.error), (8, 0, None));
+        assert_eq!((stats.rows_written, stats.rows_lost, stats.error), (20, 0, None));
         let r = crate::mcap::read(&std::fs::read(dir.path().join("trace.mcap")).unwrap()).unwrap();
-        assert_eq!(r.topics["/master/plant"].messages.len(), 8);
+        assert_eq!(r.topics["/master/trace"].messages.len(), 20);
         let js = &r.topics["/master/joint_states"];
         assert_eq!(js.schema_name, "sensor_msgs/msg/JointState");
-        assert_eq!(js.messages.len(), 4);
-        for (k, (t, fields)) in js.messages.iter().enumerate() {
-            assert_eq!(*t, k as u64 * 1_000_000);
+        let times: Vec<u64> = js.messages.iter().map(|m| m.0).collect();
+        assert_eq!(times, [0, 12_000_000, 20_000_000, 32_000_000]);
+        for (t, fields) in &js.messages {
             let value = |name: &str| fields.iter().find(|(n, _)| n == name).map(|(_, v)| v.csv_text()).unwrap();
+            let k = (*t / 4_000_000) as usize;
             let step = &rows[2 * k..2 * k + 2];
             assert_eq!((value("name[0]"), value("name[1]")), ("j1".into(), "j2".into()));
             for (j, r) in step.iter().enumerate() {
@@ -491,8 +510,8 @@ mod tests {
     }
 
     /// Split every second of run time: pieces of 1000 steps each (the last of 500), each
-    /// a finished MCAP file with its own topics, metadata (its number) and scenario, its
-    /// steps' JointStates whole; together they are the rows written, in order, none lost
+    /// a finished MCAP file with its own topics, metadata (its number) and scenario, a
+    /// JointState every 10 steps from its first; together they are the rows written, in order, none lost
     /// or twice, each as its CSV line reads.
     #[test]
     fn a_recording_split_by_time_is_whole_across_its_pieces() {
@@ -510,11 +529,12 @@ mod tests {
             assert_eq!(r.torn, None, "{}", path.display());
             assert_eq!(r.metadata[0].1["piece"], (k + 1).to_string());
             assert_eq!(r.attachments[0].0, "scenario.toml");
-            let plant: Vec<u64> = r.topics["/slave/plant"].messages.iter().map(|m| m.0).collect();
+            let plant: Vec<u64> = r.topics["/slave/trace"].messages.iter().map(|m| m.0).collect();
             let want: Vec<u64> =
                 (k as u64 * 1000..((k as u64 + 1) * 1000).min(3500)).flat_map(|s| [s * 1_000_000; 2]).collect();
             assert_eq!(plant, want, "piece {}", k + 1);
-            assert_eq!(r.topics["/slave/joint_states"].messages.len(), want.len() / 2);
+            let joint_states: Vec<u64> = r.topics["/slave/joint_states"].messages.iter().map(|m| m.0).collect();
+            assert_eq!(joint_states, want.iter().step_by(2 * 10).copied().collect::<Vec<_>>(), "piece {}", k + 1);
         }
         assert_eq!(bytes, stats.bytes_written);
         let back = pieces::read_side(dir.path(), "slave").unwrap();
@@ -534,7 +554,7 @@ mod tests {
         let items = steps(3000);
         let limit = 100_000;
         let mut counts = Vec::new();
-        for compression in [Compression::Lz4, Compression::None] {
+        for compression in [Compression::Zstd, Compression::Lz4, Compression::None] {
             let options = TapeOptions { compression, max_bytes: Some(limit), ..TapeOptions::default() };
             let (dir, stats, names) = record(&items, options);
             let list = pieces::list(dir.path());
@@ -550,7 +570,7 @@ mod tests {
                 let r = crate::mcap::read(&std::fs::read(path).unwrap()).unwrap();
                 assert_eq!(r.torn, None);
                 // Each piece's first step is whole: its two joints.
-                let plant = &r.topics["/slave/plant"].messages;
+                let plant = &r.topics["/slave/trace"].messages;
                 assert!(plant.len() % 2 == 0 && plant[0].0 == plant[1].0, "piece {}", k + 1);
             }
             let back = pieces::read_side(dir.path(), "slave").unwrap();

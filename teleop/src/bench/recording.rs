@@ -1,8 +1,10 @@
-//! 7. Recording: the side's MCAP writer with its chunks uncompressed and lz4, (a) its cost
-//!    per step in this process (a second of a side's rows written as its writer thread
-//!    writes them, a chunk closed every 200 steps), medians and the ratio, with the bytes
-//!    a step takes; (b) loop lateness of master and slave at 1 kHz with each, in
-//!    alternating runs of the same bench, medians and ratios (docs/src/guide/long-sessions.md).
+//! 7. Recording: the side's MCAP writer with its chunks uncompressed, lz4 and zstd, (a)
+//!    its cost per step in this process (a second of a side's rows written as its writer
+//!    thread writes them, a chunk closed every 200 steps), medians and the ratios to
+//!    uncompressed, with the bytes a step takes; (b) loop lateness of master and slave at
+//!    1 kHz uncompressed and with zstd (the default), in alternating runs of the same
+//!    bench, medians and ratios, with the bytes an hour the slave's trace.mcap grows by
+//!    (docs/src/guide/long-sessions.md).
 
 use super::{lateness_ratios, median_time, stats, BenchArgs, Report};
 use crate::run::run_scheme;
@@ -44,6 +46,14 @@ fn a_second() -> Vec<(SideRow, InboxRow)> {
         .collect()
 }
 
+/// `none`, `lz4` or `zstd`.
+fn name(compression: Compression) -> &'static str {
+    match compression {
+        Compression::None => "none",
+        other => other.name(),
+    }
+}
+
 /// Writes `rows` with `compression` as a side's writer does (a chunk closed every 200
 /// steps); the file's bytes.
 fn write(rows: &[(SideRow, InboxRow)], compression: Compression) -> anyhow::Result<u64> {
@@ -60,17 +70,18 @@ fn write(rows: &[(SideRow, InboxRow)], compression: Compression) -> anyhow::Resu
 
 pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Result<(), Failure> {
     let us = |x: f64| x * 1e6;
-    report.say("7. recording: the side's trace.mcap uncompressed and lz4".into());
+    report.say("7. recording: the side's trace.mcap uncompressed, lz4 and zstd".into());
     let rows = a_second();
     let mut writer = serde_json::Map::new();
-    let mut cost = [0.0; 2];
-    for (i, compression) in [Compression::None, Compression::Lz4].into_iter().enumerate() {
+    let kinds = [Compression::None, Compression::Lz4, Compression::Zstd];
+    let mut cost = [0.0; 3];
+    for (i, compression) in kinds.into_iter().enumerate() {
         let bytes = write(&rows, compression)?;
         let t = median_time(21, || {
             let _ = write(&rows, compression);
         });
         cost[i] = t / rows.len() as f64;
-        let name = if compression == Compression::None { "none" } else { "lz4" };
+        let name = name(compression);
         report.say(format!(
             "  writer, {name:<4}: {:>6.2} us a step (median of 21 seconds of rows), {:>6.0} bytes a step",
             us(cost[i]),
@@ -81,7 +92,7 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
             serde_json::json!({ "s_per_step": cost[i], "bytes_per_step": bytes as f64 / rows.len() as f64 }),
         );
     }
-    report.say(format!("  writer cost, lz4 / none: {:.2}", cost[1] / cost[0]));
+    report.say(format!("  writer cost, lz4 / none: {:.2}, zstd / none: {:.2}", cost[1] / cost[0], cost[2] / cost[0]));
     let mut scenario = crate::load_scenario(zero)?;
     scenario.set_timing(args.seconds, 0.001).map_err(|e| Failure::Input(anyhow!(e.problem)))?;
     report.say(format!("  loop lateness at 1 kHz ({} s each, alternating; microseconds)", args.seconds));
@@ -91,10 +102,11 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
     ));
     let mut runs = Vec::new();
     for (k, compression) in
-        [Compression::None, Compression::Lz4, Compression::None, Compression::Lz4].into_iter().enumerate()
+        [Compression::None, Compression::Zstd, Compression::None, Compression::Zstd].into_iter().enumerate()
     {
-        let lz4 = compression == Compression::Lz4;
-        tracing::info!("7 recording: run {} of 4 ({})", k + 1, if lz4 { "lz4" } else { "uncompressed" });
+        let zstd = compression == Compression::Zstd;
+        let what = if zstd { "zstd" } else { "uncompressed" };
+        tracing::info!("7 recording: run {} of 4 ({what})", k + 1);
         let dir = args.out.join(format!("recording-{k}"));
         let record = RecordArgs { mcap_compression: compression, ..RecordArgs::default() };
         let opts = crate::launch::Options { record, ..Default::default() };
@@ -106,7 +118,6 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
         let (m, s) = (side("master")?, side("slave")?);
         let mcap = std::fs::metadata(dir.join("slave").join("trace.mcap")).map_or(f64::NAN, |m| m.len() as f64);
         let per_hour = mcap / args.seconds * 3600.0 / 1e6;
-        let what = if lz4 { "lz4" } else { "uncompressed" };
         report.say(format!(
             "  {what:<22} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {per_hour:>14.0}",
             us(m[0]),
@@ -115,10 +126,10 @@ pub(super) fn measure(report: &mut Report, args: &BenchArgs, zero: &Path) -> Res
             us(s[1])
         ));
         runs.push(
-            serde_json::json!({ "lz4": lz4, "master_lateness_s": m, "slave_lateness_s": s, "slave_mcap_bytes": mcap }),
+            serde_json::json!({ "zstd": zstd, "master_lateness_s": m, "slave_lateness_s": s, "slave_mcap_bytes": mcap }),
         );
     }
-    let ratios = lateness_ratios(report, &runs, "lz4", ("uncompressed", "lz4"));
+    let ratios = lateness_ratios(report, &runs, "zstd", ("uncompressed", "zstd"));
     report.insert("recording", serde_json::json!({ "writer": writer, "runs": runs, "medians": ratios }));
     Ok(())
 }
