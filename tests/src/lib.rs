@@ -102,6 +102,15 @@ pub fn run_to_end(exe: &Path, args: &[String], logs: &Path, name: &str, limit: D
     (status, p.log_text())
 }
 
+/// `teleop replay DIR` of a side's folder, its log written in `logs`: asserts that it
+/// ends well within 120 s and found the side identical to its recording; the log.
+pub fn replays_identically(dir: &Path, logs: &Path) -> String {
+    let args = ["replay".to_string(), dir.display().to_string()];
+    let (status, log) = run_to_end(&bin("teleop"), &args, logs, "replay", Duration::from_secs(120));
+    assert!(status.success() && log.contains("identical to the recording"), "replay of {}: {log}", dir.display());
+    log
+}
+
 /// Reads a JSON file without a type of its own (summary.json, soak.json).
 pub fn json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));

@@ -17,7 +17,7 @@ use runtime::health::SafeReason;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tests::{bin, endpoint, exclusive, free_port, read_emulator, read_meta, run_to_end, spawn, wait_until, Meta, Proc};
+use tests::{bin, endpoint, exclusive, free_port, read_emulator, read_meta, spawn, wait_until, Meta, Proc};
 use zenoh::Wait;
 
 fn s(v: &str) -> String {
@@ -156,12 +156,6 @@ fn inbox(side: &Path) -> Vec<InboxRow> {
     InboxRow::read(&std::fs::read_to_string(side.join("inbox.csv")).unwrap()).unwrap()
 }
 
-fn replay(side: &Path, logs: &Path) {
-    let args = [s("replay"), side.display().to_string()];
-    let (status, log) = run_to_end(&bin("teleop"), &args, logs, "replay", Duration::from_secs(30));
-    assert!(status.success() && log.contains("identical"), "replay of {}: {log}", side.display());
-}
-
 /// How far (rad, the worst step) a side's position strays from the simulation of the
 /// run's scenario, the trajectory of a run without a forger.
 fn strays_from_simulation(dir: &Path, role: &str) -> f64 {
@@ -221,7 +215,7 @@ fn with_a_key_forged_samples_are_counted_dropped_and_change_nothing_and_without_
         let worst = strays_from_simulation(&on, role);
         eprintln!("with a key, {role}: strays at most {worst:.2e} rad from the simulation");
         assert!(worst < 0.02, "{role}: strays {worst} rad from the simulation");
-        replay(&side, dir.path());
+        tests::replays_identically(&side, dir.path());
     }
 
     // The control: the same forgery, no key anywhere.
@@ -250,6 +244,6 @@ fn with_a_key_forged_samples_are_counted_dropped_and_change_nothing_and_without_
             "without a key, {role}: strays at most {:.2e} rad from the simulation",
             strays_from_simulation(&off, role)
         );
-        replay(&side, dir.path());
+        tests::replays_identically(&side, dir.path());
     }
 }

@@ -160,9 +160,7 @@ fn attempt(dir: &Path) -> Vec<String> {
     // inbox records, and nothing of what the node computes.
     for side in ["master", "slave"] {
         let side_dir = off_out.join("proposed").join(side);
-        let args = [s("replay"), side_dir.display().to_string()];
-        let (status, log) = run_to_end(&bin("teleop"), &args, dir, "replay", Duration::from_secs(30));
-        assert!(status.success() && log.contains("identical"), "replay of {side}: {log}");
+        tests::replays_identically(&side_dir, dir);
     }
 
     problems.extend(delays_and_fidelity("no offset", &base_out, &base));

@@ -55,13 +55,6 @@ fn command_latency_p50_ms(log: &Path) -> f64 {
     line.split("p50 ").nth(1).and_then(|t| t.split(' ').next()).and_then(|v| v.parse().ok()).unwrap()
 }
 
-/// `teleop replay` of one side's folder must say identical.
-fn replays_exactly(side_dir: &Path) {
-    let args = vec![s("replay"), side_dir.display().to_string()];
-    let (status, log) = run_to_end(&bin("teleop"), &args, side_dir, "replay", Duration::from_secs(60));
-    assert!(status.success() && log.contains("identical"), "replay of {}:\n{log}", side_dir.display());
-}
-
 /// A networked run whose `sides` have external plants, each driven by a `teleop device`
 /// at 2 kHz that `teleop run --external` starts (one more attempt if the first is
 /// spoilt: a stall of this shared machine longer than the timeout lets a plant run on
@@ -118,7 +111,7 @@ fn check_external_side(run: &Path, side: &str, e: &serde_json::Value) {
         "{side}: rms ratio {:.4}; state age at use p50 {age_ms:.3} ms; command latency p50 {cmd_ms:.3} ms",
         f(&e["fidelity"][if side == "master" { "rms_exm" } else { "rms_exs" }])
     );
-    replays_exactly(&run.join(side));
+    tests::replays_identically(&run.join(side), &run.join(side));
 }
 
 /// The slave's plant external (the robot side, as with a ROS 2 robot): the rms errors
@@ -371,7 +364,7 @@ fn a_killed_device_puts_its_side_in_safe_mode_until_it_is_started_again() {
         meta.completed && meta.safe_mode.by_reason.contains_key(&runtime::health::SafeReason::DeviceFault),
         "{meta:?}"
     );
-    replays_exactly(&master);
+    tests::replays_identically(&master, &master);
 }
 
 /// While the master's device drives the run, an intruder publishes on the master's
@@ -513,5 +506,5 @@ fn garbage_non_finite_and_foreign_states_are_dropped_and_counted() {
     assert!(states.iter().all(|r| r.x != MARK), "a forged state reached the node");
     let rows = trace(&master);
     assert!(rows.iter().all(|r| r.x != MARK && r.x.is_finite() && r.v.is_finite()));
-    replays_exactly(&master);
+    tests::replays_identically(&master, &master);
 }

@@ -13,7 +13,7 @@ use common::Sample;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tests::{bin, endpoint, exclusive, free_port, read_meta, run_to_end, spawn, wait_until, Proc};
+use tests::{bin, endpoint, exclusive, free_port, read_meta, spawn, wait_until, Proc};
 use zenoh::Wait;
 
 fn s(v: &str) -> String {
@@ -102,13 +102,6 @@ fn side_args(dir: &Path, role: &str, ports: [u16; 3]) -> Vec<String> {
 
 fn inbox(dir: &Path) -> Vec<InboxRow> {
     InboxRow::read(&std::fs::read_to_string(dir.join("inbox.csv")).unwrap()).unwrap()
-}
-
-fn replay(dir: &Path, logs: &Path) -> String {
-    let (status, log) =
-        run_to_end(&bin("teleop"), &[s("replay"), dir.display().to_string()], logs, "replay", Duration::from_secs(30));
-    assert!(status.success() && log.contains("identical"), "replay of {}: {log}", dir.display());
-    log
 }
 
 /// A copy of a side's folder without the forged rows of its inbox: the run as it would
@@ -287,8 +280,8 @@ fn forged_samples_are_dropped_in_the_right_counter_and_change_nothing() {
         assert!(genuine.len() > 1000, "{role}: {} genuine samples", genuine.len());
         // Replay is identical, and so is the run without the forgeries: the trajectory
         // is exactly the one the genuine samples give.
-        replay(&side, dir.path());
-        replay(&without_forgeries(&side, &dir.path().join(format!("{role}-clean"))), dir.path());
+        tests::replays_identically(&side, dir.path());
+        tests::replays_identically(&without_forgeries(&side, &dir.path().join(format!("{role}-clean"))), dir.path());
         let trace = SideRow::read(&std::fs::read_to_string(side.join("trace.csv")).unwrap()).unwrap();
         let worst = trace
             .iter()
@@ -382,6 +375,6 @@ fn a_sustained_forgery_is_a_peer_fault_and_the_run_recovers() {
         let m = read_meta(&dir.path().join(role).join("meta.json"));
         assert!(m.completed, "{m:?}");
         assert!(m.realignments >= 1, "{role}: {m:?}");
-        replay(&dir.path().join(role), dir.path());
+        tests::replays_identically(&dir.path().join(role), dir.path());
     }
 }

@@ -424,10 +424,7 @@ fn the_live_view_serves_foxglove_websocket_with_the_trace_values() {
     let on_grid = times.iter().filter(|t| *t % 10_000_000 == 0).count();
     assert!(on_grid * 10 >= times.len() * 9, "{on_grid} of {} on the 10 ms grid", times.len());
     for role in ["master", "slave"] {
-        let side = out.join("proposed").join(role).display().to_string();
-        let (status, log) =
-            run_to_end(&bin("teleop"), &[s("replay"), side], dir.path(), "replay", Duration::from_secs(60));
-        assert!(status.success(), "replay of the {role} under --live: {log}");
+        tests::replays_identically(&out.join("proposed").join(role), dir.path());
     }
 }
 

@@ -7,10 +7,10 @@
 
 use common::output::{Record, SideRow};
 use runtime::mcap::pieces;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 use tests::mcap_check::validate;
-use tests::{bin, endpoint, exclusive, free_port, run_to_end, scenario, spawn, wait_until};
+use tests::{bin, endpoint, exclusive, free_port, scenario, spawn, wait_until};
 
 fn s(v: &str) -> String {
     v.to_string()
@@ -57,14 +57,6 @@ impl Run {
             assert!(status.success(), "{} exited with {status}:\n{}", p.name, p.log_text());
         }
     }
-}
-
-/// `teleop replay DIR`: its log, after checking that it found the side identical.
-fn replay(dir: &Path, logs: &Path) -> String {
-    let args = [s("replay"), dir.display().to_string()];
-    let (status, log) = run_to_end(&bin("teleop"), &args, logs, "teleop-replay", Duration::from_secs(120));
-    assert!(status.success() && log.contains("identical to the recording"), "{log}");
-    log
 }
 
 /// The step of a trace row at 1 kHz.
@@ -116,7 +108,7 @@ fn mcap_alone_in_pieces_of_a_second_holds_every_step_once_and_replays_exactly() 
         // starts at a multiple of 10 ms).
         let joint_states = rec.trace.iter().filter(|r| step(r) % 10 == 0).count();
         assert_eq!(messages, rec.trace.len() + joint_states + rec.inbox.len());
-        let log = replay(&d, run.dir.path());
+        let log = tests::replays_identically(&d, run.dir.path());
         assert!(log.contains("replayed 4001 recorded steps"), "{log}");
         eprintln!(
             "{role}: {} pieces, {} trace rows, {} inbox rows; replay exact",
@@ -161,8 +153,8 @@ fn a_side_recording_mcap_alone_rejoins_from_its_pieces_and_replays_exactly() {
     for (k, (_, p)) in pieces::list(&d).iter().enumerate().filter(|(k, _)| *k != 2) {
         validate(&std::fs::read(p).unwrap(), "zstd", &format!("piece {}", k + 1));
     }
-    let log = replay(&d, run.dir.path());
+    let log = tests::replays_identically(&d, run.dir.path());
     assert!(log.contains("rejoined 1 time(s)"), "{log}");
-    replay(&run.out("master"), run.dir.path());
+    tests::replays_identically(&run.out("master"), run.dir.path());
     eprintln!("slave: killed at {} s, resumed at {} s from x = {last_x}; replay exact", a.t_s, b.t_s);
 }

@@ -145,15 +145,7 @@ fn every_side_replays_exactly(out: &Path, schemes: &[&str], logs: &Path) {
     for scheme in schemes {
         for side in ["master", "slave"] {
             let side_dir = out.join(scheme).join(side);
-            let (status, log) = run_to_end(
-                &bin("teleop"),
-                &[s("replay"), side_dir.display().to_string()],
-                logs,
-                "replay",
-                Duration::from_secs(60),
-            );
-            assert!(status.success(), "replay of {scheme}/{side}: {log}");
-            assert!(log.contains("identical"), "{log}");
+            tests::replays_identically(&side_dir, logs);
         }
     }
 }
@@ -441,12 +433,5 @@ fn the_operator_force_can_come_from_another_program() {
     let rows = SideRow::read(&std::fs::read_to_string(master_dir.join("trace.csv")).unwrap()).unwrap();
     let xm_end = rows.last().unwrap().x;
     assert!(xm_end > 0.5, "xm at the end: {xm_end}");
-    let (status, log) = run_to_end(
-        &bin("teleop"),
-        &[s("replay"), master_dir.display().to_string()],
-        dir.path(),
-        "replay",
-        Duration::from_secs(30),
-    );
-    assert!(status.success() && log.contains("identical"), "{log}");
+    tests::replays_identically(&master_dir, dir.path());
 }

@@ -393,8 +393,6 @@ fn ros2_run(dir: &Path, path: &Path) -> (serde_json::Value, std::path::PathBuf) 
         e["fidelity"]["rms_exm"].as_f64().unwrap(),
         e["fidelity"]["rms_exs"].as_f64().unwrap()
     );
-    let (status, log) =
-        run_to_end(&bin("teleop"), &[s("replay"), slave.display().to_string()], dir, "replay", Duration::from_secs(60));
-    assert!(status.success() && log.contains("identical"), "{log}");
+    tests::replays_identically(&slave, dir);
     (e, slave)
 }

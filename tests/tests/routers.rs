@@ -55,14 +55,7 @@ fn run_args(router: &str, out: &Path, duration: &str) -> Vec<String> {
 fn replays_exactly(out: &Path, logs: &Path) {
     for side in ["master", "slave"] {
         let dir = out.join("proposed").join(side);
-        let (status, log) = run_to_end(
-            &bin("teleop"),
-            &[s("replay"), dir.display().to_string()],
-            logs,
-            "replay",
-            Duration::from_secs(30),
-        );
-        assert!(status.success() && log.contains("identical"), "replay of {}: {log}", dir.display());
+        tests::replays_identically(&dir, logs);
     }
 }
 
@@ -245,10 +238,7 @@ fn a_router_outage_is_survived_rejoined_and_realigned_with_no_row_lost() {
         assert!(rows.windows(2).all(|w| (w[1].t_s - w[0].t_s - 0.001).abs() < 1e-9), "{role}: a gap in the trace");
         assert_eq!((meta.recording.trace.rows_lost, meta.recording.inbox.rows_lost), (0, 0), "{meta:?}");
         assert!(meta.safe_entries >= 1 && meta.realignments >= 1, "{meta:?}");
-        let replayed = std::process::Command::new(bin("teleop")).arg("replay").arg(dir.path().join(role)).output();
-        let replayed = replayed.unwrap();
-        let text = String::from_utf8_lossy(&replayed.stderr).to_string() + &String::from_utf8_lossy(&replayed.stdout);
-        assert!(replayed.status.success() && text.contains("identical"), "replay of the {role}: {text}");
+        tests::replays_identically(&dir.path().join(role), dir.path());
     }
     let scenario = common::scenario::Scenario::load(&file).unwrap();
     assert_realigned(&scenario, &mr, &sr, &m, &sl);

@@ -362,14 +362,7 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
             .fold(0.0, f64::max);
         eprintln!("{role}: strays at most {worst:.2e} rad from the simulation");
         assert!(worst < 0.02, "{role}: strays {worst} rad from the simulation");
-        let (status, log) = run_to_end(
-            &bin("teleop"),
-            &[s("replay"), out(role).display().to_string()],
-            logs,
-            "replay",
-            Duration::from_secs(30),
-        );
-        assert!(status.success() && log.contains("identical"), "{role}: {log}");
+        tests::replays_identically(&out(role), logs);
     }
     // The routers' account: lab denied each forged put of the second slave (at least
     // once each: zenoh also logs a decision when it caches one for a key), its two

@@ -151,14 +151,7 @@ fn runs_are_isolated_and_foreign_or_garbage_samples_are_dropped() {
         let worst = rows.iter().zip(reference.runs[0].rows()).map(|(r, s)| (r.x - s.slave.x).abs()).fold(0.0, f64::max);
         let meta = read_meta(&dir.path().join(run).join("slave").join("meta.json"));
         assert!(worst < 0.01, "{run}: the slave strays {worst} rad from the simulation\n{meta:?}");
-        let (status, log) = run_to_end(
-            &bin("teleop"),
-            &[s("replay"), dir.path().join(run).join("slave").display().to_string()],
-            dir.path(),
-            "replay",
-            Duration::from_secs(30),
-        );
-        assert!(status.success() && log.contains("identical"), "{run}: {log}");
+        tests::replays_identically(&dir.path().join(run).join("slave"), dir.path());
     }
 }
 

@@ -376,14 +376,7 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
             "a stranger's sample is in the {role} inbox"
         );
         // Each side's trajectory is exactly the one its inbox gives.
-        let (status, log) = run_to_end(
-            &bin("teleop"),
-            &[s("replay"), out(role).display().to_string()],
-            logs,
-            "replay",
-            Duration::from_secs(30),
-        );
-        assert!(status.success() && log.contains("identical"), "{role}: {log}");
+        tests::replays_identically(&out(role), logs);
     }
 
     // The run itself, over TLS: complete, each side received most of what was due, the

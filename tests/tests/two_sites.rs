@@ -141,9 +141,7 @@ fn two_sites_two_routers_only_the_routers_cross() {
     for role in ["master", "slave"] {
         let meta = read_meta(&logs.join(role).join("meta.json"));
         assert!(meta.completed && meta.dropped_other_run == 0, "{meta:?}");
-        let out = std::process::Command::new(bin("teleop")).arg("replay").arg(logs.join(role)).output().unwrap();
-        let text = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success() && text.contains("identical"), "replay of the {role}: {text}");
+        tests::replays_identically(&logs.join(role), logs);
     }
     drop(procs);
     drop((router_a, router_b));
