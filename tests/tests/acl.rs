@@ -102,16 +102,8 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     );
 
     eprintln!("{transport}: witness and intruders open after {:.1} s", t0.elapsed().as_secs_f64());
-    wait_for_log(&master, "master starts at ");
-    let start_ns: i64 = master
-        .log_text()
-        .split("master starts at ")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .expect("the start instant in the master log");
+    let start_ns = under_way(&master);
     let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
-    wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
     wait_until(
         || slave2.peers() >= 4 && rogue.peers() >= 4,
         Duration::from_secs(10),

@@ -165,16 +165,8 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
     let (_own_token, _forged_token) = (token("live/slave/rogue"), token("live/master/rogue"));
     let (rogue_zid, slave2_zid) = (rogue.session.zid().to_string(), slave2.session.zid().to_string());
 
-    wait_for_log(&master, "master starts at ");
-    let start_ns: i64 = master
-        .log_text()
-        .split("master starts at ")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .expect("the start instant in the master log");
+    let start_ns = under_way(&master);
     let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
-    wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
     wait_until(
         || rogue.routers() == 1 && slave2.routers() == 1 && witness.routers() == 1,
         Duration::from_secs(10),

@@ -29,6 +29,9 @@ use std::time::{Duration, Instant};
 use tests::*;
 use zenoh::Wait;
 
+mod intruders;
+use intruders::{expect_success, now_ns, run_id, under_way, wait_for_log};
+
 const RUN: &str = "tls";
 const DURATION_S: f64 = 3.0;
 /// A 500 Hz loop, not the scenario's 1 kHz: this test is about who may connect, and half
@@ -162,29 +165,6 @@ impl Peer {
     }
 }
 
-/// A run's identity in its samples, as `runtime::side::run_id` computes it.
-fn run_id(run: &str) -> u64 {
-    common::scenario::fnv1a([run.as_bytes()])
-}
-
-/// Now on the runs' common clock: Unix time in ns (`runtime::clock::now_unix_ns`).
-fn now_ns() -> i64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i64)
-}
-
-/// Waits for `p` to exit 0 before `deadline`.
-fn expect_success(p: &mut Proc, deadline: Instant) {
-    let left = deadline.saturating_duration_since(Instant::now());
-    match p.wait_for(left) {
-        Some(st) => assert!(st.success(), "{} exited with {st}:\n{}", p.name, p.log_text()),
-        None => panic!("{} did not finish in time:\n{}", p.name, p.log_text()),
-    }
-}
-
-fn wait_for_log(p: &Proc, text: &str) {
-    wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
-}
-
 /// How many of a sender's `steps` samples (one per `STEP_S` from stamp 0) arrive no
 /// later than its last step, under `delay(stamp)`.
 fn due(steps: u64, delay: impl Fn(f64) -> f64) -> u64 {
@@ -238,16 +218,8 @@ fn mutual_tls_run_keeps_out_peers_without_a_valid_certificate() {
     ];
 
     // The run's start instant, to stamp the strangers' samples at its present.
-    wait_for_log(&master, "master starts at ");
-    let start_ns: i64 = master
-        .log_text()
-        .split("master starts at ")
-        .nth(1)
-        .and_then(|rest| rest.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .expect("the start instant in the master log");
+    let start_ns = under_way(&master);
     let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
-    wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
     // Connected to all three (the slave and master by gossip) before anyone sends.
     wait_until(|| trusted.peers() == 3, Duration::from_secs(10), "the trusted peer to connect to all three processes");
 

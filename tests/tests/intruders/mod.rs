@@ -1,4 +1,4 @@
-//! What the access-control tests (`acl.rs`, `secure_router.rs`) share: certificates signed
+//! What the access-control tests (`acl.rs`, `secure_router.rs`, and in part `tls.rs`) share: certificates signed
 //! with the CA that `teleop pki` made, Zenoh sessions of the test's own that count what
 //! they hear, and the forged messages an intruder sends.
 
@@ -25,6 +25,21 @@ pub fn expect_success(p: &mut Proc, deadline: Instant) {
 /// Waits (at most 20 s) until `p`'s log holds `text`.
 pub fn wait_for_log(p: &Proc, text: &str) {
     wait_until(|| p.log_text().contains(text), Duration::from_secs(20), &format!("`{text}` in the {} log", p.name));
+}
+
+/// The run's start instant (Unix ns, from the master's `master starts at` line), once
+/// the run is 200 ms under way.
+pub fn under_way(master: &Proc) -> i64 {
+    wait_for_log(master, "master starts at ");
+    let start_ns: i64 = master
+        .log_text()
+        .split("master starts at ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .expect("the start instant in the master log");
+    wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
+    start_ns
 }
 
 /// Starts emulator, slave and master of `run` (paper-nominal, `duration_s` at `step_s`)
