@@ -256,3 +256,40 @@ pub fn validate(bytes: &[u8], compression: &str, what: &str) -> usize {
     assert_eq!(stats.message_count as usize, messages, "{what}: statistics");
     messages
 }
+
+/// Where Foxglove's MCAP reader (`@mcap/core`) and `fzstd` are installed: the folder
+/// `TELEOP_NODE_MODULES` names (`.ci/run` sets it), else the tools cache's.
+fn node_modules() -> std::path::PathBuf {
+    match std::env::var_os("TELEOP_NODE_MODULES") {
+        Some(dir) => dir.into(),
+        None => std::path::Path::new(&std::env::var_os("HOME").unwrap_or_default())
+            .join(".cache/teleop-ci-tools/npm/node_modules"),
+    }
+}
+
+/// The file as Foxglove's indexed reader sees it (`tests/js/read-mcap.cjs`, through the
+/// chunk and message indexes): its chunk count, compressions, messages a topic and
+/// whether they came in log-time order. `None`, said on stderr, where `node` or the
+/// modules are missing, which fails the test under `CI=true`; a file the reader
+/// refuses panics with its error.
+pub fn foxglove_read(path: &std::path::Path) -> Option<serde_json::Value> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("js/read-mcap.cjs");
+    let modules = node_modules();
+    let out = match modules.join("@mcap/core").exists() {
+        true => std::process::Command::new("node").arg(&script).arg(path).env("NODE_PATH", &modules).output().ok(),
+        false => None,
+    };
+    let Some(out) = out else {
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "no node or no @mcap/core in {}", modules.display());
+        eprintln!("skipped: Foxglove's reader (node, @mcap/core in {}) is not here", modules.display());
+        return None;
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "Foxglove's reader refuses {}: {}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON ({e}): {text}", script.display())))
+}

@@ -89,10 +89,19 @@ fn mcap_alone_in_pieces_of_a_second_holds_every_step_once_and_replays_exactly() 
             assert_eq!(r.torn, None, "{}", path.display());
             assert_eq!(r.metadata[0].1["piece"], n.to_string());
             assert_eq!(r.attachments[0].0, "scenario.toml");
-            let plant = &r.topics[&format!("/{role}/trace")].messages;
-            let (first, last) = (plant[0].0, plant[plant.len() - 1].0);
+            let rows = &r.topics[&format!("/{role}/trace")].messages;
+            let (first, last) = (rows[0].0, rows[rows.len() - 1].0);
             let (from, to) = (k as u64 * 1_000_000_000, (k as u64 + 1) * 1_000_000_000);
             assert!(first == from && last < to, "{}: {first}..{last} ns", path.display());
+            // Foxglove's reader finds every message through the indexes, in log-time order.
+            if let Some(seen) = tests::mcap_check::foxglove_read(path) {
+                let ours: serde_json::Map<String, serde_json::Value> = (r.topics.iter())
+                    .filter(|(_, t)| !t.messages.is_empty())
+                    .map(|(name, t)| (name.clone(), t.messages.len().into()))
+                    .collect();
+                assert_eq!(seen["counts"], serde_json::Value::Object(ours), "{}", path.display());
+                assert_eq!((&seen["compression"], &seen["ordered"]), (&serde_json::json!(["zstd"]), &true.into()));
+            }
         }
         let rec = pieces::read_side(&d, role).unwrap();
         assert!(rec.torn.is_empty(), "{:?}", rec.torn);
