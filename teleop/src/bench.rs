@@ -13,8 +13,8 @@
 //! 5. [`live`]: loop lateness without and with `teleop run --live` and a client;
 //! 6. [`router`]: pairs at 1 kHz through one real Zenoh router, until the lateness or
 //!    the delay doubles against one pair, and the cost of the router's hop;
-//! 7. [`recording`]: the side's MCAP writer uncompressed and lz4, its cost per step and
-//!    the loop lateness with each
+//! 7. [`recording`]: the side's MCAP writer uncompressed, lz4 and zstd, its cost per
+//!    step, and the loop lateness uncompressed and with zstd
 //!    (`--only live`, `--only router` or `--only recording` runs that section alone,
 //!    `--only simulation` the first).
 //!

@@ -67,7 +67,7 @@ pub struct RunArgs {
     /// needed with --mode client).
     #[arg(long = "connect", value_name = "ENDPOINT")]
     pub routers: Vec<String>,
-    /// The sides' MCAP recording (the joined trace.mcap is always lz4).
+    /// The sides' MCAP recording (the joined trace.mcap is always zstd).
     #[command(flatten)]
     pub record: runtime::record::args::RecordArgs,
     /// Authenticate every sample, control and clock message: a fresh key per run,

@@ -1,13 +1,13 @@
 //! MCAP files of the typed rows (docs/src/guide/looking.md): [`McapFile`] (`write`)
 //! writes rows of any [`Topics`](common::output::Topics) type on their topics (`ros2msg`
 //! schemas, CDR messages, log time = run time), the scenario and summaries as attachments
-//! and metadata, in chunks (uncompressed, or one LZ4 frame each: [`Compression`],
-//! `compress`) with message indexes and a full summary section
+//! and metadata, in chunks (uncompressed, or one Zstandard or LZ4 frame each:
+//! [`Compression`], `compress`) with message indexes and a full summary section
 //! (its own writer of the MCAP records, spec version 0, faster than the `mcap` crate's
 //! per-message path), and messages it is given encoded on channels declared raw;
 //! [`JointStates`] (`joints`) writes a side's `sensor_msgs/msg/JointState` topic, every
 //! joint of a step in one message; [`read`] (`read`) reads a file back with
-//! the `mcap` crate and our [`Lz4Frames`] decompressor, a torn one up to its last
+//! the `mcap` crate (its zstd decoder) and our [`Lz4Frames`] decompressor, a torn one up to its last
 //! complete chunk; [`pieces`] (`pieces`) finds a side's files in order and reads its
 //! trace and inbox rows back from them.
 

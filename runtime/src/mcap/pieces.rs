@@ -69,8 +69,9 @@ pub struct SideRows {
 }
 
 /// Reads every piece of side `role` in `out` in order: the rows of the `/<role>/`
-/// topics ([`SideRow`]'s and the inbox, a message a row), each row equal to its CSV row bit for bit. A torn piece is read up to its last complete
-/// chunk. Errors name the piece.
+/// topics ([`SideRow`]'s and the inbox, a message a row), each row equal to its CSV row
+/// bit for bit. A torn piece is read up to its last complete chunk. Errors name the
+/// piece.
 pub fn read_side(out: &Path, role: &str) -> anyhow::Result<SideRows> {
     let mut rows = SideRows::default();
     for (_, piece) in list(out) {

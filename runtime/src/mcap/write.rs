@@ -61,7 +61,8 @@ struct ChunkIndex {
 /// declared before them with no message in between), the summary section
 /// (schemas, channels, statistics, chunk, attachment and metadata indexes, their
 /// summary offsets) and the footer at [`McapFile::finish`]. Every CRC is computed. A
-/// chunk's records are stored as they are or, [`McapFile::compressed`], as one Zstandard or LZ4 frame.
+/// chunk's records are stored as they are or, [`McapFile::compressed`], as one
+/// Zstandard or LZ4 frame.
 pub struct McapFile<W: Write> {
     w: W,
     compression: Compression,

@@ -1,8 +1,9 @@
 //! The side's MCAP recording (`trace.mcap`, and its later pieces `trace.2.mcap`, ...:
 //! [`crate::mcap::pieces`]), on its own writer thread like the CSV files of [`super`]: the
 //! loop hands it typed rows over a bounded queue it never waits on nor wakes; the thread
-//! takes them every [`super::POLL`], writes them on their topics (and each step's trace
-//! rows, one a joint, as one JointState on `/<role>/joint_states`), closes a chunk
+//! takes them every [`super::POLL`], writes them on their topics (and, every
+//! [`JOINT_STATE_PERIOD_NS`], a step's trace rows, one a joint, as one JointState on
+//! `/<role>/joint_states`), closes a chunk
 //! (compressed as [`TapeOptions::compression`] says) and flushes it every
 //! [`FLUSH_EVERY`], so that after a crash the file reads up to its last flushed chunk
 //! (`crate::mcap::read`), and starts a new piece before a step once the current one has
@@ -511,8 +512,8 @@ mod tests {
 
     /// Split every second of run time: pieces of 1000 steps each (the last of 500), each
     /// a finished MCAP file with its own topics, metadata (its number) and scenario, a
-    /// JointState every 10 steps from its first; together they are the rows written, in order, none lost
-    /// or twice, each as its CSV line reads.
+    /// JointState every 10 steps from its first; together they are the rows written, in
+    /// order, none lost or twice, each as its CSV line reads.
     #[test]
     fn a_recording_split_by_time_is_whole_across_its_pieces() {
         let items = steps(3500);
