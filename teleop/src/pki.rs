@@ -26,7 +26,8 @@ pub const CA_COMMON_NAME: &str = "teleop-ca";
 #[derive(Debug, clap::Args)]
 pub struct PkiArgs {
     /// Where each process is reached, comma-separated ROLE=HOST[:PORT] for master, slave
-    /// and emulator, and optionally operator (a force device, `teleop force`). HOST goes
+    /// and emulator, and optionally operator (a force device, `teleop force`) and watcher
+    /// (read-only: `teleop ls`, which lists the run and may do nothing else). HOST goes
     /// into the role's certificate and into its peers' endpoints; PORT defaults to 7447;
     /// an IPv6 address takes brackets before a port. With --router, ROLE=HOST[@ROUTER]:
     /// no port (a client listens on none) and the router it is a client of, which may go
@@ -137,6 +138,10 @@ fn print_commands(args: &PkiArgs, hosts: &[Host], routers: &[RouterHost]) {
             role.name(),
             out.join(format!("{}.json5", role.name())).display()
         );
+    }
+    if hosts.iter().any(|h| h.role == Role::Watcher) {
+        let config = out.join("watcher.json5");
+        tracing::info!("watcher (read-only): teleop ls --zenoh-config {}", config.display());
     }
 }
 

@@ -53,7 +53,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     let (pe, ps, pm, pw) =
         (free_port_for(transport), free_port_for(transport), free_port_for(transport), free_port_for(transport));
     let at = |p: u16| format!("{transport}/127.0.0.1:{p}");
-    let hosts = format!("emulator=127.0.0.1:{pe},slave=127.0.0.1:{ps},master=127.0.0.1:{pm}");
+    let hosts = format!("emulator=127.0.0.1:{pe},slave=127.0.0.1:{ps},master=127.0.0.1:{pm},watcher=127.0.0.1");
     let (status, log) = run_to_end(
         &bin("teleop"),
         &[s("pki"), s("--hosts"), hosts, s("--out"), pki.display().to_string(), s("--run"), s(RUN)]
@@ -104,6 +104,8 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
     eprintln!("{transport}: witness and intruders open after {:.1} s", t0.elapsed().as_secs_f64());
     let start_ns = under_way(&master);
     let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
+    // The watcher lists the run, a peer of the three processes as its configuration says.
+    let mut ls = ls_as_watcher(&pki, RUN, logs);
     wait_until(
         || slave2.peers() >= 4 && rogue.peers() >= 4,
         Duration::from_secs(10),
@@ -150,6 +152,7 @@ fn secure_run_delivers_nothing_from_valid_peers_of_the_wrong_role(transport: &st
         std::thread::spawn(move || drop(p.session.close().wait()));
     }
 
+    assert_eq!(listed_with_status(&mut ls, RUN), ["master", "slave", "emulator"], "{transport}");
     let deadline = Instant::now() + Duration::from_secs(40);
     for p in [&mut master, &mut slave, &mut emulator] {
         expect_success(p, deadline);

@@ -17,7 +17,10 @@
 //! None of it may arrive: every `dropped_*` counter stays 0, no marker is in an inbox,
 //! the emulator counts nothing it should not, a witness (a session with the emulator's
 //! generated configuration) hears no forged clock reply and sees no forged token, and
-//! the intruders hear nothing of what they may not. And the routers count it: `lab`,
+//! the intruders hear nothing of what they may not. The watcher (`teleop pki`'s
+//! read-only role, a client of `desk`) forges as `slave2` does, to no effect, hears
+//! nothing, and `teleop ls` with its files lists the run's three processes with their
+//! statuses. And the routers count it: `lab`,
 //! whose log is at trace level for zenoh's access control, logs a denial of each forged
 //! put of the second slave, of its two subscriptions and of its token; `desk` logs that
 //! `slave2` matches no subject (zenoh 1.10 then applies the default deny without a line
@@ -96,7 +99,7 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
         &[
             s("pki"),
             s("--hosts"),
-            s("master=127.0.0.1@desk,slave=127.0.0.1@lab,emulator=127.0.0.1@lab"),
+            s("master=127.0.0.1@desk,slave=127.0.0.1@lab,emulator=127.0.0.1@lab,watcher=127.0.0.1@desk"),
             s("--router"),
             format!("desk=127.0.0.1:{desk_port}"),
             s("--router"),
@@ -161,14 +164,24 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
         std::slice::from_ref(&desk_at),
         &[key("**")],
     );
+    // The watcher, with its generated configuration, a client of desk: it may list the
+    // run and ask its statuses (`teleop ls`, below), and forges on every key as slave2.
+    let watcher = Peer::open(
+        "watcher",
+        zenoh::Config::from_file(cfg("watcher")).unwrap(),
+        &[],
+        std::slice::from_ref(&desk_at),
+        &[key("**")],
+    );
     let token = |k: &str| rogue.session.liveliness().declare_token(key(k)).wait().unwrap();
     let (_own_token, _forged_token) = (token("live/slave/rogue"), token("live/master/rogue"));
     let (rogue_zid, slave2_zid) = (rogue.session.zid().to_string(), slave2.session.zid().to_string());
 
     let start_ns = under_way(&master);
     let run_end_ns = start_ns + (DURATION_S * 1e9) as i64;
+    let mut ls = ls_as_watcher(&pki, RUN, logs);
     wait_until(
-        || rogue.routers() == 1 && slave2.routers() == 1 && witness.routers() == 1,
+        || rogue.routers() == 1 && slave2.routers() == 1 && witness.routers() == 1 && watcher.routers() == 1,
         Duration::from_secs(10),
         "the intruders and the witness to be linked to their routers",
     );
@@ -180,6 +193,7 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
         for k in ["m2s/tx", "m2s/rx", "s2m/tx", "s2m/rx"] {
             for bytes in forgeries(RUN, OTHER, &key(k), rounds, stamp_ns) {
                 slave2.put(&key(k), bytes.clone());
+                watcher.put(&key(k), bytes.clone());
                 by_slave2 += 1;
                 // The second slave owns s2m/tx: it forges only on the others.
                 if k != "s2m/tx" {
@@ -224,9 +238,9 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
         .collect();
     statuses.sort();
     std::thread::sleep(Duration::from_millis(200));
-    let (witness_heard, slave2_heard) = (witness.heard(), slave2.heard());
+    let (witness_heard, slave2_heard, watcher_heard) = (witness.heard(), slave2.heard(), watcher.heard());
     let rogue_heard = [rogue.heard_on(0), rogue.heard_on(1), rogue.heard_on(2)];
-    for p in [witness, rogue, slave2] {
+    for p in [witness, rogue, slave2, watcher] {
         eprintln!("{}", p.report());
         // Closed in the background: a QUIC link lingers on close.
         std::thread::spawn(move || drop(p.session.close().wait()));
@@ -295,6 +309,10 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
     // which a Zenoh session delivers to its own subscribers); the second slave hears the
     // master's clock replies, as a slave may.
     assert_eq!(slave2_heard.1, 0, "slave2 heard the run");
+    assert_eq!(watcher_heard.1, 0, "the watcher heard the run");
+    // `teleop ls` with the watcher's files lists the run's three processes, each with
+    // its status, through desk and lab (and the second slave's token, of scheme `rogue`).
+    assert_eq!(listed_with_status(&mut ls, RUN), ["master", "slave", "emulator"]);
     assert_eq!((rogue_heard[0].1, rogue_heard[1]), (0, (0, 0)), "the second slave heard s2m/rx or clock/request");
     assert!(rogue_heard[2].1 > 10, "the second slave heard only {} clock replies", rogue_heard[2].1);
 

@@ -52,7 +52,7 @@ impl RouterHost {
 pub enum HostsError {
     #[error("expected ROLE=HOST[:PORT], got `{0}`")]
     Item(String),
-    #[error("`{item}`: the role must be one of master, slave, emulator, operator, got `{role}`")]
+    #[error("`{item}`: the role must be one of master, slave, emulator, operator, watcher, got `{role}`")]
     Role { item: String, role: String },
     #[error("{} is given twice", .0.name())]
     Twice(Role),
@@ -124,7 +124,7 @@ pub fn parse_routers(items: &[String]) -> Result<Vec<RouterHost>, RouterError> {
 }
 
 /// Parses `ROLE=HOST[:PORT],...` (an IPv6 address in brackets when a port follows):
-/// master, slave and emulator once each, the operator at most once. With `routers`
+/// master, slave and emulator once each, the operator and the watcher at most once. With `routers`
 /// (the router layout) an item is `ROLE=HOST[@ROUTER]`: no port, and the router it is a
 /// client of, which may go unsaid when there is only one.
 pub fn parse_hosts(spec: &str, routers: &[RouterHost]) -> Result<Vec<Host>, HostsError> {
@@ -155,8 +155,8 @@ pub fn parse_hosts(spec: &str, routers: &[RouterHost]) -> Result<Vec<Host>, Host
             return Err(HostsError::ClientPort(item.to_string()));
         }
         let port = port.unwrap_or(DEFAULT_PORT);
-        // Two listeners on one address cannot be (the operator's device only connects,
-        // and a router's clients listen on nothing).
+        // Two listeners on one address cannot be (the operator's device and the watcher
+        // only connect, and a router's clients listen on nothing).
         let listens = |h: &Host| h.role.listens() && h.router.is_none();
         let this = Host { role, host, port, router };
         if let Some(other) =

@@ -20,10 +20,14 @@ pub enum Role {
     Emulator,
     /// An external force device driver (`teleop force`); optional.
     Operator,
+    /// A read-only observer (`teleop ls`, an operations centre's screen); optional: it
+    /// lists the run's liveliness tokens and asks its statuses, and publishes, declares
+    /// and hears nothing else.
+    Watcher,
 }
 
 impl Role {
-    pub const ALL: [Role; 4] = [Role::Master, Role::Slave, Role::Emulator, Role::Operator];
+    pub const ALL: [Role; 5] = [Role::Master, Role::Slave, Role::Emulator, Role::Operator, Role::Watcher];
 
     /// The certificate's common name and the stem of the role's files.
     pub fn name(self) -> &'static str {
@@ -32,6 +36,7 @@ impl Role {
             Role::Slave => "slave",
             Role::Emulator => "emulator",
             Role::Operator => "operator",
+            Role::Watcher => "watcher",
         }
     }
 
@@ -42,7 +47,7 @@ impl Role {
     /// The keys only this role may put on. The master: its samples, the clock replies
     /// and the control key; the slave: its samples, clock requests, control; the
     /// emulator: what it forwards to both receivers, clock requests, control; the
-    /// operator: the external force. Nobody else may put anything.
+    /// operator: the external force; the watcher nothing. Nobody else may put anything.
     pub fn puts(self, keys: &Keys) -> Vec<String> {
         match self {
             Role::Master => vec![keys.tx(Direction::M2s), keys.clock_reply(), keys.control()],
@@ -51,20 +56,25 @@ impl Role {
                 vec![keys.rx(Direction::M2s), keys.rx(Direction::S2m), keys.clock_request(), keys.control()]
             }
             Role::Operator => vec![keys.operator_force()],
+            Role::Watcher => vec![],
         }
     }
 
     /// The keys of the role's presence (`runtime::presence`): its liveliness token,
     /// whatever its scheme, and its status queryable; only this role may declare them.
+    /// The watcher declares none.
     pub fn presence(self, keys: &Keys) -> Vec<String> {
-        vec![keys.live_token(self.name(), "*"), keys.status(self.name())]
+        match self {
+            Role::Watcher => vec![],
+            _ => vec![keys.live_token(self.name(), "*"), keys.status(self.name())],
+        }
     }
 
     /// The keys this role subscribes to, the only ones a router delivers to it: the
     /// master the slave's samples (forwarded, or direct with `--direct`), the clock
     /// requests, control and the external force; the slave the master's samples, the
     /// clock replies and control; the emulator both senders' samples, the clock replies
-    /// and control; the operator's device nothing.
+    /// and control; the operator's device and the watcher nothing.
     pub fn hears(self, keys: &Keys) -> Vec<String> {
         match self {
             Role::Master => vec![
@@ -78,30 +88,33 @@ impl Role {
             Role::Emulator => {
                 vec![keys.tx(Direction::M2s), keys.tx(Direction::S2m), keys.clock_reply(), keys.control()]
             }
-            Role::Operator => vec![],
+            Role::Operator | Role::Watcher => vec![],
         }
     }
 
     /// Whether this role may watch the run's presence (list its liveliness tokens and
-    /// query its statuses): master, slave and emulator; the operator's device only
-    /// announces its own.
+    /// query its statuses): master, slave, emulator and the watcher; the operator's
+    /// device only announces its own.
     pub fn watches(self) -> bool {
         self != Role::Operator
     }
 
-    /// Whether the role opens a listener (the operator's device only connects).
+    /// Whether the role opens a listener (the operator's device and the watcher only
+    /// connect).
     pub fn listens(self) -> bool {
-        self != Role::Operator
+        !matches!(self, Role::Operator | Role::Watcher)
     }
 
     /// The roles this one connects to: the slave to the emulator, the master to both,
-    /// the operator's device to the master (docs/src/guide/two-hosts.md, plus the device).
+    /// the operator's device to the master (docs/src/guide/two-hosts.md, plus the
+    /// device), the watcher to the three, whose tokens a peer does not pass on.
     pub fn connects_to(self) -> &'static [Role] {
         match self {
             Role::Emulator => &[],
             Role::Slave => &[Role::Emulator],
             Role::Master => &[Role::Slave, Role::Emulator],
             Role::Operator => &[Role::Master],
+            Role::Watcher => &[Role::Master, Role::Slave, Role::Emulator],
         }
     }
 }
@@ -214,7 +227,7 @@ fn access_control(role: Role, keys: &Keys) -> String {
     let _ = writeln!(w, "    default_permission: \"deny\",");
     let _ = writeln!(w, "    rules: [");
     let _ = writeln!(w, "      // What each role may put, accepted only from a link to that role.");
-    for r in Role::ALL {
+    for r in Role::ALL.into_iter().filter(|r| !r.puts(keys).is_empty()) {
         let _ = writeln!(
             w,
             "      {{ id: \"{}-puts\", messages: [\"put\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }},",
@@ -227,14 +240,16 @@ fn access_control(role: Role, keys: &Keys) -> String {
         "      // What this process, the {}, may send: its own keys, to master, slave and emulator.",
         role.name()
     );
-    let _ = writeln!(
-        w,
-        "      {{ id: \"own-puts\", messages: [\"put\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
-        list(&role.puts(keys))
-    );
+    if !role.puts(keys).is_empty() {
+        let _ = writeln!(
+            w,
+            "      {{ id: \"own-puts\", messages: [\"put\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
+            list(&role.puts(keys))
+        );
+    }
     let _ = writeln!(w, "      // Each role's liveliness token and status queryable, from a link to that role; this");
     let _ = writeln!(w, "      // process's own, to master, slave and emulator; asking for them, within the run.");
-    for r in Role::ALL {
+    for r in Role::ALL.into_iter().filter(|r| !r.presence(keys).is_empty()) {
         let _ = writeln!(
             w,
             "      {{ id: \"{}-presence\", messages: [\"liveliness_token\", \"declare_queryable\"], flows: [\"ingress\"], permission: \"allow\", key_exprs: {} }},",
@@ -242,11 +257,13 @@ fn access_control(role: Role, keys: &Keys) -> String {
             list(&r.presence(keys))
         );
     }
-    let _ = writeln!(
-        w,
-        "      {{ id: \"own-presence\", messages: [\"liveliness_token\", \"declare_queryable\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
-        list(&role.presence(keys))
-    );
+    if !role.presence(keys).is_empty() {
+        let _ = writeln!(
+            w,
+            "      {{ id: \"own-presence\", messages: [\"liveliness_token\", \"declare_queryable\"], flows: [\"egress\"], permission: \"allow\", key_exprs: {} }},",
+            list(&role.presence(keys))
+        );
+    }
     let _ = writeln!(
         w,
         "      {{ id: \"presence-queries\", messages: [\"liveliness_query\", \"declare_liveliness_subscriber\", \"query\", \"reply\"], flows: [\"ingress\", \"egress\"], permission: \"allow\", key_exprs: {} }},",
@@ -272,17 +289,32 @@ fn access_control(role: Role, keys: &Keys) -> String {
     }
     let _ = writeln!(w, "    ],");
     let _ = writeln!(w, "    policies: [");
-    for r in [Role::Master, Role::Slave, Role::Emulator] {
-        let _ = writeln!(
-            w,
-            "      {{ id: \"{0}\", rules: [\"{0}-puts\", \"own-puts\", \"subscriptions\", \"{0}-presence\", \"own-presence\", \"presence-queries\"], subjects: [\"{0}\"] }},",
-            r.name()
-        );
+    // A policy names only the rules this file has (a role without keys of a kind has no
+    // rule of it).
+    let has = |id: &str| match id.split_once('-') {
+        Some(("own", "puts")) => !role.puts(keys).is_empty(),
+        Some(("own", "presence")) => !role.presence(keys).is_empty(),
+        Some((r, "puts")) => Role::parse(r).is_some_and(|r| !r.puts(keys).is_empty()),
+        Some((r, "presence")) => Role::parse(r).is_some_and(|r| !r.presence(keys).is_empty()),
+        _ => true,
+    };
+    for r in Role::ALL {
+        let name = r.name();
+        let rules: Vec<String> = match r {
+            Role::Master | Role::Slave | Role::Emulator => vec![
+                format!("{name}-puts"),
+                "own-puts".into(),
+                "subscriptions".into(),
+                format!("{name}-presence"),
+                "own-presence".into(),
+                "presence-queries".into(),
+            ],
+            Role::Operator => vec!["operator-puts".into(), "force-subscription".into(), "operator-presence".into()],
+            Role::Watcher => vec!["own-presence".into(), "presence-queries".into()],
+        };
+        let rules: Vec<String> = rules.into_iter().filter(|id| has(id)).collect();
+        let _ = writeln!(w, "      {{ id: \"{name}\", rules: {}, subjects: [\"{name}\"] }},", list(&rules));
     }
-    let _ = writeln!(
-        w,
-        "      {{ id: \"operator\", rules: [\"operator-puts\", \"force-subscription\", \"operator-presence\"], subjects: [\"operator\"] }},"
-    );
     let _ = writeln!(w, "    ],");
     let _ = writeln!(w, "  }},");
     s
@@ -312,7 +344,7 @@ mod tests {
     #[test]
     fn every_role_config_loads_into_zenoh_with_its_endpoints_and_rules() {
         let hosts = super::super::hosts::parse_hosts(
-            "master=127.0.0.1:7449,slave=127.0.0.1:7448,emulator=127.0.0.1:7447,operator=127.0.0.1",
+            "master=127.0.0.1:7449,slave=127.0.0.1:7448,emulator=127.0.0.1:7447,operator=127.0.0.1,watcher=127.0.0.1",
             &[],
         )
         .unwrap();
@@ -327,13 +359,14 @@ mod tests {
                 Role::Master => r#"["quic/127.0.0.1:7449"]"#,
                 Role::Slave => r#"["quic/127.0.0.1:7448"]"#,
                 Role::Emulator => r#"["quic/127.0.0.1:7447"]"#,
-                Role::Operator => "[]",
+                Role::Operator | Role::Watcher => "[]",
             };
             let expected_connect = match role {
                 Role::Master => r#"["quic/127.0.0.1:7448","quic/127.0.0.1:7447"]"#,
                 Role::Slave => r#"["quic/127.0.0.1:7447"]"#,
                 Role::Emulator => "[]",
                 Role::Operator => r#"["quic/127.0.0.1:7449"]"#,
+                Role::Watcher => r#"["quic/127.0.0.1:7449","quic/127.0.0.1:7448","quic/127.0.0.1:7447"]"#,
             };
             assert_eq!(get("listen/endpoints").replace(' ', ""), expected_listen.replace(' ', ""), "{text}");
             assert_eq!(get("connect/endpoints").replace(' ', ""), expected_connect, "{text}");
@@ -341,19 +374,38 @@ mod tests {
             let acl: serde_json::Value = serde_json::from_str(&get("access_control")).unwrap();
             assert_eq!(acl["enabled"], true);
             assert_eq!(acl["default_permission"], "deny");
-            assert_eq!(acl["rules"].as_array().unwrap().len(), 13);
+            // Puts and presence of the four roles that have them, this process's own (not
+            // the watcher's: it has neither), the queries, subscriptions and the force's.
+            let rules = acl["rules"].as_array().unwrap();
+            assert_eq!(rules.len(), if role == Role::Watcher { 11 } else { 13 });
             assert_eq!(acl["subjects"][0]["cert_common_names"][0], "master");
-            let own = acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == "own-puts").unwrap();
-            let own_keys: Vec<String> =
-                own["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_string()).collect();
-            assert_eq!(own_keys, role.puts(&keys));
-            assert_eq!(own["flows"][0], "egress");
-            let rule = |id: &str| acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == id).unwrap().clone();
-            let presence = rule("own-presence");
+            let find = |id: &str| rules.iter().find(|r| r["id"] == id).cloned();
             let name = role.name();
-            let want = serde_json::json!([format!("teleop/*/live/{name}/*"), format!("teleop/*/status/{name}")]);
-            assert_eq!((&presence["key_exprs"], &presence["flows"][0]), (&want, &serde_json::json!("egress")));
-            assert_eq!(rule(&format!("{name}-presence"))["key_exprs"], want);
+            match (find("own-puts"), find("own-presence")) {
+                (Some(own), Some(presence)) => {
+                    let own_keys: Vec<String> =
+                        own["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_string()).collect();
+                    assert_eq!(own_keys, role.puts(&keys));
+                    assert_eq!(own["flows"][0], "egress");
+                    let want =
+                        serde_json::json!([format!("teleop/*/live/{name}/*"), format!("teleop/*/status/{name}")]);
+                    assert_eq!((&presence["key_exprs"], &presence["flows"][0]), (&want, &serde_json::json!("egress")));
+                    assert_eq!(find(&format!("{name}-presence")).unwrap()["key_exprs"], want);
+                }
+                (None, None) => assert_eq!(role, Role::Watcher),
+                other => panic!("{name}: {other:?}"),
+            }
+            // Every rule a policy names is in the file.
+            for policy in acl["policies"].as_array().unwrap() {
+                for id in policy["rules"].as_array().unwrap() {
+                    assert!(find(id.as_str().unwrap()).is_some(), "{name}: {policy} names no rule {id}");
+                }
+            }
+            let watcher = acl["policies"].as_array().unwrap().iter().find(|p| p["id"] == "watcher").unwrap();
+            let watcher_rules =
+                if role == Role::Watcher { vec!["presence-queries"] } else { vec!["own-presence", "presence-queries"] };
+            assert_eq!(watcher["rules"], serde_json::json!(watcher_rules), "{name}");
+            let rule = |id: &str| find(id).unwrap();
             assert_eq!(
                 rule("presence-queries")["key_exprs"],
                 serde_json::json!(["teleop/*/live/**", "teleop/*/status/*"])

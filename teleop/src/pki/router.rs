@@ -48,7 +48,11 @@ const GRANTS_EXPLAINED: [(&str, &str); 10] = [
 /// [`GRANTS_EXPLAINED`]); a rule with no keys is left out of the file.
 fn grants(role: Role, keys: &Keys) -> [Grant; 10] {
     let g = |what, messages, flow, keys| Grant { what, messages, flow, keys };
-    let status = vec![keys.status(role.name())];
+    // A role with a presence answers the statuses' queries; the watcher has none.
+    let (asked, status) = match role.presence(keys).is_empty() {
+        true => (vec![], vec![]),
+        false => (vec![keys.statuses()], vec![keys.status(role.name())]),
+    };
     let watched = if role.watches() { vec![keys.live_tokens(), keys.statuses()] } else { vec![] };
     [
         g("puts", &["put"], "ingress", role.puts(keys)),
@@ -57,7 +61,7 @@ fn grants(role: Role, keys: &Keys) -> [Grant; 10] {
         g("learns", &["declare_subscriber"], "egress", role.puts(keys)),
         g("presence", &["liveliness_token", "declare_queryable"], "ingress", role.presence(keys)),
         // A query's key is `status/*` (`teleop ls`): a rule on `status/<role>` would not include it.
-        g("answers", &["query"], "egress", vec![keys.statuses()]),
+        g("answers", &["query"], "egress", asked),
         g("replies", &["reply"], "ingress", status),
         g("sees", &["liveliness_token", "declare_queryable"], "egress", watched.clone()),
         g("asks", &["liveliness_query", "declare_liveliness_subscriber", "query"], "ingress", watched.clone()),
@@ -229,6 +233,25 @@ mod tests {
         let r = acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == id);
         let keys = r.unwrap_or_else(|| panic!("no rule {id}"))["key_exprs"].as_array().unwrap();
         keys.iter().map(|k| k.as_str().unwrap().strip_prefix("teleop/r/").unwrap().to_string()).collect()
+    }
+
+    /// A watcher, a client of desk: it may list the run's tokens and ask its statuses,
+    /// and be told; nothing else (no put, no subscription, no token of its own).
+    #[test]
+    fn a_watcher_may_only_watch() {
+        let (routers, _) = layout();
+        let spec = "master=127.0.0.1@desk,slave=127.0.0.1@lab,emulator=127.0.0.1@lab,watcher=127.0.0.1@desk";
+        let hosts = parse_hosts(spec, &routers).unwrap();
+        let keys = Keys::new("r").unwrap();
+        let desk = acl(&router_config(&routers[0], &routers, &hosts, Transport::Quic, &keys, files()));
+        let ids: Vec<&str> = desk["rules"].as_array().unwrap().iter().map(|r| r["id"].as_str().unwrap()).collect();
+        let watcher: Vec<&str> = ids.iter().copied().filter(|id| id.starts_with("watcher-")).collect();
+        assert_eq!(watcher, ["watcher-sees", "watcher-asks", "watcher-told"]);
+        for id in watcher {
+            assert_eq!(rule(&desk, id), ["live/**", "status/*"], "{id}");
+        }
+        let policy = desk["policies"].as_array().unwrap().iter().find(|p| p["id"] == "watcher").unwrap();
+        assert_eq!(policy["subjects"], serde_json::json!(["watcher"]));
     }
 
     #[test]

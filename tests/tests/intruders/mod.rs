@@ -42,6 +42,34 @@ pub fn under_way(master: &Proc) -> i64 {
     start_ns
 }
 
+/// `teleop ls --run RUN --json` with the watcher's generated configuration
+/// (`<pki>/watcher.json5`), started now; read it with [`listed_with_status`].
+pub fn ls_as_watcher(pki: &Path, run: &str, logs: &Path) -> Proc {
+    let config = pki.join("watcher.json5").display().to_string();
+    let args = ["ls", "--zenoh-config", &config, "--run", run, "--json"].map(String::from);
+    spawn("ls", &bin("teleop"), &args, logs)
+}
+
+/// Once `ls` (from [`ls_as_watcher`]) has ended well, the roles of run `run` it listed
+/// with a status, in its order; a process of the scheme `rogue` (an intruder's token) is
+/// left out.
+pub fn listed_with_status(ls: &mut Proc, run: &str) -> Vec<String> {
+    let status = ls.wait_for(Duration::from_secs(20)).expect("teleop ls to end");
+    let text = ls.log_text();
+    assert!(status.success(), "teleop ls: {text}");
+    let line = text.lines().find(|l| l.starts_with('{')).unwrap_or_else(|| panic!("no JSON from teleop ls: {text}"));
+    eprintln!("teleop ls as the watcher: {line}");
+    let listing: serde_json::Value = serde_json::from_str(line).unwrap();
+    let listed = &listing["runs"][0];
+    assert_eq!(listed["run"].as_str(), Some(run), "{line}");
+    let processes = listed["processes"].as_array().cloned().unwrap_or_default();
+    processes
+        .iter()
+        .filter(|p| p["status"].is_object() && p["scheme"] != "rogue")
+        .filter_map(|p| p["role"].as_str().map(String::from))
+        .collect()
+}
+
 /// Starts emulator, slave and master of `run` (paper-nominal, `duration_s` at `step_s`)
 /// in `dir` (each its output folder `dir/<role>` and its log), each with its generated
 /// configuration `<pki>/<role>.json5`, each once the one before waits for its peers.
