@@ -94,8 +94,9 @@ fn role_rank(role: &str) -> (usize, &str) {
 }
 
 /// Joins the tokens seen with the status replies: a run per run name, a process per
-/// token (one per status reply of its run and role when several processes answer for
-/// it), the statuses without a token left out.
+/// token (one per status reply of its run, role and scheme when several processes answer
+/// for it; a token that no status of its scheme answers, such as one declared by
+/// another process in the role's name, has none), the statuses without a token left out.
 pub fn join(tokens: impl IntoIterator<Item = LiveToken>, statuses: Vec<Status>) -> Vec<RunView> {
     let mut runs: BTreeMap<String, BTreeSet<(String, String)>> = BTreeMap::new();
     for t in tokens {
@@ -105,7 +106,8 @@ pub fn join(tokens: impl IntoIterator<Item = LiveToken>, statuses: Vec<Status>) 
         .map(|(run, tokens)| {
             let mut processes = Vec::new();
             for (role, scheme) in &tokens {
-                let mut answered: Vec<&Status> = statuses.iter().filter(|s| s.run == run && s.role == *role).collect();
+                let mut answered: Vec<&Status> =
+                    statuses.iter().filter(|s| s.run == run && s.role == *role && s.scheme == *scheme).collect();
                 answered.sort_by(|a, b| a.zid.cmp(&b.zid));
                 answered.dedup_by(|a, b| a.zid == b.zid);
                 let status =

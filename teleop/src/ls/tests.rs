@@ -92,6 +92,16 @@ fn duplicate_tokens_are_one_process_and_two_answers_for_one_role_are_two() {
     assert!(join([], vec![status("x", "master", "proposed", &[])]).is_empty());
 }
 
+/// A second token in a role's name (another process declared it, under another
+/// scheme) gets no status: the role's status says its own scheme.
+#[test]
+fn a_token_no_status_of_its_scheme_answers_has_none() {
+    let tokens = [token("r", "slave", "proposed"), token("r", "slave", "rogue")];
+    let runs = join(tokens, vec![status("r", "slave", "proposed", &[])]);
+    let procs: Vec<(&str, bool)> = runs[0].processes.iter().map(|p| (p.scheme.as_str(), p.status.is_some())).collect();
+    assert_eq!(procs, [("proposed", true), ("rogue", false)]);
+}
+
 #[test]
 fn changes_name_what_appeared_and_what_went() {
     let before = two_runs();

@@ -51,8 +51,8 @@ pub fn ls_as_watcher(pki: &Path, run: &str, logs: &Path) -> Proc {
 }
 
 /// Once `ls` (from [`ls_as_watcher`]) has ended well, the roles of run `run` it listed
-/// with a status, in its order; a process of the scheme `rogue` (an intruder's token) is
-/// left out.
+/// with a status, in its order (an intruder's token in a role's name is listed with
+/// none).
 pub fn listed_with_status(ls: &mut Proc, run: &str) -> Vec<String> {
     let status = ls.wait_for(Duration::from_secs(20)).expect("teleop ls to end");
     let text = ls.log_text();
@@ -63,11 +63,7 @@ pub fn listed_with_status(ls: &mut Proc, run: &str) -> Vec<String> {
     let listed = &listing["runs"][0];
     assert_eq!(listed["run"].as_str(), Some(run), "{line}");
     let processes = listed["processes"].as_array().cloned().unwrap_or_default();
-    processes
-        .iter()
-        .filter(|p| p["status"].is_object() && p["scheme"] != "rogue")
-        .filter_map(|p| p["role"].as_str().map(String::from))
-        .collect()
+    processes.iter().filter(|p| p["status"].is_object()).filter_map(|p| p["role"].as_str().map(String::from)).collect()
 }
 
 /// Starts emulator, slave and master of `run` (paper-nominal, `duration_s` at `step_s`)
