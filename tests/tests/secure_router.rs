@@ -269,31 +269,9 @@ fn secure_routers_deliver_nothing_from_valid_clients_of_the_wrong_role() {
     );
     assert_eq!(least_links, 1, "an intruder lost its router during the forging");
 
-    // Nothing forged was counted anywhere.
-    let meta = |role: &str| read_meta(&out(role).join("meta.json"));
-    let (mm, sm) = (meta("master"), meta("slave"));
-    let emu = read_emulator(&out("emulator").join("emulator.json"));
-    eprintln!("master meta: {mm:?}\nslave meta: {sm:?}\nemulator: {emu:?}");
-    for (name, m) in [("master", &mm), ("slave", &sm)] {
-        let dropped = [
-            ("undecodable", m.dropped_undecodable),
-            ("other_run", m.dropped_other_run),
-            ("wrong_kind", m.dropped_wrong_kind),
-            ("implausible", m.dropped_implausible),
-            ("jump", m.dropped_jump),
-            ("bad_stamp", m.dropped_bad_stamp),
-            ("stale", m.dropped_stale),
-        ];
-        assert!(dropped.iter().all(|(_, n)| *n == 0), "{name}: {dropped:?}");
-    }
+    let (mm, sm, emu) = nothing_forged_counted(&out, control);
     let (m2s, s2m) = (&emu.m2s, &emu.s2m);
-    assert_eq!((m2s.undecodable, m2s.other_run, m2s.wrong_kind), (0, 0, 0), "emulator m2s: {m2s:?}");
-    assert_eq!((s2m.undecodable, s2m.wrong_kind), (0, 0), "emulator s2m: {s2m:?}");
-    assert!(m2s.received <= mm.steps_run as u64, "emulator m2s: {m2s:?}");
-    assert!(s2m.received - s2m.other_run <= sm.steps_run as u64, "emulator s2m: {s2m:?}");
-    let got = s2m.other_run;
-    eprintln!("control: the emulator counted {got} of the second slave's {control} samples on its own key");
-    assert!(got as f64 >= 0.5 * control as f64 && got <= control, "control: {got} of {control} reached the emulator");
+    assert_eq!((m2s.wrong_kind, s2m.wrong_kind), (0, 0), "emulator: {emu:?}");
     eprintln!("witness: {} forged and {} genuine clock replies; tokens {tokens:?}", witness_heard.0, witness_heard.1);
     assert_eq!(witness_heard.0, 0, "forged clock replies reached the witness");
     assert!(witness_heard.1 > 10, "the witness heard only {} of the master's clock replies", witness_heard.1);

@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tests::{bin, nominal_injected_delay_s, scenario, spawn, wait_until, Proc};
+use tests::{
+    bin, nominal_injected_delay_s, read_emulator, read_meta, scenario, spawn, wait_until, EmulatorSummary, Meta, Proc,
+};
 use zenoh::Wait;
 
 /// Waits until `p` has ended (by `deadline`) and asserts that it succeeded.
@@ -40,6 +42,41 @@ pub fn under_way(master: &Proc) -> i64 {
         .expect("the start instant in the master log");
     wait_until(|| now_ns() > start_ns + 200_000_000, Duration::from_secs(10), "the run to be under way");
     start_ns
+}
+
+/// The run's records once it has ended (`out(role)` its folders): asserts that nothing
+/// forged was counted anywhere, every `dropped_*` counter of both sides zero and the
+/// emulator's counters of what it may not see zero, and that of the `control` samples
+/// of another run put on the second slave's own key `s2m/tx` at least half reached the
+/// emulator (counted, forwarded to no one). The sides' meta.json and the emulator's
+/// summary.
+pub fn nothing_forged_counted(out: &dyn Fn(&str) -> PathBuf, control: u64) -> (Meta, Meta, EmulatorSummary) {
+    let meta = |role: &str| read_meta(&out(role).join("meta.json"));
+    let (mm, sm) = (meta("master"), meta("slave"));
+    let emu = read_emulator(&out("emulator").join("emulator.json"));
+    eprintln!("master meta: {mm:?}\nslave meta: {sm:?}\nemulator: {emu:?}");
+    for (name, m) in [("master", &mm), ("slave", &sm)] {
+        let dropped = [
+            ("undecodable", m.dropped_undecodable),
+            ("other_run", m.dropped_other_run),
+            ("wrong_kind", m.dropped_wrong_kind),
+            ("implausible", m.dropped_implausible),
+            ("jump", m.dropped_jump),
+            ("bad_stamp", m.dropped_bad_stamp),
+            ("stale", m.dropped_stale),
+        ];
+        assert!(dropped.iter().all(|(_, n)| *n == 0), "{name}: {dropped:?}");
+    }
+    // The emulator saw only the two sides' samples, and on s2m/tx the control.
+    let (m2s, s2m) = (&emu.m2s, &emu.s2m);
+    assert_eq!((m2s.undecodable, m2s.other_run), (0, 0), "emulator m2s: {m2s:?}");
+    assert_eq!(s2m.undecodable, 0, "emulator s2m: {s2m:?}");
+    assert!(m2s.received <= mm.steps_run as u64, "emulator m2s: {m2s:?}");
+    assert!(s2m.received - s2m.other_run <= sm.steps_run as u64, "emulator s2m: {s2m:?}");
+    let got = s2m.other_run;
+    eprintln!("control: the emulator counted {got} of the second slave's {control} samples on its own key");
+    assert!(got as f64 >= 0.5 * control as f64 && got <= control, "control: {got} of {control} reached the emulator");
+    (mm, sm, emu)
 }
 
 /// `teleop ls --run RUN --json` with the watcher's generated configuration
