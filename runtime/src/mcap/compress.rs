@@ -10,8 +10,8 @@ use std::io::{Read, Write};
 /// How a file's chunks are compressed (`--mcap-compression zstd|lz4|none`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Compression {
-    /// One Zstandard frame per chunk (RFC 8878), at libzstd's default level:
-    /// `compression` is `zstd`.
+    /// One Zstandard frame per chunk (RFC 8878), at [`ZSTD_LEVEL`]: `compression` is
+    /// `zstd`.
     #[default]
     Zstd,
     /// One LZ4 frame per chunk (the LZ4 frame format): `compression` is `lz4`.
@@ -47,11 +47,15 @@ pub(super) fn lz4_frame(records: &[u8], out: &mut Vec<u8>) -> std::io::Result<()
     Ok(())
 }
 
-/// Appends `records` to `out` as one Zstandard frame at libzstd's default level, its
-/// content size in the frame header, without a checksum (the chunk's CRC covers the
-/// records).
+/// The zstd level of the chunks: libzstd's fastest regular level. On a side's records
+/// it packs as tightly as the default level 3 in about half the time, and the time is
+/// the writer's, on the sides' cores.
+pub const ZSTD_LEVEL: i32 = 1;
+
+/// Appends `records` to `out` as one Zstandard frame at [`ZSTD_LEVEL`], its content size
+/// in the frame header, without a checksum (the chunk's CRC covers the records).
 pub(super) fn zstd_frame(records: &[u8], out: &mut Vec<u8>) -> std::io::Result<()> {
-    out.extend_from_slice(&zstd::bulk::compress(records, zstd::DEFAULT_COMPRESSION_LEVEL)?);
+    out.extend_from_slice(&zstd::bulk::compress(records, ZSTD_LEVEL)?);
     Ok(())
 }
 

@@ -20,7 +20,7 @@ mod records;
 mod tests;
 mod write;
 
-pub use compress::{Compression, Lz4Frames};
+pub use compress::{Compression, Lz4Frames, ZSTD_LEVEL};
 pub use joints::{
     default_joint_name, fields as joint_state_fields, joint_names, JointStates, JointValue, JOINT_STATES,
     JOINT_STATE_SCHEMA,
