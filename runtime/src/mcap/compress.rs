@@ -10,8 +10,8 @@ use std::io::{Read, Write};
 /// How a file's chunks are compressed (`--mcap-compression zstd|lz4|none`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum Compression {
-    /// One Zstandard frame per chunk (RFC 8878), at [`ZSTD_LEVEL`]: `compression` is
-    /// `zstd`.
+    /// One Zstandard frame per chunk (RFC 8878), at level 1 (`ZSTD_LEVEL`):
+    /// `compression` is `zstd`.
     #[default]
     Zstd,
     /// One LZ4 frame per chunk (the LZ4 frame format): `compression` is `lz4`.
